@@ -1,0 +1,242 @@
+//! Image types shared by every stage: metric depth images and binary masks, with PNG I/O.
+//!
+//! Colour images are `image::RgbImage` (8-bit sRGB). Depth is `f32` metres along the optical
+//! axis with `0.0` meaning "no measurement"; it arrives as `u16` with a scale (Z16, BOP) and is
+//! converted once, at the edge, by [`DepthImage::from_u16`].
+
+use std::path::Path;
+
+use image::{ImageBuffer, Luma};
+use thiserror::Error;
+
+/// Errors reading or writing images.
+#[derive(Debug, Error)]
+pub enum ImageError {
+    /// The file could not be read or decoded.
+    #[error("image {path}: {reason}")]
+    Read {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The file could not be encoded or written.
+    #[error("image {path}: cannot write: {reason}")]
+    Write {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// A depth image in metres; `0.0` (or any non-finite value) means invalid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DepthImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major depths, metres.
+    pub data: Vec<f32>,
+}
+
+impl DepthImage {
+    /// An all-invalid depth image.
+    pub fn new(width: u32, height: u32) -> Self {
+        DepthImage {
+            width,
+            height,
+            data: vec![0.0; width as usize * height as usize],
+        }
+    }
+
+    /// From raw `u16` samples and the metres per unit (0.001 for millimetre Z16).
+    pub fn from_u16(width: u32, height: u32, raw: &[u16], metres_per_unit: f64) -> Self {
+        DepthImage {
+            width,
+            height,
+            data: raw
+                .iter()
+                .map(|&d| (d as f64 * metres_per_unit) as f32)
+                .collect(),
+        }
+    }
+
+    /// To `u16` samples with the given metres per unit; invalid and out-of-range depths become 0.
+    pub fn to_u16(&self, metres_per_unit: f64) -> Vec<u16> {
+        self.data
+            .iter()
+            .map(|&z| {
+                let units = (z as f64 / metres_per_unit).round();
+                if z.is_finite() && z > 0.0 && units >= 1.0 && units <= u16::MAX as f64 {
+                    units as u16
+                } else {
+                    0
+                }
+            })
+            .collect()
+    }
+
+    /// Depth at pixel `(x, y)`, `None` where invalid or outside.
+    pub fn get(&self, x: u32, y: u32) -> Option<f32> {
+        if x >= self.width || y >= self.height {
+            return None;
+        }
+        let z = self.data[(y * self.width + x) as usize];
+        (z.is_finite() && z > 0.0).then_some(z)
+    }
+
+    /// Reads a 16-bit (or 8-bit) grey PNG with the given metres per unit.
+    pub fn read_png(path: &Path, metres_per_unit: f64) -> Result<Self, ImageError> {
+        let img = open(path)?;
+        let raw = img.to_luma16();
+        Ok(DepthImage::from_u16(
+            raw.width(),
+            raw.height(),
+            raw.as_raw(),
+            metres_per_unit,
+        ))
+    }
+
+    /// Writes a 16-bit grey PNG with the given metres per unit.
+    pub fn write_png(&self, path: &Path, metres_per_unit: f64) -> Result<(), ImageError> {
+        let buf: ImageBuffer<Luma<u16>, Vec<u16>> =
+            ImageBuffer::from_raw(self.width, self.height, self.to_u16(metres_per_unit))
+                .expect("buffer size matches the image size");
+        save(path, |p| buf.save(p))
+    }
+}
+
+/// A binary mask.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mask {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major, `true` inside.
+    pub data: Vec<bool>,
+}
+
+impl Mask {
+    /// An empty mask.
+    pub fn new(width: u32, height: u32) -> Self {
+        Mask {
+            width,
+            height,
+            data: vec![false; width as usize * height as usize],
+        }
+    }
+
+    /// Number of pixels inside.
+    pub fn count(&self) -> usize {
+        self.data.iter().filter(|&&b| b).count()
+    }
+
+    /// Whether pixel `(x, y)` is inside (false outside the image).
+    pub fn get(&self, x: u32, y: u32) -> bool {
+        x < self.width && y < self.height && self.data[(y * self.width + x) as usize]
+    }
+
+    /// Tight bounding box `(x_min, y_min, width, height)` as BOP's `bbox_*`; `None` if empty.
+    pub fn bbox(&self) -> Option<[u32; 4]> {
+        let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+        for y in 0..self.height {
+            for x in 0..self.width {
+                if self.data[(y * self.width + x) as usize] {
+                    x0 = x0.min(x);
+                    y0 = y0.min(y);
+                    x1 = x1.max(x);
+                    y1 = y1.max(y);
+                }
+            }
+        }
+        (x0 != u32::MAX).then(|| [x0, y0, x1 - x0 + 1, y1 - y0 + 1])
+    }
+
+    /// Reads an 8-bit PNG; any non-zero value is inside.
+    pub fn read_png(path: &Path) -> Result<Self, ImageError> {
+        let img = open(path)?.to_luma8();
+        Ok(Mask {
+            width: img.width(),
+            height: img.height(),
+            data: img.as_raw().iter().map(|&v| v > 0).collect(),
+        })
+    }
+
+    /// Writes an 8-bit PNG with 255 inside and 0 outside (BOP's mask convention).
+    pub fn write_png(&self, path: &Path) -> Result<(), ImageError> {
+        let raw = self.data.iter().map(|&b| if b { 255 } else { 0 }).collect();
+        let buf: ImageBuffer<Luma<u8>, Vec<u8>> =
+            ImageBuffer::from_raw(self.width, self.height, raw).expect("size matches");
+        save(path, |p| buf.save(p))
+    }
+}
+
+/// Opens any image the `image` crate decodes (PNG, JPEG), naming the file on failure.
+pub fn open(path: &Path) -> Result<image::DynamicImage, ImageError> {
+    image::ImageReader::open(path)
+        .map_err(|e| ImageError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?
+        .with_guessed_format()
+        .map_err(|e| ImageError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?
+        .decode()
+        .map_err(|e| ImageError::Read {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })
+}
+
+/// Reads an RGB image (PNG or JPEG).
+pub fn read_rgb(path: &Path) -> Result<image::RgbImage, ImageError> {
+    Ok(open(path)?.to_rgb8())
+}
+
+/// Writes an RGB PNG.
+pub fn write_rgb(img: &image::RgbImage, path: &Path) -> Result<(), ImageError> {
+    save(path, |p| img.save(p))
+}
+
+fn save(
+    path: &Path,
+    f: impl FnOnce(&Path) -> Result<(), image::ImageError>,
+) -> Result<(), ImageError> {
+    f(path).map_err(|e| ImageError::Write {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_u16_round_trip_and_invalids() {
+        let d = DepthImage {
+            width: 4,
+            height: 1,
+            data: vec![0.5, 0.0, f32::NAN, 100.0],
+        };
+        let raw = d.to_u16(0.0001);
+        assert_eq!(raw, vec![5000, 0, 0, 0]);
+        let back = DepthImage::from_u16(4, 1, &raw, 0.0001);
+        assert!((back.data[0] - 0.5).abs() < 1e-6);
+        assert_eq!(back.get(1, 0), None);
+    }
+
+    #[test]
+    fn mask_bbox() {
+        let mut m = Mask::new(10, 8);
+        m.data[3 * 10 + 2] = true;
+        m.data[5 * 10 + 6] = true;
+        assert_eq!(m.bbox(), Some([2, 3, 5, 3]));
+        assert_eq!(Mask::new(3, 3).bbox(), None);
+    }
+}

@@ -1,0 +1,33 @@
+//! superpose: the 6D pose of an industrial part from its CAD model and an RGB-D camera.
+//!
+//! The crate holds everything the appliance runs. Its modules follow the data flow of
+//! `DESIGN.md` section 1, from the ground up:
+//!
+//! - [`geometry`]: frame-tagged poses ([`geometry::Pose`]), pinhole intrinsics
+//!   ([`geometry::Intrinsics`]), depth images and organised point clouds.
+//! - [`mesh`]: CAD models ([`mesh::Mesh`]) from OBJ, PLY and STL, units, diameter, sampling.
+//! - [`render`]: the one software rasteriser ([`render::Renderer`]) shared by the simulator,
+//!   render-and-compare scoring and the FoundationPose crops.
+//! - [`bop`]: BOP scenes and BOP19 results, the dataset format of the field.
+//! - [`camera`]: the [`camera::RgbdSource`] trait every camera (V4L2, replay, simulator) implements.
+//!
+//! ```
+//! use superpose::geometry::{Intrinsics, PoseCo};
+//! use nalgebra::{Point3, Vector3, UnitQuaternion};
+//!
+//! let k = Intrinsics::new(615.0, 615.0, 320.0, 240.0, 640, 480);
+//! let pose = PoseCo::from_parts(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, 0.5));
+//! let uv = k.project(&pose.transform_point(&Point3::origin())).unwrap();
+//! assert_eq!((uv.x, uv.y), (320.0, 240.0));
+//! ```
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod atomic;
+pub mod bop;
+pub mod camera;
+pub mod geometry;
+pub mod imaging;
+pub mod mesh;
+pub mod render;
+pub mod rng;

@@ -1,0 +1,45 @@
+//! Crop windows: a square image region around a pose hypothesis, and the intrinsics that render
+//! it directly at the network's input size (FoundationPose: 160×160, crop ratio 1.2 for the
+//! refiner and 1.1 for the scorer).
+
+use nalgebra::Point3;
+
+use crate::geometry::{Intrinsics, PoseCo};
+
+/// A square window of the source image; `(x0, y0)` is its top-left pixel edge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CropWindow {
+    /// Left edge, image coordinates.
+    pub x0: f64,
+    /// Top edge, image coordinates.
+    pub y0: f64,
+    /// Side length, source pixels.
+    pub size: f64,
+}
+
+impl CropWindow {
+    /// The window centred on the projection of `center_m` (a model-frame point, usually the
+    /// mesh's bounding-box centre) under `pose`, with half-side `diameter_m · ratio / 2`
+    /// projected at the centre's depth. `None` when the centre is behind the camera.
+    pub fn around(
+        k: &Intrinsics,
+        pose: &PoseCo,
+        center_m: &Point3<f64>,
+        diameter_m: f64,
+        ratio: f64,
+    ) -> Option<CropWindow> {
+        let c = pose.transform_point(center_m);
+        let uv = k.project(&c)?;
+        let half = k.fx.max(k.fy) * diameter_m * ratio * 0.5 / c.z;
+        Some(CropWindow {
+            x0: uv.x - half,
+            y0: uv.y - half,
+            size: 2.0 * half,
+        })
+    }
+
+    /// Intrinsics that render this window at `out × out` pixels.
+    pub fn intrinsics(&self, k: &Intrinsics, out: u32) -> Intrinsics {
+        k.cropped(self.x0, self.y0, self.size, self.size, out, out)
+    }
+}

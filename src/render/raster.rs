@@ -1,0 +1,574 @@
+//! The rasteriser.
+//!
+//! Two passes. Pass 1 (visibility) rasterises every triangle into a depth buffer and records
+//! which object and triangle won each pixel. Coverage uses 8-bit sub-pixel fixed-point edge
+//! functions with the top-left rule, so triangles that share an edge never leave a crack and
+//! never both cover a pixel. Depth is `1/z` interpolated linearly in screen space from the
+//! unsnapped vertex positions, which is exact for a planar triangle (perspective-correct).
+//! Triangles crossing the near plane (or far outside the image) are clipped in 3D first.
+//!
+//! Pass 2 (attributes) runs only for the outputs asked for, only on covered pixels: it
+//! intersects the pixel's viewing ray with the winning triangle, which gives perspective-correct
+//! barycentric coordinates, and interpolates normals, colours and texture coordinates.
+//!
+//! Sample positions are pixel centres at integer image coordinates (see
+//! [`Intrinsics`](crate::geometry::Intrinsics)).
+
+use nalgebra::{Point3, Vector3};
+
+use crate::geometry::{Intrinsics, PoseCo};
+use crate::imaging::DepthImage;
+use crate::mesh::Mesh;
+
+/// Sub-pixel precision of the coverage test: 1/256 pixel.
+const SUBPIXEL: f64 = 256.0;
+/// Screen coordinates beyond ±this many pixels are clipped away before snapping, which keeps
+/// the fixed-point edge products inside i64.
+const GUARD_PX: f64 = (1 << 20) as f64;
+
+/// One mesh placed in the scene.
+#[derive(Clone, Copy, Debug)]
+pub struct SceneObject<'a> {
+    /// The mesh (metres, model frame).
+    pub mesh: &'a Mesh,
+    /// Object-to-camera pose.
+    pub pose: PoseCo,
+    /// Id written to [`RenderOutput::object_id`]; must be non-zero (0 is background).
+    pub id: u16,
+}
+
+/// What to render and how to shade it.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderOptions {
+    /// Produce camera-frame unit normals (facing the camera).
+    pub normals: bool,
+    /// Produce shaded colour.
+    pub color: bool,
+    /// Produce camera-frame XYZ of the visible surface.
+    pub xyz: bool,
+    /// Skip triangles facing away from the camera. Only for closed, consistently oriented
+    /// meshes; off by default because CAD files often have flipped triangles.
+    pub cull_back_faces: bool,
+    /// Near clipping distance, metres.
+    pub near_m: f64,
+    /// Ambient light, 0..1.
+    pub ambient: f32,
+    /// Lambertian light from the camera, 0..1 (`ambient + diffuse ≤ 1` avoids clipping).
+    pub diffuse: f32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            normals: false,
+            color: false,
+            xyz: false,
+            cull_back_faces: false,
+            near_m: 0.01,
+            ambient: 0.35,
+            diffuse: 0.65,
+        }
+    }
+}
+
+impl RenderOptions {
+    /// Depth and ids only (the fastest).
+    pub fn depth_only() -> Self {
+        Self::default()
+    }
+
+    /// Every output.
+    pub fn all() -> Self {
+        RenderOptions {
+            normals: true,
+            color: true,
+            xyz: true,
+            ..Self::default()
+        }
+    }
+}
+
+/// The images of one render. Attribute images are empty unless asked for.
+#[derive(Clone, Debug)]
+pub struct RenderOutput {
+    /// Intrinsics rendered with.
+    pub intrinsics: Intrinsics,
+    /// Depth along the optical axis, metres; 0 where nothing was drawn.
+    pub depth: DepthImage,
+    /// Id of the object seen at each pixel; 0 for background.
+    pub object_id: Vec<u16>,
+    /// Triangle index (in its object's mesh) seen at each pixel; `u32::MAX` for background.
+    pub triangle: Vec<u32>,
+    /// Camera-frame unit normals facing the camera; `[0; 3]` on background.
+    pub normals: Vec<[f32; 3]>,
+    /// Shaded colour, 0..1 per channel; black on background.
+    pub color: Vec<[f32; 3]>,
+    /// Camera-frame points, metres; `[0; 3]` on background.
+    pub xyz: Vec<[f32; 3]>,
+}
+
+impl RenderOutput {
+    fn new(k: &Intrinsics) -> Self {
+        RenderOutput {
+            intrinsics: *k,
+            depth: DepthImage::new(k.width, k.height),
+            object_id: Vec::new(),
+            triangle: Vec::new(),
+            normals: Vec::new(),
+            color: Vec::new(),
+            xyz: Vec::new(),
+        }
+    }
+
+    /// Pixels where object `id` is visible.
+    pub fn mask(&self, id: u16) -> crate::imaging::Mask {
+        crate::imaging::Mask {
+            width: self.intrinsics.width,
+            height: self.intrinsics.height,
+            data: self.object_id.iter().map(|&o| o == id).collect(),
+        }
+    }
+
+    /// Number of pixels where object `id` is visible.
+    pub fn count(&self, id: u16) -> usize {
+        self.object_id.iter().filter(|&&o| o == id).count()
+    }
+
+    /// The colour as an 8-bit image (black background).
+    pub fn color_image(&self) -> image::RgbImage {
+        let (w, h) = (self.intrinsics.width, self.intrinsics.height);
+        let mut img = image::RgbImage::new(w, h);
+        for (px, c) in img.pixels_mut().zip(&self.color) {
+            *px = image::Rgb(c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
+        }
+        img
+    }
+}
+
+/// The renderer. Holds scratch buffers so repeated renders allocate little; one per thread.
+#[derive(Default)]
+pub struct Renderer {
+    /// Camera-frame vertices of each object of the current render.
+    cam_vertices: Vec<Vec<Point3<f64>>>,
+    /// Per vertex: screen x, y and 1/z, or NaN x when the vertex needs clipping.
+    screen: Vec<[f64; 3]>,
+    /// Per pixel: index + 1 of the object in the scene slice (0 = background).
+    slot: Vec<u16>,
+}
+
+impl Renderer {
+    /// A renderer with empty scratch buffers.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Renders `objects` with intrinsics `k`.
+    pub fn render(
+        &mut self,
+        k: &Intrinsics,
+        objects: &[SceneObject<'_>],
+        options: &RenderOptions,
+    ) -> RenderOutput {
+        let mut out = RenderOutput::new(k);
+        self.render_into(k, objects, options, &mut out);
+        out
+    }
+
+    /// Renders into `out`, reusing its buffers.
+    pub fn render_into(
+        &mut self,
+        k: &Intrinsics,
+        objects: &[SceneObject<'_>],
+        options: &RenderOptions,
+        out: &mut RenderOutput,
+    ) {
+        let n = k.pixel_count();
+        out.intrinsics = *k;
+        out.depth.width = k.width;
+        out.depth.height = k.height;
+        reset(&mut out.depth.data, n, f32::INFINITY);
+        reset(&mut out.object_id, n, 0);
+        reset(&mut out.triangle, n, u32::MAX);
+        reset(&mut self.slot, n, 0);
+        self.cam_vertices.resize_with(objects.len(), Vec::new);
+
+        for (slot, obj) in objects.iter().enumerate() {
+            debug_assert!(obj.id != 0, "object id 0 is reserved for background");
+            let iso = obj.pose.isometry().cast::<f64>();
+            let verts = &mut self.cam_vertices[slot];
+            verts.clear();
+            verts.extend(obj.mesh.positions.iter().map(|p| iso * p.cast::<f64>()));
+            self.screen.clear();
+            self.screen.extend(verts.iter().map(|p| {
+                let inv_z = 1.0 / p.z;
+                let sx = k.fx * p.x * inv_z + k.cx;
+                let sy = k.fy * p.y * inv_z + k.cy;
+                if p.z >= options.near_m && sx.abs() < GUARD_PX && sy.abs() < GUARD_PX {
+                    [sx, sy, inv_z]
+                } else {
+                    [f64::NAN, f64::NAN, f64::NAN]
+                }
+            }));
+            let mut target = Target {
+                k,
+                depth: &mut out.depth.data,
+                object_id: &mut out.object_id,
+                triangle: &mut out.triangle,
+                slot: &mut self.slot,
+                id: obj.id,
+                slot_id: slot as u16 + 1,
+            };
+            for (t, tri) in obj.mesh.triangles.iter().enumerate() {
+                let [a, b, c] = tri.map(|i| i as usize);
+                let (pa, pb, pc) = (verts[a], verts[b], verts[c]);
+                if options.cull_back_faces && (pb - pa).cross(&(pc - pa)).dot(&pa.coords) >= 0.0 {
+                    continue;
+                }
+                let (sa, sb, sc) = (self.screen[a], self.screen[b], self.screen[c]);
+                if !sa[0].is_nan() && !sb[0].is_nan() && !sc[0].is_nan() {
+                    target.triangle([sa, sb, sc], t as u32);
+                } else {
+                    clip_and_draw(&mut target, [pa, pb, pc], options.near_m, t as u32);
+                }
+            }
+        }
+        for z in &mut out.depth.data {
+            if !z.is_finite() {
+                *z = 0.0;
+            }
+        }
+        self.shade(k, objects, options, out);
+    }
+
+    fn shade(
+        &self,
+        k: &Intrinsics,
+        objects: &[SceneObject<'_>],
+        options: &RenderOptions,
+        out: &mut RenderOutput,
+    ) {
+        let n = k.pixel_count();
+        let want_n = options.normals;
+        let want_c = options.color;
+        let want_x = options.xyz;
+        reset(&mut out.normals, if want_n { n } else { 0 }, [0.0; 3]);
+        reset(&mut out.color, if want_c { n } else { 0 }, [0.0; 3]);
+        reset(&mut out.xyz, if want_x { n } else { 0 }, [0.0; 3]);
+        if !(want_n || want_c || want_x) {
+            return;
+        }
+        let rotations: Vec<_> = objects.iter().map(|o| o.pose.rotation()).collect();
+        for y in 0..k.height {
+            for x in 0..k.width {
+                let i = (y * k.width + x) as usize;
+                let slot = self.slot[i];
+                if slot == 0 {
+                    continue;
+                }
+                let o = slot as usize - 1;
+                let obj = &objects[o];
+                let t = out.triangle[i] as usize;
+                let ray = k.ray(x as f64, y as f64);
+                if want_x {
+                    let p = ray * out.depth.data[i] as f64;
+                    out.xyz[i] = [p.x as f32, p.y as f32, p.z as f32];
+                }
+                if !(want_n || want_c) {
+                    continue;
+                }
+                let tri = obj.mesh.triangles[t].map(|v| v as usize);
+                let verts = &self.cam_vertices[o];
+                let (pa, pb, pc) = (verts[tri[0]], verts[tri[1]], verts[tri[2]]);
+                let bary = ray_barycentric(&ray, &pa, &pb, &pc);
+                let face = (pb - pa).cross(&(pc - pa));
+                let mut normal = match &obj.mesh.normals {
+                    Some(ns) => {
+                        let m = ns[tri[0]] * bary[0] as f32
+                            + ns[tri[1]] * bary[1] as f32
+                            + ns[tri[2]] * bary[2] as f32;
+                        let cam = rotations[o] * m.cast::<f64>();
+                        if cam.norm_squared() > 1e-12 {
+                            cam
+                        } else {
+                            face
+                        }
+                    }
+                    None => face,
+                }
+                .try_normalize(0.0)
+                .unwrap_or_else(|| -ray.normalize());
+                if normal.dot(&ray) > 0.0 {
+                    normal = -normal;
+                }
+                if want_n {
+                    out.normals[i] = [normal.x as f32, normal.y as f32, normal.z as f32];
+                }
+                if want_c {
+                    let base = albedo(obj.mesh, t, &tri, &bary);
+                    let lambert = (-normal.dot(&ray.normalize())).max(0.0) as f32;
+                    let shade = options.ambient + options.diffuse * lambert;
+                    out.color[i] = base.map(|c| c * shade);
+                }
+            }
+        }
+    }
+}
+
+fn reset<T: Copy>(v: &mut Vec<T>, n: usize, value: T) {
+    v.clear();
+    v.resize(n, value);
+}
+
+/// Perspective-correct barycentric coordinates of the point where `ray` meets the plane of
+/// triangle `abc` (Möller–Trumbore without the inside test).
+fn ray_barycentric(
+    ray: &Vector3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> [f64; 3] {
+    let (e1, e2) = (b - a, c - a);
+    let p = ray.cross(&e2);
+    let det = e1.dot(&p);
+    if det.abs() < 1e-300 {
+        return [1.0 / 3.0; 3];
+    }
+    let s = -a.coords; // ray origin is the camera centre
+    let u = s.dot(&p) / det;
+    let v = ray.dot(&s.cross(&e1)) / det;
+    let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
+    let (u, v) = if u + v > 1.0 {
+        (u / (u + v), v / (u + v))
+    } else {
+        (u, v)
+    };
+    [1.0 - u - v, u, v]
+}
+
+/// Base colour at a surface point: vertex colours, else the material's texture, else its
+/// diffuse colour, else light grey.
+fn albedo(mesh: &Mesh, t: usize, tri: &[usize; 3], bary: &[f64; 3]) -> [f32; 3] {
+    if let Some(colors) = &mesh.colors {
+        let mut c = [0.0f32; 3];
+        for k in 0..3 {
+            for (ch, v) in c.iter_mut().enumerate() {
+                *v += colors[tri[k]][ch] * bary[k] as f32;
+            }
+        }
+        return c;
+    }
+    let Some(material) = mesh
+        .triangle_material
+        .get(t)
+        .and_then(|&m| mesh.materials.get(m as usize))
+    else {
+        return [0.7, 0.7, 0.7];
+    };
+    if let (Some(tex), Some(uvs)) = (&material.texture, &mesh.uvs) {
+        let mut uv = [0.0f64; 2];
+        for k in 0..3 {
+            uv[0] += uvs[tri[k]][0] as f64 * bary[k];
+            uv[1] += uvs[tri[k]][1] as f64 * bary[k];
+        }
+        return sample_bilinear(tex, uv[0], uv[1]);
+    }
+    material.diffuse
+}
+
+/// Bilinear texture lookup with wrap-around; OBJ's `v = 0` is the bottom row.
+fn sample_bilinear(tex: &image::RgbImage, u: f64, v: f64) -> [f32; 3] {
+    let (w, h) = (tex.width() as f64, tex.height() as f64);
+    let x = u.rem_euclid(1.0) * w - 0.5;
+    let y = (1.0 - v.rem_euclid(1.0)) * h - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+    let px = |xi: f64, yi: f64| {
+        let xi = (xi.rem_euclid(w)) as u32;
+        let yi = (yi.clamp(0.0, h - 1.0)) as u32;
+        tex.get_pixel(xi, yi).0.map(|c| c as f32 / 255.0)
+    };
+    let (a, b, c, d) = (
+        px(x0, y0),
+        px(x0 + 1.0, y0),
+        px(x0, y0 + 1.0),
+        px(x0 + 1.0, y0 + 1.0),
+    );
+    let mut out = [0.0; 3];
+    for ch in 0..3 {
+        let top = a[ch] + (b[ch] - a[ch]) * fx;
+        let bottom = c[ch] + (d[ch] - c[ch]) * fx;
+        out[ch] = top + (bottom - top) * fy;
+    }
+    out
+}
+
+/// The buffers pass 1 writes for one object.
+struct Target<'a> {
+    k: &'a Intrinsics,
+    depth: &'a mut [f32],
+    object_id: &'a mut [u16],
+    triangle: &'a mut [u32],
+    slot: &'a mut [u16],
+    id: u16,
+    slot_id: u16,
+}
+
+impl Target<'_> {
+    /// Rasterises one triangle given as screen `[x, y, 1/z]` per vertex.
+    fn triangle(&mut self, v: [[f64; 3]; 3], tri: u32) {
+        let fixed = |c: f64| (c * SUBPIXEL).round() as i64;
+        let mut p = v.map(|s| (fixed(s[0]), fixed(s[1])));
+        let mut v = v;
+        let area = edge(p[0], p[1], p[2]);
+        if area == 0 {
+            return;
+        }
+        if area < 0 {
+            p.swap(1, 2);
+            v.swap(1, 2);
+        }
+        let (w, h) = (self.k.width as i64, self.k.height as i64);
+        let sub = SUBPIXEL as i64;
+        let min_x = p.iter().map(|q| q.0).min().unwrap();
+        let max_x = p.iter().map(|q| q.0).max().unwrap();
+        let min_y = p.iter().map(|q| q.1).min().unwrap();
+        let max_y = p.iter().map(|q| q.1).max().unwrap();
+        // Pixels whose centres (multiples of `sub`) lie in the box, clamped to the image.
+        let x0 = div_ceil(min_x, sub).max(0);
+        let x1 = max_x.div_euclid(sub).min(w - 1);
+        let y0 = div_ceil(min_y, sub).max(0);
+        let y1 = max_y.div_euclid(sub).min(h - 1);
+        if x0 > x1 || y0 > y1 {
+            return;
+        }
+        // Edge e_i is opposite vertex i: e0 = (p1 → p2), e1 = (p2 → p0), e2 = (p0 → p1).
+        let edges = [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])];
+        let bias = edges.map(|(a, b)| {
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            if dy < 0 || (dy == 0 && dx > 0) { 0 } else { -1 }
+        });
+        let step_x = edges.map(|(a, b)| -(b.1 - a.1) * sub);
+        let step_y = edges.map(|(a, b)| (b.0 - a.0) * sub);
+        let start = (x0 * sub, y0 * sub);
+        let mut row = [0i64; 3];
+        for i in 0..3 {
+            row[i] = edge(edges[i].0, edges[i].1, start) + bias[i];
+        }
+        let plane = InvDepthPlane::new(&v);
+        let area = area.abs() as f64;
+        for y in y0..=y1 {
+            let mut e = row;
+            for x in x0..=x1 {
+                if (e[0] | e[1] | e[2]) >= 0 {
+                    let inv_z = match &plane {
+                        Some(pl) => pl.at(x as f64, y as f64),
+                        None => {
+                            let l = [
+                                (e[0] - bias[0]) as f64 / area,
+                                (e[1] - bias[1]) as f64 / area,
+                                (e[2] - bias[2]) as f64 / area,
+                            ];
+                            l[0] * v[0][2] + l[1] * v[1][2] + l[2] * v[2][2]
+                        }
+                    };
+                    let z = (1.0 / inv_z) as f32;
+                    let i = (y * w + x) as usize;
+                    if z > 0.0 && z < self.depth[i] {
+                        self.depth[i] = z;
+                        self.object_id[i] = self.id;
+                        self.triangle[i] = tri;
+                        self.slot[i] = self.slot_id;
+                    }
+                }
+                for i in 0..3 {
+                    e[i] += step_x[i];
+                }
+            }
+            for i in 0..3 {
+                row[i] += step_y[i];
+            }
+        }
+    }
+}
+
+fn edge(a: (i64, i64), b: (i64, i64), p: (i64, i64)) -> i64 {
+    (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0)
+}
+
+fn div_ceil(a: i64, b: i64) -> i64 {
+    -((-a).div_euclid(b))
+}
+
+/// `1/z` as an affine function of screen coordinates, from the exact (unsnapped) vertices.
+struct InvDepthPlane {
+    a: f64,
+    b: f64,
+    c: f64,
+}
+
+impl InvDepthPlane {
+    fn new(v: &[[f64; 3]; 3]) -> Option<Self> {
+        let (x0, y0, w0) = (v[0][0], v[0][1], v[0][2]);
+        let (dx1, dy1, dw1) = (v[1][0] - x0, v[1][1] - y0, v[1][2] - w0);
+        let (dx2, dy2, dw2) = (v[2][0] - x0, v[2][1] - y0, v[2][2] - w0);
+        let det = dx1 * dy2 - dx2 * dy1;
+        if det.abs() < 1e-9 {
+            return None;
+        }
+        let a = (dw1 * dy2 - dw2 * dy1) / det;
+        let b = (dx1 * dw2 - dx2 * dw1) / det;
+        Some(InvDepthPlane {
+            a,
+            b,
+            c: w0 - a * x0 - b * y0,
+        })
+    }
+
+    fn at(&self, x: f64, y: f64) -> f64 {
+        self.a * x + self.b * y + self.c
+    }
+}
+
+/// Clips a camera-frame triangle against the near plane and the guard band, then draws the
+/// pieces (a convex polygon, fanned into triangles).
+fn clip_and_draw(target: &mut Target<'_>, tri: [Point3<f64>; 3], near: f64, id: u32) {
+    let k = *target.k;
+    // Half-spaces a·x + b·y + c·z + d ≥ 0.
+    let planes = [
+        [0.0, 0.0, 1.0, -near],
+        [k.fx, 0.0, k.cx + GUARD_PX * 0.5, 0.0],
+        [-k.fx, 0.0, GUARD_PX * 0.5 - k.cx, 0.0],
+        [0.0, k.fy, k.cy + GUARD_PX * 0.5, 0.0],
+        [0.0, -k.fy, GUARD_PX * 0.5 - k.cy, 0.0],
+    ];
+    let mut poly: Vec<Point3<f64>> = tri.to_vec();
+    for pl in planes {
+        let dist = |p: &Point3<f64>| pl[0] * p.x + pl[1] * p.y + pl[2] * p.z + pl[3];
+        let mut next = Vec::with_capacity(poly.len() + 2);
+        for i in 0..poly.len() {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (da, db) = (dist(&a), dist(&b));
+            if da >= 0.0 {
+                next.push(a);
+            }
+            if (da >= 0.0) != (db >= 0.0) {
+                let s = da / (da - db);
+                next.push(a + (b - a) * s);
+            }
+        }
+        poly = next;
+        if poly.len() < 3 {
+            return;
+        }
+    }
+    let screen: Vec<[f64; 3]> = poly
+        .iter()
+        .map(|p| {
+            let inv_z = 1.0 / p.z;
+            [k.fx * p.x * inv_z + k.cx, k.fy * p.y * inv_z + k.cy, inv_z]
+        })
+        .collect();
+    for i in 1..screen.len() - 1 {
+        target.triangle([screen[0], screen[i], screen[i + 1]], id);
+    }
+}
