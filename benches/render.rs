@@ -1,1 +1,126 @@
-fn main() {}
+//! Renderer benches (one thread): a 640×480 depth + mask of the small real gear (~20 k
+//! triangles), and the 252 FoundationPose-style 160×160 crops (RGB + XYZ) of registration.
+
+use std::path::PathBuf;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{UnitQuaternion, Vector3};
+use superpose::geometry::{Intrinsics, PoseCo, so3};
+use superpose::mesh::{self, Units, primitives::icosphere_points};
+use superpose::render::{CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject};
+
+fn gear() -> mesh::Mesh {
+    let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    mesh::load(
+        &data.join("gear_industreal_isaacgymenvs/industreal_gear_small.obj"),
+        Units::Auto,
+    )
+    .expect("the shared gear mesh (set SUPERPOSE_SHARED_DATA)")
+}
+
+/// A pose that puts the gear's centre 0.45 m in front of the camera, rotated by `rot`.
+fn pose_at(mesh: &mesh::Mesh, rot: UnitQuaternion<f64>) -> PoseCo {
+    let c = mesh.bbox_center().coords;
+    PoseCo::from_parts(rot, Vector3::new(0.0, 0.0, 0.45) - rot * c)
+}
+
+/// The 252 registration hypotheses: 42 icosphere viewpoints × 6 in-plane rotations.
+fn hypotheses(mesh: &mesh::Mesh) -> Vec<PoseCo> {
+    let (views, _) = icosphere_points(1);
+    let mut poses = Vec::new();
+    for v in &views {
+        // Rotate the model so that the viewpoint direction points at the camera.
+        let look =
+            UnitQuaternion::rotation_between(&v.normalize(), &-Vector3::z()).unwrap_or_else(|| {
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+            });
+        for k in 0..6 {
+            let inplane = so3::about_axis(&Vector3::z(), k as f64 * std::f64::consts::TAU / 6.0);
+            poses.push(pose_at(mesh, inplane * look));
+        }
+    }
+    poses
+}
+
+fn bench(c: &mut Criterion) {
+    let gear = gear();
+    let k = Intrinsics::new(615.0, 615.0, 320.0, 240.0, 640, 480);
+    let pose = pose_at(&gear, UnitQuaternion::from_euler_angles(0.5, 0.2, 0.1));
+    let mut renderer = Renderer::new();
+    let mut out: RenderOutput = renderer.render(&k, &[], &RenderOptions::depth_only());
+    c.bench_function("render_gear_640x480_depth_mask", |b| {
+        b.iter(|| {
+            renderer.render_into(
+                &k,
+                &[SceneObject {
+                    mesh: &gear,
+                    pose,
+                    id: 1,
+                }],
+                &RenderOptions::depth_only(),
+                &mut out,
+            );
+        })
+    });
+
+    let poses = hypotheses(&gear);
+    assert_eq!(poses.len(), 252);
+    let center = gear.bbox_center();
+    let diameter = gear.diameter();
+    let opts = RenderOptions {
+        color: true,
+        xyz: true,
+        cull_back_faces: true,
+        ..RenderOptions::default()
+    };
+    let mut crop_out = renderer.render(&k, &[], &opts);
+    let depth_opts = RenderOptions {
+        cull_back_faces: true,
+        ..RenderOptions::default()
+    };
+    c.bench_function("render_252_crops_160_depth_only", |b| {
+        b.iter(|| {
+            for p in &poses {
+                let win = CropWindow::around(&k, p, &center, diameter, 1.2).unwrap();
+                let kc = win.intrinsics(&k, 160);
+                renderer.render_into(
+                    &kc,
+                    &[SceneObject {
+                        mesh: &gear,
+                        pose: *p,
+                        id: 1,
+                    }],
+                    &depth_opts,
+                    &mut crop_out,
+                );
+            }
+        })
+    });
+    c.bench_function("render_252_crops_160_rgb_xyz", |b| {
+        b.iter(|| {
+            for p in &poses {
+                let win = CropWindow::around(&k, p, &center, diameter, 1.2).unwrap();
+                let kc = win.intrinsics(&k, 160);
+                renderer.render_into(
+                    &kc,
+                    &[SceneObject {
+                        mesh: &gear,
+                        pose: *p,
+                        id: 1,
+                    }],
+                    &opts,
+                    &mut crop_out,
+                );
+            }
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = bench
+}
+criterion_main!(benches);

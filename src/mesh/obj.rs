@@ -62,7 +62,17 @@ pub(crate) fn load(path: &Path) -> Result<Mesh, MeshError> {
         ignore_lines: true,
     };
     let (models, materials) =
-        tobj::load_obj_buf(&mut reader, &options, |mtl| tobj::load_mtl(dir.join(mtl)))
+        tobj::load_obj_buf(&mut reader, &options, |mtl| {
+            let named = dir.join(mtl);
+            // Exported assets are often renamed without their `mtllib` line: fall back to the
+            // MTL file named like the OBJ.
+            let beside = path.with_extension("mtl");
+            if !named.exists() && beside.exists() {
+                tracing::warn!(mesh = %path.display(), "mtllib {} not found; using {}", mtl.display(), beside.display());
+                return tobj::load_mtl(beside);
+            }
+            tobj::load_mtl(named)
+        })
             .map_err(|e| MeshError::parse(path, format!("line {}: {e}", lines.get() + 1)))?;
     let materials = materials.unwrap_or_else(|e| {
         tracing::warn!(mesh = %path.display(), "materials not loaded ({e}); using flat grey");

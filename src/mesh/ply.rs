@@ -168,7 +168,7 @@ pub(crate) fn parse(path: &Path, bytes: &[u8]) -> Result<Mesh, MeshError> {
         );
     }
     let mut binary = Binary {
-        bytes: bytes,
+        bytes,
         pos: body_start,
     };
 

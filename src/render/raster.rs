@@ -194,10 +194,15 @@ impl Renderer {
 
         for (slot, obj) in objects.iter().enumerate() {
             debug_assert!(obj.id != 0, "object id 0 is reserved for background");
-            let iso = obj.pose.isometry().cast::<f64>();
+            let (r, t) = (obj.pose.rotation_matrix(), obj.pose.translation());
             let verts = &mut self.cam_vertices[slot];
             verts.clear();
-            verts.extend(obj.mesh.positions.iter().map(|p| iso * p.cast::<f64>()));
+            verts.extend(
+                obj.mesh
+                    .positions
+                    .iter()
+                    .map(|p| Point3::from(r * p.coords.cast::<f64>() + t)),
+            );
             self.screen.clear();
             self.screen.extend(verts.iter().map(|p| {
                 let inv_z = 1.0 / p.z;
@@ -218,18 +223,35 @@ impl Renderer {
                 id: obj.id,
                 slot_id: slot as u16 + 1,
             };
+            let (w, h) = (k.width as i64, k.height as i64);
+            // Snapping moves a vertex by less than a sub-pixel: widen the quick-reject box by one
+            // so it never rejects a triangle the exact test would draw.
+            let slack = 1.0 / SUBPIXEL;
             for (t, tri) in obj.mesh.triangles.iter().enumerate() {
                 let [a, b, c] = tri.map(|i| i as usize);
-                let (pa, pb, pc) = (verts[a], verts[b], verts[c]);
-                if options.cull_back_faces && (pb - pa).cross(&(pc - pa)).dot(&pa.coords) >= 0.0 {
+                let (sa, sb, sc) = (self.screen[a], self.screen[b], self.screen[c]);
+                if sa[0].is_nan() || sb[0].is_nan() || sc[0].is_nan() {
+                    let (pa, pb, pc) = (verts[a], verts[b], verts[c]);
+                    if options.cull_back_faces && (pb - pa).cross(&(pc - pa)).dot(&pa.coords) >= 0.0
+                    {
+                        continue;
+                    }
+                    clip_and_draw(&mut target, [pa, pb, pc], options.near_m, t as u32);
                     continue;
                 }
-                let (sa, sb, sc) = (self.screen[a], self.screen[b], self.screen[c]);
-                if !sa[0].is_nan() && !sb[0].is_nan() && !sc[0].is_nan() {
-                    target.triangle([sa, sb, sc], t as u32);
-                } else {
-                    clip_and_draw(&mut target, [pa, pb, pc], options.near_m, t as u32);
+                // With y pointing down, a triangle facing the camera has negative screen area.
+                let area = (sb[0] - sa[0]) * (sc[1] - sa[1]) - (sb[1] - sa[1]) * (sc[0] - sa[0]);
+                if options.cull_back_faces && area >= 0.0 {
+                    continue;
                 }
+                let min_x = ceil_i(sa[0].min(sb[0]).min(sc[0]) - slack).max(0);
+                let max_x = floor_i(sa[0].max(sb[0]).max(sc[0]) + slack).min(w - 1);
+                let min_y = ceil_i(sa[1].min(sb[1]).min(sc[1]) - slack).max(0);
+                let max_y = floor_i(sa[1].max(sb[1]).max(sc[1]) + slack).min(h - 1);
+                if min_x > max_x || min_y > max_y {
+                    continue;
+                }
+                target.triangle([sa, sb, sc], t as u32);
             }
         }
         for z in &mut out.depth.data {
@@ -416,7 +438,9 @@ struct Target<'a> {
 impl Target<'_> {
     /// Rasterises one triangle given as screen `[x, y, 1/z]` per vertex.
     fn triangle(&mut self, v: [[f64; 3]; 3], tri: u32) {
-        let fixed = |c: f64| (c * SUBPIXEL).round() as i64;
+        // Truncation, not rounding: any deterministic snap keeps shared edges consistent, and
+        // `as` is one instruction where `round` is a libm call on baseline x86-64.
+        let fixed = |c: f64| (c * SUBPIXEL) as i64;
         let mut p = v.map(|s| (fixed(s[0]), fixed(s[1])));
         let mut v = v;
         let area = edge(p[0], p[1], p[2]);
@@ -456,32 +480,45 @@ impl Target<'_> {
         }
         let plane = InvDepthPlane::new(&v);
         let area = area.abs() as f64;
+        // Per edge, 1/step so each row's span is found with multiplications; the estimate is
+        // widened by a pixel and every pixel is still tested exactly in integers.
+        let inv_step = step_x.map(|a| if a != 0 { 1.0 / a as f64 } else { 0.0 });
         for y in y0..=y1 {
-            let mut e = row;
-            for x in x0..=x1 {
-                if (e[0] | e[1] | e[2]) >= 0 {
-                    let inv_z = match &plane {
-                        Some(pl) => pl.at(x as f64, y as f64),
-                        None => {
-                            let l = [
-                                (e[0] - bias[0]) as f64 / area,
-                                (e[1] - bias[1]) as f64 / area,
-                                (e[2] - bias[2]) as f64 / area,
-                            ];
-                            l[0] * v[0][2] + l[1] * v[1][2] + l[2] * v[2][2]
-                        }
-                    };
-                    let z = (1.0 / inv_z) as f32;
-                    let i = (y * w + x) as usize;
-                    if z > 0.0 && z < self.depth[i] {
-                        self.depth[i] = z;
-                        self.object_id[i] = self.id;
-                        self.triangle[i] = tri;
-                        self.slot[i] = self.slot_id;
+            // The span of this row where all three edge functions are ≥ 0, so long thin
+            // triangles cost their covered pixels, not their bounding box.
+            let (mut lo, mut hi) = (x0, x1);
+            for i in 0..3 {
+                let (e, a) = (row[i], step_x[i]);
+                if a > 0 {
+                    if e < 0 {
+                        lo = lo.max(x0 + (-e as f64 * inv_step[i]) as i64);
                     }
+                } else if a < 0 {
+                    hi = hi.min(x0 + (e as f64 * -inv_step[i]) as i64 + 1);
+                } else if e < 0 {
+                    hi = lo - 1;
                 }
-                for i in 0..3 {
-                    e[i] += step_x[i];
+            }
+            for x in lo..=hi {
+                let dx = x - x0;
+                let e = [0, 1, 2].map(|i| row[i] + step_x[i] * dx);
+                if (e[0] | e[1] | e[2]) < 0 {
+                    continue;
+                }
+                let inv_z = match &plane {
+                    Some(pl) => pl.at(x as f64, y as f64),
+                    None => {
+                        let l = [0, 1, 2].map(|i| (e[i] - bias[i]) as f64 / area);
+                        l[0] * v[0][2] + l[1] * v[1][2] + l[2] * v[2][2]
+                    }
+                };
+                let z = (1.0 / inv_z) as f32;
+                let i = (y * w + x) as usize;
+                if z > 0.0 && z < self.depth[i] {
+                    self.depth[i] = z;
+                    self.object_id[i] = self.id;
+                    self.triangle[i] = tri;
+                    self.slot[i] = self.slot_id;
                 }
             }
             for i in 0..3 {
@@ -493,6 +530,16 @@ impl Target<'_> {
 
 fn edge(a: (i64, i64), b: (i64, i64), p: (i64, i64)) -> i64 {
     (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0)
+}
+
+fn floor_i(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t - 1 } else { t }
+}
+
+fn ceil_i(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) < x { t + 1 } else { t }
 }
 
 fn div_ceil(a: i64, b: i64) -> i64 {
