@@ -1,1 +1,177 @@
-fn main() {}
+//! `hw-sim`: the hardware simulator's command line (see DESIGN.md section 3).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use hw_sim::gear::{self, GearParams};
+use hw_sim::scenario::Scenario;
+use hw_sim::scene::{CameraPreset, Simulation};
+use nalgebra::{Matrix4, Rotation3, Translation3, Vector3};
+use superpose::mesh::{self, Units};
+
+#[derive(Parser)]
+#[command(
+    name = "hw-sim",
+    version,
+    about = "Hardware simulator for superpose: gears, RGB-D scenes, BOP output"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Writes an involute spur gear as OBJ (millimetres) with its MTL.
+    Gear {
+        /// Number of teeth.
+        #[arg(long)]
+        teeth: u32,
+        /// Module, mm (outer diameter = (teeth + 2) × module).
+        #[arg(long)]
+        module: f64,
+        /// Face width, mm.
+        #[arg(long)]
+        width: f64,
+        /// Bore diameter, mm.
+        #[arg(long, default_value_t = 0.0)]
+        bore: f64,
+        /// Hub diameter, mm (with --hub-height).
+        #[arg(long, requires = "hub_height")]
+        hub_diameter: Option<f64>,
+        /// Hub height above the face, mm.
+        #[arg(long, requires = "hub_diameter")]
+        hub_height: Option<f64>,
+        /// Output OBJ file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Renders a scenario as a BOP scene with ground truth.
+    Render {
+        /// Part mesh (OBJ, PLY, STL).
+        #[arg(long)]
+        mesh: PathBuf,
+        /// Units of the mesh file: mm, m or auto.
+        #[arg(long, default_value = "auto")]
+        units: Units,
+        /// static, slow, fast, occlusion, out_of_view, long_absence, clutter or noise.
+        #[arg(long)]
+        scenario: Scenario,
+        /// Number of frames (30 fps).
+        #[arg(long, default_value_t = 90)]
+        frames: u32,
+        /// Seed: the same seed gives the same bytes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Camera preset: d435 or kinect-nfov.
+        #[arg(long, default_value = "d435")]
+        camera: CameraPreset,
+        /// Declare an N-fold symmetry about the model's z axis through its bounding-box centre
+        /// (for meshes not written by `hw-sim gear`, which records its own).
+        #[arg(long)]
+        symmetry_teeth: Option<u32>,
+        /// Output dataset folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hw-sim: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Gear {
+            teeth,
+            module,
+            width,
+            bore,
+            hub_diameter,
+            hub_height,
+            out,
+        } => {
+            let p = GearParams {
+                hub: hub_diameter
+                    .zip(hub_height)
+                    .map(|(d, h)| (d * 1e-3, h * 1e-3)),
+                ..GearParams::new(teeth, module * 1e-3, width * 1e-3, bore * 1e-3)
+            };
+            let mesh = gear::spur_gear(&p)
+                .map_err(anyhow::Error::msg)
+                .context("gear")?;
+            gear::write_obj(&mesh, &p, &out, [0.62, 0.64, 0.68])
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "{}: {} teeth, module {module} mm, outer diameter {:.2} mm, {} triangles, {}-fold symmetry",
+                out.display(),
+                teeth,
+                p.outer_diameter_m() * 1e3,
+                mesh.triangles.len(),
+                teeth
+            );
+        }
+        Command::Render {
+            mesh: path,
+            units,
+            scenario,
+            frames,
+            seed,
+            camera,
+            symmetry_teeth,
+            out,
+        } => {
+            if frames == 0 {
+                bail!("--frames must be at least 1");
+            }
+            let part = mesh::load(&path, units)?;
+            let family = gear::read_params(&path);
+            let symmetries: Vec<Matrix4<f64>> = match (family, symmetry_teeth) {
+                (_, Some(n)) => about_center_z(&part, n),
+                (Some(p), None) => p.symmetries(),
+                (None, None) => Vec::new(),
+            };
+            let mut sim = Simulation::new(part, scenario, frames, seed, camera, family);
+            let (dir, summary) = hw_sim::writer::write_dataset(&mut sim, &out, seed, &symmetries)?;
+            println!(
+                "{}: {} frames of {} ({} with the part visible), peak {:.2} m/s and {:.0} deg/s, max occlusion {:.0} %",
+                dir.display(),
+                summary.frames,
+                summary.scenario,
+                summary.frames_visible,
+                summary.peak_speed_m_s,
+                summary.peak_angular_speed_deg_s,
+                summary.max_occlusion * 100.0
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Rotations by 360°/n about the model z axis through the bounding-box centre (identity excluded).
+fn about_center_z(mesh: &mesh::Mesh, n: u32) -> Vec<Matrix4<f64>> {
+    let c = mesh.bbox_center().coords;
+    (1..n.max(1))
+        .map(|k| {
+            let r = Rotation3::from_axis_angle(
+                &Vector3::z_axis(),
+                std::f64::consts::TAU * k as f64 / n as f64,
+            );
+            Translation3::from(c - r * c).to_homogeneous() * r.to_homogeneous()
+        })
+        .collect()
+}

@@ -20,12 +20,12 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum BopError {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A file's contents are not what BOP specifies.
     #[error("{path}: {reason}")]
@@ -41,13 +41,15 @@ pub enum BopError {
 }
 
 impl BopError {
-    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+    /// An I/O error on `path`.
+    pub fn io(path: &std::path::Path, error: std::io::Error) -> Self {
         BopError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         }
     }
-    pub(crate) fn format(path: &std::path::Path, reason: impl Into<String>) -> Self {
+    /// A format error in `path`.
+    pub fn format(path: &std::path::Path, reason: impl Into<String>) -> Self {
         BopError::Format {
             path: path.display().to_string(),
             reason: reason.into(),

@@ -243,11 +243,13 @@ impl Scene {
     }
 
     fn image_path(&self, folder: &str, im_id: u32) -> PathBuf {
+        // Colour may be PNG or JPEG (some BOP datasets ship .jpg); depth is always PNG.
         let png = self.dir.join(folder).join(format!("{im_id:06}.png"));
-        if png.exists() || folder == "depth" {
-            return png;
+        let jpg = png.with_extension("jpg");
+        if folder != "depth" && !png.exists() && jpg.exists() {
+            return jpg;
         }
-        self.dir.join(folder).join(format!("{im_id:06}.jpg"))
+        png
     }
 
     /// Reads the colour and depth images of one frame (depth converted to metres with the

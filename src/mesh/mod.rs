@@ -36,12 +36,12 @@ pub const AUTO_MM_THRESHOLD: f64 = 2.0;
 #[derive(Debug, Error)]
 pub enum MeshError {
     /// The file could not be opened or read.
-    #[error("mesh {path}: {source}")]
+    #[error("mesh {path}: {error}")]
     Io {
         /// The file.
         path: String,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file's contents are not a valid mesh; `reason` says where it broke.
     #[error("mesh {path}: {reason}")]
@@ -149,6 +149,7 @@ pub struct Mesh {
     pub materials: Vec<Material>,
     /// Material index of each triangle; empty when the mesh has no materials.
     pub triangle_material: Vec<u32>,
+    /// Cache of [`Mesh::diameter`]: change `positions` only before the first call.
     diameter: OnceLock<f64>,
 }
 
@@ -169,9 +170,9 @@ pub fn load(path: &Path, units: Units) -> Result<Mesh, MeshError> {
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
     let size = std::fs::metadata(path)
-        .map_err(|source| MeshError::Io {
+        .map_err(|error| MeshError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         })?
         .len();
     if size > MAX_FILE_BYTES {
@@ -181,9 +182,9 @@ pub fn load(path: &Path, units: Units) -> Result<Mesh, MeshError> {
         ));
     }
     let read = || {
-        std::fs::read(path).map_err(|source| MeshError::Io {
+        std::fs::read(path).map_err(|error| MeshError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         })
     };
     let mut mesh = match ext.as_deref() {
@@ -202,6 +203,20 @@ pub fn load(path: &Path, units: Units) -> Result<Mesh, MeshError> {
 }
 
 impl Mesh {
+    /// A mesh from positions (metres) and triangles, without normals, colours or materials.
+    pub fn from_triangles(
+        name: &str,
+        positions: Vec<Point3<f32>>,
+        triangles: Vec<[u32; 3]>,
+    ) -> Mesh {
+        Mesh {
+            name: name.to_string(),
+            positions,
+            triangles,
+            ..Default::default()
+        }
+    }
+
     /// Checks a freshly parsed mesh (in file units), converts it to metres and drops degenerate
     /// triangles (logged with their count).
     pub(crate) fn finish(&mut self, path: &Path, units: Units) -> Result<(), MeshError> {

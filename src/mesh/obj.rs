@@ -45,9 +45,9 @@ impl<R: BufRead> BufRead for LineCounter<R> {
 }
 
 pub(crate) fn load(path: &Path) -> Result<Mesh, MeshError> {
-    let file = std::fs::File::open(path).map_err(|source| MeshError::Io {
+    let file = std::fs::File::open(path).map_err(|error| MeshError::Io {
         path: path.display().to_string(),
-        source,
+        error,
     })?;
     let lines = Rc::new(Cell::new(0));
     let mut reader = LineCounter {

@@ -1,0 +1,520 @@
+//! Involute spur gears as watertight meshes.
+//!
+//! The tooth outline is traced in polar form with strictly increasing angle (root arc, involute
+//! flank, tip arc, flank, root arc; a short fillet joins the root circle to the base circle when
+//! the root lies inside it), so every ring of the mesh (outline, bore, hub) shares the same
+//! angles and the faces between rings are simple strips: no polygon triangulation, no cracks.
+//! The gear axis is +z through the origin, the face width spans z ∈ [−w/2, w/2] and a hub, if
+//! any, stands on the +z face. Outer diameter = (teeth + 2) × module.
+
+use std::f64::consts::{PI, TAU};
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::{Matrix4, Point3, Rotation3, Vector3};
+use superpose::mesh::Mesh;
+
+/// Gear dimensions in metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GearParams {
+    /// Number of teeth (≥ 6).
+    pub teeth: u32,
+    /// Module, metres (pitch diameter / teeth).
+    pub module_m: f64,
+    /// Face width, metres.
+    pub width_m: f64,
+    /// Bore diameter, metres (0 for none).
+    pub bore_m: f64,
+    /// Hub `(diameter, height)` in metres on the +z face, if any.
+    pub hub: Option<(f64, f64)>,
+    /// Pressure angle, degrees (20 is the standard).
+    pub pressure_angle_deg: f64,
+}
+
+impl GearParams {
+    /// A standard 20° gear without a hub.
+    pub fn new(teeth: u32, module_m: f64, width_m: f64, bore_m: f64) -> Self {
+        GearParams {
+            teeth,
+            module_m,
+            width_m,
+            bore_m,
+            hub: None,
+            pressure_angle_deg: 20.0,
+        }
+    }
+
+    /// Outer (tip) diameter, metres.
+    pub fn outer_diameter_m(&self) -> f64 {
+        (self.teeth as f64 + 2.0) * self.module_m
+    }
+
+    fn root_radius(&self) -> f64 {
+        (self.teeth as f64 / 2.0 - 1.25) * self.module_m
+    }
+
+    /// Checks the dimensions make a gear.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.teeth < 6 || self.teeth > 400 {
+            return Err(format!("teeth {} must be in 6..=400", self.teeth));
+        }
+        let positive = [self.module_m, self.width_m];
+        if positive.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err("module and width must be positive".into());
+        }
+        if !(self.bore_m.is_finite() && self.bore_m >= 0.0) {
+            return Err("bore must be zero or positive".into());
+        }
+        let inner_limit = self.hub.map_or(self.root_radius(), |(d, _)| d / 2.0);
+        if self.bore_m / 2.0 >= inner_limit * 0.98 {
+            return Err(format!(
+                "bore {:.2} mm leaves no material inside {:.2} mm",
+                self.bore_m * 1e3,
+                inner_limit * 2e3
+            ));
+        }
+        if let Some((d, h)) = self.hub
+            && !(d > self.bore_m && d / 2.0 < self.root_radius() && h > 0.0)
+        {
+            return Err(
+                "hub must be wider than the bore, inside the root circle, with positive height"
+                    .into(),
+            );
+        }
+        if !(5.0..=35.0).contains(&self.pressure_angle_deg) {
+            return Err("pressure angle must be 5..35 degrees".into());
+        }
+        Ok(())
+    }
+
+    /// The discrete symmetries as 4×4 transforms (metres): rotations by 360°/teeth about z,
+    /// and without a hub also the half-turns about in-plane axes through tooth centres (the
+    /// gear is the same seen from either face). Identity excluded.
+    pub fn symmetries(&self) -> Vec<Matrix4<f64>> {
+        let mut out = Vec::new();
+        let flip = Rotation3::from_axis_angle(&Vector3::x_axis(), PI);
+        for k in 0..self.teeth {
+            let rz =
+                Rotation3::from_axis_angle(&Vector3::z_axis(), TAU * k as f64 / self.teeth as f64);
+            if k > 0 {
+                out.push(rz.to_homogeneous());
+            }
+            if self.hub.is_none() {
+                out.push((rz * flip).to_homogeneous());
+            }
+        }
+        out
+    }
+}
+
+fn involute(alpha: f64) -> f64 {
+    alpha.tan() - alpha
+}
+
+/// The outline as `(angle, radius)` points with strictly increasing angle in [0, 2π).
+fn outline(p: &GearParams) -> Vec<(f64, f64)> {
+    let z = p.teeth as f64;
+    let r = p.module_m * z / 2.0;
+    let ra = r + p.module_m;
+    let rf = p.root_radius();
+    let alpha = p.pressure_angle_deg.to_radians();
+    let rb = r * alpha.cos();
+    // Half-angle of the tooth at radius rho ≥ rb.
+    let psi = |rho: f64| PI / (2.0 * z) + involute(alpha) - involute((rb / rho).min(1.0).acos());
+    let half_pitch = PI / z;
+    let r_start = rb.max(rf);
+    let psi_start = psi(r_start);
+    // Root fillet: where the root circle lies inside the base circle, the flank continues to
+    // the root slightly widened instead of straight down (a straight radial line would put two
+    // outline points at the same angle).
+    let psi_root = if rf < rb {
+        psi_start + 0.2 * (half_pitch - psi_start)
+    } else {
+        psi_start
+    };
+    let psi_tip = psi(ra).max(0.05 * half_pitch);
+    let (n_root, n_flank, n_tip) = (3, 7, 3);
+    let mut pts = Vec::new();
+    for k in 0..p.teeth {
+        let c = TAU * k as f64 / z;
+        let mut tooth = Vec::new();
+        for i in 0..n_root {
+            let f = i as f64 / n_root as f64;
+            tooth.push((c - half_pitch + f * (half_pitch - psi_root), rf));
+        }
+        if rf < rb {
+            tooth.push((c - psi_root, rf));
+        }
+        for i in 0..n_flank {
+            let rho = r_start + (ra - r_start) * i as f64 / (n_flank - 1) as f64;
+            tooth.push((c - psi(rho).max(psi_tip), rho));
+        }
+        for i in 1..n_tip {
+            let f = i as f64 / n_tip as f64;
+            tooth.push((c - psi_tip + 2.0 * psi_tip * f, ra));
+        }
+        for i in (0..n_flank).rev() {
+            let rho = r_start + (ra - r_start) * i as f64 / (n_flank - 1) as f64;
+            tooth.push((c + psi(rho).max(psi_tip), rho));
+        }
+        if rf < rb {
+            tooth.push((c + psi_root, rf));
+        }
+        for i in 1..n_root {
+            let f = i as f64 / n_root as f64;
+            tooth.push((c + psi_root + f * (half_pitch - psi_root), rf));
+        }
+        pts.extend(tooth);
+    }
+    // Start at angle ≥ 0: rotate the list so the angles increase from the first point.
+    for pt in &mut pts {
+        pt.0 = pt.0.rem_euclid(TAU);
+    }
+    let start = pts
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.0.total_cmp(&b.1.0))
+        .map(|(i, _)| i)
+        .unwrap_or(0);
+    pts.rotate_left(start);
+    pts
+}
+
+/// Builds the gear mesh (metres), or says why the dimensions do not make one.
+pub fn spur_gear(p: &GearParams) -> Result<Mesh, String> {
+    p.validate()?;
+    let outline = outline(p);
+    if outline.windows(2).any(|w| w[1].0 <= w[0].0) {
+        return Err("teeth too pointed or too crowded for this module and pressure angle".into());
+    }
+    let mut positions: Vec<Point3<f32>> = Vec::new();
+    let ring = |positions: &mut Vec<Point3<f32>>, radius: Option<f64>, z: f64| {
+        ring_at(positions, &outline, radius, z)
+    };
+    let h = p.width_m / 2.0;
+    let out_bot = ring(&mut positions, None, -h);
+    let out_top = ring(&mut positions, None, h);
+    let mut triangles = Vec::new();
+    wall(&mut triangles, &out_bot, &out_top, true);
+    let bore_r = p.bore_m / 2.0;
+    let top_z = h + p.hub.map_or(0.0, |(_, hh)| hh);
+    // Inner edge of the +z face: the hub's foot, or the bore at the face.
+    let (face_inner, bore_top) = match p.hub {
+        Some((d, hh)) => {
+            let foot = ring(&mut positions, Some(d / 2.0), h);
+            let hub_top = ring(&mut positions, Some(d / 2.0), h + hh);
+            wall(&mut triangles, &foot, &hub_top, true);
+            let inner_top = if bore_r > 0.0 {
+                Some(ring(&mut positions, Some(bore_r), top_z))
+            } else {
+                None
+            };
+            cap(
+                &mut triangles,
+                &mut positions,
+                inner_top.as_deref(),
+                &hub_top,
+                top_z,
+                true,
+            );
+            (foot, inner_top)
+        }
+        None => {
+            let inner_top = if bore_r > 0.0 {
+                Some(ring(&mut positions, Some(bore_r), h))
+            } else {
+                None
+            };
+            (out_top.clone(), inner_top)
+        }
+    };
+    if p.hub.is_some() {
+        ring_strip(&mut triangles, &face_inner, &out_top, true);
+    } else {
+        cap(
+            &mut triangles,
+            &mut positions,
+            bore_top.as_deref(),
+            &out_top,
+            h,
+            true,
+        );
+    }
+    let bore_bot = if bore_r > 0.0 {
+        Some(ring(&mut positions, Some(bore_r), -h))
+    } else {
+        None
+    };
+    cap(
+        &mut triangles,
+        &mut positions,
+        bore_bot.as_deref(),
+        &out_bot,
+        -h,
+        false,
+    );
+    if let (Some(bot), Some(top)) = (&bore_bot, &bore_top) {
+        wall(&mut triangles, bot, top, false);
+    }
+    Ok(Mesh::from_triangles(
+        &format!("spur gear z={} m={} mm", p.teeth, p.module_m * 1e3),
+        positions,
+        triangles,
+    ))
+}
+
+/// Adds one ring of vertices at height `z`: the outline itself, or a circle of `radius` at the
+/// outline's angles.
+fn ring_at(
+    positions: &mut Vec<Point3<f32>>,
+    outline: &[(f64, f64)],
+    radius: Option<f64>,
+    z: f64,
+) -> Vec<u32> {
+    let base = positions.len() as u32;
+    for &(a, r) in outline {
+        let rr = radius.unwrap_or(r);
+        positions.push(Point3::new(
+            (rr * a.cos()) as f32,
+            (rr * a.sin()) as f32,
+            z as f32,
+        ));
+    }
+    (base..positions.len() as u32).collect()
+}
+
+/// Side wall between two rings of equal angles, facing outwards (away from the axis) or in.
+fn wall(tris: &mut Vec<[u32; 3]>, lower: &[u32], upper: &[u32], outward: bool) {
+    let n = lower.len();
+    for i in 0..n {
+        let j = (i + 1) % n;
+        if outward {
+            tris.push([lower[i], lower[j], upper[j]]);
+            tris.push([lower[i], upper[j], upper[i]]);
+        } else {
+            tris.push([lower[i], upper[j], lower[j]]);
+            tris.push([lower[i], upper[i], upper[j]]);
+        }
+    }
+}
+
+/// Flat strip between an inner and an outer ring of equal angles, facing +z (`up`) or −z.
+fn ring_strip(tris: &mut Vec<[u32; 3]>, inner: &[u32], outer: &[u32], up: bool) {
+    let n = inner.len();
+    for i in 0..n {
+        let j = (i + 1) % n;
+        if up {
+            tris.push([inner[i], outer[i], outer[j]]);
+            tris.push([inner[i], outer[j], inner[j]]);
+        } else {
+            tris.push([inner[i], outer[j], outer[i]]);
+            tris.push([inner[i], inner[j], outer[j]]);
+        }
+    }
+}
+
+/// A flat face from `inner` (or the axis when there is no bore) out to `outer`.
+fn cap(
+    tris: &mut Vec<[u32; 3]>,
+    positions: &mut Vec<Point3<f32>>,
+    inner: Option<&[u32]>,
+    outer: &[u32],
+    z: f64,
+    up: bool,
+) {
+    match inner {
+        Some(inner) => ring_strip(tris, inner, outer, up),
+        None => {
+            positions.push(Point3::new(0.0, 0.0, z as f32));
+            let c = positions.len() as u32 - 1;
+            let n = outer.len();
+            for i in 0..n {
+                let j = (i + 1) % n;
+                tris.push(if up {
+                    [c, outer[i], outer[j]]
+                } else {
+                    [c, outer[j], outer[i]]
+                });
+            }
+        }
+    }
+}
+
+/// Writes a gear as OBJ in millimetres with an MTL colour beside it, and a header comment
+/// recording its parameters (read back by `hw-sim render` for the symmetries).
+pub fn write_obj(mesh: &Mesh, p: &GearParams, path: &Path, rgb: [f32; 3]) -> std::io::Result<()> {
+    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("gear");
+    let mtl_name = format!("{stem}.mtl");
+    let mut s = Vec::new();
+    writeln!(s, "# involute spur gear written by hw-sim; units: mm")?;
+    writeln!(
+        s,
+        "# hw-sim-gear teeth={} module_mm={} width_mm={} bore_mm={} hub={}",
+        p.teeth,
+        p.module_m * 1e3,
+        p.width_m * 1e3,
+        p.bore_m * 1e3,
+        p.hub.map_or("none".to_string(), |(d, h)| format!(
+            "{}x{}",
+            d * 1e3,
+            h * 1e3
+        ))
+    )?;
+    writeln!(s, "mtllib {mtl_name}\no gear\nusemtl gear_steel")?;
+    for v in &mesh.positions {
+        writeln!(
+            s,
+            "v {} {} {}",
+            v.x as f64 * 1e3,
+            v.y as f64 * 1e3,
+            v.z as f64 * 1e3
+        )?;
+    }
+    for t in &mesh.triangles {
+        writeln!(s, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
+    }
+    superpose::atomic::write_atomic(path, &s)?;
+    let mtl = format!(
+        "newmtl gear_steel\nKd {} {} {}\nKa 0 0 0\nKs 0.5 0.5 0.5\nillum 2\n",
+        rgb[0], rgb[1], rgb[2]
+    );
+    superpose::atomic::write_atomic(&path.with_file_name(mtl_name), mtl.as_bytes())
+}
+
+/// Reads the `# hw-sim-gear` header of an OBJ written by [`write_obj`].
+pub fn read_params(path: &Path) -> Option<GearParams> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let line = text
+        .lines()
+        .take(5)
+        .find(|l| l.starts_with("# hw-sim-gear "))?;
+    let mut p = GearParams::new(0, 0.0, 0.0, 0.0);
+    for kv in line.split_whitespace().skip(2) {
+        let (k, v) = kv.split_once('=')?;
+        match k {
+            "teeth" => p.teeth = v.parse().ok()?,
+            "module_mm" => p.module_m = v.parse::<f64>().ok()? * 1e-3,
+            "width_mm" => p.width_m = v.parse::<f64>().ok()? * 1e-3,
+            "bore_mm" => p.bore_m = v.parse::<f64>().ok()? * 1e-3,
+            "hub" if v != "none" => {
+                let (d, h) = v.split_once('x')?;
+                p.hub = Some((d.parse::<f64>().ok()? * 1e-3, h.parse::<f64>().ok()? * 1e-3));
+            }
+            _ => {}
+        }
+    }
+    p.validate().ok().map(|_| p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    fn check_watertight(m: &Mesh) {
+        let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
+        for t in &m.triangles {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                *edges.entry((a, b)).or_default() += 1;
+            }
+        }
+        for (&(a, b), &c) in &edges {
+            assert_eq!(c, 1, "edge {a}-{b} used {c} times in one direction");
+            assert_eq!(
+                edges.get(&(b, a)),
+                Some(&1),
+                "edge {a}-{b} has no twin: a hole"
+            );
+        }
+    }
+
+    fn signed_volume(m: &Mesh) -> f64 {
+        m.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| m.positions[i as usize].coords.cast::<f64>());
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum()
+    }
+
+    #[test]
+    fn gears_are_watertight_outward_and_the_right_size() {
+        for (p, _) in [
+            (GearParams::new(20, 0.001, 0.008, 0.005), "plain"),
+            (
+                GearParams::new(12, 0.002, 0.01, 0.0),
+                "no bore, undercut root",
+            ),
+            (
+                GearParams {
+                    hub: Some((0.012, 0.004)),
+                    ..GearParams::new(32, 0.0008, 0.006, 0.004)
+                },
+                "hub",
+            ),
+            (
+                GearParams {
+                    hub: Some((0.010, 0.004)),
+                    ..GearParams::new(40, 0.001, 0.006, 0.0)
+                },
+                "hub, no bore",
+            ),
+        ] {
+            let m = spur_gear(&p).unwrap();
+            check_watertight(&m);
+            assert!(signed_volume(&m) > 0.0, "outward orientation");
+            let (lo, hi) = m.bbox();
+            let od = p.outer_diameter_m();
+            assert!(
+                ((hi.x - lo.x) - od).abs() < 0.02 * od,
+                "od {} vs {od}",
+                hi.x - lo.x
+            );
+            // Volume between the root and tip discs, less the bore.
+            let v = signed_volume(&m);
+            let ra = od / 2.0;
+            let rf = p.root_radius();
+            let w = p.width_m;
+            let bore = PI * (p.bore_m / 2.0).powi(2) * w;
+            assert!(v < PI * ra * ra * w * 1.5 && v > PI * rf * rf * w - bore);
+        }
+    }
+
+    #[test]
+    fn symmetries_map_the_gear_onto_itself() {
+        let p = GearParams::new(18, 0.001, 0.006, 0.004);
+        let m = spur_gear(&p).unwrap();
+        let syms = p.symmetries();
+        assert_eq!(syms.len(), 2 * 18 - 1);
+        // Every transformed vertex lands on a vertex (the outline is sampled per tooth).
+        let key = |q: &Point3<f64>| {
+            (
+                (q.x * 1e6).round() as i64,
+                (q.y * 1e6).round() as i64,
+                (q.z * 1e6).round() as i64,
+            )
+        };
+        let set: std::collections::HashSet<_> =
+            m.positions.iter().map(|q| key(&q.cast())).collect();
+        for s in &syms {
+            for q in m.positions.iter().step_by(7) {
+                let t = s.transform_point(&q.cast::<f64>());
+                let k = key(&t);
+                let hit = (-1..=1).any(|dx| {
+                    (-1..=1)
+                        .any(|dy| (-1..=1).any(|dz| set.contains(&(k.0 + dx, k.1 + dy, k.2 + dz))))
+                });
+                assert!(hit, "symmetry maps a vertex off the mesh");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_dimensions_are_refused() {
+        assert!(spur_gear(&GearParams::new(3, 0.001, 0.005, 0.0)).is_err());
+        assert!(spur_gear(&GearParams::new(20, 0.001, 0.005, 0.03)).is_err());
+        assert!(spur_gear(&GearParams::new(20, -1.0, 0.005, 0.0)).is_err());
+    }
+}
