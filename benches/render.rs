@@ -7,7 +7,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
 use superpose::geometry::{Intrinsics, PoseCo, so3};
 use superpose::mesh::{self, Units, primitives::icosphere_points};
-use superpose::render::{CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject};
+use superpose::render::{
+    CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject, render_crops,
+};
 
 fn gear() -> mesh::Mesh {
     let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
@@ -118,9 +120,27 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+fn bench_batch(c: &mut Criterion) {
+    let gear = gear();
+    let k = Intrinsics::new(615.0, 615.0, 320.0, 240.0, 640, 480);
+    let poses = hypotheses(&gear);
+    let diameter = gear.diameter();
+    let opts = RenderOptions {
+        color: true,
+        xyz: true,
+        cull_back_faces: true,
+        ..RenderOptions::default()
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    c.bench_function(
+        &format!("render_crops_252_rgb_xyz_{threads}_threads"),
+        |b| b.iter(|| render_crops(&gear, &k, &poses, diameter, 1.2, 160, &opts, threads)),
+    );
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = bench
+    targets = bench, bench_batch
 }
 criterion_main!(benches);

@@ -307,3 +307,36 @@ fn real_gear_mesh_renders_with_its_offset_origin() {
     );
     assert!(part.info.visib_fract > 0.95);
 }
+
+#[test]
+fn live_source_serves_the_scenario_on_a_simulated_clock() {
+    use std::sync::Arc;
+    use std::time::Duration;
+    use superpose::camera::{Clock, ManualClock, RgbdSource};
+
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let sim = Simulation::new(
+        spur_gear(&p).unwrap(),
+        Scenario::Slow,
+        4,
+        9,
+        CameraPreset::D435,
+        Some(p),
+    );
+    let clock = Arc::new(ManualClock::new());
+    let mut source = hw_sim::source::SimSource::new(sim, clock.clone());
+    assert!(source.describe().contains("slow"));
+    let mut last_seq = None;
+    for i in 0..6u64 {
+        let f = source.next_frame().unwrap();
+        assert_eq!(f.seq, i);
+        // 30 fps time stamps, and the simulated clock was advanced to each frame's time.
+        assert_eq!(f.stamp, Duration::from_secs_f64(i as f64 / 30.0));
+        assert!(clock.now() >= f.stamp);
+        let gt = source.last_frame().unwrap();
+        assert_eq!(gt.instances[0].obj_id, 1);
+        last_seq = Some(f.seq);
+    }
+    // The 4-frame run loops: frame 4 shows the scene of frame 0 (fresh sensor noise).
+    assert_eq!(last_seq, Some(5));
+}

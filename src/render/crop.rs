@@ -4,7 +4,9 @@
 
 use nalgebra::Point3;
 
+use super::{RenderOptions, RenderOutput, Renderer, SceneObject};
 use crate::geometry::{Intrinsics, PoseCo};
+use crate::mesh::Mesh;
 
 /// A square window of the source image; `(x0, y0)` is its top-left pixel edge.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,4 +44,55 @@ impl CropWindow {
     pub fn intrinsics(&self, k: &Intrinsics, out: u32) -> Intrinsics {
         k.cropped(self.x0, self.y0, self.size, self.size, out, out)
     }
+}
+
+/// Renders one crop per pose (the hypotheses of registration), each `out × out` pixels around
+/// its own [`CropWindow`], spread over `threads` threads (each with its own [`Renderer`]).
+/// Returns the crops in the order of `poses`, with the window each was cut from; `None` for a
+/// pose whose centre is behind the camera.
+#[allow(clippy::too_many_arguments)]
+pub fn render_crops(
+    mesh: &Mesh,
+    k: &Intrinsics,
+    poses: &[PoseCo],
+    diameter_m: f64,
+    ratio: f64,
+    out: u32,
+    options: &RenderOptions,
+    threads: usize,
+) -> Vec<Option<(CropWindow, RenderOutput)>> {
+    let center = mesh.bbox_center();
+    let render_one = |renderer: &mut Renderer, pose: &PoseCo| {
+        let window = CropWindow::around(k, pose, &center, diameter_m, ratio)?;
+        let kc = window.intrinsics(k, out);
+        let object = SceneObject {
+            mesh,
+            pose: *pose,
+            id: 1,
+        };
+        Some((window, renderer.render(&kc, &[object], options)))
+    };
+    let threads = threads.clamp(1, poses.len().max(1));
+    if threads == 1 {
+        let mut r = Renderer::new();
+        return poses.iter().map(|p| render_one(&mut r, p)).collect();
+    }
+    let chunk = poses.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = poses
+            .chunks(chunk)
+            .map(|part| {
+                s.spawn(move || {
+                    let mut r = Renderer::new();
+                    part.iter()
+                        .map(|p| render_one(&mut r, p))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a render thread panicked"))
+            .collect()
+    })
 }

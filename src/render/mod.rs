@@ -11,5 +11,5 @@
 pub mod crop;
 mod raster;
 
-pub use crop::CropWindow;
+pub use crop::{CropWindow, render_crops};
 pub use raster::{RenderOptions, RenderOutput, Renderer, SceneObject};

@@ -480,31 +480,40 @@ impl Target<'_> {
         }
         let plane = InvDepthPlane::new(&v);
         let area = area.abs() as f64;
-        // Per edge, 1/step so each row's span is found with multiplications; the estimate is
-        // widened by a pixel and every pixel is still tested exactly in integers.
-        let inv_step = step_x.map(|a| if a != 0 { 1.0 / a as f64 } else { 0.0 });
-        for y in y0..=y1 {
-            // The span of this row where all three edge functions are ≥ 0, so long thin
-            // triangles cost their covered pixels, not their bounding box.
-            let (mut lo, mut hi) = (x0, x1);
+        // Walk the shorter side of the box and solve each line's span along the longer one,
+        // so a long thin triangle costs its covered pixels plus its short side, not its box.
+        // Spans come from a float solve; it is widened by far more than its rounding error
+        // (< 1e-11 pixel here), so it never drops a pixel, and every pixel is still tested
+        // exactly in integers.
+        let by_rows = (y1 - y0) <= (x1 - x0);
+        let (outer, inner, outer_step, inner_step) = if by_rows {
+            ((y0, y1), (x0, x1), step_y, step_x)
+        } else {
+            ((x0, x1), (y0, y1), step_x, step_y)
+        };
+        let inv_step = inner_step.map(|a| if a != 0 { 1.0 / a as f64 } else { 0.0 });
+        let mut line = row;
+        for o in outer.0..=outer.1 {
+            let (mut lo, mut hi) = inner;
             for i in 0..3 {
-                let (e, a) = (row[i], step_x[i]);
+                let (e, a) = (line[i], inner_step[i]);
                 if a > 0 {
                     if e < 0 {
-                        lo = lo.max(x0 + (-e as f64 * inv_step[i]) as i64);
+                        lo = lo.max(inner.0 + ceil_i(-e as f64 * inv_step[i] - 1e-6));
                     }
                 } else if a < 0 {
-                    hi = hi.min(x0 + (e as f64 * -inv_step[i]) as i64 + 1);
+                    hi = hi.min(inner.0 + floor_i(e as f64 * -inv_step[i] + 1e-6));
                 } else if e < 0 {
                     hi = lo - 1;
                 }
             }
-            for x in lo..=hi {
-                let dx = x - x0;
-                let e = [0, 1, 2].map(|i| row[i] + step_x[i] * dx);
+            for q in lo..=hi {
+                let d = q - inner.0;
+                let e = [0, 1, 2].map(|i| line[i] + inner_step[i] * d);
                 if (e[0] | e[1] | e[2]) < 0 {
                     continue;
                 }
+                let (x, y) = if by_rows { (q, o) } else { (o, q) };
                 let inv_z = match &plane {
                     Some(pl) => pl.at(x as f64, y as f64),
                     None => {
@@ -522,7 +531,7 @@ impl Target<'_> {
                 }
             }
             for i in 0..3 {
-                row[i] += step_y[i];
+                line[i] += outer_step[i];
             }
         }
     }
