@@ -8,6 +8,7 @@
 #[derive(Clone, Debug)]
 pub struct Rng {
     s: [u64; 4],
+    spare_normal: Option<f64>,
 }
 
 impl Rng {
@@ -23,6 +24,7 @@ impl Rng {
         };
         Rng {
             s: [next(), next(), next(), next()],
+            spare_normal: None,
         }
     }
 
@@ -59,11 +61,22 @@ impl Rng {
         (((self.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 
-    /// Standard normal deviate (Box–Muller; one value per call, reproducible).
+    /// Standard normal deviate (Marsaglia's polar method: no trigonometry, two values per
+    /// draw, the second kept for the next call).
     pub fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform(); // (0, 1]
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        if let Some(v) = self.spare_normal.take() {
+            return v;
+        }
+        loop {
+            let u = 2.0 * self.uniform() - 1.0;
+            let v = 2.0 * self.uniform() - 1.0;
+            let s = u * u + v * v;
+            if s > 0.0 && s < 1.0 {
+                let f = (-2.0 * s.ln() / s).sqrt();
+                self.spare_normal = Some(v * f);
+                return u * f;
+            }
+        }
     }
 
     /// True with probability `p`.

@@ -408,22 +408,29 @@ impl Simulation {
                 .renderer
                 .render(&k, &alone, &RenderOptions::depth_only())
                 .mask(1);
-            let whole = self
-                .renderer
-                .render(&big, &alone, &RenderOptions::depth_only())
-                .mask(1);
-            let px_all = whole.count();
-            let bbox_obj = whole
-                .bbox()
-                .map(|b| {
+            let in_image_box = mask.bbox().map(|b| b.map(|v| v as i64)).unwrap_or([-1; 4]);
+            let touches_border = in_image_box[0] <= 0
+                || in_image_box[1] <= 0
+                || in_image_box[0] + in_image_box[2] >= k.width as i64
+                || in_image_box[1] + in_image_box[3] >= k.height as i64;
+            // Only a silhouette cut by the image border needs the big canvas.
+            let (px_all, bbox_obj) = if touches_border {
+                let whole = self
+                    .renderer
+                    .render(&big, &alone, &RenderOptions::depth_only())
+                    .mask(1);
+                let b = whole.bbox().map(|b| {
                     [
                         b[0] as i64 - k.width as i64,
                         b[1] as i64 - k.height as i64,
                         b[2] as i64,
                         b[3] as i64,
                     ]
-                })
-                .unwrap_or([-1; 4]);
+                });
+                (whole.count(), b.unwrap_or([-1; 4]))
+            } else {
+                (mask.count(), in_image_box)
+            };
             let px_valid = visib
                 .data
                 .iter()

@@ -230,7 +230,7 @@ pub fn degrade_color(
         let mut v = [0u8; 3];
         for ch in 0..3 {
             let level = c[ch] as f64 * exposure * wb[ch] * 255.0 + rng.normal() * p.color_sigma;
-            v[ch] = level.round().clamp(0.0, 255.0) as u8;
+            v[ch] = (level.clamp(0.0, 255.0) + 0.5) as u8;
         }
         *px = image::Rgb(v);
     }
