@@ -5,9 +5,11 @@
 
 pub mod camera;
 pub mod cloud;
+pub mod kdtree;
 pub mod pose;
 pub mod so3;
 
 pub use camera::Intrinsics;
 pub use cloud::OrganizedCloud;
+pub use kdtree::KdTree;
 pub use pose::{Camera, Frame, Object, Pose, PoseCo, PoseCw, PoseWo, World};

@@ -11,6 +11,7 @@ mod obj;
 pub mod ply;
 pub mod primitives;
 mod stl;
+pub mod symmetry;
 
 use std::fmt;
 use std::path::Path;

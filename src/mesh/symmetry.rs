@@ -1,0 +1,265 @@
+//! Rotational symmetries of parts: the group, detection from the mesh (`auto`), and the
+//! canonical, temporally consistent choice among equivalent poses (DESIGN.md section 9).
+//!
+//! A symmetry `S` is a model-frame transform that maps the mesh onto itself, so poses `T` and
+//! `T·S` look identical. A gear with N teeth has the N rotations about its axis (and, when both
+//! faces are alike, N half-turns that flip it).
+
+use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
+
+use super::Mesh;
+use crate::geometry::{KdTree, PoseCo};
+
+/// Steps used to sample a continuous symmetry.
+pub const CONTINUOUS_STEPS: u32 = 360;
+
+/// What the configuration says about a part's symmetry.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SymmetrySpec {
+    /// Not symmetric: every pose is distinct.
+    None,
+    /// Detect from the mesh and log what was found.
+    Auto,
+    /// `order` rotations about `axis` (model frame) through the mesh's centre.
+    Discrete {
+        /// Number of equivalent rotations (teeth of a gear).
+        order: u32,
+        /// Axis in the model frame.
+        axis: Vector3<f64>,
+    },
+    /// Any rotation about `axis` through the mesh's centre.
+    Continuous {
+        /// Axis in the model frame.
+        axis: Vector3<f64>,
+    },
+}
+
+/// The symmetry transforms of a part (model frame, identity first).
+#[derive(Clone, Debug)]
+pub struct SymmetryGroup {
+    /// All transforms, identity included, continuous symmetries sampled every 1°.
+    pub transforms: Vec<Isometry3<f64>>,
+    /// Human-readable summary, e.g. "20-fold about (0, 0, 1)".
+    pub description: String,
+    /// Axis (model frame, unit) when the group is rotations about one axis.
+    pub axis: Option<Vector3<f64>>,
+}
+
+impl SymmetryGroup {
+    /// No symmetry.
+    pub fn none() -> Self {
+        SymmetryGroup {
+            transforms: vec![Isometry3::identity()],
+            description: "none".into(),
+            axis: None,
+        }
+    }
+
+    /// `order` rotations about `axis` through `point`.
+    pub fn discrete(order: u32, axis: Vector3<f64>, point: Point3<f64>) -> Self {
+        let axis = axis.normalize();
+        let transforms = (0..order.max(1))
+            .map(|k| {
+                about(
+                    axis,
+                    point,
+                    std::f64::consts::TAU * k as f64 / order.max(1) as f64,
+                )
+            })
+            .collect();
+        SymmetryGroup {
+            transforms,
+            description: format!(
+                "{order}-fold about ({:.3}, {:.3}, {:.3})",
+                axis.x, axis.y, axis.z
+            ),
+            axis: Some(axis),
+        }
+    }
+
+    /// Any rotation about `axis` through `point` (sampled every 1°).
+    pub fn continuous(axis: Vector3<f64>, point: Point3<f64>) -> Self {
+        let mut g = Self::discrete(CONTINUOUS_STEPS, axis, point);
+        g.description = format!(
+            "continuous about ({:.3}, {:.3}, {:.3})",
+            g.axis.unwrap().x,
+            g.axis.unwrap().y,
+            g.axis.unwrap().z
+        );
+        g
+    }
+
+    /// From BOP `models_info.json` symmetries (4×4 row-major, translation in mm).
+    pub fn from_bop(info: &crate::bop::ModelInfo) -> Self {
+        if let Some(c) = info.symmetries_continuous.first() {
+            let axis = Vector3::from(c.axis);
+            return Self::continuous(axis, Point3::from(Vector3::from(c.offset) / 1000.0));
+        }
+        if info.symmetries_discrete.is_empty() {
+            return Self::none();
+        }
+        let mut transforms = vec![Isometry3::identity()];
+        for m in &info.symmetries_discrete {
+            let mut mat = Matrix4::from_row_slice(m);
+            for r in 0..3 {
+                mat[(r, 3)] /= 1000.0;
+            }
+            let rot =
+                crate::geometry::so3::orthonormalize(&mat.fixed_view::<3, 3>(0, 0).into_owned());
+            transforms.push(Isometry3::from_parts(
+                Translation3::new(mat[(0, 3)], mat[(1, 3)], mat[(2, 3)]),
+                UnitQuaternion::from_rotation_matrix(&rot),
+            ));
+        }
+        // The axis of the rotations that turn least (for gears: 360°/N about the gear axis).
+        let axis = transforms
+            .iter()
+            .skip(1)
+            .filter_map(|t| {
+                t.rotation
+                    .axis()
+                    .map(|a| (t.rotation.angle(), a.into_inner()))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, a)| if a.z < 0.0 { -a } else { a });
+        SymmetryGroup {
+            description: format!("{} discrete transforms (BOP models_info)", transforms.len()),
+            transforms,
+            axis,
+        }
+    }
+
+    /// Whether the group has more than the identity.
+    pub fn is_symmetric(&self) -> bool {
+        self.transforms.len() > 1
+    }
+
+    /// Among the poses equivalent to `pose`, the one whose rotation is closest to `reference`
+    /// (the last published pose; at first registration, the camera's own axes). This is what
+    /// keeps a gear from spinning by multiples of 360°/N between frames.
+    pub fn canonicalize(&self, pose: &PoseCo, reference: &UnitQuaternion<f64>) -> PoseCo {
+        let iso = pose.isometry();
+        let best = self
+            .transforms
+            .iter()
+            .map(|s| iso * s)
+            .min_by(|a, b| {
+                a.rotation
+                    .angle_to(reference)
+                    .total_cmp(&b.rotation.angle_to(reference))
+            })
+            .expect("the group holds the identity");
+        PoseCo::from_isometry(best)
+    }
+}
+
+fn about(axis: Vector3<f64>, point: Point3<f64>, angle: f64) -> Isometry3<f64> {
+    let r = UnitQuaternion::from_scaled_axis(axis * angle);
+    Isometry3::from_parts(Translation3::from(point.coords - r * point.coords), r)
+}
+
+/// Detects rotational symmetry of `mesh`: candidate axes are the model's x, y and z axes and
+/// the principal axes of its surface, through the surface centroid; an axis has order N when
+/// turning a dense surface sample by 360°/N lands it on the surface as closely as a second,
+/// independent sample does (within 1.5×). Orders up to 64 are tried, largest first; an axis
+/// that passes for 1 rad and for 7-, 11- and 13-fold turns is continuous.
+pub fn detect(mesh: &Mesh) -> SymmetryGroup {
+    let a: Vec<Point3<f32>> = mesh
+        .sample_surface(6000, 17)
+        .iter()
+        .map(|s| s.position)
+        .collect();
+    let b: Vec<Point3<f32>> = mesh
+        .sample_surface(6000, 18)
+        .iter()
+        .map(|s| s.position)
+        .collect();
+    let tree = KdTree::new(&b);
+    let mean_nn = |pts: &mut dyn Iterator<Item = Point3<f32>>| {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for p in pts {
+            sum += tree.nearest(&p).map_or(f32::INFINITY, |r| r.1.sqrt()) as f64;
+            n += 1;
+        }
+        sum / n.max(1) as f64
+    };
+    let baseline = mean_nn(&mut a.iter().copied());
+    let centroid = Point3::from(
+        a.iter()
+            .fold(Vector3::zeros(), |s, p| s + p.coords.cast::<f64>())
+            / a.len() as f64,
+    );
+    let mut cov = nalgebra::Matrix3::zeros();
+    for p in &a {
+        let d = p.coords.cast::<f64>() - centroid.coords;
+        cov += d * d.transpose();
+    }
+    let eig = cov.symmetric_eigen();
+    let mut axes: Vec<Vector3<f64>> = vec![Vector3::z(), Vector3::x(), Vector3::y()];
+    for i in 0..3 {
+        axes.push(eig.eigenvectors.column(i).into_owned());
+    }
+    let passes = |axis: &Vector3<f64>, angle: f64| {
+        let t = about(axis.normalize(), centroid, angle).cast::<f32>();
+        mean_nn(&mut a.iter().step_by(3).map(|p| t * p)) < 1.5 * baseline
+    };
+    for axis in &axes {
+        if passes(axis, 1.0)
+            && [7u32, 11, 13]
+                .iter()
+                .all(|&n| passes(axis, std::f64::consts::TAU / n as f64))
+        {
+            let g = SymmetryGroup::continuous(*axis, centroid);
+            tracing::info!(mesh = %mesh.name, "symmetry auto: {}", g.description);
+            return g;
+        }
+    }
+    let mut best: Option<(u32, Vector3<f64>)> = None;
+    for axis in &axes {
+        for n in (2..=64u32).rev() {
+            if best.is_some_and(|(b, _)| b >= n) {
+                break;
+            }
+            if passes(axis, std::f64::consts::TAU / n as f64) {
+                best = Some((n, *axis));
+                break;
+            }
+        }
+    }
+    let g = match best {
+        Some((n, axis)) => SymmetryGroup::discrete(n, axis, centroid),
+        None => SymmetryGroup::none(),
+    };
+    tracing::info!(mesh = %mesh.name, "symmetry auto: {}", g.description);
+    g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::primitives;
+
+    #[test]
+    fn detects_cylinder_as_continuous_and_box_as_two_fold() {
+        let cyl = primitives::cylinder(0.02, 0.03, 128);
+        let g = detect(&cyl);
+        assert!(g.description.starts_with("continuous"), "{}", g.description);
+        assert!(g.axis.unwrap().z.abs() > 0.99);
+        let cube = primitives::cuboid([0.02, 0.03, 0.05]);
+        let g = detect(&cube);
+        assert_eq!(g.transforms.len(), 2, "{}", g.description);
+    }
+
+    #[test]
+    fn canonical_choice_is_the_closest_equivalent() {
+        let g = SymmetryGroup::discrete(6, Vector3::z(), Point3::origin());
+        let truth = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
+        // The same physical pose, reported 3 teeth away.
+        let turned = PoseCo::from_parts(
+            truth * UnitQuaternion::from_scaled_axis(Vector3::z() * std::f64::consts::PI),
+            Vector3::zeros(),
+        );
+        let c = g.canonicalize(&turned, &truth);
+        assert!(c.rotation().angle_to(&truth) < 1e-9);
+    }
+}
