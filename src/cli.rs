@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
-use superpose::bop;
 use superpose::mesh::{self, Units};
+use superpose::{bop, eval};
 
 /// Why a command failed: bad input (exit 2) or a runtime failure (exit 1).
 pub enum Failure {
@@ -37,6 +37,30 @@ enum Command {
         /// mm, m or auto.
         #[arg(long, default_value = "auto")]
         units: Units,
+    },
+    /// Runs the pipeline over a BOP sequence as if live; writes BOP19 results and a report.
+    Eval {
+        /// Dataset folder (with models/ and test/).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Scene id.
+        #[arg(long, default_value_t = 1)]
+        scene: u32,
+        /// Object id.
+        #[arg(long, default_value_t = 1)]
+        obj_id: u32,
+        /// click, reference or gt-mask.
+        #[arg(long, default_value = "click")]
+        init: eval::InitMode,
+        /// Split folder.
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// BOP19 results CSV to write.
+        #[arg(long)]
+        results: Option<PathBuf>,
+        /// JSON report to write.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// Summarises a BOP scene folder (frames, ground truth, visibility).
     SceneInfo {
@@ -77,6 +101,52 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 m.normals.is_some(),
                 m.colors.is_some(),
                 m.materials.iter().any(|x| x.texture.is_some())
+            );
+        }
+        Command::Eval {
+            dataset,
+            scene,
+            obj_id,
+            init,
+            split,
+            results,
+            report,
+        } => {
+            let opts = eval::EvalOptions {
+                dataset,
+                split,
+                scene_id: scene,
+                obj_id,
+                init,
+                loss_quality: 0.35,
+            };
+            let (rep, rows) = eval::run(&opts).map_err(|e| match e {
+                eval::EvalError::Unsupported(_)
+                | eval::EvalError::Dataset(_)
+                | eval::EvalError::Mesh(_) => Failure::Input(e.into()),
+                eval::EvalError::Bop(_) => Failure::Input(e.into()),
+            })?;
+            if let Some(p) = &results {
+                bop::write_results(p, &rows).map_err(|e| Failure::Runtime(e.into()))?;
+            }
+            let json = serde_json::to_string_pretty(&rep).expect("report serialises");
+            match &report {
+                Some(p) => superpose::atomic::write_atomic(p, format!("{json}\n").as_bytes())
+                    .map_err(|e| Failure::Runtime(anyhow::anyhow!("{}: {e}", p.display())))?,
+                None => println!("{json}"),
+            }
+            eprintln!(
+                "eval: {} frames, {} with gt, {} with pose; ADD-S {:.2} %, ADD {:.2} %, sym-ADD {:.2} %, {} losses, {} symmetry jumps, track p50 {:.1} ms, register p50 {:.1} ms",
+                rep.frames,
+                rep.frames_with_gt,
+                rep.frames_with_pose,
+                rep.adds_accuracy * 100.0,
+                rep.add_accuracy * 100.0,
+                rep.sym_add_accuracy * 100.0,
+                rep.loss_events,
+                rep.symmetry_jumps,
+                rep.latency_ms["track"].p50.unwrap_or(f64::NAN),
+                rep.latency_ms["register"].p50.unwrap_or(f64::NAN),
             );
         }
         Command::SceneInfo { dir } => {

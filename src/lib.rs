@@ -30,5 +30,6 @@ pub mod eval;
 pub mod geometry;
 pub mod imaging;
 pub mod mesh;
+pub mod pose;
 pub mod render;
 pub mod rng;

@@ -1,3 +1,393 @@
-//! Evaluation: metrics and `superpose eval` (DESIGN.md sections 3 and 7).
+//! Evaluation (DESIGN.md sections 3 and 7): `superpose eval` runs the pipeline over a BOP
+//! sequence as if it were live (frame by frame, only past frames visible) and writes BOP19
+//! results and a JSON report.
+//!
+//! Only `--init gt-mask` exists so far: registration on the first visible frame with the
+//! ground-truth visible mask, tracking without masks, and after a loss re-registration with
+//! the ground-truth mask of the current frame (the report says `"segmenter": "oracle"`).
 
 pub mod metrics;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Point3, UnitQuaternion};
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::bop::{self, BopError, ResultRow, Scene};
+use crate::geometry::PoseCo;
+use crate::mesh::symmetry::SymmetryGroup;
+use crate::mesh::{self, MeshError, Units};
+use crate::pose::motion::ConstantVelocity;
+use crate::pose::{GeometricEstimator, PoseEstimator, PoseModel};
+
+/// How the run starts (DESIGN.md section 3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InitMode {
+    /// One automatic click inside the ground-truth mask (mask-free pipeline; not built yet).
+    Click,
+    /// A stored reference, no click (mask-free pipeline; not built yet).
+    Reference,
+    /// Register with the ground-truth visible mask (pose estimation alone).
+    GtMask,
+}
+
+impl std::str::FromStr for InitMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "click" => Ok(InitMode::Click),
+            "reference" => Ok(InitMode::Reference),
+            "gt-mask" => Ok(InitMode::GtMask),
+            _ => Err(format!(
+                "unknown --init {s:?} (expected click, reference or gt-mask)"
+            )),
+        }
+    }
+}
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// Dataset folder (with `models/` and `<split>/`).
+    pub dataset: PathBuf,
+    /// Split folder name.
+    pub split: String,
+    /// Scene id.
+    pub scene_id: u32,
+    /// Object id.
+    pub obj_id: u32,
+    /// How to start.
+    pub init: InitMode,
+    /// Tracking quality below which the part counts as lost.
+    pub loss_quality: f64,
+}
+
+/// Errors of an evaluation run.
+#[derive(Debug, Error)]
+pub enum EvalError {
+    /// Dataset files.
+    #[error(transparent)]
+    Bop(#[from] BopError),
+    /// The model.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// The dataset lacks what the run needs.
+    #[error("{0}")]
+    Dataset(String),
+    /// Not available yet.
+    #[error("{0}")]
+    Unsupported(String),
+}
+
+/// Percentiles of a latency, milliseconds.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: Option<f64>,
+    /// 95th percentile.
+    pub p95: Option<f64>,
+    /// 99th percentile.
+    pub p99: Option<f64>,
+    /// Number of samples.
+    pub count: usize,
+}
+
+impl Percentiles {
+    fn of(v: &[f64]) -> Self {
+        if v.is_empty() {
+            return Percentiles::default();
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let at = |q: f64| Some(s[((s.len() - 1) as f64 * q).round() as usize]);
+        Percentiles {
+            p50: at(0.5),
+            p95: at(0.95),
+            p99: at(0.99),
+            count: s.len(),
+        }
+    }
+}
+
+/// The report of DESIGN.md section 7 (plus `symmetry_jumps` and provenance).
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// Frames processed.
+    pub frames: usize,
+    /// Frames with the part visible in the ground truth (visib_fract ≥ 0.1).
+    pub frames_with_gt: usize,
+    /// Frames where a valid pose was published.
+    pub frames_with_pose: usize,
+    /// ADD < 0.1 d.
+    #[serde(rename = "add_accuracy_0.1d")]
+    pub add_accuracy: f64,
+    /// ADD-S < 0.1 d.
+    #[serde(rename = "adds_accuracy_0.1d")]
+    pub adds_accuracy: f64,
+    /// ADD minimised over the declared symmetries < 0.1 d.
+    #[serde(rename = "sym_add_accuracy_0.1d")]
+    pub sym_add_accuracy: f64,
+    /// Area under the ADD accuracy curve, 0–10 cm.
+    pub auc_add: f64,
+    /// Area under the ADD-S accuracy curve, 0–10 cm.
+    pub auc_adds: f64,
+    /// Mean IoU of the segmenter's masks with the visible ground truth (the oracle's are exact).
+    pub mean_iou: Option<f64>,
+    /// Valid poses published while the part was absent, or with ADD-S > 0.1 d.
+    pub false_pose_frames: usize,
+    /// Times tracking was lost.
+    pub loss_events: usize,
+    /// Times a pose was found again after a loss or an absence.
+    pub recoveries: usize,
+    /// Most frames from the part's (re)appearance or a loss to the next correct pose.
+    pub max_frames_to_recover: Option<usize>,
+    /// Frames where the published rotation jumped by more than the true motion + 2°.
+    pub symmetry_jumps: usize,
+    /// Latency per stage, ms.
+    pub latency_ms: BTreeMap<String, Percentiles>,
+    /// Which segmenter produced masks.
+    pub segmenter: String,
+    /// Backend of each stage.
+    pub backends: BTreeMap<String, String>,
+    /// The part's symmetry as used.
+    pub symmetry: String,
+    /// Diameter, mm.
+    pub diameter_mm: f64,
+    /// One line per frame, for plots and debugging.
+    pub per_frame: Vec<FrameRecord>,
+}
+
+/// What happened in one frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameRecord {
+    /// Image id.
+    pub im_id: u32,
+    /// `registered`, `tracked`, `lost` or `none`.
+    pub event: &'static str,
+    /// Confidence of the published pose.
+    pub score: Option<f64>,
+    /// ADD-S, mm (when the part is visible and a pose was published).
+    pub adds_mm: Option<f64>,
+    /// ADD over symmetries, mm.
+    pub sym_add_mm: Option<f64>,
+    /// Rotation between this and the previous published pose, degrees.
+    pub rotation_step_deg: Option<f64>,
+    /// Rotation between this and the previous ground-truth pose, degrees.
+    pub gt_rotation_step_deg: Option<f64>,
+    /// Ground-truth visible fraction.
+    pub visib_fract: f64,
+}
+
+/// Runs an evaluation; returns the report and the BOP19 result rows.
+pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
+    if opts.init != InitMode::GtMask {
+        return Err(EvalError::Unsupported(
+            "--init click and --init reference need the mask-free pipeline, which is not built yet; use --init gt-mask".into(),
+        ));
+    }
+    let models_dir = opts.dataset.join("models");
+    let infos = bop::read_models_info(&models_dir.join("models_info.json"))?;
+    let info = infos.get(&opts.obj_id).ok_or_else(|| {
+        EvalError::Dataset(format!(
+            "{}: no entry for obj_id {}",
+            models_dir.join("models_info.json").display(),
+            opts.obj_id
+        ))
+    })?;
+    let mesh = Arc::new(mesh::load(
+        &models_dir.join(format!("obj_{:06}.ply", opts.obj_id)),
+        Units::Millimetres,
+    )?);
+    let group = SymmetryGroup::from_bop(info);
+    let model = PoseModel::with_group(mesh, group);
+    let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
+    // All 4000 surface samples: ADD-S is biased upwards by the sample spacing of sparser sets.
+    let eval_points: Vec<Point3<f32>> = model.points.clone();
+    let d = model.diameter_m;
+
+    let mut estimator = GeometricEstimator::default();
+    let mut motion = ConstantVelocity::new();
+    // Damped constant velocity: on the hw_sim runs it halves the drift of still parts and
+    // tracks `fast` better than the undamped model (see the pose issue's notes).
+    motion.gain = 0.5;
+    let mut tracking = false;
+    let mut last_published: Option<PoseCo> = None;
+    let mut rows = Vec::new();
+    let (mut t_register, mut t_track, mut t_e2e) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut err_add, mut err_adds, mut err_sym) = (Vec::new(), Vec::new(), Vec::new());
+    let mut ious = Vec::new();
+    let (mut false_pose, mut losses, mut recoveries, mut jumps) = (0, 0, 0, 0);
+    let mut frames_with_pose = 0;
+    let mut waiting_since: Option<usize> = None;
+    let mut max_recover: Option<usize> = None;
+    let mut prev: Option<(Option<PoseCo>, Option<PoseCo>)> = None;
+    let ids = scene.image_ids();
+    let mut per_frame = Vec::with_capacity(ids.len());
+
+    for (n, &im) in ids.iter().enumerate() {
+        let frame = scene.read_frame(im)?;
+        let gt = scene.gt_of(im, opts.obj_id);
+        let visib = gt
+            .map(|(i, _)| scene.visib_fract(im, i).unwrap_or(1.0))
+            .unwrap_or(0.0);
+        let visible = gt.is_some() && visib >= 0.1;
+        let start = Instant::now();
+        let mut published: Option<(PoseCo, f64)> = None;
+        let mut event = "none";
+        if tracking {
+            let predicted = motion.predict(&model.center).expect("tracking has history");
+            let t0 = Instant::now();
+            let result = estimator.track(&frame, &predicted, None, &model);
+            t_track.push(t0.elapsed().as_secs_f64() * 1e3);
+            match result {
+                Ok(t) if t.quality >= opts.loss_quality => {
+                    published = Some((t.pose, t.quality));
+                    event = "tracked";
+                }
+                _ => {
+                    event = "lost";
+                    tracking = false;
+                    losses += 1;
+                    motion.reset();
+                    waiting_since.get_or_insert(n);
+                }
+            }
+        }
+        if !tracking && let Some((gt_index, _)) = gt {
+            // The oracle: the ground-truth visible mask of this frame.
+            let mask = scene.read_mask_visib(im, gt_index)?;
+            if mask.count() > 0 {
+                ious.push(1.0);
+                let t0 = Instant::now();
+                let result = estimator.register(&frame, &mask, &model);
+                t_register.push(t0.elapsed().as_secs_f64() * 1e3);
+                if let Ok(c) = result {
+                    published = Some((c[0].pose, c[0].score));
+                    event = "registered";
+                    tracking = true;
+                    if last_published.is_none() || waiting_since.is_some() {
+                        recoveries += usize::from(n > 0 && last_published.is_some());
+                    }
+                }
+            }
+        }
+        // Canonical and temporally consistent among symmetric equivalents.
+        let published = published.map(|(p, s)| {
+            let reference = last_published.map_or(UnitQuaternion::identity(), |l| l.rotation());
+            (model.symmetry.canonicalize(&p, &reference), s)
+        });
+        if let Some((p, _)) = published {
+            motion.push(p);
+            last_published = Some(p);
+        }
+        t_e2e.push(start.elapsed().as_secs_f64() * 1e3);
+
+        // Scoring against the ground truth (never fed back).
+        if visible && waiting_since.is_none() && published.is_none() {
+            waiting_since = Some(n);
+        }
+        if !visible {
+            waiting_since = None;
+        }
+        let pose_now = published.map(|p| p.0);
+        if let Some((p, s)) = published {
+            frames_with_pose += 1;
+            rows.push(ResultRow {
+                scene_id: opts.scene_id,
+                im_id: im,
+                obj_id: opts.obj_id,
+                score: s,
+                pose: p,
+                time_s: t_e2e[n] / 1e3,
+            });
+        }
+        let gt_pose = gt.map(|g| g.1);
+        let mut record = FrameRecord {
+            im_id: im,
+            event,
+            score: published.map(|p| p.1),
+            adds_mm: None,
+            sym_add_mm: None,
+            rotation_step_deg: None,
+            gt_rotation_step_deg: None,
+            visib_fract: visib,
+        };
+        if visible {
+            let gtp = gt_pose.expect("visible has a pose");
+            let (a, s, y) = match pose_now {
+                Some(p) => (
+                    metrics::add(&eval_points, &p, &gtp),
+                    metrics::adds(&eval_points, &p, &gtp),
+                    metrics::sym_add(&eval_points, &p, &gtp, &model.symmetry),
+                ),
+                None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
+            };
+            err_add.push(a);
+            err_adds.push(s);
+            err_sym.push(y);
+            if pose_now.is_some() {
+                record.adds_mm = Some(s * 1e3);
+                record.sym_add_mm = Some(y * 1e3);
+            }
+            if s < 0.1 * d {
+                if let Some(w) = waiting_since.take() {
+                    max_recover = Some(max_recover.unwrap_or(0).max(n - w));
+                }
+            } else if pose_now.is_some() {
+                false_pose += 1;
+            }
+        } else if pose_now.is_some() && gt.is_none() {
+            false_pose += 1;
+        }
+        if let (Some((Some(p0), Some(g0))), Some(p1), Some(g1)) = (prev, pose_now, gt_pose) {
+            let (step, gt_step) = (
+                p1.rotation_angle_to(&p0).to_degrees(),
+                g1.rotation_angle_to(&g0).to_degrees(),
+            );
+            record.rotation_step_deg = Some(step);
+            record.gt_rotation_step_deg = Some(gt_step);
+            if step > gt_step + 2.0 {
+                jumps += 1;
+            }
+        }
+        prev = Some((pose_now, gt_pose));
+        per_frame.push(record);
+    }
+    let mut latency = BTreeMap::new();
+    latency.insert("match".to_string(), Percentiles::default());
+    latency.insert("segment".to_string(), Percentiles::default());
+    latency.insert("register".to_string(), Percentiles::of(&t_register));
+    latency.insert("track".to_string(), Percentiles::of(&t_track));
+    latency.insert("end_to_end".to_string(), Percentiles::of(&t_e2e));
+    let mut backends = BTreeMap::new();
+    backends.insert("segmenter".to_string(), "oracle".to_string());
+    backends.insert("matcher".to_string(), "none".to_string());
+    backends.insert("pose".to_string(), estimator.name().to_string());
+    let report = Report {
+        frames: ids.len(),
+        frames_with_gt: err_adds.len(),
+        frames_with_pose,
+        add_accuracy: metrics::accuracy(&err_add, 0.1 * d),
+        adds_accuracy: metrics::accuracy(&err_adds, 0.1 * d),
+        sym_add_accuracy: metrics::accuracy(&err_sym, 0.1 * d),
+        auc_add: metrics::auc(&err_add, 0.1),
+        auc_adds: metrics::auc(&err_adds, 0.1),
+        mean_iou: (!ious.is_empty()).then(|| ious.iter().sum::<f64>() / ious.len() as f64),
+        false_pose_frames: false_pose,
+        loss_events: losses,
+        recoveries,
+        max_frames_to_recover: max_recover,
+        symmetry_jumps: jumps,
+        latency_ms: latency,
+        segmenter: "oracle".into(),
+        backends,
+        symmetry: model.symmetry.description.clone(),
+        diameter_mm: d * 1000.0,
+        per_frame,
+    };
+    Ok((report, rows))
+}

@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod cloud;
 pub mod kdtree;
+pub mod plane;
 pub mod pose;
 pub mod so3;
 

@@ -1,0 +1,248 @@
+//! The classical, weight-free pose estimator: FoundationPose's hypotheses, refined by ICP and
+//! chosen by render-and-compare.
+//!
+//! Registration: the masked depth is cleaned ([`observe`](super::observe)); every rotation
+//! hypothesis (42 views × 6 in-plane turns, merged under the part's symmetry) starts at the
+//! mask's box centre back-projected at the median depth; a few ICP iterations on a small
+//! subsample rank them; the best few get a full ICP and a render-and-compare
+//! [`score`](super::score), which picks the winner and is its confidence.
+//! Tracking: ICP from the predicted pose on the points near it (or under the mask), and the same
+//! score as the quality signal.
+
+use std::sync::Arc;
+
+use nalgebra::{Point3, UnitQuaternion};
+
+use super::icp::{self, IcpParams};
+use super::observe::{self, Observation};
+use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, score};
+use crate::camera::RgbdFrame;
+use crate::geometry::PoseCo;
+use crate::imaging::Mask;
+use crate::render::Renderer;
+
+/// Settings of the classical estimator.
+#[derive(Clone, Debug)]
+pub struct GeometricParams {
+    /// Icosphere subdivision of the viewpoints (1 = 42 views).
+    pub icosphere_level: u32,
+    /// In-plane rotations per view.
+    pub in_plane: u32,
+    /// Observed points used to rank hypotheses.
+    pub coarse_points: usize,
+    /// ICP iterations when ranking.
+    pub coarse_iterations: u32,
+    /// Hypotheses refined fully and scored by rendering.
+    pub refine_top: usize,
+    /// Observed points in full ICP.
+    pub fine_points: usize,
+    /// ICP iterations to register.
+    pub register_iterations: u32,
+    /// ICP iterations per tracked frame.
+    pub track_iterations: u32,
+    /// Registration fails below this score.
+    pub accept_score: f64,
+    /// Without a mask, tracking looks at points within this many diameters of the predicted
+    /// centre (prediction error of fast motion included).
+    pub track_radius: f64,
+    /// First ICP gate when tracking, in diameters.
+    pub track_gate: f64,
+}
+
+impl Default for GeometricParams {
+    fn default() -> Self {
+        GeometricParams {
+            icosphere_level: 1,
+            in_plane: 6,
+            coarse_points: 120,
+            coarse_iterations: 5,
+            refine_top: 6,
+            fine_points: 700,
+            register_iterations: 25,
+            track_iterations: 12,
+            accept_score: 0.3,
+            track_radius: 0.75,
+            track_gate: 0.2,
+        }
+    }
+}
+
+/// The classical estimator.
+pub struct GeometricEstimator {
+    /// Settings.
+    pub params: GeometricParams,
+    renderer: Renderer,
+    rotations: Option<(usize, Vec<UnitQuaternion<f64>>)>,
+    last_tracked: Option<PoseCo>,
+}
+
+/// Centroid (camera frame) of the model samples that face the camera under `pose`.
+fn visible_centroid(model: &PoseModel, pose: &PoseCo) -> nalgebra::Vector3<f64> {
+    let iso = pose.isometry();
+    let (mut sum, mut n) = (nalgebra::Vector3::zeros(), 0usize);
+    for (p, nrm) in model.points.iter().zip(&model.normals) {
+        let pc = iso * p.cast::<f64>();
+        if (pose.rotation() * nrm.cast::<f64>()).dot(&pc.coords) < 0.0 {
+            sum += pc.coords;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        iso.translation.vector
+    } else {
+        sum / n as f64
+    }
+}
+
+impl GeometricEstimator {
+    /// An estimator with the given settings.
+    pub fn new(params: GeometricParams) -> Self {
+        GeometricEstimator {
+            params,
+            renderer: Renderer::new(),
+            rotations: None,
+            last_tracked: None,
+        }
+    }
+
+    fn rotations(&mut self, model: &PoseModel) -> Vec<UnitQuaternion<f64>> {
+        let key = Arc::as_ptr(&model.mesh) as usize;
+        if let Some((k, r)) = &self.rotations
+            && *k == key
+        {
+            return r.clone();
+        }
+        let r = hypotheses::rotations(
+            self.params.icosphere_level,
+            self.params.in_plane,
+            &model.symmetry,
+        );
+        self.rotations = Some((key, r.clone()));
+        r
+    }
+}
+
+impl Default for GeometricEstimator {
+    fn default() -> Self {
+        Self::new(GeometricParams::default())
+    }
+}
+
+fn subsample(points: &[Point3<f32>], n: usize) -> Vec<Point3<f32>> {
+    if points.len() <= n {
+        return points.to_vec();
+    }
+    let step = points.len() as f64 / n as f64;
+    (0..n).map(|i| points[(i as f64 * step) as usize]).collect()
+}
+
+impl PoseEstimator for GeometricEstimator {
+    fn name(&self) -> &'static str {
+        "geometric"
+    }
+
+    fn register(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        model: &PoseModel,
+    ) -> Result<Vec<Candidate>, NoPose> {
+        let d = model.diameter_m;
+        let obs: Observation = observe::from_mask(frame, mask, 0.75 * d)?;
+        let k = &frame.intrinsics;
+        let (bx, by) = (
+            obs.bbox[0] as f64 + obs.bbox[2] as f64 / 2.0 - 0.5,
+            obs.bbox[1] as f64 + obs.bbox[3] as f64 / 2.0 - 0.5,
+        );
+        // The centre lies behind the visible surface.
+        let center = k.back_project(bx, by, obs.median_z + 0.15 * d);
+        let coarse = subsample(&obs.points, self.params.coarse_points);
+        let fine = subsample(&obs.points, self.params.fine_points);
+        let coarse_icp = IcpParams::for_diameter(d, self.params.coarse_iterations);
+        let mut ranked: Vec<(f64, PoseCo)> = self
+            .rotations(model)
+            .into_iter()
+            .map(|r| {
+                let init = PoseCo::from_parts(r, center.coords - r * model.center.coords);
+                let out = icp::align(model, &coarse, &init, &coarse_icp);
+                (out.inlier_fraction - out.rmse_m / d, out.pose)
+            })
+            .collect();
+        ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let fine_icp = IcpParams {
+            start_gate_m: 0.1 * d,
+            ..IcpParams::for_diameter(d, self.params.register_iterations)
+        };
+        let mut candidates: Vec<Candidate> = ranked
+            .iter()
+            .take(self.params.refine_top)
+            .map(|(_, pose)| {
+                let out = icp::align(model, &fine, pose, &fine_icp);
+                let s = score::score(&mut self.renderer, model, frame, Some(mask), &out.pose);
+                Candidate {
+                    pose: out.pose,
+                    score: s.score,
+                }
+            })
+            .collect();
+        candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
+        self.last_tracked = candidates.first().map(|c| c.pose);
+        match candidates.first() {
+            Some(best) if best.score >= self.params.accept_score => Ok(candidates),
+            Some(best) => Err(NoPose::LowScore {
+                score: best.score,
+                threshold: self.params.accept_score,
+            }),
+            None => Err(NoPose::EmptyMask),
+        }
+    }
+
+    fn track(
+        &mut self,
+        frame: &RgbdFrame,
+        predicted: &PoseCo,
+        mask: Option<&Mask>,
+        model: &PoseModel,
+    ) -> Result<Tracked, NoPose> {
+        let d = model.diameter_m;
+        let center = predicted.transform_point(&model.center);
+        // How far the prediction moved the part from the last tracked pose: fast motion widens
+        // the search by that much, since the prediction can be off by about as much.
+        let step = self
+            .last_tracked
+            .map_or(0.0, |p| (p.transform_point(&model.center) - center).norm());
+        let mut init = *predicted;
+        let obs = match mask {
+            Some(m) => observe::from_mask(frame, m, 0.75 * d)?,
+            None => {
+                let obs = observe::around(frame, &center, self.params.track_radius * d + step)?;
+                if step > 0.25 * d {
+                    // Move the prediction so that its visible surface is centred on what was
+                    // found; ICP then starts within reach.
+                    let expected = visible_centroid(model, predicted);
+                    let found = obs.points.iter().fold(nalgebra::Vector3::zeros(), |a, p| {
+                        a + p.coords.cast::<f64>()
+                    }) / obs.points.len() as f64;
+                    init = PoseCo::from_parts(
+                        predicted.rotation(),
+                        predicted.translation() + (found - expected),
+                    );
+                }
+                obs
+            }
+        };
+        let fine = subsample(&obs.points, self.params.fine_points);
+        let params = IcpParams {
+            start_gate_m: self.params.track_gate * d,
+            ..IcpParams::for_diameter(d, self.params.track_iterations)
+        };
+        let out = icp::align(model, &fine, &init, &params);
+        let s = score::score(&mut self.renderer, model, frame, mask, &out.pose);
+        self.last_tracked = Some(out.pose);
+        Ok(Tracked {
+            pose: out.pose,
+            quality: s.score,
+            inlier_fraction: out.inlier_fraction,
+        })
+    }
+}

@@ -1,0 +1,165 @@
+//! Pose estimation (DESIGN.md sections 1 and 9): the [`PoseEstimator`] trait, the prepared
+//! [`PoseModel`] every estimator works on, and the classical estimator ([`geometric`]).
+//!
+//! `register` finds the pose from one frame and a mask of the part, with no prior; `track`
+//! refines a predicted pose on the next frame. Both say "no pose" with a reason
+//! ([`NoPose`]) rather than return a guess. The FoundationPose ONNX estimator implements the
+//! same trait.
+
+pub mod geometric;
+pub mod hypotheses;
+pub mod icp;
+pub mod motion;
+pub mod observe;
+pub mod score;
+
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+use thiserror::Error;
+
+use crate::camera::RgbdFrame;
+use crate::geometry::{KdTree, PoseCo};
+use crate::imaging::Mask;
+use crate::mesh::Mesh;
+use crate::mesh::symmetry::{self, SymmetryGroup, SymmetrySpec};
+
+pub use geometric::GeometricEstimator;
+
+/// Why an estimator returned no pose for a frame.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum NoPose {
+    /// The mask is empty or outside the image.
+    #[error("the mask is empty")]
+    EmptyMask,
+    /// Too few pixels with valid depth where the part is (a depth hole, a dark part).
+    #[error("only {found} pixels with valid depth on the part (need {needed})")]
+    TooFewDepthPixels {
+        /// Valid pixels found.
+        found: usize,
+        /// Minimum required.
+        needed: usize,
+    },
+    /// The mask and the frame do not have the same size.
+    #[error("mask is {mask_w}×{mask_h} but the frame is {frame_w}×{frame_h}")]
+    SizeMismatch {
+        /// Mask width.
+        mask_w: u32,
+        /// Mask height.
+        mask_h: u32,
+        /// Frame width.
+        frame_w: u32,
+        /// Frame height.
+        frame_h: u32,
+    },
+    /// The best pose found does not explain the observation.
+    #[error("best pose scores {score:.2}, below the acceptance threshold {threshold:.2}")]
+    LowScore {
+        /// Best score.
+        score: f64,
+        /// Threshold.
+        threshold: f64,
+    },
+    /// The predicted part is behind the camera or outside the image.
+    #[error("the predicted part is not in view")]
+    NotInView,
+}
+
+/// A ranked pose hypothesis.
+#[derive(Clone, Copy, Debug)]
+pub struct Candidate {
+    /// Object-to-camera pose (the CAD file's frame).
+    pub pose: PoseCo,
+    /// Confidence 0..1 (see [`score`]).
+    pub score: f64,
+}
+
+/// The result of one tracking step.
+#[derive(Clone, Copy, Debug)]
+pub struct Tracked {
+    /// Refined pose.
+    pub pose: PoseCo,
+    /// Quality 0..1, the same render-and-compare score as registration: the supervisor
+    /// declares a loss when it drops.
+    pub quality: f64,
+    /// Observed points that agree with the model (within the final ICP distance), 0..1.
+    pub inlier_fraction: f64,
+}
+
+/// A part prepared for pose estimation: the mesh, a dense surface sample with normals and its
+/// k-d tree (model frame), the diameter and centre, and the symmetry group.
+pub struct PoseModel {
+    /// The mesh (metres, CAD frame).
+    pub mesh: Arc<Mesh>,
+    /// Surface samples, model frame.
+    pub points: Vec<Point3<f32>>,
+    /// Unit normals of the samples.
+    pub normals: Vec<Vector3<f32>>,
+    /// k-d tree over `points`.
+    pub tree: KdTree,
+    /// Diameter, metres.
+    pub diameter_m: f64,
+    /// Bounding-box centre, model frame.
+    pub center: Point3<f64>,
+    /// Symmetries.
+    pub symmetry: SymmetryGroup,
+}
+
+impl PoseModel {
+    /// Prepares `mesh`. `Auto` symmetry is detected (and logged); explicit axes pass through
+    /// the mesh's bounding-box centre.
+    pub fn new(mesh: Arc<Mesh>, symmetry: &SymmetrySpec) -> PoseModel {
+        let samples = mesh.sample_surface(4000, 0x5eed);
+        let points: Vec<Point3<f32>> = samples.iter().map(|s| s.position).collect();
+        let normals = samples.iter().map(|s| s.normal).collect();
+        let center = mesh.bbox_center();
+        let group = match symmetry {
+            SymmetrySpec::None => SymmetryGroup::none(),
+            SymmetrySpec::Auto => symmetry::detect(&mesh),
+            SymmetrySpec::Discrete { order, axis } => {
+                SymmetryGroup::discrete(*order, *axis, center)
+            }
+            SymmetrySpec::Continuous { axis } => SymmetryGroup::continuous(*axis, center),
+        };
+        PoseModel {
+            tree: KdTree::new(&points),
+            diameter_m: mesh.diameter(),
+            points,
+            normals,
+            center,
+            symmetry: group,
+            mesh,
+        }
+    }
+
+    /// With a known symmetry group (e.g. from BOP `models_info.json`).
+    pub fn with_group(mesh: Arc<Mesh>, group: SymmetryGroup) -> PoseModel {
+        let mut m = PoseModel::new(mesh, &SymmetrySpec::None);
+        m.symmetry = group;
+        m
+    }
+}
+
+/// A pose estimator: registration from a mask, tracking from a prediction.
+pub trait PoseEstimator: Send {
+    /// Short name for reports ("geometric", "foundationpose").
+    fn name(&self) -> &'static str;
+
+    /// Finds the part from `mask` in `frame`: candidates ranked best first.
+    fn register(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        model: &PoseModel,
+    ) -> Result<Vec<Candidate>, NoPose>;
+
+    /// Refines `predicted` (from the previous pose and a motion model) on `frame`; `mask`,
+    /// when the segmenter has one, restricts the observation to the part.
+    fn track(
+        &mut self,
+        frame: &RgbdFrame,
+        predicted: &PoseCo,
+        mask: Option<&Mask>,
+        model: &PoseModel,
+    ) -> Result<Tracked, NoPose>;
+}

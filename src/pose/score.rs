@@ -1,0 +1,114 @@
+//! Render-and-compare scoring, the confidence every pose carries.
+//!
+//! The model is rendered at the pose in a window around it (native resolution) and compared
+//! with the frame. Over the rendered pixels that have a measured depth, a pixel *supports*
+//! the pose when the measured and rendered depths agree within a tolerance, *violates* it when
+//! the measurement lies clearly behind the rendered surface (the model sits where the camera
+//! sees through to something farther: free space), and is ignored when the measurement lies
+//! in front (an occluder). `depth_agreement = support / (support + violations)`.
+//! With a mask, the silhouette IoU of the rendered part and the mask also counts:
+//! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. A score is 0 when
+//! fewer than 20 pixels give evidence. Correct poses score about 0.8–1 on clean data; a pose
+//! off by a tenth of the diameter drops below 0.5.
+
+use crate::camera::RgbdFrame;
+use crate::geometry::PoseCo;
+use crate::imaging::Mask;
+use crate::render::{CropWindow, RenderOptions, Renderer, SceneObject};
+
+use super::PoseModel;
+
+/// The parts of a score.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Score {
+    /// Combined confidence 0..1.
+    pub score: f64,
+    /// Silhouette IoU with the mask (1 when there is no mask).
+    pub iou: f64,
+    /// Depth support fraction.
+    pub depth_agreement: f64,
+    /// Rendered pixels of the part inside the image.
+    pub rendered_pixels: usize,
+}
+
+/// Depth tolerance for a part: 4 mm plus 5 % of its diameter.
+pub fn depth_tolerance(diameter_m: f64) -> f64 {
+    0.004 + 0.05 * diameter_m
+}
+
+/// Scores `pose` against `frame` (and `mask`, when there is one).
+pub fn score(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+    pose: &PoseCo,
+) -> Score {
+    let k = &frame.intrinsics;
+    let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, 1.3) else {
+        return Score::default();
+    };
+    // Snap to whole pixels at native scale, so crop pixel (i, j) is frame pixel (x0+i, y0+j).
+    let x0 = win.x0.floor() as i64;
+    let y0 = win.y0.floor() as i64;
+    let side = (win.size.ceil() as i64 + 2).clamp(4, 2048);
+    let kc = k.cropped(
+        x0 as f64 - 0.5,
+        y0 as f64 - 0.5,
+        side as f64,
+        side as f64,
+        side as u32,
+        side as u32,
+    );
+    let out = renderer.render(
+        &kc,
+        &[SceneObject {
+            mesh: &model.mesh,
+            pose: *pose,
+            id: 1,
+        }],
+        &RenderOptions::depth_only(),
+    );
+    let tol = depth_tolerance(model.diameter_m) as f32;
+    let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
+    for j in 0..side {
+        for i in 0..side {
+            let zr = out.depth.data[(j * side + i) as usize];
+            let (x, y) = (x0 + i, y0 + j);
+            if zr <= 0.0 || x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
+                continue;
+            }
+            rendered += 1;
+            if mask.is_some_and(|m| m.get(x as u32, y as u32)) {
+                inter += 1;
+            }
+            if let Some(zo) = frame.depth.get(x as u32, y as u32) {
+                if (zo - zr).abs() <= tol {
+                    support += 1;
+                } else if zo > zr {
+                    violate += 1;
+                }
+            }
+        }
+    }
+    if support + violate < 20 {
+        return Score {
+            rendered_pixels: rendered,
+            ..Score::default()
+        };
+    }
+    let depth_agreement = support as f64 / (support + violate) as f64;
+    let iou = match mask {
+        Some(m) => {
+            let union = rendered + m.count() - inter;
+            inter as f64 / union.max(1) as f64
+        }
+        None => 1.0,
+    };
+    Score {
+        score: iou * depth_agreement,
+        iou,
+        depth_agreement,
+        rendered_pixels: rendered,
+    }
+}

@@ -1,0 +1,198 @@
+//! Pose from a mask on hw_sim frames, bad input, and `superpose eval --init gt-mask` end to end.
+
+use std::process::Command;
+use std::sync::Arc;
+
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::scenario::Scenario;
+use hw_sim::scene::{CameraPreset, Simulation};
+use superpose::camera::RgbdFrame;
+use superpose::eval::metrics;
+use superpose::imaging::Mask;
+use superpose::mesh::symmetry::SymmetryGroup;
+use superpose::pose::{GeometricEstimator, NoPose, PoseEstimator, PoseModel};
+
+fn gear_frame(teeth: u32, seed: u64) -> (PoseModel, RgbdFrame, Mask, superpose::geometry::PoseCo) {
+    let p = GearParams::new(teeth, 0.001, 0.008, 0.005);
+    let mesh = spur_gear(&p).unwrap();
+    let mut sim = Simulation::new(
+        mesh.clone(),
+        Scenario::Static,
+        10,
+        seed,
+        CameraPreset::D435,
+        Some(p),
+    );
+    let f = sim.frame(3);
+    let part = f.instances.iter().find(|i| i.obj_id == 1).unwrap().clone();
+    let frame = RgbdFrame {
+        seq: 3,
+        stamp: f.stamp,
+        color: f.color,
+        depth: f.depth,
+        intrinsics: f.intrinsics,
+    };
+    let mut group =
+        SymmetryGroup::discrete(teeth, nalgebra::Vector3::z(), nalgebra::Point3::origin());
+    // A plain gear is also symmetric under the face flip.
+    let flips: Vec<_> = p
+        .symmetries()
+        .iter()
+        .filter(|m| m[(2, 2)] < 0.0)
+        .map(|m| {
+            nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::identity(),
+                nalgebra::UnitQuaternion::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned()),
+            )
+        })
+        .collect();
+    group.transforms.extend(flips);
+    (
+        PoseModel::with_group(Arc::new(mesh), group),
+        frame,
+        part.mask_visib,
+        part.pose,
+    )
+}
+
+#[test]
+fn registers_gears_from_the_ground_truth_mask() {
+    let mut est = GeometricEstimator::default();
+    // Seeds and tooth counts other than the 20-tooth, seed-11 scenes the defaults were tuned on.
+    for (teeth, seed) in [(24, 101), (17, 202), (31, 303)] {
+        let (model, frame, mask, gt) = gear_frame(teeth, seed);
+        let best = est.register(&frame, &mask, &model).unwrap()[0];
+        let err = metrics::sym_add(&model.points, &best.pose, &gt, &model.symmetry);
+        assert!(
+            err < 0.1 * model.diameter_m,
+            "{teeth} teeth: sym-ADD {err} m"
+        );
+        assert!(best.score > 0.7, "confidence {}", best.score);
+    }
+}
+
+#[test]
+fn bad_masks_and_depth_give_reasons_not_poses() {
+    let (model, frame, mask, _) = gear_frame(20, 7);
+    let mut est = GeometricEstimator::default();
+    let empty = Mask::new(frame.depth.width, frame.depth.height);
+    assert_eq!(
+        est.register(&frame, &empty, &model).unwrap_err(),
+        NoPose::EmptyMask
+    );
+    // The part's depth is a hole (or NaN): too few valid pixels, not a guess.
+    for hole in [0.0f32, f32::NAN] {
+        let mut holed = frame.clone();
+        for (d, m) in holed.depth.data.iter_mut().zip(&mask.data) {
+            if *m {
+                *d = hole;
+            }
+        }
+        assert!(matches!(
+            est.register(&holed, &mask, &model),
+            Err(NoPose::TooFewDepthPixels { .. })
+        ));
+    }
+    let small = Mask::new(10, 10);
+    assert!(matches!(
+        est.register(&frame, &small, &model),
+        Err(NoPose::SizeMismatch { .. })
+    ));
+    // A mask on the empty table: whatever the best pose is, it does not explain the data.
+    let mut table = Mask::new(frame.depth.width, frame.depth.height);
+    for y in 400..440 {
+        for x in 40..80 {
+            table.data[y * frame.depth.width as usize + x] = true;
+        }
+    }
+    match est.register(&frame, &table, &model) {
+        Err(NoPose::LowScore { score, .. }) => assert!(score < 0.3),
+        Ok(c) => panic!("a pose on the bare table, score {}", c[0].score),
+        Err(e) => panic!("unexpected {e}"),
+    }
+}
+
+#[test]
+fn eval_gt_mask_writes_every_report_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(22, 0.001, 0.007, 0.004);
+    let mut sim = Simulation::new(
+        spur_gear(&p).unwrap(),
+        Scenario::Slow,
+        30,
+        42,
+        CameraPreset::D435,
+        Some(p),
+    );
+    hw_sim::writer::write_dataset(&mut sim, tmp.path(), 42, &p.symmetries()).unwrap();
+    let report = tmp.path().join("report.json");
+    let results = tmp.path().join("results.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_superpose"))
+        .args([
+            "eval",
+            "--dataset",
+            tmp.path().to_str().unwrap(),
+            "--init",
+            "gt-mask",
+        ])
+        .args([
+            "--report",
+            report.to_str().unwrap(),
+            "--results",
+            results.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    for key in [
+        "frames",
+        "frames_with_gt",
+        "frames_with_pose",
+        "add_accuracy_0.1d",
+        "adds_accuracy_0.1d",
+        "sym_add_accuracy_0.1d",
+        "auc_add",
+        "auc_adds",
+        "mean_iou",
+        "false_pose_frames",
+        "loss_events",
+        "recoveries",
+        "max_frames_to_recover",
+        "latency_ms",
+        "symmetry_jumps",
+        "segmenter",
+    ] {
+        assert!(r.get(key).is_some(), "report key {key}");
+    }
+    for stage in ["match", "segment", "register", "track", "end_to_end"] {
+        assert!(r["latency_ms"].get(stage).is_some(), "latency {stage}");
+    }
+    assert_eq!(r["segmenter"], "oracle");
+    assert_eq!(r["frames"], 30);
+    assert!(
+        r["adds_accuracy_0.1d"].as_f64().unwrap() >= 0.9,
+        "{}",
+        r["adds_accuracy_0.1d"]
+    );
+    assert_eq!(r["false_pose_frames"], 0);
+    let rows = superpose::bop::read_results(&results).unwrap();
+    assert_eq!(rows.len() as u64, r["frames_with_pose"].as_u64().unwrap());
+    // The other init modes say plainly that they are not there yet (exit 2).
+    let out = Command::new(env!("CARGO_BIN_EXE_superpose"))
+        .args([
+            "eval",
+            "--dataset",
+            tmp.path().to_str().unwrap(),
+            "--init",
+            "click",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not built yet"));
+}
