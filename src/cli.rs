@@ -97,6 +97,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             println!("diameter    {:.3} mm", mm(m.diameter()));
             println!("area        {:.1} mm²", m.surface_area() * 1e6);
             println!(
+                "symmetry    {} (what `symmetry = \"auto\"` would use)",
+                superpose::mesh::symmetry::detect(&m).description
+            );
+            println!(
                 "appearance  normals: {}, vertex colours: {}, texture: {}",
                 m.normals.is_some(),
                 m.colors.is_some(),

@@ -1,5 +1,7 @@
 //! Pose from a mask on hw_sim frames, bad input, and `superpose eval --init gt-mask` end to end.
 
+mod common;
+
 use std::process::Command;
 use std::sync::Arc;
 
@@ -195,4 +197,32 @@ fn eval_gt_mask_writes_every_report_key() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not built yet"));
+}
+
+#[test]
+fn auto_symmetry_finds_the_tooth_count() {
+    for (teeth, module, hub) in [
+        (17, 0.0012, None),
+        (20, 0.001, None),
+        (32, 0.0008, Some((0.012, 0.004))),
+        (47, 0.0005, None),
+    ] {
+        let p = GearParams {
+            hub,
+            ..GearParams::new(teeth, module, 0.006, 0.003)
+        };
+        let g = superpose::mesh::symmetry::detect(&spur_gear(&p).unwrap());
+        assert_eq!(
+            g.transforms.len(),
+            teeth as usize,
+            "{teeth} teeth: {}",
+            g.description
+        );
+        assert!(g.axis.unwrap().z.abs() > 0.999);
+    }
+    let real = superpose::mesh::load(&common::gear_obj(), superpose::mesh::Units::Auto).unwrap();
+    assert_eq!(
+        superpose::mesh::symmetry::detect(&real).transforms.len(),
+        20
+    );
 }

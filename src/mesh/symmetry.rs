@@ -10,6 +10,10 @@ use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3
 use super::Mesh;
 use crate::geometry::{KdTree, PoseCo};
 
+/// A turned sample counts as the same surface when its mean nearest-neighbour distance to an
+/// independent sample is within this factor of the two samples' own distance.
+const SAME_SURFACE: f64 = 1.2;
+
 /// Steps used to sample a continuous symmetry.
 pub const CONTINUOUS_STEPS: u32 = 360;
 
@@ -160,8 +164,8 @@ fn about(axis: Vector3<f64>, point: Point3<f64>, angle: f64) -> Isometry3<f64> {
 
 /// Detects rotational symmetry of `mesh`: candidate axes are the model's x, y and z axes and
 /// the principal axes of its surface, through the surface centroid; an axis has order N when
-/// turning a dense surface sample by 360°/N lands it on the surface as closely as a second,
-/// independent sample does (within 1.5×). Orders up to 64 are tried, largest first; an axis
+/// turning a dense surface sample by 1, 2, 3 and N/2 steps of 360°/N lands it on the surface
+/// as closely as a second, independent sample does (within 1.2×, with 20 000 samples each). Orders up to 64 are tried, largest first; an axis
 /// that passes for 1 rad and for 7-, 11- and 13-fold turns is continuous.
 pub fn detect(mesh: &Mesh) -> SymmetryGroup {
     let a: Vec<Point3<f32>> = mesh
@@ -199,10 +203,11 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
     for i in 0..3 {
         axes.push(eig.eigenvectors.column(i).into_owned());
     }
-    let passes = |axis: &Vector3<f64>, angle: f64| {
+    let error = |axis: &Vector3<f64>, angle: f64| {
         let t = about(axis.normalize(), centroid, angle).cast::<f32>();
-        mean_nn(&mut a.iter().step_by(3).map(|p| t * p)) < 1.5 * baseline
+        mean_nn(&mut a.iter().step_by(3).map(|p| t * p)) / baseline
     };
+    let passes = |axis: &Vector3<f64>, angle: f64| error(axis, angle) < SAME_SURFACE;
     for axis in &axes {
         if passes(axis, 1.0)
             && [7u32, 11, 13]
@@ -214,16 +219,41 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
             return g;
         }
     }
+    // Every order that passes at 1, 2, 3 and N/2 steps of 360°/N (a true N-fold symmetry holds
+    // at every multiple), with its worst error. Orders whose step is only close to the true
+    // one pass at small multiples but fit worse; divisors of the true order fit as well as it.
+    // Per axis the best fit wins (the largest order among fits within 3 % of it); across axes
+    // the highest order (a plain gear is also 2-fold about an in-plane axis).
+    let mut passing: Vec<(u32, Vector3<f64>, f64)> = Vec::new();
+    for axis in &axes {
+        for n in 2..=64u32 {
+            let step = std::f64::consts::TAU / n as f64;
+            let first = error(axis, step);
+            if first >= SAME_SURFACE {
+                continue;
+            }
+            let mut worst = first;
+            for k in [2, 3, n / 2] {
+                if k > 1 && k < n {
+                    worst = worst.max(error(axis, step * k as f64));
+                }
+            }
+            if worst < SAME_SURFACE {
+                passing.push((n, *axis, worst));
+            }
+        }
+    }
     let mut best: Option<(u32, Vector3<f64>)> = None;
     for axis in &axes {
-        for n in (2..=64u32).rev() {
-            if best.is_some_and(|(b, _)| b >= n) {
-                break;
-            }
-            if passes(axis, std::f64::consts::TAU / n as f64) {
-                best = Some((n, *axis));
-                break;
-            }
+        let on_axis: Vec<_> = passing.iter().filter(|p| p.1 == *axis).collect();
+        let best_fit = on_axis.iter().map(|p| p.2).fold(f64::INFINITY, f64::min);
+        if let Some(p) = on_axis
+            .iter()
+            .filter(|p| p.2 <= best_fit * 1.03)
+            .max_by_key(|p| p.0)
+            && best.is_none_or(|b| p.0 > b.0)
+        {
+            best = Some((p.0, p.1));
         }
     }
     let g = match best {
