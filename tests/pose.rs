@@ -226,3 +226,91 @@ fn auto_symmetry_finds_the_tooth_count() {
         20
     );
 }
+
+/// A point-in-polygon test (even–odd rule) for the hand-drawn mask below.
+fn inside(poly: &[(f64, f64)], x: f64, y: f64) -> bool {
+    let mut c = false;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        if (a.1 > y) != (b.1 > y) && x < a.0 + (y - a.1) * (b.0 - a.0) / (b.1 - a.1) {
+            c = !c;
+        }
+    }
+    c
+}
+
+#[test]
+fn real_lmo_frame_can_registers_onto_a_hand_drawn_mask() {
+    let dir = common::shared_data().join("lmo_can_example_sam6d");
+    let tmp = tempfile::tempdir().unwrap();
+    let scene_dir = superpose::bop::Scene::path(tmp.path(), "test", 1);
+    for sub in ["rgb", "depth"] {
+        std::fs::create_dir_all(scene_dir.join(sub)).unwrap();
+        std::fs::copy(
+            dir.join(format!("{sub}.png")),
+            scene_dir.join(sub).join("000000.png"),
+        )
+        .unwrap();
+    }
+    let cam: superpose::bop::CameraEntry =
+        serde_json::from_slice(&std::fs::read(dir.join("camera.json")).unwrap()).unwrap();
+    std::fs::write(
+        scene_dir.join("scene_camera.json"),
+        serde_json::to_vec(&std::collections::BTreeMap::from([(0u32, cam)])).unwrap(),
+    )
+    .unwrap();
+    let frame = superpose::bop::Scene::open(&scene_dir)
+        .unwrap()
+        .read_frame(0)
+        .unwrap();
+    // The white watering can ("can", LM-O object 5), outlined by eye on a 5× zoom of rgb.png.
+    let outline = [
+        (384.0, 234.0),
+        (395.0, 229.0),
+        (410.0, 227.0),
+        (418.0, 225.0),
+        (426.0, 229.0),
+        (430.0, 240.0),
+        (431.0, 260.0),
+        (430.0, 286.0),
+        (428.0, 300.0),
+        (420.0, 306.0),
+        (405.0, 309.0),
+        (400.0, 318.0),
+        (392.0, 321.0),
+        (382.0, 318.0),
+        (378.0, 305.0),
+        (379.0, 290.0),
+        (380.0, 260.0),
+        (381.0, 240.0),
+    ];
+    let mut mask = Mask::new(640, 480);
+    for y in 0..480u32 {
+        for x in 0..640u32 {
+            mask.data[(y * 640 + x) as usize] = inside(&outline, x as f64, y as f64);
+        }
+    }
+    let can =
+        superpose::mesh::load(&dir.join("obj_000005.ply"), superpose::mesh::Units::Auto).unwrap();
+    let model = PoseModel::new(
+        Arc::new(can),
+        &superpose::mesh::symmetry::SymmetrySpec::None,
+    );
+    let mut est = GeometricEstimator::default();
+    let best = est.register(&frame, &mask, &model).unwrap()[0];
+    let out = superpose::render::Renderer::new().render(
+        &frame.intrinsics,
+        &[superpose::render::SceneObject {
+            mesh: &model.mesh,
+            pose: best.pose,
+            id: 1,
+        }],
+        &superpose::render::RenderOptions::depth_only(),
+    );
+    let iou = metrics::iou(&out.mask(1), &mask);
+    assert!(
+        iou >= 0.8,
+        "silhouette IoU {iou:.3} (score {:.3})",
+        best.score
+    );
+}

@@ -145,7 +145,7 @@ pub struct Report {
     pub recoveries: usize,
     /// Most frames from the part's (re)appearance or a loss to the next correct pose.
     pub max_frames_to_recover: Option<usize>,
-    /// Frames where the published rotation jumped by more than the true motion + 2°.
+    /// Frames where the published turn about the symmetry axis exceeded the true one + 2°.
     pub symmetry_jumps: usize,
     /// Latency per stage, ms.
     pub latency_ms: BTreeMap<String, Percentiles>,
@@ -174,9 +174,10 @@ pub struct FrameRecord {
     pub adds_mm: Option<f64>,
     /// ADD over symmetries, mm.
     pub sym_add_mm: Option<f64>,
-    /// Rotation between this and the previous published pose, degrees.
+    /// Turn about the symmetry axis (whole rotation for parts without one) between this and
+    /// the previous published pose, degrees.
     pub rotation_step_deg: Option<f64>,
-    /// Rotation between this and the previous ground-truth pose, degrees.
+    /// The same between this and the previous ground-truth pose, degrees.
     pub gt_rotation_step_deg: Option<f64>,
     /// Ground-truth visible fraction.
     pub visib_fract: f64,
@@ -214,6 +215,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     // Damped constant velocity: on the hw_sim runs it halves the drift of still parts and
     // tracks `fast` better than the undamped model (see the pose issue's notes).
     motion.gain = 0.5;
+    motion.rotation_gain = 0.5;
     let mut tracking = false;
     let mut last_published: Option<PoseCo> = None;
     let mut rows = Vec::new();
@@ -344,9 +346,11 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             false_pose += 1;
         }
         if let (Some((Some(p0), Some(g0))), Some(p1), Some(g1)) = (prev, pose_now, gt_pose) {
+            // The turn about the symmetry axis, where a wrong equivalent shows up.
+            let sym = &model.symmetry;
             let (step, gt_step) = (
-                p1.rotation_angle_to(&p0).to_degrees(),
-                g1.rotation_angle_to(&g0).to_degrees(),
+                sym.twist_between(&p0, &p1).to_degrees(),
+                sym.twist_between(&g0, &g1).to_degrees(),
             );
             record.rotation_step_deg = Some(step);
             record.gt_rotation_step_deg = Some(gt_step);

@@ -157,6 +157,25 @@ impl SymmetryGroup {
     }
 }
 
+impl SymmetryGroup {
+    /// The part of the rotation from `a` to `b` that turns about the symmetry axis (swing–twist
+    /// decomposition in the model frame), radians in [0, π]; the whole rotation angle when the
+    /// group has no axis.
+    pub fn twist_between(&self, a: &PoseCo, b: &PoseCo) -> f64 {
+        let rel = a.rotation().inverse() * b.rotation();
+        match self.axis {
+            Some(axis) => {
+                let q = rel.quaternion();
+                let along = q.imag().dot(&axis);
+                (2.0 * along.atan2(q.w))
+                    .abs()
+                    .min(std::f64::consts::TAU - (2.0 * along.atan2(q.w)).abs())
+            }
+            None => rel.angle(),
+        }
+    }
+}
+
 fn about(axis: Vector3<f64>, point: Point3<f64>, angle: f64) -> Isometry3<f64> {
     let r = UnitQuaternion::from_scaled_axis(axis * angle);
     Isometry3::from_parts(Translation3::from(point.coords - r * point.coords), r)
@@ -278,6 +297,19 @@ mod tests {
         let cube = primitives::cuboid([0.02, 0.03, 0.05]);
         let g = detect(&cube);
         assert_eq!(g.transforms.len(), 2, "{}", g.description);
+    }
+
+    #[test]
+    fn twist_is_the_turn_about_the_axis_only() {
+        let g = SymmetryGroup::discrete(6, Vector3::z(), Point3::origin());
+        let a = PoseCo::from_parts(
+            UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0),
+            Vector3::zeros(),
+        );
+        let turn = UnitQuaternion::from_scaled_axis(Vector3::z() * 0.2);
+        let tilt = UnitQuaternion::from_scaled_axis(Vector3::x() * 0.1);
+        let b = PoseCo::from_parts(a.rotation() * turn * tilt, Vector3::zeros());
+        assert!((g.twist_between(&a, &b) - 0.2).abs() < 0.01);
     }
 
     #[test]

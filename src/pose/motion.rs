@@ -10,8 +10,10 @@ use crate::geometry::PoseCo;
 pub struct ConstantVelocity {
     last: Option<PoseCo>,
     before: Option<PoseCo>,
-    /// Fraction of the last frame's motion assumed to repeat (1 = constant velocity).
+    /// Fraction of the last frame's translation assumed to repeat (1 = constant velocity).
     pub gain: f64,
+    /// The same for the rotation.
+    pub rotation_gain: f64,
 }
 
 impl Default for ConstantVelocity {
@@ -20,6 +22,7 @@ impl Default for ConstantVelocity {
             last: None,
             before: None,
             gain: 1.0,
+            rotation_gain: 1.0,
         }
     }
 }
@@ -53,7 +56,7 @@ impl ConstantVelocity {
         let dr = last.rotation() * before.rotation().inverse();
         // Damped: a fraction of the last step, so measurement noise on a still part does not
         // turn into a random walk with momentum.
-        let dr = UnitQuaternion::identity().slerp(&dr, self.gain);
+        let dr = UnitQuaternion::identity().slerp(&dr, self.rotation_gain);
         let rot = dr * last.rotation();
         let c_next = c_last + (c_last - c_before) * self.gain;
         Some(PoseCo::from_parts(rot, c_next.coords - rot * center.coords))
