@@ -98,24 +98,9 @@ fn real_lmo_frame_and_can_model() {
     let cam: CameraEntry =
         serde_json::from_slice(&std::fs::read(dir.join("camera.json")).unwrap()).unwrap();
     assert_eq!(cam.depth_scale, 1.0);
-    // Lay the frame out as a BOP scene in a temporary folder and read it with the scene reader.
+    // The frame laid out as a BOP scene, read with the scene reader.
     let tmp = tempfile::tempdir().unwrap();
-    let scene_dir = Scene::path(tmp.path(), "test", 2);
-    for sub in ["rgb", "depth"] {
-        std::fs::create_dir_all(scene_dir.join(sub)).unwrap();
-        std::fs::copy(
-            dir.join(format!("{sub}.png")),
-            scene_dir.join(sub).join("000000.png"),
-        )
-        .unwrap();
-    }
-    let mut cams = BTreeMap::new();
-    cams.insert(0u32, cam);
-    std::fs::write(
-        scene_dir.join("scene_camera.json"),
-        serde_json::to_vec(&cams).unwrap(),
-    )
-    .unwrap();
+    let scene_dir = common::lmo_scene(tmp.path());
     let scene = Scene::open(&scene_dir).unwrap();
     let f = scene.read_frame(0).unwrap();
     assert_eq!(f.color.dimensions(), (640, 480));

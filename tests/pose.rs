@@ -243,22 +243,7 @@ fn inside(poly: &[(f64, f64)], x: f64, y: f64) -> bool {
 fn real_lmo_frame_can_registers_onto_a_hand_drawn_mask() {
     let dir = common::shared_data().join("lmo_can_example_sam6d");
     let tmp = tempfile::tempdir().unwrap();
-    let scene_dir = superpose::bop::Scene::path(tmp.path(), "test", 1);
-    for sub in ["rgb", "depth"] {
-        std::fs::create_dir_all(scene_dir.join(sub)).unwrap();
-        std::fs::copy(
-            dir.join(format!("{sub}.png")),
-            scene_dir.join(sub).join("000000.png"),
-        )
-        .unwrap();
-    }
-    let cam: superpose::bop::CameraEntry =
-        serde_json::from_slice(&std::fs::read(dir.join("camera.json")).unwrap()).unwrap();
-    std::fs::write(
-        scene_dir.join("scene_camera.json"),
-        serde_json::to_vec(&std::collections::BTreeMap::from([(0u32, cam)])).unwrap(),
-    )
-    .unwrap();
+    let scene_dir = common::lmo_scene(tmp.path());
     let frame = superpose::bop::Scene::open(&scene_dir)
         .unwrap()
         .read_frame(0)
@@ -308,6 +293,7 @@ fn real_lmo_frame_can_registers_onto_a_hand_drawn_mask() {
         &superpose::render::RenderOptions::depth_only(),
     );
     let iou = metrics::iou(&out.mask(1), &mask);
+    eprintln!("LM-O can: silhouette IoU {iou:.3}, score {:.3}", best.score);
     assert!(
         iou >= 0.8,
         "silhouette IoU {iou:.3} (score {:.3})",

@@ -26,3 +26,27 @@ pub fn gear_obj() -> PathBuf {
 pub fn can_ply() -> PathBuf {
     shared_data().join("lmo_can_example_sam6d/obj_000005.ply")
 }
+
+/// The real LM-O frame of ../shared/data laid out as a one-frame BOP scene (image 0) under
+/// `root`, so it is read by the same scene reader as every dataset. Returns the scene folder.
+pub fn lmo_scene(root: &std::path::Path) -> PathBuf {
+    let dir = shared_data().join("lmo_can_example_sam6d");
+    let scene_dir = superpose::bop::Scene::path(root, "test", 2);
+    for sub in ["rgb", "depth"] {
+        std::fs::create_dir_all(scene_dir.join(sub)).unwrap();
+        std::fs::copy(
+            dir.join(format!("{sub}.png")),
+            scene_dir.join(sub).join("000000.png"),
+        )
+        .unwrap();
+    }
+    let cam: superpose::bop::CameraEntry =
+        serde_json::from_slice(&std::fs::read(dir.join("camera.json")).unwrap()).unwrap();
+    let cams = std::collections::BTreeMap::from([(0u32, cam)]);
+    std::fs::write(
+        scene_dir.join("scene_camera.json"),
+        serde_json::to_vec(&cams).unwrap(),
+    )
+    .unwrap();
+    scene_dir
+}
