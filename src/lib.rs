@@ -30,6 +30,7 @@ pub mod eval;
 pub mod geometry;
 pub mod imaging;
 pub mod mesh;
+pub mod plc;
 pub mod pose;
 pub mod render;
 pub mod rng;

@@ -1,0 +1,562 @@
+//! The Modbus register map, the PLC contract (DESIGN.md section 5; `docs/registers.md`).
+//!
+//! A [`Snapshot`] (one published result) encodes into the result block (0–49) and the integer
+//! mirror (100–115) in one go, so a read of any range is one consistent snapshot. The
+//! [`CommandBlock`] (200–219) takes writes and hands out a [`Command`] when the PLC changes the
+//! command sequence (Gocator-style handshake). Addresses, quantities and writability are
+//! checked here, before anything multiplies them; violations are Modbus exceptions.
+
+use crate::geometry::PoseCo;
+use crate::geometry::so3;
+
+/// First and last address of the result block.
+pub const RESULT_BLOCK: (u16, u16) = (0, 49);
+/// First and last address of the integer mirror.
+pub const MIRROR_BLOCK: (u16, u16) = (100, 115);
+/// First and last address of the command block.
+pub const COMMAND_BLOCK: (u16, u16) = (200, 219);
+/// Most registers one read may ask for (Modbus limit).
+pub const MAX_READ: u16 = 125;
+/// Most registers one write may carry (Modbus limit).
+pub const MAX_WRITE: u16 = 123;
+
+/// Modbus exceptions the map produces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapException {
+    /// 01: function not allowed here (a write from a client outside the allow-list).
+    IllegalFunction,
+    /// 02: an address outside the map, or a write to a read-only register.
+    IllegalDataAddress,
+    /// 03: quantity 0 or above the Modbus limit.
+    IllegalDataValue,
+}
+
+/// Pipeline state (register 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[repr(u16)]
+pub enum State {
+    /// Starting up.
+    #[default]
+    Starting = 0,
+    /// No reference: waiting for the click (enroll command or config point).
+    WaitingForEnrollment = 1,
+    /// Looking for the part.
+    Searching = 2,
+    /// Registering the pose.
+    Registering = 3,
+    /// Tracking: the pose is valid.
+    Tracking = 4,
+    /// Lost for a short while; re-registration under way.
+    LostShort = 5,
+    /// Lost for longer than the memory time; searching with the stored reference.
+    LostMemory = 6,
+    /// A fault (see the error code).
+    Fault = 7,
+}
+
+/// Error codes (register 3). Stable numbers: PLC programs switch on them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[repr(u16)]
+pub enum ErrorCode {
+    /// No error.
+    #[default]
+    None = 0,
+    /// The camera cannot be opened.
+    CameraOpen = 1,
+    /// No frame for longer than the stale timeout.
+    CameraStale = 2,
+    /// A frame could not be decoded (corrupt, wrong size).
+    CameraCorruptFrame = 3,
+    /// The camera changed resolution; reopened with the new intrinsics.
+    CameraResolutionChanged = 4,
+    /// The part's mesh could not be loaded.
+    MeshLoad = 10,
+    /// A configured model file (ONNX) is missing or does not match its interface.
+    ModelLoad = 11,
+    /// No reference is enrolled.
+    NotEnrolled = 20,
+    /// Enrollment failed (the click is not on a part, no pose).
+    EnrollmentFailed = 21,
+    /// The stored reference is unreadable or foreign; ignored.
+    ReferenceCorrupt = 22,
+    /// Registration found no pose that explains the observation.
+    RegistrationFailed = 30,
+    /// An internal error; see the log.
+    Internal = 40,
+}
+
+/// Status bits (register 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Status {
+    /// Bit 0: frames arrive.
+    pub camera_ok: bool,
+    /// Bit 1: the mesh (and models) are loaded.
+    pub models_loaded: bool,
+    /// Bit 2: a reference is enrolled.
+    pub enrolled: bool,
+    /// Bit 3: the pose registers hold the pose of the current frame.
+    pub pose_valid: bool,
+    /// Bit 4: tracking.
+    pub tracking: bool,
+    /// Bit 5: lost.
+    pub lost: bool,
+    /// Bit 6: re-acquiring.
+    pub reacquiring: bool,
+    /// Bit 7: fault.
+    pub fault: bool,
+    /// Bit 8: a command is executing.
+    pub command_busy: bool,
+}
+
+impl Status {
+    /// The register value.
+    pub fn bits(&self) -> u16 {
+        [
+            self.camera_ok,
+            self.models_loaded,
+            self.enrolled,
+            self.pose_valid,
+            self.tracking,
+            self.lost,
+            self.reacquiring,
+            self.fault,
+            self.command_busy,
+        ]
+        .iter()
+        .enumerate()
+        .fold(0, |acc, (i, &b)| acc | (u16::from(b) << i))
+    }
+}
+
+/// Word order of 32-bit values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum WordOrder {
+    /// High word first ("ABCD", the default).
+    #[default]
+    Big,
+    /// Low word first ("CDAB", `word_order = "little"`).
+    Little,
+}
+
+/// One published result, as the registers show it.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Snapshot {
+    /// Register 0.
+    pub heartbeat: u16,
+    /// Register 1.
+    pub status: Status,
+    /// Register 2.
+    pub state: State,
+    /// Register 3.
+    pub error_code: ErrorCode,
+    /// Registers 4–5: +1 for every new pose published.
+    pub result_seq: u32,
+    /// Registers 6–7: frame the pose belongs to.
+    pub frame_seq: u32,
+    /// Registers 8–9: capture time of that frame, ms since start.
+    pub capture_ms: u32,
+    /// The last good pose (registers 10–31 and the mirror); `None` before the first one.
+    /// When the part is not tracked the registers keep the last good pose with
+    /// `status.pose_valid` cleared — never a wrong one.
+    pub pose: Option<PoseCo>,
+    /// Confidence 0..1 of that pose.
+    pub confidence: f32,
+    /// Register 32: capture → publish latency, ms.
+    pub latency_ms: f64,
+    /// Register 33: pipeline rate, frames per second.
+    pub rate_fps: f64,
+    /// Register 34: frames since the part was last seen.
+    pub frames_since_seen: u16,
+}
+
+/// Encoded registers 0–115 (50–99 unused) and the encoder.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct InputImage {
+    regs: [u16; 116],
+}
+
+fn put_u32(regs: &mut [u16], at: usize, v: u32, order: WordOrder) {
+    let (hi, lo) = ((v >> 16) as u16, v as u16);
+    let (a, b) = match order {
+        WordOrder::Big => (hi, lo),
+        WordOrder::Little => (lo, hi),
+    };
+    regs[at] = a;
+    regs[at + 1] = b;
+}
+
+fn put_f32(regs: &mut [u16], at: usize, v: f32, order: WordOrder) {
+    put_u32(regs, at, v.to_bits(), order);
+}
+
+/// Saturating conversion to u16 units.
+fn units_u16(v: f64, per_unit: f64) -> u16 {
+    let x = (v / per_unit).round();
+    if x.is_nan() || x <= 0.0 {
+        0
+    } else if x >= u16::MAX as f64 {
+        u16::MAX
+    } else {
+        x as u16
+    }
+}
+
+/// Saturating conversion to i32 units.
+fn units_i32(v: f64, per_unit: f64) -> i32 {
+    let x = (v / per_unit).round();
+    if x.is_nan() {
+        0
+    } else {
+        x.clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    }
+}
+
+/// The pose in register units: x, y, z (mm), quaternion w, x, y, z, and rx, ry, rz (degrees,
+/// Z-Y-X intrinsic: `R = Rz(rz) · Ry(ry) · Rx(rx)`).
+pub fn pose_fields(pose: &PoseCo) -> ([f64; 3], [f64; 4], [f64; 3]) {
+    let t = pose.translation() * 1000.0;
+    let q = pose.rotation();
+    let (roll, pitch, yaw) = so3::euler_zyx(&q);
+    (
+        [t.x, t.y, t.z],
+        [q.w, q.i, q.j, q.k],
+        [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
+    )
+}
+
+impl InputImage {
+    /// Encodes a snapshot.
+    pub fn encode(s: &Snapshot, order: WordOrder) -> Self {
+        let mut r = [0u16; 116];
+        r[0] = s.heartbeat;
+        r[1] = s.status.bits();
+        r[2] = s.state as u16;
+        r[3] = s.error_code as u16;
+        put_u32(&mut r, 4, s.result_seq, order);
+        put_u32(&mut r, 6, s.frame_seq, order);
+        put_u32(&mut r, 8, s.capture_ms, order);
+        if let Some(pose) = &s.pose {
+            let (t, q, e) = pose_fields(pose);
+            for i in 0..3 {
+                put_f32(&mut r, 10 + 2 * i, t[i] as f32, order);
+                put_f32(&mut r, 24 + 2 * i, e[i] as f32, order);
+                // Mirror: µm and millidegrees as i32.
+                put_u32(&mut r, 100 + 2 * i, units_i32(t[i], 0.001) as u32, order);
+                put_u32(&mut r, 106 + 2 * i, units_i32(e[i], 0.001) as u32, order);
+            }
+            for (i, v) in q.iter().enumerate() {
+                put_f32(&mut r, 16 + 2 * i, *v as f32, order);
+            }
+        }
+        let confidence = if s.confidence.is_finite() {
+            s.confidence.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        put_f32(&mut r, 30, confidence, order);
+        r[32] = units_u16(s.latency_ms, 0.1);
+        r[33] = units_u16(s.rate_fps, 0.1);
+        r[34] = s.frames_since_seen;
+        r[112] = units_u16(confidence as f64, 0.001);
+        r[113] = s.result_seq as u16;
+        InputImage { regs: r }
+    }
+
+    /// Registers `[addr, addr + qty)` for FC03/FC04: the whole range must lie inside the result
+    /// block, the mirror or (for the command block) [`CommandBlock::read`].
+    pub fn read(&self, addr: u16, qty: u16) -> Result<Vec<u16>, MapException> {
+        check_read_quantity(qty)?;
+        let end = addr as u32 + qty as u32 - 1;
+        for (lo, hi) in [RESULT_BLOCK, MIRROR_BLOCK] {
+            if addr >= lo && end <= hi as u32 {
+                return Ok(self.regs[addr as usize..=end as usize].to_vec());
+            }
+        }
+        Err(MapException::IllegalDataAddress)
+    }
+}
+
+fn check_read_quantity(qty: u16) -> Result<(), MapException> {
+    if qty == 0 || qty > MAX_READ {
+        return Err(MapException::IllegalDataValue);
+    }
+    Ok(())
+}
+
+/// A command from the PLC.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Command {
+    /// 1: re-register now.
+    Reregister,
+    /// 2: enroll at pixel (x, y).
+    Enroll {
+        /// Pixel column.
+        x: u16,
+        /// Pixel row.
+        y: u16,
+    },
+    /// 3: forget the stored reference.
+    Forget,
+    /// 4: acknowledge the result.
+    Acknowledge,
+}
+
+/// Result of the last executed command (register 211).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[repr(u16)]
+pub enum CommandResult {
+    /// Done.
+    #[default]
+    Ok = 0,
+    /// Still executing.
+    Busy = 1,
+    /// Not accepted (unknown code, point outside the image).
+    Rejected = 2,
+    /// Accepted but failed.
+    Failed = 3,
+}
+
+/// The command block, holding registers 200–219.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct CommandBlock {
+    code: u16,
+    point: [u16; 2],
+    seq: u16,
+    last_seq: u16,
+    last_result: CommandResult,
+    pending: Option<u16>,
+}
+
+impl CommandBlock {
+    /// Registers `[addr, addr + qty)` inside 200–219 (FC03).
+    pub fn read(&self, addr: u16, qty: u16) -> Result<Vec<u16>, MapException> {
+        check_read_quantity(qty)?;
+        let end = addr as u32 + qty as u32 - 1;
+        if addr < COMMAND_BLOCK.0 || end > COMMAND_BLOCK.1 as u32 {
+            return Err(MapException::IllegalDataAddress);
+        }
+        Ok((addr as u32..=end).map(|a| self.value(a as u16)).collect())
+    }
+
+    fn value(&self, addr: u16) -> u16 {
+        match addr {
+            200 => self.code,
+            201 => self.point[0],
+            202 => self.point[1],
+            203 => self.seq,
+            210 => self.last_seq,
+            211 => self.last_result as u16,
+            _ => 0,
+        }
+    }
+
+    /// FC06/FC16 write of `values` at `addr`: only 200–203 are writable (all or nothing).
+    /// A changed command sequence (203) makes the command pending.
+    pub fn write(&mut self, addr: u16, values: &[u16]) -> Result<(), MapException> {
+        if values.is_empty() || values.len() > MAX_WRITE as usize {
+            return Err(MapException::IllegalDataValue);
+        }
+        let end = addr as u32 + values.len() as u32 - 1;
+        if addr < COMMAND_BLOCK.0 || end > 203 {
+            return Err(MapException::IllegalDataAddress);
+        }
+        for (i, &v) in values.iter().enumerate() {
+            match addr as usize + i {
+                200 => self.code = v,
+                201 => self.point[0] = v,
+                202 => self.point[1] = v,
+                203 => {
+                    if v != self.seq {
+                        self.pending = Some(v);
+                    }
+                    self.seq = v;
+                }
+                _ => unreachable!("checked above"),
+            }
+        }
+        Ok(())
+    }
+
+    /// The command to execute, once per change of the sequence register. An unknown code is
+    /// answered at once with `Rejected`.
+    pub fn take_pending(&mut self) -> Option<Command> {
+        let seq = self.pending.take()?;
+        let cmd = match self.code {
+            1 => Some(Command::Reregister),
+            2 => Some(Command::Enroll {
+                x: self.point[0],
+                y: self.point[1],
+            }),
+            3 => Some(Command::Forget),
+            4 => Some(Command::Acknowledge),
+            _ => None,
+        };
+        self.last_seq = seq;
+        self.last_result = if cmd.is_some() {
+            CommandResult::Busy
+        } else {
+            CommandResult::Rejected
+        };
+        cmd
+    }
+
+    /// Records how the pending command ended.
+    pub fn finish(&mut self, result: CommandResult) {
+        self.last_result = result;
+    }
+
+    /// Whether a command is executing.
+    pub fn busy(&self) -> bool {
+        self.last_result == CommandResult::Busy
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn f32_at(regs: &[u16], i: usize, order: WordOrder) -> f32 {
+        let (a, b) = (regs[i] as u32, regs[i + 1] as u32);
+        f32::from_bits(match order {
+            WordOrder::Big => (a << 16) | b,
+            WordOrder::Little => (b << 16) | a,
+        })
+    }
+
+    fn sample() -> Snapshot {
+        let rot = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3);
+        Snapshot {
+            heartbeat: 7,
+            status: Status {
+                camera_ok: true,
+                pose_valid: true,
+                tracking: true,
+                ..Status::default()
+            },
+            state: State::Tracking,
+            result_seq: 0x0001_0002,
+            frame_seq: 99,
+            capture_ms: 123_456,
+            pose: Some(PoseCo::from_parts(
+                rot,
+                Vector3::new(0.0125, -0.0031, 0.4567),
+            )),
+            confidence: 0.87,
+            latency_ms: 12.34,
+            rate_fps: 29.97,
+            frames_since_seen: 0,
+            ..Snapshot::default()
+        }
+    }
+
+    #[test]
+    fn worked_example_abcd() {
+        let img = InputImage::encode(&sample(), WordOrder::Big);
+        let r = img.read(0, 35).unwrap();
+        assert_eq!(r[0], 7);
+        assert_eq!(r[1], 0b1_1001); // camera ok, pose valid, tracking
+        assert_eq!(r[2], 4);
+        assert_eq!((r[4], r[5]), (0x0001, 0x0002)); // high word first
+        assert!((f32_at(&r, 10, WordOrder::Big) - 12.5).abs() < 1e-4);
+        assert!((f32_at(&r, 14, WordOrder::Big) - 456.7).abs() < 1e-3);
+        // Euler Z-Y-X: rx, ry, rz = roll, pitch, yaw.
+        assert!((f32_at(&r, 24, WordOrder::Big) - 0.1f32.to_degrees()).abs() < 1e-3);
+        assert!((f32_at(&r, 26, WordOrder::Big) + 0.2f32.to_degrees()).abs() < 1e-3);
+        assert!((f32_at(&r, 28, WordOrder::Big) - 0.3f32.to_degrees()).abs() < 1e-3);
+        assert!((f32_at(&r, 30, WordOrder::Big) - 0.87).abs() < 1e-6);
+        assert_eq!(r[32], 123); // 12.3 ms in 0.1 ms units
+        assert_eq!(r[33], 300);
+        // The mirror agrees with the floats.
+        let m = img.read(100, 16).unwrap();
+        let i32_at = |i: usize| (((m[i] as u32) << 16) | m[i + 1] as u32) as i32;
+        assert_eq!(i32_at(0), 12_500);
+        assert_eq!(i32_at(2), -3_100);
+        assert_eq!(i32_at(4), 456_700);
+        assert_eq!(i32_at(6), (0.1f64.to_degrees() * 1000.0).round() as i32);
+        assert_eq!(m[12], 870);
+        assert_eq!(m[13], 0x0002);
+    }
+
+    #[test]
+    fn little_word_order_swaps_words_only() {
+        let big = InputImage::encode(&sample(), WordOrder::Big)
+            .read(0, 50)
+            .unwrap();
+        let little = InputImage::encode(&sample(), WordOrder::Little)
+            .read(0, 50)
+            .unwrap();
+        assert_eq!(big[..4], little[..4]);
+        for i in (4..32).step_by(2) {
+            assert_eq!(
+                (big[i], big[i + 1]),
+                (little[i + 1], little[i]),
+                "register {i}"
+            );
+        }
+    }
+
+    #[test]
+    fn addresses_and_quantities_are_checked() {
+        let img = InputImage::encode(&sample(), WordOrder::Big);
+        assert_eq!(img.read(0, 0), Err(MapException::IllegalDataValue));
+        assert_eq!(img.read(0, 126), Err(MapException::IllegalDataValue));
+        assert_eq!(img.read(0, 0x8000), Err(MapException::IllegalDataValue));
+        assert_eq!(
+            img.read(40, 20),
+            Err(MapException::IllegalDataAddress),
+            "spans the gap"
+        );
+        assert_eq!(img.read(65535, 1), Err(MapException::IllegalDataAddress));
+        assert_eq!(
+            img.read(65535, 125),
+            Err(MapException::IllegalDataAddress),
+            "no overflow"
+        );
+        assert_eq!(
+            img.read(35, 15).unwrap(),
+            vec![0; 15],
+            "reserved reads as 0"
+        );
+        // Saturation: a huge latency does not wrap.
+        let s = Snapshot {
+            latency_ms: 1e9,
+            ..sample()
+        };
+        assert_eq!(
+            InputImage::encode(&s, WordOrder::Big).read(32, 1).unwrap(),
+            vec![u16::MAX]
+        );
+    }
+
+    #[test]
+    fn command_handshake() {
+        let mut c = CommandBlock::default();
+        assert_eq!(c.write(200, &[2, 320, 240]), Ok(()));
+        assert_eq!(c.take_pending(), None, "no sequence change yet");
+        assert_eq!(c.write(203, &[1]), Ok(()));
+        assert_eq!(c.take_pending(), Some(Command::Enroll { x: 320, y: 240 }));
+        assert_eq!(c.read(210, 2).unwrap(), vec![1, CommandResult::Busy as u16]);
+        c.finish(CommandResult::Ok);
+        assert_eq!(c.read(211, 1).unwrap(), vec![0]);
+        // Writing the same sequence again does nothing; a new one runs again.
+        c.write(203, &[1]).unwrap();
+        assert_eq!(c.take_pending(), None);
+        c.write(200, &[9]).unwrap();
+        c.write(203, &[2]).unwrap();
+        assert_eq!(c.take_pending(), None, "unknown code");
+        assert_eq!(
+            c.read(210, 2).unwrap(),
+            vec![2, CommandResult::Rejected as u16]
+        );
+        // Read-only and outside registers refuse writes, all or nothing.
+        assert_eq!(c.write(210, &[5]), Err(MapException::IllegalDataAddress));
+        assert_eq!(
+            c.write(202, &[1, 2, 3]),
+            Err(MapException::IllegalDataAddress)
+        );
+        assert_eq!(c.write(10, &[1]), Err(MapException::IllegalDataAddress));
+        assert_eq!(c.write(200, &[]), Err(MapException::IllegalDataValue));
+        assert_eq!(c.read(199, 2), Err(MapException::IllegalDataAddress));
+    }
+}
