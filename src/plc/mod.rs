@@ -1,4 +1,5 @@
 //! The PLC side (DESIGN.md section 5): the Modbus register map and its encodings
-//! ([`registers`]). The tokio-modbus server that serves it is not built yet.
+//! ([`registers`]) and the tokio-modbus TCP server that serves it ([`server`]).
 
 pub mod registers;
+pub mod server;

@@ -1,0 +1,280 @@
+//! The Modbus TCP server with a real client (tokio-modbus) and with raw malformed traffic.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use nalgebra::{UnitQuaternion, Vector3};
+use superpose::geometry::PoseCo;
+use superpose::plc::registers::{Command, InputImage, Snapshot, State, Status, WordOrder};
+use superpose::plc::server::{PlcState, ServerSettings, serve};
+use tokio_modbus::prelude::*;
+
+fn snapshot(seq: u32) -> Snapshot {
+    Snapshot {
+        heartbeat: 3,
+        status: Status {
+            camera_ok: true,
+            pose_valid: true,
+            tracking: true,
+            ..Status::default()
+        },
+        state: State::Tracking,
+        result_seq: seq,
+        pose: Some(PoseCo::from_parts(
+            UnitQuaternion::identity(),
+            Vector3::new(0.0125, 0.0, 0.45),
+        )),
+        confidence: 0.9,
+        ..Snapshot::default()
+    }
+}
+
+/// Starts a server on 127.0.0.1:0 in its own runtime thread; returns its address and state.
+fn start(settings: ServerSettings) -> (SocketAddr, Arc<PlcState>) {
+    let state = Arc::new(PlcState::new(InputImage::encode(
+        &snapshot(1),
+        WordOrder::Big,
+    )));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let st = state.clone();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+            tx.send(listener.local_addr().unwrap()).unwrap();
+            serve(listener, st, settings, std::future::pending())
+                .await
+                .unwrap();
+        });
+    });
+    (rx.recv().unwrap(), state)
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn reads_writes_and_exceptions_with_tokio_modbus() {
+    let (addr, state) = start(ServerSettings::default());
+    rt().block_on(async {
+        let mut ctx = tcp::connect(addr).await.unwrap();
+        let r = ctx.read_input_registers(0, 35).await.unwrap().unwrap();
+        assert_eq!((r[1], r[2], r[5]), (0b1_1001, 4, 1));
+        assert_eq!(f32::from_bits(((r[10] as u32) << 16) | r[11] as u32), 12.5);
+        assert_eq!(
+            ctx.read_holding_registers(0, 35).await.unwrap().unwrap(),
+            r,
+            "FC03 = FC04"
+        );
+        let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
+        assert_eq!(((m[0] as i32) << 16) | m[1] as i32, 12_500);
+        // A new result: the next read sees it whole.
+        state.publish(InputImage::encode(&snapshot(2), WordOrder::Big));
+        assert_eq!(
+            ctx.read_input_registers(4, 2).await.unwrap().unwrap(),
+            vec![0, 2]
+        );
+        // Command handshake from an allowed address (127.0.0.1).
+        ctx.write_multiple_registers(200, &[2, 320, 240])
+            .await
+            .unwrap()
+            .unwrap();
+        ctx.write_single_register(203, 7).await.unwrap().unwrap();
+        assert_eq!(
+            state.with_commands(|c| c.take_pending()),
+            Some(Command::Enroll { x: 320, y: 240 })
+        );
+        assert_eq!(
+            ctx.read_holding_registers(210, 1).await.unwrap().unwrap(),
+            vec![7]
+        );
+        // Exceptions: 02 for addresses, 03 for quantities, 02 for writes outside 200–203.
+        assert_eq!(
+            ctx.read_input_registers(40, 20).await.unwrap(),
+            Err(ExceptionCode::IllegalDataAddress)
+        );
+        assert_eq!(
+            ctx.read_input_registers(0, 126).await.unwrap(),
+            Err(ExceptionCode::IllegalDataValue)
+        );
+        assert_eq!(
+            ctx.read_input_registers(200, 2).await.unwrap(),
+            Err(ExceptionCode::IllegalDataAddress),
+            "FC04 has no command block"
+        );
+        assert_eq!(
+            ctx.write_single_register(10, 1).await.unwrap(),
+            Err(ExceptionCode::IllegalDataAddress)
+        );
+        assert_eq!(
+            ctx.write_single_register(210, 1).await.unwrap(),
+            Err(ExceptionCode::IllegalDataAddress)
+        );
+        assert_eq!(
+            ctx.read_coils(0, 1).await.unwrap(),
+            Err(ExceptionCode::IllegalFunction)
+        );
+    });
+}
+
+#[test]
+fn writes_from_outside_the_allow_list_are_refused() {
+    let (addr, state) = start(ServerSettings {
+        write_allow: vec![],
+        ..ServerSettings::default()
+    });
+    rt().block_on(async {
+        let mut ctx = tcp::connect(addr).await.unwrap();
+        assert_eq!(
+            ctx.write_single_register(203, 1).await.unwrap(),
+            Err(ExceptionCode::IllegalFunction)
+        );
+        assert!(
+            ctx.read_input_registers(0, 3).await.unwrap().is_ok(),
+            "reads still work"
+        );
+    });
+    assert_eq!(state.with_commands(|c| c.take_pending()), None);
+}
+
+/// Sends raw bytes and returns what came back within `wait` (empty if closed or silent).
+fn raw(addr: SocketAddr, bytes: &[u8], wait: Duration) -> Vec<u8> {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(wait)).unwrap();
+    let _ = s.write_all(bytes);
+    let mut buf = vec![0u8; 512];
+    match s.read(&mut buf) {
+        Ok(n) => buf[..n].to_vec(),
+        Err(_) => Vec::new(),
+    }
+}
+
+fn mbap(tid: u16, proto: u16, len: u16, unit: u8, pdu: &[u8]) -> Vec<u8> {
+    let mut v = Vec::new();
+    v.extend_from_slice(&tid.to_be_bytes());
+    v.extend_from_slice(&proto.to_be_bytes());
+    v.extend_from_slice(&len.to_be_bytes());
+    v.push(unit);
+    v.extend_from_slice(pdu);
+    v
+}
+
+fn healthy(addr: SocketAddr) {
+    // A well-formed FC04 read of register 0 still gets its answer.
+    let reply = raw(
+        addr,
+        &mbap(9, 0, 6, 1, &[0x04, 0, 0, 0, 1]),
+        Duration::from_secs(2),
+    );
+    assert_eq!(
+        &reply[..2],
+        &[0, 9],
+        "server answers after malformed traffic: {reply:?}"
+    );
+    assert_eq!(reply[7], 0x04);
+}
+
+#[test]
+fn malformed_traffic_keeps_the_server_up() {
+    let (addr, _) = start(ServerSettings {
+        idle_timeout: Duration::from_millis(500),
+        ..ServerSettings::default()
+    });
+    let short = Duration::from_millis(300);
+    for len in [0u16, 1, 255, 65535] {
+        raw(addr, &mbap(1, 0, len, 1, &[0x04, 0, 0, 0, 1]), short);
+        healthy(addr);
+    }
+    raw(addr, &mbap(1, 7, 6, 1, &[0x04, 0, 0, 0, 1]), short); // wrong protocol id
+    healthy(addr);
+    for qty in [0u16, 126, 0x8000] {
+        let q = qty.to_be_bytes();
+        let reply = raw(addr, &mbap(2, 0, 6, 1, &[0x03, 0, 0, q[0], q[1]]), short);
+        assert_eq!(
+            reply.get(7..9),
+            Some(&[0x83, 0x03][..]),
+            "quantity {qty}: exception 03, got {reply:?}"
+        );
+        healthy(addr);
+    }
+    // FC16 announcing 0x8000 registers (tokio-modbus multiplies it by 2 as u16).
+    raw(
+        addr,
+        &mbap(3, 0, 8, 1, &[0x10, 0, 200, 0x80, 0x00, 0x00, 0x00]),
+        short,
+    );
+    healthy(addr);
+    // An unknown function code: exception 01.
+    let reply = raw(addr, &mbap(4, 0, 2, 1, &[0x41]), short);
+    assert_eq!(reply.get(7..9), Some(&[0xC1, 0x01][..]), "{reply:?}");
+    // A truncated request the codec cannot decode (FC 0x2B without its MEI type): that
+    // connection is dropped, the server carries on.
+    raw(addr, &mbap(4, 0, 2, 1, &[0x2B]), short);
+    healthy(addr);
+    // Garbage.
+    raw(addr, &[0xFF; 300], short);
+    healthy(addr);
+}
+
+#[test]
+fn silent_and_trickling_clients_are_closed_and_the_cap_evicts_the_idlest() {
+    let (addr, _) = start(ServerSettings {
+        idle_timeout: Duration::from_millis(400),
+        max_clients: 2,
+        ..ServerSettings::default()
+    });
+    // Connects and sends nothing: closed after the idle timeout.
+    let mut silent = TcpStream::connect(addr).unwrap();
+    silent
+        .set_read_timeout(Some(Duration::from_secs(3)))
+        .unwrap();
+    let t0 = Instant::now();
+    let mut buf = [0u8; 16];
+    let n = silent.read(&mut buf).unwrap_or(0);
+    assert_eq!(n, 0, "closed");
+    assert!(
+        t0.elapsed() < Duration::from_secs(2),
+        "closed by the idle timeout"
+    );
+    // One byte every 100 ms never completes a request: closed too.
+    let mut slow = TcpStream::connect(addr).unwrap();
+    let frame = mbap(5, 0, 6, 1, &[0x04, 0, 0, 0, 1]);
+    let t0 = Instant::now();
+    let mut closed = false;
+    for b in frame.iter().cycle().take(40) {
+        if slow.write_all(&[*b]).is_err() {
+            closed = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        if t0.elapsed() > Duration::from_secs(3) {
+            break;
+        }
+    }
+    slow.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    closed |= matches!(slow.read(&mut buf), Ok(0) | Err(_));
+    assert!(closed, "a trickling client is closed");
+    // The cap: two idle clients, a third arrives, the one idle longest is closed.
+    let mut a = TcpStream::connect(addr).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let _b = TcpStream::connect(addr).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    healthy(addr);
+    a.set_read_timeout(Some(Duration::from_millis(300)))
+        .unwrap();
+    assert!(
+        matches!(a.read(&mut buf), Ok(0)),
+        "the oldest idle client was closed"
+    );
+}
