@@ -155,6 +155,52 @@ impl Mask {
         (x0 != u32::MAX).then(|| [x0, y0, x1 - x0 + 1, y1 - y0 + 1])
     }
 
+    /// The pixel farthest from the mask's border (chamfer 3-4 distance), the "most interior
+    /// point" where an operator would click; `None` for an empty mask.
+    pub fn most_interior_point(&self) -> Option<(u32, u32)> {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let big = u32::MAX / 2;
+        let mut d: Vec<u32> = self.data.iter().map(|&b| if b { big } else { 0 }).collect();
+        let get = |d: &Vec<u32>, x: isize, y: isize| {
+            if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
+                0
+            } else {
+                d[y as usize * w + x as usize]
+            }
+        };
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let i = y as usize * w + x as usize;
+                if d[i] == 0 {
+                    continue;
+                }
+                let v = (get(&d, x - 1, y) + 3)
+                    .min(get(&d, x, y - 1) + 3)
+                    .min(get(&d, x - 1, y - 1) + 4)
+                    .min(get(&d, x + 1, y - 1) + 4);
+                d[i] = d[i].min(v);
+            }
+        }
+        for y in (0..h as isize).rev() {
+            for x in (0..w as isize).rev() {
+                let i = y as usize * w + x as usize;
+                if d[i] == 0 {
+                    continue;
+                }
+                let v = (get(&d, x + 1, y) + 3)
+                    .min(get(&d, x, y + 1) + 3)
+                    .min(get(&d, x + 1, y + 1) + 4)
+                    .min(get(&d, x - 1, y + 1) + 4);
+                d[i] = d[i].min(v);
+            }
+        }
+        let (i, &best) = d
+            .iter()
+            .enumerate()
+            .max_by_key(|(i, v)| (**v, std::cmp::Reverse(*i)))?;
+        (best > 0).then_some(((i % w) as u32, (i / w) as u32))
+    }
+
     /// Reads an 8-bit PNG; any non-zero value is inside.
     pub fn read_png(path: &Path) -> Result<Self, ImageError> {
         let img = open(path)?.to_luma8();
@@ -229,6 +275,19 @@ mod tests {
         let back = DepthImage::from_u16(4, 1, &raw, 0.0001);
         assert!((back.data[0] - 0.5).abs() < 1e-6);
         assert_eq!(back.get(1, 0), None);
+    }
+
+    #[test]
+    fn most_interior_point_of_a_rectangle_is_its_centre() {
+        let mut m = Mask::new(20, 12);
+        for y in 2..9 {
+            for x in 3..16 {
+                m.data[y * 20 + x] = true;
+            }
+        }
+        let (x, y) = m.most_interior_point().unwrap();
+        assert!((8..=10).contains(&x) && y == 5, "{x},{y}");
+        assert_eq!(Mask::new(4, 4).most_interior_point(), None);
     }
 
     #[test]

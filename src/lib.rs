@@ -34,3 +34,4 @@ pub mod plc;
 pub mod pose;
 pub mod render;
 pub mod rng;
+pub mod segment;

@@ -1,0 +1,414 @@
+//! The classical RGB-D segmenter.
+//!
+//! 1. Support plane: RANSAC over the valid depth within reach of the prompts; pixels within
+//!    its tolerance (at least 2 mm, wider for noisy depth: 2.5 robust σ of the inliers) are
+//!    background.
+//! 2. Region growing from the positive prompts over 4-neighbours with valid depth, off the
+//!    plane, depth-continuous (a jump larger than 1.5 % of the depth + 1.5 mm stops it), inside
+//!    a disc of 0.65 × the part's projected diameter around the prompts (the CAD model says how
+//!    big the part can be), and not within 3 px of a negative prompt.
+//! 3. A colour model (mean and spread of the pixels around the prompts) refuses pixels far from
+//!    the part's colour, which cuts it from touching neighbours of another colour.
+//! 4. Clean-up: the largest 4-connected component, holes closed (3×3 closing, then pixels
+//!    without depth enclosed by the mask), and a one-pixel rim where the sensor drops depth at
+//!    the part's edge.
+//!
+//! Tracking seeds the same growth from the previous mask's interior (or the projected pose's
+//! silhouette) instead of a click.
+
+use std::collections::VecDeque;
+
+use nalgebra::Point3;
+
+use super::{NoMask, Prompt, Segmentation, Segmenter};
+use crate::camera::RgbdFrame;
+use crate::geometry::plane::{self, Plane};
+use crate::imaging::Mask;
+use crate::rng::Rng;
+
+/// Settings of the depth segmenter.
+#[derive(Clone, Debug)]
+pub struct DepthSegmenterParams {
+    /// Points closer than this to the support plane are background, metres.
+    pub plane_tolerance_m: f32,
+    /// Relative depth jump that stops growth.
+    pub jump_rel: f32,
+    /// Absolute part of the depth jump, metres.
+    pub jump_abs_m: f32,
+    /// Region radius around the seeds, in projected diameters.
+    pub radius_diameters: f64,
+    /// Colour distance (0..255 units, per channel RMS) beyond which a pixel is refused.
+    pub color_limit: f32,
+}
+
+impl Default for DepthSegmenterParams {
+    fn default() -> Self {
+        DepthSegmenterParams {
+            plane_tolerance_m: 0.002,
+            jump_rel: 0.015,
+            jump_abs_m: 0.0015,
+            radius_diameters: 0.65,
+            color_limit: 90.0,
+        }
+    }
+}
+
+/// The classical segmenter.
+#[derive(Default)]
+pub struct DepthSegmenter {
+    /// Settings.
+    pub params: DepthSegmenterParams,
+}
+
+struct Region {
+    mask: Mask,
+    expected_px: f64,
+}
+
+impl DepthSegmenter {
+    fn support_plane(
+        &self,
+        frame: &RgbdFrame,
+        center: (f64, f64),
+        radius_px: f64,
+    ) -> Option<(Plane, f32)> {
+        let k = &frame.intrinsics;
+        let mut pts = Vec::new();
+        let r = (radius_px * 2.5).max(20.0);
+        let step = ((r / 40.0).ceil() as i64).max(1);
+        let (cx, cy) = (center.0 as i64, center.1 as i64);
+        let ri = r as i64;
+        for y in (cy - ri..=cy + ri).step_by(step as usize) {
+            for x in (cx - ri..=cx + ri).step_by(step as usize) {
+                if x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
+                    continue;
+                }
+                if let Some(z) = frame.depth.get(x as u32, y as u32) {
+                    pts.push(k.back_project(x as f64, y as f64, z as f64).cast::<f32>());
+                }
+            }
+        }
+        let base = self.params.plane_tolerance_m;
+        let mut rng = Rng::new(pts.len() as u64);
+        let mut candidates = pts;
+        // The support is the plane with the parts in front of it: a plane through the tops of
+        // several parts has the floor behind it, so look again behind it (twice at most).
+        for _ in 0..3 {
+            let (plane, inliers) = plane::ransac(&candidates, base, 80, &mut rng)?;
+            // A support plane holds a good share of the surroundings.
+            if inliers * 5 <= candidates.len() {
+                return None;
+            }
+            // Noise grows with z²: widen the band to 2.5 robust σ of the points near the plane.
+            let mut res: Vec<f32> = candidates
+                .iter()
+                .map(|p| plane.distance(p).abs())
+                .filter(|d| *d <= 2.0 * base)
+                .collect();
+            let mid = res.len() / 2;
+            let mad = *res.select_nth_unstable_by(mid, f32::total_cmp).1;
+            let tol = (2.5 * 1.4826 * mad).max(base);
+            // Orient the normal towards the camera (the origin): behind = farther along it.
+            let toward = if plane.offset < 0.0 { 1.0 } else { -1.0 };
+            let behind: Vec<Point3<f32>> = candidates
+                .iter()
+                .filter(|p| toward * plane.distance(p) < -tol)
+                .copied()
+                .collect();
+            if behind.len() * 7 < candidates.len() {
+                return Some((plane, tol));
+            }
+            candidates = behind;
+        }
+        None
+    }
+
+    /// Grows the region from `seeds` (pixels).
+    fn grow(
+        &self,
+        frame: &RgbdFrame,
+        seeds: &[(u32, u32)],
+        negative: &[(f64, f64)],
+        diameter_m: f64,
+    ) -> Result<Region, NoMask> {
+        let k = &frame.intrinsics;
+        let (w, h) = (k.width as i64, k.height as i64);
+        let (sx, sy) = seeds
+            .iter()
+            .fold((0.0, 0.0), |a, s| (a.0 + s.0 as f64, a.1 + s.1 as f64));
+        let center = (sx / seeds.len() as f64, sy / seeds.len() as f64);
+        let zs: Vec<f32> = seeds
+            .iter()
+            .filter_map(|&(x, y)| frame.depth.get(x, y))
+            .collect();
+        if zs.is_empty() {
+            return Err(NoMask::Background {
+                x: center.0,
+                y: center.1,
+            });
+        }
+        let z0 = zs.iter().sum::<f32>() as f64 / zs.len() as f64;
+        let diameter_px = k.fx * diameter_m / z0;
+        let radius = self.params.radius_diameters * diameter_px;
+        let plane = self.support_plane(frame, center, radius);
+        let on_plane = |x: i64, y: i64, z: f32| {
+            plane.is_some_and(|(p, tol)| {
+                let q: Point3<f32> = k.back_project(x as f64, y as f64, z as f64).cast();
+                p.distance(&q).abs() <= tol
+            })
+        };
+        // Colour model from the seeds' neighbourhood, off the plane.
+        let mut samples = Vec::new();
+        for &(x, y) in seeds {
+            for dy in -2i64..=2 {
+                for dx in -2i64..=2 {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                        continue;
+                    }
+                    if let Some(z) = frame.depth.get(nx as u32, ny as u32)
+                        && !on_plane(nx, ny, z)
+                    {
+                        samples.push(frame.color.get_pixel(nx as u32, ny as u32).0.map(f32::from));
+                    }
+                }
+            }
+        }
+        if samples.is_empty() {
+            return Err(NoMask::Background {
+                x: center.0,
+                y: center.1,
+            });
+        }
+        let mean = samples
+            .iter()
+            .fold([0.0f32; 3], |a, c| [a[0] + c[0], a[1] + c[1], a[2] + c[2]])
+            .map(|v| v / samples.len() as f32);
+        let limit2 = self.params.color_limit * self.params.color_limit;
+        let mut mask = Mask::new(k.width, k.height);
+        let mut queue = VecDeque::new();
+        for &(x, y) in seeds {
+            // A click can land where the part meets the support (a bore's wall, the foot of a
+            // side): take the nearest pixel within 3 px that is off the plane.
+            let seed = (0..=3i64).find_map(|r| {
+                (-r..=r)
+                    .flat_map(|dy| (-r..=r).map(move |dx| (x as i64 + dx, y as i64 + dy)))
+                    .find_map(|(px, py)| {
+                        if px < 0 || py < 0 || px >= w || py >= h {
+                            return None;
+                        }
+                        let z = frame.depth.get(px as u32, py as u32)?;
+                        (!on_plane(px, py, z)).then_some((px, py, z))
+                    })
+            });
+            if let Some((px, py, z)) = seed {
+                mask.data[(py * w + px) as usize] = true;
+                queue.push_back((px, py, z));
+            }
+        }
+        if queue.is_empty() {
+            return Err(NoMask::Background {
+                x: center.0,
+                y: center.1,
+            });
+        }
+        let r2 = radius * radius;
+        while let Some((x, y, z)) = queue.pop_front() {
+            for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                    continue;
+                }
+                let i = (ny * w + nx) as usize;
+                if mask.data[i] {
+                    continue;
+                }
+                if ((nx as f64 - center.0).powi(2) + (ny as f64 - center.1).powi(2)) > r2 {
+                    continue;
+                }
+                if negative
+                    .iter()
+                    .any(|&(px, py)| (nx as f64 - px).abs() <= 3.0 && (ny as f64 - py).abs() <= 3.0)
+                {
+                    continue;
+                }
+                let Some(zn) = frame.depth.get(nx as u32, ny as u32) else {
+                    continue;
+                };
+                if (zn - z).abs() > self.params.jump_rel * z + self.params.jump_abs_m
+                    || on_plane(nx, ny, zn)
+                {
+                    continue;
+                }
+                let c = frame.color.get_pixel(nx as u32, ny as u32).0;
+                let d2: f32 = (0..3)
+                    .map(|ch| (c[ch] as f32 - mean[ch]).powi(2))
+                    .sum::<f32>()
+                    / 3.0;
+                if d2 > limit2 {
+                    continue;
+                }
+                mask.data[i] = true;
+                queue.push_back((nx, ny, zn));
+            }
+        }
+        let expected_px = std::f64::consts::PI * (diameter_px / 2.0).powi(2);
+        Ok(Region {
+            mask: clean(&largest_component(&mask), frame),
+            expected_px,
+        })
+    }
+
+    fn finish(region: Region) -> Result<Segmentation, NoMask> {
+        let n = region.mask.count();
+        // A part seen from any side covers between a few percent and about all of its
+        // diameter's disc.
+        if (n as f64) < 0.03 * region.expected_px || (n as f64) > 1.6 * region.expected_px {
+            return Err(NoMask::WrongSize {
+                pixels: n,
+                expected: region.expected_px as usize,
+            });
+        }
+        let fill = (n as f64 / (0.5 * region.expected_px)).min(1.0);
+        Ok(Segmentation {
+            mask: region.mask,
+            score: fill,
+        })
+    }
+}
+
+impl Segmenter for DepthSegmenter {
+    fn name(&self) -> &'static str {
+        "depth"
+    }
+
+    fn segment(
+        &mut self,
+        frame: &RgbdFrame,
+        prompt: &Prompt,
+        diameter_m: f64,
+    ) -> Result<Segmentation, NoMask> {
+        let k = &frame.intrinsics;
+        let mut seeds = Vec::new();
+        for &(x, y) in &prompt.positive {
+            if !k.contains(x, y) {
+                return Err(NoMask::OutsideImage {
+                    x,
+                    y,
+                    width: k.width,
+                    height: k.height,
+                });
+            }
+            // The nearest pixel with depth within 3 px of the click.
+            let (xi, yi) = (x.round() as i64, y.round() as i64);
+            let found = (0..=3i64).find_map(|r| {
+                (-r..=r)
+                    .flat_map(|dy| (-r..=r).map(move |dx| (xi + dx, yi + dy)))
+                    .find(|&(px, py)| {
+                        px >= 0
+                            && py >= 0
+                            && px < k.width as i64
+                            && py < k.height as i64
+                            && frame.depth.get(px as u32, py as u32).is_some()
+                    })
+            });
+            match found {
+                Some((px, py)) => seeds.push((px as u32, py as u32)),
+                None => return Err(NoMask::Background { x, y }),
+            }
+        }
+        if seeds.is_empty() {
+            return Err(NoMask::NothingToTrack);
+        }
+        Self::finish(self.grow(frame, &seeds, &prompt.negative, diameter_m)?)
+    }
+
+    fn track(
+        &mut self,
+        frame: &RgbdFrame,
+        previous: &Mask,
+        projected: Option<&Mask>,
+        diameter_m: f64,
+    ) -> Result<Segmentation, NoMask> {
+        let source = projected.unwrap_or(previous);
+        let mut inner = crate::pose::observe::erode(&crate::pose::observe::erode(source));
+        if inner.count() < 5 {
+            inner = source.clone();
+        }
+        let seeds: Vec<(u32, u32)> = (0..inner.height)
+            .flat_map(|y| (0..inner.width).map(move |x| (x, y)))
+            .filter(|&(x, y)| inner.get(x, y) && frame.depth.get(x, y).is_some())
+            .step_by(3)
+            .collect();
+        if seeds.is_empty() {
+            return Err(NoMask::NothingToTrack);
+        }
+        Self::finish(self.grow(frame, &seeds, &[], diameter_m)?)
+    }
+}
+
+/// The largest 4-connected component.
+fn largest_component(mask: &Mask) -> Mask {
+    let (w, h) = (mask.width as i64, mask.height as i64);
+    let mut label = vec![0u32; mask.data.len()];
+    let (mut best, mut best_size, mut next) = (0u32, 0usize, 0u32);
+    for start in 0..mask.data.len() {
+        if !mask.data[start] || label[start] != 0 {
+            continue;
+        }
+        next += 1;
+        let mut size = 0;
+        let mut stack = vec![start];
+        label[start] = next;
+        while let Some(i) = stack.pop() {
+            size += 1;
+            let (x, y) = ((i as i64) % w, (i as i64) / w);
+            for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx >= 0 && ny >= 0 && nx < w && ny < h {
+                    let j = (ny * w + nx) as usize;
+                    if mask.data[j] && label[j] == 0 {
+                        label[j] = next;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        if size > best_size {
+            (best, best_size) = (next, size);
+        }
+    }
+    Mask {
+        width: mask.width,
+        height: mask.height,
+        data: label.iter().map(|&l| l == best && l != 0).collect(),
+    }
+}
+
+/// Closes small holes (3×3 closing) and adds the rim of pixels without depth next to the mask
+/// (the sensor drops depth at the part's edge).
+fn clean(mask: &Mask, frame: &RgbdFrame) -> Mask {
+    let (w, h) = (mask.width as i64, mask.height as i64);
+    let at = |m: &Mask, x: i64, y: i64| {
+        x >= 0 && y >= 0 && x < w && y < h && m.data[(y * w + x) as usize]
+    };
+    let mut dilated = Mask::new(mask.width, mask.height);
+    for y in 0..h {
+        for x in 0..w {
+            dilated.data[(y * w + x) as usize] =
+                (-1..=1).any(|dy| (-1..=1).any(|dx| at(mask, x + dx, y + dy)));
+        }
+    }
+    let mut out = Mask::new(mask.width, mask.height);
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            let closed = (-1..=1).all(|dy| (-1..=1).all(|dx| at(&dilated, x + dx, y + dy)));
+            // Keep closing only where it fills, and the rim only where depth is missing.
+            out.data[i] = mask.data[i]
+                || closed
+                || (dilated.data[i] && frame.depth.get(x as u32, y as u32).is_none());
+        }
+    }
+    out
+}

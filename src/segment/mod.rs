@@ -1,0 +1,101 @@
+//! Segmentation (DESIGN.md sections 1 and 9): the [`Segmenter`] trait — point prompts → mask,
+//! and per-frame tracking from the previous mask and the projected pose — with the classical
+//! RGB-D segmenter ([`depth`]) as the default. SAM2 (ONNX) implements the same trait.
+
+pub mod depth;
+
+use thiserror::Error;
+
+use crate::camera::RgbdFrame;
+use crate::imaging::Mask;
+
+pub use depth::DepthSegmenter;
+
+/// Point prompts in image coordinates (pixels).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Prompt {
+    /// Points on the part.
+    pub positive: Vec<(f64, f64)>,
+    /// Points not on the part.
+    pub negative: Vec<(f64, f64)>,
+}
+
+impl Prompt {
+    /// One positive click.
+    pub fn click(x: f64, y: f64) -> Self {
+        Prompt {
+            positive: vec![(x, y)],
+            negative: Vec::new(),
+        }
+    }
+}
+
+/// A mask with the segmenter's confidence in it.
+#[derive(Clone, Debug)]
+pub struct Segmentation {
+    /// The part's pixels.
+    pub mask: Mask,
+    /// Confidence 0..1.
+    pub score: f64,
+}
+
+/// Why no mask came out.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum NoMask {
+    /// The prompt is outside the image.
+    #[error("prompt ({x:.0}, {y:.0}) is outside the {width}×{height} image")]
+    OutsideImage {
+        /// Prompt x.
+        x: f64,
+        /// Prompt y.
+        y: f64,
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+    },
+    /// The prompt is on the support plane (table, bin floor) or has no depth around it.
+    #[error("prompt ({x:.0}, {y:.0}) is not on a part (background or no depth)")]
+    Background {
+        /// Prompt x.
+        x: f64,
+        /// Prompt y.
+        y: f64,
+    },
+    /// The region found does not have the size of the part.
+    #[error("region of {pixels} pixels does not fit a part of {expected} pixels")]
+    WrongSize {
+        /// Pixels found.
+        pixels: usize,
+        /// Pixels expected at this depth.
+        expected: usize,
+    },
+    /// Nothing to track from.
+    #[error("no previous mask to track")]
+    NothingToTrack,
+}
+
+/// A segmenter: prompts → mask, and tracking from the previous frame.
+pub trait Segmenter: Send {
+    /// Short name for reports ("depth", "sam2").
+    fn name(&self) -> &'static str;
+
+    /// The mask of the part under the prompts. `diameter_m` is the part's size (from the CAD
+    /// model), which bounds the region.
+    fn segment(
+        &mut self,
+        frame: &RgbdFrame,
+        prompt: &Prompt,
+        diameter_m: f64,
+    ) -> Result<Segmentation, NoMask>;
+
+    /// The mask in a new frame from the previous one and, when tracking, the silhouette of the
+    /// predicted pose.
+    fn track(
+        &mut self,
+        frame: &RgbdFrame,
+        previous: &Mask,
+        projected: Option<&Mask>,
+        diameter_m: f64,
+    ) -> Result<Segmentation, NoMask>;
+}
