@@ -194,11 +194,20 @@ impl Mask {
                 d[i] = d[i].min(v);
             }
         }
-        let (i, &best) = d
-            .iter()
-            .enumerate()
-            .max_by_key(|(i, v)| (**v, std::cmp::Reverse(*i)))?;
-        (best > 0).then_some(((i % w) as u32, (i / w) as u32))
+        let best = *d.iter().max()?;
+        if best == 0 {
+            return None;
+        }
+        // Ties (a ridge of equally deep pixels): the one nearest their mean.
+        let ties: Vec<(f64, f64)> = (0..d.len())
+            .filter(|&i| d[i] == best)
+            .map(|i| ((i % w) as f64, (i / w) as f64))
+            .collect();
+        let (mx, my) = ties.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+        let (mx, my) = (mx / ties.len() as f64, my / ties.len() as f64);
+        let dist = |p: &(f64, f64)| (p.0 - mx).powi(2) + (p.1 - my).powi(2);
+        let p = ties.iter().min_by(|a, b| dist(a).total_cmp(&dist(b)))?;
+        Some((p.0 as u32, p.1 as u32))
     }
 
     /// Reads an 8-bit PNG; any non-zero value is inside.
