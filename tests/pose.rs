@@ -184,7 +184,8 @@ fn eval_gt_mask_writes_every_report_key() {
     assert_eq!(r["false_pose_frames"], 0);
     let rows = superpose::bop::read_results(&results).unwrap();
     assert_eq!(rows.len() as u64, r["frames_with_pose"].as_u64().unwrap());
-    // The other init modes say plainly that they are not there yet (exit 2).
+    // `--init click`: one click, then the depth segmenter; no oracle.
+    let click_report = tmp.path().join("click.json");
     let out = Command::new(env!("CARGO_BIN_EXE_superpose"))
         .args([
             "eval",
@@ -192,6 +193,33 @@ fn eval_gt_mask_writes_every_report_key() {
             tmp.path().to_str().unwrap(),
             "--init",
             "click",
+        ])
+        .args(["--report", click_report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let c: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&click_report).unwrap()).unwrap();
+    assert_eq!(c["segmenter"], "depth");
+    assert!(
+        c["adds_accuracy_0.1d"].as_f64().unwrap() >= 0.9,
+        "{}",
+        c["adds_accuracy_0.1d"]
+    );
+    assert!(c["mean_iou"].as_f64().unwrap() >= 0.8, "{}", c["mean_iou"]);
+    assert_eq!(c["false_pose_frames"], 0);
+    // `--init reference` says plainly that it is not there yet (exit 2).
+    let out = Command::new(env!("CARGO_BIN_EXE_superpose"))
+        .args([
+            "eval",
+            "--dataset",
+            tmp.path().to_str().unwrap(),
+            "--init",
+            "reference",
         ])
         .output()
         .unwrap();

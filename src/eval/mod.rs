@@ -2,9 +2,14 @@
 //! sequence as if it were live (frame by frame, only past frames visible) and writes BOP19
 //! results and a JSON report.
 //!
-//! Only `--init gt-mask` exists so far: registration on the first visible frame with the
-//! ground-truth visible mask, tracking without masks, and after a loss re-registration with
-//! the ground-truth mask of the current frame (the report says `"segmenter": "oracle"`).
+//! `--init gt-mask`: registration on the first visible frame with the ground-truth visible
+//! mask, tracking without masks, and after a loss re-registration with the ground-truth mask of
+//! the current frame (the report says `"segmenter": "oracle"`).
+//! `--init click`: one click at the most interior point of the ground-truth visible mask at the
+//! first visible frame, then no oracle: the depth segmenter follows the part and its masks feed
+//! tracking; after a loss it is prompted where the part was last seen. The search with the
+//! stored reference (matcher) is not built yet, so a part that comes back elsewhere is not found
+//! again, and `--init reference` is refused.
 
 pub mod metrics;
 
@@ -23,6 +28,8 @@ use crate::mesh::symmetry::SymmetryGroup;
 use crate::mesh::{self, MeshError, Units};
 use crate::pose::motion::ConstantVelocity;
 use crate::pose::{GeometricEstimator, PoseEstimator, PoseModel};
+use crate::render::{RenderOptions, Renderer, SceneObject};
+use crate::segment::{DepthSegmenter, Prompt, Segmenter};
 
 /// How the run starts (DESIGN.md section 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -185,9 +192,9 @@ pub struct FrameRecord {
 
 /// Runs an evaluation; returns the report and the BOP19 result rows.
 pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
-    if opts.init != InitMode::GtMask {
+    if opts.init == InitMode::Reference {
         return Err(EvalError::Unsupported(
-            "--init click and --init reference need the mask-free pipeline, which is not built yet; use --init gt-mask".into(),
+            "--init reference needs the stored reference and the matcher, which are not built yet; use --init click or gt-mask".into(),
         ));
     }
     let models_dir = opts.dataset.join("models");
@@ -211,6 +218,11 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     let d = model.diameter_m;
 
     let mut estimator = GeometricEstimator::default();
+    let mut segmenter = DepthSegmenter::default();
+    let mut renderer = Renderer::new();
+    let mut prev_mask: Option<crate::imaging::Mask> = None;
+    let mut clicked = false;
+    let mut t_segment = Vec::new();
     let mut motion = ConstantVelocity::new();
     // Damped constant velocity: on the hw_sim runs it halves the drift of still parts and
     // tracks `fast` better than the undamped model (see the pose issue's notes).
@@ -242,9 +254,37 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         let mut event = "none";
         if tracking {
             let predicted = motion.predict(&model.center).expect("tracking has history");
+            // Without the oracle, the segmenter follows the part from the last mask and the
+            // predicted silhouette; its mask restricts the observation.
+            let mask_now = if opts.init == InitMode::Click {
+                let t0 = Instant::now();
+                let projected = renderer
+                    .render(
+                        &frame.intrinsics,
+                        &[SceneObject {
+                            mesh: &model.mesh,
+                            pose: predicted,
+                            id: 1,
+                        }],
+                        &RenderOptions::depth_only(),
+                    )
+                    .mask(1);
+                let m = prev_mask
+                    .as_ref()
+                    .and_then(|prev| segmenter.track(&frame, prev, Some(&projected), d).ok())
+                    .map(|s| s.mask);
+                t_segment.push(t0.elapsed().as_secs_f64() * 1e3);
+                m
+            } else {
+                None
+            };
             let t0 = Instant::now();
-            let result = estimator.track(&frame, &predicted, None, &model);
+            let result = estimator.track(&frame, &predicted, mask_now.as_ref(), &model);
             t_track.push(t0.elapsed().as_secs_f64() * 1e3);
+            if let (Some(m), Some((gi, _))) = (&mask_now, gt) {
+                ious.push(metrics::iou(m, &scene.read_mask_visib(im, gi)?));
+            }
+            prev_mask = mask_now;
             match result {
                 Ok(t) if t.quality >= opts.loss_quality => {
                     published = Some((t.pose, t.quality));
@@ -259,22 +299,53 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
                 }
             }
         }
-        if !tracking && let Some((gt_index, _)) = gt {
+        let registration_mask = match (tracking, opts.init, gt) {
+            (true, _, _) => None,
             // The oracle: the ground-truth visible mask of this frame.
-            let mask = scene.read_mask_visib(im, gt_index)?;
-            if mask.count() > 0 {
+            (false, InitMode::GtMask, Some((gt_index, _))) => {
                 ious.push(1.0);
-                let t0 = Instant::now();
-                let result = estimator.register(&frame, &mask, &model);
-                t_register.push(t0.elapsed().as_secs_f64() * 1e3);
-                if let Ok(c) = result {
-                    published = Some((c[0].pose, c[0].score));
-                    event = "registered";
-                    tracking = true;
-                    if last_published.is_none() || waiting_since.is_some() {
-                        recoveries += usize::from(n > 0 && last_published.is_some());
+                Some(scene.read_mask_visib(im, gt_index)?)
+            }
+            // The operator's one click, at the first visible frame; after a loss, a prompt at
+            // where the part was last seen (the stored-reference search is not built yet).
+            (false, InitMode::Click, _) => {
+                let prompt = match (clicked, gt) {
+                    (false, Some((gt_index, _))) if visible => {
+                        clicked = true;
+                        scene
+                            .read_mask_visib(im, gt_index)?
+                            .most_interior_point()
+                            .map(|(x, y)| Prompt::click(x as f64, y as f64))
                     }
+                    (true, _) => last_published
+                        .and_then(|p| frame.intrinsics.project(&p.transform_point(&model.center)))
+                        .map(|uv| Prompt::click(uv.x, uv.y)),
+                    _ => None,
+                };
+                let t0 = Instant::now();
+                let m = prompt
+                    .and_then(|p| segmenter.segment(&frame, &p, d).ok())
+                    .map(|s| s.mask);
+                t_segment.push(t0.elapsed().as_secs_f64() * 1e3);
+                if let (Some(m), Some((gi, _))) = (&m, gt) {
+                    ious.push(metrics::iou(m, &scene.read_mask_visib(im, gi)?));
                 }
+                m
+            }
+            _ => None,
+        };
+        if let Some(mask) = registration_mask.filter(|m| m.count() > 0) {
+            let t0 = Instant::now();
+            let result = estimator.register(&frame, &mask, &model);
+            t_register.push(t0.elapsed().as_secs_f64() * 1e3);
+            if let Ok(c) = result {
+                published = Some((c[0].pose, c[0].score));
+                event = "registered";
+                tracking = true;
+                if last_published.is_none() || waiting_since.is_some() {
+                    recoveries += usize::from(n > 0 && last_published.is_some());
+                }
+                prev_mask = Some(mask);
             }
         }
         // Canonical and temporally consistent among symmetric equivalents.
@@ -363,12 +434,17 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     }
     let mut latency = BTreeMap::new();
     latency.insert("match".to_string(), Percentiles::default());
-    latency.insert("segment".to_string(), Percentiles::default());
+    latency.insert("segment".to_string(), Percentiles::of(&t_segment));
     latency.insert("register".to_string(), Percentiles::of(&t_register));
     latency.insert("track".to_string(), Percentiles::of(&t_track));
     latency.insert("end_to_end".to_string(), Percentiles::of(&t_e2e));
     let mut backends = BTreeMap::new();
-    backends.insert("segmenter".to_string(), "oracle".to_string());
+    let segmenter_name = if opts.init == InitMode::GtMask {
+        "oracle"
+    } else {
+        segmenter.name()
+    };
+    backends.insert("segmenter".to_string(), segmenter_name.to_string());
     backends.insert("matcher".to_string(), "none".to_string());
     backends.insert("pose".to_string(), estimator.name().to_string());
     let report = Report {
@@ -387,7 +463,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         max_frames_to_recover: max_recover,
         symmetry_jumps: jumps,
         latency_ms: latency,
-        segmenter: "oracle".into(),
+        segmenter: segmenter_name.into(),
         backends,
         symmetry: model.symmetry.description.clone(),
         diameter_mm: d * 1000.0,
