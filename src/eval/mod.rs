@@ -252,8 +252,10 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         let start = Instant::now();
         let mut published: Option<(PoseCo, f64)> = None;
         let mut event = "none";
+        let mut predicted_now = None;
         if tracking {
             let predicted = motion.predict(&model.center).expect("tracking has history");
+            predicted_now = Some(predicted);
             // Without the oracle, the segmenter follows the part from the last mask and the
             // predicted silhouette; its mask restricts the observation.
             let mask_now = if opts.init == InitMode::Click {
@@ -307,7 +309,8 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
                 Some(scene.read_mask_visib(im, gt_index)?)
             }
             // The operator's one click, at the first visible frame; after a loss, a prompt at
-            // where the part was last seen (the stored-reference search is not built yet).
+            // where the motion model expected the part (or where it was last seen). The
+            // stored-reference search is not built yet.
             (false, InitMode::Click, _) => {
                 let prompt = match (clicked, gt) {
                     (false, Some((gt_index, _))) if visible => {
@@ -317,9 +320,19 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
                             .most_interior_point()
                             .map(|(x, y)| Prompt::click(x as f64, y as f64))
                     }
-                    (true, _) => last_published
-                        .and_then(|p| frame.intrinsics.project(&p.transform_point(&model.center)))
-                        .map(|uv| Prompt::click(uv.x, uv.y)),
+                    (true, _) => {
+                        // Search: blobs of the part's size, nearest to where it was expected.
+                        let hint = predicted_now
+                            .or(last_published)
+                            .and_then(|p| {
+                                frame.intrinsics.project(&p.transform_point(&model.center))
+                            })
+                            .map(|uv| (uv.x, uv.y));
+                        segmenter
+                            .candidates(&frame, d, hint)
+                            .first()
+                            .map(|&(x, y)| Prompt::click(x, y))
+                    }
                     _ => None,
                 };
                 let t0 = Instant::now();

@@ -277,6 +277,83 @@ impl DepthSegmenter {
     }
 }
 
+impl DepthSegmenter {
+    /// Where a part of `diameter_m` could be: one prompt per blob of valid depth off the
+    /// support plane whose area fits the part at its depth (15 %–160 % of its diameter's
+    /// disc), at the blob's most interior point, nearest to `hint` first. The search a lost
+    /// tracker runs when it has no reference image to match.
+    pub fn candidates(
+        &self,
+        frame: &RgbdFrame,
+        diameter_m: f64,
+        hint: Option<(f64, f64)>,
+    ) -> Vec<(f64, f64)> {
+        let k = &frame.intrinsics;
+        let (w, h) = (k.width as i64, k.height as i64);
+        let center = hint.unwrap_or((w as f64 / 2.0, h as f64 / 2.0));
+        let Some((plane, tol)) = self.support_plane(
+            frame,
+            (w as f64 / 2.0, h as f64 / 2.0),
+            w.max(h) as f64 / 5.0,
+        ) else {
+            return Vec::new();
+        };
+        let off: Vec<bool> = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                frame.depth.get(x as u32, y as u32).is_some_and(|z| {
+                    let q: Point3<f32> = k.back_project(x as f64, y as f64, z as f64).cast();
+                    plane.distance(&q).abs() > tol
+                })
+            })
+            .collect();
+        let mut seen = vec![false; off.len()];
+        let mut found = Vec::new();
+        for start in 0..off.len() {
+            if !off[start] || seen[start] {
+                continue;
+            }
+            let mut blob = Mask::new(k.width, k.height);
+            let mut stack = vec![start];
+            seen[start] = true;
+            let (mut n, mut zsum) = (0usize, 0.0f64);
+            while let Some(i) = stack.pop() {
+                blob.data[i] = true;
+                n += 1;
+                let (x, y) = ((i as i64) % w, (i as i64) / w);
+                let z = frame.depth.get(x as u32, y as u32).unwrap_or(0.0);
+                zsum += z as f64;
+                for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                        continue;
+                    }
+                    let j = (ny * w + nx) as usize;
+                    let zn = frame.depth.get(nx as u32, ny as u32).unwrap_or(0.0);
+                    if off[j]
+                        && !seen[j]
+                        && (zn - z).abs() <= self.params.jump_rel * z + self.params.jump_abs_m
+                    {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+            let z = zsum / n as f64;
+            let expected = std::f64::consts::PI * (k.fx * diameter_m / z / 2.0).powi(2);
+            if (n as f64) >= 0.15 * expected
+                && (n as f64) <= 1.6 * expected
+                && let Some((x, y)) = blob.most_interior_point()
+            {
+                found.push((x as f64, y as f64));
+            }
+        }
+        let dist = |p: &(f64, f64)| (p.0 - center.0).powi(2) + (p.1 - center.1).powi(2);
+        found.sort_by(|a, b| dist(a).total_cmp(&dist(b)));
+        found
+    }
+}
+
 impl Segmenter for DepthSegmenter {
     fn name(&self) -> &'static str {
         "depth"
