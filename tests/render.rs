@@ -1,6 +1,8 @@
 //! The renderer against analytic truth: depth from the pinhole formula, silhouette areas,
 //! occlusion, watertight coverage and crop windows.
 
+mod common;
+
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use superpose::geometry::{Intrinsics, PoseCo};
 use superpose::mesh::primitives::{cuboid, grid, icosphere};
@@ -298,4 +300,61 @@ fn crop_render_matches_full_render() {
     let frac = c160.count(1) as f64 / (160.0 * 160.0);
     let expect = std::f64::consts::PI / 4.0 / (1.2 * 1.2);
     assert!((frac - expect).abs() < 0.03, "{frac} vs {expect}");
+}
+
+#[test]
+fn clustered_level_of_detail_renders_within_a_pixel() {
+    let gear = superpose::mesh::load(&common::gear_obj(), superpose::mesh::Units::Auto).unwrap();
+    let k = d435();
+    let d = gear.diameter();
+    let cell = d * 1.2 / 160.0 / 2.0;
+    let lod = gear.clustered(cell);
+    assert!(
+        lod.triangles.len() * 2 < gear.triangles.len(),
+        "{} → {}",
+        gear.triangles.len(),
+        lod.triangles.len()
+    );
+    let rot = UnitQuaternion::from_euler_angles(0.7, 0.3, 0.2);
+    let pose = PoseCo::from_parts(
+        rot,
+        Vector3::new(0.0, 0.0, 0.45) - rot * gear.bbox_center().coords,
+    );
+    let win = CropWindow::around(&k, &pose, &gear.bbox_center(), d, 1.2).unwrap();
+    let kc = win.intrinsics(&k, 160);
+    let mut r = Renderer::new();
+    let a = r.render(
+        &kc,
+        &[SceneObject {
+            mesh: &gear,
+            pose,
+            id: 1,
+        }],
+        &RenderOptions::depth_only(),
+    );
+    let b = r.render(
+        &kc,
+        &[SceneObject {
+            mesh: &lod,
+            pose,
+            id: 1,
+        }],
+        &RenderOptions::depth_only(),
+    );
+    let iou = superpose::eval::metrics::iou(&a.mask(1), &b.mask(1));
+    assert!(iou > 0.97, "silhouette IoU {iou}");
+    let mut dz: Vec<f32> = a
+        .depth
+        .data
+        .iter()
+        .zip(&b.depth.data)
+        .filter(|(x, y)| **x > 0.0 && **y > 0.0)
+        .map(|(x, y)| (x - y).abs())
+        .collect();
+    dz.sort_by(f32::total_cmp);
+    assert!(
+        dz[dz.len() / 2] < 0.0002,
+        "median depth difference {} m",
+        dz[dz.len() / 2]
+    );
 }

@@ -368,6 +368,59 @@ impl Mesh {
         self.triangles[t].map(|i| self.positions[i as usize].cast::<f64>())
     }
 
+    /// A coarser copy for rendering small images: vertices are clustered on a grid of
+    /// `cell_m` (each cluster becomes its first vertex), triangles that collapse are dropped,
+    /// normals, colours and texture coordinates follow their kept vertex. With `cell_m` below
+    /// half a pixel at the rendering scale the silhouette and depth stay within a pixel and
+    /// `cell_m` of the original. Materials are kept; the frame and units do not change.
+    pub fn clustered(&self, cell_m: f64) -> Mesh {
+        use std::collections::HashMap;
+        let mut cell_of: HashMap<(i64, i64, i64), u32> = HashMap::new();
+        let mut remap = Vec::with_capacity(self.positions.len());
+        let mut keep = Vec::new();
+        for (i, p) in self.positions.iter().enumerate() {
+            let key = (
+                (p.x as f64 / cell_m).floor() as i64,
+                (p.y as f64 / cell_m).floor() as i64,
+                (p.z as f64 / cell_m).floor() as i64,
+            );
+            let next = keep.len() as u32;
+            let id = *cell_of.entry(key).or_insert(next);
+            if id == next {
+                keep.push(i);
+            }
+            remap.push(id);
+        }
+        let mut out = Mesh {
+            name: format!("{} (clustered {:.2} mm)", self.name, cell_m * 1e3),
+            positions: keep.iter().map(|&i| self.positions[i]).collect(),
+            normals: self
+                .normals
+                .as_ref()
+                .map(|n| keep.iter().map(|&i| n[i]).collect()),
+            colors: self
+                .colors
+                .as_ref()
+                .map(|c| keep.iter().map(|&i| c[i]).collect()),
+            uvs: self
+                .uvs
+                .as_ref()
+                .map(|u| keep.iter().map(|&i| u[i]).collect()),
+            materials: self.materials.clone(),
+            ..Default::default()
+        };
+        for (t, tri) in self.triangles.iter().enumerate() {
+            let [a, b, c] = tri.map(|v| remap[v as usize]);
+            if a != b && b != c && a != c {
+                out.triangles.push([a, b, c]);
+                if let Some(&m) = self.triangle_material.get(t) {
+                    out.triangle_material.push(m);
+                }
+            }
+        }
+        out
+    }
+
     /// Total surface area, square metres.
     pub fn surface_area(&self) -> f64 {
         (0..self.triangles.len())
