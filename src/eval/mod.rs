@@ -312,6 +312,8 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             // where the motion model expected the part (or where it was last seen). The
             // stored-reference search is not built yet.
             (false, InitMode::Click, _) => {
+                // Segment latency includes the search for candidates.
+                let t0 = Instant::now();
                 let prompt = match (clicked, gt) {
                     (false, Some((gt_index, _))) if visible => {
                         clicked = true;
@@ -335,7 +337,6 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
                     }
                     _ => None,
                 };
-                let t0 = Instant::now();
                 let m = prompt
                     .and_then(|p| segmenter.segment(&frame, &p, d).ok())
                     .map(|s| s.mask);
