@@ -136,6 +136,23 @@ fn bench_batch(c: &mut Criterion) {
         &format!("render_crops_252_rgb_xyz_{threads}_threads"),
         |b| b.iter(|| render_crops(&gear, &k, &poses, diameter, 1.2, 160, &opts, threads)),
     );
+    // A level of detail for the crops: 160 px span 1.2 diameters, a pixel is about 0.2 mm;
+    // clustering at half a pixel keeps depth and silhouette within a pixel (tests/render.rs).
+    let cell = diameter * 1.2 / 160.0 / 2.0;
+    let lod = gear.clustered(cell);
+    eprintln!(
+        "crop level of detail: {} → {} triangles at {:.3} mm",
+        gear.triangles.len(),
+        lod.triangles.len(),
+        cell * 1e3
+    );
+    c.bench_function("render_crops_252_rgb_xyz_1_thread_lod", |b| {
+        b.iter(|| render_crops(&lod, &k, &poses, diameter, 1.2, 160, &opts, 1))
+    });
+    c.bench_function(
+        &format!("render_crops_252_rgb_xyz_{threads}_threads_lod"),
+        |b| b.iter(|| render_crops(&lod, &k, &poses, diameter, 1.2, 160, &opts, threads)),
+    );
 }
 
 criterion_group! {
