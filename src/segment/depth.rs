@@ -466,19 +466,28 @@ fn largest_component(mask: &Mask) -> Mask {
 /// (the sensor drops depth at the part's edge).
 fn clean(mask: &Mask, frame: &RgbdFrame) -> Mask {
     let (w, h) = (mask.width as i64, mask.height as i64);
+    let Some(b) = mask.bbox() else {
+        return mask.clone();
+    };
+    // Only the mask's box, two pixels wider, can change.
+    let (x0, y0) = ((b[0] as i64 - 2).max(0), (b[1] as i64 - 2).max(0));
+    let (x1, y1) = (
+        (b[0] as i64 + b[2] as i64 + 1).min(w - 1),
+        (b[1] as i64 + b[3] as i64 + 1).min(h - 1),
+    );
     let at = |m: &Mask, x: i64, y: i64| {
         x >= 0 && y >= 0 && x < w && y < h && m.data[(y * w + x) as usize]
     };
     let mut dilated = Mask::new(mask.width, mask.height);
-    for y in 0..h {
-        for x in 0..w {
+    for y in y0..=y1 {
+        for x in x0..=x1 {
             dilated.data[(y * w + x) as usize] =
                 (-1..=1).any(|dy| (-1..=1).any(|dx| at(mask, x + dx, y + dy)));
         }
     }
-    let mut out = Mask::new(mask.width, mask.height);
-    for y in 0..h {
-        for x in 0..w {
+    let mut out = mask.clone();
+    for y in y0..=y1 {
+        for x in x0..=x1 {
             let i = (y * w + x) as usize;
             let closed = (-1..=1).all(|dy| (-1..=1).all(|dx| at(&dilated, x + dx, y + dy)));
             // Keep closing only where it fills, and the rim only where depth is missing.
