@@ -139,6 +139,24 @@ impl Mask {
         x < self.width && y < self.height && self.data[(y * self.width + x) as usize]
     }
 
+    /// 3×3 erosion (the image border erodes too), only over the mask's box.
+    pub fn eroded(&self) -> Mask {
+        let mut out = Mask::new(self.width, self.height);
+        let Some(b) = self.bbox() else { return out };
+        let w = self.width as i64;
+        let (x0, y0) = ((b[0] as i64).max(1), (b[1] as i64).max(1));
+        let x1 = (b[0] as i64 + b[2] as i64 - 1).min(self.width as i64 - 2);
+        let y1 = (b[1] as i64 + b[3] as i64 - 1).min(self.height as i64 - 2);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let all = (-1..=1)
+                    .all(|dy| (-1..=1).all(|dx| self.data[((y + dy) * w + x + dx) as usize]));
+                out.data[(y * w + x) as usize] = all;
+            }
+        }
+        out
+    }
+
     /// Tight bounding box `(x_min, y_min, width, height)` as BOP's `bbox_*`; `None` if empty.
     pub fn bbox(&self) -> Option<[u32; 4]> {
         let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
@@ -297,6 +315,20 @@ mod tests {
         let (x, y) = m.most_interior_point().unwrap();
         assert!((8..=10).contains(&x) && y == 5, "{x},{y}");
         assert_eq!(Mask::new(4, 4).most_interior_point(), None);
+    }
+
+    #[test]
+    fn erosion_peels_one_pixel() {
+        let mut m = Mask::new(6, 5);
+        for y in 0..4 {
+            for x in 1..6 {
+                m.data[y * 6 + x] = true;
+            }
+        }
+        let e = m.eroded();
+        // Rows 1..=2 and columns 2..=4 keep all 8 neighbours inside; the border erodes.
+        assert_eq!(e.count(), 6);
+        assert!(e.get(2, 1) && e.get(4, 2) && !e.get(5, 1) && !e.get(2, 0));
     }
 
     #[test]

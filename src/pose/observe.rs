@@ -40,7 +40,7 @@ pub fn from_mask(
         });
     }
     let bbox = mask.bbox().ok_or(NoPose::EmptyMask)?;
-    let eroded = erode(mask);
+    let eroded = mask.eroded();
     // Small masks keep their edge pixels: eroding them would leave too little.
     let use_mask = if eroded.count() >= MIN_DEPTH_PIXELS * 2 {
         &eroded
@@ -170,20 +170,6 @@ fn remove_support_plane(
             .collect(),
         _ => points,
     }
-}
-
-/// 3×3 erosion.
-pub fn erode(mask: &Mask) -> Mask {
-    let mut out = Mask::new(mask.width, mask.height);
-    let (w, h) = (mask.width as i64, mask.height as i64);
-    for y in 1..h - 1 {
-        for x in 1..w - 1 {
-            let all =
-                (-1..=1).all(|dy| (-1..=1).all(|dx| mask.data[((y + dy) * w + x + dx) as usize]));
-            out.data[(y * w + x) as usize] = all;
-        }
-    }
-    out
 }
 
 /// Bilateral filter of the depth at `(x, y)` over a 5×5 window restricted to the mask:

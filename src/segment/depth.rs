@@ -408,7 +408,7 @@ impl Segmenter for DepthSegmenter {
         diameter_m: f64,
     ) -> Result<Segmentation, NoMask> {
         let source = projected.unwrap_or(previous);
-        let mut inner = crate::pose::observe::erode(&crate::pose::observe::erode(source));
+        let mut inner = source.eroded().eroded();
         if inner.count() < 5 {
             inner = source.clone();
         }
