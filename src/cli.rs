@@ -62,6 +62,11 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// Checks a configuration file: exit 0, or one line naming the file, line and key (exit 2).
+    CheckConfig {
+        /// The TOML file.
+        file: PathBuf,
+    },
     /// Summarises a BOP scene folder (frames, ground truth, visibility).
     SceneInfo {
         /// A scene folder such as DATASET/test/000001.
@@ -151,6 +156,22 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 rep.symmetry_jumps,
                 rep.latency_ms["track"].p50.unwrap_or(f64::NAN),
                 rep.latency_ms["register"].p50.unwrap_or(f64::NAN),
+            );
+        }
+        Command::CheckConfig { file } => {
+            let c = superpose::config::load(&file).map_err(|e| Failure::Input(e.into()))?;
+            println!(
+                "{}: ok (camera {}, mesh {}, modbus {}, state {})",
+                file.display(),
+                match &c.camera.source {
+                    superpose::config::CameraSource::V4l2 { device, .. } =>
+                        format!("v4l2 {device}"),
+                    superpose::config::CameraSource::Replay { scene_dir, .. } =>
+                        format!("replay {}", scene_dir.display()),
+                },
+                c.mesh.display(),
+                c.listen,
+                c.state_dir.display()
             );
         }
         Command::SceneInfo { dir } => {

@@ -26,6 +26,7 @@
 pub mod atomic;
 pub mod bop;
 pub mod camera;
+pub mod config;
 pub mod eval;
 pub mod geometry;
 pub mod imaging;

@@ -1,0 +1,159 @@
+//! The serde mirror of the TOML file, one to one, before any check.
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+
+/// The whole file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    /// `[camera]`.
+    pub camera: RawCamera,
+    /// `[object]`.
+    pub object: RawObject,
+    /// `[enroll]`.
+    #[serde(default)]
+    pub enroll: RawEnroll,
+    /// `[pipeline]`.
+    #[serde(default)]
+    pub pipeline: RawPipeline,
+    /// `[modbus]`.
+    #[serde(default)]
+    pub modbus: RawModbus,
+    /// `[state]`.
+    #[serde(default)]
+    pub state: RawState,
+}
+
+/// `[camera]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCamera {
+    /// `v4l2`, `bop` or `sim`.
+    pub source: String,
+    /// V4L2 colour node, e.g. `/dev/video4`.
+    pub device: Option<String>,
+    /// V4L2 depth node (Z16).
+    pub depth_device: Option<String>,
+    /// Colour format: `YUYV`, `MJPG` or `RGB3`.
+    pub format: Option<String>,
+    /// Width, pixels.
+    pub width: Option<u32>,
+    /// Height, pixels.
+    pub height: Option<u32>,
+    /// Frame rate.
+    pub fps: Option<f64>,
+    /// `[fx, fy, cx, cy]` when the device does not report them.
+    pub intrinsics: Option<[f64; 4]>,
+    /// Metres per Z16 unit (0.001 for millimetres).
+    pub depth_scale_m: Option<f64>,
+    /// No frame for this long: the camera is stale (ms).
+    pub stale_ms: Option<u64>,
+    /// BOP dataset folder (`bop` and `sim` sources).
+    pub dataset: Option<PathBuf>,
+    /// Scene id in the dataset.
+    pub scene: Option<u32>,
+    /// Replay at the recorded rate (true) or as fast as possible.
+    pub realtime: Option<bool>,
+    /// Start again at the end.
+    #[serde(rename = "loop")]
+    pub looping: Option<bool>,
+}
+
+/// `[object]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawObject {
+    /// CAD file.
+    pub mesh: PathBuf,
+    /// `mm`, `m` or `auto`.
+    pub units: Option<String>,
+    /// `"none"`, `"auto"`, `{ discrete = N, axis = [x, y, z] }` or
+    /// `{ continuous = true, axis = [x, y, z] }`.
+    pub symmetry: Option<RawSymmetry>,
+}
+
+/// The symmetry key.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+pub enum RawSymmetry {
+    /// `"none"` or `"auto"`.
+    Name(String),
+    /// N-fold about an axis.
+    Discrete {
+        /// Order.
+        discrete: u32,
+        /// Axis.
+        axis: [f64; 3],
+    },
+    /// Continuous about an axis.
+    Continuous {
+        /// Must be true.
+        continuous: bool,
+        /// Axis.
+        axis: [f64; 3],
+    },
+}
+
+/// `[enroll]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEnroll {
+    /// The click `[x, y]`, pixels.
+    pub point: Option<[f64; 2]>,
+    /// A user-made segmented image of the part on white.
+    pub reference: Option<PathBuf>,
+}
+
+/// `[pipeline]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPipeline {
+    /// `classical` or `onnx`.
+    pub segmenter: Option<String>,
+    /// `classical` or `onnx`.
+    pub matcher: Option<String>,
+    /// `classical` or `onnx`.
+    pub pose: Option<String>,
+    /// `cpu`, `cuda` or `tensorrt`.
+    pub execution_provider: Option<String>,
+    /// τ: loss threshold, fraction of the diameter (paper: 0.2).
+    pub tau: Option<f64>,
+    /// σ of the Lorentzian centroid distance, metres at the part's depth.
+    pub sigma_m: Option<f64>,
+    /// α: lost when the mask area is below α × the area at initialisation (paper: 0.6).
+    pub alpha: Option<f64>,
+    /// t: that long, seconds (paper: 10).
+    pub memory_s: Option<f64>,
+    /// Fraction of frames spent searching while lost (0..1].
+    pub search_duty: Option<f64>,
+    /// Tracking quality below which the part counts as lost (0..1).
+    pub loss_quality: Option<f64>,
+}
+
+/// `[modbus]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawModbus {
+    /// `ADDR:PORT`.
+    pub listen: Option<String>,
+    /// Unit id.
+    pub unit_id: Option<u8>,
+    /// `big` (ABCD) or `little` (CDAB).
+    pub word_order: Option<String>,
+    /// Most clients at once.
+    pub max_clients: Option<usize>,
+    /// Idle timeout, seconds.
+    pub idle_timeout_s: Option<f64>,
+    /// Addresses allowed to write the command block.
+    pub write_allow: Option<Vec<String>>,
+}
+
+/// `[state]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawState {
+    /// Folder for the stored reference.
+    pub dir: Option<PathBuf>,
+}

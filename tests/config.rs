@@ -1,0 +1,169 @@
+//! Configuration: the example files, and errors that name the file, the line and the key.
+
+use std::path::Path;
+use std::process::Command;
+
+use superpose::config::{self, CameraSource, raw::RawConfig};
+use superpose::mesh::symmetry::SymmetrySpec;
+
+#[test]
+fn example_files_have_only_known_keys() {
+    for name in ["demo.toml", "realsense.toml", "bop-replay.toml"] {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config")
+            .join(name);
+        let text = std::fs::read_to_string(&p).unwrap();
+        toml::from_str::<RawConfig>(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+/// A valid configuration around real files in a temporary folder.
+fn valid(dir: &Path) -> String {
+    let scene = dir.join("ds/test/000001");
+    std::fs::create_dir_all(&scene).unwrap();
+    std::fs::write(scene.join("scene_camera.json"), "{}").unwrap();
+    std::fs::write(dir.join("part.stl"), "solid x\nendsolid x\n").unwrap();
+    r#"
+[camera]
+source = "sim"
+dataset = "ds"
+width = 640
+height = 480
+
+[object]
+mesh = "part.stl"
+units = "mm"
+symmetry = { discrete = 20, axis = [0, 0, 2] }
+
+[enroll]
+point = [320, 240]
+
+[modbus]
+listen = "127.0.0.1:5020"
+word_order = "little"
+write_allow = ["127.0.0.1", "10.0.0.7"]
+"#
+    .to_string()
+}
+
+#[test]
+fn a_valid_file_gives_checked_values() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = valid(tmp.path());
+    let c = config::parse(&tmp.path().join("c.toml"), &text).unwrap();
+    assert!(matches!(
+        c.camera.source,
+        CameraSource::Replay {
+            simulated: true,
+            looping: true,
+            ..
+        }
+    ));
+    assert_eq!(
+        c.symmetry,
+        SymmetrySpec::Discrete {
+            order: 20,
+            axis: nalgebra::Vector3::z()
+        }
+    );
+    assert_eq!(c.enroll_point, Some((320.0, 240.0)));
+    assert_eq!(c.listen.port(), 5020);
+    assert_eq!(c.write_allow.len(), 2);
+    assert_eq!(
+        (c.tau, c.alpha, c.memory.as_secs()),
+        (0.2, 0.6, 10),
+        "the paper's constants by default"
+    );
+}
+
+#[test]
+fn errors_name_file_line_and_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("c.toml");
+    let good = valid(tmp.path());
+    let cases: [(&str, &str, &str, usize); 9] = [
+        ("width = 640", "widht = 640", "widht", 5),
+        ("units = \"mm\"", "units = \"inch\"", "object.units", 10),
+        (
+            "mesh = \"part.stl\"",
+            "mesh = \"missing.stl\"",
+            "object.mesh",
+            9,
+        ),
+        ("height = 480", "height = 480\nfps = 1000", "camera.fps", 7),
+        (
+            "symmetry = { discrete = 20, axis = [0, 0, 2] }",
+            "symmetry = { discrete = 20, axis = [0, 0, 0] }",
+            "object.symmetry",
+            11,
+        ),
+        (
+            "point = [320, 240]",
+            "point = [700, 240]",
+            "enroll.point",
+            14,
+        ),
+        (
+            "listen = \"127.0.0.1:5020\"",
+            "listen = \"localhost\"",
+            "modbus.listen",
+            17,
+        ),
+        (
+            "word_order = \"little\"",
+            "word_order = \"cdab\"",
+            "modbus.word_order",
+            18,
+        ),
+        (
+            "[enroll]",
+            "[pipeline]\nsegmenter = \"onnx\"\n\n[enroll]",
+            "pipeline.segmenter",
+            14,
+        ),
+    ];
+    for (from, to, key, line) in cases {
+        let text = good.replacen(from, to, 1);
+        assert_ne!(text, good, "{from}");
+        let e = config::parse(&file, &text).unwrap_err();
+        assert!(e.key.contains(key) || e.reason.contains(key), "{to}: {e}");
+        assert_eq!(e.line, line, "{to}: {e}");
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with(&file.display().to_string()) && !msg.contains('\n'),
+            "{msg}"
+        );
+    }
+    // A wrong type.
+    let e = config::parse(&file, &good.replacen("width = 640", "width = \"wide\"", 1)).unwrap_err();
+    assert_eq!(e.line, 5, "{e}");
+}
+
+#[test]
+fn check_config_exits_0_or_2_with_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("c.toml");
+    std::fs::write(&file, valid(tmp.path())).unwrap();
+    let ok = Command::new(env!("CARGO_BIN_EXE_superpose"))
+        .args(["check-config", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    std::fs::write(
+        &file,
+        "[camera]\nsource = \"usb\"\n[object]\nmesh = \"x\"\n",
+    )
+    .unwrap();
+    let bad = Command::new(env!("CARGO_BIN_EXE_superpose"))
+        .args(["check-config", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("c.toml:2: camera.source"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
