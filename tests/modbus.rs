@@ -278,3 +278,36 @@ fn silent_and_trickling_clients_are_closed_and_the_cap_evicts_the_idlest() {
         "the oldest idle client was closed"
     );
 }
+
+#[test]
+fn simulated_plc_checks_the_contract() {
+    let (addr, state) = start(ServerSettings::default());
+    // A stand-in for the pipeline: a new result every 50 ms, commands executed at once.
+    let st = state.clone();
+    std::thread::spawn(move || {
+        for k in 2..200u32 {
+            let mut s = snapshot(k);
+            s.heartbeat = (k / 4) as u16;
+            st.publish(InputImage::encode(&s, WordOrder::Big));
+            st.with_commands(|c| {
+                if c.take_pending().is_some() {
+                    c.finish(superpose::plc::registers::CommandResult::Ok);
+                }
+            });
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    });
+    let opts = hw_sim::plc::PlcOptions {
+        addr,
+        hz: 20.0,
+        seconds: 1.5,
+        word_order: WordOrder::Big,
+        command: Some((2, 320, 240)),
+    };
+    let mut log = Vec::new();
+    let report = rt().block_on(hw_sim::plc::run(&opts, &mut log)).unwrap();
+    let log = String::from_utf8(log).unwrap();
+    assert!(report.ok(true), "{report:?}\n{log}");
+    assert_eq!(report.command.map(|c| c.1), Some(0), "command result ok");
+    assert!(log.contains("heartbeat advancing"), "{log}");
+}

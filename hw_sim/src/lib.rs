@@ -8,6 +8,7 @@
 //! frames live through superpose's `RgbdSource`.
 
 pub mod gear;
+pub mod plc;
 pub mod scenario;
 pub mod scene;
 pub mod sensor;

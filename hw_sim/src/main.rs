@@ -76,6 +76,27 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// A simulated PLC: polls the register map, checks it, runs a command round trip.
+    Plc {
+        /// The appliance, HOST:PORT.
+        #[arg(long)]
+        addr: std::net::SocketAddr,
+        /// Polls per second.
+        #[arg(long, default_value_t = 10.0)]
+        hz: f64,
+        /// How long to poll, seconds.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// 32-bit word order of the appliance: big or little.
+        #[arg(long, default_value = "big")]
+        word_order: String,
+        /// At the end, command 2 (enroll at X,Y).
+        #[arg(long, value_name = "X,Y")]
+        enroll: Option<String>,
+        /// At the end, command 1 (re-register now).
+        #[arg(long)]
+        reregister: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -157,6 +178,46 @@ fn run(cli: Cli) -> Result<()> {
                 summary.peak_angular_speed_deg_s,
                 summary.max_occlusion * 100.0
             );
+        }
+        Command::Plc {
+            addr,
+            hz,
+            seconds,
+            word_order,
+            enroll,
+            reregister,
+        } => {
+            let word_order = match word_order.as_str() {
+                "big" => superpose::plc::registers::WordOrder::Big,
+                "little" => superpose::plc::registers::WordOrder::Little,
+                o => bail!("--word-order {o:?}: expected big or little"),
+            };
+            let command = match (enroll, reregister) {
+                (Some(p), _) => {
+                    let (x, y) = p.split_once(',').context("--enroll X,Y")?;
+                    Some((
+                        2,
+                        x.trim().parse().context("--enroll X")?,
+                        y.trim().parse().context("--enroll Y")?,
+                    ))
+                }
+                (None, true) => Some((1, 0, 0)),
+                (None, false) => None,
+            };
+            let opts = hw_sim::plc::PlcOptions {
+                addr,
+                hz,
+                seconds,
+                word_order,
+                command,
+            };
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            let report = rt.block_on(hw_sim::plc::run(&opts, &mut std::io::stdout()))?;
+            if !report.ok(command.is_some()) {
+                bail!("the register map failed its checks (see above)");
+            }
         }
     }
     Ok(())

@@ -283,6 +283,84 @@ fn check_read_quantity(qty: u16) -> Result<(), MapException> {
     Ok(())
 }
 
+/// The result block and the mirror as a PLC reads them back: registers 0–34 and 100–113.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decoded {
+    /// Register 0.
+    pub heartbeat: u16,
+    /// Register 1.
+    pub status_bits: u16,
+    /// Register 2.
+    pub state: u16,
+    /// Register 3.
+    pub error_code: u16,
+    /// Registers 4–5.
+    pub result_seq: u32,
+    /// Registers 6–7.
+    pub frame_seq: u32,
+    /// Registers 10–15, mm.
+    pub xyz_mm: [f32; 3],
+    /// Registers 16–23.
+    pub quaternion_wxyz: [f32; 4],
+    /// Registers 24–29, degrees.
+    pub euler_deg: [f32; 3],
+    /// Registers 30–31.
+    pub confidence: f32,
+    /// Registers 100–105, µm.
+    pub xyz_um: [i32; 3],
+    /// Registers 106–111, millidegrees.
+    pub euler_mdeg: [i32; 3],
+    /// Register 112, per mille.
+    pub confidence_permille: u16,
+    /// Register 113.
+    pub result_seq_low: u16,
+}
+
+fn get_u32(r: &[u16], at: usize, order: WordOrder) -> u32 {
+    let (a, b) = (r[at] as u32, r[at + 1] as u32);
+    match order {
+        WordOrder::Big => (a << 16) | b,
+        WordOrder::Little => (b << 16) | a,
+    }
+}
+
+impl Decoded {
+    /// Decodes `result` (registers 0..35 or more) and `mirror` (100..114 or more).
+    pub fn from_registers(result: &[u16], mirror: &[u16], order: WordOrder) -> Option<Decoded> {
+        if result.len() < 35 || mirror.len() < 14 {
+            return None;
+        }
+        let f = |i: usize| f32::from_bits(get_u32(result, i, order));
+        let m = |i: usize| get_u32(mirror, i, order) as i32;
+        Some(Decoded {
+            heartbeat: result[0],
+            status_bits: result[1],
+            state: result[2],
+            error_code: result[3],
+            result_seq: get_u32(result, 4, order),
+            frame_seq: get_u32(result, 6, order),
+            xyz_mm: [f(10), f(12), f(14)],
+            quaternion_wxyz: [f(16), f(18), f(20), f(22)],
+            euler_deg: [f(24), f(26), f(28)],
+            confidence: f(30),
+            xyz_um: [m(0), m(2), m(4)],
+            euler_mdeg: [m(6), m(8), m(10)],
+            confidence_permille: mirror[12],
+            result_seq_low: mirror[13],
+        })
+    }
+
+    /// Whether the float block and the integer mirror describe the same result (1 µm, 1
+    /// millidegree, 1 per mille, same sequence).
+    pub fn blocks_agree(&self) -> bool {
+        (0..3).all(|i| {
+            (self.xyz_mm[i] as f64 * 1000.0 - self.xyz_um[i] as f64).abs() <= 1.0
+                && (self.euler_deg[i] as f64 * 1000.0 - self.euler_mdeg[i] as f64).abs() <= 1.0
+        }) && (self.confidence as f64 * 1000.0 - self.confidence_permille as f64).abs() <= 1.0
+            && self.result_seq as u16 == self.result_seq_low
+    }
+}
+
 /// A command from the PLC.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Command {
@@ -476,6 +554,18 @@ mod tests {
         assert_eq!(i32_at(6), (0.1f64.to_degrees() * 1000.0).round() as i32);
         assert_eq!(m[12], 870);
         assert_eq!(m[13], 0x0002);
+        let d = Decoded::from_registers(&r, &m, WordOrder::Big).unwrap();
+        assert!(d.blocks_agree());
+        assert_eq!(d.result_seq, 0x0001_0002);
+        assert!((d.xyz_mm[0] - 12.5).abs() < 1e-4);
+        let little = InputImage::encode(&sample(), WordOrder::Little);
+        let d2 = Decoded::from_registers(
+            &little.read(0, 35).unwrap(),
+            &little.read(100, 16).unwrap(),
+            WordOrder::Little,
+        )
+        .unwrap();
+        assert_eq!(d, d2);
     }
 
     #[test]

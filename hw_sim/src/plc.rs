@@ -1,0 +1,167 @@
+//! `hw-sim plc`: a simulated PLC. It polls the register map over Modbus TCP the way a PLC
+//! program would and checks the contract: the heartbeat advances, the result sequence never
+//! goes back, the float block and the integer mirror agree, and a command round trip (write
+//! 200–202, bump 203, wait for 210 to follow, read 211) completes.
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use superpose::plc::registers::{Decoded, WordOrder};
+use tokio_modbus::prelude::*;
+
+/// What to do.
+#[derive(Clone, Debug)]
+pub struct PlcOptions {
+    /// The appliance.
+    pub addr: SocketAddr,
+    /// Polls per second.
+    pub hz: f64,
+    /// How long to poll.
+    pub seconds: f64,
+    /// 32-bit word order the appliance is configured with.
+    pub word_order: WordOrder,
+    /// Command to send at the end: `Some((code, x, y))` (1 re-register, 2 enroll at x, y).
+    pub command: Option<(u16, u16, u16)>,
+}
+
+/// What it saw.
+#[derive(Clone, Debug, Default)]
+pub struct PlcReport {
+    /// Successful polls.
+    pub reads: usize,
+    /// Failed polls (exceptions, timeouts).
+    pub errors: usize,
+    /// The heartbeat changed during the run.
+    pub heartbeat_advanced: bool,
+    /// The result sequence never went back.
+    pub sequence_monotonic: bool,
+    /// Every poll's float block agreed with its integer mirror.
+    pub blocks_agree: bool,
+    /// The command round trip: (sequence written, result register), if one was sent and
+    /// acknowledged.
+    pub command: Option<(u16, u16)>,
+    /// The last decoded registers.
+    pub last: Option<Decoded>,
+}
+
+impl PlcReport {
+    /// Whether every check passed.
+    pub fn ok(&self, expect_command: bool) -> bool {
+        self.reads > 0
+            && self.errors == 0
+            && self.heartbeat_advanced
+            && self.sequence_monotonic
+            && self.blocks_agree
+            && (!expect_command || self.command.is_some())
+    }
+}
+
+/// Polls and checks, printing one line per second to `log`.
+pub async fn run(
+    opts: &PlcOptions,
+    log: &mut (dyn std::io::Write + Send),
+) -> anyhow::Result<PlcReport> {
+    let mut ctx = tcp::connect(opts.addr).await?;
+    let mut report = PlcReport {
+        sequence_monotonic: true,
+        blocks_agree: true,
+        ..PlcReport::default()
+    };
+    let period = Duration::from_secs_f64(1.0 / opts.hz.clamp(0.1, 1000.0));
+    let end = Instant::now() + Duration::from_secs_f64(opts.seconds.max(0.0));
+    let (mut first_hb, mut last_seq, mut last_print) =
+        (None, None::<u32>, Instant::now() - Duration::from_secs(2));
+    while Instant::now() < end {
+        let result = tokio::time::timeout(Duration::from_secs(2), async {
+            let r = ctx.read_holding_registers(0, 35).await??;
+            let m = ctx.read_holding_registers(100, 16).await??;
+            Ok::<_, anyhow::Error>((r, m))
+        })
+        .await;
+        match result {
+            Ok(Ok((r, m))) => {
+                let Some(d) = Decoded::from_registers(&r, &m, opts.word_order) else {
+                    report.errors += 1;
+                    continue;
+                };
+                report.reads += 1;
+                let hb = *first_hb.get_or_insert(d.heartbeat);
+                report.heartbeat_advanced |= d.heartbeat != hb;
+                if let Some(prev) = last_seq
+                    && d.result_seq < prev
+                {
+                    report.sequence_monotonic = false;
+                }
+                last_seq = Some(d.result_seq);
+                report.blocks_agree &= d.blocks_agree();
+                if last_print.elapsed() >= Duration::from_secs(1) {
+                    last_print = Instant::now();
+                    writeln!(
+                        log,
+                        "hb {:5} status {:#011b} state {} err {} seq {:8} frame {:8} xyz [{:8.2} {:8.2} {:8.2}] mm  rpy [{:7.2} {:7.2} {:7.2}] deg  conf {:.3}",
+                        d.heartbeat,
+                        d.status_bits,
+                        d.state,
+                        d.error_code,
+                        d.result_seq,
+                        d.frame_seq,
+                        d.xyz_mm[0],
+                        d.xyz_mm[1],
+                        d.xyz_mm[2],
+                        d.euler_deg[0],
+                        d.euler_deg[1],
+                        d.euler_deg[2],
+                        d.confidence
+                    )?;
+                }
+                report.last = Some(d);
+            }
+            _ => report.errors += 1,
+        }
+        tokio::time::sleep(period).await;
+    }
+    if let Some((code, x, y)) = opts.command {
+        let seq = ctx.read_holding_registers(203, 1).await??[0].wrapping_add(1);
+        ctx.write_multiple_registers(200, &[code, x, y]).await??;
+        ctx.write_single_register(203, seq).await??;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            let r = ctx.read_holding_registers(210, 2).await??;
+            // 211 = 1 means still busy.
+            if r[0] == seq && r[1] != 1 {
+                report.command = Some((seq, r[1]));
+                writeln!(log, "command {code} (sequence {seq}): result {}", r[1])?;
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        if report.command.is_none() {
+            writeln!(
+                log,
+                "command {code} (sequence {seq}): no acknowledgement within 10 s"
+            )?;
+        }
+    }
+    writeln!(
+        log,
+        "plc: {} reads, {} errors, heartbeat {}, sequence {}, float/int blocks {}",
+        report.reads,
+        report.errors,
+        if report.heartbeat_advanced {
+            "advancing"
+        } else {
+            "STUCK"
+        },
+        if report.sequence_monotonic {
+            "monotonic"
+        } else {
+            "WENT BACK"
+        },
+        if report.blocks_agree {
+            "agree"
+        } else {
+            "DISAGREE"
+        }
+    )?;
+    Ok(report)
+}
