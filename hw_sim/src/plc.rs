@@ -35,8 +35,10 @@ pub struct PlcReport {
     pub heartbeat_advanced: bool,
     /// The result sequence never went back.
     pub sequence_monotonic: bool,
-    /// Every poll's float block agreed with its integer mirror.
+    /// Every poll's float block agreed with its integer mirror (pairs of the same result).
     pub blocks_agree: bool,
+    /// Polls where both blocks belonged to the same result and were compared.
+    pub compared: usize,
     /// The command round trip: (sequence written, result register), if one was sent and
     /// acknowledged.
     pub command: Option<(u16, u16)>,
@@ -93,7 +95,12 @@ pub async fn run(
                     report.sequence_monotonic = false;
                 }
                 last_seq = Some(d.result_seq);
-                report.blocks_agree &= d.blocks_agree();
+                // The two blocks come from two requests, so a new result may land between
+                // them; compare only pairs of the same result (as a PLC program should).
+                if d.result_seq as u16 == d.result_seq_low {
+                    report.blocks_agree &= d.blocks_agree();
+                    report.compared += 1;
+                }
                 if last_print.elapsed() >= Duration::from_secs(1) {
                     last_print = Instant::now();
                     writeln!(
