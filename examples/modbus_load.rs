@@ -1,0 +1,90 @@
+//! Load on the Modbus server: N clients poll the result block at F Hz for S seconds while a
+//! stand-in pipeline publishes 30 results a second; prints read latency percentiles and errors.
+//!
+//! `cargo run --release --example modbus_load -- [CLIENTS] [HZ] [SECONDS]` (default 32 50 60).
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use superpose::plc::registers::{InputImage, Snapshot, WordOrder};
+use superpose::plc::server::{PlcState, ServerSettings, serve};
+use tokio_modbus::prelude::*;
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> anyhow::Result<()> {
+    let args: Vec<f64> = std::env::args()
+        .skip(1)
+        .filter_map(|a| a.parse().ok())
+        .collect();
+    let clients = args.first().copied().unwrap_or(32.0) as usize;
+    let hz = args.get(1).copied().unwrap_or(50.0);
+    let seconds = args.get(2).copied().unwrap_or(60.0);
+    let state = Arc::new(PlcState::new(InputImage::encode(
+        &Snapshot::default(),
+        WordOrder::Big,
+    )));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let addr = listener.local_addr()?;
+    let settings = ServerSettings {
+        max_clients: clients + 4,
+        ..ServerSettings::default()
+    };
+    tokio::spawn(serve(
+        listener,
+        state.clone(),
+        settings,
+        std::future::pending(),
+    ));
+    // The stand-in pipeline: 30 results per second.
+    let st = state.clone();
+    tokio::spawn(async move {
+        let mut seq = 0u32;
+        loop {
+            seq += 1;
+            st.publish(InputImage::encode(
+                &Snapshot {
+                    result_seq: seq,
+                    heartbeat: (seq / 30) as u16,
+                    ..Snapshot::default()
+                },
+                WordOrder::Big,
+            ));
+            tokio::time::sleep(Duration::from_millis(33)).await;
+        }
+    });
+    let end = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut tasks = Vec::new();
+    for _ in 0..clients {
+        tasks.push(tokio::spawn(async move {
+            let mut ctx = tcp::connect(addr).await?;
+            let mut lat = Vec::new();
+            let mut errors = 0usize;
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+            while Instant::now() < end {
+                tick.tick().await;
+                let t0 = Instant::now();
+                match ctx.read_holding_registers(0, 50).await {
+                    Ok(Ok(r)) if r.len() == 50 => lat.push(t0.elapsed().as_secs_f64() * 1e3),
+                    _ => errors += 1,
+                }
+            }
+            Ok::<_, anyhow::Error>((lat, errors))
+        }));
+    }
+    let (mut all, mut errors) = (Vec::new(), 0);
+    for t in tasks {
+        let (lat, e) = t.await??;
+        all.extend(lat);
+        errors += e;
+    }
+    all.sort_by(f64::total_cmp);
+    let p = |q: f64| all[((all.len() - 1) as f64 * q) as usize];
+    println!(
+        "{clients} clients × {hz} Hz × {seconds} s: {} reads, {errors} errors; read latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        all.len(),
+        p(0.5),
+        p(0.99),
+        all[all.len() - 1]
+    );
+    Ok(())
+}
