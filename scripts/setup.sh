@@ -23,3 +23,12 @@ if [ ${#missing[@]} -gt 0 ]; then
     $sudo_cmd apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${missing[@]}"
 fi
+
+# A real external Modbus client for the tests: pymodbus from PyPI, in a venv inside the
+# repository (ignored by git). Tests find it at .venv/bin/python (or $SUPERPOSE_PYTHON).
+PYMODBUS_VERSION=3.8.6
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+if ! "$here/.venv/bin/python" -c "import pymodbus, sys; sys.exit(pymodbus.__version__ != '$PYMODBUS_VERSION')" 2>/dev/null; then
+    python3 -m venv "$here/.venv"
+    "$here/.venv/bin/pip" install --quiet --disable-pip-version-check "pymodbus==$PYMODBUS_VERSION"
+fi

@@ -2,6 +2,7 @@
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
+use std::process::Command as Process;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -310,4 +311,60 @@ fn simulated_plc_checks_the_contract() {
     assert!(report.ok(true), "{report:?}\n{log}");
     assert_eq!(report.command.map(|c| c.1), Some(0), "command result ok");
     assert!(log.contains("heartbeat advancing"), "{log}");
+}
+
+/// The Python of the venv `scripts/setup.sh` makes (pymodbus from PyPI).
+fn python() -> std::path::PathBuf {
+    std::env::var_os("SUPERPOSE_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
+        })
+}
+
+#[test]
+fn pymodbus_reads_and_writes_like_a_plc() {
+    let (addr, state) = start(ServerSettings::default());
+    let script = r#"
+import json, struct, sys
+from pymodbus.client import ModbusTcpClient
+c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
+assert c.connect()
+r = c.read_holding_registers(0, count=35, slave=1).registers
+m = c.read_input_registers(100, count=16, slave=1).registers
+x_mm = struct.unpack(">f", struct.pack(">HH", r[10], r[11]))[0]
+x_um = struct.unpack(">i", struct.pack(">HH", m[0], m[1]))[0]
+bad = c.read_input_registers(40, count=20, slave=1)
+w = c.write_registers(200, [2, 320, 240], slave=1)
+s = c.write_register(203, 5, slave=1)
+print(json.dumps({"status": r[1], "state": r[2], "seq": (r[4] << 16) | r[5], "x_mm": x_mm, "x_um": x_um,
+                  "bad_exception": bad.exception_code if bad.isError() else None, "write_ok": not w.isError() and not s.isError()}))
+"#;
+    let py = python();
+    let out = Process::new(&py)
+        .args(["-c", script, &addr.port().to_string()])
+        .output()
+        .unwrap_or_else(|e| {
+            panic!(
+                "{}: {e} (run scripts/setup.sh, or set SUPERPOSE_PYTHON)",
+                py.display()
+            )
+        });
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["status"], 0b1_1001);
+    assert_eq!(v["state"], 4);
+    assert_eq!(v["seq"], 1);
+    assert_eq!(v["x_mm"], 12.5);
+    assert_eq!(v["x_um"], 12_500);
+    assert_eq!(v["bad_exception"], 2, "exception 02 for the gap");
+    assert_eq!(v["write_ok"], true);
+    assert_eq!(
+        state.with_commands(|c| c.take_pending()),
+        Some(Command::Enroll { x: 320, y: 240 })
+    );
 }
