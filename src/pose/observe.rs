@@ -63,9 +63,7 @@ pub fn from_mask(
             needed: MIN_DEPTH_PIXELS,
         });
     }
-    let mut zs: Vec<f32> = pix.iter().map(|p| p.2).collect();
-    let mid = zs.len() / 2;
-    let median_z = *zs.select_nth_unstable_by(mid, f32::total_cmp).1 as f64;
+    let median_z = median(pix.iter().map(|p| p.2).collect());
     let k = &frame.intrinsics;
     let points: Vec<Point3<f32>> = pix
         .iter()
@@ -125,9 +123,7 @@ pub fn around(
             needed: MIN_DEPTH_PIXELS,
         });
     }
-    let mut zs: Vec<f32> = points.iter().map(|p| p.z).collect();
-    let mid = zs.len() / 2;
-    let median_z = *zs.select_nth_unstable_by(mid, f32::total_cmp).1 as f64;
+    let median_z = median(points.iter().map(|p| p.z).collect());
     Ok(Observation {
         points,
         median_z,
@@ -170,6 +166,12 @@ fn remove_support_plane(
             .collect(),
         _ => points,
     }
+}
+
+/// Median of non-empty depths (the upper one of an even count).
+fn median(mut zs: Vec<f32>) -> f64 {
+    let mid = zs.len() / 2;
+    *zs.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
 }
 
 /// Bilateral filter of the depth at `(x, y)` over a 5×5 window restricted to the mask:

@@ -307,37 +307,18 @@ impl DepthSegmenter {
                 })
             })
             .collect();
-        let mut seen = vec![false; off.len()];
+        let depth_at = |i: usize| frame.depth.data[i];
+        let continuous = |i: usize, j: usize| {
+            let (z, zn) = (depth_at(i), depth_at(j));
+            (zn - z).abs() <= self.params.jump_rel * z + self.params.jump_abs_m
+        };
         let mut found = Vec::new();
-        for start in 0..off.len() {
-            if !off[start] || seen[start] {
-                continue;
-            }
+        for pixels in components(k.width, k.height, |i| off[i], continuous) {
+            let n = pixels.len();
+            let zsum: f64 = pixels.iter().map(|&i| depth_at(i) as f64).sum();
             let mut blob = Mask::new(k.width, k.height);
-            let mut stack = vec![start];
-            seen[start] = true;
-            let (mut n, mut zsum) = (0usize, 0.0f64);
-            while let Some(i) = stack.pop() {
+            for &i in &pixels {
                 blob.data[i] = true;
-                n += 1;
-                let (x, y) = ((i as i64) % w, (i as i64) / w);
-                let z = frame.depth.get(x as u32, y as u32).unwrap_or(0.0);
-                zsum += z as f64;
-                for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
-                    let (nx, ny) = (x + dx, y + dy);
-                    if nx < 0 || ny < 0 || nx >= w || ny >= h {
-                        continue;
-                    }
-                    let j = (ny * w + nx) as usize;
-                    let zn = frame.depth.get(nx as u32, ny as u32).unwrap_or(0.0);
-                    if off[j]
-                        && !seen[j]
-                        && (zn - z).abs() <= self.params.jump_rel * z + self.params.jump_abs_m
-                    {
-                        seen[j] = true;
-                        stack.push(j);
-                    }
-                }
             }
             let z = zsum / n as f64;
             let expected = std::f64::consts::PI * (k.fx * diameter_m / z / 2.0).powi(2);
@@ -424,42 +405,54 @@ impl Segmenter for DepthSegmenter {
     }
 }
 
-/// The largest 4-connected component.
-fn largest_component(mask: &Mask) -> Mask {
-    let (w, h) = (mask.width as i64, mask.height as i64);
-    let mut label = vec![0u32; mask.data.len()];
-    let (mut best, mut best_size, mut next) = (0u32, 0usize, 0u32);
-    for start in 0..mask.data.len() {
-        if !mask.data[start] || label[start] != 0 {
+/// The 4-connected components of the pixels where `member` holds, two neighbours joined when
+/// `joined` holds for them; each component as its pixel indices.
+fn components(
+    width: u32,
+    height: u32,
+    member: impl Fn(usize) -> bool,
+    joined: impl Fn(usize, usize) -> bool,
+) -> Vec<Vec<usize>> {
+    let (w, h) = (width as i64, height as i64);
+    let mut seen = vec![false; (w * h) as usize];
+    let mut out = Vec::new();
+    for start in 0..seen.len() {
+        if seen[start] || !member(start) {
             continue;
         }
-        next += 1;
-        let mut size = 0;
+        seen[start] = true;
         let mut stack = vec![start];
-        label[start] = next;
+        let mut pixels = Vec::new();
         while let Some(i) = stack.pop() {
-            size += 1;
+            pixels.push(i);
             let (x, y) = ((i as i64) % w, (i as i64) / w);
             for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
                 let (nx, ny) = (x + dx, y + dy);
-                if nx >= 0 && ny >= 0 && nx < w && ny < h {
-                    let j = (ny * w + nx) as usize;
-                    if mask.data[j] && label[j] == 0 {
-                        label[j] = next;
-                        stack.push(j);
-                    }
+                if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                    continue;
+                }
+                let j = (ny * w + nx) as usize;
+                if !seen[j] && member(j) && joined(i, j) {
+                    seen[j] = true;
+                    stack.push(j);
                 }
             }
         }
-        if size > best_size {
-            (best, best_size) = (next, size);
+        out.push(pixels);
+    }
+    out
+}
+
+/// The largest 4-connected component.
+fn largest_component(mask: &Mask) -> Mask {
+    let mut out = Mask::new(mask.width, mask.height);
+    let parts = components(mask.width, mask.height, |i| mask.data[i], |_, _| true);
+    if let Some(best) = parts.iter().max_by_key(|p| p.len()) {
+        for &i in best {
+            out.data[i] = true;
         }
     }
-    Mask {
-        width: mask.width,
-        height: mask.height,
-        data: label.iter().map(|&l| l == best && l != 0).collect(),
-    }
+    out
 }
 
 /// Closes small holes (3×3 closing) and adds the rim of pixels without depth next to the mask
