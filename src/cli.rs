@@ -52,6 +52,15 @@ enum Command {
         /// click, reference or gt-mask.
         #[arg(long, default_value = "click")]
         init: eval::InitMode,
+        /// Config: the part (mesh, units, symmetry) and the pipeline thresholds.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// State directory: a click run stores its reference there, a reference run reads it.
+        #[arg(long)]
+        state: Option<PathBuf>,
+        /// Recorded frame rate of the sequence.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
         /// Split folder.
         #[arg(long, default_value = "test")]
         split: String,
@@ -117,17 +126,32 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             scene,
             obj_id,
             init,
+            config,
+            state,
+            fps,
             split,
             results,
             report,
         } => {
+            let config = match &config {
+                Some(p) => Some(superpose::config::load(p).map_err(|e| Failure::Input(e.into()))?),
+                None => None,
+            };
             let opts = eval::EvalOptions {
                 dataset,
                 split,
                 scene_id: scene,
                 obj_id,
                 init,
-                loss_quality: 0.35,
+                mesh: config
+                    .as_ref()
+                    .map(|c| (c.mesh.clone(), c.units, c.symmetry.clone())),
+                settings: config
+                    .as_ref()
+                    .map(superpose::pipeline::Settings::from_config)
+                    .unwrap_or_default(),
+                state,
+                fps,
             };
             let (rep, rows) = eval::run(&opts).map_err(|e| match e {
                 eval::EvalError::Unsupported(_)

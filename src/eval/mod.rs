@@ -2,34 +2,35 @@
 //! sequence as if it were live (frame by frame, only past frames visible) and writes BOP19
 //! results and a JSON report.
 //!
-//! `--init gt-mask`: registration on the first visible frame with the ground-truth visible
-//! mask, tracking without masks, and after a loss re-registration with the ground-truth mask of
-//! the current frame (the report says `"segmenter": "oracle"`).
+//! All three modes run the same [`Pipeline`] as the daemon, frame by frame, with the frame's
+//! capture time on the recorded clock (`fps`):
+//! `--init gt-mask`: registration with the ground-truth visible mask whenever the pipeline
+//! searches (first visible frame, after a loss), tracking without masks; the report says
+//! `"segmenter": "oracle"`.
 //! `--init click`: one click at the most interior point of the ground-truth visible mask at the
-//! first visible frame, then no oracle: the depth segmenter follows the part and its masks feed
-//! tracking; after a loss it is prompted where the part was last seen. The search with the
-//! stored reference (matcher) is not built yet, so a part that comes back elsewhere is not found
-//! again, and `--init reference` is refused.
+//! first visible frame (enrollment, stored under `--state` when given), then no oracle.
+//! `--init reference`: no click; the reference enrolled before (`--state DIR`) starts the search.
 
 pub mod metrics;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use nalgebra::{Point3, UnitQuaternion};
+use nalgebra::Point3;
 use serde::Serialize;
 use thiserror::Error;
 
 use crate::bop::{self, BopError, ResultRow, Scene};
 use crate::geometry::PoseCo;
-use crate::mesh::symmetry::SymmetryGroup;
+use crate::mesh::symmetry::{SymmetryGroup, SymmetrySpec};
 use crate::mesh::{self, MeshError, Units};
-use crate::pose::motion::ConstantVelocity;
-use crate::pose::{GeometricEstimator, PoseEstimator, PoseModel};
-use crate::render::{RenderOptions, Renderer, SceneObject};
-use crate::segment::{DepthSegmenter, Prompt, Segmenter};
+use crate::matching::BlobMatcher;
+use crate::pipeline::{Event, Pipeline, Request, Settings};
+use crate::pose::{GeometricEstimator, PoseModel};
+use crate::segment::DepthSegmenter;
+use crate::state::ReferenceStore;
 
 /// How the run starts (DESIGN.md section 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -69,8 +70,14 @@ pub struct EvalOptions {
     pub obj_id: u32,
     /// How to start.
     pub init: InitMode,
-    /// Tracking quality below which the part counts as lost.
-    pub loss_quality: f64,
+    /// The part from a config (mesh, units, symmetry) instead of the dataset's model.
+    pub mesh: Option<(PathBuf, Units, SymmetrySpec)>,
+    /// Supervisor thresholds.
+    pub settings: Settings,
+    /// State directory: a `click` run stores its reference there, a `reference` run reads it.
+    pub state: Option<PathBuf>,
+    /// Recorded frame rate (the replay's clock).
+    pub fps: f64,
 }
 
 /// Errors of an evaluation run.
@@ -188,15 +195,13 @@ pub struct FrameRecord {
     pub gt_rotation_step_deg: Option<f64>,
     /// Ground-truth visible fraction.
     pub visib_fract: f64,
+    /// Why tracking was lost in this frame.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss_reason: Option<String>,
 }
 
 /// Runs an evaluation; returns the report and the BOP19 result rows.
 pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
-    if opts.init == InitMode::Reference {
-        return Err(EvalError::Unsupported(
-            "--init reference needs the stored reference and the matcher, which are not built yet; use --init click or gt-mask".into(),
-        ));
-    }
     let models_dir = opts.dataset.join("models");
     let infos = bop::read_models_info(&models_dir.join("models_info.json"))?;
     let info = infos.get(&opts.obj_id).ok_or_else(|| {
@@ -206,32 +211,49 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             opts.obj_id
         ))
     })?;
-    let mesh = Arc::new(mesh::load(
-        &models_dir.join(format!("obj_{:06}.ply", opts.obj_id)),
-        Units::Millimetres,
-    )?);
-    let group = SymmetryGroup::from_bop(info);
-    let model = PoseModel::with_group(mesh, group);
+    let model = match &opts.mesh {
+        Some((path, units, spec)) => PoseModel::new(Arc::new(mesh::load(path, *units)?), spec),
+        None => {
+            let mesh = Arc::new(mesh::load(
+                &models_dir.join(format!("obj_{:06}.ply", opts.obj_id)),
+                Units::Millimetres,
+            )?);
+            PoseModel::with_group(mesh, SymmetryGroup::from_bop(info))
+        }
+    };
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
+    let mut pipeline = Pipeline::new(
+        model,
+        Box::new(GeometricEstimator::default()),
+        Box::new(DepthSegmenter::default()),
+        Box::new(BlobMatcher::new(3)),
+        opts.settings.clone(),
+    );
+    if let Some(dir) = &opts.state {
+        pipeline = pipeline.with_store(ReferenceStore::new(dir));
+    }
+    match opts.init {
+        InitMode::GtMask => pipeline = pipeline.with_oracle(),
+        InitMode::Reference => {
+            let dir = opts.state.as_ref().ok_or_else(|| {
+                EvalError::Dataset("--init reference needs --state DIR with an enrolled reference".into())
+            })?;
+            let reference = ReferenceStore::new(dir)
+                .load()
+                .map_err(|e| EvalError::Dataset(e.to_string()))?;
+            pipeline = pipeline.with_reference(reference);
+        }
+        InitMode::Click => {}
+    }
+    let model = pipeline.model();
     // All 4000 surface samples: ADD-S is biased upwards by the sample spacing of sparser sets.
     let eval_points: Vec<Point3<f32>> = model.points.clone();
     let d = model.diameter_m;
-
-    let mut estimator = GeometricEstimator::default();
-    let mut segmenter = DepthSegmenter::default();
-    let mut renderer = Renderer::new();
-    let mut prev_mask: Option<crate::imaging::Mask> = None;
+    let symmetry = model.symmetry.clone();
     let mut clicked = false;
-    let mut t_segment = Vec::new();
-    let mut motion = ConstantVelocity::new();
-    // Damped constant velocity: on the hw_sim runs it halves the drift of still parts and
-    // tracks `fast` better than the undamped model (see the pose issue's notes).
-    motion.gain = 0.5;
-    motion.rotation_gain = 0.5;
-    let mut tracking = false;
-    let mut last_published: Option<PoseCo> = None;
     let mut rows = Vec::new();
-    let (mut t_register, mut t_track, mut t_e2e) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut t_match, mut t_segment, mut t_register, mut t_track, mut t_e2e) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut err_add, mut err_adds, mut err_sym) = (Vec::new(), Vec::new(), Vec::new());
     let mut ious = Vec::new();
     let (mut false_pose, mut losses, mut recoveries, mut jumps) = (0, 0, 0, 0);
@@ -239,139 +261,66 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     let mut waiting_since: Option<usize> = None;
     let mut max_recover: Option<usize> = None;
     let mut prev: Option<(Option<PoseCo>, Option<PoseCo>)> = None;
+    let mut ever_published = false;
     let ids = scene.image_ids();
     let mut per_frame = Vec::with_capacity(ids.len());
 
     for (n, &im) in ids.iter().enumerate() {
-        let frame = scene.read_frame(im)?;
+        let mut frame = scene.read_frame(im)?;
+        // The replay's clock: the recorded rate.
+        frame.stamp = Duration::from_secs_f64(n as f64 / opts.fps);
         let gt = scene.gt_of(im, opts.obj_id);
         let visib = gt
             .map(|(i, _)| scene.visib_fract(im, i).unwrap_or(1.0))
             .unwrap_or(0.0);
         let visible = gt.is_some() && visib >= 0.1;
-        let start = Instant::now();
-        let mut published: Option<(PoseCo, f64)> = None;
-        let mut event = "none";
-        let mut predicted_now = None;
-        if tracking {
-            let predicted = motion.predict(&model.center).expect("tracking has history");
-            predicted_now = Some(predicted);
-            // Without the oracle, the segmenter follows the part from the last mask and the
-            // predicted silhouette; its mask restricts the observation.
-            let mask_now = if opts.init == InitMode::Click {
-                let t0 = Instant::now();
-                let projected = renderer
-                    .render(
-                        &frame.intrinsics,
-                        &[SceneObject {
-                            mesh: &model.mesh,
-                            pose: predicted,
-                            id: 1,
-                        }],
-                        &RenderOptions::depth_only(),
-                    )
-                    .mask(1);
-                let m = prev_mask
-                    .as_ref()
-                    .and_then(|prev| segmenter.track(&frame, prev, Some(&projected), d).ok())
-                    .map(|s| s.mask);
-                t_segment.push(t0.elapsed().as_secs_f64() * 1e3);
-                m
-            } else {
-                None
-            };
-            let t0 = Instant::now();
-            let result = estimator.track(&frame, &predicted, mask_now.as_ref(), &model);
-            t_track.push(t0.elapsed().as_secs_f64() * 1e3);
-            if let (Some(m), Some((gi, _))) = (&mask_now, gt) {
-                ious.push(metrics::iou(m, &scene.read_mask_visib(im, gi)?));
-            }
-            prev_mask = mask_now;
-            match result {
-                Ok(t) if t.quality >= opts.loss_quality => {
-                    published = Some((t.pose, t.quality));
-                    event = "tracked";
-                }
-                _ => {
-                    event = "lost";
-                    tracking = false;
-                    losses += 1;
-                    motion.reset();
-                    waiting_since.get_or_insert(n);
-                }
-            }
-        }
-        let registration_mask = match (tracking, opts.init, gt) {
-            (true, _, _) => None,
-            // The oracle: the ground-truth visible mask of this frame.
-            (false, InitMode::GtMask, Some((gt_index, _))) => {
-                ious.push(1.0);
-                Some(scene.read_mask_visib(im, gt_index)?)
-            }
-            // The operator's one click, at the first visible frame; after a loss, a prompt at
-            // where the motion model expected the part (or where it was last seen). The
-            // stored-reference search is not built yet.
-            (false, InitMode::Click, _) => {
-                // Segment latency includes the search for candidates.
-                let t0 = Instant::now();
-                let prompt = match (clicked, gt) {
-                    (false, Some((gt_index, _))) if visible => {
-                        clicked = true;
-                        scene
-                            .read_mask_visib(im, gt_index)?
-                            .most_interior_point()
-                            .map(|(x, y)| Prompt::click(x as f64, y as f64))
-                    }
-                    (true, _) => {
-                        // Search: blobs of the part's size, nearest to where it was expected.
-                        let hint = predicted_now
-                            .or(last_published)
-                            .and_then(|p| {
-                                frame.intrinsics.project(&p.transform_point(&model.center))
-                            })
-                            .map(|uv| (uv.x, uv.y));
-                        segmenter
-                            .candidates(&frame, d, hint)
-                            .first()
-                            .map(|&(x, y)| Prompt::click(x, y))
-                    }
-                    _ => None,
-                };
-                let m = prompt
-                    .and_then(|p| segmenter.segment(&frame, &p, d).ok())
-                    .map(|s| s.mask);
-                t_segment.push(t0.elapsed().as_secs_f64() * 1e3);
-                if let (Some(m), Some((gi, _))) = (&m, gt) {
-                    ious.push(metrics::iou(m, &scene.read_mask_visib(im, gi)?));
-                }
-                m
+        let gt_mask = match gt {
+            Some((gi, _)) => Some(scene.read_mask_visib(im, gi)?),
+            None => None,
+        };
+        // The operator's one click, at the most interior point of the first visible mask.
+        let request = match (&gt_mask, opts.init) {
+            (Some(m), InitMode::Click) if visible && !clicked => {
+                clicked = true;
+                m.most_interior_point().map(|(x, y)| Request::Enroll {
+                    x: x as f64,
+                    y: y as f64,
+                })
             }
             _ => None,
         };
-        if let Some(mask) = registration_mask.filter(|m| m.count() > 0) {
-            let t0 = Instant::now();
-            let result = estimator.register(&frame, &mask, &model);
-            t_register.push(t0.elapsed().as_secs_f64() * 1e3);
-            if let Ok(c) = result {
-                published = Some((c[0].pose, c[0].score));
-                event = "registered";
-                tracking = true;
-                if last_published.is_none() || waiting_since.is_some() {
-                    recoveries += usize::from(n > 0 && last_published.is_some());
-                }
-                prev_mask = Some(mask);
-            }
-        }
-        // Canonical and temporally consistent among symmetric equivalents.
-        let published = published.map(|(p, s)| {
-            let reference = last_published.map_or(UnitQuaternion::identity(), |l| l.rotation());
-            (model.symmetry.canonicalize(&p, &reference), s)
-        });
-        if let Some((p, _)) = published {
-            motion.push(p);
-            last_published = Some(p);
-        }
+        let start = Instant::now();
+        let step = pipeline.process(&frame, request, gt_mask.as_ref());
         t_e2e.push(start.elapsed().as_secs_f64() * 1e3);
+        if let Some(Err(e)) = &step.request {
+            tracing::warn!("eval: frame {im}: {e}");
+        }
+        let t = step.timings;
+        for (v, x) in [
+            (&mut t_match, t.matching),
+            (&mut t_segment, t.segment),
+            (&mut t_register, t.register),
+            (&mut t_track, t.track),
+        ] {
+            v.extend(x);
+        }
+        if step.lost {
+            losses += 1;
+            waiting_since.get_or_insert(n);
+        }
+        if opts.init == InitMode::GtMask {
+            if matches!(step.event, Event::Registered) {
+                ious.push(1.0);
+            }
+        } else if let (Some(m), Some(g)) = (&step.mask, &gt_mask) {
+            ious.push(metrics::iou(m, g));
+        }
+        let published = step.pose;
+        if published.is_some() && matches!(step.event, Event::Registered) && ever_published {
+            recoveries += usize::from(waiting_since.is_some() || step.lost);
+        }
+        ever_published |= published.is_some();
+        let event = step.event.name();
 
         // Scoring against the ground truth (never fed back).
         if visible && waiting_since.is_none() && published.is_none() {
@@ -402,6 +351,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             rotation_step_deg: None,
             gt_rotation_step_deg: None,
             visib_fract: visib,
+            loss_reason: step.loss_reason.clone(),
         };
         if visible {
             let gtp = gt_pose.expect("visible has a pose");
@@ -409,7 +359,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
                 Some(p) => (
                     metrics::add(&eval_points, &p, &gtp),
                     metrics::adds(&eval_points, &p, &gtp),
-                    metrics::sym_add(&eval_points, &p, &gtp, &model.symmetry),
+                    metrics::sym_add(&eval_points, &p, &gtp, &symmetry),
                 ),
                 None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
             };
@@ -432,10 +382,9 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         }
         if let (Some((Some(p0), Some(g0))), Some(p1), Some(g1)) = (prev, pose_now, gt_pose) {
             // The turn about the symmetry axis, where a wrong equivalent shows up.
-            let sym = &model.symmetry;
             let (step, gt_step) = (
-                sym.twist_between(&p0, &p1).to_degrees(),
-                sym.twist_between(&g0, &g1).to_degrees(),
+                symmetry.twist_between(&p0, &p1).to_degrees(),
+                symmetry.twist_between(&g0, &g1).to_degrees(),
             );
             record.rotation_step_deg = Some(step);
             record.gt_rotation_step_deg = Some(gt_step);
@@ -447,20 +396,16 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         per_frame.push(record);
     }
     let mut latency = BTreeMap::new();
-    latency.insert("match".to_string(), Percentiles::default());
+    latency.insert("match".to_string(), Percentiles::of(&t_match));
     latency.insert("segment".to_string(), Percentiles::of(&t_segment));
     latency.insert("register".to_string(), Percentiles::of(&t_register));
     latency.insert("track".to_string(), Percentiles::of(&t_track));
     latency.insert("end_to_end".to_string(), Percentiles::of(&t_e2e));
     let mut backends = BTreeMap::new();
-    let segmenter_name = if opts.init == InitMode::GtMask {
-        "oracle"
-    } else {
-        segmenter.name()
-    };
+    let (segmenter_name, matcher_name, pose_name) = pipeline.backends();
     backends.insert("segmenter".to_string(), segmenter_name.to_string());
-    backends.insert("matcher".to_string(), "none".to_string());
-    backends.insert("pose".to_string(), estimator.name().to_string());
+    backends.insert("matcher".to_string(), matcher_name.to_string());
+    backends.insert("pose".to_string(), pose_name.to_string());
     let report = Report {
         frames: ids.len(),
         frames_with_gt: err_adds.len(),
@@ -479,7 +424,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         latency_ms: latency,
         segmenter: segmenter_name.into(),
         backends,
-        symmetry: model.symmetry.description.clone(),
+        symmetry: symmetry.description.clone(),
         diameter_mm: d * 1000.0,
         per_frame,
     };

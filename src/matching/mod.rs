@@ -1,0 +1,137 @@
+//! Matching the stored reference against a live frame (DESIGN.md sections 1 and 9): the
+//! [`Matcher`] trait — reference + frame → point prompts where the part is — and the
+//! appearance check that keeps a prompt off look-alike clutter.
+//!
+//! The classical matcher here is [`BlobMatcher`]: blobs of valid depth off the support plane
+//! whose area fits the part at their depth, nearest the last known position first, prompted
+//! at their most interior point. The pipeline then segments each, refuses masks whose colour
+//! does not agree with the reference ([`colour_agreement`]), and registers the first that
+//! explains the observation. An ORB-style feature matcher (FAST + oriented BRIEF, ratio test,
+//! RANSAC homography) is not built yet; LightGlue (ONNX) will implement the same trait.
+
+use crate::camera::RgbdFrame;
+use crate::imaging::Mask;
+use crate::segment::{DepthSegmenter, Prompt};
+use crate::state::Reference;
+
+/// Finds where the reference part is in a frame.
+pub trait Matcher: Send {
+    /// Short name for reports ("blob", "orb", "lightglue").
+    fn name(&self) -> &'static str;
+
+    /// Prompts for places where the part may be, best first; empty when it is not found.
+    /// `hint` is where the part was last seen (pixels).
+    fn locate(
+        &mut self,
+        reference: Option<&Reference>,
+        frame: &RgbdFrame,
+        diameter_m: f64,
+        hint: Option<(f64, f64)>,
+    ) -> Vec<Prompt>;
+}
+
+/// Part-sized depth blobs (see the module documentation).
+#[derive(Default)]
+pub struct BlobMatcher {
+    segmenter: DepthSegmenter,
+    /// Most prompts returned per frame.
+    pub max_candidates: usize,
+}
+
+impl BlobMatcher {
+    /// A matcher returning at most `max_candidates` prompts per frame.
+    pub fn new(max_candidates: usize) -> Self {
+        BlobMatcher {
+            segmenter: DepthSegmenter::default(),
+            max_candidates,
+        }
+    }
+}
+
+impl Matcher for BlobMatcher {
+    fn name(&self) -> &'static str {
+        "blob"
+    }
+
+    fn locate(
+        &mut self,
+        _reference: Option<&Reference>,
+        frame: &RgbdFrame,
+        diameter_m: f64,
+        hint: Option<(f64, f64)>,
+    ) -> Vec<Prompt> {
+        self.segmenter
+            .candidates(frame, diameter_m, hint)
+            .into_iter()
+            .take(self.max_candidates.max(1))
+            .map(|(x, y)| Prompt::click(x, y))
+            .collect()
+    }
+}
+
+/// Bins per chromaticity axis of the colour signature.
+const BINS: usize = 8;
+
+/// A normalised histogram of rg-chromaticity (r/(r+g+b), g/(r+g+b)) over masked pixels:
+/// independent of brightness, so exposure drift does not change it. Dark pixels (sum < 30)
+/// carry no colour and are skipped.
+fn signature(color: &image::RgbImage, mask: &Mask) -> Option<[f64; BINS * BINS]> {
+    let mut h = [0.0; BINS * BINS];
+    let mut n = 0.0;
+    for (i, p) in color.pixels().enumerate() {
+        if !mask.data.get(i).copied().unwrap_or(false) {
+            continue;
+        }
+        let [r, g, b] = p.0.map(f64::from);
+        let s = r + g + b;
+        if s < 30.0 {
+            continue;
+        }
+        let bin = |v: f64| ((v / s) * BINS as f64).min(BINS as f64 - 1.0) as usize;
+        h[bin(r) * BINS + bin(g)] += 1.0;
+        n += 1.0;
+    }
+    (n >= 20.0).then(|| h.map(|v| v / n))
+}
+
+/// How well the colours under `mask` in `frame` agree with the reference's part: the
+/// Bhattacharyya coefficient of their chromaticity histograms, 0 (disjoint) .. 1 (same).
+/// `None` when either side has too few coloured pixels to say.
+pub fn colour_agreement(reference: &Reference, frame: &RgbdFrame, mask: &Mask) -> Option<f64> {
+    let a = signature(&reference.image, &reference.mask)?;
+    let b = signature(&frame.color, mask)?;
+    Some(a.iter().zip(&b).map(|(x, y)| (x * y).sqrt()).sum())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Intrinsics, PoseCo};
+    use crate::imaging::DepthImage;
+
+    fn frame(rgb: [u8; 3]) -> RgbdFrame {
+        let k = Intrinsics::new(500.0, 500.0, 16.0, 16.0, 32, 32);
+        RgbdFrame {
+            seq: 0,
+            stamp: Default::default(),
+            color: image::RgbImage::from_pixel(32, 32, image::Rgb(rgb)),
+            depth: DepthImage::new(32, 32),
+            intrinsics: k,
+        }
+    }
+
+    #[test]
+    fn colour_agreement_ignores_brightness_and_sees_hue() {
+        let mut mask = Mask::new(32, 32);
+        mask.data[..300].iter_mut().for_each(|b| *b = true);
+        let f = frame([40, 90, 160]);
+        let r = Reference::from_frame(&f.color, &mask, PoseCo::identity(), f.intrinsics);
+        let same_darker = frame([20, 45, 80]);
+        let other = frame([160, 90, 40]);
+        let same = colour_agreement(&r, &same_darker, &mask).unwrap();
+        let diff = colour_agreement(&r, &other, &mask).unwrap();
+        assert!(same > 0.99, "{same}");
+        assert!(diff < 0.1, "{diff}");
+        assert_eq!(colour_agreement(&r, &frame([0, 0, 0]), &mask), None);
+    }
+}

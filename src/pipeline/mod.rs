@@ -1,0 +1,662 @@
+//! The pipeline (DESIGN.md sections 1, 5 and 9): one frame in, one supervised result out.
+//! `superpose eval` and the daemon run the same [`Pipeline`].
+//!
+//! States ([`Phase`], register 2): without a reference it waits for the click
+//! ([`Request::Enroll`]); enrolled, it searches (matcher → prompts → segmenter → registration)
+//! until a registration explains the observation; then it tracks (motion prediction, the
+//! segmenter following the part from the previous mask and the predicted silhouette, a few ICP
+//! iterations). Every tracked frame passes three tests ([`supervisor`]): the tracking quality,
+//! the Lorentzian centroid distance between the mask and the pose (over the threshold: the part
+//! is re-registered with the current mask at once), and the area memory. A failed test makes the
+//! part lost: no pose is published, and the search runs from that very frame on, at the duty
+//! cycle `search_duty` (registration attempts per frame), so a part that comes back is found
+//! within a few frames however long it was away. After `memory_s` lost (or when the area memory
+//! fires) the state is "lost, memory re-search" and the search uses the stored reference.
+//!
+//! Published poses are canonical among the part's symmetric equivalents and temporally
+//! consistent: the equivalent closest to the last published rotation (at first registration,
+//! the one closest to the camera's axes).
+
+pub mod supervisor;
+
+use std::time::{Duration, Instant};
+
+use nalgebra::UnitQuaternion;
+
+use crate::camera::RgbdFrame;
+use crate::config::Config;
+use crate::geometry::PoseCo;
+use crate::imaging::Mask;
+use crate::matching::{self, Matcher};
+use crate::pose::motion::ConstantVelocity;
+use crate::pose::{Candidate, PoseEstimator, PoseModel};
+use crate::render::{RenderOptions, Renderer, SceneObject};
+use crate::segment::{Prompt, Segmenter};
+use crate::state::{Reference, ReferenceStore};
+use supervisor::{AreaMemory, centroid_check};
+
+/// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// τ: loss when the centroid offset exceeds τ · diameter.
+    pub tau: f64,
+    /// σ of the Lorentzian, metres.
+    pub sigma_m: f64,
+    /// α of the area memory.
+    pub alpha: f64,
+    /// t of the area memory, and the time lost after which the state becomes "memory".
+    pub memory: Duration,
+    /// Registration attempts per frame while lost (0..1].
+    pub search_duty: f64,
+    /// Tracking quality below which the part counts as lost.
+    pub loss_quality: f64,
+    /// Least colour agreement with the reference for a searched mask to be registered.
+    pub min_colour_agreement: f64,
+    /// Most candidates tried per search.
+    pub max_candidates: usize,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            tau: 0.2,
+            sigma_m: 0.01,
+            alpha: 0.6,
+            memory: Duration::from_secs(10),
+            search_duty: 0.25,
+            loss_quality: 0.35,
+            min_colour_agreement: 0.5,
+            max_candidates: 3,
+        }
+    }
+}
+
+impl Settings {
+    /// The thresholds of a checked config.
+    pub fn from_config(c: &Config) -> Self {
+        Settings {
+            tau: c.tau,
+            sigma_m: c.sigma_m,
+            alpha: c.alpha,
+            memory: c.memory,
+            search_duty: c.search_duty,
+            loss_quality: c.loss_quality,
+            ..Settings::default()
+        }
+    }
+}
+
+/// Where the pipeline stands (register 2 shows it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// No reference: waiting for the click.
+    WaitingForEnrollment,
+    /// Enrolled, looking for the part (never found since start or a re-register command).
+    Searching,
+    /// Tracking: the pose is valid.
+    Tracking,
+    /// Lost for less than `memory`.
+    LostShort,
+    /// Lost for longer than `memory` (or the area memory fired): searching with the reference.
+    LostMemory,
+}
+
+/// A request from the operator or the PLC, executed on the next frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Request {
+    /// Enroll: segment the part at this pixel, register it, store the reference.
+    Enroll {
+        /// Pixel column.
+        x: f64,
+        /// Pixel row.
+        y: f64,
+    },
+    /// Drop the current pose and register afresh.
+    Reregister,
+    /// Forget the stored reference.
+    Forget,
+}
+
+/// What happened in a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Event {
+    /// Nothing published.
+    #[default]
+    None,
+    /// Enrolled at the click, pose registered.
+    Enrolled,
+    /// Registered (after a search, a re-register command, or a centroid-test failure).
+    Registered,
+    /// Tracked from the previous frame.
+    Tracked,
+    /// Tracking was lost in this frame.
+    Lost,
+}
+
+impl Event {
+    /// Lower-case name for reports and logs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Event::None => "none",
+            Event::Enrolled => "enrolled",
+            Event::Registered => "registered",
+            Event::Tracked => "tracked",
+            Event::Lost => "lost",
+        }
+    }
+}
+
+/// Stage latencies of one frame, milliseconds (absent: the stage did not run).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Timings {
+    /// Matcher (search prompts).
+    pub matching: Option<f64>,
+    /// Segmenter (all masks of the frame).
+    pub segment: Option<f64>,
+    /// Registration (all attempts of the frame).
+    pub register: Option<f64>,
+    /// Tracking step.
+    pub track: Option<f64>,
+}
+
+fn add(slot: &mut Option<f64>, since: Instant) {
+    *slot = Some(slot.unwrap_or(0.0) + since.elapsed().as_secs_f64() * 1e3);
+}
+
+/// The result of one frame.
+#[derive(Clone, Debug)]
+pub struct Step {
+    /// The phase after this frame.
+    pub phase: Phase,
+    /// What happened.
+    pub event: Event,
+    /// The valid pose of this frame and its confidence 0..1; `None`: no valid pose.
+    pub pose: Option<(PoseCo, f64)>,
+    /// The segmenter's mask of the part in this frame, when it made one.
+    pub mask: Option<Mask>,
+    /// Stage latencies.
+    pub timings: Timings,
+    /// How the frame's request ended (`Err` says why it failed).
+    pub request: Option<Result<(), String>>,
+    /// Frames since a valid pose was last published.
+    pub frames_since_seen: u32,
+    /// Tracking was lost in this frame (`event` may still say the part was registered
+    /// again in the same frame).
+    pub lost: bool,
+    /// Why the loss happened.
+    pub loss_reason: Option<String>,
+}
+
+/// The supervised pipeline over one part.
+pub struct Pipeline {
+    model: PoseModel,
+    estimator: Box<dyn PoseEstimator>,
+    segmenter: Box<dyn Segmenter>,
+    matcher: Box<dyn Matcher>,
+    renderer: Renderer,
+    motion: ConstantVelocity,
+    settings: Settings,
+    store: Option<ReferenceStore>,
+    reference: Option<Reference>,
+    /// Depth of the part's centre when the reference was taken (area normalisation).
+    reference_depth: Option<f64>,
+    oracle: bool,
+    phase: Phase,
+    prev_mask: Option<Mask>,
+    last_published: Option<PoseCo>,
+    lost_since: Option<Duration>,
+    search_credit: f64,
+    memory: AreaMemory,
+    frames_since_seen: u32,
+    frame_size: Option<(u32, u32)>,
+}
+
+impl Pipeline {
+    /// A pipeline over `model`. Without a reference it waits for enrollment.
+    pub fn new(
+        model: PoseModel,
+        estimator: Box<dyn PoseEstimator>,
+        segmenter: Box<dyn Segmenter>,
+        matcher: Box<dyn Matcher>,
+        settings: Settings,
+    ) -> Self {
+        let mut motion = ConstantVelocity::new();
+        // Damped constant velocity: on the hw_sim runs it halves the drift of still parts and
+        // tracks `fast` better than the undamped model (see the pose issue's notes).
+        motion.gain = 0.5;
+        motion.rotation_gain = 0.5;
+        let memory = AreaMemory::new(settings.alpha, settings.memory);
+        Pipeline {
+            model,
+            estimator,
+            segmenter,
+            matcher,
+            renderer: Renderer::new(),
+            motion,
+            settings,
+            store: None,
+            reference: None,
+            reference_depth: None,
+            oracle: false,
+            phase: Phase::WaitingForEnrollment,
+            prev_mask: None,
+            last_published: None,
+            lost_since: None,
+            search_credit: 1.0,
+            memory,
+            frames_since_seen: 0,
+            frame_size: None,
+        }
+    }
+
+    /// Registration masks come from the caller (`eval --init gt-mask`): no enrollment, no
+    /// segmenter, tracking without masks.
+    pub fn with_oracle(mut self) -> Self {
+        self.oracle = true;
+        self.phase = Phase::Searching;
+        self
+    }
+
+    /// Enrollment stores its reference in `store`.
+    pub fn with_store(mut self, store: ReferenceStore) -> Self {
+        self.store = Some(store);
+        self
+    }
+
+    /// Starts from a reference (stored, or a user-made segmented image): searching, no click.
+    pub fn with_reference(mut self, reference: Reference) -> Self {
+        self.set_reference(reference);
+        self.phase = Phase::Searching;
+        self
+    }
+
+    fn set_reference(&mut self, reference: Reference) {
+        self.reference_depth = reference
+            .pose
+            .map(|p| p.transform_point(&self.model.center).z);
+        self.memory.initial_area = Some(reference.mask.count() as f64);
+        self.reference = Some(reference);
+    }
+
+    /// The part.
+    pub fn model(&self) -> &PoseModel {
+        &self.model
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Whether a reference is enrolled (or the oracle stands in for one).
+    pub fn enrolled(&self) -> bool {
+        self.oracle || self.reference.is_some()
+    }
+
+    /// The reference in use.
+    pub fn reference(&self) -> Option<&Reference> {
+        self.reference.as_ref()
+    }
+
+    /// Names of the stages' backends: (segmenter, matcher, pose).
+    pub fn backends(&self) -> (&'static str, &'static str, &'static str) {
+        (
+            if self.oracle {
+                "oracle"
+            } else {
+                self.segmenter.name()
+            },
+            if self.oracle {
+                "none"
+            } else {
+                self.matcher.name()
+            },
+            self.estimator.name(),
+        )
+    }
+
+    /// Processes one frame. `request` is executed first; `oracle` is the ground-truth mask in
+    /// oracle mode (ignored otherwise).
+    pub fn process(
+        &mut self,
+        frame: &RgbdFrame,
+        request: Option<Request>,
+        oracle: Option<&Mask>,
+    ) -> Step {
+        let mut step = Step {
+            phase: self.phase,
+            event: Event::None,
+            pose: None,
+            mask: None,
+            timings: Timings::default(),
+            request: None,
+            frames_since_seen: 0,
+            lost: false,
+            loss_reason: None,
+        };
+        let size = (frame.intrinsics.width, frame.intrinsics.height);
+        if self.frame_size.is_some_and(|s| s != size) {
+            // A new resolution: masks and predictions of the old one mean nothing here.
+            tracing::warn!(
+                "frame {}: the image is now {}×{}; registering afresh",
+                frame.seq,
+                size.0,
+                size.1
+            );
+            if self.phase == Phase::Tracking {
+                self.phase = Phase::Searching;
+            }
+            self.prev_mask = None;
+            self.motion.reset();
+        }
+        self.frame_size = Some(size);
+        if let Some(r) = request {
+            step.request = Some(self.execute(r, frame, &mut step));
+        }
+        if self.phase == Phase::Tracking && step.event == Event::None {
+            self.track(frame, &mut step);
+        }
+        if step.pose.is_none()
+            && step.event != Event::Enrolled
+            && matches!(
+                self.phase,
+                Phase::Searching | Phase::LostShort | Phase::LostMemory
+            )
+        {
+            self.search(frame, oracle, &mut step);
+        }
+        if let Some(since) = self.lost_since
+            && self.phase == Phase::LostShort
+            && frame.stamp.saturating_sub(since) > self.settings.memory
+        {
+            tracing::info!(
+                "frame {}: lost for more than {:?}: memory re-search with the stored reference",
+                frame.seq,
+                self.settings.memory
+            );
+            self.phase = Phase::LostMemory;
+        }
+        // Canonical and temporally consistent among symmetric equivalents.
+        if let Some((p, s)) = step.pose {
+            let reference = self
+                .last_published
+                .map_or(UnitQuaternion::identity(), |l| l.rotation());
+            let p = self.model.symmetry.canonicalize(&p, &reference);
+            step.pose = Some((p, s));
+            self.motion.push(p);
+            self.last_published = Some(p);
+            self.frames_since_seen = 0;
+        } else {
+            self.frames_since_seen = self.frames_since_seen.saturating_add(1);
+        }
+        step.frames_since_seen = self.frames_since_seen;
+        step.phase = self.phase;
+        step
+    }
+
+    fn execute(&mut self, r: Request, frame: &RgbdFrame, step: &mut Step) -> Result<(), String> {
+        match r {
+            Request::Enroll { x, y } => self.enroll(frame, x, y, step),
+            Request::Reregister => {
+                if !self.enrolled() {
+                    return Err("nothing to re-register: no reference is enrolled".into());
+                }
+                self.phase = Phase::Searching;
+                self.search_credit = 1.0;
+                self.motion.reset();
+                Ok(())
+            }
+            Request::Forget => {
+                self.reference = None;
+                self.reference_depth = None;
+                self.memory.initial_area = None;
+                if !self.oracle {
+                    self.phase = Phase::WaitingForEnrollment;
+                }
+                self.motion.reset();
+                self.prev_mask = None;
+                match &self.store {
+                    Some(s) => s.forget().map_err(|e| e.to_string()),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+
+    fn enroll(&mut self, frame: &RgbdFrame, x: f64, y: f64, step: &mut Step) -> Result<(), String> {
+        let d = self.model.diameter_m;
+        let t0 = Instant::now();
+        let seg = self.segmenter.segment(frame, &Prompt::click(x, y), d);
+        add(&mut step.timings.segment, t0);
+        let seg = seg.map_err(|e| format!("enroll at ({x:.0}, {y:.0}): {e}"))?;
+        let t0 = Instant::now();
+        let cands = self.estimator.register(frame, &seg.mask, &self.model);
+        add(&mut step.timings.register, t0);
+        let cands = cands.map_err(|e| format!("enroll at ({x:.0}, {y:.0}): no pose: {e}"))?;
+        let pose = self
+            .model
+            .symmetry
+            .canonicalize(&cands[0].pose, &UnitQuaternion::identity());
+        let reference = Reference::from_frame(&frame.color, &seg.mask, pose, frame.intrinsics);
+        let saved = match &self.store {
+            Some(s) => s.save(&reference).map_err(|e| e.to_string()),
+            None => Ok(()),
+        };
+        self.set_reference(reference);
+        self.accept(&cands, seg.mask, step);
+        step.event = Event::Enrolled;
+        tracing::info!(
+            "frame {}: enrolled at ({x:.0}, {y:.0}), score {:.2}",
+            frame.seq,
+            cands[0].score
+        );
+        saved
+    }
+
+    /// A registration was accepted: publish it and track from it.
+    fn accept(&mut self, cands: &[Candidate], mask: Mask, step: &mut Step) {
+        step.pose = Some((cands[0].pose, cands[0].score));
+        step.event = Event::Registered;
+        step.mask = Some(mask.clone());
+        self.prev_mask = Some(mask);
+        self.phase = Phase::Tracking;
+        self.lost_since = None;
+        self.memory.reset();
+        if self.frames_since_seen > 0 {
+            // A fresh start: the motion of the old track does not carry over.
+            self.motion.reset();
+        }
+    }
+
+    fn lose(&mut self, frame: &RgbdFrame, step: &mut Step, reason: String, memory: bool) {
+        tracing::info!("frame {}: tracking lost: {reason}", frame.seq);
+        step.event = Event::Lost;
+        step.pose = None;
+        step.lost = true;
+        step.loss_reason = Some(reason);
+        self.phase = if memory {
+            Phase::LostMemory
+        } else {
+            Phase::LostShort
+        };
+        self.lost_since = Some(frame.stamp);
+        self.search_credit = 1.0;
+        // The motion history stays: a registration in this same frame continues the track
+        // (fast parts), and `accept` drops it after a gap.
+    }
+
+    fn track(&mut self, frame: &RgbdFrame, step: &mut Step) {
+        let d = self.model.diameter_m;
+        let Some(predicted) = self
+            .motion
+            .predict(&self.model.center)
+            .or(self.last_published)
+        else {
+            self.phase = Phase::Searching;
+            return;
+        };
+        let mask_now = if self.oracle {
+            None
+        } else {
+            let t0 = Instant::now();
+            let projected = self
+                .renderer
+                .render(
+                    &frame.intrinsics,
+                    &[SceneObject {
+                        mesh: &self.model.mesh,
+                        pose: predicted,
+                        id: 1,
+                    }],
+                    &RenderOptions::depth_only(),
+                )
+                .mask(1);
+            let m = self
+                .prev_mask
+                .as_ref()
+                .and_then(|prev| self.segmenter.track(frame, prev, Some(&projected), d).ok())
+                .map(|s| s.mask);
+            add(&mut step.timings.segment, t0);
+            m
+        };
+        let t0 = Instant::now();
+        let result = self
+            .estimator
+            .track(frame, &predicted, mask_now.as_ref(), &self.model);
+        add(&mut step.timings.track, t0);
+        step.mask = mask_now.clone();
+        let tracked = match result {
+            Ok(t) if t.quality >= self.settings.loss_quality => t,
+            Ok(t) => {
+                let reason = format!(
+                    "quality {:.2} below {:.2}",
+                    t.quality, self.settings.loss_quality
+                );
+                self.lose(frame, step, reason, false);
+                return;
+            }
+            Err(e) => {
+                self.lose(frame, step, e.to_string(), false);
+                return;
+            }
+        };
+        let Some(mask) = mask_now else {
+            step.pose = Some((tracked.pose, tracked.quality));
+            step.event = Event::Tracked;
+            return;
+        };
+        // The area memory: a part mostly hidden or gone for longer than t is lost for good.
+        let z = tracked.pose.transform_point(&self.model.center).z;
+        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
+        if self.memory.update(mask.count() as f64 * scale, frame.stamp) {
+            let reason = format!(
+                "mask smaller than {:.0} % of the enrolled area for more than {:?}",
+                self.settings.alpha * 100.0,
+                self.settings.memory
+            );
+            self.lose(frame, step, reason, true);
+            return;
+        }
+        // The centroid test: over the threshold, re-register with the current mask at once.
+        let check = centroid_check(
+            &mask,
+            &tracked.pose,
+            &self.model.center,
+            &frame.intrinsics,
+            d,
+            self.settings.tau,
+            self.settings.sigma_m,
+        );
+        if let Some(c) = check.filter(|c| c.lost()) {
+            tracing::debug!(
+                "frame {}: centroid offset {:.1} mm (D = {:.2} > {:.2}): re-registering",
+                frame.seq,
+                c.offset_m * 1e3,
+                c.distance,
+                c.threshold
+            );
+            let t0 = Instant::now();
+            let result = self.estimator.register(frame, &mask, &self.model);
+            add(&mut step.timings.register, t0);
+            match result {
+                Ok(cands) => self.accept(&cands, mask, step),
+                Err(e) => {
+                    let reason = format!(
+                        "centroid {:.1} mm off the pose and re-registration failed: {e}",
+                        c.offset_m * 1e3
+                    );
+                    self.lose(frame, step, reason, false);
+                }
+            }
+            return;
+        }
+        self.prev_mask = Some(mask);
+        step.pose = Some((tracked.pose, tracked.quality));
+        step.event = Event::Tracked;
+    }
+
+    fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
+        let rationed = matches!(self.phase, Phase::LostShort | Phase::LostMemory);
+        if rationed {
+            self.search_credit = (self.search_credit + self.settings.search_duty).min(1.0);
+            if self.search_credit < 1.0 - 1e-9 {
+                return;
+            }
+        }
+        let mut attempted = false;
+        if self.oracle {
+            if let Some(mask) = oracle.filter(|m| m.count() > 0) {
+                let t0 = Instant::now();
+                let result = self.estimator.register(frame, mask, &self.model);
+                add(&mut step.timings.register, t0);
+                attempted = true;
+                if let Ok(c) = result {
+                    self.accept(&c, mask.clone(), step);
+                }
+            }
+        } else {
+            let d = self.model.diameter_m;
+            let hint = self
+                .last_published
+                .and_then(|p| {
+                    frame
+                        .intrinsics
+                        .project(&p.transform_point(&self.model.center))
+                })
+                .map(|uv| (uv.x, uv.y));
+            let t0 = Instant::now();
+            let prompts = self
+                .matcher
+                .locate(self.reference.as_ref(), frame, d, hint);
+            add(&mut step.timings.matching, t0);
+            for prompt in prompts.iter().take(self.settings.max_candidates) {
+                let t0 = Instant::now();
+                let seg = self.segmenter.segment(frame, prompt, d);
+                add(&mut step.timings.segment, t0);
+                let Ok(seg) = seg else { continue };
+                if let Some(r) = &self.reference
+                    && let Some(a) = matching::colour_agreement(r, frame, &seg.mask)
+                    && a < self.settings.min_colour_agreement
+                {
+                    tracing::debug!(
+                        "frame {}: candidate colours agree {a:.2} with the reference: skipped",
+                        frame.seq
+                    );
+                    continue;
+                }
+                step.mask = Some(seg.mask.clone());
+                let t0 = Instant::now();
+                let result = self.estimator.register(frame, &seg.mask, &self.model);
+                add(&mut step.timings.register, t0);
+                attempted = true;
+                if let Ok(c) = result {
+                    self.accept(&c, seg.mask, step);
+                    break;
+                }
+            }
+        }
+        if attempted && rationed {
+            self.search_credit -= 1.0;
+        }
+    }
+}

@@ -1,0 +1,164 @@
+//! The supervisor's tests (DESIGN.md section 9): the robust Lorentzian centroid distance
+//! that detects tracking loss, and the area memory that detects a long-term loss.
+//!
+//! Units. The paper compares D = log(1 + ‖c̄ − π(Hc)‖² / 2σ²), a distance in pixels, with
+//! τ · diameter, a length in metres. Here the pixel offset between the mask's centroid and the
+//! projected pose centre is converted to metres at the part's depth (offset_px · z / f), σ is
+//! in metres (`sigma_m`), and the threshold goes through the same Lorentzian:
+//! lost ⇔ D(offset_m) > D(τ · diameter). Because D is monotonic this is the same as
+//! offset_m > τ · diameter — a centroid more than a fifth of the part's diameter away from
+//! where the pose says the part is — and it does not depend on σ; σ shapes the reported
+//! distance (logged, and comparable across parts of different sizes at different depths).
+
+use std::time::Duration;
+
+use crate::geometry::{Intrinsics, PoseCo};
+use crate::imaging::Mask;
+
+/// The Lorentzian of a distance: log(1 + d² / 2σ²).
+pub fn lorentzian(distance: f64, sigma: f64) -> f64 {
+    (1.0 + distance * distance / (2.0 * sigma * sigma)).ln()
+}
+
+/// Centroid of a mask's pixels, or `None` for an empty mask.
+pub fn centroid(mask: &Mask) -> Option<(f64, f64)> {
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+    for (i, &b) in mask.data.iter().enumerate() {
+        if b {
+            sx += (i % mask.width as usize) as f64;
+            sy += (i / mask.width as usize) as f64;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sx / n as f64, sy / n as f64))
+}
+
+/// Result of the centroid test for one frame.
+#[derive(Clone, Copy, Debug)]
+pub struct CentroidCheck {
+    /// Offset between the mask centroid and the projected centre, metres at the part's depth.
+    pub offset_m: f64,
+    /// The Lorentzian of that offset.
+    pub distance: f64,
+    /// The Lorentzian of τ · diameter.
+    pub threshold: f64,
+}
+
+impl CentroidCheck {
+    /// Whether the pose has drifted off the part.
+    pub fn lost(&self) -> bool {
+        self.distance > self.threshold
+    }
+}
+
+/// The centroid test for `pose` (whose part centre, model frame, is `center`) against `mask`.
+/// `None` when the mask is empty or the centre is behind the camera.
+pub fn centroid_check(
+    mask: &Mask,
+    pose: &PoseCo,
+    center: &nalgebra::Point3<f64>,
+    k: &Intrinsics,
+    diameter_m: f64,
+    tau: f64,
+    sigma_m: f64,
+) -> Option<CentroidCheck> {
+    let (mx, my) = centroid(mask)?;
+    let c = pose.transform_point(center);
+    let uv = k.project(&c)?;
+    let px = ((uv.x - mx).powi(2) + (uv.y - my).powi(2)).sqrt();
+    let offset_m = px * c.z / (0.5 * (k.fx + k.fy));
+    Some(CentroidCheck {
+        offset_m,
+        distance: lorentzian(offset_m, sigma_m),
+        threshold: lorentzian(tau * diameter_m, sigma_m),
+    })
+}
+
+/// The paper's memory mechanism: the part counts as lost for good when its mask has been
+/// smaller than α · the area at enrollment for longer than t.
+#[derive(Clone, Debug)]
+pub struct AreaMemory {
+    /// α.
+    pub alpha: f64,
+    /// t.
+    pub duration: Duration,
+    /// Mask area at enrollment, pixels (rescaled by the depth ratio when the part moves).
+    pub initial_area: Option<f64>,
+    small_since: Option<Duration>,
+}
+
+impl AreaMemory {
+    /// The mechanism with the paper's α and t.
+    pub fn new(alpha: f64, duration: Duration) -> Self {
+        AreaMemory {
+            alpha,
+            duration,
+            initial_area: None,
+            small_since: None,
+        }
+    }
+
+    /// Records this frame's mask area (pixels, normalised to the enrollment depth) at time
+    /// `now`; true when the area has been below α · initial for longer than t.
+    pub fn update(&mut self, area: f64, now: Duration) -> bool {
+        let Some(initial) = self.initial_area else {
+            return false;
+        };
+        if area >= self.alpha * initial {
+            self.small_since = None;
+            return false;
+        }
+        let since = *self.small_since.get_or_insert(now);
+        now.saturating_sub(since) > self.duration
+    }
+
+    /// Starts over (after a re-registration).
+    pub fn reset(&mut self) {
+        self.small_since = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Point3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn lorentzian_by_hand() {
+        assert_eq!(lorentzian(0.0, 1.0), 0.0);
+        assert!((lorentzian(2.0, 1.0) - 3f64.ln()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn centroid_offset_is_metres_at_the_part_depth() {
+        let k = Intrinsics::new(500.0, 500.0, 50.0, 50.0, 100, 100);
+        let mut mask = Mask::new(100, 100);
+        // A square centred on (60, 50): 10 px right of the principal point.
+        for y in 45..56 {
+            for x in 55..66 {
+                mask.data[y * 100 + x] = true;
+            }
+        }
+        let pose = PoseCo::from_parts(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, 0.5));
+        let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.05, 0.2, 0.01).unwrap();
+        // 10 px at 0.5 m with f = 500 px: 10 mm; τ·d = 10 mm: right at the threshold.
+        assert!((c.offset_m - 0.01).abs() < 1e-9, "{}", c.offset_m);
+        let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.04, 0.2, 0.01).unwrap();
+        assert!(c.lost());
+        let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.06, 0.2, 0.01).unwrap();
+        assert!(!c.lost());
+    }
+
+    #[test]
+    fn memory_fires_only_after_t_below_alpha() {
+        let s = Duration::from_secs;
+        let mut m = AreaMemory::new(0.6, s(10));
+        assert!(!m.update(0.0, s(0)), "no initial area yet");
+        m.initial_area = Some(1000.0);
+        assert!(!m.update(500.0, s(1)));
+        assert!(!m.update(500.0, s(11)));
+        assert!(m.update(500.0, s(12)));
+        assert!(!m.update(700.0, s(13)), "a big enough mask resets it");
+        assert!(!m.update(500.0, s(14)));
+    }
+}
