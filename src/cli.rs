@@ -12,7 +12,6 @@ pub enum Failure {
     /// Usage, configuration or input file error.
     Input(anyhow::Error),
     /// Something failed while running.
-    #[allow(dead_code)]
     Runtime(anyhow::Error),
 }
 
@@ -71,6 +70,27 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// The daemon: camera → pipeline → Modbus TCP, until SIGTERM or SIGINT.
+    Run {
+        /// The TOML config.
+        #[arg(long)]
+        config: PathBuf,
+        /// Modbus address, overriding `[modbus] listen` (e.g. 127.0.0.1:5020).
+        #[arg(long)]
+        listen: Option<std::net::SocketAddr>,
+    },
+    /// The click: segments the part at a pixel of a frame, registers it and stores the reference.
+    Enroll {
+        /// The TOML config.
+        #[arg(long)]
+        config: PathBuf,
+        /// Pixel "X,Y" on the part (default: `[enroll] point`).
+        #[arg(long, value_parser = parse_point)]
+        point: Option<(f64, f64)>,
+        /// Which frame of the camera (default: the first).
+        #[arg(long)]
+        frame: Option<u64>,
+    },
     /// Checks a configuration file: exit 0, or one line naming the file, line and key (exit 2).
     CheckConfig {
         /// The TOML file.
@@ -83,8 +103,49 @@ enum Command {
     },
 }
 
+fn parse_point(s: &str) -> Result<(f64, f64), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected X,Y in pixels"))?;
+    let num = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .ok_or_else(|| format!("{s:?}: {v:?} is not a pixel coordinate"))
+    };
+    Ok((num(x)?, num(y)?))
+}
+
+fn daemon_failure(e: superpose::daemon::DaemonError) -> Failure {
+    match e {
+        superpose::daemon::DaemonError::Input(_) => Failure::Input(e.into()),
+        superpose::daemon::DaemonError::Runtime(_) => Failure::Runtime(e.into()),
+    }
+}
+
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
+        Command::Run { config, listen } => {
+            let c = superpose::config::load(&config).map_err(|e| Failure::Input(e.into()))?;
+            let opts = superpose::daemon::RunOptions {
+                listen,
+                ..Default::default()
+            };
+            superpose::daemon::run(&c, opts).map_err(daemon_failure)?;
+        }
+        Command::Enroll {
+            config,
+            point,
+            frame,
+        } => {
+            let c = superpose::config::load(&config).map_err(|e| Failure::Input(e.into()))?;
+            let score = superpose::daemon::enroll(&c, point, frame).map_err(daemon_failure)?;
+            println!(
+                "enrolled: reference stored in {} (pose confidence {score:.2})",
+                c.state_dir.display()
+            );
+        }
         Command::MeshInfo { file, units } => {
             let m = mesh::load(&file, units).map_err(|e| Failure::Input(e.into()))?;
             let (lo, hi) = m.bbox();

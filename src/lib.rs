@@ -27,6 +27,7 @@ pub mod atomic;
 pub mod bop;
 pub mod camera;
 pub mod config;
+pub mod daemon;
 pub mod eval;
 pub mod geometry;
 pub mod imaging;

@@ -1,6 +1,8 @@
 //! Cameras: the [`RgbdSource`] trait every source implements (V4L2 devices, BOP replay, the
 //! hw_sim simulator), the [`RgbdFrame`] they deliver, and the [`Clock`] time comes from.
 
+pub mod replay;
+
 use std::time::{Duration, Instant};
 
 use thiserror::Error;

@@ -1,0 +1,175 @@
+//! The capture thread and camera health (open → streaming → stale → reopen with backoff).
+//!
+//! The thread owns the camera source. It opens it through a factory (so a camera that was
+//! unplugged is opened afresh), hands every good frame to the [`LatestSlot`], and records what
+//! happened in [`CameraHealth`]: frames, corrupt frames, resolution changes, open failures.
+//! Staleness (no frame for `stale` ms) is judged by the worker from the last frame's time, so
+//! it is seen even while the source blocks. A source that reports itself closed is dropped and
+//! reopened with a backoff of 100 ms doubling to 5 s.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use super::slot::LatestSlot;
+use crate::camera::{CameraError, RgbdFrame, RgbdSource};
+
+/// Opens (or reopens) the camera.
+pub type SourceFactory = Box<dyn FnMut() -> Result<Box<dyn RgbdSource>, CameraError> + Send>;
+
+/// A camera fault the registers report (error codes 1, 3, 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraFault {
+    /// The camera cannot be opened (or was lost and is being reopened).
+    Open,
+    /// A frame could not be decoded.
+    Corrupt,
+    /// The image size changed.
+    ResolutionChanged,
+}
+
+/// What the capture thread knows about the camera.
+#[derive(Clone, Debug, Default)]
+pub struct CameraHealth {
+    /// The source's description, once open.
+    pub description: Option<String>,
+    /// Whether a source is open.
+    pub open: bool,
+    /// When the last good frame arrived.
+    pub last_frame: Option<Instant>,
+    /// Good frames delivered.
+    pub frames: u64,
+    /// Frames refused as corrupt.
+    pub corrupt: u64,
+    /// Times the source was reopened.
+    pub reopens: u64,
+    /// The last fault, its message and when it happened.
+    pub fault: Option<(CameraFault, String, Instant)>,
+    /// Size of the last good frame.
+    pub size: Option<(u32, u32)>,
+}
+
+/// Checks what a source delivered before the pipeline sees it.
+pub fn validate(frame: &RgbdFrame) -> Result<(), String> {
+    let k = &frame.intrinsics;
+    if !k.is_valid() {
+        return Err("invalid intrinsics".into());
+    }
+    if (frame.color.width(), frame.color.height()) != (k.width, k.height)
+        || (frame.depth.width, frame.depth.height) != (k.width, k.height)
+        || frame.depth.data.len() != k.pixel_count()
+    {
+        return Err(format!(
+            "colour {}×{}, depth {}×{}, intrinsics {}×{} do not agree",
+            frame.color.width(),
+            frame.color.height(),
+            frame.depth.width,
+            frame.depth.height,
+            k.width,
+            k.height
+        ));
+    }
+    if frame.depth.data.iter().any(|z| !z.is_finite() || *z < 0.0) {
+        return Err("depth holds NaN or negative values".into());
+    }
+    Ok(())
+}
+
+fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
+    let until = Instant::now() + d;
+    while !stop.load(Ordering::Relaxed) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20).min(until - Instant::now()));
+    }
+}
+
+/// Runs the capture loop until `stop` is set.
+pub fn run(
+    mut open: SourceFactory,
+    slot: Arc<LatestSlot<RgbdFrame>>,
+    health: Arc<Mutex<CameraHealth>>,
+    stop: Arc<AtomicBool>,
+) {
+    let lock = || health.lock().unwrap_or_else(|p| p.into_inner());
+    let mut source: Option<Box<dyn RgbdSource>> = None;
+    let mut backoff = Duration::from_millis(100);
+    let mut last_open_error = String::new();
+    while !stop.load(Ordering::Relaxed) {
+        let Some(s) = source.as_mut() else {
+            match open() {
+                Ok(s) => {
+                    let d = s.describe();
+                    tracing::info!("camera open: {d}");
+                    let mut h = lock();
+                    h.description = Some(d);
+                    h.open = true;
+                    source = Some(s);
+                    backoff = Duration::from_millis(100);
+                    last_open_error.clear();
+                }
+                Err(e) => {
+                    let msg = e.to_string();
+                    if msg != last_open_error {
+                        tracing::warn!("{msg}; retrying every {:?} up to 5 s", backoff);
+                        last_open_error = msg.clone();
+                    }
+                    {
+                        let mut h = lock();
+                        h.open = false;
+                        h.fault = Some((CameraFault::Open, msg, Instant::now()));
+                    }
+                    sleep_unless_stopped(backoff, &stop);
+                    backoff = (backoff * 2).min(Duration::from_secs(5));
+                }
+            }
+            continue;
+        };
+        match s.next_frame() {
+            Ok(frame) => {
+                if let Err(reason) = validate(&frame) {
+                    tracing::warn!("camera: frame {}: {reason}; dropped", frame.seq);
+                    let mut h = lock();
+                    h.corrupt += 1;
+                    h.fault = Some((
+                        CameraFault::Corrupt,
+                        format!("frame {}: {reason}", frame.seq),
+                        Instant::now(),
+                    ));
+                    continue;
+                }
+                let size = (frame.intrinsics.width, frame.intrinsics.height);
+                {
+                    let mut h = lock();
+                    if let Some(old) = h.size.filter(|&old| old != size) {
+                        let msg = format!(
+                            "resolution changed from {}×{} to {}×{} at frame {}",
+                            old.0, old.1, size.0, size.1, frame.seq
+                        );
+                        tracing::warn!("camera: {msg}");
+                        h.fault = Some((CameraFault::ResolutionChanged, msg, Instant::now()));
+                    }
+                    h.size = Some(size);
+                    h.frames += 1;
+                    h.last_frame = Some(Instant::now());
+                }
+                slot.put(frame);
+            }
+            Err(CameraError::Timeout { .. }) => {}
+            Err(e @ CameraError::BadFrame { .. }) => {
+                tracing::warn!("{e}; dropped");
+                let mut h = lock();
+                h.corrupt += 1;
+                h.fault = Some((CameraFault::Corrupt, e.to_string(), Instant::now()));
+            }
+            Err(e @ CameraError::Closed { .. }) => {
+                tracing::warn!("{e}; reopening");
+                source = None;
+                let mut h = lock();
+                h.open = false;
+                h.reopens += 1;
+                h.fault = Some((CameraFault::Open, e.to_string(), Instant::now()));
+                drop(h);
+                sleep_unless_stopped(backoff, &stop);
+            }
+        }
+    }
+}
