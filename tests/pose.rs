@@ -184,19 +184,20 @@ fn eval_gt_mask_writes_every_report_key() {
     assert_eq!(r["false_pose_frames"], 0);
     let rows = superpose::bop::read_results(&results).unwrap();
     assert_eq!(rows.len() as u64, r["frames_with_pose"].as_u64().unwrap());
-    // `--init click`: one click, then the depth segmenter; no oracle.
+    // `--init click`: one click, then the depth segmenter; no oracle. The enrolled reference
+    // goes to --state.
+    let state = tmp.path().join("state");
+    let eval = |init: &str, state: Option<&std::path::Path>, report: &std::path::Path| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_superpose"));
+        cmd.args(["eval", "--dataset", tmp.path().to_str().unwrap()])
+            .args(["--init", init, "--report", report.to_str().unwrap()]);
+        if let Some(s) = state {
+            cmd.arg("--state").arg(s);
+        }
+        cmd.output().unwrap()
+    };
     let click_report = tmp.path().join("click.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_superpose"))
-        .args([
-            "eval",
-            "--dataset",
-            tmp.path().to_str().unwrap(),
-            "--init",
-            "click",
-        ])
-        .args(["--report", click_report.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = eval("click", Some(&state), &click_report);
     assert!(
         out.status.success(),
         "{}",
@@ -212,19 +213,28 @@ fn eval_gt_mask_writes_every_report_key() {
     );
     assert!(c["mean_iou"].as_f64().unwrap() >= 0.8, "{}", c["mean_iou"]);
     assert_eq!(c["false_pose_frames"], 0);
-    // `--init reference` says plainly that it is not there yet (exit 2).
-    let out = Command::new(env!("CARGO_BIN_EXE_superpose"))
-        .args([
-            "eval",
-            "--dataset",
-            tmp.path().to_str().unwrap(),
-            "--init",
-            "reference",
-        ])
-        .output()
-        .unwrap();
+    assert!(state.join("reference.json").is_file());
+    // `--init reference`: no click; the stored reference starts the search.
+    let ref_report = tmp.path().join("reference.json");
+    let out = eval("reference", Some(&state), &ref_report);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&ref_report).unwrap()).unwrap();
+    assert_eq!(r["backends"]["matcher"], "blob");
+    assert_eq!(r["per_frame"][0]["event"], "registered");
+    assert_eq!(r["false_pose_frames"], 0);
+    // Without a state directory, or with a broken reference: exit 2, the file named.
+    let out = eval("reference", None, &ref_report);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not built yet"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--state"));
+    std::fs::write(state.join("reference.json"), b"{ not json").unwrap();
+    let out = eval("reference", Some(&state), &ref_report);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("reference.json"));
 }
 
 #[test]

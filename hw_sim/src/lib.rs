@@ -5,8 +5,10 @@
 //! front of a simulated RGB-D camera, [`scenario`] moves it (the cases of DESIGN.md section 3),
 //! [`sensor`] degrades the clean render the way real depth cameras do, [`writer`] writes
 //! the result as a BOP scene with exact ground truth, and [`source::SimSource`] serves the same
-//! frames live through superpose's `RgbdSource`.
+//! frames live through superpose's `RgbdSource`; [`faults`] makes any source misbehave like a
+//! real camera on a schedule.
 
+pub mod faults;
 pub mod gear;
 pub mod plc;
 pub mod scenario;

@@ -108,7 +108,8 @@ impl RgbdSource for ReplaySource {
         self.next += 1;
         if self.realtime {
             let start = *self.start.get_or_insert_with(|| self.clock.now());
-            self.clock.sleep_until(start + self.period.mul_f64(seq as f64));
+            self.clock
+                .sleep_until(start + self.period.mul_f64(seq as f64));
         }
         frame.seq = seq;
         frame.stamp = self.clock.now();

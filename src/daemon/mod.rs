@@ -72,7 +72,10 @@ pub struct RunOptions {
 const FAULT_HOLD: Duration = Duration::from_secs(2);
 
 /// The camera the config names.
-fn source_from_config(config: &Config, clock: Arc<dyn Clock>) -> Result<SourceFactory, DaemonError> {
+fn source_from_config(
+    config: &Config,
+    clock: Arc<dyn Clock>,
+) -> Result<SourceFactory, DaemonError> {
     match &config.camera.source {
         CameraSource::Replay {
             scene_dir,
@@ -100,8 +103,8 @@ fn source_from_config(config: &Config, clock: Arc<dyn Clock>) -> Result<SourceFa
 /// Runs the daemon until SIGTERM, SIGINT or `opts.stop`.
 pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     let clock: Arc<SystemClock> = Arc::new(SystemClock::new());
-    let mesh = mesh::load(&config.mesh, config.units)
-        .map_err(|e| DaemonError::Input(e.to_string()))?;
+    let mesh =
+        mesh::load(&config.mesh, config.units).map_err(|e| DaemonError::Input(e.to_string()))?;
     let model = PoseModel::new(Arc::new(mesh), &config.symmetry);
     tracing::info!(
         "part {}: diameter {:.1} mm, symmetry {}",
@@ -235,7 +238,6 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         stop_token.cancel();
         server.await
     });
-    Notifier::stopping();
     stop.store(true, Ordering::Relaxed);
     slot.close();
     // The capture thread may sit in a blocking read of a stalled camera: give every thread a
@@ -282,8 +284,8 @@ pub fn enroll(
             config.file.display()
         ))
     })?;
-    let mesh = mesh::load(&config.mesh, config.units)
-        .map_err(|e| DaemonError::Input(e.to_string()))?;
+    let mesh =
+        mesh::load(&config.mesh, config.units).map_err(|e| DaemonError::Input(e.to_string()))?;
     let model = PoseModel::new(Arc::new(mesh), &config.symmetry);
     let clock: Arc<dyn Clock> = Arc::new(SystemClock::new());
     let mut open = source_from_config(config, clock)?;
@@ -396,6 +398,11 @@ fn state_of(phase: Phase) -> State {
 
 impl Worker {
     fn run(&mut self, stop: &AtomicBool) {
+        self.work(stop);
+        self.notifier.stopping();
+    }
+
+    fn work(&mut self, stop: &AtomicBool) {
         while !stop.load(Ordering::Relaxed) {
             self.alive.fetch_add(1, Ordering::Relaxed);
             let frame = self.slot.take(Duration::from_millis(100));
@@ -410,8 +417,7 @@ impl Worker {
             }
             if let Some(cmd) = command {
                 self.finish_command(cmd, &step);
-            } else if let (Some(Request::Enroll { .. }), Some(Ok(()))) = (request, &step.request)
-            {
+            } else if let (Some(Request::Enroll { .. }), Some(Ok(()))) = (request, &step.request) {
                 self.reference_fault = None;
             }
             self.publish_step(&frame, &step);
@@ -504,14 +510,15 @@ impl Worker {
             Some((CameraFault::Open, ..)) if !h.open => Some(ErrorCode::CameraOpen),
             _ if stale => Some(ErrorCode::CameraStale),
             Some((CameraFault::Corrupt, ..)) => Some(ErrorCode::CameraCorruptFrame),
-            Some((CameraFault::ResolutionChanged, ..)) => {
-                Some(ErrorCode::CameraResolutionChanged)
-            }
+            Some((CameraFault::ResolutionChanged, ..)) => Some(ErrorCode::CameraResolutionChanged),
             _ => None,
         };
         let text = match (code, h.last_frame) {
             (Some(ErrorCode::CameraStale), Some(t)) => {
-                format!("camera stale: no frame for {:.1} s", t.elapsed().as_secs_f64())
+                format!(
+                    "camera stale: no frame for {:.1} s",
+                    t.elapsed().as_secs_f64()
+                )
             }
             (Some(ErrorCode::CameraStale), None) => "camera: waiting for the first frame".into(),
             (Some(_), _) => recent.map(|f| f.1.clone()).unwrap_or_default(),
@@ -546,8 +553,7 @@ impl Worker {
                 s.status.pose_valid = false;
                 s.status.tracking = false;
                 s.status.fault = true;
-                s.state = if self.last_frame_at.is_none() && code == Some(ErrorCode::CameraStale)
-                {
+                s.state = if self.last_frame_at.is_none() && code == Some(ErrorCode::CameraStale) {
                     State::Starting
                 } else {
                     State::Fault

@@ -24,9 +24,9 @@ use thiserror::Error;
 
 use crate::bop::{self, BopError, ResultRow, Scene};
 use crate::geometry::PoseCo;
+use crate::matching::BlobMatcher;
 use crate::mesh::symmetry::{SymmetryGroup, SymmetrySpec};
 use crate::mesh::{self, MeshError, Units};
-use crate::matching::BlobMatcher;
 use crate::pipeline::{Event, Pipeline, Request, Settings};
 use crate::pose::{GeometricEstimator, PoseModel};
 use crate::segment::DepthSegmenter;
@@ -236,7 +236,9 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         InitMode::GtMask => pipeline = pipeline.with_oracle(),
         InitMode::Reference => {
             let dir = opts.state.as_ref().ok_or_else(|| {
-                EvalError::Dataset("--init reference needs --state DIR with an enrolled reference".into())
+                EvalError::Dataset(
+                    "--init reference needs --state DIR with an enrolled reference".into(),
+                )
             })?;
             let reference = ReferenceStore::new(dir)
                 .load()

@@ -625,9 +625,7 @@ impl Pipeline {
                 })
                 .map(|uv| (uv.x, uv.y));
             let t0 = Instant::now();
-            let prompts = self
-                .matcher
-                .locate(self.reference.as_ref(), frame, d, hint);
+            let prompts = self.matcher.locate(self.reference.as_ref(), frame, d, hint);
             add(&mut step.timings.matching, t0);
             for prompt in prompts.iter().take(self.settings.max_candidates) {
                 let t0 = Instant::now();

@@ -1,0 +1,429 @@
+//! The daemon end to end: `superpose run` on an hw_sim scene (replayed in real time, looped),
+//! poses read back over Modbus by tokio-modbus and by pymodbus and checked against the ground
+//! truth, the status following the part leaving and returning, sd_notify, SIGTERM; and the
+//! camera faults of hw_sim's `FaultySource` reported in the registers and recovered from
+//! without a restart.
+
+use std::net::SocketAddr;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::process::{Command as Process, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use hw_sim::faults::{Fault, FaultySource};
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::{CameraPreset, Scenario, Simulation};
+use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
+use superpose::bop::Scene;
+use superpose::camera::replay::ReplaySource;
+use superpose::camera::{RgbdSource, SystemClock};
+use superpose::geometry::PoseCo;
+use superpose::plc::registers::{Decoded, WordOrder};
+use tokio_modbus::prelude::*;
+
+/// A 20-tooth gear and a rendered scene of it: (dataset, scene folder, mesh).
+fn scene(root: &Path, scenario: Scenario, frames: u32, seed: u64) -> (PathBuf, PathBuf, PathBuf) {
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let mut sim = Simulation::new(gear, scenario, frames, seed, CameraPreset::D435, Some(p));
+    let ds = root.join("ds");
+    let (dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, seed, &p.symmetries()).unwrap();
+    (ds, dir, mesh)
+}
+
+fn config(root: &Path, ds: &Path, mesh: &Path, click: (u32, u32)) -> PathBuf {
+    let text = format!(
+        r#"
+[camera]
+source = "sim"
+dataset = "{ds}"
+scene = 1
+realtime = true
+loop = true
+stale_ms = 500
+
+[object]
+mesh = "{mesh}"
+units = "mm"
+symmetry = "auto"
+
+[enroll]
+point = [{x}, {y}]
+
+[modbus]
+listen = "127.0.0.1:5020"
+write_allow = ["127.0.0.1"]
+
+[state]
+dir = "{state}"
+"#,
+        ds = ds.display(),
+        mesh = mesh.display(),
+        x = click.0,
+        y = click.1,
+        state = root.join("state").display()
+    );
+    let p = root.join("superpose.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The click an operator would make: the most interior pixel of the first visible mask.
+fn click_of(scene_dir: &Path) -> (u32, u32) {
+    let s = Scene::open(scene_dir).unwrap();
+    let im = s.image_ids()[0];
+    let (gi, _) = s.gt_of(im, 1).expect("visible in the first frame");
+    s.read_mask_visib(im, gi)
+        .unwrap()
+        .most_interior_point()
+        .unwrap()
+}
+
+fn pose_of(d: &Decoded) -> PoseCo {
+    let q = d.quaternion_wxyz.map(|v| v as f64);
+    PoseCo::from_parts(
+        UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
+        Vector3::from(d.xyz_mm.map(|v| v as f64)) / 1000.0,
+    )
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+async fn connect(addr: SocketAddr) -> tokio_modbus::client::Context {
+    let t0 = Instant::now();
+    loop {
+        match tcp::connect(addr).await {
+            Ok(c) => return c,
+            Err(e) if t0.elapsed() < Duration::from_secs(30) => {
+                let _ = e;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => panic!("daemon did not listen on {addr}: {e}"),
+        }
+    }
+}
+
+async fn read(ctx: &mut tokio_modbus::client::Context) -> Decoded {
+    let r = ctx.read_holding_registers(0, 35).await.unwrap().unwrap();
+    let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
+    Decoded::from_registers(&r, &m, WordOrder::Big).unwrap()
+}
+
+/// The Python of the venv `scripts/setup.sh` makes (pymodbus from PyPI).
+fn python() -> PathBuf {
+    std::env::var_os("SUPERPOSE_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"))
+}
+
+/// Kills the daemon when a failed assertion unwinds the test.
+struct KillOnDrop(Option<std::process::Child>);
+
+impl KillOnDrop {
+    fn disarm(mut self) -> std::process::Child {
+        self.0.take().expect("armed")
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+const POSE_BIT: u16 = 1 << 3;
+const LOST_BIT: u16 = 1 << 5;
+
+#[test]
+fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
+    let root = tempfile::tempdir().unwrap();
+    // 90 frames looped at 30 fps: the part is gone for the middle second of every three.
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::OutOfView, 90, 4);
+    let cfg = config(root.path(), &ds, &mesh, click_of(&scene_dir));
+    let gt = Scene::open(&scene_dir).unwrap();
+    let ids = gt.image_ids();
+    let part = superpose::mesh::load(&mesh, superpose::mesh::Units::Millimetres).unwrap();
+    let points: Vec<Point3<f32>> = part
+        .sample_surface(2000, 1)
+        .iter()
+        .map(|s| s.position)
+        .collect();
+    let d = part.diameter();
+
+    let notify_path = root.path().join("notify.sock");
+    let notify = UnixDatagram::bind(&notify_path).unwrap();
+    // Drained like systemd does; the messages are checked at the end.
+    notify
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let messages = std::thread::spawn(move || {
+        let mut all = String::new();
+        let mut buf = [0u8; 4096];
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(12) {
+            if let Ok(n) = notify.recv(&mut buf) {
+                all.push_str(&String::from_utf8_lossy(&buf[..n]));
+            }
+        }
+        all
+    });
+    let port = free_port();
+    // The daemon's log, shown when an assertion fails.
+    let log_path = root.path().join("daemon.log");
+    let log = || std::fs::read_to_string(&log_path).unwrap_or_default();
+    let addr: SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let child = Process::new(env!("CARGO_BIN_EXE_superpose"))
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .args(["--listen", &addr.to_string()])
+        .env("NOTIFY_SOCKET", &notify_path)
+        .env("WATCHDOG_USEC", "2000000")
+        .env("RUST_LOG", "info,superpose::pipeline=debug")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log_path).unwrap())
+        .spawn()
+        .unwrap();
+    let guard = KillOnDrop(Some(child));
+
+    let mut checked = 0;
+    let mut worst_adds: f64 = 0.0;
+    let mut saw_lost = false;
+    let mut valid_after_lost = false;
+    let mut heartbeats = Vec::new();
+    let mut last_seq = 0;
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(8) {
+            let r = read(&mut ctx).await;
+            heartbeats.push(r.heartbeat);
+            assert!(r.result_seq >= last_seq, "result sequence went back");
+            last_seq = r.result_seq;
+            if r.status_bits & POSE_BIT != 0 {
+                let im = ids[(r.frame_seq as usize) % ids.len()];
+                let (_, truth) = gt.gt_of(im, 1).unwrap_or_else(|| {
+                    panic!(
+                        "valid pose for frame {} (image {im}) where the part is absent",
+                        r.frame_seq
+                    )
+                });
+                let e = superpose::eval::metrics::adds(&points, &pose_of(&r), &truth);
+                worst_adds = worst_adds.max(e);
+                checked += 1;
+                valid_after_lost |= saw_lost;
+                if r.result_seq as u16 == r.result_seq_low {
+                    assert!(r.blocks_agree(), "{r:?}");
+                }
+            } else if r.status_bits & LOST_BIT != 0 || r.state == 5 || r.state == 6 {
+                saw_lost = true;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    assert!(checked >= 40, "only {checked} valid poses read");
+    assert!(
+        worst_adds < 0.1 * d,
+        "worst ADD-S {:.2} mm over {checked} reads (0.1 d = {:.2} mm)",
+        worst_adds * 1e3,
+        0.1 * d * 1e3
+    );
+    assert!(
+        saw_lost,
+        "the part left the view but the state never said lost"
+    );
+    assert!(valid_after_lost, "no valid pose after the part came back");
+    assert!(
+        heartbeats.last().unwrap().wrapping_sub(heartbeats[0]) >= 5,
+        "heartbeat {heartbeats:?}"
+    );
+
+    // A real external client: pymodbus decodes the same map.
+    let script = r#"
+import json, struct, sys, time
+from pymodbus.client import ModbusTcpClient
+c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
+assert c.connect()
+for _ in range(100):  # up to 5 s: the part may be out of view
+    r = c.read_input_registers(0, count=35, slave=1).registers
+    if r[1] & 8:
+        break
+    time.sleep(0.05)
+f = lambda i: struct.unpack(">f", struct.pack(">HH", r[i], r[i + 1]))[0]
+print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7], "xyz": [f(10), f(12), f(14)],
+                  "q": [f(16), f(18), f(20), f(22)]}))
+"#;
+    let py = python();
+    let out = Process::new(&py)
+        .args(["-c", script, &port.to_string()])
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e} (run scripts/setup.sh)", py.display()));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["status"].as_u64().unwrap() & 8 != 0, "{v}\n{}", log());
+    let num = |a: &serde_json::Value| -> Vec<f64> {
+        a.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (t, q) = (num(&v["xyz"]), num(&v["q"]));
+    let pose = PoseCo::from_parts(
+        UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
+        Vector3::new(t[0], t[1], t[2]) / 1000.0,
+    );
+    let im = ids[(v["frame"].as_u64().unwrap() as usize) % ids.len()];
+    let (_, truth) = gt.gt_of(im, 1).unwrap();
+    let e = superpose::eval::metrics::adds(&points, &pose, &truth);
+    assert!(e < 0.1 * d, "pymodbus pose ADD-S {:.2} mm", e * 1e3);
+
+    // systemd saw READY, a status line and watchdog pings.
+    let messages = messages.join().unwrap();
+    assert!(messages.contains("READY=1"), "{messages}");
+    assert!(messages.contains("STATUS=tracking"), "{messages}");
+    assert!(messages.contains("WATCHDOG=1"), "{messages}");
+
+    // SIGTERM: a clean stop within 2 s, exit code 0.
+    let t0 = Instant::now();
+    let mut child = guard.disarm();
+    let killed = Process::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(2),
+            "still running 2 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(status.code(), Some(0), "{}", log());
+    // The click enrolled the part and stored the reference.
+    assert!(root.path().join("state/reference.json").is_file());
+}
+
+#[test]
+fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 30, 8);
+    let cfg_path = config(root.path(), &ds, &mesh, click_of(&scene_dir));
+    let config = superpose::config::load(&cfg_path).unwrap();
+    // At 30 fps: corrupt frames after 1 s, a stall after 2 s, a 5 s stop after 3 s, a
+    // disconnect after 4 s of frames, then half resolution.
+    let faults = vec![
+        Fault::Corrupt { at: 30, count: 6 },
+        Fault::Stall {
+            at: 60,
+            duration: Duration::from_millis(1500),
+        },
+        Fault::Stop {
+            at: 90,
+            duration: Duration::from_secs(5),
+        },
+        Fault::Disconnect { at: 120 },
+        Fault::HalfResolution { at: 150 },
+    ];
+    let clock = Arc::new(SystemClock::new());
+    let dir = scene_dir.clone();
+    let mut first = Some(faults);
+    let mut opens = 0;
+    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
+        opens += 1;
+        if (2..=4).contains(&opens) {
+            // After the disconnect the device takes a moment to come back.
+            return Err(superpose::camera::CameraError::Closed {
+                source_name: "hw_sim faulty camera".into(),
+                reason: "no such device (simulated)".into(),
+            });
+        }
+        let replay = ReplaySource::open(&dir, 30.0, true, true, clock.clone())?;
+        // The faults happen once; a reopened camera is healthy (but keeps half resolution,
+        // as a reconfigured device would).
+        let faults = first
+            .take()
+            .unwrap_or(vec![Fault::HalfResolution { at: 0 }]);
+        Ok(Box::new(FaultySource::new(replay, faults)) as Box<dyn RgbdSource>)
+    });
+    let stop = tokio_util::sync::CancellationToken::new();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = superpose::daemon::RunOptions {
+        listen: Some("127.0.0.1:0".parse().unwrap()),
+        source: Some(factory),
+        stop: Some(stop.clone()),
+        bound: Some(tx),
+    };
+    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
+    let addr = rx.recv_timeout(Duration::from_secs(30)).unwrap();
+    let mut codes = std::collections::BTreeSet::new();
+    let mut valid_at_end = false;
+    let mut valid_half_res = false;
+    let mut seen_resize = false;
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(16) {
+            let r = read(&mut ctx).await;
+            codes.insert(r.error_code);
+            if r.error_code == 2 {
+                assert_eq!(
+                    r.status_bits & (POSE_BIT | 1),
+                    0,
+                    "stale but pose valid: {r:?}"
+                );
+                assert_eq!(r.state, 7, "stale camera: state fault");
+            }
+            let valid = r.status_bits & POSE_BIT != 0;
+            if t0.elapsed() > Duration::from_secs(14) {
+                valid_at_end = valid;
+            }
+            // After the resolution change (the last fault) the part is registered afresh.
+            seen_resize |= r.error_code == 4;
+            valid_half_res |= valid && seen_resize;
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+    for (code, what) in [
+        (3, "corrupt frame"),
+        (2, "camera stale"),
+        (1, "camera reopen"),
+        (4, "resolution change"),
+    ] {
+        assert!(
+            codes.contains(&code),
+            "error {code} ({what}) never shown: {codes:?}"
+        );
+    }
+    assert!(
+        valid_half_res && valid_at_end,
+        "no valid pose after the faults"
+    );
+}
