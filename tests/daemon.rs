@@ -2,7 +2,9 @@
 //! poses read back over Modbus by tokio-modbus and by pymodbus and checked against the ground
 //! truth, the status following the part leaving and returning, sd_notify, SIGTERM; and the
 //! camera faults of hw_sim's `FaultySource` reported in the registers and recovered from
-//! without a restart.
+//! without a restart; the PLC's command block (re-register, enroll, forget); and `superpose
+//! enroll` with bad clicks and killed at random points (the stored reference is the old or
+//! the new one, never broken).
 
 use std::net::SocketAddr;
 use std::os::unix::net::UnixDatagram;
@@ -425,5 +427,184 @@ fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart()
     assert!(
         valid_half_res && valid_at_end,
         "no valid pose after the faults"
+    );
+}
+
+/// Runs the daemon in this process on the config's camera; returns its Modbus address, the
+/// stop token and the thread.
+fn start_in_process(
+    config: superpose::config::Config,
+) -> (
+    SocketAddr,
+    tokio_util::sync::CancellationToken,
+    std::thread::JoinHandle<Result<(), superpose::daemon::DaemonError>>,
+) {
+    let stop = tokio_util::sync::CancellationToken::new();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = superpose::daemon::RunOptions {
+        listen: Some("127.0.0.1:0".parse().unwrap()),
+        source: None,
+        stop: Some(stop.clone()),
+        bound: Some(tx),
+    };
+    let t = std::thread::spawn(move || superpose::daemon::run(&config, opts));
+    (rx.recv_timeout(Duration::from_secs(30)).unwrap(), stop, t)
+}
+
+async fn command(ctx: &mut tokio_modbus::client::Context, code: u16, x: u16, y: u16) -> u16 {
+    let seq = ctx.read_holding_registers(203, 1).await.unwrap().unwrap()[0].wrapping_add(1);
+    ctx.write_multiple_registers(200, &[code, x, y])
+        .await
+        .unwrap()
+        .unwrap();
+    ctx.write_single_register(203, seq).await.unwrap().unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) {
+        let r = ctx.read_holding_registers(210, 2).await.unwrap().unwrap();
+        if r[0] == seq && r[1] != 1 {
+            return r[1];
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    panic!("command {code} not acknowledged in 10 s");
+}
+
+async fn wait_for(
+    ctx: &mut tokio_modbus::client::Context,
+    what: &str,
+    f: impl Fn(&Decoded) -> bool,
+) -> Decoded {
+    let t0 = Instant::now();
+    loop {
+        let r = read(ctx).await;
+        if f(&r) {
+            return r;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{what}: {r:?}");
+        tokio::time::sleep(Duration::from_millis(30)).await;
+    }
+}
+
+#[test]
+fn plc_commands_re_register_enroll_and_forget() {
+    const ENROLLED_BIT: u16 = 1 << 2;
+    let root = tempfile::tempdir().unwrap();
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 30, 9);
+    let click = click_of(&scene_dir);
+    let config = superpose::config::load(&config(root.path(), &ds, &mesh, click)).unwrap();
+    let (addr, stop, daemon) = start_in_process(config);
+    let (cx, cy) = (click.0 as u16, click.1 as u16);
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        wait_for(&mut ctx, "first pose", |r| r.status_bits & POSE_BIT != 0).await;
+        // The simulated PLC's round trip: re-register now.
+        let opts = hw_sim::plc::PlcOptions {
+            addr,
+            hz: 20.0,
+            seconds: 1.0,
+            word_order: WordOrder::Big,
+            command: Some((1, 0, 0)),
+        };
+        let mut log = Vec::new();
+        let report = hw_sim::plc::run(&opts, &mut log).await.unwrap();
+        let log = String::from_utf8(log).unwrap();
+        assert!(report.ok(true), "{log}");
+        assert_eq!(report.command.map(|c| c.1), Some(0), "{log}");
+        wait_for(&mut ctx, "pose after re-register", |r| {
+            r.status_bits & POSE_BIT != 0
+        })
+        .await;
+        // Outside the image: rejected; on the background: failed, and the old reference stays.
+        assert_eq!(command(&mut ctx, 2, 5000, 5000).await, 2);
+        assert_eq!(command(&mut ctx, 2, 3, 3).await, 3);
+        let r = read(&mut ctx).await;
+        assert_eq!(r.error_code, 21, "enrollment failed: {r:?}");
+        assert!(r.status_bits & ENROLLED_BIT != 0);
+        wait_for(&mut ctx, "still tracking", |r| {
+            r.status_bits & POSE_BIT != 0
+        })
+        .await;
+        // An unknown command code: rejected.
+        assert_eq!(command(&mut ctx, 9, 0, 0).await, 2);
+        // Forget: waiting for enrollment, and it stays so (the config's click is not reused).
+        assert_eq!(command(&mut ctx, 3, 0, 0).await, 0);
+        wait_for(&mut ctx, "waiting for enrollment", |r| {
+            r.state == 1 && r.status_bits & (POSE_BIT | ENROLLED_BIT) == 0 && r.error_code == 20
+        })
+        .await;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert_eq!(read(&mut ctx).await.state, 1);
+        assert!(!root.path().join("state/reference.json").exists());
+        // Enroll at the click: tracking again, the reference stored.
+        assert_eq!(command(&mut ctx, 2, cx, cy).await, 0);
+        wait_for(&mut ctx, "tracking after enrollment", |r| {
+            r.state == 4 && r.status_bits & (POSE_BIT | ENROLLED_BIT) == POSE_BIT | ENROLLED_BIT
+        })
+        .await;
+        assert!(root.path().join("state/reference.json").is_file());
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}
+
+#[test]
+fn enroll_refuses_bad_clicks_and_a_killed_enroll_never_breaks_the_stored_reference() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 5, 12);
+    let click = click_of(&scene_dir);
+    let cfg = config(root.path(), &ds, &mesh, click);
+    let enroll = |point: &str| {
+        let mut c = Process::new(env!("CARGO_BIN_EXE_superpose"));
+        c.args(["enroll", "--config"])
+            .arg(&cfg)
+            .args(["--point", point])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        c
+    };
+    let out = enroll("5000,10").output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("outside"));
+    let out = enroll("3,3").output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(
+        err.contains("not on a part") || err.contains("no pose"),
+        "{err}"
+    );
+    let store = superpose::state::ReferenceStore::new(root.path().join("state"));
+    assert!(store.load().is_err(), "a failed click stores nothing");
+
+    let good = format!("{},{}", click.0, click.1);
+    let t0 = Instant::now();
+    let out = enroll(&good).output().unwrap();
+    let full = t0.elapsed();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let manifest = root.path().join("state/reference.json");
+    let mut seen = std::collections::BTreeSet::new();
+    seen.insert(std::fs::read(&manifest).unwrap());
+    // Power cuts: SIGKILL at points spread over the second half of an enroll run (where the
+    // reference is written). Each time the store holds the old or a new complete reference.
+    let mut rng = superpose::rng::Rng::new(77);
+    for _ in 0..12 {
+        let mut child = enroll(&good).spawn().unwrap();
+        let at = full.mul_f64(0.5 + 0.6 * rng.uniform());
+        std::thread::sleep(at);
+        let _ = child.kill();
+        let _ = child.wait();
+        let r = store
+            .load()
+            .unwrap_or_else(|e| panic!("killed after {at:?}: the stored reference is broken: {e}"));
+        assert!(r.pose.is_some() && r.mask.count() > 100);
+        seen.insert(std::fs::read(&manifest).unwrap());
+    }
+    eprintln!(
+        "{} distinct references seen over 12 kills (enroll takes {full:?})",
+        seen.len()
     );
 }

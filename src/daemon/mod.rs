@@ -494,6 +494,10 @@ impl Worker {
         if matches!(cmd, Command::Enroll { .. }) && result == CommandResult::Ok {
             self.reference_fault = None;
         }
+        if cmd == Command::Forget {
+            // The operator wants a new click: the config's is not used again.
+            self.enroll_point = None;
+        }
         self.plc.with_commands(|c| c.finish(result));
         self.set_busy(false);
     }
