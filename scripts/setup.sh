@@ -10,9 +10,9 @@ if ! need_cmd cargo; then
     exit 1
 fi
 
-# Debian packages: systemd for `systemd-analyze` (the unit test). Later stages add libclang-dev for
-# v4l and mbpoll for the Modbus tests. Listed here so one place installs them.
-DEB_PACKAGES=(systemd)
+# Debian packages: systemd for `systemd-analyze` (the unit test), libclang-dev for the v4l
+# crate's bindings (V4L2 capture). Listed here so one place installs them.
+DEB_PACKAGES=(systemd libclang-dev)
 missing=()
 for p in "${DEB_PACKAGES[@]}"; do
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

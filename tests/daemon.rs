@@ -608,3 +608,47 @@ fn enroll_refuses_bad_clicks_and_a_killed_enroll_never_breaks_the_stored_referen
         seen.len()
     );
 }
+
+#[test]
+fn a_missing_v4l2_camera_is_a_fault_in_the_registers_not_a_dead_daemon() {
+    let root = tempfile::tempdir().unwrap();
+    let mesh = root.path().join("gear.obj");
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    hw_sim::gear::write_obj(&spur_gear(&p).unwrap(), &p, &mesh, [0.7, 0.5, 0.2]).unwrap();
+    let cfg = root.path().join("v4l2.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            r#"
+[camera]
+source = "v4l2"
+device = "{0}/video-colour"
+depth_device = "{0}/video-depth"
+intrinsics = [615.0, 615.0, 320.0, 240.0]
+
+[object]
+mesh = "{1}"
+
+[state]
+dir = "{0}/state"
+"#,
+            root.path().display(),
+            mesh.display()
+        ),
+    )
+    .unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    let (addr, stop, daemon) = start_in_process(config);
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        let r = wait_for(&mut ctx, "camera open error", |r| r.error_code == 1).await;
+        assert_eq!(r.state, 7, "fault");
+        assert_eq!(r.status_bits & 1, 0, "camera not ok");
+        assert_eq!(r.status_bits & POSE_BIT, 0);
+        // Still alive: the heartbeat advances while the camera is retried.
+        let hb = r.heartbeat;
+        wait_for(&mut ctx, "heartbeat", |r| r.heartbeat != hb).await;
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}

@@ -2,6 +2,7 @@
 //! hw_sim simulator), the [`RgbdFrame`] they deliver, and the [`Clock`] time comes from.
 
 pub mod replay;
+pub mod v4l2;
 
 use std::time::{Duration, Instant};
 

@@ -304,6 +304,14 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         }
     };
     let fps = in_range("camera", "fps", c.fps.unwrap_or(30.0), 1.0, 240.0)?;
+    if matches!(source, CameraSource::V4l2 { .. }) && c.intrinsics.is_none() {
+        // V4L2 reports no calibration, and a guessed focal length gives a wrong pose.
+        return Err(err(
+            "camera",
+            "intrinsics",
+            "v4l2 needs intrinsics = [fx, fy, cx, cy] of the colour image (from the camera's calibration, e.g. `rs-enumerate-devices -c`)".into(),
+        ));
+    }
     if let Some(k) = c.intrinsics
         && !(k.iter().all(|v| v.is_finite()) && k[0] > 0.0 && k[1] > 0.0)
     {

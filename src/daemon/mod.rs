@@ -93,10 +93,37 @@ fn source_from_config(
                     .map(|s| Box::new(s) as Box<dyn crate::camera::RgbdSource>)
             }))
         }
-        CameraSource::V4l2 { device, .. } => Err(DaemonError::Input(format!(
-            "{}: camera.source = \"v4l2\" ({device}): the V4L2 capture is not built yet; use source = \"bop\" or \"sim\"",
-            config.file.display()
-        ))),
+        CameraSource::V4l2 {
+            device,
+            depth_device,
+            format,
+            depth_scale_m,
+        } => {
+            let k = config.camera.intrinsics.ok_or_else(|| {
+                DaemonError::Input(format!(
+                    "{}: camera.intrinsics is required for v4l2",
+                    config.file.display()
+                ))
+            })?;
+            let (w, h) = config.camera.size.unwrap_or((640, 480));
+            let intrinsics = crate::geometry::Intrinsics::new(k[0], k[1], k[2], k[3], w, h);
+            let (device, depth_device, format) =
+                (device.clone(), depth_device.clone(), format.clone());
+            let (size, fps, scale) = (config.camera.size, config.camera.fps, *depth_scale_m);
+            // A camera that is not plugged in yet is retried with backoff (error code 1).
+            Ok(Box::new(move || {
+                crate::camera::v4l2::open(
+                    &device,
+                    &depth_device,
+                    &format,
+                    size,
+                    fps,
+                    scale,
+                    intrinsics,
+                    clock.clone(),
+                )
+            }))
+        }
     }
 }
 

@@ -1,0 +1,595 @@
+//! V4L2 RGB-D capture: a colour node (YUYV, MJPG or RGB3) and a Z16 depth node, as a
+//! RealSense D4xx, an Orbbec or a Kinect exposes them over UVC.
+//!
+//! [`V4l2Source`] is generic over v4l's `CaptureStream`, so the pairing and decoding are tested
+//! with mock streams (there is no /dev/video on the build machines); [`open`] opens the real
+//! nodes, sets the format, and logs what the driver negotiated. Colour and depth are paired by
+//! the drivers' buffer time stamps: a pair is accepted when the two are less than half a frame
+//! period apart; otherwise the older frame is dropped and the next one read. v4l does no pixel
+//! conversion: YUYV is converted here (BT.601, limited range), MJPG decoded with `image`, Z16
+//! read as little-endian u16 times the depth scale (0 = no depth).
+//!
+//! Depth must be registered to colour (the same pixels): use the device's depth-to-colour
+//! alignment or matching resolutions; V4L2 reports no calibration, so the config gives the
+//! colour intrinsics.
+
+use std::io;
+use std::sync::Arc;
+use std::time::Duration;
+
+use v4l::buffer::Metadata;
+use v4l::io::traits::CaptureStream;
+
+use super::{CameraError, Clock, RgbdFrame, RgbdSource};
+use crate::geometry::Intrinsics;
+use crate::imaging::DepthImage;
+
+/// A stream's negotiated format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StreamFormat {
+    /// FourCC, e.g. `*b"YUYV"`, `*b"Z16 "`.
+    pub fourcc: [u8; 4],
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Bytes per row (0: packed).
+    pub stride: u32,
+}
+
+impl StreamFormat {
+    fn name(&self) -> String {
+        String::from_utf8_lossy(&self.fourcc).trim_end().to_string()
+    }
+
+    fn row_bytes(&self, bpp: u32) -> usize {
+        (self.stride.max(self.width * bpp)) as usize
+    }
+
+    fn check_len(&self, buf: &[u8], bpp: u32) -> Result<usize, String> {
+        let row = self.row_bytes(bpp);
+        let need = row * (self.height as usize - 1) + (self.width * bpp) as usize;
+        if buf.len() < need {
+            return Err(format!(
+                "{} buffer of {} bytes, {}×{} needs {need}",
+                self.name(),
+                buf.len(),
+                self.width,
+                self.height
+            ));
+        }
+        Ok(row)
+    }
+}
+
+fn clamp_u8(v: i32) -> u8 {
+    v.clamp(0, 255) as u8
+}
+
+/// YUYV 4:2:2 → RGB (BT.601, limited range).
+fn yuyv_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, String> {
+    if fmt.width % 2 != 0 {
+        return Err(format!("YUYV width {} is odd", fmt.width));
+    }
+    let row = fmt.check_len(buf, 2)?;
+    let mut out = image::RgbImage::new(fmt.width, fmt.height);
+    for y in 0..fmt.height as usize {
+        let line = &buf[y * row..y * row + 2 * fmt.width as usize];
+        for (pair, px) in line.chunks_exact(4).enumerate() {
+            let (y0, u, y1, v) = (
+                px[0] as i32,
+                px[1] as i32 - 128,
+                px[2] as i32,
+                px[3] as i32 - 128,
+            );
+            for (k, luma) in [y0, y1].into_iter().enumerate() {
+                let c = 298 * (luma - 16);
+                let rgb = [
+                    clamp_u8((c + 409 * v + 128) >> 8),
+                    clamp_u8((c - 100 * u - 208 * v + 128) >> 8),
+                    clamp_u8((c + 516 * u + 128) >> 8),
+                ];
+                out.put_pixel((2 * pair + k) as u32, y as u32, image::Rgb(rgb));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Decodes a colour buffer in the stream's format.
+pub fn decode_color(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, String> {
+    match &fmt.fourcc {
+        b"YUYV" => yuyv_to_rgb(fmt, buf),
+        b"RGB3" => {
+            let row = fmt.check_len(buf, 3)?;
+            let mut data = Vec::with_capacity((fmt.width * fmt.height * 3) as usize);
+            for y in 0..fmt.height as usize {
+                data.extend_from_slice(&buf[y * row..y * row + 3 * fmt.width as usize]);
+            }
+            Ok(image::RgbImage::from_raw(fmt.width, fmt.height, data).expect("size matches"))
+        }
+        b"MJPG" => {
+            let img = image::load_from_memory_with_format(buf, image::ImageFormat::Jpeg)
+                .map_err(|e| format!("MJPG frame: {e}"))?
+                .to_rgb8();
+            if img.dimensions() != (fmt.width, fmt.height) {
+                return Err(format!(
+                    "MJPG frame is {}×{}, the stream {}×{}",
+                    img.width(),
+                    img.height(),
+                    fmt.width,
+                    fmt.height
+                ));
+            }
+            Ok(img)
+        }
+        _ => Err(format!(
+            "colour format {} is not YUYV, MJPG or RGB3",
+            fmt.name()
+        )),
+    }
+}
+
+/// Decodes a Z16 buffer (little-endian u16 × `scale_m`; 0 = no depth).
+pub fn decode_z16(fmt: &StreamFormat, buf: &[u8], scale_m: f64) -> Result<DepthImage, String> {
+    if &fmt.fourcc != b"Z16 " {
+        return Err(format!("depth format {} is not Z16", fmt.name()));
+    }
+    let row = fmt.check_len(buf, 2)?;
+    let mut raw = Vec::with_capacity((fmt.width * fmt.height) as usize);
+    for y in 0..fmt.height as usize {
+        let line = &buf[y * row..y * row + 2 * fmt.width as usize];
+        raw.extend(
+            line.chunks_exact(2)
+                .map(|b| u16::from_le_bytes([b[0], b[1]])),
+        );
+    }
+    Ok(DepthImage::from_u16(fmt.width, fmt.height, &raw, scale_m))
+}
+
+fn stamp_of(m: &Metadata) -> Duration {
+    Duration::from_secs(m.timestamp.sec.max(0) as u64)
+        + Duration::from_micros(m.timestamp.usec.max(0) as u64)
+}
+
+/// A colour + depth pair of V4L2 streams as one RGB-D camera.
+pub struct V4l2Source<C, D> {
+    color: C,
+    depth: D,
+    color_format: StreamFormat,
+    depth_format: StreamFormat,
+    depth_scale_m: f64,
+    intrinsics: Intrinsics,
+    max_skew: Duration,
+    clock: Arc<dyn Clock>,
+    name: String,
+    seq: u64,
+    pending_color: Option<(Duration, image::RgbImage)>,
+    pending_depth: Option<(Duration, DepthImage)>,
+}
+
+impl<C, D> V4l2Source<C, D>
+where
+    C: for<'a> CaptureStream<'a, Item = [u8]> + Send,
+    D: for<'a> CaptureStream<'a, Item = [u8]> + Send,
+{
+    /// Wraps two started (or startable) streams. The formats must have the same size, the
+    /// colour one YUYV, MJPG or RGB3 and the depth one Z16, and `intrinsics` that size.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        name: String,
+        color: C,
+        color_format: StreamFormat,
+        depth: D,
+        depth_format: StreamFormat,
+        depth_scale_m: f64,
+        intrinsics: Intrinsics,
+        fps: f64,
+        clock: Arc<dyn Clock>,
+    ) -> Result<Self, CameraError> {
+        let closed = |reason: String| CameraError::Closed {
+            source_name: name.clone(),
+            reason,
+        };
+        if (color_format.width, color_format.height) != (depth_format.width, depth_format.height) {
+            return Err(closed(format!(
+                "colour is {}×{} but depth {}×{}: depth must be registered to colour at the same size",
+                color_format.width, color_format.height, depth_format.width, depth_format.height
+            )));
+        }
+        if !matches!(&color_format.fourcc, b"YUYV" | b"MJPG" | b"RGB3") {
+            return Err(closed(format!(
+                "colour format {} is not YUYV, MJPG or RGB3",
+                color_format.name()
+            )));
+        }
+        if &depth_format.fourcc != b"Z16 " {
+            return Err(closed(format!(
+                "depth format {} is not Z16",
+                depth_format.name()
+            )));
+        }
+        let intrinsics = Intrinsics {
+            width: color_format.width,
+            height: color_format.height,
+            ..intrinsics
+        };
+        Ok(V4l2Source {
+            color,
+            depth,
+            color_format,
+            depth_format,
+            depth_scale_m,
+            intrinsics,
+            max_skew: Duration::from_secs_f64(0.5 / fps.max(1.0)),
+            clock,
+            name,
+            seq: 0,
+            pending_color: None,
+            pending_depth: None,
+        })
+    }
+
+    fn io_error(&self, what: &str, e: io::Error) -> CameraError {
+        match e.kind() {
+            io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted => {
+                CameraError::Timeout {
+                    source_name: format!("{} ({what})", self.name),
+                    waited_ms: 0,
+                }
+            }
+            _ => CameraError::Closed {
+                source_name: format!("{} ({what})", self.name),
+                reason: e.to_string(),
+            },
+        }
+    }
+
+    fn bad(&self, reason: String) -> CameraError {
+        CameraError::BadFrame {
+            source_name: self.name.clone(),
+            seq: self.seq,
+            reason,
+        }
+    }
+}
+
+impl<C, D> RgbdSource for V4l2Source<C, D>
+where
+    C: for<'a> CaptureStream<'a, Item = [u8]> + Send,
+    D: for<'a> CaptureStream<'a, Item = [u8]> + Send,
+{
+    fn describe(&self) -> String {
+        format!(
+            "{}: colour {} {}×{}, depth Z16 {}×{} ({} m per unit)",
+            self.name,
+            self.color_format.name(),
+            self.color_format.width,
+            self.color_format.height,
+            self.depth_format.width,
+            self.depth_format.height,
+            self.depth_scale_m
+        )
+    }
+
+    fn next_frame(&mut self) -> Result<RgbdFrame, CameraError> {
+        // A few tries to find a pair; a stream that runs ahead loses its older frames.
+        for _ in 0..8 {
+            if self.pending_color.is_none() {
+                let fmt = self.color_format;
+                let (buf, meta) = match self.color.next() {
+                    Ok((b, m)) => (b, *m),
+                    Err(e) => return Err(self.io_error("colour", e)),
+                };
+                let used = (meta.bytesused as usize).min(buf.len());
+                let used = if used == 0 { buf.len() } else { used };
+                let img = decode_color(&fmt, &buf[..used]);
+                let img = img.map_err(|r| self.bad(r))?;
+                self.pending_color = Some((stamp_of(&meta), img));
+            }
+            if self.pending_depth.is_none() {
+                let fmt = self.depth_format;
+                let scale = self.depth_scale_m;
+                let (buf, meta) = match self.depth.next() {
+                    Ok((b, m)) => (b, *m),
+                    Err(e) => return Err(self.io_error("depth", e)),
+                };
+                let used = (meta.bytesused as usize).min(buf.len());
+                let used = if used == 0 { buf.len() } else { used };
+                let depth = decode_z16(&fmt, &buf[..used], scale).map_err(|r| self.bad(r))?;
+                self.pending_depth = Some((stamp_of(&meta), depth));
+            }
+            let (tc, td) = (
+                self.pending_color.as_ref().expect("read above").0,
+                self.pending_depth.as_ref().expect("read above").0,
+            );
+            let skew = if tc > td { tc - td } else { td - tc };
+            if skew <= self.max_skew {
+                let (_, color) = self.pending_color.take().expect("read above");
+                let (_, depth) = self.pending_depth.take().expect("read above");
+                let seq = self.seq;
+                self.seq += 1;
+                return Ok(RgbdFrame {
+                    seq,
+                    stamp: self.clock.now(),
+                    color,
+                    depth,
+                    intrinsics: self.intrinsics,
+                });
+            }
+            // Drop the older one.
+            if tc < td {
+                self.pending_color = None;
+            } else {
+                self.pending_depth = None;
+            }
+        }
+        Err(CameraError::Timeout {
+            source_name: format!("{}: colour and depth time stamps never agree", self.name),
+            waited_ms: 0,
+        })
+    }
+}
+
+/// One V4L2 node, opened with the requested format (the driver may adjust it: what it
+/// negotiated is returned and logged).
+pub fn open_node(
+    path: &str,
+    fourcc: [u8; 4],
+    size: Option<(u32, u32)>,
+    fps: f64,
+) -> io::Result<(v4l::io::mmap::Stream<'static>, StreamFormat)> {
+    use v4l::video::Capture;
+    let dev = v4l::Device::with_path(path)?;
+    let mut fmt = dev.format()?;
+    fmt.fourcc = v4l::FourCC::new(&fourcc);
+    if let Some((w, h)) = size {
+        fmt.width = w;
+        fmt.height = h;
+    }
+    let got = dev.set_format(&fmt)?;
+    if got.fourcc.repr != fourcc {
+        return Err(io::Error::new(
+            io::ErrorKind::Unsupported,
+            format!(
+                "{path}: asked for {}, the driver gives {}",
+                String::from_utf8_lossy(&fourcc),
+                String::from_utf8_lossy(&got.fourcc.repr)
+            ),
+        ));
+    }
+    let mut params = dev.params()?;
+    params.interval = v4l::Fraction::new(1000, (fps * 1000.0).round() as u32);
+    let params = dev.set_params(&params)?;
+    tracing::info!(
+        "{path}: {} {}×{} stride {} at {}/{} s",
+        String::from_utf8_lossy(&got.fourcc.repr),
+        got.width,
+        got.height,
+        got.stride,
+        params.interval.numerator,
+        params.interval.denominator
+    );
+    let mut stream = v4l::io::mmap::Stream::with_buffers(&dev, v4l::buffer::Type::VideoCapture, 4)?;
+    stream.set_timeout(Duration::from_millis(1000));
+    Ok((
+        stream,
+        StreamFormat {
+            fourcc: got.fourcc.repr,
+            width: got.width,
+            height: got.height,
+            stride: got.stride,
+        },
+    ))
+}
+
+/// Opens the configured colour and depth nodes as one source.
+#[allow(clippy::too_many_arguments)]
+pub fn open(
+    device: &str,
+    depth_device: &str,
+    format: &str,
+    size: Option<(u32, u32)>,
+    fps: f64,
+    depth_scale_m: f64,
+    intrinsics: Intrinsics,
+    clock: Arc<dyn Clock>,
+) -> Result<Box<dyn RgbdSource>, CameraError> {
+    let name = format!("v4l2 {device} + {depth_device}");
+    let closed = |what: &str, e: io::Error| CameraError::Closed {
+        source_name: format!("v4l2 {what}"),
+        reason: e.to_string(),
+    };
+    let mut fourcc = [b' '; 4];
+    for (d, s) in fourcc.iter_mut().zip(format.bytes()) {
+        *d = s;
+    }
+    let (color, cf) = open_node(device, fourcc, size, fps).map_err(|e| closed(device, e))?;
+    let (depth, df) =
+        open_node(depth_device, *b"Z16 ", size, fps).map_err(|e| closed(depth_device, e))?;
+    Ok(Box::new(V4l2Source::new(
+        name,
+        color,
+        cf,
+        depth,
+        df,
+        depth_scale_m,
+        intrinsics,
+        fps,
+        clock,
+    )?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::ManualClock;
+    use v4l::io::traits::Stream;
+
+    /// A capture stream that hands out prepared buffers, as a V4L2 driver would.
+    struct MockStream {
+        frames: Vec<(Vec<u8>, Metadata)>,
+        next: usize,
+        current: Option<usize>,
+    }
+
+    impl MockStream {
+        fn new(frames: Vec<(Vec<u8>, f64)>) -> Self {
+            let frames = frames
+                .into_iter()
+                .enumerate()
+                .map(|(i, (buf, t))| {
+                    let meta = Metadata {
+                        bytesused: buf.len() as u32,
+                        timestamp: v4l::timestamp::Timestamp::new(
+                            t.floor() as _,
+                            ((t - t.floor()) * 1e6).round() as _,
+                        ),
+                        sequence: i as u32,
+                        ..Metadata::default()
+                    };
+                    (buf, meta)
+                })
+                .collect();
+            MockStream {
+                frames,
+                next: 0,
+                current: None,
+            }
+        }
+    }
+
+    impl Stream for MockStream {
+        type Item = [u8];
+        fn start(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+        fn stop(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl<'a> CaptureStream<'a> for MockStream {
+        fn queue(&mut self, _index: usize) -> io::Result<()> {
+            Ok(())
+        }
+        fn dequeue(&mut self) -> io::Result<usize> {
+            if self.next >= self.frames.len() {
+                return Err(io::Error::new(io::ErrorKind::TimedOut, "no buffer"));
+            }
+            self.next += 1;
+            Ok(self.next - 1)
+        }
+        fn next(&'a mut self) -> io::Result<(&'a [u8], &'a Metadata)> {
+            let i = self.dequeue()?;
+            self.current = Some(i);
+            let (b, m) = &self.frames[i];
+            Ok((b.as_slice(), m))
+        }
+    }
+
+    fn fmt(fourcc: &[u8; 4], w: u32, h: u32) -> StreamFormat {
+        StreamFormat {
+            fourcc: *fourcc,
+            width: w,
+            height: h,
+            stride: 0,
+        }
+    }
+
+    fn yuyv(w: u32, h: u32, y: u8, u: u8, v: u8) -> Vec<u8> {
+        (0..w * h / 2).flat_map(|_| [y, u, y, v]).collect()
+    }
+
+    fn z16(w: u32, h: u32, mm: u16) -> Vec<u8> {
+        (0..w * h).flat_map(|_| mm.to_le_bytes()).collect()
+    }
+
+    #[test]
+    fn yuyv_and_rgb3_and_z16_decode() {
+        // Limited-range white, black and a pure red from BT.601.
+        let f = fmt(b"YUYV", 4, 2);
+        let white = decode_color(&f, &yuyv(4, 2, 235, 128, 128)).unwrap();
+        assert_eq!(white.get_pixel(3, 1).0, [255, 255, 255]);
+        let black = decode_color(&f, &yuyv(4, 2, 16, 128, 128)).unwrap();
+        assert_eq!(black.get_pixel(0, 0).0, [0, 0, 0]);
+        let red = decode_color(&f, &yuyv(4, 2, 81, 90, 240)).unwrap();
+        let [r, g, b] = red.get_pixel(1, 0).0;
+        assert!(r > 250 && g < 5 && b < 5, "{r} {g} {b}");
+        // A padded stride is honoured.
+        let padded = StreamFormat {
+            stride: 12,
+            ..fmt(b"RGB3", 2, 2)
+        };
+        let buf = [1, 2, 3, 4, 5, 6, 0, 0, 0, 0, 0, 0, 7, 8, 9, 10, 11, 12];
+        let img = decode_color(&padded, &buf).unwrap();
+        assert_eq!(img.get_pixel(1, 1).0, [10, 11, 12]);
+        let d = decode_z16(&fmt(b"Z16 ", 3, 2), &z16(3, 2, 450), 0.001).unwrap();
+        assert!((d.get(2, 1).unwrap() - 0.45).abs() < 1e-6);
+        assert_eq!(d.get(0, 0).map(|_| ()), Some(()));
+        let holes = decode_z16(&fmt(b"Z16 ", 3, 2), &z16(3, 2, 0), 0.001).unwrap();
+        assert_eq!(holes.get(1, 1), None);
+        // Truncated buffers and wrong formats are errors that say so.
+        let e = decode_color(&f, &[0; 7]).unwrap_err();
+        assert!(e.contains("7 bytes"), "{e}");
+        assert!(decode_z16(&fmt(b"Y16 ", 3, 2), &z16(3, 2, 1), 0.001).is_err());
+        assert!(decode_color(&fmt(b"MJPG", 4, 2), b"not a jpeg").is_err());
+    }
+
+    #[test]
+    fn colour_and_depth_pair_by_time_stamp_and_drop_the_older() {
+        let (w, h) = (4, 2);
+        // Depth starts one frame late: colour frame 0 has no partner and is dropped.
+        let color = MockStream::new(vec![
+            (yuyv(w, h, 100, 128, 128), 1.000),
+            (yuyv(w, h, 110, 128, 128), 1.033),
+            (yuyv(w, h, 120, 128, 128), 1.067),
+        ]);
+        let depth = MockStream::new(vec![(z16(w, h, 500), 1.034), (z16(w, h, 510), 1.066)]);
+        let k = Intrinsics::new(600.0, 600.0, 2.0, 1.0, w, h);
+        let clock: Arc<dyn Clock> = Arc::new(ManualClock::new());
+        let mut s = V4l2Source::new(
+            "mock".into(),
+            color,
+            fmt(b"YUYV", w, h),
+            depth,
+            fmt(b"Z16 ", w, h),
+            0.001,
+            k,
+            30.0,
+            clock,
+        )
+        .unwrap();
+        let f0 = s.next_frame().unwrap();
+        let f1 = s.next_frame().unwrap();
+        assert_eq!((f0.seq, f1.seq), (0, 1));
+        // The pairs: colour 110 with depth 500, colour 120 with depth 510.
+        let luma = |f: &RgbdFrame| f.color.get_pixel(0, 0).0[0];
+        assert_eq!((luma(&f0), luma(&f1)), (109, 121));
+        assert!((f0.depth.get(0, 0).unwrap() - 0.5).abs() < 1e-6);
+        assert!((f1.depth.get(0, 0).unwrap() - 0.51).abs() < 1e-6);
+        // No more buffers: a timeout (the capture thread waits), not a closed camera.
+        assert!(matches!(s.next_frame(), Err(CameraError::Timeout { .. })));
+    }
+
+    #[test]
+    fn mismatched_streams_are_refused_at_open() {
+        let k = Intrinsics::new(600.0, 600.0, 2.0, 1.0, 4, 2);
+        let clock: Arc<dyn Clock> = Arc::new(ManualClock::new());
+        let e = V4l2Source::new(
+            "mock".into(),
+            MockStream::new(vec![]),
+            fmt(b"YUYV", 4, 2),
+            MockStream::new(vec![]),
+            fmt(b"Z16 ", 8, 4),
+            0.001,
+            k,
+            30.0,
+            clock,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("registered to colour"), "{e}");
+    }
+}
