@@ -68,7 +68,7 @@ fn clamp_u8(v: i32) -> u8 {
 
 /// YUYV 4:2:2 → RGB (BT.601, limited range).
 fn yuyv_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, String> {
-    if fmt.width % 2 != 0 {
+    if !fmt.width.is_multiple_of(2) {
         return Err(format!("YUYV width {} is odd", fmt.width));
     }
     let row = fmt.check_len(buf, 2)?;
@@ -303,7 +303,7 @@ where
                 self.pending_color.as_ref().expect("read above").0,
                 self.pending_depth.as_ref().expect("read above").0,
             );
-            let skew = if tc > td { tc - td } else { td - tc };
+            let skew = tc.abs_diff(td);
             if skew <= self.max_skew {
                 let (_, color) = self.pending_color.take().expect("read above");
                 let (_, depth) = self.pending_depth.take().expect("read above");
