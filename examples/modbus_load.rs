@@ -1,7 +1,11 @@
-//! Load on the Modbus server: N clients poll the result block at F Hz for S seconds while a
-//! stand-in pipeline publishes 30 results a second; prints read latency percentiles and errors.
+//! Load on the Modbus server: N clients poll the result block at F Hz for S seconds; prints
+//! read latency percentiles and errors. Without `--addr` a server runs in this process with a
+//! stand-in pipeline publishing 30 results a second; with `--addr HOST:PORT` the clients poll a
+//! running daemon, and the capture → publish latency the daemon reports (register 32) is
+//! collected once per new result and printed too (`scripts/daemon_load.sh`).
 //!
-//! `cargo run --release --example modbus_load -- [CLIENTS] [HZ] [SECONDS]` (default 32 50 60).
+//! `cargo run --release --example modbus_load -- [CLIENTS] [HZ] [SECONDS] [--addr HOST:PORT]`
+//! (default 32 50 60).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -12,10 +16,14 @@ use tokio_modbus::prelude::*;
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> anyhow::Result<()> {
-    let args: Vec<f64> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let external: Option<std::net::SocketAddr> = argv
+        .iter()
+        .position(|a| a == "--addr")
+        .and_then(|i| argv.get(i + 1))
+        .map(|a| a.parse())
+        .transpose()?;
+    let args: Vec<f64> = argv.iter().filter_map(|a| a.parse().ok()).collect();
     let clients = args.first().copied().unwrap_or(32.0) as usize;
     let hz = args.get(1).copied().unwrap_or(50.0);
     let seconds = args.get(2).copied().unwrap_or(60.0);
@@ -24,20 +32,26 @@ async fn main() -> anyhow::Result<()> {
         WordOrder::Big,
     )));
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-    let addr = listener.local_addr()?;
+    let addr = external.unwrap_or(listener.local_addr()?);
     let settings = ServerSettings {
         max_clients: clients + 4,
         ..ServerSettings::default()
     };
-    tokio::spawn(serve(
-        listener,
-        state.clone(),
-        settings,
-        std::future::pending(),
-    ));
+    if external.is_none() {
+        tokio::spawn(serve(
+            listener,
+            state.clone(),
+            settings,
+            std::future::pending(),
+        ));
+    }
     // The stand-in pipeline: 30 results per second.
     let st = state.clone();
+    let stand_in = external.is_none();
     tokio::spawn(async move {
+        if !stand_in {
+            return;
+        }
         let mut seq = 0u32;
         loop {
             seq += 1;
@@ -58,23 +72,38 @@ async fn main() -> anyhow::Result<()> {
         tasks.push(tokio::spawn(async move {
             let mut ctx = tcp::connect(addr).await?;
             let mut lat = Vec::new();
+            let mut pipeline = Vec::new();
+            let mut last_seq = None;
             let mut errors = 0usize;
             let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
             while Instant::now() < end {
                 tick.tick().await;
                 let t0 = Instant::now();
                 match ctx.read_holding_registers(0, 50).await {
-                    Ok(Ok(r)) if r.len() == 50 => lat.push(t0.elapsed().as_secs_f64() * 1e3),
+                    Ok(Ok(r)) if r.len() == 50 => {
+                        lat.push(t0.elapsed().as_secs_f64() * 1e3);
+                        let seq = ((r[4] as u32) << 16) | r[5] as u32;
+                        if last_seq.is_some_and(|s| s != seq) && r[1] & 8 != 0 {
+                            // A new valid result: its capture → publish latency (0.1 ms).
+                            pipeline.push(r[32] as f64 / 10.0);
+                        }
+                        last_seq = Some(seq);
+                    }
                     _ => errors += 1,
                 }
             }
-            Ok::<_, anyhow::Error>((lat, errors))
+            Ok::<_, anyhow::Error>((lat, pipeline, errors))
         }));
     }
     let (mut all, mut errors) = (Vec::new(), 0);
-    for t in tasks {
-        let (lat, e) = t.await??;
+    let mut pipeline = Vec::new();
+    for (i, t) in tasks.into_iter().enumerate() {
+        let (lat, p, e) = t.await??;
         all.extend(lat);
+        if i == 0 {
+            // One client's view of the results (the others see the same ones).
+            pipeline = p;
+        }
         errors += e;
     }
     all.sort_by(f64::total_cmp);
@@ -86,5 +115,16 @@ async fn main() -> anyhow::Result<()> {
         p(0.99),
         all[all.len() - 1]
     );
+    if external.is_some() && !pipeline.is_empty() {
+        pipeline.sort_by(f64::total_cmp);
+        let q = |x: f64| pipeline[((pipeline.len() - 1) as f64 * x) as usize];
+        println!(
+            "daemon capture → publish latency (register 32) over {} results: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+            pipeline.len(),
+            q(0.5),
+            q(0.99),
+            pipeline[pipeline.len() - 1]
+        );
+    }
     Ok(())
 }
