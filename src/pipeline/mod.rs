@@ -54,6 +54,9 @@ pub struct Settings {
     pub min_colour_agreement: f64,
     /// Most candidates tried per search.
     pub max_candidates: usize,
+    /// Weight of the measured rotation against the predicted one while tracking (1: no
+    /// filtering).
+    pub rotation_gain: f64,
 }
 
 impl Default for Settings {
@@ -67,6 +70,7 @@ impl Default for Settings {
             loss_quality: 0.35,
             min_colour_agreement: 0.5,
             max_candidates: 3,
+            rotation_gain: 0.5,
         }
     }
 }
@@ -525,7 +529,7 @@ impl Pipeline {
             .track(frame, &predicted, mask_now.as_ref(), &self.model);
         add(&mut step.timings.track, t0);
         step.mask = mask_now.clone();
-        let tracked = match result {
+        let mut tracked = match result {
             Ok(t) if t.quality >= self.settings.loss_quality => t,
             Ok(t) => {
                 let reason = format!(
@@ -540,6 +544,18 @@ impl Pipeline {
                 return;
             }
         };
+        if self.settings.rotation_gain < 1.0 {
+            // Measurement noise on the turn about a gear's axis is a few degrees a frame: blend
+            // the measured rotation with the predicted one (an α filter on the orientation;
+            // the prediction already carries the velocity, so a turning part does not lag).
+            // The blend is about the part's centre, so the centre stays where ICP put it.
+            let c = tracked.pose.transform_point(&self.model.center);
+            let rot = predicted
+                .rotation()
+                .slerp(&tracked.pose.rotation(), self.settings.rotation_gain);
+            let t = c.coords - rot * self.model.center.coords;
+            tracked.pose = PoseCo::from_parts(rot, t);
+        }
         let Some(mask) = mask_now else {
             step.pose = Some((tracked.pose, tracked.quality));
             step.event = Event::Tracked;
