@@ -54,6 +54,8 @@ pub struct Settings {
     pub min_colour_agreement: f64,
     /// Most candidates tried per search.
     pub max_candidates: usize,
+    /// Tracking quality below which the step is retried from the last pose (no velocity).
+    pub confident_quality: f64,
     /// Weight of the measured rotation against the predicted one while tracking (1: no
     /// filtering).
     pub rotation_gain: f64,
@@ -71,6 +73,7 @@ impl Default for Settings {
             min_colour_agreement: 0.5,
             max_candidates: 3,
             rotation_gain: 0.5,
+            confident_quality: 0.6,
         }
     }
 }
@@ -524,9 +527,22 @@ impl Pipeline {
             m
         };
         let t0 = Instant::now();
-        let result = self
+        let mut result = self
             .estimator
             .track(frame, &predicted, mask_now.as_ref(), &self.model);
+        let quality = |r: &Result<crate::pose::Tracked, _>| r.as_ref().map_or(0.0, |t| t.quality);
+        if quality(&result) < self.settings.confident_quality
+            && let Some(last) = self.last_published
+        {
+            // A doubtful step: the part may have stopped or turned back (the velocity misled
+            // the prediction). Try from where it was last seen and keep the better one.
+            let still = self
+                .estimator
+                .track(frame, &last, mask_now.as_ref(), &self.model);
+            if quality(&still) > quality(&result) {
+                result = still;
+            }
+        }
         add(&mut step.timings.track, t0);
         step.mask = mask_now.clone();
         let mut tracked = match result {
