@@ -149,8 +149,12 @@ pub struct Report {
     pub auc_add: f64,
     /// Area under the ADD-S accuracy curve, 0–10 cm.
     pub auc_adds: f64,
-    /// Mean IoU of the segmenter's masks with the visible ground truth (the oracle's are exact).
+    /// Mean IoU of the pipeline's masks with the visible ground truth: the pose's visible
+    /// silhouette where a pose was published, the segmenter's mask elsewhere (the oracle's
+    /// are exact).
     pub mean_iou: Option<f64>,
+    /// Mean IoU of the segmenter's own masks (before the pose refines them).
+    pub segmenter_iou: Option<f64>,
     /// Valid poses published while the part was absent, or with ADD-S > 0.1 d.
     pub false_pose_frames: usize,
     /// Times tracking was lost.
@@ -258,6 +262,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut err_add, mut err_adds, mut err_sym) = (Vec::new(), Vec::new(), Vec::new());
     let mut ious = Vec::new();
+    let mut seg_ious = Vec::new();
     let (mut false_pose, mut losses, mut recoveries, mut jumps) = (0, 0, 0, 0);
     let mut frames_with_pose = 0;
     let mut waiting_since: Option<usize> = None;
@@ -314,8 +319,13 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             if matches!(step.event, Event::Registered) {
                 ious.push(1.0);
             }
-        } else if let (Some(m), Some(g)) = (&step.mask, &gt_mask) {
-            ious.push(metrics::iou(m, g));
+        } else if let Some(g) = &gt_mask {
+            if let Some(m) = &step.mask {
+                ious.push(metrics::iou(m, g));
+            }
+            if let Some(m) = &step.segmenter_mask {
+                seg_ious.push(metrics::iou(m, g));
+            }
         }
         let published = step.pose;
         if published.is_some() && matches!(step.event, Event::Registered) && ever_published {
@@ -418,6 +428,8 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         auc_add: metrics::auc(&err_add, 0.1),
         auc_adds: metrics::auc(&err_adds, 0.1),
         mean_iou: (!ious.is_empty()).then(|| ious.iter().sum::<f64>() / ious.len() as f64),
+        segmenter_iou: (!seg_ious.is_empty())
+            .then(|| seg_ious.iter().sum::<f64>() / seg_ious.len() as f64),
         false_pose_frames: false_pose,
         loss_events: losses,
         recoveries,

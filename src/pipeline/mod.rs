@@ -179,8 +179,11 @@ pub struct Step {
     pub event: Event,
     /// The valid pose of this frame and its confidence 0..1; `None`: no valid pose.
     pub pose: Option<(PoseCo, f64)>,
-    /// The segmenter's mask of the part in this frame, when it made one.
+    /// The part's mask in this frame: with a pose, the pose's visible silhouette; otherwise
+    /// the segmenter's mask, when it made one.
     pub mask: Option<Mask>,
+    /// The segmenter's own mask, when it made one.
+    pub segmenter_mask: Option<Mask>,
     /// Stage latencies.
     pub timings: Timings,
     /// How the frame's request ended (`Err` says why it failed).
@@ -335,6 +338,7 @@ impl Pipeline {
             event: Event::None,
             pose: None,
             mask: None,
+            segmenter_mask: None,
             timings: Timings::default(),
             request: None,
             frames_since_seen: 0,
@@ -383,6 +387,19 @@ impl Pipeline {
             );
             self.phase = Phase::LostMemory;
         }
+        step.segmenter_mask = step.mask.clone();
+        // The mask of the pose: the model's silhouette where nothing is in front of it. It
+        // is the pipeline's mask output and seeds the segmenter in the next frame; the
+        // segmenter's own mask (independent of the pose) is what the tests above judged.
+        if !self.oracle
+            && let Some((p, _)) = step.pose
+        {
+            let m = self.pose_mask(frame, &p);
+            if m.count() > 0 {
+                self.prev_mask = Some(m.clone());
+                step.mask = Some(m);
+            }
+        }
         // Canonical and temporally consistent among symmetric equivalents.
         if let Some((p, s)) = step.pose {
             let reference = self
@@ -399,6 +416,31 @@ impl Pipeline {
         step.frames_since_seen = self.frames_since_seen;
         step.phase = self.phase;
         step
+    }
+
+    /// Pixels where the model at `pose` is visible in `frame`: its rendered silhouette minus
+    /// the pixels where the observed depth lies clearly in front (an occluder).
+    fn pose_mask(&mut self, frame: &RgbdFrame, pose: &PoseCo) -> Mask {
+        let out = self.renderer.render(
+            &frame.intrinsics,
+            &[SceneObject {
+                mesh: &self.model.mesh,
+                pose: *pose,
+                id: 1,
+            }],
+            &RenderOptions::depth_only(),
+        );
+        let tol = (0.1 * self.model.diameter_m).max(0.003) as f32;
+        let mut m = out.mask(1);
+        for (i, inside) in m.data.iter_mut().enumerate() {
+            if *inside {
+                let z = frame.depth.data[i];
+                if z > 0.0 && z < out.depth.data[i] - tol {
+                    *inside = false;
+                }
+            }
+        }
+        m
     }
 
     fn execute(&mut self, r: Request, frame: &RgbdFrame, step: &mut Step) -> Result<(), String> {
