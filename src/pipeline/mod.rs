@@ -54,6 +54,9 @@ pub struct Settings {
     pub min_colour_agreement: f64,
     /// Most candidates tried per search.
     pub max_candidates: usize,
+    /// A tracked quality below this fraction of the track's running mean triggers a
+    /// re-registration from the current mask (the better pose is kept).
+    pub quality_drop: f64,
     /// Tracking quality below which the step is retried from the last pose (no velocity).
     pub confident_quality: f64,
     /// Weight of the measured rotation against the predicted one while tracking (1: no
@@ -74,6 +77,7 @@ impl Default for Settings {
             max_candidates: 3,
             rotation_gain: 0.5,
             confident_quality: 0.6,
+            quality_drop: 0.85,
         }
     }
 }
@@ -217,6 +221,8 @@ pub struct Pipeline {
     lost_since: Option<Duration>,
     search_credit: f64,
     memory: AreaMemory,
+    /// Running mean of the tracking quality since the last registration.
+    usual_quality: Option<f64>,
     frames_since_seen: u32,
     frame_size: Option<(u32, u32)>,
 }
@@ -254,6 +260,7 @@ impl Pipeline {
             lost_since: None,
             search_credit: 1.0,
             memory,
+            usual_quality: None,
             frames_since_seen: 0,
             frame_size: None,
         }
@@ -504,6 +511,7 @@ impl Pipeline {
 
     /// A registration was accepted: publish it and track from it.
     fn accept(&mut self, cands: &[Candidate], mask: Mask, step: &mut Step) {
+        self.usual_quality = Some(cands[0].score);
         step.pose = Some((cands[0].pose, cands[0].score));
         step.event = Event::Registered;
         step.mask = Some(mask.clone());
@@ -631,6 +639,28 @@ impl Pipeline {
             self.lose(frame, step, reason, true);
             return;
         }
+        // A quality drop against the track's usual quality: the pose may be sliding into a
+        // wrong fit (a tilt, a hub on the wrong side) that still scores above the loss
+        // threshold. A registration from the current mask is tried; the better one is kept.
+        let usual = self.usual_quality.unwrap_or(tracked.quality);
+        if tracked.quality < self.settings.quality_drop * usual {
+            let t0 = Instant::now();
+            let result = self.estimator.register(frame, &mask, &self.model);
+            add(&mut step.timings.register, t0);
+            if let Ok(cands) = result
+                && cands[0].score > tracked.quality
+            {
+                tracing::debug!(
+                    "frame {}: quality {:.2} against the usual {usual:.2}: re-registered ({:.2})",
+                    frame.seq,
+                    tracked.quality,
+                    cands[0].score
+                );
+                self.accept(&cands, mask, step);
+                return;
+            }
+        }
+        self.usual_quality = Some(0.9 * usual + 0.1 * tracked.quality);
         // The centroid test: over the threshold, re-register with the current mask at once.
         let check = centroid_check(
             &mask,
