@@ -1,6 +1,7 @@
-//! Pose benches (one thread, 640×480, the small real gear of ../shared/data on a hw_sim
-//! table): registration from the ground-truth mask, and one tracking step from the previous
-//! frame's pose.
+//! Pose and pipeline benches (one thread, 640×480, the small real gear of ../shared/data on a
+//! hw_sim table): registration from the ground-truth mask, one tracking step from the previous
+//! frame's pose, the segmenter's tracking step, the reference matcher (ORB + blobs) on a
+//! frame, and one whole tracked frame through the pipeline (segment + track + loss tests).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,8 +10,12 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::camera::RgbdFrame;
+use superpose::matching::{Matcher, ReferenceMatcher};
 use superpose::mesh::{self, Units, symmetry::SymmetrySpec};
+use superpose::pipeline::{Pipeline, Request, Settings};
 use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel};
+use superpose::segment::{DepthSegmenter, Segmenter};
+use superpose::state::Reference;
 
 fn bench(c: &mut Criterion) {
     let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
@@ -57,6 +62,42 @@ fn bench(c: &mut Criterion) {
     let start = est.register(&f0, &p0.mask_visib, &model).unwrap()[0].pose;
     c.bench_function("track_step_small_gear_640x480", |b| {
         b.iter(|| est.track(&f1, &start, None, &model).unwrap())
+    });
+    let mut seg = DepthSegmenter::default();
+    let d = model.diameter_m;
+    c.bench_function("segment_track_small_gear_640x480", |b| {
+        b.iter(|| seg.track(&f1, &p0.mask_visib, None, d).unwrap())
+    });
+    let reference = Reference::from_frame(&f0.color, &p0.mask_visib, start, f0.intrinsics);
+    let mut matcher = ReferenceMatcher::new(3);
+    c.bench_function("match_reference_small_gear_640x480", |b| {
+        b.iter(|| matcher.locate(Some(&reference), &f1, d, None))
+    });
+    // The pipeline: enrolled on frame 0, then frames 1 and 2 alternately (a tracked frame
+    // each time: the part moves little).
+    let (f2, _) = to_frame(sim.frame(2));
+    let mut pipeline = Pipeline::new(
+        PoseModel::new(model.mesh.clone(), &SymmetrySpec::Auto),
+        Box::new(GeometricEstimator::default()),
+        Box::new(DepthSegmenter::default()),
+        Box::new(ReferenceMatcher::new(3)),
+        Settings::default(),
+    );
+    let (cx, cy) = p0.mask_visib.most_interior_point().unwrap();
+    pipeline.process(
+        &f0,
+        Some(Request::Enroll {
+            x: cx as f64,
+            y: cy as f64,
+        }),
+        None,
+    );
+    let mut flip = false;
+    c.bench_function("pipeline_tracked_frame_small_gear_640x480", |b| {
+        b.iter(|| {
+            flip = !flip;
+            pipeline.process(if flip { &f1 } else { &f2 }, None, None)
+        })
     });
 }
 

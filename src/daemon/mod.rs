@@ -29,7 +29,7 @@ use tokio_util::sync::CancellationToken;
 use crate::camera::replay::ReplaySource;
 use crate::camera::{Clock, RgbdFrame, SystemClock};
 use crate::config::{CameraSource, Config};
-use crate::matching::BlobMatcher;
+use crate::matching::ReferenceMatcher;
 use crate::mesh;
 use crate::pipeline::{Phase, Pipeline, Request, Settings, Step};
 use crate::plc::registers::{
@@ -144,7 +144,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         model,
         Box::new(GeometricEstimator::default()),
         Box::new(DepthSegmenter::default()),
-        Box::new(BlobMatcher::new(3)),
+        Box::new(ReferenceMatcher::new(3)),
         Settings::from_config(config),
     )
     .with_store(store.clone());
@@ -337,7 +337,7 @@ pub fn enroll(
         model,
         Box::new(GeometricEstimator::default()),
         Box::new(DepthSegmenter::default()),
-        Box::new(BlobMatcher::new(3)),
+        Box::new(ReferenceMatcher::new(3)),
         Settings::from_config(config),
     )
     .with_store(ReferenceStore::new(&config.state_dir));

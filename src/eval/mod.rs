@@ -24,7 +24,7 @@ use thiserror::Error;
 
 use crate::bop::{self, BopError, ResultRow, Scene};
 use crate::geometry::PoseCo;
-use crate::matching::BlobMatcher;
+use crate::matching::ReferenceMatcher;
 use crate::mesh::symmetry::{SymmetryGroup, SymmetrySpec};
 use crate::mesh::{self, MeshError, Units};
 use crate::pipeline::{Event, Pipeline, Request, Settings};
@@ -230,7 +230,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         model,
         Box::new(GeometricEstimator::default()),
         Box::new(DepthSegmenter::default()),
-        Box::new(BlobMatcher::new(3)),
+        Box::new(ReferenceMatcher::new(3)),
         opts.settings.clone(),
     );
     if let Some(dir) = &opts.state {

@@ -2,12 +2,16 @@
 //! [`Matcher`] trait — reference + frame → point prompts where the part is — and the
 //! appearance check that keeps a prompt off look-alike clutter.
 //!
-//! The classical matcher here is [`BlobMatcher`]: blobs of valid depth off the support plane
-//! whose area fits the part at their depth, nearest the last known position first, prompted
-//! at their most interior point. The pipeline then segments each, refuses masks whose colour
-//! does not agree with the reference ([`colour_agreement`]), and registers the first that
-//! explains the observation. An ORB-style feature matcher (FAST + oriented BRIEF, ratio test,
-//! RANSAC homography) is not built yet; LightGlue (ONNX) will implement the same trait.
+//! The classical matcher is [`ReferenceMatcher`]: first [`orb`] (FAST + rotated BRIEF over a
+//! pyramid, ratio test, RANSAC similarity) between the stored reference and the frame, whose
+//! mapped reference centre is the first prompt; then [`BlobMatcher`]: blobs of valid depth off
+//! the support plane whose area fits the part at their depth, nearest the last known position
+//! first, prompted at their most interior point — what finds a part with too little texture
+//! for features. The pipeline segments each prompt, refuses masks whose colour does not agree
+//! with the reference ([`colour_agreement`]), and registers the first that explains the
+//! observation. LightGlue (ONNX) will implement the same trait.
+
+pub mod orb;
 
 use crate::camera::RgbdFrame;
 use crate::imaging::Mask;
@@ -66,6 +70,114 @@ impl Matcher for BlobMatcher {
             .take(self.max_candidates.max(1))
             .map(|(x, y)| Prompt::click(x, y))
             .collect()
+    }
+}
+
+/// ORB prompts first, then the depth blobs.
+pub struct ReferenceMatcher {
+    blob: BlobMatcher,
+    params: orb::OrbParams,
+    /// Features of the reference, with a key of the reference they belong to.
+    prepared: Option<(u64, Vec<orb::Feature>, (f64, f64))>,
+    rng: crate::rng::Rng,
+}
+
+impl ReferenceMatcher {
+    /// At most `max_blobs` blob prompts after the feature match.
+    pub fn new(max_blobs: usize) -> Self {
+        ReferenceMatcher {
+            blob: BlobMatcher::new(max_blobs),
+            params: orb::OrbParams::default(),
+            prepared: None,
+            rng: crate::rng::Rng::new(0x5eed),
+        }
+    }
+
+    /// Prompts from the feature match alone; empty when the part is not found.
+    pub fn feature_prompts(&mut self, reference: &Reference, frame: &RgbdFrame) -> Vec<Prompt> {
+        let key = reference
+            .mask
+            .data
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| **b)
+            .fold(0xcbf2_9ce4_8422_2325u64, |h, (i, _)| {
+                (h ^ i as u64).wrapping_mul(0x100_0000_01b3)
+            });
+        if self.prepared.as_ref().is_none_or(|p| p.0 != key) {
+            let f = orb::features(&reference.image, Some(&reference.mask), &self.params);
+            let centre = reference
+                .mask
+                .most_interior_point()
+                .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64));
+            self.prepared = Some((key, f, centre));
+        }
+        let (_, reference_features, centre) = self.prepared.as_ref().expect("prepared above");
+        if reference_features.len() < self.params.min_inliers {
+            return Vec::new();
+        }
+        let frame_features = orb::features(&frame.color, None, &self.params);
+        let matches = orb::match_features(reference_features, &frame_features, self.params.ratio);
+        let Some((sim, inliers)) = orb::ransac_similarity(
+            reference_features,
+            &frame_features,
+            &matches,
+            self.params.inlier_px,
+            &mut self.rng,
+        ) else {
+            return Vec::new();
+        };
+        if inliers.len() < self.params.min_inliers || inliers.len() * 4 < matches.len() {
+            return Vec::new();
+        }
+        let c = sim.apply(&nalgebra::Point2::new(centre.0, centre.1));
+        let mut prompts = vec![Prompt::click(c.x, c.y)];
+        // A few inliers spread over the part (farthest from those taken), as alternatives.
+        let mut taken = vec![c];
+        for _ in 0..2 {
+            let far = inliers
+                .iter()
+                .map(|m| frame_features[m.1].at)
+                .max_by(|a, b| {
+                    let d = |p: &nalgebra::Point2<f64>| {
+                        taken
+                            .iter()
+                            .map(|t| (p - t).norm())
+                            .fold(f64::INFINITY, f64::min)
+                    };
+                    d(a).total_cmp(&d(b))
+                });
+            if let Some(p) = far {
+                taken.push(p);
+                prompts.push(Prompt::click(p.x, p.y));
+            }
+        }
+        prompts
+            .into_iter()
+            .filter(|p| frame.intrinsics.contains(p.positive[0].0, p.positive[0].1))
+            .collect()
+    }
+}
+
+impl Matcher for ReferenceMatcher {
+    fn name(&self) -> &'static str {
+        "orb+blob"
+    }
+
+    fn locate(
+        &mut self,
+        reference: Option<&Reference>,
+        frame: &RgbdFrame,
+        diameter_m: f64,
+        hint: Option<(f64, f64)>,
+    ) -> Vec<Prompt> {
+        let mut prompts = match reference {
+            Some(r) => self.feature_prompts(r, frame),
+            None => Vec::new(),
+        };
+        prompts.truncate(1);
+        prompts.extend(self.blob.locate(reference, frame, diameter_m, hint));
+        prompts
     }
 }
 
