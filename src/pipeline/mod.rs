@@ -622,6 +622,26 @@ impl Pipeline {
             let t = c.coords - rot * self.model.center.coords;
             tracked.pose = PoseCo::from_parts(rot, t);
         }
+        // The first step after a fresh registration has no velocity: a part that moved far
+        // (it came back into view moving) may have been followed only partly. A jump of more
+        // than a quarter diameter is checked with a search, whose registration wins if it
+        // succeeds.
+        if !self.oracle
+            && !self.motion.has_velocity()
+            && (tracked.pose.transform_point(&self.model.center)
+                - predicted.transform_point(&self.model.center))
+            .norm()
+                > 0.25 * d
+        {
+            tracing::debug!(
+                "frame {}: first step after a registration jumped: searching",
+                frame.seq
+            );
+            self.search(frame, None, step);
+            if step.pose.is_some() {
+                return;
+            }
+        }
         let Some(mask) = mask_now else {
             step.pose = Some((tracked.pose, tracked.quality));
             step.event = Event::Tracked;

@@ -39,6 +39,11 @@ impl ConstantVelocity {
         self.before = None;
     }
 
+    /// Whether two poses are known, so the prediction carries a velocity.
+    pub fn has_velocity(&self) -> bool {
+        self.before.is_some()
+    }
+
     /// Records the pose of the latest frame.
     pub fn push(&mut self, pose: PoseCo) {
         self.before = self.last.replace(pose);
