@@ -32,3 +32,10 @@ if ! "$here/.venv/bin/python" -c "import pymodbus, sys; sys.exit(pymodbus.__vers
     python3 -m venv "$here/.venv"
     "$here/.venv/bin/pip" install --quiet --disable-pip-version-check "pymodbus==$PYMODBUS_VERSION"
 fi
+
+# The ONNX Runtime library for the learned backends and their tests, from the onnxruntime PyPI
+# wheel (scripts/fetch_onnxruntime.sh; cached under .cache/). ORT_DYLIB_PATH points at it.
+if [ -z "${ORT_DYLIB_PATH:-}" ]; then
+    ORT_DYLIB_PATH="$("$here/scripts/fetch_onnxruntime.sh" cpu)"
+    export ORT_DYLIB_PATH
+fi

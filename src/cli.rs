@@ -213,6 +213,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     .unwrap_or_default(),
                 state,
                 fps,
+                config,
             };
             let (rep, rows) = eval::run(&opts).map_err(|e| match e {
                 eval::EvalError::Unsupported(_)

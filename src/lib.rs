@@ -33,6 +33,7 @@ pub mod geometry;
 pub mod imaging;
 pub mod matching;
 pub mod mesh;
+pub mod onnx;
 pub mod pipeline;
 pub mod plc;
 pub mod pose;

@@ -106,6 +106,10 @@ pub struct Config {
     pub matcher: Backend,
     /// Pose backend.
     pub pose: Backend,
+    /// ONNX Runtime settings for the onnx backends.
+    pub onnx: crate::onnx::RuntimeOptions,
+    /// SAM2 encoder and decoder files (segmenter = "onnx").
+    pub sam2: Option<(PathBuf, PathBuf)>,
     /// τ, fraction of the diameter.
     pub tau: f64,
     /// σ of the Lorentzian, metres.
@@ -423,10 +427,11 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let backend = |key: &str, v: &Option<String>| -> Result<Backend, ConfigError> {
         match v.as_deref() {
             None | Some("classical") => Ok(Backend::Classical),
+            Some("onnx") if key == "segmenter" => Ok(Backend::Onnx),
             Some("onnx") => Err(err(
                 "pipeline",
                 key,
-                "the onnx backend is not in this build yet; use classical".into(),
+                "the onnx backend of this stage is not in this build yet (only the segmenter's); use classical".into(),
             )),
             Some(other) => Err(err(
                 "pipeline",
@@ -440,15 +445,51 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         backend("matcher", &p.matcher)?,
         backend("pose", &p.pose)?,
     );
-    if let Some(ep) = &p.execution_provider
-        && !["cpu", "cuda", "tensorrt"].contains(&ep.as_str())
-    {
-        return Err(err(
-            "pipeline",
-            "execution_provider",
-            format!("{ep:?} is not cpu, cuda or tensorrt"),
-        ));
-    }
+    let provider: crate::onnx::Provider = p
+        .execution_provider
+        .as_deref()
+        .unwrap_or("cpu")
+        .parse()
+        .map_err(|e| err("pipeline", "execution_provider", e))?;
+    let fallback_to_cpu = match p.provider_fallback.as_deref() {
+        None | Some("warn") => true,
+        Some("fail") => false,
+        Some(other) => {
+            return Err(err(
+                "pipeline",
+                "provider_fallback",
+                format!("{other:?} is not warn or fail"),
+            ));
+        }
+    };
+    let onnx = crate::onnx::RuntimeOptions {
+        library: p
+            .onnxruntime
+            .as_ref()
+            .map(|l| must_exist("pipeline", "onnxruntime", l))
+            .transpose()?,
+        provider,
+        fallback_to_cpu,
+        threads: p.onnx_threads.unwrap_or(0),
+    };
+    let sam2 = if segmenter == Backend::Onnx {
+        let need = |key: &str, v: &Option<PathBuf>| -> Result<PathBuf, ConfigError> {
+            let v = v.as_ref().ok_or_else(|| {
+                err(
+                    "pipeline",
+                    key,
+                    "segmenter = \"onnx\" needs the SAM2 encoder and decoder files".into(),
+                )
+            })?;
+            must_exist("pipeline", key, v)
+        };
+        Some((
+            need("sam2_encoder", &p.sam2_encoder)?,
+            need("sam2_decoder", &p.sam2_decoder)?,
+        ))
+    } else {
+        None
+    };
     let tau = in_range("pipeline", "tau", p.tau.unwrap_or(0.2), 0.01, 2.0)?;
     let sigma_m = in_range("pipeline", "sigma_m", p.sigma_m.unwrap_or(0.01), 1e-4, 1.0)?;
     let alpha = in_range("pipeline", "alpha", p.alpha.unwrap_or(0.6), 0.05, 1.0)?;
@@ -541,6 +582,8 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         segmenter,
         matcher,
         pose,
+        onnx,
+        sam2,
         tau,
         sigma_m,
         alpha,

@@ -118,6 +118,16 @@ pub struct RawPipeline {
     pub pose: Option<String>,
     /// `cpu`, `cuda` or `tensorrt`.
     pub execution_provider: Option<String>,
+    /// When the provider cannot be registered: `warn` (run on the CPU) or `fail`.
+    pub provider_fallback: Option<String>,
+    /// The ONNX Runtime library (default: ORT_DYLIB_PATH).
+    pub onnxruntime: Option<std::path::PathBuf>,
+    /// Threads per ONNX session (0: ONNX Runtime's default).
+    pub onnx_threads: Option<usize>,
+    /// SAM2 image encoder (segmenter = "onnx").
+    pub sam2_encoder: Option<std::path::PathBuf>,
+    /// SAM2 prompt decoder (segmenter = "onnx").
+    pub sam2_decoder: Option<std::path::PathBuf>,
     /// τ: loss threshold, fraction of the diameter (paper: 0.2).
     pub tau: Option<f64>,
     /// σ of the Lorentzian centroid distance, metres at the part's depth.

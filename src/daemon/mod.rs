@@ -29,15 +29,13 @@ use tokio_util::sync::CancellationToken;
 use crate::camera::replay::ReplaySource;
 use crate::camera::{Clock, RgbdFrame, SystemClock};
 use crate::config::{CameraSource, Config};
-use crate::matching::ReferenceMatcher;
 use crate::mesh;
 use crate::pipeline::{Phase, Pipeline, Request, Settings, Step};
 use crate::plc::registers::{
     Command, CommandResult, ErrorCode, InputImage, Snapshot, State, Status, WordOrder,
 };
 use crate::plc::server::{PlcState, ServerSettings, serve};
-use crate::pose::{GeometricEstimator, PoseModel};
-use crate::segment::DepthSegmenter;
+use crate::pose::PoseModel;
 use crate::state::{Reference, ReferenceStore, StateError};
 use capture::{CameraFault, CameraHealth, SourceFactory};
 use notify::Notifier;
@@ -140,11 +138,13 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         model.symmetry.description
     );
     let store = ReferenceStore::new(&config.state_dir);
+    let (estimator, segmenter, matcher) =
+        crate::pipeline::stages(Some(config)).map_err(|e| DaemonError::Input(e.to_string()))?;
     let mut pipeline = Pipeline::new(
         model,
-        Box::new(GeometricEstimator::default()),
-        Box::new(DepthSegmenter::default()),
-        Box::new(ReferenceMatcher::new(3)),
+        estimator,
+        segmenter,
+        matcher,
         Settings::from_config(config),
     )
     .with_store(store.clone());
@@ -333,11 +333,13 @@ pub fn enroll(
             frame.intrinsics.width, frame.intrinsics.height
         )));
     }
+    let (estimator, segmenter, matcher) =
+        crate::pipeline::stages(Some(config)).map_err(|e| DaemonError::Input(e.to_string()))?;
     let mut pipeline = Pipeline::new(
         model,
-        Box::new(GeometricEstimator::default()),
-        Box::new(DepthSegmenter::default()),
-        Box::new(ReferenceMatcher::new(3)),
+        estimator,
+        segmenter,
+        matcher,
         Settings::from_config(config),
     )
     .with_store(ReferenceStore::new(&config.state_dir));

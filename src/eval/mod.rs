@@ -24,12 +24,10 @@ use thiserror::Error;
 
 use crate::bop::{self, BopError, ResultRow, Scene};
 use crate::geometry::PoseCo;
-use crate::matching::ReferenceMatcher;
 use crate::mesh::symmetry::{SymmetryGroup, SymmetrySpec};
 use crate::mesh::{self, MeshError, Units};
 use crate::pipeline::{Event, Pipeline, Request, Settings};
-use crate::pose::{GeometricEstimator, PoseModel};
-use crate::segment::DepthSegmenter;
+use crate::pose::PoseModel;
 use crate::state::ReferenceStore;
 
 /// How the run starts (DESIGN.md section 3).
@@ -78,6 +76,8 @@ pub struct EvalOptions {
     pub state: Option<PathBuf>,
     /// Recorded frame rate (the replay's clock).
     pub fps: f64,
+    /// The config, when given: the stages' backends (ONNX models).
+    pub config: Option<crate::config::Config>,
 }
 
 /// Errors of an evaluation run.
@@ -226,13 +226,9 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         }
     };
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
-    let mut pipeline = Pipeline::new(
-        model,
-        Box::new(GeometricEstimator::default()),
-        Box::new(DepthSegmenter::default()),
-        Box::new(ReferenceMatcher::new(3)),
-        opts.settings.clone(),
-    );
+    let (estimator, segmenter, matcher) = crate::pipeline::stages(opts.config.as_ref())
+        .map_err(|e| EvalError::Dataset(e.to_string()))?;
+    let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());
     if let Some(dir) = &opts.state {
         pipeline = pipeline.with_store(ReferenceStore::new(dir));
     }

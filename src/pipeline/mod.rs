@@ -35,6 +35,26 @@ use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
 use supervisor::{AreaMemory, centroid_check};
 
+/// A pose estimator, a segmenter and a matcher.
+pub type Stages = (Box<dyn PoseEstimator>, Box<dyn Segmenter>, Box<dyn Matcher>);
+
+/// The stages the config asks for: the pose estimator, the segmenter (the classical RGB-D
+/// one, or SAM2 through ONNX Runtime with `segmenter = "onnx"`) and the matcher. Without a
+/// config, the classical ones.
+pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError> {
+    let segmenter: Box<dyn Segmenter> = match config.and_then(|c| c.sam2.as_ref().map(|s| (c, s))) {
+        Some((c, (encoder, decoder))) => Box::new(crate::segment::sam2::Sam2Segmenter::open(
+            &c.onnx, encoder, decoder,
+        )?),
+        None => Box::new(crate::segment::DepthSegmenter::default()),
+    };
+    Ok((
+        Box::new(crate::pose::GeometricEstimator::default()),
+        segmenter,
+        Box::new(crate::matching::ReferenceMatcher::new(3)),
+    ))
+}
+
 /// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
 #[derive(Clone, Debug)]
 pub struct Settings {

@@ -1,0 +1,135 @@
+#!/usr/bin/env python3
+"""Tiny ONNX models with exactly the interfaces of the public SAM2 exports (DESIGN.md 10), for
+the tests of the ONNX backends. They compute nothing learned; they are built so a test can
+check every transform around them:
+
+- sam2_encoder.onnx: image f32 [1,3,1024,1024] -> high_res_feats_0 [1,32,256,256],
+  high_res_feats_1 [1,64,128,128], image_embed [1,256,64,64] (channel means, pooled).
+- sam2_decoder.onnx (samexporter layout): the three features + point_coords [L,P,2],
+  point_labels [L,P], mask_input [L,1,256,256], has_mask_input [L] -> masks [L,3,256,256]:
+  discs of radius 5, 10 and 20 low-res pixels around the first point (logits R^2 - d^2, plus
+  has_mask_input * mask_input), iou_predictions [L,3] = [0.5, 0.9, 0.7] (the best is the
+  radius-10 disc).
+- sam2_decoder_orig.onnx: the variant with orig_im_size i32 [2] (h, w) that returns the masks
+  resized to the full image [L,3,h,w].
+
+Run: .venv/bin/python scripts/make_onnx_fixtures.py tests/fixtures/onnx  (needs `onnx` from
+PyPI). IR version 10: ONNX Runtime 1.31 reads up to 13, onnx 1.23 writes 14 by default.
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+OPSET = 18
+
+
+def save(graph, path):
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
+                              producer_name="superpose-fixtures")
+    model.ir_version = 10
+    onnx.checker.check_model(model)
+    onnx.save(model, path)
+
+
+def const(name, array):
+    return numpy_helper.from_array(np.asarray(array), name)
+
+
+def encoder(path):
+    n = []
+    n.append(helper.make_node("ReduceMean", ["image", "ax1"], ["gray"], keepdims=1))
+    for out, k, c in [("high_res_feats_0", 4, 32), ("high_res_feats_1", 8, 64), ("image_embed", 16, 256)]:
+        n.append(helper.make_node("AveragePool", ["gray"], [out + "_p"], kernel_shape=[k, k], strides=[k, k]))
+        n.append(helper.make_node("Expand", [out + "_p", out + "_shape"], [out]))
+    inits = [const("ax1", np.array([1], np.int64)),
+             const("high_res_feats_0_shape", np.array([1, 32, 1, 1], np.int64)),
+             const("high_res_feats_1_shape", np.array([1, 64, 1, 1], np.int64)),
+             const("image_embed_shape", np.array([1, 256, 1, 1], np.int64))]
+    g = helper.make_graph(
+        n, "sam2_encoder_fixture",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, 1024, 1024])],
+        [helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, 32, 256, 256]),
+         helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, 64, 128, 128]),
+         helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 256, 64, 64])],
+        inits)
+    save(g, path)
+
+
+def decoder(path, orig):
+    n = []
+    # The first point of each label set, in low-res (256) pixels.
+    n.append(helper.make_node("Slice", ["point_coords", "s0", "s1", "s_ax"], ["p0"]))      # [L,1,2]
+    n.append(helper.make_node("Div", ["p0", "four"], ["p0l"]))
+    n.append(helper.make_node("Split", ["p0l", "split2"], ["px", "py"], axis=2))          # [L,1,1] each
+    n.append(helper.make_node("Unsqueeze", ["px", "ax3"], ["px4"]))                        # [L,1,1,1]
+    n.append(helper.make_node("Unsqueeze", ["py", "ax3"], ["py4"]))
+    n.append(helper.make_node("Sub", ["gx", "px4"], ["dx"]))                               # [L,1,1,256]
+    n.append(helper.make_node("Sub", ["gy", "py4"], ["dy"]))                               # [L,1,256,1]
+    n.append(helper.make_node("Mul", ["dx", "dx"], ["dx2"]))
+    n.append(helper.make_node("Mul", ["dy", "dy"], ["dy2"]))
+    n.append(helper.make_node("Add", ["dx2", "dy2"], ["d2"]))                              # [L,1,256,256]
+    n.append(helper.make_node("Sub", ["r2", "d2"], ["discs"]))                             # [L,3,256,256]
+    n.append(helper.make_node("Reshape", ["has_mask_input", "hm_shape"], ["hm"]))          # [L,1,1,1]
+    n.append(helper.make_node("Mul", ["hm", "mask_input"], ["prior"]))
+    n.append(helper.make_node("Add", ["discs", "prior"], ["low"]))
+    # Keep the other inputs in the graph (as the real decoder uses them).
+    for i, f in enumerate(["image_embed", "high_res_feats_0", "high_res_feats_1", "point_labels"]):
+        n.append(helper.make_node("ReduceMax", [f], [f"m{i}"], keepdims=0))
+        n.append(helper.make_node("Mul", [f"m{i}", "zero"], [f"z{i}"]))
+    n.append(helper.make_node("Sum", ["z0", "z1", "z2", "z3"], ["zs"]))
+    n.append(helper.make_node("Add", ["low", "zs"], ["low2"]))
+    n.append(helper.make_node("Shape", ["point_coords"], ["pc_shape"]))
+    n.append(helper.make_node("Slice", ["pc_shape", "z1d", "o1d"], ["L"]))
+    n.append(helper.make_node("Concat", ["L", "three1d"], ["iou_shape"], axis=0))
+    n.append(helper.make_node("Expand", ["iou_const", "iou_shape"], ["iou_predictions"]))
+    inputs = [
+        helper.make_tensor_value_info("image_embed", TensorProto.FLOAT, [1, 256, 64, 64]),
+        helper.make_tensor_value_info("high_res_feats_0", TensorProto.FLOAT, [1, 32, 256, 256]),
+        helper.make_tensor_value_info("high_res_feats_1", TensorProto.FLOAT, [1, 64, 128, 128]),
+        helper.make_tensor_value_info("point_coords", TensorProto.FLOAT, ["L", "P", 2]),
+        helper.make_tensor_value_info("point_labels", TensorProto.FLOAT, ["L", "P"]),
+        helper.make_tensor_value_info("mask_input", TensorProto.FLOAT, ["L", 1, 256, 256]),
+        helper.make_tensor_value_info("has_mask_input", TensorProto.FLOAT, ["L"]),
+    ]
+    if orig:
+        inputs.append(helper.make_tensor_value_info("orig_im_size", TensorProto.INT32, [2]))
+        n.append(helper.make_node("Cast", ["orig_im_size"], ["hw"], to=TensorProto.INT64))
+        n.append(helper.make_node("Shape", ["low2"], ["low_shape"]))
+        n.append(helper.make_node("Slice", ["low_shape", "z1d", "two1d"], ["lc"]))
+        n.append(helper.make_node("Concat", ["lc", "hw"], ["sizes"], axis=0))
+        n.append(helper.make_node("Resize", ["low2", "", "", "sizes"], ["masks"], mode="linear"))
+        out_shape = ["L", 3, "H", "W"]
+    else:
+        n.append(helper.make_node("Identity", ["low2"], ["masks"]))
+        out_shape = ["L", 3, 256, 256]
+    g = np.arange(256, dtype=np.float32) + 0.5
+    inits = [
+        const("s0", np.array([0], np.int64)), const("s1", np.array([1], np.int64)),
+        const("s_ax", np.array([1], np.int64)), const("four", np.array(4.0, np.float32)),
+        const("split2", np.array([1, 1], np.int64)), const("ax3", np.array([3], np.int64)),
+        const("gx", g.reshape(1, 1, 1, 256)), const("gy", g.reshape(1, 1, 256, 1)),
+        const("r2", np.array([25.0, 100.0, 400.0], np.float32).reshape(1, 3, 1, 1)),
+        const("hm_shape", np.array([-1, 1, 1, 1], np.int64)), const("zero", np.array(0.0, np.float32)),
+        const("iou_const", np.array([[0.5, 0.9, 0.7]], np.float32)),
+        const("z1d", np.array([0], np.int64)), const("o1d", np.array([1], np.int64)),
+        const("two1d", np.array([2], np.int64)), const("three1d", np.array([3], np.int64)),
+    ]
+    graph = helper.make_graph(
+        n, "sam2_decoder_fixture", inputs,
+        [helper.make_tensor_value_info("masks", TensorProto.FLOAT, out_shape),
+         helper.make_tensor_value_info("iou_predictions", TensorProto.FLOAT, ["L", 3])],
+        inits)
+    save(graph, path)
+
+
+if __name__ == "__main__":
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else "tests/fixtures/onnx")
+    out.mkdir(parents=True, exist_ok=True)
+    encoder(out / "sam2_encoder.onnx")
+    decoder(out / "sam2_decoder.onnx", orig=False)
+    decoder(out / "sam2_decoder_orig.onnx", orig=True)
+    for p in sorted(out.glob("*.onnx")):
+        print(f"{p}: {p.stat().st_size} bytes")

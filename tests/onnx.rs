@@ -1,0 +1,281 @@
+//! The ONNX Runtime backends with the tiny fixture models of `tests/fixtures/onnx` (made by
+//! `scripts/make_onnx_fixtures.py`, same interfaces as the public SAM2 exports). They need the
+//! ONNX Runtime library: `scripts/setup.sh` (run by the test command) fetches it from PyPI and
+//! sets ORT_DYLIB_PATH; without it these tests fail and say so.
+
+use std::path::PathBuf;
+
+use superpose::camera::RgbdFrame;
+use superpose::geometry::Intrinsics;
+use superpose::imaging::{DepthImage, Mask};
+use superpose::onnx::{OnnxError, Provider, RuntimeOptions};
+use superpose::segment::sam2::Sam2Segmenter;
+use superpose::segment::{Prompt, Segmenter};
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/onnx")
+        .join(name)
+}
+
+/// The ONNX Runtime library: ORT_DYLIB_PATH, or where `scripts/fetch_onnxruntime.sh` puts it.
+fn library() -> PathBuf {
+    let cached = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join(".cache/onnxruntime-cpu-1.31.1/libonnxruntime.so.1.31.1");
+    let lib = std::env::var_os("ORT_DYLIB_PATH").map_or(cached, PathBuf::from);
+    assert!(
+        lib.is_file(),
+        "{}: no ONNX Runtime library; run the tests through scripts/test.sh (it fetches it from PyPI) or scripts/fetch_onnxruntime.sh",
+        lib.display()
+    );
+    lib
+}
+
+fn options() -> RuntimeOptions {
+    RuntimeOptions {
+        library: Some(library()),
+        ..RuntimeOptions::default()
+    }
+}
+
+fn frame(w: u32, h: u32, seq: u64) -> RgbdFrame {
+    RgbdFrame {
+        seq,
+        stamp: Default::default(),
+        color: image::RgbImage::from_pixel(w, h, image::Rgb([90, 120, 150])),
+        depth: DepthImage::new(w, h),
+        intrinsics: Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h),
+    }
+}
+
+fn centroid(m: &Mask) -> (f64, f64) {
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+    for (i, &b) in m.data.iter().enumerate() {
+        if b {
+            sx += (i % m.width as usize) as f64;
+            sy += (i / m.width as usize) as f64;
+            n += 1.0;
+        }
+    }
+    (sx / n, sy / n)
+}
+
+#[test]
+fn sam2_prompt_and_mask_coordinates_round_trip_in_both_decoder_layouts() {
+    for decoder in ["sam2_decoder.onnx", "sam2_decoder_orig.onnx"] {
+        let mut s =
+            Sam2Segmenter::open(&options(), &fixture("sam2_encoder.onnx"), &fixture(decoder))
+                .unwrap();
+        assert_eq!(s.name(), "sam2");
+        let f = frame(640, 480, 1);
+        let seg = s.segment(&f, &Prompt::click(400.0, 100.0), 0.02).unwrap();
+        // The fixture's best mask (predicted IoU 0.9) is the disc of radius 10 low-res pixels
+        // around the first prompt: 25 × 18.75 image pixels on a 640×480 frame.
+        let (cx, cy) = centroid(&seg.mask);
+        assert!(
+            (cx - 400.0).abs() < 0.6 && (cy - 100.0).abs() < 0.6,
+            "{decoder}: centre ({cx:.2}, {cy:.2})"
+        );
+        let area = std::f64::consts::PI * 25.0 * 18.75;
+        let n = seg.mask.count() as f64;
+        assert!(
+            (n / area - 1.0).abs() < 0.05,
+            "{decoder}: {n} px, expected {area:.0}"
+        );
+        assert!(
+            (seg.score - 0.9).abs() < 1e-6,
+            "{decoder}: best of the three by IoU"
+        );
+        // Outside the image: refused before the model runs.
+        assert!(s.segment(&f, &Prompt::click(700.0, 10.0), 0.02).is_err());
+    }
+}
+
+#[test]
+fn sam2_tracking_feeds_the_previous_low_res_mask() {
+    let mut s = Sam2Segmenter::open(
+        &options(),
+        &fixture("sam2_encoder.onnx"),
+        &fixture("sam2_decoder.onnx"),
+    )
+    .unwrap();
+    let f = frame(512, 512, 1);
+    let first = s.segment(&f, &Prompt::click(200.0, 200.0), 0.02).unwrap();
+    // The part seems to have moved right by 12 px: the prompt follows it, and the previous
+    // logits (mask_input) pull the new mask back towards the old place.
+    let mut moved = Mask::new(512, 512);
+    for y in 190..211 {
+        for x in 202..223 {
+            moved.data[y * 512 + x] = true;
+        }
+    }
+    let next = s
+        .track(&frame(512, 512, 2), &first.mask, Some(&moved), 0.02)
+        .unwrap();
+    let (cx, _) = centroid(&next.mask);
+    assert!(
+        cx > 201.0 && cx < 211.0,
+        "between the old and the new place: {cx:.1}"
+    );
+    // Without a previous mask the disc would sit on the prompt (212): check the prior mattered.
+    let fresh = s
+        .segment(&frame(512, 512, 3), &Prompt::click(212.0, 200.0), 0.02)
+        .unwrap();
+    assert!((centroid(&fresh.mask).0 - 212.0).abs() < 0.6);
+}
+
+#[test]
+fn onnx_errors_name_the_file_the_tensor_and_the_mismatch() {
+    let opts = options();
+    // The encoder given as the decoder: an interface mismatch.
+    let e = Sam2Segmenter::open(
+        &opts,
+        &fixture("sam2_encoder.onnx"),
+        &fixture("sam2_encoder.onnx"),
+    )
+    .err()
+    .unwrap();
+    let msg = e.to_string();
+    assert!(matches!(e, OnnxError::Interface { .. }), "{msg}");
+    assert!(
+        msg.contains("sam2_encoder.onnx") && msg.contains("high_res_feats_0"),
+        "{msg}"
+    );
+    assert!(msg.contains("expected") && msg.contains("found"), "{msg}");
+    // A missing model file.
+    let e = Sam2Segmenter::open(&opts, &fixture("nope.onnx"), &fixture("sam2_decoder.onnx"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("nope.onnx") && e.contains("no such model file"),
+        "{e}"
+    );
+    // A file that is not a model.
+    let junk = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(junk.path(), b"not onnx").unwrap();
+    let e = Sam2Segmenter::open(&opts, junk.path(), &fixture("sam2_decoder.onnx"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains(&junk.path().display().to_string()), "{e}");
+    // A GPU provider this build cannot register: an error unless the config allows the CPU.
+    let gpu = RuntimeOptions {
+        provider: Provider::Cuda,
+        ..options()
+    };
+    let e = Sam2Segmenter::open(
+        &gpu,
+        &fixture("sam2_encoder.onnx"),
+        &fixture("sam2_decoder.onnx"),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("Cuda"), "{e}");
+    let fallback = RuntimeOptions {
+        fallback_to_cpu: true,
+        ..gpu
+    };
+    assert!(
+        Sam2Segmenter::open(
+            &fallback,
+            &fixture("sam2_encoder.onnx"),
+            &fixture("sam2_decoder.onnx")
+        )
+        .is_ok()
+    );
+}
+
+#[test]
+fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
+    use hw_sim::gear::{GearParams, spur_gear};
+    use hw_sim::{CameraPreset, Scenario, Simulation};
+    options();
+    let root = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.path().join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.7, 0.5, 0.2]).unwrap();
+    let mut sim = Simulation::new(gear, Scenario::Static, 4, 3, CameraPreset::D435, Some(p));
+    let ds = root.path().join("ds");
+    hw_sim::writer::write_dataset(&mut sim, &ds, 3, &p.symmetries()).unwrap();
+    let write = |name: &str, pipeline: &str| {
+        let cfg = root.path().join(name);
+        std::fs::write(
+            &cfg,
+            format!(
+                "[camera]\nsource = \"bop\"\ndataset = \"{}\"\n\n[object]\nmesh = \"{}\"\n\n[pipeline]\n{pipeline}\n",
+                ds.display(),
+                mesh.display()
+            ),
+        )
+        .unwrap();
+        cfg
+    };
+    let good = write(
+        "onnx.toml",
+        &format!(
+            "segmenter = \"onnx\"\nsam2_encoder = \"{}\"\nsam2_decoder = \"{}\"\nexecution_provider = \"cuda\"\nprovider_fallback = \"warn\"",
+            fixture("sam2_encoder.onnx").display(),
+            fixture("sam2_decoder.onnx").display()
+        ),
+    );
+    let bin = env!("CARGO_BIN_EXE_superpose");
+    let out = std::process::Command::new(bin)
+        .args(["check-config"])
+        .arg(&good)
+        .env("ORT_DYLIB_PATH", library())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = root.path().join("report.json");
+    let out = std::process::Command::new(bin)
+        .args(["eval", "--dataset"])
+        .arg(&ds)
+        .arg("--config")
+        .arg(&good)
+        .arg("--report")
+        .arg(&report)
+        .env("ORT_DYLIB_PATH", library())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("running on the CPU"),
+        "the provider fallback is logged: {err}"
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["segmenter"], "sam2");
+    assert_eq!(r["backends"]["segmenter"], "sam2");
+    assert_eq!(r["backends"]["pose"], "geometric");
+    // Errors name the key.
+    for (pipeline, key) in [
+        ("segmenter = \"onnx\"", "sam2_encoder"),
+        ("matcher = \"onnx\"", "matcher"),
+        (
+            "segmenter = \"onnx\"\nsam2_encoder = \"missing.onnx\"\nsam2_decoder = \"missing.onnx\"",
+            "sam2_encoder",
+        ),
+        (
+            "onnxruntime = \"/nonexistent/libonnxruntime.so\"",
+            "onnxruntime",
+        ),
+        ("provider_fallback = \"maybe\"", "provider_fallback"),
+    ] {
+        let cfg = write("bad.toml", pipeline);
+        let out = std::process::Command::new(bin)
+            .args(["check-config"])
+            .arg(&cfg)
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{pipeline}: {e}");
+        assert!(e.contains(key), "{pipeline}: {e}");
+    }
+}
