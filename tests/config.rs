@@ -81,7 +81,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 9] = [
+    let cases: [(&str, &str, &str, usize); 10] = [
         ("width = 640", "widht = 640", "widht", 5),
         ("units = \"mm\"", "units = \"inch\"", "object.units", 10),
         (
@@ -117,9 +117,15 @@ fn errors_name_file_line_and_key() {
         ),
         (
             "[enroll]",
-            "[pipeline]\nsegmenter = \"onnx\"\n\n[enroll]",
-            "pipeline.segmenter",
+            "[pipeline]\nmatcher = \"onnx\"\n\n[enroll]",
+            "pipeline.matcher",
             14,
+        ),
+        (
+            "[enroll]",
+            "[pipeline]\nsegmenter = \"onnx\"\n\n[enroll]",
+            "pipeline.sam2_encoder",
+            13,
         ),
     ];
     for (from, to, key, line) in cases {

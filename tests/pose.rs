@@ -224,7 +224,7 @@ fn eval_gt_mask_writes_every_report_key() {
     );
     let r: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&ref_report).unwrap()).unwrap();
-    assert_eq!(r["backends"]["matcher"], "blob");
+    assert_eq!(r["backends"]["matcher"], "orb+blob");
     assert_eq!(r["per_frame"][0]["event"], "registered");
     assert_eq!(r["false_pose_frames"], 0);
     // Without a state directory, or with a broken reference: exit 2, the file named.

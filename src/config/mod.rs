@@ -150,7 +150,17 @@ pub fn load(path: &Path) -> Result<Config, ConfigError> {
 }
 
 /// Line (1-based) of `key` inside `[section]` of `text`, 0 when not found.
+/// The line of `key` in `[section]`; for a key that is missing, the section's header line
+/// (0 when the section is missing too).
 fn line_of(text: &str, section: &str, key: &str) -> usize {
+    let found = key_line(text, section, key);
+    if found == 0 && !key.is_empty() {
+        return key_line(text, section, "");
+    }
+    found
+}
+
+fn key_line(text: &str, section: &str, key: &str) -> usize {
     let mut in_section = section.is_empty();
     for (i, line) in text.lines().enumerate() {
         let t = line.trim();
