@@ -652,3 +652,89 @@ dir = "{0}/state"
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }
+
+#[test]
+fn daemon_on_the_live_hw_sim_source_tracks_the_true_pose() {
+    let root = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.path().join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let make = || {
+        Simulation::new(
+            gear.clone(),
+            Scenario::Slow,
+            60,
+            6,
+            CameraPreset::D435,
+            Some(p),
+        )
+    };
+    // The ground truth comes from a twin of the simulation the daemon watches.
+    let mut truth = make();
+    let first = truth.frame(0);
+    let part = first.instances.iter().find(|i| i.obj_id == 1).unwrap();
+    let (cx, cy) = part.mask_visib.most_interior_point().unwrap();
+    // The camera section is not used: the test hands the daemon the live simulator.
+    let cfg = root.path().join("sim.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[camera]\nsource = \"v4l2\"\ndevice = \"unused\"\ndepth_device = \"unused\"\nintrinsics = [600.0, 600.0, 320.0, 240.0]\n\n[object]\nmesh = \"{}\"\n\n[enroll]\npoint = [{cx}, {cy}]\n\n[state]\ndir = \"{}\"\n",
+            mesh.display(),
+            root.path().join("state").display()
+        ),
+    )
+    .unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    let clock: Arc<dyn superpose::camera::Clock> = Arc::new(SystemClock::new());
+    let mut once = Some(hw_sim::source::SimSource::new(make(), clock));
+    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
+        once.take()
+            .map(|s| Box::new(s) as Box<dyn RgbdSource>)
+            .ok_or_else(|| superpose::camera::CameraError::Closed {
+                source_name: "hw_sim".into(),
+                reason: "opened once".into(),
+            })
+    });
+    let stop = tokio_util::sync::CancellationToken::new();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = superpose::daemon::RunOptions {
+        listen: Some("127.0.0.1:0".parse().unwrap()),
+        source: Some(factory),
+        stop: Some(stop.clone()),
+        bound: Some(tx),
+    };
+    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
+    let addr = rx.recv_timeout(Duration::from_secs(30)).unwrap();
+    let points: Vec<Point3<f32>> = gear
+        .sample_surface(2000, 1)
+        .iter()
+        .map(|s| s.position)
+        .collect();
+    let d = gear.diameter();
+    let mut checked = 0;
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(4) {
+            let r = read(&mut ctx).await;
+            if r.status_bits & POSE_BIT != 0 {
+                let f = truth.frame(r.frame_seq);
+                let gt = f.instances.iter().find(|i| i.obj_id == 1).unwrap().pose;
+                let e = superpose::eval::metrics::adds(&points, &pose_of(&r), &gt);
+                assert!(
+                    e < 0.1 * d,
+                    "frame {}: ADD-S {:.2} mm",
+                    r.frame_seq,
+                    e * 1e3
+                );
+                checked += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+    assert!(checked >= 10, "only {checked} valid poses read");
+}
