@@ -13,6 +13,15 @@ check every transform around them:
 - sam2_decoder_orig.onnx: the variant with orig_im_size i32 [2] (h, w) that returns the masks
   resized to the full image [L,3,h,w].
 
+- superpoint.onnx: image f32 [1,1,H,W] -> keypoints i64 [1,16,2] (x, y of the 16 darkest
+  pixels, darkest first), scores f32 [1,16], descriptors f32 [1,16,256] (zeros).
+- aliked.onnx: the same from image f32 [1,3,H,W] (channel mean), keypoints f32, descriptors
+  [1,16,128].
+- lightglue.onnx / lightglue_aliked.onnx: kpts0/kpts1 [1,N,2], desc0/desc1 [1,N,D] ->
+  matches0 i64 [N,2] = (i, i), mscores0 f32 [N] = 1 (the ALIKED export names them matches
+  and scores): keypoints matched by index, so a pattern whose brightness order survives a
+  turn and a shift tests every transform around the matcher.
+
 Run: .venv/bin/python scripts/make_onnx_fixtures.py tests/fixtures/onnx  (needs `onnx` from
 PyPI). IR version 10: ONNX Runtime 1.31 reads up to 13, onnx 1.23 writes 14 by default.
 """
@@ -125,11 +134,89 @@ def decoder(path, orig):
     save(graph, path)
 
 
+def extractor(path, channels, kdtype, dim, n=16):
+    nodes = []
+    if channels == 3:
+        nodes.append(helper.make_node("ReduceMean", ["image", "ax1"], ["gray"], keepdims=1))
+    else:
+        nodes.append(helper.make_node("Identity", ["image"], ["gray"]))
+    nodes += [
+        helper.make_node("Shape", ["gray"], ["shp"]),
+        helper.make_node("Slice", ["shp", "i3", "i4"], ["wdim"]),
+        helper.make_node("Sub", ["one", "gray"], ["dark"]),
+        helper.make_node("Reshape", ["dark", "flat_shape"], ["flat"]),
+        helper.make_node("TopK", ["flat", "k"], ["vals", "idx"], axis=1),
+        helper.make_node("Mod", ["idx", "wdim"], ["x"]),
+        helper.make_node("Div", ["idx", "wdim"], ["y"]),
+        helper.make_node("Unsqueeze", ["x", "ax2"], ["x3"]),
+        helper.make_node("Unsqueeze", ["y", "ax2"], ["y3"]),
+        helper.make_node("Concat", ["x3", "y3"], ["kp_i64"], axis=2),
+        helper.make_node("Identity", ["vals"], ["scores"]),
+        helper.make_node("ConstantOfShape", ["desc_shape"], ["descriptors"],
+                         value=helper.make_tensor("v", TensorProto.FLOAT, [1], [0.0])),
+    ]
+    if kdtype == TensorProto.INT64:
+        nodes.append(helper.make_node("Identity", ["kp_i64"], ["keypoints"]))
+    else:
+        nodes.append(helper.make_node("Cast", ["kp_i64"], ["keypoints"], to=TensorProto.FLOAT))
+    inits = [const("ax1", np.array([1], np.int64)), const("i3", np.array([3], np.int64)),
+             const("i4", np.array([4], np.int64)), const("flat_shape", np.array([1, -1], np.int64)),
+             const("k", np.array([n], np.int64)), const("ax2", np.array([2], np.int64)),
+             const("desc_shape", np.array([1, n, dim], np.int64)),
+             const("one", np.array(1.0, np.float32))]
+    g = helper.make_graph(
+        nodes, "extractor_fixture",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, channels, "H", "W"])],
+        [helper.make_tensor_value_info("keypoints", kdtype, [1, n, 2]),
+         helper.make_tensor_value_info("scores", TensorProto.FLOAT, [1, n]),
+         helper.make_tensor_value_info("descriptors", TensorProto.FLOAT, [1, n, dim])],
+        inits)
+    save(g, path)
+
+
+def lightglue(path, dim, names):
+    m, sc = names
+    nodes = [
+        helper.make_node("Shape", ["kpts0"], ["s0"]),
+        helper.make_node("Slice", ["s0", "i1", "i2"], ["n"]),
+        helper.make_node("Squeeze", ["n"], ["n0"]),
+        helper.make_node("Range", ["zero_i", "n0", "one_i"], ["r"]),
+        helper.make_node("Unsqueeze", ["r", "ax1"], ["r2"]),
+        helper.make_node("Concat", ["r2", "r2"], [m], axis=1),
+        helper.make_node("Cast", ["r"], ["rf"], to=TensorProto.FLOAT),
+        helper.make_node("Mul", ["rf", "zero_f"], ["z"]),
+        helper.make_node("Add", ["z", "one_f"], ["s_raw"]),
+    ]
+    # Keep the other inputs in the graph.
+    for i, t in enumerate(["kpts1", "desc0", "desc1"]):
+        nodes.append(helper.make_node("ReduceMax", [t], [f"m{i}"], keepdims=0))
+        nodes.append(helper.make_node("Mul", [f"m{i}", "zero_f"], [f"q{i}"]))
+    nodes.append(helper.make_node("Sum", ["s_raw", "q0", "q1", "q2"], [sc]))
+    inits = [const("i1", np.array([1], np.int64)), const("i2", np.array([2], np.int64)),
+             const("zero_i", np.array(0, np.int64)), const("one_i", np.array(1, np.int64)),
+             const("ax1", np.array([1], np.int64)), const("zero_f", np.array(0.0, np.float32)),
+             const("one_f", np.array(1.0, np.float32))]
+    g = helper.make_graph(
+        nodes, "lightglue_fixture",
+        [helper.make_tensor_value_info("kpts0", TensorProto.FLOAT, [1, "N", 2]),
+         helper.make_tensor_value_info("kpts1", TensorProto.FLOAT, [1, "N1", 2]),
+         helper.make_tensor_value_info("desc0", TensorProto.FLOAT, [1, "N", dim]),
+         helper.make_tensor_value_info("desc1", TensorProto.FLOAT, [1, "N1", dim])],
+        [helper.make_tensor_value_info(m, TensorProto.INT64, ["M", 2]),
+         helper.make_tensor_value_info(sc, TensorProto.FLOAT, ["M"])],
+        inits)
+    save(g, path)
+
+
 if __name__ == "__main__":
     out = Path(sys.argv[1] if len(sys.argv) > 1 else "tests/fixtures/onnx")
     out.mkdir(parents=True, exist_ok=True)
     encoder(out / "sam2_encoder.onnx")
     decoder(out / "sam2_decoder.onnx", orig=False)
     decoder(out / "sam2_decoder_orig.onnx", orig=True)
+    extractor(out / "superpoint.onnx", 1, TensorProto.INT64, 256)
+    extractor(out / "aliked.onnx", 3, TensorProto.FLOAT, 128)
+    lightglue(out / "lightglue.onnx", 256, ("matches0", "mscores0"))
+    lightglue(out / "lightglue_aliked.onnx", 128, ("matches", "scores"))
     for p in sorted(out.glob("*.onnx")):
         print(f"{p}: {p.stat().st_size} bytes")

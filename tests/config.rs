@@ -117,8 +117,8 @@ fn errors_name_file_line_and_key() {
         ),
         (
             "[enroll]",
-            "[pipeline]\nmatcher = \"onnx\"\n\n[enroll]",
-            "pipeline.matcher",
+            "[pipeline]\npose = \"onnx\"\n\n[enroll]",
+            "pipeline.pose",
             14,
         ),
         (

@@ -216,9 +216,11 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
     let good = write(
         "onnx.toml",
         &format!(
-            "segmenter = \"onnx\"\nsam2_encoder = \"{}\"\nsam2_decoder = \"{}\"\nexecution_provider = \"cuda\"\nprovider_fallback = \"warn\"",
+            "segmenter = \"onnx\"\nsam2_encoder = \"{}\"\nsam2_decoder = \"{}\"\nmatcher = \"onnx\"\nmatcher_extractor = \"{}\"\nmatcher_lightglue = \"{}\"\nexecution_provider = \"cuda\"\nprovider_fallback = \"warn\"",
             fixture("sam2_encoder.onnx").display(),
-            fixture("sam2_decoder.onnx").display()
+            fixture("sam2_decoder.onnx").display(),
+            fixture("aliked.onnx").display(),
+            fixture("lightglue_aliked.onnx").display()
         ),
     );
     let bin = env!("CARGO_BIN_EXE_superpose");
@@ -253,11 +255,13 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert_eq!(r["segmenter"], "sam2");
     assert_eq!(r["backends"]["segmenter"], "sam2");
+    assert_eq!(r["backends"]["matcher"], "aliked+lightglue");
     assert_eq!(r["backends"]["pose"], "geometric");
     // Errors name the key.
     for (pipeline, key) in [
         ("segmenter = \"onnx\"", "sam2_encoder"),
-        ("matcher = \"onnx\"", "matcher"),
+        ("matcher = \"onnx\"", "matcher_extractor"),
+        ("pose = \"onnx\"", "pose"),
         (
             "segmenter = \"onnx\"\nsam2_encoder = \"missing.onnx\"\nsam2_decoder = \"missing.onnx\"",
             "sam2_encoder",
@@ -278,4 +282,88 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
         assert_eq!(out.status.code(), Some(2), "{pipeline}: {e}");
         assert!(e.contains(key), "{pipeline}: {e}");
     }
+}
+
+/// 16 dark dots of distinct darkness (the fixture extractor's keypoints, darkest first) on a
+/// grey part, at `place(i)`.
+fn dots(w: u32, h: u32, place: impl Fn(usize) -> (f64, f64)) -> image::RgbImage {
+    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([200, 200, 200]));
+    for i in 0..16 {
+        let (x, y) = place(i);
+        let v = (5 * i) as u8;
+        img.put_pixel(x.round() as u32, y.round() as u32, image::Rgb([v, v, v]));
+    }
+    img
+}
+
+#[test]
+fn lightglue_matches_map_the_reference_into_the_turned_and_shifted_frame() {
+    use superpose::geometry::PoseCo;
+    use superpose::matching::lightglue::LightGlueMatcher;
+    use superpose::state::Reference;
+    let (w, h) = (320u32, 240u32);
+    // The part: a 100 px square around (110, 100) with the dots on a 4×4 grid in it.
+    let local = |i: usize| (((i % 4) as f64 - 1.5) * 22.0, ((i / 4) as f64 - 1.5) * 22.0);
+    let (c0x, c0y) = (110.0, 100.0);
+    let ref_img = dots(w, h, |i| (c0x + local(i).0, c0y + local(i).1));
+    let mut mask = Mask::new(w, h);
+    for y in 50..151 {
+        for x in 60..161 {
+            mask.data[(y * w + x) as usize] = true;
+        }
+    }
+    let k = Intrinsics::new(300.0, 300.0, 160.0, 120.0, w, h);
+    let reference = Reference::from_frame(&ref_img, &mask, PoseCo::identity(), k);
+    // The frame: the part turned by 30° and moved to (200, 130).
+    let (a, c1) = (30f64.to_radians(), (200.0, 130.0));
+    let turn = |(x, y): (f64, f64)| (a.cos() * x - a.sin() * y, a.sin() * x + a.cos() * y);
+    let frame_img = dots(w, h, |i| {
+        let (x, y) = turn(local(i));
+        (c1.0 + x, c1.1 + y)
+    });
+    let mut f = frame(w, h, 1);
+    f.color = frame_img;
+    for (extractor, glue, name) in [
+        ("superpoint.onnx", "lightglue.onnx", "superpoint+lightglue"),
+        ("aliked.onnx", "lightglue_aliked.onnx", "aliked+lightglue"),
+    ] {
+        let mut m =
+            LightGlueMatcher::open(&options(), &fixture(extractor), &fixture(glue), 0).unwrap();
+        assert_eq!(superpose::matching::Matcher::name(&m), name);
+        let prompts = m.feature_prompts(&reference, &f).unwrap();
+        let (px, py) = prompts.first().expect("found").positive[0];
+        // The reference's most interior point, carried by the same turn and shift.
+        let (ix, iy) = mask.most_interior_point().unwrap();
+        let (tx, ty) = turn((ix as f64 - c0x, iy as f64 - c0y));
+        let (ex, ey) = (c1.0 + tx, c1.1 + ty);
+        assert!(
+            (px - ex).abs() < 2.0 && (py - ey).abs() < 2.0,
+            "{name}: prompt ({px:.1}, {py:.1}), expected ({ex:.1}, {ey:.1})"
+        );
+    }
+    // Interfaces: SAM2's encoder is neither extractor; the file and tensor are named.
+    let e = LightGlueMatcher::open(
+        &options(),
+        &fixture("sam2_encoder.onnx"),
+        &fixture("lightglue.onnx"),
+        0,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        e.contains("sam2_encoder.onnx") && e.contains("neither"),
+        "{e}"
+    );
+    // SuperPoint (256-D) with the ALIKED LightGlue (128-D): a descriptor size mismatch.
+    let e = LightGlueMatcher::open(
+        &options(),
+        &fixture("superpoint.onnx"),
+        &fixture("lightglue_aliked.onnx"),
+        0,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("desc0") && e.contains("256"), "{e}");
 }

@@ -110,6 +110,8 @@ pub struct Config {
     pub onnx: crate::onnx::RuntimeOptions,
     /// SAM2 encoder and decoder files (segmenter = "onnx").
     pub sam2: Option<(PathBuf, PathBuf)>,
+    /// Keypoint extractor and LightGlue files (matcher = "onnx").
+    pub lightglue: Option<(PathBuf, PathBuf)>,
     /// τ, fraction of the diameter.
     pub tau: f64,
     /// σ of the Lorentzian, metres.
@@ -437,11 +439,12 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let backend = |key: &str, v: &Option<String>| -> Result<Backend, ConfigError> {
         match v.as_deref() {
             None | Some("classical") => Ok(Backend::Classical),
-            Some("onnx") if key == "segmenter" => Ok(Backend::Onnx),
+            Some("onnx") if key == "segmenter" || key == "matcher" => Ok(Backend::Onnx),
             Some("onnx") => Err(err(
                 "pipeline",
                 key,
-                "the onnx backend of this stage is not in this build yet (only the segmenter's); use classical".into(),
+                "the onnx pose estimator (FoundationPose) is not in this build yet; use classical"
+                    .into(),
             )),
             Some(other) => Err(err(
                 "pipeline",
@@ -496,6 +499,24 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         Some((
             need("sam2_encoder", &p.sam2_encoder)?,
             need("sam2_decoder", &p.sam2_decoder)?,
+        ))
+    } else {
+        None
+    };
+    let lightglue = if matcher == Backend::Onnx {
+        let need = |key: &str, v: &Option<PathBuf>| -> Result<PathBuf, ConfigError> {
+            let v = v.as_ref().ok_or_else(|| {
+                err(
+                    "pipeline",
+                    key,
+                    "matcher = \"onnx\" needs the keypoint extractor and LightGlue files".into(),
+                )
+            })?;
+            must_exist("pipeline", key, v)
+        };
+        Some((
+            need("matcher_extractor", &p.matcher_extractor)?,
+            need("matcher_lightglue", &p.matcher_lightglue)?,
         ))
     } else {
         None
@@ -594,6 +615,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         pose,
         onnx,
         sam2,
+        lightglue,
         tau,
         sigma_m,
         alpha,

@@ -128,6 +128,10 @@ pub struct RawPipeline {
     pub sam2_encoder: Option<std::path::PathBuf>,
     /// SAM2 prompt decoder (segmenter = "onnx").
     pub sam2_decoder: Option<std::path::PathBuf>,
+    /// SuperPoint or ALIKED keypoint extractor (matcher = "onnx").
+    pub matcher_extractor: Option<std::path::PathBuf>,
+    /// LightGlue (matcher = "onnx").
+    pub matcher_lightglue: Option<std::path::PathBuf>,
     /// τ: loss threshold, fraction of the diameter (paper: 0.2).
     pub tau: Option<f64>,
     /// σ of the Lorentzian centroid distance, metres at the part's depth.

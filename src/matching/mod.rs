@@ -11,6 +11,7 @@
 //! with the reference ([`colour_agreement`]), and registers the first that explains the
 //! observation. LightGlue (ONNX) will implement the same trait.
 
+pub mod lightglue;
 pub mod orb;
 
 use crate::camera::RgbdFrame;
@@ -130,33 +131,42 @@ impl ReferenceMatcher {
         if inliers.len() < self.params.min_inliers || inliers.len() * 4 < matches.len() {
             return Vec::new();
         }
-        let c = sim.apply(&nalgebra::Point2::new(centre.0, centre.1));
-        let mut prompts = vec![Prompt::click(c.x, c.y)];
-        // A few inliers spread over the part (farthest from those taken), as alternatives.
-        let mut taken = vec![c];
-        for _ in 0..2 {
-            let far = inliers
-                .iter()
-                .map(|m| frame_features[m.1].at)
-                .max_by(|a, b| {
-                    let d = |p: &nalgebra::Point2<f64>| {
-                        taken
-                            .iter()
-                            .map(|t| (p - t).norm())
-                            .fold(f64::INFINITY, f64::min)
-                    };
-                    d(a).total_cmp(&d(b))
-                });
-            if let Some(p) = far {
-                taken.push(p);
-                prompts.push(Prompt::click(p.x, p.y));
-            }
-        }
-        prompts
-            .into_iter()
-            .filter(|p| frame.intrinsics.contains(p.positive[0].0, p.positive[0].1))
-            .collect()
+        let points: Vec<nalgebra::Point2<f64>> =
+            inliers.iter().map(|m| frame_features[m.1].at).collect();
+        prompts_from(&sim, *centre, &points, frame)
     }
+}
+
+/// The prompts a found similarity gives: the reference's interior point mapped into the frame,
+/// then two inliers spread over the part (farthest from those taken), inside the image.
+pub(crate) fn prompts_from(
+    sim: &orb::Similarity,
+    centre: (f64, f64),
+    inliers: &[nalgebra::Point2<f64>],
+    frame: &RgbdFrame,
+) -> Vec<Prompt> {
+    let c = sim.apply(&nalgebra::Point2::new(centre.0, centre.1));
+    let mut prompts = vec![Prompt::click(c.x, c.y)];
+    let mut taken = vec![c];
+    for _ in 0..2 {
+        let far = inliers.iter().max_by(|a, b| {
+            let d = |p: &nalgebra::Point2<f64>| {
+                taken
+                    .iter()
+                    .map(|t| (p - t).norm())
+                    .fold(f64::INFINITY, f64::min)
+            };
+            d(a).total_cmp(&d(b))
+        });
+        if let Some(p) = far {
+            taken.push(*p);
+            prompts.push(Prompt::click(p.x, p.y));
+        }
+    }
+    prompts
+        .into_iter()
+        .filter(|p| frame.intrinsics.contains(p.positive[0].0, p.positive[0].1))
+        .collect()
 }
 
 impl Matcher for ReferenceMatcher {

@@ -375,9 +375,31 @@ pub fn ransac_similarity(
     inlier_px: f64,
     rng: &mut Rng,
 ) -> Option<(Similarity, Vec<(usize, usize)>)> {
+    let pa: Vec<Point2<f64>> = a.iter().map(|f| f.at).collect();
+    let pb: Vec<Point2<f64>> = b.iter().map(|f| f.at).collect();
+    let tol: Vec<f64> = b.iter().map(|f| inlier_px * f.scale).collect();
+    ransac_points(&pa, &pb, &tol, matches, rng)
+}
+
+/// RANSAC on point matches `a[i] ↔ b[j]`; match (i, j) is an inlier when the transform puts
+/// `a[i]` within `tol[j]` of `b[j]`. Scales outside 0.3–3.5 are refused.
+pub fn ransac_points(
+    a: &[Point2<f64>],
+    b: &[Point2<f64>],
+    tol: &[f64],
+    matches: &[(usize, usize)],
+    rng: &mut Rng,
+) -> Option<(Similarity, Vec<(usize, usize)>)> {
     if matches.len() < 2 {
         return None;
     }
+    let inliers_of = |s: &Similarity| {
+        matches
+            .iter()
+            .copied()
+            .filter(|m| (s.apply(&a[m.0]) - b[m.1]).norm() < tol[m.1])
+            .collect::<Vec<_>>()
+    };
     let mut best: Option<(Similarity, usize)> = None;
     for _ in 0..400 {
         let (i, j) = (rng.below(matches.len()), rng.below(matches.len()));
@@ -385,26 +407,17 @@ pub fn ransac_similarity(
             continue;
         }
         let (m0, m1) = (matches[i], matches[j]);
-        let Some(s) = Similarity::from_pairs(&a[m0.0].at, &a[m1.0].at, &b[m0.1].at, &b[m1.1].at)
-        else {
+        let Some(s) = Similarity::from_pairs(&a[m0.0], &a[m1.0], &b[m0.1], &b[m1.1]) else {
             continue;
         };
         if !(0.3..=3.5).contains(&s.scale) {
             continue;
         }
-        let n = matches
-            .iter()
-            .filter(|m| (s.apply(&a[m.0].at) - b[m.1].at).norm() < inlier_px * b[m.1].scale)
-            .count();
+        let n = inliers_of(&s).len();
         if best.is_none_or(|(_, k)| n > k) {
             best = Some((s, n));
         }
     }
     let (s, _) = best?;
-    let inliers: Vec<_> = matches
-        .iter()
-        .copied()
-        .filter(|m| (s.apply(&a[m.0].at) - b[m.1].at).norm() < inlier_px * b[m.1].scale)
-        .collect();
-    Some((s, inliers))
+    Some((s, inliers_of(&s)))
 }

@@ -39,8 +39,9 @@ use supervisor::{AreaMemory, centroid_check};
 pub type Stages = (Box<dyn PoseEstimator>, Box<dyn Segmenter>, Box<dyn Matcher>);
 
 /// The stages the config asks for: the pose estimator, the segmenter (the classical RGB-D
-/// one, or SAM2 through ONNX Runtime with `segmenter = "onnx"`) and the matcher. Without a
-/// config, the classical ones.
+/// one, or SAM2 through ONNX Runtime with `segmenter = "onnx"`) and the matcher (ORB + depth
+/// blobs, or SuperPoint/ALIKED + LightGlue with `matcher = "onnx"`). Without a config, the
+/// classical ones.
 pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError> {
     let segmenter: Box<dyn Segmenter> = match config.and_then(|c| c.sam2.as_ref().map(|s| (c, s))) {
         Some((c, (encoder, decoder))) => Box::new(crate::segment::sam2::Sam2Segmenter::open(
@@ -48,10 +49,17 @@ pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError>
         )?),
         None => Box::new(crate::segment::DepthSegmenter::default()),
     };
+    let matcher: Box<dyn Matcher> = match config.and_then(|c| c.lightglue.as_ref().map(|m| (c, m)))
+    {
+        Some((c, (extractor, glue))) => Box::new(
+            crate::matching::lightglue::LightGlueMatcher::open(&c.onnx, extractor, glue, 3)?,
+        ),
+        None => Box::new(crate::matching::ReferenceMatcher::new(3)),
+    };
     Ok((
         Box::new(crate::pose::GeometricEstimator::default()),
         segmenter,
-        Box::new(crate::matching::ReferenceMatcher::new(3)),
+        matcher,
     ))
 }
 
