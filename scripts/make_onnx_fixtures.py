@@ -22,6 +22,14 @@ check every transform around them:
   and scores): keypoints matched by index, so a pattern whose brightness order survives a
   turn and a shift tests every transform around the matcher.
 
+- fp_refiner.onnx (Isaac ROS layout): input1 (rendered), input2 (observed) f32
+  [N,160,160,6] -> output1 [N,3] = (0.1, 0, 0), output2 [N,3] = (0, 0, 0.5) for every
+  hypothesis: a known update, so a test checks the pose update formula.
+- fp_refiner_zero.onnx: the same with zero outputs (no update).
+- fp_scorer.onnx: input1, input2 -> output1 [N] = -mean |input1 - input2| (the hypothesis whose
+  rendering matches the observation best wins).
+- fp_refiner_named.onnx: the render_input / transf_input naming variant of fp_refiner.
+
 Run: .venv/bin/python scripts/make_onnx_fixtures.py tests/fixtures/onnx  (needs `onnx` from
 PyPI). IR version 10: ONNX Runtime 1.31 reads up to 13, onnx 1.23 writes 14 by default.
 """
@@ -208,6 +216,49 @@ def lightglue(path, dim, names):
     save(g, path)
 
 
+def fp_refiner(path, dt, drot, names=("input1", "input2")):
+    a, b = names
+    nodes = [
+        helper.make_node("Shape", [a], ["s"]),
+        helper.make_node("Slice", ["s", "z1d", "o1d"], ["n"]),
+        helper.make_node("Concat", ["n", "three1d"], ["shape3"], axis=0),
+        helper.make_node("Expand", ["dt", "shape3"], ["e1"]),
+        helper.make_node("Expand", ["drot", "shape3"], ["e2"]),
+        helper.make_node("ReduceMax", [b], ["m"], keepdims=0),
+        helper.make_node("Mul", ["m", "zero_f"], ["z"]),
+        helper.make_node("Add", ["e1", "z"], ["output1"]),
+        helper.make_node("Add", ["e2", "z"], ["output2"]),
+    ]
+    inits = [const("z1d", np.array([0], np.int64)), const("o1d", np.array([1], np.int64)),
+             const("three1d", np.array([3], np.int64)), const("zero_f", np.array(0.0, np.float32)),
+             const("dt", np.array([dt], np.float32)), const("drot", np.array([drot], np.float32))]
+    g = helper.make_graph(
+        nodes, "fp_refiner_fixture",
+        [helper.make_tensor_value_info(a, TensorProto.FLOAT, ["N", 160, 160, 6]),
+         helper.make_tensor_value_info(b, TensorProto.FLOAT, ["N", 160, 160, 6])],
+        [helper.make_tensor_value_info("output1", TensorProto.FLOAT, ["N", 3]),
+         helper.make_tensor_value_info("output2", TensorProto.FLOAT, ["N", 3])],
+        inits)
+    save(g, path)
+
+
+def fp_scorer(path):
+    nodes = [
+        helper.make_node("Sub", ["input1", "input2"], ["d"]),
+        helper.make_node("Abs", ["d"], ["ad"]),
+        helper.make_node("ReduceMean", ["ad", "axes"], ["m"], keepdims=0),
+        helper.make_node("Neg", ["m"], ["output1"]),
+    ]
+    inits = [const("axes", np.array([1, 2, 3], np.int64))]
+    g = helper.make_graph(
+        nodes, "fp_scorer_fixture",
+        [helper.make_tensor_value_info("input1", TensorProto.FLOAT, ["N", 160, 160, 6]),
+         helper.make_tensor_value_info("input2", TensorProto.FLOAT, ["N", 160, 160, 6])],
+        [helper.make_tensor_value_info("output1", TensorProto.FLOAT, ["N"])],
+        inits)
+    save(g, path)
+
+
 if __name__ == "__main__":
     out = Path(sys.argv[1] if len(sys.argv) > 1 else "tests/fixtures/onnx")
     out.mkdir(parents=True, exist_ok=True)
@@ -218,5 +269,10 @@ if __name__ == "__main__":
     extractor(out / "aliked.onnx", 3, TensorProto.FLOAT, 128)
     lightglue(out / "lightglue.onnx", 256, ("matches0", "mscores0"))
     lightglue(out / "lightglue_aliked.onnx", 128, ("matches", "scores"))
+    fp_refiner(out / "fp_refiner.onnx", [0.1, 0.0, 0.0], [0.0, 0.0, 0.5])
+    fp_refiner(out / "fp_refiner_zero.onnx", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    fp_refiner(out / "fp_refiner_named.onnx", [0.1, 0.0, 0.0], [0.0, 0.0, 0.5],
+               names=("render_input", "transf_input"))
+    fp_scorer(out / "fp_scorer.onnx")
     for p in sorted(out.glob("*.onnx")):
         print(f"{p}: {p.stat().st_size} bytes")

@@ -117,7 +117,7 @@ fn errors_name_file_line_and_key() {
         ),
         (
             "[enroll]",
-            "[pipeline]\npose = \"onnx\"\n\n[enroll]",
+            "[pipeline]\npose = \"cnn\"\n\n[enroll]",
             "pipeline.pose",
             14,
         ),

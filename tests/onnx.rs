@@ -216,11 +216,13 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
     let good = write(
         "onnx.toml",
         &format!(
-            "segmenter = \"onnx\"\nsam2_encoder = \"{}\"\nsam2_decoder = \"{}\"\nmatcher = \"onnx\"\nmatcher_extractor = \"{}\"\nmatcher_lightglue = \"{}\"\nexecution_provider = \"cuda\"\nprovider_fallback = \"warn\"",
+            "segmenter = \"onnx\"\nsam2_encoder = \"{}\"\nsam2_decoder = \"{}\"\nmatcher = \"onnx\"\nmatcher_extractor = \"{}\"\nmatcher_lightglue = \"{}\"\npose = \"onnx\"\nfp_refiner = \"{}\"\nfp_scorer = \"{}\"\nexecution_provider = \"cuda\"\nprovider_fallback = \"warn\"",
             fixture("sam2_encoder.onnx").display(),
             fixture("sam2_decoder.onnx").display(),
             fixture("aliked.onnx").display(),
-            fixture("lightglue_aliked.onnx").display()
+            fixture("lightglue_aliked.onnx").display(),
+            fixture("fp_refiner_zero.onnx").display(),
+            fixture("fp_scorer.onnx").display()
         ),
     );
     let bin = env!("CARGO_BIN_EXE_superpose");
@@ -256,12 +258,12 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
     assert_eq!(r["segmenter"], "sam2");
     assert_eq!(r["backends"]["segmenter"], "sam2");
     assert_eq!(r["backends"]["matcher"], "aliked+lightglue");
-    assert_eq!(r["backends"]["pose"], "geometric");
+    assert_eq!(r["backends"]["pose"], "foundationpose");
     // Errors name the key.
     for (pipeline, key) in [
         ("segmenter = \"onnx\"", "sam2_encoder"),
         ("matcher = \"onnx\"", "matcher_extractor"),
-        ("pose = \"onnx\"", "pose"),
+        ("pose = \"onnx\"", "fp_refiner"),
         (
             "segmenter = \"onnx\"\nsam2_encoder = \"missing.onnx\"\nsam2_decoder = \"missing.onnx\"",
             "sam2_encoder",
@@ -366,4 +368,90 @@ fn lightglue_matches_map_the_reference_into_the_turned_and_shifted_frame() {
     .unwrap()
     .to_string();
     assert!(e.contains("desc0") && e.contains("256"), "{e}");
+}
+
+#[test]
+fn foundationpose_update_formula_and_registration_with_fixture_models() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use superpose::geometry::PoseCo;
+    use superpose::mesh::symmetry::SymmetrySpec;
+    use superpose::pose::foundationpose::FoundationPoseEstimator;
+    use superpose::pose::{PoseEstimator, PoseModel};
+    use superpose::render::{RenderOptions, Renderer, SceneObject};
+    let p = hw_sim::gear::GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = std::sync::Arc::new(hw_sim::gear::spur_gear(&p).unwrap());
+    let model = PoseModel::new(gear.clone(), &SymmetrySpec::None);
+    let truth = PoseCo::from_parts(
+        UnitQuaternion::from_euler_angles(0.6, -0.3, 0.4),
+        Vector3::new(0.01, -0.005, 0.42),
+    );
+    // A clean frame of the part alone (the renderer's colour and depth).
+    let k = Intrinsics::new(615.0, 615.0, 320.0, 240.0, 640, 480);
+    let out = Renderer::new().render(
+        &k,
+        &[SceneObject {
+            mesh: &gear,
+            pose: truth,
+            id: 1,
+        }],
+        &RenderOptions::all(),
+    );
+    let f = RgbdFrame {
+        seq: 0,
+        stamp: Default::default(),
+        color: out.color_image(),
+        depth: out.depth.clone(),
+        intrinsics: k,
+    };
+    let mask = out.mask(1);
+    // The update: output1 = (0.1, 0, 0) × d/2 on the centre, output2 = (0, 0, 0.5) →
+    // R ← exp(tanh(0.5)·0.3491 ẑ)ᵀ R, about the centre; two iterations apply it twice.
+    for refiner in ["fp_refiner.onnx", "fp_refiner_named.onnx"] {
+        let mut fp = FoundationPoseEstimator::open(
+            &options(),
+            &fixture(refiner),
+            &fixture("fp_scorer.onnx"),
+        )
+        .unwrap();
+        let after = fp.refine(&f, &model, vec![truth], 2).unwrap()[0];
+        let c0 = truth.transform_point(&model.center);
+        let c1 = after.transform_point(&model.center);
+        let half_d = model.diameter_m / 2.0;
+        assert!(
+            (c1 - c0 - Vector3::new(0.2 * half_d, 0.0, 0.0)).norm() < 1e-9,
+            "{refiner}"
+        );
+        let turn = UnitQuaternion::from_scaled_axis(Vector3::z() * (-2.0 * 0.5f64.tanh() * 0.3491));
+        let expected = turn * truth.rotation();
+        assert!(after.rotation().angle_to(&expected) < 1e-6, "{refiner}");
+    }
+    // Registration with a refiner that changes nothing: the scorer alone picks among the
+    // hypotheses; the one that renders most like the frame must be close to the truth.
+    let mut fp = FoundationPoseEstimator::open(
+        &options(),
+        &fixture("fp_refiner_zero.onnx"),
+        &fixture("fp_scorer.onnx"),
+    )
+    .unwrap();
+    assert_eq!(fp.name(), "foundationpose");
+    let best = fp.register(&f, &mask, &model).unwrap()[0];
+    // (ADD-S: the gear looks the same turned about its axis.)
+    let adds = superpose::eval::metrics::adds(&model.points, &best.pose, &truth);
+    assert!(adds < 0.15 * model.diameter_m, "ADD-S {:.2} mm", adds * 1e3);
+    // Tracking runs two refiner iterations and reports the render-and-compare quality.
+    let t = fp.track(&f, &truth, Some(&mask), &model).unwrap();
+    assert!(t.quality > 0.8, "{}", t.quality);
+    // A refiner given as the scorer: the interface check names the output.
+    let e = FoundationPoseEstimator::open(
+        &options(),
+        &fixture("fp_refiner.onnx"),
+        &fixture("fp_refiner.onnx"),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        e.contains("fp_refiner.onnx") && e.contains("output1"),
+        "{e}"
+    );
 }

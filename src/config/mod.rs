@@ -112,6 +112,8 @@ pub struct Config {
     pub sam2: Option<(PathBuf, PathBuf)>,
     /// Keypoint extractor and LightGlue files (matcher = "onnx").
     pub lightglue: Option<(PathBuf, PathBuf)>,
+    /// FoundationPose refiner and scorer files (pose = "onnx").
+    pub foundationpose: Option<(PathBuf, PathBuf)>,
     /// τ, fraction of the diameter.
     pub tau: f64,
     /// σ of the Lorentzian, metres.
@@ -439,13 +441,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let backend = |key: &str, v: &Option<String>| -> Result<Backend, ConfigError> {
         match v.as_deref() {
             None | Some("classical") => Ok(Backend::Classical),
-            Some("onnx") if key == "segmenter" || key == "matcher" => Ok(Backend::Onnx),
-            Some("onnx") => Err(err(
-                "pipeline",
-                key,
-                "the onnx pose estimator (FoundationPose) is not in this build yet; use classical"
-                    .into(),
-            )),
+            Some("onnx") => Ok(Backend::Onnx),
             Some(other) => Err(err(
                 "pipeline",
                 key,
@@ -517,6 +513,24 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         Some((
             need("matcher_extractor", &p.matcher_extractor)?,
             need("matcher_lightglue", &p.matcher_lightglue)?,
+        ))
+    } else {
+        None
+    };
+    let foundationpose = if pose == Backend::Onnx {
+        let need = |key: &str, v: &Option<PathBuf>| -> Result<PathBuf, ConfigError> {
+            let v = v.as_ref().ok_or_else(|| {
+                err(
+                    "pipeline",
+                    key,
+                    "pose = \"onnx\" needs the FoundationPose refiner and scorer files".into(),
+                )
+            })?;
+            must_exist("pipeline", key, v)
+        };
+        Some((
+            need("fp_refiner", &p.fp_refiner)?,
+            need("fp_scorer", &p.fp_scorer)?,
         ))
     } else {
         None
@@ -616,6 +630,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         onnx,
         sam2,
         lightglue,
+        foundationpose,
         tau,
         sigma_m,
         alpha,

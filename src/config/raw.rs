@@ -132,6 +132,10 @@ pub struct RawPipeline {
     pub matcher_extractor: Option<std::path::PathBuf>,
     /// LightGlue (matcher = "onnx").
     pub matcher_lightglue: Option<std::path::PathBuf>,
+    /// FoundationPose refiner (pose = "onnx").
+    pub fp_refiner: Option<std::path::PathBuf>,
+    /// FoundationPose scorer (pose = "onnx").
+    pub fp_scorer: Option<std::path::PathBuf>,
     /// τ: loss threshold, fraction of the diameter (paper: 0.2).
     pub tau: Option<f64>,
     /// σ of the Lorentzian centroid distance, metres at the part's depth.

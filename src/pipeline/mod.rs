@@ -40,8 +40,8 @@ pub type Stages = (Box<dyn PoseEstimator>, Box<dyn Segmenter>, Box<dyn Matcher>)
 
 /// The stages the config asks for: the pose estimator, the segmenter (the classical RGB-D
 /// one, or SAM2 through ONNX Runtime with `segmenter = "onnx"`) and the matcher (ORB + depth
-/// blobs, or SuperPoint/ALIKED + LightGlue with `matcher = "onnx"`). Without a config, the
-/// classical ones.
+/// blobs, or SuperPoint/ALIKED + LightGlue with `matcher = "onnx"`); the pose estimator is the
+/// geometric one or FoundationPose with `pose = "onnx"`. Without a config, the classical ones.
 pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError> {
     let segmenter: Box<dyn Segmenter> = match config.and_then(|c| c.sam2.as_ref().map(|s| (c, s))) {
         Some((c, (encoder, decoder))) => Box::new(crate::segment::sam2::Sam2Segmenter::open(
@@ -56,11 +56,15 @@ pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError>
         ),
         None => Box::new(crate::matching::ReferenceMatcher::new(3)),
     };
-    Ok((
-        Box::new(crate::pose::GeometricEstimator::default()),
-        segmenter,
-        matcher,
-    ))
+    let estimator: Box<dyn PoseEstimator> = match config
+        .and_then(|c| c.foundationpose.as_ref().map(|m| (c, m)))
+    {
+        Some((c, (refiner, scorer))) => Box::new(
+            crate::pose::foundationpose::FoundationPoseEstimator::open(&c.onnx, refiner, scorer)?,
+        ),
+        None => Box::new(crate::pose::GeometricEstimator::default()),
+    };
+    Ok((estimator, segmenter, matcher))
 }
 
 /// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).

@@ -6,6 +6,7 @@
 //! ([`NoPose`]) rather than return a guess. The FoundationPose ONNX estimator implements the
 //! same trait.
 
+pub mod foundationpose;
 pub mod geometric;
 pub mod hypotheses;
 pub mod icp;
