@@ -112,8 +112,8 @@ pub struct Config {
     pub sam2: Option<(PathBuf, PathBuf)>,
     /// Keypoint extractor and LightGlue files (matcher = "onnx").
     pub lightglue: Option<(PathBuf, PathBuf)>,
-    /// FoundationPose refiner and scorer files (pose = "onnx").
-    pub foundationpose: Option<(PathBuf, PathBuf)>,
+    /// FoundationPose refiner and scorer files and the refiner batch limit (pose = "onnx").
+    pub foundationpose: Option<(PathBuf, PathBuf, usize)>,
     /// τ, fraction of the diameter.
     pub tau: f64,
     /// σ of the Lorentzian, metres.
@@ -528,9 +528,17 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
             })?;
             must_exist("pipeline", key, v)
         };
+        let batch = in_range(
+            "pipeline",
+            "fp_max_batch",
+            p.fp_max_batch.unwrap_or(64) as f64,
+            1.0,
+            4096.0,
+        )? as usize;
         Some((
             need("fp_refiner", &p.fp_refiner)?,
             need("fp_scorer", &p.fp_scorer)?,
+            batch,
         ))
     } else {
         None

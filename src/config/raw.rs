@@ -136,6 +136,8 @@ pub struct RawPipeline {
     pub fp_refiner: Option<std::path::PathBuf>,
     /// FoundationPose scorer (pose = "onnx").
     pub fp_scorer: Option<std::path::PathBuf>,
+    /// Most hypotheses per FoundationPose refiner batch.
+    pub fp_max_batch: Option<usize>,
     /// τ: loss threshold, fraction of the diameter (paper: 0.2).
     pub tau: Option<f64>,
     /// σ of the Lorentzian centroid distance, metres at the part's depth.

@@ -56,14 +56,17 @@ pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError>
         ),
         None => Box::new(crate::matching::ReferenceMatcher::new(3)),
     };
-    let estimator: Box<dyn PoseEstimator> = match config
-        .and_then(|c| c.foundationpose.as_ref().map(|m| (c, m)))
-    {
-        Some((c, (refiner, scorer))) => Box::new(
-            crate::pose::foundationpose::FoundationPoseEstimator::open(&c.onnx, refiner, scorer)?,
-        ),
-        None => Box::new(crate::pose::GeometricEstimator::default()),
-    };
+    let estimator: Box<dyn PoseEstimator> =
+        match config.and_then(|c| c.foundationpose.as_ref().map(|m| (c, m))) {
+            Some((c, (refiner, scorer, batch))) => {
+                let mut fp = crate::pose::foundationpose::FoundationPoseEstimator::open(
+                    &c.onnx, refiner, scorer,
+                )?;
+                fp.max_batch = *batch;
+                Box::new(fp)
+            }
+            None => Box::new(crate::pose::GeometricEstimator::default()),
+        };
     Ok((estimator, segmenter, matcher))
 }
 
