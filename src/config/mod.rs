@@ -481,68 +481,59 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         fallback_to_cpu,
         threads: p.onnx_threads.unwrap_or(0),
     };
-    let sam2 = if segmenter == Backend::Onnx {
-        let need = |key: &str, v: &Option<PathBuf>| -> Result<PathBuf, ConfigError> {
+    // The model files an onnx stage needs: both keys present, both files there.
+    let models = |backend: Backend,
+                  stage: &str,
+                  what: &str,
+                  keys: [(&str, &Option<PathBuf>); 2]|
+     -> Result<Option<(PathBuf, PathBuf)>, ConfigError> {
+        if backend != Backend::Onnx {
+            return Ok(None);
+        }
+        let need = |(key, v): (&str, &Option<PathBuf>)| {
             let v = v.as_ref().ok_or_else(|| {
                 err(
                     "pipeline",
                     key,
-                    "segmenter = \"onnx\" needs the SAM2 encoder and decoder files".into(),
+                    format!("{stage} = \"onnx\" needs the {what} files"),
                 )
             })?;
             must_exist("pipeline", key, v)
         };
-        Some((
-            need("sam2_encoder", &p.sam2_encoder)?,
-            need("sam2_decoder", &p.sam2_decoder)?,
-        ))
-    } else {
-        None
+        Ok(Some((need(keys[0])?, need(keys[1])?)))
     };
-    let lightglue = if matcher == Backend::Onnx {
-        let need = |key: &str, v: &Option<PathBuf>| -> Result<PathBuf, ConfigError> {
-            let v = v.as_ref().ok_or_else(|| {
-                err(
-                    "pipeline",
-                    key,
-                    "matcher = \"onnx\" needs the keypoint extractor and LightGlue files".into(),
-                )
-            })?;
-            must_exist("pipeline", key, v)
-        };
-        Some((
-            need("matcher_extractor", &p.matcher_extractor)?,
-            need("matcher_lightglue", &p.matcher_lightglue)?,
-        ))
-    } else {
-        None
-    };
-    let foundationpose = if pose == Backend::Onnx {
-        let need = |key: &str, v: &Option<PathBuf>| -> Result<PathBuf, ConfigError> {
-            let v = v.as_ref().ok_or_else(|| {
-                err(
-                    "pipeline",
-                    key,
-                    "pose = \"onnx\" needs the FoundationPose refiner and scorer files".into(),
-                )
-            })?;
-            must_exist("pipeline", key, v)
-        };
-        let batch = in_range(
-            "pipeline",
-            "fp_max_batch",
-            p.fp_max_batch.unwrap_or(64) as f64,
-            1.0,
-            4096.0,
-        )? as usize;
-        Some((
-            need("fp_refiner", &p.fp_refiner)?,
-            need("fp_scorer", &p.fp_scorer)?,
-            batch,
-        ))
-    } else {
-        None
-    };
+    let sam2 = models(
+        segmenter,
+        "segmenter",
+        "SAM2 encoder and decoder",
+        [
+            ("sam2_encoder", &p.sam2_encoder),
+            ("sam2_decoder", &p.sam2_decoder),
+        ],
+    )?;
+    let lightglue = models(
+        matcher,
+        "matcher",
+        "keypoint extractor and LightGlue",
+        [
+            ("matcher_extractor", &p.matcher_extractor),
+            ("matcher_lightglue", &p.matcher_lightglue),
+        ],
+    )?;
+    let fp_batch = in_range(
+        "pipeline",
+        "fp_max_batch",
+        p.fp_max_batch.unwrap_or(64) as f64,
+        1.0,
+        4096.0,
+    )? as usize;
+    let foundationpose = models(
+        pose,
+        "pose",
+        "FoundationPose refiner and scorer",
+        [("fp_refiner", &p.fp_refiner), ("fp_scorer", &p.fp_scorer)],
+    )?
+    .map(|(r, s)| (r, s, fp_batch));
     let tau = in_range("pipeline", "tau", p.tau.unwrap_or(0.2), 0.01, 2.0)?;
     let sigma_m = in_range("pipeline", "sigma_m", p.sigma_m.unwrap_or(0.01), 1e-4, 1.0)?;
     let alpha = in_range("pipeline", "alpha", p.alpha.unwrap_or(0.6), 0.05, 1.0)?;

@@ -125,9 +125,9 @@ fn source_from_config(
     }
 }
 
-/// Runs the daemon until SIGTERM, SIGINT or `opts.stop`.
-pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
-    let clock: Arc<SystemClock> = Arc::new(SystemClock::new());
+/// The part and the configured stages as one pipeline that stores its enrollments in the
+/// state directory (the daemon's and `enroll`'s).
+fn prepare(config: &Config) -> Result<Pipeline, DaemonError> {
     let mesh =
         mesh::load(&config.mesh, config.units).map_err(|e| DaemonError::Input(e.to_string()))?;
     let model = PoseModel::new(Arc::new(mesh), &config.symmetry);
@@ -137,17 +137,29 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         model.diameter_m * 1e3,
         model.symmetry.description
     );
-    let store = ReferenceStore::new(&config.state_dir);
     let (estimator, segmenter, matcher) =
         crate::pipeline::stages(Some(config)).map_err(|e| DaemonError::Input(e.to_string()))?;
-    let mut pipeline = Pipeline::new(
+    tracing::info!(
+        "stages: segmenter {}, matcher {}, pose {}",
+        segmenter.name(),
+        matcher.name(),
+        estimator.name()
+    );
+    Ok(Pipeline::new(
         model,
         estimator,
         segmenter,
         matcher,
         Settings::from_config(config),
     )
-    .with_store(store.clone());
+    .with_store(ReferenceStore::new(&config.state_dir)))
+}
+
+/// Runs the daemon until SIGTERM, SIGINT or `opts.stop`.
+pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
+    let clock: Arc<SystemClock> = Arc::new(SystemClock::new());
+    let store = ReferenceStore::new(&config.state_dir);
+    let mut pipeline = prepare(config)?;
     let mut reference_fault = None;
     match store.load() {
         Ok(r) => {
@@ -311,9 +323,7 @@ pub fn enroll(
             config.file.display()
         ))
     })?;
-    let mesh =
-        mesh::load(&config.mesh, config.units).map_err(|e| DaemonError::Input(e.to_string()))?;
-    let model = PoseModel::new(Arc::new(mesh), &config.symmetry);
+    let mut pipeline = prepare(config)?;
     let clock: Arc<dyn Clock> = Arc::new(SystemClock::new());
     let mut open = source_from_config(config, clock)?;
     let mut source = open().map_err(|e| DaemonError::Runtime(e.to_string()))?;
@@ -333,16 +343,6 @@ pub fn enroll(
             frame.intrinsics.width, frame.intrinsics.height
         )));
     }
-    let (estimator, segmenter, matcher) =
-        crate::pipeline::stages(Some(config)).map_err(|e| DaemonError::Input(e.to_string()))?;
-    let mut pipeline = Pipeline::new(
-        model,
-        estimator,
-        segmenter,
-        matcher,
-        Settings::from_config(config),
-    )
-    .with_store(ReferenceStore::new(&config.state_dir));
     let step = pipeline.process(&frame, Some(Request::Enroll { x, y }), None);
     match (step.request, step.pose) {
         (Some(Ok(())), Some((_, score))) => Ok(score),

@@ -13,7 +13,7 @@ use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
 use super::orb::ransac_points;
-use super::{BlobMatcher, Matcher, prompts_from};
+use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::camera::RgbdFrame;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
 use crate::segment::Prompt;
@@ -393,7 +393,7 @@ impl Matcher for LightGlueMatcher {
         diameter_m: f64,
         hint: Option<(f64, f64)>,
     ) -> Vec<Prompt> {
-        let mut prompts = match reference.map(|r| self.feature_prompts(r, frame)) {
+        let first = match reference.map(|r| self.feature_prompts(r, frame)) {
             Some(Ok(p)) => p,
             Some(Err(e)) => {
                 tracing::warn!("lightglue: {e}");
@@ -401,8 +401,6 @@ impl Matcher for LightGlueMatcher {
             }
             None => Vec::new(),
         };
-        prompts.truncate(1);
-        prompts.extend(self.blob.locate(reference, frame, diameter_m, hint));
-        prompts
+        then_blobs(first, &mut self.blob, reference, frame, diameter_m, hint)
     }
 }

@@ -137,6 +137,21 @@ impl ReferenceMatcher {
     }
 }
 
+/// The feature match's best prompt, then the depth blobs' (the search of every matcher that
+/// works from the reference's appearance).
+pub(crate) fn then_blobs(
+    mut prompts: Vec<Prompt>,
+    blob: &mut BlobMatcher,
+    reference: Option<&Reference>,
+    frame: &RgbdFrame,
+    diameter_m: f64,
+    hint: Option<(f64, f64)>,
+) -> Vec<Prompt> {
+    prompts.truncate(1);
+    prompts.extend(blob.locate(reference, frame, diameter_m, hint));
+    prompts
+}
+
 /// The prompts a found similarity gives: the reference's interior point mapped into the frame,
 /// then two inliers spread over the part (farthest from those taken), inside the image.
 pub(crate) fn prompts_from(
@@ -181,13 +196,11 @@ impl Matcher for ReferenceMatcher {
         diameter_m: f64,
         hint: Option<(f64, f64)>,
     ) -> Vec<Prompt> {
-        let mut prompts = match reference {
+        let first = match reference {
             Some(r) => self.feature_prompts(r, frame),
             None => Vec::new(),
         };
-        prompts.truncate(1);
-        prompts.extend(self.blob.locate(reference, frame, diameter_m, hint));
-        prompts
+        then_blobs(first, &mut self.blob, reference, frame, diameter_m, hint)
     }
 }
 
