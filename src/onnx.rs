@@ -51,6 +51,16 @@ pub enum OnnxError {
     },
 }
 
+impl OnnxError {
+    /// A failed run (or tensor creation or extraction) of the model in `file`.
+    pub fn run(file: impl std::fmt::Display, e: impl std::fmt::Display) -> Self {
+        OnnxError::Run {
+            file: file.to_string(),
+            reason: e.to_string(),
+        }
+    }
+}
+
 /// Execution provider (`[pipeline] execution_provider`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Provider {

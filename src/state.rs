@@ -95,6 +95,14 @@ impl Reference {
         }
     }
 
+    /// A fingerprint of the reference (FNV-1a over its mask and image): matchers key what
+    /// they prepared from a reference on it, so a new enrollment is never matched with the old
+    /// one's features.
+    pub fn fingerprint(&self) -> u64 {
+        let mask: Vec<u8> = self.mask.data.iter().map(|&b| u8::from(b)).collect();
+        fnv1a64(&mask) ^ fnv1a64(self.image.as_raw()).rotate_left(1)
+    }
+
     /// A user-made segmented image on white (`[enroll] reference`): the part is every pixel
     /// that is not near-white.
     pub fn from_segmented_image(path: &Path) -> Result<Reference, StateError> {

@@ -31,18 +31,10 @@ pub enum CameraFault {
 /// What the capture thread knows about the camera.
 #[derive(Clone, Debug, Default)]
 pub struct CameraHealth {
-    /// The source's description, once open.
-    pub description: Option<String>,
     /// Whether a source is open.
     pub open: bool,
     /// When the last good frame arrived.
     pub last_frame: Option<Instant>,
-    /// Good frames delivered.
-    pub frames: u64,
-    /// Frames refused as corrupt.
-    pub corrupt: u64,
-    /// Times the source was reopened.
-    pub reopens: u64,
     /// The last fault, its message and when it happened.
     pub fault: Option<(CameraFault, String, Instant)>,
     /// Size of the last good frame.
@@ -99,9 +91,7 @@ pub fn run(
                 Ok(s) => {
                     let d = s.describe();
                     tracing::info!("camera open: {d}");
-                    let mut h = lock();
-                    h.description = Some(d);
-                    h.open = true;
+                    lock().open = true;
                     source = Some(s);
                     backoff = Duration::from_millis(100);
                     last_open_error.clear();
@@ -127,9 +117,7 @@ pub fn run(
             Ok(frame) => {
                 if let Err(reason) = validate(&frame) {
                     tracing::warn!("camera: frame {}: {reason}; dropped", frame.seq);
-                    let mut h = lock();
-                    h.corrupt += 1;
-                    h.fault = Some((
+                    lock().fault = Some((
                         CameraFault::Corrupt,
                         format!("frame {}: {reason}", frame.seq),
                         Instant::now(),
@@ -148,7 +136,6 @@ pub fn run(
                         h.fault = Some((CameraFault::ResolutionChanged, msg, Instant::now()));
                     }
                     h.size = Some(size);
-                    h.frames += 1;
                     h.last_frame = Some(Instant::now());
                 }
                 slot.put(frame);
@@ -156,16 +143,13 @@ pub fn run(
             Err(CameraError::Timeout { .. }) => {}
             Err(e @ CameraError::BadFrame { .. }) => {
                 tracing::warn!("{e}; dropped");
-                let mut h = lock();
-                h.corrupt += 1;
-                h.fault = Some((CameraFault::Corrupt, e.to_string(), Instant::now()));
+                lock().fault = Some((CameraFault::Corrupt, e.to_string(), Instant::now()));
             }
             Err(e @ CameraError::Closed { .. }) => {
                 tracing::warn!("{e}; reopening");
                 source = None;
                 let mut h = lock();
                 h.open = false;
-                h.reopens += 1;
                 h.fault = Some((CameraFault::Open, e.to_string(), Instant::now()));
                 drop(h);
                 sleep_unless_stopped(backoff, &stop);

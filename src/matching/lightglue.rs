@@ -211,13 +211,6 @@ impl LightGlueMatcher {
         })
     }
 
-    fn run_err(file: &str, e: impl std::fmt::Display) -> OnnxError {
-        OnnxError::Run {
-            file: file.into(),
-            reason: e.to_string(),
-        }
-    }
-
     fn extract(&mut self, img: &image::RgbImage) -> Result<Keypoints, OnnxError> {
         let (w, h) = img.dimensions();
         let n = (w * h) as usize;
@@ -238,29 +231,29 @@ impl LightGlueMatcher {
         };
         let file = self.extractor_file.clone();
         let image = Tensor::from_array((vec![1usize, channels, h as usize, w as usize], data))
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         let out = self
             .extractor
             .run(ort::inputs!["image" => image])
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         let points: Vec<Point2<f64>> = if self.rgb {
             let (_, k) = out["keypoints"]
                 .try_extract_tensor::<f32>()
-                .map_err(|e| Self::run_err(&file, e))?;
+                .map_err(|e| OnnxError::run(&file, e))?;
             k.chunks_exact(2)
                 .map(|p| Point2::new(p[0] as f64, p[1] as f64))
                 .collect()
         } else {
             let (_, k) = out["keypoints"]
                 .try_extract_tensor::<i64>()
-                .map_err(|e| Self::run_err(&file, e))?;
+                .map_err(|e| OnnxError::run(&file, e))?;
             k.chunks_exact(2)
                 .map(|p| Point2::new(p[0] as f64, p[1] as f64))
                 .collect()
         };
         let (_, d) = out["descriptors"]
             .try_extract_tensor::<f32>()
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         Ok(Keypoints {
             points,
             descriptors: d.to_vec(),
@@ -280,7 +273,7 @@ impl LightGlueMatcher {
     fn glue(&mut self, a: &Keypoints, b: &Keypoints) -> Result<Vec<(usize, usize)>, OnnxError> {
         let file = self.glue_file.clone();
         let t = |shape: Vec<usize>, v: Vec<f32>| {
-            Tensor::from_array((shape, v)).map_err(|e| Self::run_err(&file, e))
+            Tensor::from_array((shape, v)).map_err(|e| OnnxError::run(&file, e))
         };
         let (na, nb, d) = (a.points.len(), b.points.len(), self.dim);
         let out = self
@@ -291,13 +284,13 @@ impl LightGlueMatcher {
                 "desc0" => t(vec![1, na, d], a.descriptors.clone())?,
                 "desc1" => t(vec![1, nb, d], b.descriptors.clone())?,
             ])
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         let (_, m) = out[self.outputs.0]
             .try_extract_tensor::<i64>()
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         let (_, s) = out[self.outputs.1]
             .try_extract_tensor::<f32>()
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         Ok(m.chunks_exact(2)
             .zip(s)
             .filter(|(p, sc)| {
@@ -317,7 +310,7 @@ impl LightGlueMatcher {
         reference: &Reference,
         frame: &RgbdFrame,
     ) -> Result<Vec<Prompt>, OnnxError> {
-        let key = reference.mask.count() as u64 ^ ((reference.mask.width as u64) << 40);
+        let key = reference.fingerprint();
         if self.reference.as_ref().is_none_or(|r| r.0 != key) {
             let mut k = self.extract(&reference.image)?;
             // Only the part's keypoints (the reference is the part on white).

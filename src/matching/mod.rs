@@ -96,15 +96,7 @@ impl ReferenceMatcher {
 
     /// Prompts from the feature match alone; empty when the part is not found.
     pub fn feature_prompts(&mut self, reference: &Reference, frame: &RgbdFrame) -> Vec<Prompt> {
-        let key = reference
-            .mask
-            .data
-            .iter()
-            .enumerate()
-            .filter(|(_, b)| **b)
-            .fold(0xcbf2_9ce4_8422_2325u64, |h, (i, _)| {
-                (h ^ i as u64).wrapping_mul(0x100_0000_01b3)
-            });
+        let key = reference.fingerprint();
         if self.prepared.as_ref().is_none_or(|p| p.0 != key) {
             let f = orb::features(&reference.image, Some(&reference.mask), &self.params);
             let centre = reference

@@ -345,11 +345,6 @@ impl Pipeline {
         self.oracle || self.reference.is_some()
     }
 
-    /// The reference in use.
-    pub fn reference(&self) -> Option<&Reference> {
-        self.reference.as_ref()
-    }
-
     /// Names of the stages' backends: (segmenter, matcher, pose).
     pub fn backends(&self) -> (&'static str, &'static str, &'static str) {
         (

@@ -17,7 +17,7 @@
 
 use std::path::Path;
 
-use nalgebra::{Point3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
@@ -199,13 +199,6 @@ impl FoundationPoseEstimator {
         (rendered, observed)
     }
 
-    fn run_err(file: &str, e: impl std::fmt::Display) -> OnnxError {
-        OnnxError::Run {
-            file: file.into(),
-            reason: e.to_string(),
-        }
-    }
-
     /// The update of one refiner output: Δt (× d/2) on the centre, R ← exp(tanh(ω)·0.3491)ᵀ R
     /// about the centre.
     pub fn apply_update(model: &PoseModel, pose: &PoseCo, dt: [f32; 3], drot: [f32; 3]) -> PoseCo {
@@ -233,20 +226,20 @@ impl FoundationPoseEstimator {
                 let file = self.refiner_file.clone();
                 let shape = vec![b, CROP as usize, CROP as usize, 6];
                 let t1 =
-                    Tensor::from_array((shape.clone(), r)).map_err(|e| Self::run_err(&file, e))?;
-                let t2 = Tensor::from_array((shape, o)).map_err(|e| Self::run_err(&file, e))?;
+                    Tensor::from_array((shape.clone(), r)).map_err(|e| OnnxError::run(&file, e))?;
+                let t2 = Tensor::from_array((shape, o)).map_err(|e| OnnxError::run(&file, e))?;
                 let out = self
                     .refiner
                     .run(ort::inputs![self.names.0 => t1, self.names.1 => t2])
-                    .map_err(|e| Self::run_err(&file, e))?;
+                    .map_err(|e| OnnxError::run(&file, e))?;
                 let (_, dt) = out["output1"]
                     .try_extract_tensor::<f32>()
-                    .map_err(|e| Self::run_err(&file, e))?;
+                    .map_err(|e| OnnxError::run(&file, e))?;
                 let (_, dr) = out["output2"]
                     .try_extract_tensor::<f32>()
-                    .map_err(|e| Self::run_err(&file, e))?;
+                    .map_err(|e| OnnxError::run(&file, e))?;
                 if dt.len() != 3 * b || dr.len() != 3 * b {
-                    return Err(Self::run_err(
+                    return Err(OnnxError::run(
                         &file,
                         format!("output for {} hypotheses, sent {b}", dt.len() / 3),
                     ));
@@ -272,15 +265,15 @@ impl FoundationPoseEstimator {
         let (r, o) = self.crops(frame, model, poses, 1.1);
         let file = self.scorer_file.clone();
         let shape = vec![poses.len(), CROP as usize, CROP as usize, 6];
-        let t1 = Tensor::from_array((shape.clone(), r)).map_err(|e| Self::run_err(&file, e))?;
-        let t2 = Tensor::from_array((shape, o)).map_err(|e| Self::run_err(&file, e))?;
+        let t1 = Tensor::from_array((shape.clone(), r)).map_err(|e| OnnxError::run(&file, e))?;
+        let t2 = Tensor::from_array((shape, o)).map_err(|e| OnnxError::run(&file, e))?;
         let out = self
             .scorer
             .run(ort::inputs![self.scorer_names.0 => t1, self.scorer_names.1 => t2])
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         let (_, l) = out["output1"]
             .try_extract_tensor::<f32>()
-            .map_err(|e| Self::run_err(&file, e))?;
+            .map_err(|e| OnnxError::run(&file, e))?;
         Ok(l.to_vec())
     }
 }
@@ -298,16 +291,14 @@ impl PoseEstimator for FoundationPoseEstimator {
     ) -> Result<Vec<Candidate>, NoPose> {
         let d = model.diameter_m;
         let obs = observe::from_mask(frame, mask, 0.75 * d)?;
-        let k = &frame.intrinsics;
-        let (bx, by) = (
-            obs.bbox[0] as f64 + obs.bbox[2] as f64 / 2.0 - 0.5,
-            obs.bbox[1] as f64 + obs.bbox[3] as f64 / 2.0 - 0.5,
-        );
-        let center: Point3<f64> = k.back_project(bx, by, obs.median_z + 0.15 * d);
-        let hyps: Vec<PoseCo> = hypotheses::rotations(1, 6, &model.symmetry)
-            .into_iter()
-            .map(|r| PoseCo::from_parts(r, center.coords - r * model.center.coords))
-            .collect();
+        let center = obs.hypothesis_centre(&frame.intrinsics, d);
+        // The classical path's hypotheses: the same views and in-plane turns.
+        let g = super::geometric::GeometricParams::default();
+        let hyps: Vec<PoseCo> =
+            hypotheses::rotations(g.icosphere_level, g.in_plane, &model.symmetry)
+                .into_iter()
+                .map(|r| PoseCo::from_parts(r, center.coords - r * model.center.coords))
+                .collect();
         let threshold = self.accept_score;
         let failed = |e: OnnxError| {
             tracing::warn!("foundationpose: {e}");

@@ -149,13 +149,7 @@ impl PoseEstimator for GeometricEstimator {
     ) -> Result<Vec<Candidate>, NoPose> {
         let d = model.diameter_m;
         let obs: Observation = observe::from_mask(frame, mask, 0.75 * d)?;
-        let k = &frame.intrinsics;
-        let (bx, by) = (
-            obs.bbox[0] as f64 + obs.bbox[2] as f64 / 2.0 - 0.5,
-            obs.bbox[1] as f64 + obs.bbox[3] as f64 / 2.0 - 0.5,
-        );
-        // The centre lies behind the visible surface.
-        let center = k.back_project(bx, by, obs.median_z + 0.15 * d);
+        let center = obs.hypothesis_centre(&frame.intrinsics, d);
         let coarse = subsample(&obs.points, self.params.coarse_points);
         let fine = subsample(&obs.points, self.params.fine_points);
         let coarse_icp = IcpParams::for_diameter(d, self.params.coarse_iterations);

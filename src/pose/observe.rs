@@ -22,6 +22,23 @@ pub struct Observation {
     pub bbox: [u32; 4],
 }
 
+impl Observation {
+    /// Where every registration hypothesis starts (DESIGN.md 9): the mask's box centre
+    /// back-projected at the median depth, plus 0.15 d because the part's centre lies behind
+    /// its visible surface.
+    pub fn hypothesis_centre(
+        &self,
+        k: &crate::geometry::Intrinsics,
+        diameter_m: f64,
+    ) -> Point3<f64> {
+        let (bx, by) = (
+            self.bbox[0] as f64 + self.bbox[2] as f64 / 2.0 - 0.5,
+            self.bbox[1] as f64 + self.bbox[3] as f64 / 2.0 - 0.5,
+        );
+        k.back_project(bx, by, self.median_z + 0.15 * diameter_m)
+    }
+}
+
 /// Points under `mask`, cleaned: the mask is eroded by one pixel (edge pixels mix part and
 /// background), depth is bilateral-filtered inside the mask, and points further than
 /// `max_depth_spread` from the median depth are dropped.

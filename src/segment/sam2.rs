@@ -12,7 +12,7 @@
 //! (`has_mask_input` = 1) and the interior point of the projected (or previous) mask is the
 //! prompt.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
@@ -99,8 +99,8 @@ type Encoded = ((u64, std::time::Duration), [Vec<f32>; 3]);
 pub struct Sam2Segmenter {
     encoder: Session,
     decoder: Session,
-    encoder_file: PathBuf,
-    decoder_file: PathBuf,
+    encoder_file: String,
+    decoder_file: String,
     with_orig_size: bool,
     /// Features of the last encoded frame: (seq, stamp) and the three tensors' data.
     features: Option<Encoded>,
@@ -126,19 +126,12 @@ impl Sam2Segmenter {
         Ok(Sam2Segmenter {
             encoder: encoder_session,
             decoder: decoder_session,
-            encoder_file: encoder.to_path_buf(),
-            decoder_file: decoder.to_path_buf(),
+            encoder_file: encoder.display().to_string(),
+            decoder_file: decoder.display().to_string(),
             with_orig_size: present[0],
             features: None,
             low_res: None,
         })
-    }
-
-    fn run_err(file: &Path, e: impl std::fmt::Display) -> OnnxError {
-        OnnxError::Run {
-            file: file.display().to_string(),
-            reason: e.to_string(),
-        }
     }
 
     fn encode(&mut self, frame: &RgbdFrame) -> Result<(), OnnxError> {
@@ -160,15 +153,15 @@ impl Sam2Segmenter {
             }
         }
         let image = Tensor::from_array(([1usize, 3, SIDE as usize, SIDE as usize], data))
-            .map_err(|e| Self::run_err(&self.encoder_file, e))?;
+            .map_err(|e| OnnxError::run(&self.encoder_file, e))?;
         let outputs = self
             .encoder
             .run(ort::inputs!["image" => image])
-            .map_err(|e| Self::run_err(&self.encoder_file, e))?;
+            .map_err(|e| OnnxError::run(&self.encoder_file, e))?;
         let get = |name: &str| -> Result<Vec<f32>, OnnxError> {
             let (_, d) = outputs[name]
                 .try_extract_tensor::<f32>()
-                .map_err(|e| Self::run_err(&self.encoder_file, e))?;
+                .map_err(|e| OnnxError::run(&self.encoder_file, e))?;
             Ok(d.to_vec())
         };
         let feats = [
@@ -203,7 +196,7 @@ impl Sam2Segmenter {
         let p = points.len();
         let f = &self.decoder_file;
         let t = |shape: Vec<usize>, v: Vec<f32>| {
-            Tensor::from_array((shape, v)).map_err(|e| Self::run_err(f, e))
+            Tensor::from_array((shape, v)).map_err(|e| OnnxError::run(f, e))
         };
         let mut inputs = ort::inputs![
             "high_res_feats_0" => t(vec![1, 32, 256, 256], feats[0].clone())?,
@@ -219,19 +212,19 @@ impl Sam2Segmenter {
         ];
         if self.with_orig_size {
             let size = Tensor::from_array((vec![2usize], vec![h as i32, w as i32]))
-                .map_err(|e| Self::run_err(f, e))?;
+                .map_err(|e| OnnxError::run(f, e))?;
             inputs.push(("orig_im_size".into(), size.into()));
         }
         let outputs = self
             .decoder
             .run(inputs)
-            .map_err(|e| Self::run_err(&self.decoder_file, e))?;
+            .map_err(|e| OnnxError::run(&self.decoder_file, e))?;
         let (mshape, masks) = outputs["masks"]
             .try_extract_tensor::<f32>()
-            .map_err(|e| Self::run_err(&self.decoder_file, e))?;
+            .map_err(|e| OnnxError::run(&self.decoder_file, e))?;
         let (_, iou) = outputs["iou_predictions"]
             .try_extract_tensor::<f32>()
-            .map_err(|e| Self::run_err(&self.decoder_file, e))?;
+            .map_err(|e| OnnxError::run(&self.decoder_file, e))?;
         let best = (0..3)
             .max_by(|&a, &b| iou[a].total_cmp(&iou[b]))
             .expect("three masks");
