@@ -69,6 +69,10 @@ enum Command {
         /// JSON report to write.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Score the matcher alone: the reference in `--state` against every frame, a hit when
+        /// its first prompt is inside the visible mask (no pipeline, no results CSV).
+        #[arg(long)]
+        match_only: bool,
     },
     /// The daemon: camera → pipeline → Modbus TCP, until SIGTERM or SIGINT.
     Run {
@@ -121,6 +125,26 @@ fn daemon_failure(e: superpose::daemon::DaemonError) -> Failure {
     match e {
         superpose::daemon::DaemonError::Input(_) => Failure::Input(e.into()),
         superpose::daemon::DaemonError::Runtime(_) => Failure::Runtime(e.into()),
+    }
+}
+
+fn eval_failure(e: eval::EvalError) -> Failure {
+    Failure::Input(e.into())
+}
+
+/// A JSON report to `path` (atomically), or to stdout.
+fn write_report(
+    path: Option<&std::path::Path>,
+    report: &impl serde::Serialize,
+) -> Result<(), Failure> {
+    let json = serde_json::to_string_pretty(report).expect("report serialises");
+    match path {
+        Some(p) => superpose::atomic::write_atomic(p, format!("{json}\n").as_bytes())
+            .map_err(|e| Failure::Runtime(anyhow::anyhow!("{}: {e}", p.display()))),
+        None => {
+            println!("{json}");
+            Ok(())
+        }
     }
 }
 
@@ -193,6 +217,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             split,
             results,
             report,
+            match_only,
         } => {
             let config = match &config {
                 Some(p) => Some(superpose::config::load(p).map_err(|e| Failure::Input(e.into()))?),
@@ -215,21 +240,32 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 fps,
                 config,
             };
-            let (rep, rows) = eval::run(&opts).map_err(|e| match e {
-                eval::EvalError::Unsupported(_)
-                | eval::EvalError::Dataset(_)
-                | eval::EvalError::Mesh(_) => Failure::Input(e.into()),
-                eval::EvalError::Bop(_) => Failure::Input(e.into()),
-            })?;
+            if match_only {
+                let rep = eval::matching::run(&opts).map_err(eval_failure)?;
+                write_report(report.as_deref(), &rep)?;
+                let pct = |s: &eval::matching::MatchScore| {
+                    format!(
+                        "prompt inside {:.1} % of {} visible frames, not found on {:.1} % of {} absent",
+                        s.prompt_inside_rate * 100.0,
+                        rep.frames_visible,
+                        s.not_found_absent_rate * 100.0,
+                        rep.frames_absent
+                    )
+                };
+                eprintln!(
+                    "eval --match-only: {}: appearance {}; with blobs {}; p50 {:.1} ms",
+                    rep.matcher,
+                    pct(&rep.appearance),
+                    pct(&rep.with_blobs),
+                    rep.latency_ms.p50.unwrap_or(f64::NAN)
+                );
+                return Ok(());
+            }
+            let (rep, rows) = eval::run(&opts).map_err(eval_failure)?;
             if let Some(p) = &results {
                 bop::write_results(p, &rows).map_err(|e| Failure::Runtime(e.into()))?;
             }
-            let json = serde_json::to_string_pretty(&rep).expect("report serialises");
-            match &report {
-                Some(p) => superpose::atomic::write_atomic(p, format!("{json}\n").as_bytes())
-                    .map_err(|e| Failure::Runtime(anyhow::anyhow!("{}: {e}", p.display())))?,
-                None => println!("{json}"),
-            }
+            write_report(report.as_deref(), &rep)?;
             eprintln!(
                 "eval: {} frames, {} with gt, {} with pose; ADD-S {:.2} %, ADD {:.2} %, sym-ADD {:.2} %, {} losses, {} symmetry jumps, track p50 {:.1} ms, register p50 {:.1} ms",
                 rep.frames,

@@ -276,6 +276,49 @@ pub fn write_rgb(img: &image::RgbImage, path: &Path) -> Result<(), ImageError> {
     save(path, |p| img.save(p))
 }
 
+/// A square window of `img` — centre `(cx, cy)`, `side` pixels — resampled bilinearly to
+/// `size` × `size`, edges clamped. Pixel (u, v) of the view shows source point
+/// `(cx − side/2 + (u + ½)·side/size − ½, …)`: [`view_to_source`] maps back.
+pub fn square_view(
+    img: &image::RgbImage,
+    cx: f64,
+    cy: f64,
+    side: f64,
+    size: u32,
+) -> image::RgbImage {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let px = |x: i64, y: i64| {
+        img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32)
+            .0
+    };
+    image::RgbImage::from_fn(size, size, |u, v| {
+        let (x, y) = view_to_source((cx, cy, side, size), u as f64 + 0.5, v as f64 + 0.5);
+        let (x, y) = (x - 0.5, y - 0.5);
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (x0, y0) = (x0 as i64, y0 as i64);
+        let (a, b, c, d) = (
+            px(x0, y0),
+            px(x0 + 1, y0),
+            px(x0, y0 + 1),
+            px(x0 + 1, y0 + 1),
+        );
+        image::Rgb(std::array::from_fn(|k| {
+            let top = a[k] as f64 * (1.0 - fx) + b[k] as f64 * fx;
+            let bottom = c[k] as f64 * (1.0 - fx) + d[k] as f64 * fx;
+            (top * (1.0 - fy) + bottom * fy).round() as u8
+        }))
+    })
+}
+
+/// A point of a [`square_view`] `(cx, cy, side, size)` in source pixel coordinates (both
+/// continuous, pixel centres at +½).
+pub fn view_to_source(view: (f64, f64, f64, u32), u: f64, v: f64) -> (f64, f64) {
+    let (cx, cy, side, size) = view;
+    let k = side / size as f64;
+    (cx - side / 2.0 + u * k, cy - side / 2.0 + v * k)
+}
+
 fn save(
     path: &Path,
     f: impl FnOnce(&Path) -> Result<(), image::ImageError>,
@@ -289,6 +332,34 @@ fn save(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn square_view_magnifies_about_its_centre_and_maps_back() {
+        let mut img = image::RgbImage::from_pixel(64, 48, image::Rgb([200, 200, 200]));
+        img.put_pixel(30, 20, image::Rgb([0, 0, 0]));
+        // A 16-pixel window around (31.5, 21.5) shown at 64 × 64: 4× magnification.
+        let view = (31.5, 21.5, 16.0, 64);
+        let v = square_view(&img, view.0, view.1, view.2, view.3);
+        let darkest = v
+            .enumerate_pixels()
+            .min_by_key(|p| p.2.0[0])
+            .map(|p| (p.0, p.1))
+            .unwrap();
+        // Pixel (30, 20) spans 30..31 × 20..21 in continuous coordinates: its centre
+        // (30.5, 20.5) is 1 px left and up of the window's centre, 4 view pixels.
+        let (x, y) = view_to_source(view, darkest.0 as f64 + 0.5, darkest.1 as f64 + 0.5);
+        assert!(
+            (x - 30.5).abs() <= 0.5 && (y - 20.5).abs() <= 0.5,
+            "({x}, {y})"
+        );
+        // The same size and centre: the image itself.
+        let same = square_view(&img, 32.0, 24.0, 64.0, 64);
+        assert_eq!(same.get_pixel(30, 20 + 8).0, [0, 0, 0]);
+        assert_eq!(same.get_pixel(5, 5 + 8).0, [200, 200, 200]);
+        // Outside the image: the edge pixels, clamped.
+        let off = square_view(&img, -100.0, -100.0, 10.0, 4);
+        assert_eq!(off.get_pixel(0, 0).0, [200, 200, 200]);
+    }
 
     #[test]
     fn depth_u16_round_trip_and_invalids() {

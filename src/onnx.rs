@@ -154,6 +154,24 @@ fn describe(ty: &TensorElementType, dims: &[i64]) -> String {
     format!("{ty:?} [{}]", d.join(","))
 }
 
+/// Registers a GPU execution provider: an error line when the loaded library lacks it (the
+/// CPU wheel) or it cannot start (no CUDA driver, missing CUDA/cuDNN libraries).
+fn register<E: ort::ep::ExecutionProvider>(
+    ep: E,
+    builder: &mut ort::session::builder::SessionBuilder,
+) -> Result<(), String> {
+    match E::is_available() {
+        Ok(true) => ep
+            .register(builder)
+            .map_err(|e| format!("execution provider {} failed to start: {e}", E::NAME)),
+        Ok(false) => Err(format!(
+            "execution provider {} is not in this ONNX Runtime library (the CPU build; fetch the onnxruntime-gpu one with scripts/fetch_onnxruntime.sh gpu)",
+            E::NAME
+        )),
+        Err(e) => Err(format!("execution provider {}: {e}", E::NAME)),
+    }
+}
+
 /// Loads `path` and checks its interface: every tensor in `inputs` must be an input and
 /// every tensor in `outputs` an output, with that element type, rank and fixed dimensions.
 /// `optional` inputs may be absent (their presence is returned in order).
@@ -179,19 +197,20 @@ pub fn open(
             .with_intra_threads(options.threads)
             .map_err(|e| model_err(e.to_string()))?;
     }
-    match options.provider {
-        Provider::Cpu => {}
-        p => {
-            // This build links no GPU provider (ort features `cuda`/`tensorrt`).
-            let msg = format!(
-                "execution provider {p:?} is not available in this build (ort without the cuda/tensorrt features)"
-            );
-            if options.fallback_to_cpu {
-                tracing::warn!("{file}: {msg}; running on the CPU");
-            } else {
-                return Err(model_err(msg));
-            }
+    let registered = match options.provider {
+        Provider::Cpu => Ok(()),
+        Provider::Cuda => register(ort::ep::CUDA::default(), &mut builder),
+        Provider::TensorRt => register(ort::ep::TensorRT::default(), &mut builder),
+    };
+    match registered {
+        Ok(()) if options.provider != Provider::Cpu => {
+            tracing::info!("{file}: running on {:?}", options.provider)
         }
+        Ok(()) => {}
+        Err(msg) if options.fallback_to_cpu => {
+            tracing::warn!("{file}: {msg}; running on the CPU (provider_fallback = \"warn\")")
+        }
+        Err(msg) => return Err(model_err(msg)),
     }
     let session = builder
         .commit_from_file(path)

@@ -159,7 +159,7 @@ fn onnx_errors_name_the_file_the_tensor_and_the_mismatch() {
         .unwrap()
         .to_string();
     assert!(e.contains(&junk.path().display().to_string()), "{e}");
-    // A GPU provider this build cannot register: an error unless the config allows the CPU.
+    // A GPU provider the CPU library lacks: an error naming it unless the config allows the CPU.
     let gpu = RuntimeOptions {
         provider: Provider::Cuda,
         ..options()
@@ -172,7 +172,10 @@ fn onnx_errors_name_the_file_the_tensor_and_the_mismatch() {
     .err()
     .unwrap()
     .to_string();
-    assert!(e.contains("Cuda"), "{e}");
+    assert!(
+        e.contains("CUDAExecutionProvider") && e.contains("not in this ONNX Runtime library"),
+        "{e}"
+    );
     let fallback = RuntimeOptions {
         fallback_to_cpu: true,
         ..gpu
@@ -332,7 +335,7 @@ fn lightglue_matches_map_the_reference_into_the_turned_and_shifted_frame() {
         let mut m =
             LightGlueMatcher::open(&options(), &fixture(extractor), &fixture(glue), 0).unwrap();
         assert_eq!(superpose::matching::Matcher::name(&m), name);
-        let prompts = m.feature_prompts(&reference, &f).unwrap();
+        let prompts = m.feature_prompts(&reference, &f, &[], 0.1).unwrap();
         let (px, py) = prompts.first().expect("found").positive[0];
         // The reference's most interior point, carried by the same turn and shift.
         let (ix, iy) = mask.most_interior_point().unwrap();

@@ -11,6 +11,7 @@
 //! first visible frame (enrollment, stored under `--state` when given), then no oracle.
 //! `--init reference`: no click; the reference enrolled before (`--state DIR`) starts the search.
 
+pub mod matching;
 pub mod metrics;
 
 use std::collections::BTreeMap;
@@ -33,9 +34,9 @@ use crate::state::ReferenceStore;
 /// How the run starts (DESIGN.md section 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum InitMode {
-    /// One automatic click inside the ground-truth mask (mask-free pipeline; not built yet).
+    /// One automatic click inside the ground-truth mask, then the mask-free pipeline.
     Click,
-    /// A stored reference, no click (mask-free pipeline; not built yet).
+    /// A stored reference, no click.
     Reference,
     /// Register with the ground-truth visible mask (pose estimation alone).
     GtMask,
@@ -111,7 +112,7 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    fn of(v: &[f64]) -> Self {
+    pub(crate) fn of(v: &[f64]) -> Self {
         if v.is_empty() {
             return Percentiles::default();
         }
@@ -204,8 +205,8 @@ pub struct FrameRecord {
     pub loss_reason: Option<String>,
 }
 
-/// Runs an evaluation; returns the report and the BOP19 result rows.
-pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
+/// The part: the config's mesh, else the dataset's model with its symmetry.
+fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
     let models_dir = opts.dataset.join("models");
     let infos = bop::read_models_info(&models_dir.join("models_info.json"))?;
     let info = infos.get(&opts.obj_id).ok_or_else(|| {
@@ -225,6 +226,12 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             PoseModel::with_group(mesh, SymmetryGroup::from_bop(info))
         }
     };
+    Ok(model)
+}
+
+/// Runs an evaluation; returns the report and the BOP19 result rows.
+pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
+    let model = load_model(opts)?;
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
     let (estimator, segmenter, matcher) = crate::pipeline::stages(opts.config.as_ref())
         .map_err(|e| EvalError::Dataset(e.to_string()))?;

@@ -5,6 +5,15 @@
 //! and `mscores0`, or `matches` and `scores` in the ALIKED export). The reference's keypoints
 //! are extracted once. Matches with a score of at least 0.2 go to the same RANSAC similarity
 //! as the ORB path, and the same prompts come out; the depth blobs follow, as with ORB.
+//!
+//! Where the match runs depends on the part's size in the reference. A part at least
+//! [`WHOLE_FRAME_PX`] across is matched against the whole frame, as in the seed paper. A
+//! smaller one (a 22 mm gear at 0.45 m is 30 px) has too few keypoints among a textured
+//! table's at native resolution, so both sides are matched as [`VIEW_PX`]-pixel square views:
+//! the reference around its mask, and the frame around each part-sized depth blob, the window
+//! scaled by the blob's depth so the part has the reference's size in both views. The best
+//! candidate by RANSAC inliers is the match; a similarity whose scale is far from 1 (the views
+//! are depth-normalised) is refused.
 
 use std::path::Path;
 
@@ -12,7 +21,7 @@ use nalgebra::Point2;
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
-use super::orb::ransac_points;
+use super::orb::{Similarity, ransac_points};
 use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::camera::RgbdFrame;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
@@ -113,12 +122,34 @@ fn glue_outputs(names: (&'static str, &'static str)) -> [TensorSpec; 2] {
     ]
 }
 
+/// Parts at least this many pixels across in the reference are matched in the whole frame.
+pub const WHOLE_FRAME_PX: u32 = 96;
+/// Side of the square views smaller parts are matched in, pixels.
+pub const VIEW_PX: u32 = 256;
+/// A view is this many times the part's extent.
+const VIEW_MARGIN: f64 = 1.5;
+
 /// Keypoints (pixels) and descriptors of one image.
 struct Keypoints {
     points: Vec<Point2<f64>>,
     descriptors: Vec<f32>,
     size: (u32, u32),
 }
+
+/// The reference as matched: keypoints on the part (in the whole image or in its view).
+struct Prepared {
+    key: u64,
+    keys: Keypoints,
+    /// The reference's interior point, in the keypoints' coordinates.
+    centre: (f64, f64),
+    /// The view `(cx, cy, side, size)` the keypoints are in; `None`: the whole image.
+    view: Option<(f64, f64, f64, u32)>,
+    /// Focal length over depth at enrollment (pixels per metre), when the pose is known.
+    f_over_z: Option<f64>,
+}
+
+/// A match: the similarity from the reference's keypoint coordinates and the inliers' points.
+type Found = (Similarity, Vec<Point2<f64>>);
 
 /// SuperPoint or ALIKED + LightGlue, then the depth blobs.
 pub struct LightGlueMatcher {
@@ -129,7 +160,7 @@ pub struct LightGlueMatcher {
     rgb: bool,
     dim: usize,
     outputs: (&'static str, &'static str),
-    reference: Option<(u64, Keypoints, (f64, f64))>,
+    reference: Option<Prepared>,
     blob: BlobMatcher,
     rng: crate::rng::Rng,
     /// Least LightGlue score of a match that is used.
@@ -304,70 +335,214 @@ impl LightGlueMatcher {
             .collect())
     }
 
-    /// Prompts from the learned match alone; empty when the part is not found.
-    pub fn feature_prompts(
-        &mut self,
-        reference: &Reference,
-        frame: &RgbdFrame,
-    ) -> Result<Vec<Prompt>, OnnxError> {
+    /// Extracts the reference's keypoints on the part (once per reference).
+    fn prepare(&mut self, reference: &Reference) -> Result<(), OnnxError> {
         let key = reference.fingerprint();
-        if self.reference.as_ref().is_none_or(|r| r.0 != key) {
-            let mut k = self.extract(&reference.image)?;
-            // Only the part's keypoints (the reference is the part on white).
-            let keep: Vec<bool> = k
-                .points
-                .iter()
-                .map(|p| {
-                    let (x, y) = (p.x.round() as u32, p.y.round() as u32);
-                    x < reference.mask.width
-                        && y < reference.mask.height
-                        && reference.mask.get(x, y)
-                })
-                .collect();
-            let d = self.dim;
-            k.descriptors = k
-                .descriptors
-                .chunks_exact(d)
-                .zip(&keep)
-                .filter(|(_, k)| **k)
-                .flat_map(|(c, _)| c.to_vec())
-                .collect();
-            k.points = k
-                .points
-                .iter()
-                .zip(&keep)
-                .filter(|(_, k)| **k)
-                .map(|(p, _)| *p)
-                .collect();
-            let centre = reference
-                .mask
-                .most_interior_point()
-                .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64));
-            self.reference = Some((key, k, centre));
+        if self.reference.as_ref().is_some_and(|r| r.key == key) {
+            return Ok(());
         }
-        let frame_keys = self.extract(&frame.color)?;
-        let (_, reference_keys, centre) = self.reference.take().expect("prepared above");
-        let matches = self.glue(&reference_keys, &frame_keys);
-        let centre_copy = centre;
-        self.reference = Some((key, reference_keys, centre));
+        let mask = &reference.mask;
+        let Some([x0, y0, bw, bh]) = mask.bbox() else {
+            self.reference = None;
+            return Ok(());
+        };
+        let extent = bw.max(bh);
+        let interior = mask
+            .most_interior_point()
+            .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64));
+        let f_over_z = match (&reference.pose, &reference.intrinsics) {
+            (Some(p), Some(k)) if p.translation().z > 0.0 => Some(k.fx / p.translation().z),
+            _ => None,
+        };
+        let (mut keys, view, centre) = if extent >= WHOLE_FRAME_PX {
+            (self.extract(&reference.image)?, None, interior)
+        } else {
+            let side = (extent as f64 * VIEW_MARGIN).max(8.0);
+            let view = (
+                x0 as f64 + bw as f64 / 2.0,
+                y0 as f64 + bh as f64 / 2.0,
+                side,
+                VIEW_PX,
+            );
+            let img = crate::imaging::square_view(&reference.image, view.0, view.1, side, VIEW_PX);
+            (self.extract(&img)?, Some(view), to_view(view, interior))
+        };
+        // Only the part's keypoints (the reference is the part on white).
+        let on_part = |p: &Point2<f64>| {
+            let (x, y) = match view {
+                Some(v) => to_source(v, (p.x, p.y)),
+                None => (p.x, p.y),
+            };
+            let (x, y) = (x.round(), y.round());
+            x >= 0.0 && y >= 0.0 && mask.get(x as u32, y as u32)
+        };
+        let keep: Vec<bool> = keys.points.iter().map(on_part).collect();
+        let d = self.dim;
+        keys.descriptors = keys
+            .descriptors
+            .chunks_exact(d)
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .flat_map(|(c, _)| c.to_vec())
+            .collect();
+        keys.points = keys
+            .points
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p)
+            .collect();
+        self.reference = Some(Prepared {
+            key,
+            keys,
+            centre,
+            view,
+            f_over_z,
+        });
+        Ok(())
+    }
+
+    /// Matches the prepared reference against `keys`; the similarity (reference → `keys`
+    /// coordinates) and its inliers' points, when found.
+    fn match_keys(&mut self, keys: &Keypoints) -> Result<Option<Found>, OnnxError> {
+        let prepared = self.reference.take().expect("prepared");
+        let matches = self.glue(&prepared.keys, keys);
+        let reference_points = prepared.keys.points.clone();
+        self.reference = Some(prepared);
         let matches = matches?;
-        let reference_points = &self.reference.as_ref().expect("kept").1.points;
-        let tol = vec![4.0; frame_keys.points.len()];
+        let tol = vec![4.0; keys.points.len()];
         let Some((sim, inliers)) = ransac_points(
-            reference_points,
-            &frame_keys.points,
+            &reference_points,
+            &keys.points,
             &tol,
             &matches,
             &mut self.rng,
         ) else {
+            return Ok(None);
+        };
+        tracing::debug!(
+            "lightglue: {} matches, {} inliers, scale {:.2}",
+            matches.len(),
+            inliers.len(),
+            sim.scale
+        );
+        if inliers.len() < self.min_inliers || inliers.len() * 4 < matches.len() {
+            return Ok(None);
+        }
+        Ok(Some((
+            sim,
+            inliers.iter().map(|m| keys.points[m.1]).collect(),
+        )))
+    }
+
+    /// Prompts from the learned match alone; empty when the part is not found. `candidates`
+    /// are where the depth blobs are (used for parts smaller than [`WHOLE_FRAME_PX`]).
+    pub fn feature_prompts(
+        &mut self,
+        reference: &Reference,
+        frame: &RgbdFrame,
+        candidates: &[Prompt],
+        diameter_m: f64,
+    ) -> Result<Vec<Prompt>, OnnxError> {
+        self.prepare(reference)?;
+        let Some(prepared) = &self.reference else {
             return Ok(Vec::new());
         };
-        if inliers.len() < self.min_inliers || inliers.len() * 4 < matches.len() {
-            return Ok(Vec::new());
+        let (centre, f_over_z) = (prepared.centre, prepared.f_over_z);
+        let Some(reference_view) = prepared.view else {
+            let keys = self.extract(&frame.color)?;
+            return Ok(match self.match_keys(&keys)? {
+                Some((sim, points)) => prompts_from(&sim, centre, &points, frame),
+                None => Vec::new(),
+            });
+        };
+        let fx = frame.intrinsics.fx;
+        let mut best: Option<(usize, Similarity, Vec<Point2<f64>>)> = None;
+        for c in candidates {
+            let Some(&(x, y)) = c.positive.first() else {
+                continue;
+            };
+            let Some(z) = depth_near(frame, x, y) else {
+                continue;
+            };
+            // The window that shows the part as large as the reference's view does.
+            let side = match f_over_z {
+                Some(fz) => reference_view.2 * (fx / z) / fz,
+                None => VIEW_MARGIN * diameter_m * fx / z,
+            };
+            if !(4.0..=4.0 * frame.intrinsics.width as f64).contains(&side) {
+                continue;
+            }
+            let view = (x + 0.5, y + 0.5, side, VIEW_PX);
+            let img = crate::imaging::square_view(&frame.color, view.0, view.1, side, VIEW_PX);
+            let keys = self.extract(&img)?;
+            let Some((sim, points)) = self.match_keys(&keys)? else {
+                continue;
+            };
+            // Depth-normalised views: the part has the same size in both.
+            if !(0.67..=1.5).contains(&sim.scale) {
+                continue;
+            }
+            if best.as_ref().is_none_or(|b| points.len() > b.0) {
+                let points: Vec<Point2<f64>> = points
+                    .iter()
+                    .map(|p| {
+                        let (x, y) = to_source(view, (p.x, p.y));
+                        Point2::new(x, y)
+                    })
+                    .collect();
+                best = Some((points.len(), view_similarity(view).after(&sim), points));
+            }
         }
-        let points: Vec<Point2<f64>> = inliers.iter().map(|m| frame_keys.points[m.1]).collect();
-        Ok(prompts_from(&sim, centre_copy, &points, frame))
+        Ok(match best {
+            Some((_, sim, points)) => prompts_from(&sim, centre, &points, frame),
+            None => Vec::new(),
+        })
     }
+}
+
+/// A point of the source image (pixel-index coordinates) in a view's.
+fn to_view(view: (f64, f64, f64, u32), p: (f64, f64)) -> (f64, f64) {
+    let (cx, cy, side, size) = view;
+    let k = size as f64 / side;
+    let (u, v) = (
+        (p.0 + 0.5 - (cx - side / 2.0)) * k,
+        (p.1 + 0.5 - (cy - side / 2.0)) * k,
+    );
+    (u - 0.5, v - 0.5)
+}
+
+/// A point of a view (pixel-index coordinates) in the source image's.
+fn to_source(view: (f64, f64, f64, u32), p: (f64, f64)) -> (f64, f64) {
+    let (x, y) = crate::imaging::view_to_source(view, p.0 + 0.5, p.1 + 0.5);
+    (x - 0.5, y - 0.5)
+}
+
+/// The similarity taking a view's pixel-index coordinates to the source's.
+fn view_similarity(view: (f64, f64, f64, u32)) -> Similarity {
+    let k = view.2 / view.3 as f64;
+    let (tx, ty) = to_source(view, (0.0, 0.0));
+    Similarity {
+        scale: k,
+        angle: 0.0,
+        t: nalgebra::Vector2::new(tx, ty),
+    }
+}
+
+/// Median valid depth in the 5 × 5 pixels around (x, y), metres.
+fn depth_near(frame: &RgbdFrame, x: f64, y: f64) -> Option<f64> {
+    let (cx, cy) = (x.round() as i64, y.round() as i64);
+    let mut v: Vec<f32> = (-2..=2)
+        .flat_map(|dy| (-2..=2).map(move |dx| (cx + dx, cy + dy)))
+        .filter(|&(px, py)| px >= 0 && py >= 0)
+        .filter_map(|(px, py)| frame.depth.get(px as u32, py as u32))
+        .filter(|z| *z > 0.0)
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f32::total_cmp);
+    Some(v[v.len() / 2] as f64)
 }
 
 impl Matcher for LightGlueMatcher {
@@ -386,14 +561,62 @@ impl Matcher for LightGlueMatcher {
         diameter_m: f64,
         hint: Option<(f64, f64)>,
     ) -> Vec<Prompt> {
-        let first = match reference.map(|r| self.feature_prompts(r, frame)) {
-            Some(Ok(p)) => p,
-            Some(Err(e)) => {
-                tracing::warn!("lightglue: {e}");
-                Vec::new()
-            }
+        let blobs = self.blob.locate(reference, frame, diameter_m, hint);
+        let first = match reference {
+            Some(r) => self.learned(r, frame, &blobs, diameter_m),
             None => Vec::new(),
         };
-        then_blobs(first, &mut self.blob, reference, frame, diameter_m, hint)
+        then_blobs(first, blobs)
+    }
+
+    fn appearance(
+        &mut self,
+        reference: &Reference,
+        frame: &RgbdFrame,
+        diameter_m: f64,
+    ) -> Option<Vec<Prompt>> {
+        let blobs = self.blob.locate(Some(reference), frame, diameter_m, None);
+        Some(self.learned(reference, frame, &blobs, diameter_m))
+    }
+}
+
+impl LightGlueMatcher {
+    /// [`Self::feature_prompts`], an ONNX failure logged as "not found".
+    fn learned(
+        &mut self,
+        reference: &Reference,
+        frame: &RgbdFrame,
+        blobs: &[Prompt],
+        diameter_m: f64,
+    ) -> Vec<Prompt> {
+        self.feature_prompts(reference, frame, blobs, diameter_m)
+            .unwrap_or_else(|e| {
+                tracing::warn!("lightglue: {e}");
+                Vec::new()
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_coordinates_round_trip_and_the_view_similarity_agrees() {
+        let view = (293.0, 218.0, 45.0, VIEW_PX);
+        let sim = view_similarity(view);
+        for p in [(0.0, 0.0), (127.5, 127.5), (12.0, 250.0)] {
+            let (x, y) = to_source(view, p);
+            let back = to_view(view, (x, y));
+            assert!((back.0 - p.0).abs() < 1e-9 && (back.1 - p.1).abs() < 1e-9);
+            let q = sim.apply(&Point2::new(p.0, p.1));
+            assert!((q.x - x).abs() < 1e-9 && (q.y - y).abs() < 1e-9);
+        }
+        // The view's centre is the window's centre: pixel-index 127.5 is continuous 128.
+        let c = to_source(view, (127.5, 127.5));
+        assert!(
+            (c.0 - 292.5).abs() < 1e-9 && (c.1 - 217.5).abs() < 1e-9,
+            "{c:?}"
+        );
     }
 }

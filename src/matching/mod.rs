@@ -9,7 +9,7 @@
 //! first, prompted at their most interior point — what finds a part with too little texture
 //! for features. The pipeline segments each prompt, refuses masks whose colour does not agree
 //! with the reference ([`colour_agreement`]), and registers the first that explains the
-//! observation. LightGlue (ONNX) will implement the same trait.
+//! observation. [`lightglue`] (ONNX) implements the same trait.
 
 pub mod lightglue;
 pub mod orb;
@@ -33,6 +33,19 @@ pub trait Matcher: Send {
         diameter_m: f64,
         hint: Option<(f64, f64)>,
     ) -> Vec<Prompt>;
+
+    /// The reference match alone, without the depth-blob fallback: prompts, or empty when the
+    /// part is not found; `None` for a matcher without an appearance stage. What
+    /// `superpose eval --match-only` scores.
+    fn appearance(
+        &mut self,
+        reference: &Reference,
+        frame: &RgbdFrame,
+        diameter_m: f64,
+    ) -> Option<Vec<Prompt>> {
+        let _ = (reference, frame, diameter_m);
+        None
+    }
 }
 
 /// Part-sized depth blobs (see the module documentation).
@@ -131,16 +144,9 @@ impl ReferenceMatcher {
 
 /// The feature match's best prompt, then the depth blobs' (the search of every matcher that
 /// works from the reference's appearance).
-pub(crate) fn then_blobs(
-    mut prompts: Vec<Prompt>,
-    blob: &mut BlobMatcher,
-    reference: Option<&Reference>,
-    frame: &RgbdFrame,
-    diameter_m: f64,
-    hint: Option<(f64, f64)>,
-) -> Vec<Prompt> {
+pub(crate) fn then_blobs(mut prompts: Vec<Prompt>, blobs: Vec<Prompt>) -> Vec<Prompt> {
     prompts.truncate(1);
-    prompts.extend(blob.locate(reference, frame, diameter_m, hint));
+    prompts.extend(blobs);
     prompts
 }
 
@@ -192,7 +198,16 @@ impl Matcher for ReferenceMatcher {
             Some(r) => self.feature_prompts(r, frame),
             None => Vec::new(),
         };
-        then_blobs(first, &mut self.blob, reference, frame, diameter_m, hint)
+        then_blobs(first, self.blob.locate(reference, frame, diameter_m, hint))
+    }
+
+    fn appearance(
+        &mut self,
+        reference: &Reference,
+        frame: &RgbdFrame,
+        _diameter_m: f64,
+    ) -> Option<Vec<Prompt>> {
+        Some(self.feature_prompts(reference, frame))
     }
 }
 

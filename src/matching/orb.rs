@@ -344,6 +344,15 @@ impl Similarity {
         )
     }
 
+    /// `self` after `inner`: p ↦ self(inner(p)).
+    pub fn after(&self, inner: &Similarity) -> Similarity {
+        Similarity {
+            scale: self.scale * inner.scale,
+            angle: self.angle + inner.angle,
+            t: self.apply(&Point2::from(inner.t)).coords,
+        }
+    }
+
     fn from_pairs(
         a0: &Point2<f64>,
         a1: &Point2<f64>,
@@ -420,4 +429,32 @@ pub fn ransac_points(
     }
     let (s, _) = best?;
     Some((s, inliers_of(&s)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_similarity_after_another_applies_both_in_order() {
+        let inner = Similarity {
+            scale: 2.0,
+            angle: 0.3,
+            t: Vector2::new(5.0, -1.0),
+        };
+        let outer = Similarity {
+            scale: 0.25,
+            angle: -1.1,
+            t: Vector2::new(-7.0, 4.0),
+        };
+        let both = outer.after(&inner);
+        for p in [
+            Point2::new(0.0, 0.0),
+            Point2::new(3.0, -8.0),
+            Point2::new(120.0, 45.0),
+        ] {
+            let (a, b) = (both.apply(&p), outer.apply(&inner.apply(&p)));
+            assert!((a - b).norm() < 1e-9, "{a} vs {b}");
+        }
+    }
 }
