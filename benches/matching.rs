@@ -16,7 +16,6 @@ use std::path::PathBuf;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
-use superpose::camera::RgbdFrame;
 use superpose::eval::matching::{Labelled, MatchReport, score};
 use superpose::matching::lightglue::LightGlueMatcher;
 use superpose::matching::{Matcher, ReferenceMatcher};
@@ -56,24 +55,7 @@ fn bench(c: &mut Criterion) {
         CameraPreset::D435,
         None,
     );
-    let frames: Vec<Labelled> = (0..FRAMES)
-        .map(|i| {
-            let f = sim.frame(i);
-            let part = f.instances.iter().find(|p| p.obj_id == 1);
-            Labelled {
-                im_id: f.index,
-                mask: part.map(|p| p.mask_visib.clone()),
-                visib_fract: part.map_or(0.0, |p| p.info.visib_fract),
-                frame: RgbdFrame {
-                    seq: f.index as u64,
-                    stamp: f.stamp,
-                    color: f.color,
-                    depth: f.depth,
-                    intrinsics: f.intrinsics,
-                },
-            }
-        })
-        .collect();
+    let frames: Vec<Labelled> = (0..FRAMES).map(|i| sim.frame(i).labelled(1)).collect();
     let first = &frames[0];
     let part0 = sim.frame(0);
     let pose0 = part0

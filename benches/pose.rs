@@ -9,7 +9,6 @@ use std::sync::Arc;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
-use superpose::camera::RgbdFrame;
 use superpose::matching::{Matcher, ReferenceMatcher};
 use superpose::mesh::{self, Units, symmetry::SymmetrySpec};
 use superpose::pipeline::{Pipeline, Request, Settings};
@@ -41,16 +40,7 @@ fn bench(c: &mut Criterion) {
             .find(|i| i.obj_id == 1)
             .cloned()
             .expect("part visible");
-        (
-            RgbdFrame {
-                seq: f.index as u64,
-                stamp: f.stamp,
-                color: f.color,
-                depth: f.depth,
-                intrinsics: f.intrinsics,
-            },
-            part,
-        )
+        (f.rgbd(), part)
     };
     let (f0, p0) = to_frame(sim.frame(0));
     let (f1, _) = to_frame(sim.frame(1));

@@ -458,3 +458,54 @@ fn foundationpose_update_formula_and_registration_with_fixture_models() {
         "{e}"
     );
 }
+
+/// The real ALIKED + LightGlue export (`scripts/export_aliked_lightglue.sh`, 6 GB of torch, so
+/// not in CI): on a hw_sim `out_of_view` scene of a 20-tooth gear not seen at enrollment
+/// (seed 17), the first appearance prompt lies inside the visible mask on ≥ 95 % of the frames
+/// with the part and the matcher says "not found" on every frame without it. Run with
+/// `cargo test --release --test onnx -- --ignored` after the export (models in `out/models` or
+/// `SUPERPOSE_ALIKED_DIR`); about a minute on 2 cores.
+#[test]
+#[ignore = "needs the exported ALIKED + LightGlue models (scripts/export_aliked_lightglue.sh)"]
+fn real_aliked_lightglue_prompts_inside_the_part_and_not_on_an_empty_table() {
+    use hw_sim::gear::{GearParams, spur_gear};
+    use hw_sim::{CameraPreset, Scenario, Simulation};
+    use superpose::matching::lightglue::LightGlueMatcher;
+    use superpose::state::Reference;
+    let models = std::env::var_os("SUPERPOSE_ALIKED_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("out/models"));
+    let mut m = LightGlueMatcher::open(
+        &options(),
+        &models.join("aliked-n16.onnx"),
+        &models.join("aliked_lightglue.onnx"),
+        3,
+    )
+    .unwrap();
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let d = gear.diameter();
+    // Enrolled on a static scene, matched on another seed's out_of_view.
+    let mut enrol = Simulation::new(
+        gear.clone(),
+        Scenario::Static,
+        1,
+        5,
+        CameraPreset::D435,
+        None,
+    );
+    let f0 = enrol.frame(0);
+    let part = f0.instances.iter().find(|i| i.obj_id == 1).unwrap();
+    let reference = Reference::from_frame(&f0.color, &part.mask_visib, part.pose, f0.intrinsics);
+    let mut sim = Simulation::new(gear, Scenario::OutOfView, 30, 17, CameraPreset::D435, None);
+    let frames: Vec<_> = (0..30).map(|i| sim.frame(i).labelled(1)).collect();
+    let r = superpose::eval::matching::score(&mut m, &reference, &frames, d);
+    assert!(r.frames_visible >= 15 && r.frames_absent >= 5, "{r:?}");
+    assert!(
+        r.appearance.prompt_inside_rate >= 0.95,
+        "prompt inside on {} of {} visible frames",
+        r.appearance.prompt_inside,
+        r.frames_visible
+    );
+    assert_eq!(r.appearance.found_absent, 0, "{r:?}");
+}

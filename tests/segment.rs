@@ -9,13 +9,7 @@ use superpose::eval::metrics;
 use superpose::segment::{DepthSegmenter, NoMask, Prompt, Segmenter};
 
 fn frame(f: &hw_sim::SimFrame) -> RgbdFrame {
-    RgbdFrame {
-        seq: f.index as u64,
-        stamp: f.stamp,
-        color: f.color.clone(),
-        depth: f.depth.clone(),
-        intrinsics: f.intrinsics,
-    }
+    f.rgbd()
 }
 
 /// Mean IoU over `frames` frames of a scenario: click on frame 0, then track.

@@ -99,6 +99,30 @@ pub struct SimFrame {
     pub instances: Vec<SimInstance>,
 }
 
+impl SimFrame {
+    /// The frame as a camera delivers it (no ground truth).
+    pub fn rgbd(&self) -> superpose::camera::RgbdFrame {
+        superpose::camera::RgbdFrame {
+            seq: self.index as u64,
+            stamp: self.stamp,
+            color: self.color.clone(),
+            depth: self.depth.clone(),
+            intrinsics: self.intrinsics,
+        }
+    }
+
+    /// The frame with the part's (`obj_id`) visible mask and fraction, for scoring a matcher.
+    pub fn labelled(&self, obj_id: u32) -> superpose::eval::matching::Labelled {
+        let part = self.instances.iter().find(|i| i.obj_id == obj_id);
+        superpose::eval::matching::Labelled {
+            im_id: self.index,
+            frame: self.rgbd(),
+            mask: part.map(|p| p.mask_visib.clone()),
+            visib_fract: part.map_or(0.0, |p| p.info.visib_fract),
+        }
+    }
+}
+
 struct Distractor {
     mesh: Arc<Mesh>,
     pose_wo: PoseWo,

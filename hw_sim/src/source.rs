@@ -46,13 +46,7 @@ impl RgbdSource for SimSource {
         self.next = self.next.wrapping_add(1);
         let frame = self.sim.frame(index);
         self.clock.sleep_until(frame.stamp);
-        let out = RgbdFrame {
-            seq: index as u64,
-            stamp: frame.stamp,
-            color: frame.color.clone(),
-            depth: frame.depth.clone(),
-            intrinsics: frame.intrinsics,
-        };
+        let out = frame.rgbd();
         self.last = Some(frame);
         Ok(out)
     }
