@@ -21,7 +21,7 @@ use nalgebra::Point2;
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
-use super::orb::{Similarity, ransac_points};
+use super::orb::{ANY_SCALE, Similarity, ransac_points};
 use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::camera::RgbdFrame;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
@@ -126,8 +126,16 @@ fn glue_outputs(names: (&'static str, &'static str)) -> [TensorSpec; 2] {
 pub const WHOLE_FRAME_PX: u32 = 96;
 /// Side of the square views smaller parts are matched in, pixels.
 pub const VIEW_PX: u32 = 256;
-/// A view is this many times the part's extent.
+/// The reference's view is this many times the part's extent ...
 const VIEW_MARGIN: f64 = 1.5;
+/// ... a candidate's this many (more context: a blob of touching parts is centred between
+/// them), at the same pixels per metre.
+const CANDIDATE_MARGIN: f64 = 2.0;
+/// Scales a match between depth-normalised views may have (depth noise, a different tilt).
+const DEPTH_SCALES: std::ops::RangeInclusive<f64> = 0.88..=1.15;
+/// RANSAC inlier distance in the views, as a share of the part's extent there (a similarity
+/// does not model a different tilt exactly).
+const VIEW_INLIER: f64 = 0.06;
 
 /// Keypoints (pixels) and descriptors of one image.
 struct Keypoints {
@@ -404,18 +412,24 @@ impl LightGlueMatcher {
 
     /// Matches the prepared reference against `keys`; the similarity (reference → `keys`
     /// coordinates) and its inliers' points, when found.
-    fn match_keys(&mut self, keys: &Keypoints) -> Result<Option<Found>, OnnxError> {
+    fn match_keys(
+        &mut self,
+        keys: &Keypoints,
+        scales: std::ops::RangeInclusive<f64>,
+        tol_px: f64,
+    ) -> Result<Option<Found>, OnnxError> {
         let prepared = self.reference.take().expect("prepared");
         let matches = self.glue(&prepared.keys, keys);
         let reference_points = prepared.keys.points.clone();
         self.reference = Some(prepared);
         let matches = matches?;
-        let tol = vec![4.0; keys.points.len()];
+        let tol = vec![tol_px; keys.points.len()];
         let Some((sim, inliers)) = ransac_points(
             &reference_points,
             &keys.points,
             &tol,
             &matches,
+            scales,
             &mut self.rng,
         ) else {
             return Ok(None);
@@ -451,7 +465,7 @@ impl LightGlueMatcher {
         let (centre, f_over_z) = (prepared.centre, prepared.f_over_z);
         let Some(reference_view) = prepared.view else {
             let keys = self.extract(&frame.color)?;
-            return Ok(match self.match_keys(&keys)? {
+            return Ok(match self.match_keys(&keys, ANY_SCALE, 4.0)? {
                 Some((sim, points)) => prompts_from(&sim, centre, &points, frame),
                 None => Vec::new(),
             });
@@ -466,23 +480,31 @@ impl LightGlueMatcher {
                 continue;
             };
             // The window that shows the part as large as the reference's view does.
-            let side = match f_over_z {
-                Some(fz) => reference_view.2 * (fx / z) / fz,
-                None => VIEW_MARGIN * diameter_m * fx / z,
-            };
+            let widen = CANDIDATE_MARGIN / VIEW_MARGIN;
+            let side = widen
+                * match f_over_z {
+                    Some(fz) => reference_view.2 * (fx / z) / fz,
+                    None => VIEW_MARGIN * diameter_m * fx / z,
+                };
             if !(4.0..=4.0 * frame.intrinsics.width as f64).contains(&side) {
                 continue;
             }
-            let view = (x + 0.5, y + 0.5, side, VIEW_PX);
-            let img = crate::imaging::square_view(&frame.color, view.0, view.1, side, VIEW_PX);
+            let size = (VIEW_PX as f64 * widen).round() as u32;
+            let view = (x + 0.5, y + 0.5, side, size);
+            let img = crate::imaging::square_view(&frame.color, view.0, view.1, side, size);
             let keys = self.extract(&img)?;
-            let Some((sim, points)) = self.match_keys(&keys)? else {
+            tracing::debug!(
+                "lightglue: candidate ({x:.0}, {y:.0}) at {z:.3} m, window {side:.1} px"
+            );
+            // Depth-normalised views: the part has the same size in both.
+            let Some((sim, points)) = self.match_keys(
+                &keys,
+                DEPTH_SCALES,
+                VIEW_INLIER * VIEW_PX as f64 / VIEW_MARGIN,
+            )?
+            else {
                 continue;
             };
-            // Depth-normalised views: the part has the same size in both.
-            if !(0.67..=1.5).contains(&sim.scale) {
-                continue;
-            }
             if best.as_ref().is_none_or(|b| points.len() > b.0) {
                 let points: Vec<Point2<f64>> = points
                     .iter()

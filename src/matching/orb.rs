@@ -387,16 +387,21 @@ pub fn ransac_similarity(
     let pa: Vec<Point2<f64>> = a.iter().map(|f| f.at).collect();
     let pb: Vec<Point2<f64>> = b.iter().map(|f| f.at).collect();
     let tol: Vec<f64> = b.iter().map(|f| inlier_px * f.scale).collect();
-    ransac_points(&pa, &pb, &tol, matches, rng)
+    ransac_points(&pa, &pb, &tol, matches, ANY_SCALE, rng)
 }
 
+/// Scales a feature match may have when nothing tells the part's size.
+pub const ANY_SCALE: std::ops::RangeInclusive<f64> = 0.3..=3.5;
+
 /// RANSAC on point matches `a[i] ↔ b[j]`; match (i, j) is an inlier when the transform puts
-/// `a[i]` within `tol[j]` of `b[j]`. Scales outside 0.3–3.5 are refused.
+/// `a[i]` within `tol[j]` of `b[j]`. Hypotheses with a scale outside `scales` are refused (a
+/// known size then picks the part over a look-alike of another size).
 pub fn ransac_points(
     a: &[Point2<f64>],
     b: &[Point2<f64>],
     tol: &[f64],
     matches: &[(usize, usize)],
+    scales: std::ops::RangeInclusive<f64>,
     rng: &mut Rng,
 ) -> Option<(Similarity, Vec<(usize, usize)>)> {
     if matches.len() < 2 {
@@ -419,7 +424,7 @@ pub fn ransac_points(
         let Some(s) = Similarity::from_pairs(&a[m0.0], &a[m1.0], &b[m0.1], &b[m1.1]) else {
             continue;
         };
-        if !(0.3..=3.5).contains(&s.scale) {
+        if !scales.contains(&s.scale) {
             continue;
         }
         let n = inliers_of(&s).len();
