@@ -1,6 +1,7 @@
 //! The ORB matcher on the real LM-O frame: the reference is a region of the real image on
 //! white; the frame is the same image turned by any angle and scaled 0.5–2×. The first prompt
-//! must land inside the turned region, and a frame without the part gives no prompt.
+//! must land inside the turned region, and a frame without the part gives no prompt. And a
+//! user-made reference image (`[enroll] reference`) that is not the part: no pose, ever.
 
 mod common;
 
@@ -124,4 +125,83 @@ fn orb_finds_the_reference_turned_and_scaled_and_not_where_it_is_absent() {
     }
     let e = m.feature_prompts(&reference, &frame_of(other));
     assert!(e.is_empty(), "prompted on a frame without the part: {e:?}");
+}
+
+/// Frames of a static hw_sim gear scene, with the part's pose and visible mask.
+fn gear_scene(frames: u32) -> (superpose::pose::PoseModel, Vec<hw_sim::SimFrame>) {
+    use hw_sim::gear::{GearParams, spur_gear};
+    use hw_sim::{CameraPreset, Scenario, Simulation};
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let mesh = spur_gear(&p).unwrap();
+    let model = superpose::pose::PoseModel::new(
+        std::sync::Arc::new(mesh.clone()),
+        &superpose::mesh::symmetry::SymmetrySpec::Auto,
+    );
+    let mut sim = Simulation::new(mesh, Scenario::Static, frames, 29, CameraPreset::D435, None);
+    (model, (0..frames).map(|i| sim.frame(i)).collect())
+}
+
+/// Runs the classical pipeline from a user-made reference image; per frame, the published
+/// pose's ADD-S in metres (`None`: no valid pose).
+fn run_from_image(path: &std::path::Path, frames: u32) -> (f64, Vec<Option<f64>>) {
+    use superpose::pipeline::{Pipeline, Settings};
+    let (model, scene) = gear_scene(frames);
+    let d = model.diameter_m;
+    let points = model.points.clone();
+    let reference = Reference::from_segmented_image(path).unwrap();
+    let mut pipeline = Pipeline::new(
+        model,
+        Box::new(superpose::pose::GeometricEstimator::default()),
+        Box::new(superpose::segment::DepthSegmenter::default()),
+        Box::new(ReferenceMatcher::new(3)),
+        Settings::default(),
+    )
+    .with_reference(reference);
+    let errors = scene
+        .iter()
+        .map(|f| {
+            let gt = f.instances.iter().find(|i| i.obj_id == 1).unwrap().pose;
+            let step = pipeline.process(&f.rgbd(), None, None);
+            step.pose
+                .map(|(p, _)| superpose::eval::metrics::adds(&points, &p, &gt))
+        })
+        .collect();
+    (d, errors)
+}
+
+#[test]
+fn a_reference_image_that_is_not_the_part_never_gives_a_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    // The part itself cut out on white (what an operator would make): found, and right.
+    let (_, scene) = gear_scene(1);
+    let f = &scene[0];
+    let part = f.instances.iter().find(|i| i.obj_id == 1).unwrap();
+    let mut cut =
+        image::RgbImage::from_pixel(f.color.width(), f.color.height(), image::Rgb([255; 3]));
+    for (x, y, p) in f.color.enumerate_pixels() {
+        if part.mask_visib.get(x, y) {
+            cut.put_pixel(x, y, *p);
+        }
+    }
+    let good = dir.path().join("part.png");
+    cut.save(&good).unwrap();
+    let (d, errors) = run_from_image(&good, 12);
+    let first = errors
+        .iter()
+        .position(|e| e.is_some())
+        .expect("the part is found");
+    assert!(first <= 10, "first pose at frame {first}");
+    assert!(errors.iter().flatten().all(|e| *e < 0.1 * d), "{errors:?}");
+    // Something else on white: a red disc the part's size. Every part-sized blob in view is
+    // refused by the colour check; nothing is published.
+    let mut other = image::RgbImage::from_pixel(640, 480, image::Rgb([255; 3]));
+    for (x, y, p) in other.enumerate_pixels_mut() {
+        if (x as f64 - 320.0).hypot(y as f64 - 240.0) < 15.0 {
+            *p = image::Rgb([200, 30, 20]);
+        }
+    }
+    let bad = dir.path().join("not_the_part.png");
+    other.save(&bad).unwrap();
+    let (_, errors) = run_from_image(&bad, 12);
+    assert!(errors.iter().all(Option::is_none), "{errors:?}");
 }
