@@ -743,10 +743,10 @@ impl Pipeline {
                 // It must also clearly beat the track (by FRESH_MARGIN): a marginal gain is
                 // as likely an occluder's cut as a correction.
                 // The tracking mask's registration is there to fix how the part is turned; its
-                // centre stays within a quarter diameter of the track (an occluder's pixels
-                // in the mask pull it onto the occluder's depth).
+                // centre stays within half a diameter of the track (an occluder's pixels in
+                // the mask pull it onto the occluder's depth, diameters away).
                 let centre = |p: &PoseCo| p.transform_point(&self.model.center);
-                if !is_fresh && (centre(&cands[0].pose) - centre(&tracked.pose)).norm() > 0.25 * d {
+                if !is_fresh && (centre(&cands[0].pose) - centre(&tracked.pose)).norm() > 0.5 * d {
                     continue;
                 }
                 if is_fresh {
