@@ -22,6 +22,10 @@ check every transform around them:
   and scores): keypoints matched by index, so a pattern whose brightness order survives a
   turn and a shift tests every transform around the matcher.
 
+- superpoint_lightglue_fused.onnx (the LightGlue-ONNX pipeline export): images f32
+  [2B,1,H,W] -> keypoints i64 [2B,16,2] (the 16 darkest pixels of each image, darkest first),
+  matches i64 [16,3] = (0, i, i), mscores f32 [16] = 1: the same by-index match in one model.
+
 - fp_refiner.onnx (Isaac ROS layout): input1 (rendered), input2 (observed) f32
   [N,160,160,6] -> output1 [N,3] = (0.1, 0, 0), output2 [N,3] = (0, 0, 0.5) for every
   hypothesis: a known update, so a test checks the pose update formula.
@@ -216,6 +220,45 @@ def lightglue(path, dim, names):
     save(g, path)
 
 
+def fused(path, n=16):
+    nodes = [
+        helper.make_node("Shape", ["images"], ["shp"]),
+        helper.make_node("Slice", ["shp", "i0", "i1"], ["bdim"]),
+        helper.make_node("Slice", ["shp", "i3", "i4"], ["wdim"]),
+        helper.make_node("Concat", ["bdim", "minus1"], ["flat_shape"], axis=0),
+        helper.make_node("Sub", ["one", "images"], ["dark"]),
+        helper.make_node("Reshape", ["dark", "flat_shape"], ["flat"]),
+        helper.make_node("TopK", ["flat", "k"], ["vals", "idx"], axis=1),
+        helper.make_node("Mod", ["idx", "wdim"], ["x"]),
+        helper.make_node("Div", ["idx", "wdim"], ["y"]),
+        helper.make_node("Unsqueeze", ["x", "ax2"], ["x3"]),
+        helper.make_node("Unsqueeze", ["y", "ax2"], ["y3"]),
+        helper.make_node("Concat", ["x3", "y3"], ["keypoints"], axis=2),
+        helper.make_node("Range", ["zero_i", "n_i", "one_i"], ["r"]),
+        helper.make_node("Unsqueeze", ["r", "ax1"], ["r2"]),
+        helper.make_node("Mul", ["r2", "zero_i"], ["z2"]),
+        helper.make_node("Concat", ["z2", "r2", "r2"], ["matches"], axis=1),
+        helper.make_node("Cast", ["r"], ["rf"], to=TensorProto.FLOAT),
+        helper.make_node("Mul", ["rf", "zero_f"], ["zf"]),
+        helper.make_node("Add", ["zf", "one"], ["mscores"]),
+    ]
+    inits = [const("i0", np.array([0], np.int64)), const("i1", np.array([1], np.int64)),
+             const("i3", np.array([3], np.int64)), const("i4", np.array([4], np.int64)),
+             const("minus1", np.array([-1], np.int64)), const("k", np.array([n], np.int64)),
+             const("ax1", np.array([1], np.int64)), const("ax2", np.array([2], np.int64)),
+             const("zero_i", np.array(0, np.int64)), const("one_i", np.array(1, np.int64)),
+             const("n_i", np.array(n, np.int64)), const("zero_f", np.array(0.0, np.float32)),
+             const("one", np.array(1.0, np.float32))]
+    g = helper.make_graph(
+        nodes, "fused_fixture",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, ["B2", 1, "H", "W"])],
+        [helper.make_tensor_value_info("keypoints", TensorProto.INT64, ["B2", n, 2]),
+         helper.make_tensor_value_info("matches", TensorProto.INT64, ["M", 3]),
+         helper.make_tensor_value_info("mscores", TensorProto.FLOAT, ["M"])],
+        inits)
+    save(g, path)
+
+
 def fp_refiner(path, dt, drot, names=("input1", "input2")):
     a, b = names
     nodes = [
@@ -269,6 +312,7 @@ if __name__ == "__main__":
     extractor(out / "aliked.onnx", 3, TensorProto.FLOAT, 128)
     lightglue(out / "lightglue.onnx", 256, ("matches0", "mscores0"))
     lightglue(out / "lightglue_aliked.onnx", 128, ("matches", "scores"))
+    fused(out / "superpoint_lightglue_fused.onnx")
     fp_refiner(out / "fp_refiner.onnx", [0.1, 0.0, 0.0], [0.0, 0.0, 0.5])
     fp_refiner(out / "fp_refiner_zero.onnx", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     fp_refiner(out / "fp_refiner_named.onnx", [0.1, 0.0, 0.0], [0.0, 0.0, 0.5],

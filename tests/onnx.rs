@@ -276,6 +276,10 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
             "onnxruntime",
         ),
         ("provider_fallback = \"maybe\"", "provider_fallback"),
+        (
+            "matcher = \"onnx\"\nmatcher_fused = \"missing.onnx\"",
+            "matcher_fused",
+        ),
     ] {
         let cfg = write("bad.toml", pipeline);
         let out = std::process::Command::new(bin)
@@ -331,9 +335,17 @@ fn lightglue_matches_map_the_reference_into_the_turned_and_shifted_frame() {
     for (extractor, glue, name) in [
         ("superpoint.onnx", "lightglue.onnx", "superpoint+lightglue"),
         ("aliked.onnx", "lightglue_aliked.onnx", "aliked+lightglue"),
+        (
+            "superpoint_lightglue_fused.onnx",
+            "",
+            "superpoint+lightglue",
+        ),
     ] {
-        let mut m =
-            LightGlueMatcher::open(&options(), &fixture(extractor), &fixture(glue), 0).unwrap();
+        let mut m = if glue.is_empty() {
+            LightGlueMatcher::open_fused(&options(), &fixture(extractor), 0).unwrap()
+        } else {
+            LightGlueMatcher::open(&options(), &fixture(extractor), &fixture(glue), 0).unwrap()
+        };
         assert_eq!(superpose::matching::Matcher::name(&m), name);
         let prompts = m.feature_prompts(&reference, &f, &[], 0.1).unwrap();
         let (px, py) = prompts.first().expect("found").positive[0];

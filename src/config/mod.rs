@@ -83,6 +83,20 @@ pub enum Backend {
     Onnx,
 }
 
+/// The learned matcher's model files.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MatcherModels {
+    /// A keypoint extractor (SuperPoint or ALIKED) and LightGlue.
+    Separate {
+        /// `matcher_extractor`.
+        extractor: PathBuf,
+        /// `matcher_lightglue`.
+        lightglue: PathBuf,
+    },
+    /// The fused SuperPoint + LightGlue pipeline export (`matcher_fused`).
+    Fused(PathBuf),
+}
+
 /// The checked configuration.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
@@ -110,8 +124,8 @@ pub struct Config {
     pub onnx: crate::onnx::RuntimeOptions,
     /// SAM2 encoder and decoder files (segmenter = "onnx").
     pub sam2: Option<(PathBuf, PathBuf)>,
-    /// Keypoint extractor and LightGlue files (matcher = "onnx").
-    pub lightglue: Option<(PathBuf, PathBuf)>,
+    /// The learned matcher's files (matcher = "onnx").
+    pub lightglue: Option<MatcherModels>,
     /// FoundationPose refiner and scorer files and the refiner batch limit (pose = "onnx").
     pub foundationpose: Option<(PathBuf, PathBuf, usize)>,
     /// τ, fraction of the diameter.
@@ -511,15 +525,36 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
             ("sam2_decoder", &p.sam2_decoder),
         ],
     )?;
-    let lightglue = models(
-        matcher,
-        "matcher",
-        "keypoint extractor and LightGlue",
-        [
-            ("matcher_extractor", &p.matcher_extractor),
-            ("matcher_lightglue", &p.matcher_lightglue),
-        ],
-    )?;
+    // The learned matcher: the fused pipeline export alone, or extractor + LightGlue.
+    let lightglue = match (&p.matcher_fused, matcher) {
+        (Some(f), Backend::Onnx) => {
+            if p.matcher_extractor.is_some() || p.matcher_lightglue.is_some() {
+                return Err(err(
+                    "pipeline",
+                    "matcher_fused",
+                    "give matcher_fused or matcher_extractor + matcher_lightglue, not both".into(),
+                ));
+            }
+            Some(MatcherModels::Fused(must_exist(
+                "pipeline",
+                "matcher_fused",
+                f,
+            )?))
+        }
+        _ => models(
+            matcher,
+            "matcher",
+            "keypoint extractor and LightGlue (or matcher_fused)",
+            [
+                ("matcher_extractor", &p.matcher_extractor),
+                ("matcher_lightglue", &p.matcher_lightglue),
+            ],
+        )?
+        .map(|(extractor, lightglue)| MatcherModels::Separate {
+            extractor,
+            lightglue,
+        }),
+    };
     let fp_batch = in_range(
         "pipeline",
         "fp_max_batch",

@@ -132,6 +132,8 @@ pub struct RawPipeline {
     pub matcher_extractor: Option<std::path::PathBuf>,
     /// LightGlue (matcher = "onnx").
     pub matcher_lightglue: Option<std::path::PathBuf>,
+    /// The fused SuperPoint + LightGlue pipeline export (matcher = "onnx"), instead of the two.
+    pub matcher_fused: Option<std::path::PathBuf>,
     /// FoundationPose refiner (pose = "onnx").
     pub fp_refiner: Option<std::path::PathBuf>,
     /// FoundationPose scorer (pose = "onnx").

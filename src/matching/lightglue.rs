@@ -24,6 +24,7 @@ use ort::value::{Tensor, TensorElementType as T};
 use super::orb::{ANY_SCALE, Similarity, ransac_points};
 use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::camera::RgbdFrame;
+use crate::imaging::Mask;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
 use crate::segment::Prompt;
 use crate::state::Reference;
@@ -49,6 +50,30 @@ const SUPERPOINT: ([TensorSpec; 1], [TensorSpec; 3]) = (
             name: "descriptors",
             ty: T::Float32,
             dims: &[1, -1, 256],
+        },
+    ],
+);
+const FUSED: ([TensorSpec; 1], [TensorSpec; 3]) = (
+    [TensorSpec {
+        name: "images",
+        ty: T::Float32,
+        dims: &[-1, 1, -1, -1],
+    }],
+    [
+        TensorSpec {
+            name: "keypoints",
+            ty: T::Int64,
+            dims: &[-1, -1, 2],
+        },
+        TensorSpec {
+            name: "matches",
+            ty: T::Int64,
+            dims: &[-1, 3],
+        },
+        TensorSpec {
+            name: "mscores",
+            ty: T::Float32,
+            dims: &[-1],
         },
     ],
 );
@@ -154,15 +179,25 @@ struct Prepared {
     view: Option<(f64, f64, f64, u32)>,
     /// Focal length over depth at enrollment (pixels per metre), when the pose is known.
     f_over_z: Option<f64>,
+    /// The view's margin around the part (candidates are cut with [`CANDIDATE_MARGIN`]).
+    margin: f64,
+    /// For the fused model: the reference image (or view) it is paired with, and the part's
+    /// pixels in it (matches off the part are dropped).
+    fused: Option<(image::RgbImage, Mask)>,
 }
+
+/// Keypoints of the reference and of an image, and the matches between them (indices).
+type PointMatches = (Vec<Point2<f64>>, Vec<Point2<f64>>, Vec<(usize, usize)>);
 
 /// A match: the similarity from the reference's keypoint coordinates and the inliers' points.
 type Found = (Similarity, Vec<Point2<f64>>);
 
 /// SuperPoint or ALIKED + LightGlue, then the depth blobs.
 pub struct LightGlueMatcher {
+    /// The extractor, or the fused pipeline model.
     extractor: Session,
-    glue: Session,
+    /// LightGlue; `None` with the fused export (it matches inside `extractor`).
+    glue: Option<Session>,
     extractor_file: String,
     glue_file: String,
     rgb: bool,
@@ -236,7 +271,7 @@ impl LightGlueMatcher {
         };
         Ok(LightGlueMatcher {
             extractor: ex,
-            glue,
+            glue: Some(glue),
             extractor_file: extractor.display().to_string(),
             glue_file: lightglue.display().to_string(),
             rgb,
@@ -250,10 +285,35 @@ impl LightGlueMatcher {
         })
     }
 
-    fn extract(&mut self, img: &image::RgbImage) -> Result<Keypoints, OnnxError> {
-        let (w, h) = img.dimensions();
-        let n = (w * h) as usize;
-        let (channels, data) = if self.rgb {
+    /// Loads and checks the fused SuperPoint + LightGlue pipeline export (`images` [2B,1,H,W]
+    /// → `keypoints` i64 [2B,K,2], `matches` i64 [M,3] as (pair, index 0, index 1), `mscores`).
+    pub fn open_fused(
+        options: &RuntimeOptions,
+        model: &Path,
+        max_blobs: usize,
+    ) -> Result<Self, OnnxError> {
+        let (session, _) = onnx::open(options, model, &FUSED.0, &[], &FUSED.1)?;
+        let file = model.display().to_string();
+        Ok(LightGlueMatcher {
+            extractor: session,
+            glue: None,
+            extractor_file: file.clone(),
+            glue_file: file,
+            rgb: false,
+            dim: 256,
+            outputs: ("matches", "mscores"),
+            reference: None,
+            blob: BlobMatcher::new(max_blobs),
+            rng: crate::rng::Rng::new(0x11_6e),
+            min_score: 0.2,
+            min_inliers: 6,
+        })
+    }
+
+    /// The image as the extractor's input: RGB or grey, 0..1, CHW.
+    fn pixels(img: &image::RgbImage, rgb: bool) -> (usize, Vec<f32>) {
+        let n = (img.width() * img.height()) as usize;
+        if rgb {
             let mut d = vec![0f32; 3 * n];
             for (i, p) in img.pixels().enumerate() {
                 for c in 0..3 {
@@ -267,7 +327,69 @@ impl LightGlueMatcher {
                 .map(|p| (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0)
                 .collect();
             (1, d)
+        }
+    }
+
+    /// The fused model on the reference image and `img` (same size): both images' keypoints
+    /// and the matches whose reference keypoint is on the part.
+    fn fused_matches(
+        &mut self,
+        reference: &image::RgbImage,
+        part: &Mask,
+        img: &image::RgbImage,
+    ) -> Result<PointMatches, OnnxError> {
+        let file = self.extractor_file.clone();
+        if reference.dimensions() != img.dimensions() {
+            return Err(OnnxError::Model {
+                file,
+                reason: format!(
+                    "the fused model pairs images of one size: reference {:?}, frame {:?}",
+                    reference.dimensions(),
+                    img.dimensions()
+                ),
+            });
+        }
+        let (w, h) = img.dimensions();
+        let (_, mut data) = Self::pixels(reference, false);
+        data.extend(Self::pixels(img, false).1);
+        let images = Tensor::from_array((vec![2usize, 1, h as usize, w as usize], data))
+            .map_err(|e| OnnxError::run(&file, e))?;
+        let out = self
+            .extractor
+            .run(ort::inputs!["images" => images])
+            .map_err(|e| OnnxError::run(&file, e))?;
+        let (shape, k) = out["keypoints"]
+            .try_extract_tensor::<i64>()
+            .map_err(|e| OnnxError::run(&file, e))?;
+        let per = shape.get(1).copied().unwrap_or(0).max(0) as usize;
+        let points = |i: usize| -> Vec<Point2<f64>> {
+            k[i * per * 2..(i + 1) * per * 2]
+                .chunks_exact(2)
+                .map(|p| Point2::new(p[0] as f64, p[1] as f64))
+                .collect()
         };
+        let (a, b) = (points(0), points(1));
+        let (_, m) = out["matches"]
+            .try_extract_tensor::<i64>()
+            .map_err(|e| OnnxError::run(&file, e))?;
+        let (_, sc) = out["mscores"]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| OnnxError::run(&file, e))?;
+        let on_part =
+            |p: &Point2<f64>| p.x >= 0.0 && p.y >= 0.0 && part.get(p.x as u32, p.y as u32);
+        let matches = m
+            .chunks_exact(3)
+            .zip(sc)
+            .filter(|(r, s)| **s >= self.min_score && r[0] == 0 && r[1] >= 0 && r[2] >= 0)
+            .map(|(r, _)| (r[1] as usize, r[2] as usize))
+            .filter(|&(i, j)| i < a.len() && j < b.len() && on_part(&a[i]))
+            .collect();
+        Ok((a, b, matches))
+    }
+
+    fn extract(&mut self, img: &image::RgbImage) -> Result<Keypoints, OnnxError> {
+        let (w, h) = img.dimensions();
+        let (channels, data) = Self::pixels(img, self.rgb);
         let file = self.extractor_file.clone();
         let image = Tensor::from_array((vec![1usize, channels, h as usize, w as usize], data))
             .map_err(|e| OnnxError::run(&file, e))?;
@@ -315,8 +437,11 @@ impl LightGlueMatcher {
             Tensor::from_array((shape, v)).map_err(|e| OnnxError::run(&file, e))
         };
         let (na, nb, d) = (a.points.len(), b.points.len(), self.dim);
-        let out = self
+        let glue = self
             .glue
+            .as_mut()
+            .expect("LightGlue of the two-model export");
+        let out = glue
             .run(ort::inputs![
                 "kpts0" => t(vec![1, na, 2], Self::normalised(a))?,
                 "kpts1" => t(vec![1, nb, 2], Self::normalised(b))?,
@@ -362,71 +487,101 @@ impl LightGlueMatcher {
             (Some(p), Some(k)) if p.translation().z > 0.0 => Some(k.fx / p.translation().z),
             _ => None,
         };
-        let (mut keys, view, centre) = if extent >= WHOLE_FRAME_PX {
-            (self.extract(&reference.image)?, None, interior)
+        // The fused model pairs the reference with each candidate window at one size, so
+        // its view has the candidates' margin.
+        let fused = self.glue.is_none();
+        let margin = if fused { CANDIDATE_MARGIN } else { VIEW_MARGIN };
+        let (img, view, centre) = if extent >= WHOLE_FRAME_PX {
+            (reference.image.clone(), None, interior)
         } else {
-            let side = (extent as f64 * VIEW_MARGIN).max(8.0);
+            let side = (extent as f64 * margin).max(8.0);
+            let size = (VIEW_PX as f64 * margin / VIEW_MARGIN).round() as u32;
             let view = (
                 x0 as f64 + bw as f64 / 2.0,
                 y0 as f64 + bh as f64 / 2.0,
                 side,
-                VIEW_PX,
+                size,
             );
-            let img = crate::imaging::square_view(&reference.image, view.0, view.1, side, VIEW_PX);
-            (self.extract(&img)?, Some(view), to_view(view, interior))
+            let img = crate::imaging::square_view(&reference.image, view.0, view.1, side, size);
+            (img, Some(view), to_view(view, interior))
         };
         // Only the part's keypoints (the reference is the part on white).
-        let on_part = |p: &Point2<f64>| {
+        let on_part = |x: f64, y: f64| {
             let (x, y) = match view {
-                Some(v) => to_source(v, (p.x, p.y)),
-                None => (p.x, p.y),
+                Some(v) => to_source(v, (x, y)),
+                None => (x, y),
             };
             let (x, y) = (x.round(), y.round());
             x >= 0.0 && y >= 0.0 && mask.get(x as u32, y as u32)
         };
-        let keep: Vec<bool> = keys.points.iter().map(on_part).collect();
-        let d = self.dim;
-        keys.descriptors = keys
-            .descriptors
-            .chunks_exact(d)
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .flat_map(|(c, _)| c.to_vec())
-            .collect();
-        keys.points = keys
-            .points
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(p, _)| *p)
-            .collect();
+        let (keys, fused) = if fused {
+            let mut part = Mask::new(img.width(), img.height());
+            for y in 0..img.height() {
+                for x in 0..img.width() {
+                    part.data[(y * img.width() + x) as usize] = on_part(x as f64, y as f64);
+                }
+            }
+            let empty = Keypoints {
+                points: Vec::new(),
+                descriptors: Vec::new(),
+                size: img.dimensions(),
+            };
+            (empty, Some((img, part)))
+        } else {
+            let mut keys = self.extract(&img)?;
+            let keep: Vec<bool> = keys.points.iter().map(|p| on_part(p.x, p.y)).collect();
+            let d = self.dim;
+            keys.descriptors = keys
+                .descriptors
+                .chunks_exact(d)
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .flat_map(|(c, _)| c.to_vec())
+                .collect();
+            keys.points = keys
+                .points
+                .iter()
+                .zip(&keep)
+                .filter(|(_, k)| **k)
+                .map(|(p, _)| *p)
+                .collect();
+            (keys, None)
+        };
         self.reference = Some(Prepared {
             key,
             keys,
             centre,
             view,
             f_over_z,
+            margin,
+            fused,
         });
         Ok(())
     }
 
-    /// Matches the prepared reference against `keys`; the similarity (reference → `keys`
-    /// coordinates) and its inliers' points, when found.
-    fn match_keys(
+    /// Matches the prepared reference against `img`; the similarity (reference → `img`
+    /// coordinates) and its inliers' points, when found. `scales` bounds the similarity's
+    /// scale, `tol_px` is the RANSAC inlier distance in `img` pixels.
+    fn match_image(
         &mut self,
-        keys: &Keypoints,
+        img: &image::RgbImage,
         scales: std::ops::RangeInclusive<f64>,
         tol_px: f64,
     ) -> Result<Option<Found>, OnnxError> {
         let prepared = self.reference.take().expect("prepared");
-        let matches = self.glue(&prepared.keys, keys);
-        let reference_points = prepared.keys.points.clone();
+        let result = match &prepared.fused {
+            Some((reference, part)) => self.fused_matches(reference, part, img),
+            None => self.extract(img).and_then(|keys| {
+                let m = self.glue(&prepared.keys, &keys)?;
+                Ok((prepared.keys.points.clone(), keys.points, m))
+            }),
+        };
         self.reference = Some(prepared);
-        let matches = matches?;
-        let tol = vec![tol_px; keys.points.len()];
+        let (reference_points, points, matches) = result?;
+        let tol = vec![tol_px; points.len()];
         let Some((sim, inliers)) = ransac_points(
             &reference_points,
-            &keys.points,
+            &points,
             &tol,
             &matches,
             scales,
@@ -443,10 +598,7 @@ impl LightGlueMatcher {
         if inliers.len() < self.min_inliers || inliers.len() * 4 < matches.len() {
             return Ok(None);
         }
-        Ok(Some((
-            sim,
-            inliers.iter().map(|m| keys.points[m.1]).collect(),
-        )))
+        Ok(Some((sim, inliers.iter().map(|m| points[m.1]).collect())))
     }
 
     /// Prompts from the learned match alone; empty when the part is not found. `candidates`
@@ -462,10 +614,9 @@ impl LightGlueMatcher {
         let Some(prepared) = &self.reference else {
             return Ok(Vec::new());
         };
-        let (centre, f_over_z) = (prepared.centre, prepared.f_over_z);
+        let (centre, f_over_z, margin) = (prepared.centre, prepared.f_over_z, prepared.margin);
         let Some(reference_view) = prepared.view else {
-            let keys = self.extract(&frame.color)?;
-            return Ok(match self.match_keys(&keys, ANY_SCALE, 4.0)? {
+            return Ok(match self.match_image(&frame.color, ANY_SCALE, 4.0)? {
                 Some((sim, points)) => prompts_from(&sim, centre, &points, frame),
                 None => Vec::new(),
             });
@@ -479,29 +630,26 @@ impl LightGlueMatcher {
             let Some(z) = depth_near(frame, x, y) else {
                 continue;
             };
-            // The window that shows the part as large as the reference's view does.
-            let widen = CANDIDATE_MARGIN / VIEW_MARGIN;
-            let side = widen
-                * match f_over_z {
-                    Some(fz) => reference_view.2 * (fx / z) / fz,
-                    None => VIEW_MARGIN * diameter_m * fx / z,
-                };
+            // The window that shows the part as large as the reference's view does, with
+            // the candidates' margin.
+            let widen = CANDIDATE_MARGIN / margin;
+            let side = match f_over_z {
+                Some(fz) => widen * reference_view.2 * (fx / z) / fz,
+                None => CANDIDATE_MARGIN * diameter_m * fx / z,
+            };
             if !(4.0..=4.0 * frame.intrinsics.width as f64).contains(&side) {
                 continue;
             }
-            let size = (VIEW_PX as f64 * widen).round() as u32;
+            let size = (reference_view.3 as f64 * widen).round() as u32;
             let view = (x + 0.5, y + 0.5, side, size);
             let img = crate::imaging::square_view(&frame.color, view.0, view.1, side, size);
-            let keys = self.extract(&img)?;
             tracing::debug!(
                 "lightglue: candidate ({x:.0}, {y:.0}) at {z:.3} m, window {side:.1} px"
             );
             // Depth-normalised views: the part has the same size in both.
-            let Some((sim, points)) = self.match_keys(
-                &keys,
-                DEPTH_SCALES,
-                VIEW_INLIER * VIEW_PX as f64 / VIEW_MARGIN,
-            )?
+            let part_px = reference_view.3 as f64 / margin;
+            let Some((sim, points)) =
+                self.match_image(&img, DEPTH_SCALES, VIEW_INLIER * part_px)?
             else {
                 continue;
             };

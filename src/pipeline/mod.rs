@@ -56,8 +56,17 @@ pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError>
     };
     let matcher: Box<dyn Matcher> = match config.and_then(|c| c.lightglue.as_ref().map(|m| (c, m)))
     {
-        Some((c, (extractor, glue))) => Box::new(
-            crate::matching::lightglue::LightGlueMatcher::open(&c.onnx, extractor, glue, 3)?,
+        Some((
+            c,
+            crate::config::MatcherModels::Separate {
+                extractor,
+                lightglue,
+            },
+        )) => Box::new(crate::matching::lightglue::LightGlueMatcher::open(
+            &c.onnx, extractor, lightglue, 3,
+        )?),
+        Some((c, crate::config::MatcherModels::Fused(model))) => Box::new(
+            crate::matching::lightglue::LightGlueMatcher::open_fused(&c.onnx, model, 3)?,
         ),
         None => Box::new(crate::matching::ReferenceMatcher::new(3)),
     };
