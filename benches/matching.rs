@@ -11,6 +11,8 @@
 //! `source scripts/setup.sh`); without them only the classical matcher is benched and the bench
 //! says so.
 
+mod common;
+
 use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -19,7 +21,7 @@ use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::eval::matching::{Labelled, MatchReport, score};
 use superpose::matching::lightglue::LightGlueMatcher;
 use superpose::matching::{Matcher, ReferenceMatcher};
-use superpose::mesh::{self, Units};
+
 use superpose::onnx::RuntimeOptions;
 use superpose::state::Reference;
 
@@ -38,14 +40,7 @@ fn line(r: &MatchReport) -> String {
 }
 
 fn bench(c: &mut Criterion) {
-    let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let gear = mesh::load(
-        &data.join("gear_industreal_isaacgymenvs/industreal_gear_small.obj"),
-        Units::Auto,
-    )
-    .expect("the shared gear mesh (set SUPERPOSE_SHARED_DATA)");
+    let gear = common::small_gear();
     let diameter = gear.diameter();
     let mut sim = Simulation::new(
         gear,

@@ -3,28 +3,22 @@
 //! frame's pose, the segmenter's tracking step, the reference matcher (ORB + blobs) on a
 //! frame, and one whole tracked frame through the pipeline (segment + track + loss tests).
 
-use std::path::PathBuf;
+mod common;
+
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::matching::{Matcher, ReferenceMatcher};
-use superpose::mesh::{self, Units, symmetry::SymmetrySpec};
+use superpose::mesh::symmetry::SymmetrySpec;
 use superpose::pipeline::{Pipeline, Request, Settings};
 use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel};
 use superpose::segment::{DepthSegmenter, Segmenter};
 use superpose::state::Reference;
 
 fn bench(c: &mut Criterion) {
-    let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let gear = mesh::load(
-        &data.join("gear_industreal_isaacgymenvs/industreal_gear_small.obj"),
-        Units::Auto,
-    )
-    .expect("the shared gear mesh (set SUPERPOSE_SHARED_DATA)");
+    let gear = common::small_gear();
     let mut sim = Simulation::new(
         gear.clone(),
         Scenario::Slow,

@@ -1,25 +1,18 @@
 //! Renderer benches (one thread): a 640×480 depth + mask of the small real gear (~20 k
 //! triangles), and the 252 FoundationPose-style 160×160 crops (RGB + XYZ) of registration.
 
-use std::path::PathBuf;
+mod common;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
 use superpose::geometry::{Intrinsics, PoseCo, so3};
-use superpose::mesh::{self, Units, primitives::icosphere_points};
+use superpose::mesh::{self, primitives::icosphere_points};
 use superpose::render::{
     CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject, render_crops,
 };
 
 fn gear() -> mesh::Mesh {
-    let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    mesh::load(
-        &data.join("gear_industreal_isaacgymenvs/industreal_gear_small.obj"),
-        Units::Auto,
-    )
-    .expect("the shared gear mesh (set SUPERPOSE_SHARED_DATA)")
+    common::small_gear()
 }
 
 /// A pose that puts the gear's centre 0.45 m in front of the camera, rotated by `rot`.
