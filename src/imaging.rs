@@ -87,6 +87,18 @@ impl DepthImage {
         (z.is_finite() && z > 0.0).then_some(z)
     }
 
+    /// Median valid depth in the (2r + 1)² pixels around `(x, y)`, metres; `None` if none
+    /// is valid.
+    pub fn median_around(&self, x: f64, y: f64, r: i64) -> Option<f64> {
+        let (cx, cy) = (x.round() as i64, y.round() as i64);
+        let zs: Vec<f32> = (-r..=r)
+            .flat_map(|dy| (-r..=r).map(move |dx| (cx + dx, cy + dy)))
+            .filter(|&(px, py)| px >= 0 && py >= 0)
+            .filter_map(|(px, py)| self.get(px as u32, py as u32))
+            .collect();
+        (!zs.is_empty()).then(|| median(zs))
+    }
+
     /// Reads a 16-bit (or 8-bit) grey PNG with the given metres per unit.
     pub fn read_png(path: &Path, metres_per_unit: f64) -> Result<Self, ImageError> {
         let img = open(path)?;
@@ -276,47 +288,95 @@ pub fn write_rgb(img: &image::RgbImage, path: &Path) -> Result<(), ImageError> {
     save(path, |p| img.save(p))
 }
 
-/// A square window of `img` — centre `(cx, cy)`, `side` pixels — resampled bilinearly to
-/// `size` × `size`, edges clamped. Pixel (u, v) of the view shows source point
-/// `(cx − side/2 + (u + ½)·side/size − ½, …)`: [`view_to_source`] maps back.
-pub fn square_view(
-    img: &image::RgbImage,
-    cx: f64,
-    cy: f64,
-    side: f64,
-    size: u32,
-) -> image::RgbImage {
+/// Median of non-empty depths (the upper one of an even count).
+pub fn median(mut zs: Vec<f32>) -> f64 {
+    let mid = zs.len() / 2;
+    *zs.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
+}
+
+/// How [`bilinear`] reads outside the image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Edge {
+    /// The nearest edge pixel.
+    Clamp,
+    /// The image tiles (textures).
+    Wrap,
+}
+
+/// Bilinear sample of `img` at continuous pixel coordinates (pixel centres at +½), 0..255 per
+/// channel.
+pub fn bilinear(img: &image::RgbImage, x: f64, y: f64, edge: Edge) -> [f32; 3] {
     let (w, h) = (img.width() as i64, img.height() as i64);
-    let px = |x: i64, y: i64| {
-        img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32)
-            .0
+    let (x, y) = (x - 0.5, y - 0.5);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+    let (x0, y0) = (x0 as i64, y0 as i64);
+    let px = |xi: i64, yi: i64| {
+        let (xi, yi) = match edge {
+            Edge::Clamp => (xi.clamp(0, w - 1), yi.clamp(0, h - 1)),
+            Edge::Wrap => (xi.rem_euclid(w), yi.rem_euclid(h)),
+        };
+        img.get_pixel(xi as u32, yi as u32).0.map(f32::from)
     };
-    image::RgbImage::from_fn(size, size, |u, v| {
-        let (x, y) = view_to_source((cx, cy, side, size), u as f64 + 0.5, v as f64 + 0.5);
-        let (x, y) = (x - 0.5, y - 0.5);
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let (x0, y0) = (x0 as i64, y0 as i64);
-        let (a, b, c, d) = (
-            px(x0, y0),
-            px(x0 + 1, y0),
-            px(x0, y0 + 1),
-            px(x0 + 1, y0 + 1),
-        );
-        image::Rgb(std::array::from_fn(|k| {
-            let top = a[k] as f64 * (1.0 - fx) + b[k] as f64 * fx;
-            let bottom = c[k] as f64 * (1.0 - fx) + d[k] as f64 * fx;
-            (top * (1.0 - fy) + bottom * fy).round() as u8
-        }))
+    let (a, b, c, d) = (
+        px(x0, y0),
+        px(x0 + 1, y0),
+        px(x0, y0 + 1),
+        px(x0 + 1, y0 + 1),
+    );
+    std::array::from_fn(|ch| {
+        let top = a[ch] + (b[ch] - a[ch]) * fx;
+        let bottom = c[ch] + (d[ch] - c[ch]) * fx;
+        top + (bottom - top) * fy
     })
 }
 
-/// A point of a [`square_view`] `(cx, cy, side, size)` in source pixel coordinates (both
-/// continuous, pixel centres at +½).
-pub fn view_to_source(view: (f64, f64, f64, u32), u: f64, v: f64) -> (f64, f64) {
-    let (cx, cy, side, size) = view;
-    let k = side / size as f64;
-    (cx - side / 2.0 + u * k, cy - side / 2.0 + v * k)
+/// A square window of an image — centre `(cx, cy)` in continuous pixel coordinates, `side`
+/// pixels — shown at `size` × `size`. [`SquareView::cut`] resamples it; the maps convert
+/// pixel-index coordinates (integers at pixel centres) both ways.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SquareView {
+    /// Centre, continuous source coordinates.
+    pub cx: f64,
+    /// Centre, continuous source coordinates.
+    pub cy: f64,
+    /// Side in source pixels.
+    pub side: f64,
+    /// Side in view pixels.
+    pub size: u32,
+}
+
+impl SquareView {
+    /// Source pixels per view pixel.
+    pub fn scale(&self) -> f64 {
+        self.side / self.size as f64
+    }
+
+    /// A view pixel (pixel-index coordinates) in the source's.
+    pub fn to_source(&self, (u, v): (f64, f64)) -> (f64, f64) {
+        let k = self.scale();
+        (
+            self.cx - self.side / 2.0 + (u + 0.5) * k - 0.5,
+            self.cy - self.side / 2.0 + (v + 0.5) * k - 0.5,
+        )
+    }
+
+    /// A source pixel (pixel-index coordinates) in the view's.
+    pub fn to_view(&self, (x, y): (f64, f64)) -> (f64, f64) {
+        let k = self.scale();
+        (
+            (x + 0.5 - (self.cx - self.side / 2.0)) / k - 0.5,
+            (y + 0.5 - (self.cy - self.side / 2.0)) / k - 0.5,
+        )
+    }
+
+    /// The window of `img`, resampled bilinearly, edges clamped.
+    pub fn cut(&self, img: &image::RgbImage) -> image::RgbImage {
+        image::RgbImage::from_fn(self.size, self.size, |u, v| {
+            let (x, y) = self.to_source((u as f64, v as f64));
+            image::Rgb(bilinear(img, x + 0.5, y + 0.5, Edge::Clamp).map(|c| c.round() as u8))
+        })
+    }
 }
 
 fn save(
@@ -338,26 +398,46 @@ mod tests {
         let mut img = image::RgbImage::from_pixel(64, 48, image::Rgb([200, 200, 200]));
         img.put_pixel(30, 20, image::Rgb([0, 0, 0]));
         // A 16-pixel window around (31.5, 21.5) shown at 64 × 64: 4× magnification.
-        let view = (31.5, 21.5, 16.0, 64);
-        let v = square_view(&img, view.0, view.1, view.2, view.3);
+        let view = SquareView {
+            cx: 31.5,
+            cy: 21.5,
+            side: 16.0,
+            size: 64,
+        };
+        let v = view.cut(&img);
         let darkest = v
             .enumerate_pixels()
             .min_by_key(|p| p.2.0[0])
             .map(|p| (p.0, p.1))
             .unwrap();
-        // Pixel (30, 20) spans 30..31 × 20..21 in continuous coordinates: its centre
-        // (30.5, 20.5) is 1 px left and up of the window's centre, 4 view pixels.
-        let (x, y) = view_to_source(view, darkest.0 as f64 + 0.5, darkest.1 as f64 + 0.5);
+        // Pixel (30, 20) is 1 px left and up of the window's centre, 4 view pixels.
+        let (x, y) = view.to_source((darkest.0 as f64, darkest.1 as f64));
         assert!(
-            (x - 30.5).abs() <= 0.5 && (y - 20.5).abs() <= 0.5,
+            (x - 30.0).abs() <= 0.5 && (y - 20.0).abs() <= 0.5,
             "({x}, {y})"
         );
+        let back = view.to_view((x, y));
+        assert!(
+            (back.0 - darkest.0 as f64).abs() < 1e-9 && (back.1 - darkest.1 as f64).abs() < 1e-9
+        );
         // The same size and centre: the image itself.
-        let same = square_view(&img, 32.0, 24.0, 64.0, 64);
+        let same = SquareView {
+            cx: 32.0,
+            cy: 24.0,
+            side: 64.0,
+            size: 64,
+        }
+        .cut(&img);
         assert_eq!(same.get_pixel(30, 20 + 8).0, [0, 0, 0]);
         assert_eq!(same.get_pixel(5, 5 + 8).0, [200, 200, 200]);
         // Outside the image: the edge pixels, clamped.
-        let off = square_view(&img, -100.0, -100.0, 10.0, 4);
+        let off = SquareView {
+            cx: -100.0,
+            cy: -100.0,
+            side: 10.0,
+            size: 4,
+        }
+        .cut(&img);
         assert_eq!(off.get_pixel(0, 0).0, [200, 200, 200]);
     }
 

@@ -156,7 +156,7 @@ pub fn score(
             }
         }
         visible += usize::from(is_visible);
-        absent += usize::from(is_absent && !is_visible);
+        absent += usize::from(is_absent);
         per_frame.push(MatchFrame {
             im_id: f.im_id,
             visib_fract: f.visib_fract,

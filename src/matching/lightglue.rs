@@ -24,7 +24,7 @@ use ort::value::{Tensor, TensorElementType as T};
 use super::orb::{ANY_SCALE, Similarity, ransac_points};
 use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::camera::RgbdFrame;
-use crate::imaging::Mask;
+use crate::imaging::{Mask, SquareView};
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
 use crate::segment::Prompt;
 use crate::state::Reference;
@@ -175,8 +175,8 @@ struct Prepared {
     keys: Keypoints,
     /// The reference's interior point, in the keypoints' coordinates.
     centre: (f64, f64),
-    /// The view `(cx, cy, side, size)` the keypoints are in; `None`: the whole image.
-    view: Option<(f64, f64, f64, u32)>,
+    /// The view the keypoints are in; `None`: the whole image.
+    view: Option<SquareView>,
     /// Focal length over depth at enrollment (pixels per metre), when the pose is known.
     f_over_z: Option<f64>,
     /// The view's margin around the part (candidates are cut with [`CANDIDATE_MARGIN`]).
@@ -269,11 +269,34 @@ impl LightGlueMatcher {
             }
             Err(e) => return Err(e),
         };
-        Ok(LightGlueMatcher {
-            extractor: ex,
-            glue: Some(glue),
-            extractor_file: extractor.display().to_string(),
-            glue_file: lightglue.display().to_string(),
+        Ok(Self::with(
+            (ex, extractor),
+            Some((glue, lightglue)),
+            rgb,
+            dim,
+            outputs,
+            max_blobs,
+        ))
+    }
+
+    /// The matcher around loaded sessions (and the files they came from), with the defaults.
+    fn with(
+        extractor: (Session, &Path),
+        glue: Option<(Session, &Path)>,
+        rgb: bool,
+        dim: usize,
+        outputs: (&'static str, &'static str),
+        max_blobs: usize,
+    ) -> Self {
+        let extractor_file = extractor.1.display().to_string();
+        let glue_file = glue
+            .as_ref()
+            .map_or(extractor_file.clone(), |g| g.1.display().to_string());
+        LightGlueMatcher {
+            extractor: extractor.0,
+            glue: glue.map(|g| g.0),
+            extractor_file,
+            glue_file,
             rgb,
             dim,
             outputs,
@@ -282,7 +305,7 @@ impl LightGlueMatcher {
             rng: crate::rng::Rng::new(0x11_6e),
             min_score: 0.2,
             min_inliers: 6,
-        })
+        }
     }
 
     /// Loads and checks the fused SuperPoint + LightGlue pipeline export (`images` [2B,1,H,W]
@@ -293,21 +316,14 @@ impl LightGlueMatcher {
         max_blobs: usize,
     ) -> Result<Self, OnnxError> {
         let (session, _) = onnx::open(options, model, &FUSED.0, &[], &FUSED.1)?;
-        let file = model.display().to_string();
-        Ok(LightGlueMatcher {
-            extractor: session,
-            glue: None,
-            extractor_file: file.clone(),
-            glue_file: file,
-            rgb: false,
-            dim: 256,
-            outputs: ("matches", "mscores"),
-            reference: None,
-            blob: BlobMatcher::new(max_blobs),
-            rng: crate::rng::Rng::new(0x11_6e),
-            min_score: 0.2,
-            min_inliers: 6,
-        })
+        Ok(Self::with(
+            (session, model),
+            None,
+            false,
+            256,
+            ("matches", "mscores"),
+            max_blobs,
+        ))
     }
 
     /// The image as the extractor's input: RGB or grey, 0..1, CHW.
@@ -496,19 +512,22 @@ impl LightGlueMatcher {
         } else {
             let side = (extent as f64 * margin).max(8.0);
             let size = (VIEW_PX as f64 * margin / VIEW_MARGIN).round() as u32;
-            let view = (
-                x0 as f64 + bw as f64 / 2.0,
-                y0 as f64 + bh as f64 / 2.0,
+            let view = SquareView {
+                cx: x0 as f64 + bw as f64 / 2.0,
+                cy: y0 as f64 + bh as f64 / 2.0,
                 side,
                 size,
-            );
-            let img = crate::imaging::square_view(&reference.image, view.0, view.1, side, size);
-            (img, Some(view), to_view(view, interior))
+            };
+            (
+                view.cut(&reference.image),
+                Some(view),
+                view.to_view(interior),
+            )
         };
         // Only the part's keypoints (the reference is the part on white).
         let on_part = |x: f64, y: f64| {
             let (x, y) = match view {
-                Some(v) => to_source(v, (x, y)),
+                Some(v) => v.to_source((x, y)),
                 None => (x, y),
             };
             let (x, y) = (x.round(), y.round());
@@ -601,6 +620,21 @@ impl LightGlueMatcher {
         Ok(Some((sim, inliers.iter().map(|m| points[m.1]).collect())))
     }
 
+    /// [`Self::feature_prompts`], an ONNX failure logged as "not found".
+    fn learned(
+        &mut self,
+        reference: &Reference,
+        frame: &RgbdFrame,
+        blobs: &[Prompt],
+        diameter_m: f64,
+    ) -> Vec<Prompt> {
+        self.feature_prompts(reference, frame, blobs, diameter_m)
+            .unwrap_or_else(|e| {
+                tracing::warn!("lightglue: {e}");
+                Vec::new()
+            })
+    }
+
     /// Prompts from the learned match alone; empty when the part is not found. `candidates`
     /// are where the depth blobs are (used for parts smaller than [`WHOLE_FRAME_PX`]).
     pub fn feature_prompts(
@@ -627,27 +661,31 @@ impl LightGlueMatcher {
             let Some(&(x, y)) = c.positive.first() else {
                 continue;
             };
-            let Some(z) = depth_near(frame, x, y) else {
+            let Some(z) = frame.depth.median_around(x, y, 2) else {
                 continue;
             };
             // The window that shows the part as large as the reference's view does, with
             // the candidates' margin.
             let widen = CANDIDATE_MARGIN / margin;
             let side = match f_over_z {
-                Some(fz) => widen * reference_view.2 * (fx / z) / fz,
+                Some(fz) => widen * reference_view.side * (fx / z) / fz,
                 None => CANDIDATE_MARGIN * diameter_m * fx / z,
             };
             if !(4.0..=4.0 * frame.intrinsics.width as f64).contains(&side) {
                 continue;
             }
-            let size = (reference_view.3 as f64 * widen).round() as u32;
-            let view = (x + 0.5, y + 0.5, side, size);
-            let img = crate::imaging::square_view(&frame.color, view.0, view.1, side, size);
+            let view = SquareView {
+                cx: x + 0.5,
+                cy: y + 0.5,
+                side,
+                size: (reference_view.size as f64 * widen).round() as u32,
+            };
+            let img = view.cut(&frame.color);
             tracing::debug!(
                 "lightglue: candidate ({x:.0}, {y:.0}) at {z:.3} m, window {side:.1} px"
             );
             // Depth-normalised views: the part has the same size in both.
-            let part_px = reference_view.3 as f64 / margin;
+            let part_px = reference_view.size as f64 / margin;
             let Some((sim, points)) =
                 self.match_image(&img, DEPTH_SCALES, VIEW_INLIER * part_px)?
             else {
@@ -657,7 +695,7 @@ impl LightGlueMatcher {
                 let points: Vec<Point2<f64>> = points
                     .iter()
                     .map(|p| {
-                        let (x, y) = to_source(view, (p.x, p.y));
+                        let (x, y) = view.to_source((p.x, p.y));
                         Point2::new(x, y)
                     })
                     .collect();
@@ -671,48 +709,14 @@ impl LightGlueMatcher {
     }
 }
 
-/// A point of the source image (pixel-index coordinates) in a view's.
-fn to_view(view: (f64, f64, f64, u32), p: (f64, f64)) -> (f64, f64) {
-    let (cx, cy, side, size) = view;
-    let k = size as f64 / side;
-    let (u, v) = (
-        (p.0 + 0.5 - (cx - side / 2.0)) * k,
-        (p.1 + 0.5 - (cy - side / 2.0)) * k,
-    );
-    (u - 0.5, v - 0.5)
-}
-
-/// A point of a view (pixel-index coordinates) in the source image's.
-fn to_source(view: (f64, f64, f64, u32), p: (f64, f64)) -> (f64, f64) {
-    let (x, y) = crate::imaging::view_to_source(view, p.0 + 0.5, p.1 + 0.5);
-    (x - 0.5, y - 0.5)
-}
-
 /// The similarity taking a view's pixel-index coordinates to the source's.
-fn view_similarity(view: (f64, f64, f64, u32)) -> Similarity {
-    let k = view.2 / view.3 as f64;
-    let (tx, ty) = to_source(view, (0.0, 0.0));
+fn view_similarity(view: SquareView) -> Similarity {
+    let (tx, ty) = view.to_source((0.0, 0.0));
     Similarity {
-        scale: k,
+        scale: view.scale(),
         angle: 0.0,
         t: nalgebra::Vector2::new(tx, ty),
     }
-}
-
-/// Median valid depth in the 5 × 5 pixels around (x, y), metres.
-fn depth_near(frame: &RgbdFrame, x: f64, y: f64) -> Option<f64> {
-    let (cx, cy) = (x.round() as i64, y.round() as i64);
-    let mut v: Vec<f32> = (-2..=2)
-        .flat_map(|dy| (-2..=2).map(move |dx| (cx + dx, cy + dy)))
-        .filter(|&(px, py)| px >= 0 && py >= 0)
-        .filter_map(|(px, py)| frame.depth.get(px as u32, py as u32))
-        .filter(|z| *z > 0.0)
-        .collect();
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f32::total_cmp);
-    Some(v[v.len() / 2] as f64)
 }
 
 impl Matcher for LightGlueMatcher {
@@ -750,40 +754,28 @@ impl Matcher for LightGlueMatcher {
     }
 }
 
-impl LightGlueMatcher {
-    /// [`Self::feature_prompts`], an ONNX failure logged as "not found".
-    fn learned(
-        &mut self,
-        reference: &Reference,
-        frame: &RgbdFrame,
-        blobs: &[Prompt],
-        diameter_m: f64,
-    ) -> Vec<Prompt> {
-        self.feature_prompts(reference, frame, blobs, diameter_m)
-            .unwrap_or_else(|e| {
-                tracing::warn!("lightglue: {e}");
-                Vec::new()
-            })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn view_coordinates_round_trip_and_the_view_similarity_agrees() {
-        let view = (293.0, 218.0, 45.0, VIEW_PX);
+        let view = SquareView {
+            cx: 293.0,
+            cy: 218.0,
+            side: 45.0,
+            size: VIEW_PX,
+        };
         let sim = view_similarity(view);
         for p in [(0.0, 0.0), (127.5, 127.5), (12.0, 250.0)] {
-            let (x, y) = to_source(view, p);
-            let back = to_view(view, (x, y));
+            let (x, y) = view.to_source(p);
+            let back = view.to_view((x, y));
             assert!((back.0 - p.0).abs() < 1e-9 && (back.1 - p.1).abs() < 1e-9);
             let q = sim.apply(&Point2::new(p.0, p.1));
             assert!((q.x - x).abs() < 1e-9 && (q.y - y).abs() < 1e-9);
         }
         // The view's centre is the window's centre: pixel-index 127.5 is continuous 128.
-        let c = to_source(view, (127.5, 127.5));
+        let c = view.to_source((127.5, 127.5));
         assert!(
             (c.0 - 292.5).abs() < 1e-9 && (c.1 - 217.5).abs() < 1e-9,
             "{c:?}"

@@ -24,11 +24,6 @@ use std::time::{Duration, Instant};
 use nalgebra::UnitQuaternion;
 
 use crate::camera::RgbdFrame;
-
-/// Largest turn from the tracked pose a registration from a fresh segmentation may make.
-const FRESH_TURN: f64 = 45.0 * std::f64::consts::PI / 180.0;
-/// How much better than the tracked quality that registration must score.
-const FRESH_MARGIN: f64 = 0.15;
 use crate::config::Config;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -39,6 +34,11 @@ use crate::render::{RenderOptions, Renderer, SceneObject};
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
 use supervisor::{AreaMemory, centroid_check};
+
+/// Largest turn from the tracked pose a registration from a fresh segmentation may make.
+const FRESH_TURN: f64 = 45.0 * std::f64::consts::PI / 180.0;
+/// How much better than the tracked quality that registration must score.
+const FRESH_MARGIN: f64 = 0.15;
 
 /// A pose estimator, a segmenter and a matcher.
 pub type Stages = (Box<dyn PoseEstimator>, Box<dyn Segmenter>, Box<dyn Matcher>);
@@ -746,11 +746,6 @@ impl Pipeline {
                 if off.is_some_and(|c| c.lost()) {
                     continue;
                 }
-                // The fresh mask corrects where the part is and a lagging turn (a fast part's
-                // 10–30°), not a flip: a turn of more than FRESH_TURN from the track (an
-                // occluder's cut read as the hub on the other side) is not taken from it.
-                // It must also clearly beat the track (by FRESH_MARGIN): a marginal gain is
-                // as likely an occluder's cut as a correction.
                 // The tracking mask's registration is there to fix how the part is turned; its
                 // centre stays within half a diameter of the track (an occluder's pixels in
                 // the mask pull it onto the occluder's depth, diameters away).
@@ -758,6 +753,11 @@ impl Pipeline {
                 if !is_fresh && (centre(&cands[0].pose) - centre(&tracked.pose)).norm() > 0.5 * d {
                     continue;
                 }
+                // The fresh mask corrects where the part is and a lagging turn (a fast part's
+                // 10–30°), not a flip: a turn of more than FRESH_TURN from the track (an
+                // occluder's cut read as the hub on the other side) is not taken from it.
+                // It must also clearly beat the track (by FRESH_MARGIN): a marginal gain is
+                // as likely an occluder's cut as a correction.
                 if is_fresh {
                     let r = tracked.pose.rotation();
                     let c = self.model.symmetry.canonicalize(&cands[0].pose, &r);

@@ -6,7 +6,7 @@ use nalgebra::Point3;
 
 use super::NoPose;
 use crate::camera::RgbdFrame;
-use crate::imaging::Mask;
+use crate::imaging::{Mask, median};
 
 /// Fewest valid depth pixels a mask needs before a pose is attempted.
 pub const MIN_DEPTH_PIXELS: usize = 30;
@@ -183,12 +183,6 @@ fn remove_support_plane(
             .collect(),
         _ => points,
     }
-}
-
-/// Median of non-empty depths (the upper one of an even count).
-fn median(mut zs: Vec<f32>) -> f64 {
-    let mid = zs.len() / 2;
-    *zs.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
 }
 
 /// Bilateral filter of the depth at `(x, y)` over a 5×5 window restricted to the mask:

@@ -399,31 +399,8 @@ fn albedo(mesh: &Mesh, t: usize, tri: &[usize; 3], bary: &[f64; 3]) -> [f32; 3] 
 
 /// Bilinear texture lookup, tiling; OBJ's `v = 0` is the bottom row.
 fn sample_bilinear(tex: &image::RgbImage, u: f64, v: f64) -> [f32; 3] {
-    let (w, h) = (tex.width() as i64, tex.height() as i64);
-    let x = u * w as f64 - 0.5;
-    let y = (1.0 - v) * h as f64 - 0.5;
-    let (x0, y0) = (floor_i(x), floor_i(y));
-    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-    // Wrap around in both directions (textures tile).
-    let px = |xi: i64, yi: i64| {
-        let p = tex
-            .get_pixel(xi.rem_euclid(w) as u32, yi.rem_euclid(h) as u32)
-            .0;
-        [p[0] as f32, p[1] as f32, p[2] as f32]
-    };
-    let (a, b, c, d) = (
-        px(x0, y0),
-        px(x0 + 1, y0),
-        px(x0, y0 + 1),
-        px(x0 + 1, y0 + 1),
-    );
-    let mut out = [0.0; 3];
-    for ch in 0..3 {
-        let top = a[ch] + (b[ch] - a[ch]) * fx;
-        let bottom = c[ch] + (d[ch] - c[ch]) * fx;
-        out[ch] = (top + (bottom - top) * fy) * (1.0 / 255.0);
-    }
-    out
+    let (x, y) = (u * tex.width() as f64, (1.0 - v) * tex.height() as f64);
+    crate::imaging::bilinear(tex, x, y, crate::imaging::Edge::Wrap).map(|c| c * (1.0 / 255.0))
 }
 
 /// The buffers pass 1 writes for one object.
