@@ -146,23 +146,31 @@ def decoder(path, orig):
     save(graph, path)
 
 
+def darkest(image, flat_shape, keypoints):
+    """Nodes giving `keypoints` (x, y) i64 [B,K,2] and `vals`: the K = `k` darkest pixels of
+    each image in `image` [B,1,H,W] (0..1), darkest first. Uses the initialisers i3, i4, one,
+    k, ax2 and the tensor `flat_shape` ([B, -1])."""
+    return [
+        helper.make_node("Shape", [image], ["shp"]),
+        helper.make_node("Slice", ["shp", "i3", "i4"], ["wdim"]),
+        helper.make_node("Sub", ["one", image], ["dark"]),
+        helper.make_node("Reshape", ["dark", flat_shape], ["flat"]),
+        helper.make_node("TopK", ["flat", "k"], ["vals", "idx"], axis=1),
+        helper.make_node("Mod", ["idx", "wdim"], ["x"]),
+        helper.make_node("Div", ["idx", "wdim"], ["y"]),
+        helper.make_node("Unsqueeze", ["x", "ax2"], ["x3"]),
+        helper.make_node("Unsqueeze", ["y", "ax2"], ["y3"]),
+        helper.make_node("Concat", ["x3", "y3"], [keypoints], axis=2),
+    ]
+
+
 def extractor(path, channels, kdtype, dim, n=16):
     nodes = []
     if channels == 3:
         nodes.append(helper.make_node("ReduceMean", ["image", "ax1"], ["gray"], keepdims=1))
     else:
         nodes.append(helper.make_node("Identity", ["image"], ["gray"]))
-    nodes += [
-        helper.make_node("Shape", ["gray"], ["shp"]),
-        helper.make_node("Slice", ["shp", "i3", "i4"], ["wdim"]),
-        helper.make_node("Sub", ["one", "gray"], ["dark"]),
-        helper.make_node("Reshape", ["dark", "flat_shape"], ["flat"]),
-        helper.make_node("TopK", ["flat", "k"], ["vals", "idx"], axis=1),
-        helper.make_node("Mod", ["idx", "wdim"], ["x"]),
-        helper.make_node("Div", ["idx", "wdim"], ["y"]),
-        helper.make_node("Unsqueeze", ["x", "ax2"], ["x3"]),
-        helper.make_node("Unsqueeze", ["y", "ax2"], ["y3"]),
-        helper.make_node("Concat", ["x3", "y3"], ["kp_i64"], axis=2),
+    nodes += darkest("gray", "flat_shape", "kp_i64") + [
         helper.make_node("Identity", ["vals"], ["scores"]),
         helper.make_node("ConstantOfShape", ["desc_shape"], ["descriptors"],
                          value=helper.make_tensor("v", TensorProto.FLOAT, [1], [0.0])),
@@ -222,18 +230,10 @@ def lightglue(path, dim, names):
 
 def fused(path, n=16):
     nodes = [
-        helper.make_node("Shape", ["images"], ["shp"]),
-        helper.make_node("Slice", ["shp", "i0", "i1"], ["bdim"]),
-        helper.make_node("Slice", ["shp", "i3", "i4"], ["wdim"]),
+        helper.make_node("Shape", ["images"], ["shp_b"]),
+        helper.make_node("Slice", ["shp_b", "i0", "i1"], ["bdim"]),
         helper.make_node("Concat", ["bdim", "minus1"], ["flat_shape"], axis=0),
-        helper.make_node("Sub", ["one", "images"], ["dark"]),
-        helper.make_node("Reshape", ["dark", "flat_shape"], ["flat"]),
-        helper.make_node("TopK", ["flat", "k"], ["vals", "idx"], axis=1),
-        helper.make_node("Mod", ["idx", "wdim"], ["x"]),
-        helper.make_node("Div", ["idx", "wdim"], ["y"]),
-        helper.make_node("Unsqueeze", ["x", "ax2"], ["x3"]),
-        helper.make_node("Unsqueeze", ["y", "ax2"], ["y3"]),
-        helper.make_node("Concat", ["x3", "y3"], ["keypoints"], axis=2),
+    ] + darkest("images", "flat_shape", "keypoints") + [
         helper.make_node("Range", ["zero_i", "n_i", "one_i"], ["r"]),
         helper.make_node("Unsqueeze", ["r", "ax1"], ["r2"]),
         helper.make_node("Mul", ["r2", "zero_i"], ["z2"]),
