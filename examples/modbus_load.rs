@@ -2,10 +2,12 @@
 //! read latency percentiles and errors. Without `--addr` a server runs in this process with a
 //! stand-in pipeline publishing 30 results a second; with `--addr HOST:PORT` the clients poll a
 //! running daemon, and the capture → publish latency the daemon reports (register 32) is
-//! collected once per new result and printed too (`scripts/daemon_load.sh`).
+//! collected once per new result and printed too, with the pipeline's rate and dropped frames
+//! over the run from the frame counters (registers 35–38) — measured in the same run as the
+//! read latency (`scripts/daemon_load.sh`).
 //!
 //! `cargo run --release --example modbus_load -- [CLIENTS] [HZ] [SECONDS] [--addr HOST:PORT]`
-//! (default 32 50 60).
+//! (default 64 100 60).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -24,8 +26,8 @@ async fn main() -> anyhow::Result<()> {
         .map(|a| a.parse())
         .transpose()?;
     let args: Vec<f64> = argv.iter().filter_map(|a| a.parse().ok()).collect();
-    let clients = args.first().copied().unwrap_or(32.0) as usize;
-    let hz = args.get(1).copied().unwrap_or(50.0);
+    let clients = args.first().copied().unwrap_or(64.0) as usize;
+    let hz = args.get(1).copied().unwrap_or(100.0);
     let seconds = args.get(2).copied().unwrap_or(60.0);
     let state = Arc::new(PlcState::new(InputImage::encode(
         &Snapshot::default(),
@@ -66,6 +68,19 @@ async fn main() -> anyhow::Result<()> {
             tokio::time::sleep(Duration::from_millis(33)).await;
         }
     });
+    let counters = |r: &[u16]| {
+        (
+            ((r[35] as u32) << 16) | r[36] as u32,
+            ((r[37] as u32) << 16) | r[38] as u32,
+        )
+    };
+    let start_counters = if external.is_some() {
+        let mut ctx = tcp::connect(addr).await?;
+        let r = ctx.read_holding_registers(0, 50).await??;
+        Some((Instant::now(), counters(&r)))
+    } else {
+        None
+    };
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     let mut tasks = Vec::new();
     for _ in 0..clients {
@@ -115,6 +130,18 @@ async fn main() -> anyhow::Result<()> {
         p(0.99),
         all[all.len() - 1]
     );
+    if let Some((t0, (processed0, dropped0))) = start_counters {
+        let mut ctx = tcp::connect(addr).await?;
+        let r = ctx.read_holding_registers(0, 50).await??;
+        let (processed, dropped) = counters(&r);
+        let dt = t0.elapsed().as_secs_f64();
+        let frames = processed.wrapping_sub(processed0);
+        println!(
+            "pipeline over the same {dt:.0} s: {frames} frames processed ({:.1} fps), {} camera frames dropped",
+            frames as f64 / dt,
+            dropped.wrapping_sub(dropped0)
+        );
+    }
     if external.is_some() && !pipeline.is_empty() {
         pipeline.sort_by(f64::total_cmp);
         let q = |x: f64| pipeline[((pipeline.len() - 1) as f64 * x) as usize];

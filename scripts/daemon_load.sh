@@ -1,18 +1,25 @@
 #!/usr/bin/env bash
 # The daemon under load: `superpose run` on the demo config (the simulated camera at 30 fps),
-# 32 Modbus clients polling the result block at 50 Hz for SECONDS (default 60); prints the read
-# latency, the capture → publish latency the daemon reports, and the daemon's resident memory.
-# Usage: scripts/daemon_load.sh [SECONDS]. Needs the demo scene (scripts/demo.sh makes it).
+# CLIENTS Modbus clients (default 64) polling the result block at HZ (default 100) for SECONDS
+# (default 60); prints the read latency (p50/p99/max), the pipeline's rate and dropped frames in
+# the same run, the capture → publish latency the daemon reports, and its resident memory.
+# Usage: scripts/daemon_load.sh [SECONDS] [CLIENTS] [HZ]. Needs the demo scene (scripts/demo.sh
+# makes it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-60}
+clients=${2:-64}
+hz=${3:-100}
 cargo build --release --workspace -q --examples
 [ -f out/demo/slow/scenario.json ] || { echo "run scripts/demo.sh once first (it renders out/demo)" >&2; exit 2; }
-./target/release/superpose run --config config/demo.toml --listen 127.0.0.1:5021 2>out/demo/load-daemon.log &
+# The demo config, with room for the clients (paths made relative to out/demo).
+sed -e 's|"\.\./out/demo/|"|' -e "s/^max_clients = [0-9]*/max_clients = $((clients + 8))/" \
+    config/demo.toml > out/demo/load.toml
+./target/release/superpose run --config out/demo/load.toml --listen 127.0.0.1:5021 2>out/demo/load-daemon.log &
 pid=$!
 trap 'kill $pid 2>/dev/null || true' EXIT
 sleep 2
-./target/release/examples/modbus_load 32 50 "$seconds" --addr 127.0.0.1:5021
+./target/release/examples/modbus_load "$clients" "$hz" "$seconds" --addr 127.0.0.1:5021
 echo "daemon resident memory: $(grep VmRSS /proc/$pid/status | awk '{print $2/1024 " MB"}') now, peak $(grep VmHWM /proc/$pid/status | awk '{print $2/1024 " MB"}')"
 kill -TERM $pid
 wait $pid && echo "daemon stopped cleanly (exit 0)"

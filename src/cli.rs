@@ -282,8 +282,23 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::CheckConfig { file } => {
             let c = superpose::config::load(&file).map_err(|e| Failure::Input(e.into()))?;
+            // ONNX stages: open every model and check its interface exactly as the daemon does
+            // at start, so a wrong file is found before deployment, not on site.
+            let onnx = c.sam2.is_some() || c.lightglue.is_some() || c.foundationpose.is_some();
+            let stages = if onnx {
+                let (pose, segmenter, matcher) = superpose::pipeline::stages(Some(&c))
+                    .map_err(|e| Failure::Input(anyhow::anyhow!("{}: {e}", file.display())))?;
+                format!(
+                    ", models checked: segmenter {}, matcher {}, pose {}",
+                    segmenter.name(),
+                    matcher.name(),
+                    pose.name()
+                )
+            } else {
+                String::new()
+            };
             println!(
-                "{}: ok (camera {}, mesh {}, modbus {}, state {})",
+                "{}: ok (camera {}, mesh {}, modbus {}, state {}{stages})",
                 file.display(),
                 match &c.camera.source {
                     superpose::config::CameraSource::V4l2 { device, .. } =>

@@ -166,6 +166,13 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
     })
 }
 
+fn write_err(path: &Path, e: &dyn std::fmt::Display) -> StateError {
+    StateError::Write {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
 /// The reference store in a state directory.
 #[derive(Clone, Debug)]
 pub struct ReferenceStore {
@@ -309,12 +316,11 @@ impl ReferenceStore {
         })
     }
 
-    /// Stores `reference`, replacing the previous one atomically.
+    /// Stores `reference`, replacing the previous one atomically. On any failure (read-only
+    /// or full file system, no permission, the manifest's name taken by a folder) the error
+    /// names the path, the new folder is removed again, and the previous reference is left as
+    /// it was.
     pub fn save(&self, reference: &Reference) -> Result<(), StateError> {
-        let write_err = |path: &Path, e: &dyn std::fmt::Display| StateError::Write {
-            path: path.into(),
-            reason: e.to_string(),
-        };
         std::fs::create_dir_all(&self.dir).map_err(|e| write_err(&self.dir, &e))?;
         let stamp = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -323,6 +329,25 @@ impl ReferenceStore {
         let name = format!("reference-{stamp}-{}", std::process::id());
         let folder = self.dir.join(&name);
         std::fs::create_dir(&folder).map_err(|e| write_err(&folder, &e))?;
+        match self.write_reference(&folder, &name, reference) {
+            Ok(()) => {
+                self.collect_garbage(Some(&name));
+                Ok(())
+            }
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&folder);
+                Err(e)
+            }
+        }
+    }
+
+    /// Writes the files of `reference` into its new `folder`, then the manifest naming it.
+    fn write_reference(
+        &self,
+        folder: &Path,
+        name: &str,
+        reference: &Reference,
+    ) -> Result<(), StateError> {
         let encode = |img: image::DynamicImage| -> Vec<u8> {
             let mut out = std::io::Cursor::new(Vec::new());
             img.write_to(&mut out, image::ImageFormat::Png)
@@ -357,7 +382,7 @@ impl ReferenceStore {
                 fnv1a64: format!("{:016x}", fnv1a64(bytes)),
             });
         }
-        if let Ok(d) = std::fs::File::open(&folder) {
+        if let Ok(d) = std::fs::File::open(folder) {
             let _ = d.sync_all();
         }
         let mask_entry = entries.pop().expect("two files");
@@ -365,7 +390,7 @@ impl ReferenceStore {
         let manifest = Manifest {
             format: FORMAT.into(),
             version: VERSION,
-            dir: name.clone(),
+            dir: name.to_string(),
             width: reference.mask.width,
             height: reference.mask.height,
             mask_area: reference.mask.count(),
@@ -394,9 +419,7 @@ impl ReferenceStore {
         };
         let json = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
         let mpath = self.manifest_path();
-        write_atomic(&mpath, &json).map_err(|e| write_err(&mpath, &e))?;
-        self.collect_garbage(Some(&name));
-        Ok(())
+        write_atomic(&mpath, &json).map_err(|e| write_err(&mpath, &e))
     }
 
     /// Forgets the stored reference (the manifest goes first, then the folders).

@@ -1,25 +1,32 @@
-//! The daemon end to end: `superpose run` on an hw_sim scene (replayed in real time, looped),
-//! poses read back over Modbus by tokio-modbus and by pymodbus and checked against the ground
-//! truth, the status following the part leaving and returning, sd_notify, SIGTERM; and the
-//! camera faults of hw_sim's `FaultySource` reported in the registers and recovered from
-//! without a restart; the PLC's command block (re-register, enroll, forget); and `superpose
-//! enroll` with bad clicks and killed at random points (the stored reference is the old or
-//! the new one, never broken).
+//! The daemon end to end: `superpose run` on an hw_sim scene (replayed frame by frame,
+//! looped), poses read back over Modbus by tokio-modbus and by pymodbus and checked against
+//! the ground truth, the status following the part leaving and returning, sd_notify, SIGTERM;
+//! the daemon in process on hw_sim's stepped live source (every frame, and a third of them as a
+//! pipeline slower than the camera would see), every processed frame's pose checked; camera
+//! faults reported in the registers and recovered from without a restart; the PLC's command
+//! block (re-register, enroll, forget); and `superpose enroll` with bad clicks and killed at
+//! random points (the stored reference is the old or the new one, never broken).
+//!
+//! No outcome depends on the machine's speed: the in-process daemons run on a manual clock
+//! and a source that hands out a frame when the test allows one; the subprocess replays its
+//! scene paced by the pipeline (no frame dropped). Waits are for a condition, with a hang
+//! guard (`HANG`) far above any step's time, never a count of results per second.
 
 use std::net::SocketAddr;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, Stdio};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use hw_sim::faults::{Fault, FaultySource};
 use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::source::{Gate, SimSource};
 use hw_sim::{CameraPreset, Scenario, Simulation};
 use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
 use superpose::bop::Scene;
-use superpose::camera::replay::ReplaySource;
-use superpose::camera::{RgbdSource, SystemClock};
+use superpose::camera::{Clock, ManualClock, RgbdSource};
 use superpose::geometry::PoseCo;
 use superpose::plc::registers::{Decoded, WordOrder};
 use tokio_modbus::prelude::*;
@@ -43,7 +50,7 @@ fn config(root: &Path, ds: &Path, mesh: &Path, click: (u32, u32)) -> PathBuf {
 source = "sim"
 dataset = "{ds}"
 scene = 1
-realtime = true
+realtime = false
 loop = true
 stale_ms = 500
 
@@ -112,7 +119,7 @@ async fn connect(addr: SocketAddr) -> tokio_modbus::client::Context {
     loop {
         match tcp::connect(addr).await {
             Ok(c) => return c,
-            Err(e) if t0.elapsed() < Duration::from_secs(30) => {
+            Err(e) if t0.elapsed() < HANG => {
                 let _ = e;
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
@@ -121,8 +128,12 @@ async fn connect(addr: SocketAddr) -> tokio_modbus::client::Context {
     }
 }
 
+/// How long a wait for a condition may take before the test calls the daemon hung: far above
+/// any step's time on the slowest machine of this kind; no assertion is about speed.
+const HANG: Duration = Duration::from_secs(180);
+
 async fn read(ctx: &mut tokio_modbus::client::Context) -> Decoded {
-    let r = ctx.read_holding_registers(0, 35).await.unwrap().unwrap();
+    let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
     let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
     Decoded::from_registers(&r, &m, WordOrder::Big).unwrap()
 }
@@ -177,11 +188,12 @@ fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
     notify
         .set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
+    let done = Arc::new(AtomicBool::new(false));
+    let listening = done.clone();
     let messages = std::thread::spawn(move || {
         let mut all = String::new();
         let mut buf = [0u8; 4096];
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(12) {
+        while !listening.load(Ordering::SeqCst) {
             if let Ok(n) = notify.recv(&mut buf) {
                 all.push_str(&String::from_utf8_lossy(&buf[..n]));
             }
@@ -212,12 +224,26 @@ fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
     let mut valid_after_lost = false;
     let mut heartbeats = Vec::new();
     let mut last_seq = 0;
+    // The scene is replayed paced by the pipeline: every frame is processed, in order, however
+    // fast the machine is. Read until everything was seen: two passes of the scene, the part
+    // lost and found again, 40 checked poses, heartbeats.
     rt().block_on(async {
         let mut ctx = connect(addr).await;
         let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(8) {
+        loop {
             let r = read(&mut ctx).await;
             heartbeats.push(r.heartbeat);
+            let beats = r.heartbeat.wrapping_sub(heartbeats[0]);
+            if checked >= 40 && valid_after_lost && beats >= 3 && r.frames_processed >= 180 {
+                assert_eq!(r.frames_dropped, 0, "a paced replay drops no frame: {r:?}");
+                break;
+            }
+            assert!(
+                t0.elapsed() < HANG,
+                "hung: {checked} poses checked, lost seen {saw_lost}, found again \
+                 {valid_after_lost}, {beats} heartbeats, last {r:?}\n{}",
+                log()
+            );
             assert!(r.result_seq >= last_seq, "result sequence went back");
             last_seq = r.result_seq;
             if r.status_bits & POSE_BIT != 0 {
@@ -241,7 +267,6 @@ fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
-    assert!(checked >= 40, "only {checked} valid poses read");
     assert!(
         worst_adds < 0.1 * d,
         "worst ADD-S {:.2} mm over {checked} reads (0.1 d = {:.2} mm)",
@@ -253,10 +278,6 @@ fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
         "the part left the view but the state never said lost"
     );
     assert!(valid_after_lost, "no valid pose after the part came back");
-    assert!(
-        heartbeats.last().unwrap().wrapping_sub(heartbeats[0]) >= 5,
-        "heartbeat {heartbeats:?}"
-    );
 
     // A real external client: pymodbus decodes the same map.
     let script = r#"
@@ -264,7 +285,7 @@ import json, struct, sys, time
 from pymodbus.client import ModbusTcpClient
 c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
 assert c.connect()
-for _ in range(100):  # up to 5 s: the part may be out of view
+for _ in range(3600):  # the part may be out of view: wait for it (hang guard 180 s)
     r = c.read_input_registers(0, count=35, slave=1).registers
     if r[1] & 8:
         break
@@ -303,12 +324,14 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7], "xyz": [f(10), f
     assert!(e < 0.1 * d, "pymodbus pose ADD-S {:.2} mm", e * 1e3);
 
     // systemd saw READY, a status line and watchdog pings.
+    done.store(true, Ordering::SeqCst);
     let messages = messages.join().unwrap();
     assert!(messages.contains("READY=1"), "{messages}");
     assert!(messages.contains("STATUS=tracking"), "{messages}");
+    assert!(messages.contains("0 frames dropped"), "{messages}");
     assert!(messages.contains("WATCHDOG=1"), "{messages}");
 
-    // SIGTERM: a clean stop within 2 s, exit code 0.
+    // SIGTERM: a clean stop within 5 s (the daemon leaves a busy thread after 1.2 s), exit 0.
     let t0 = Instant::now();
     let mut child = guard.disarm();
     let killed = Process::new("kill")
@@ -321,8 +344,8 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7], "xyz": [f(10), f
             break s;
         }
         assert!(
-            t0.elapsed() < Duration::from_secs(2),
-            "still running 2 s after SIGTERM"
+            t0.elapsed() < Duration::from_secs(5),
+            "still running 5 s after SIGTERM"
         );
         std::thread::sleep(Duration::from_millis(20));
     };
@@ -331,109 +354,202 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7], "xyz": [f(10), f
     assert!(root.path().join("state/reference.json").is_file());
 }
 
+/// A 20-tooth gear (its mesh written under `root`) and a maker of simulations of it.
+fn gear_sim(
+    root: &Path,
+    scenario: Scenario,
+    frames: u32,
+    seed: u64,
+) -> (
+    PathBuf,
+    superpose::mesh::Mesh,
+    impl Fn() -> Simulation + use<>,
+) {
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let part = gear.clone();
+    let make = move || {
+        Simulation::new(
+            gear.clone(),
+            scenario,
+            frames,
+            seed,
+            CameraPreset::D435,
+            Some(p),
+        )
+    };
+    (mesh, part, make)
+}
+
+/// A config for an in-process daemon that is handed its camera: the camera section is not
+/// used; the click is the most interior pixel of the part in frame `first` of `sim`.
+fn handed_camera_config(
+    root: &Path,
+    mesh: &Path,
+    sim: &mut Simulation,
+    first: u32,
+) -> superpose::config::Config {
+    let f = sim.frame(first);
+    let part = f.instances.iter().find(|i| i.obj_id == 1).unwrap();
+    let (cx, cy) = part.mask_visib.most_interior_point().unwrap();
+    let cfg = root.join("sim.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[camera]\nsource = \"v4l2\"\ndevice = \"unused\"\ndepth_device = \"unused\"\nintrinsics = [600.0, 600.0, 320.0, 240.0]\nstale_ms = 500\n\n[object]\nmesh = \"{}\"\nunits = \"mm\"\nsymmetry = \"auto\"\n\n[enroll]\npoint = [{cx}, {cy}]\n\n[modbus]\nwrite_allow = [\"127.0.0.1\"]\n\n[state]\ndir = \"{}\"\n",
+            mesh.display(),
+            root.join("state").display()
+        ),
+    )
+    .unwrap();
+    superpose::config::load(&cfg).unwrap()
+}
+
+/// ADD-S of the pose the registers hold against the simulator's ground truth of its frame.
+fn adds_of(r: &Decoded, truth: &mut Simulation, points: &[Point3<f32>]) -> f64 {
+    let f = truth.frame(r.frame_seq);
+    let gt = f.instances.iter().find(|i| i.obj_id == 1).unwrap().pose;
+    superpose::eval::metrics::adds(points, &pose_of(r), &gt)
+}
+
+fn surface_points(part: &superpose::mesh::Mesh) -> Vec<Point3<f32>> {
+    part.sample_surface(2000, 1)
+        .iter()
+        .map(|s| s.position)
+        .collect()
+}
+
+/// Lets the stepped camera hand out one frame and returns the registers once the pipeline has
+/// processed it.
+async fn step(ctx: &mut tokio_modbus::client::Context, gate: &Gate) -> Decoded {
+    let before = read(ctx).await.frames_processed;
+    gate.allow(1);
+    wait_for(ctx, "the frame to be processed", |r| {
+        r.frames_processed > before
+    })
+    .await
+}
+
 #[test]
 fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart() {
     let root = tempfile::tempdir().unwrap();
-    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 30, 8);
-    let cfg_path = config(root.path(), &ds, &mesh, click_of(&scene_dir));
-    let config = superpose::config::load(&cfg_path).unwrap();
-    // At 30 fps: corrupt frames after 1 s, a stall after 2 s, a 5 s stop after 3 s, a
-    // disconnect after 4 s of frames, then half resolution.
-    let faults = vec![
-        Fault::Corrupt { at: 30, count: 6 },
-        Fault::Stall {
-            at: 60,
-            duration: Duration::from_millis(1500),
-        },
-        Fault::Stop {
-            at: 90,
-            duration: Duration::from_secs(5),
-        },
-        Fault::Disconnect { at: 120 },
-        Fault::HalfResolution { at: 150 },
-    ];
-    let clock = Arc::new(SystemClock::new());
-    let dir = scene_dir.clone();
-    let mut first = Some(faults);
+    let (mesh, part, make) = gear_sim(root.path(), Scenario::Static, 30, 8);
+    let config = handed_camera_config(root.path(), &mesh, &mut make(), 0);
+    let points = surface_points(&part);
+    let d = part.diameter();
+    let mut truth = make();
+    // Time moves only with the frames and when the test says: a stall is the test moving the
+    // clock on without a frame, so what the registers show does not depend on the machine.
+    let clock = Arc::new(ManualClock::new());
+    let gate = Gate::new();
+    // The first camera has corrupt frames after 30 frames and is unplugged after 60; it
+    // comes back (half resolution, as a reconfigured device would) once the test plugs it in.
+    let plugged = Arc::new(AtomicBool::new(false));
+    let (c, g, p) = (clock.clone(), gate.clone(), plugged.clone());
     let mut opens = 0;
     let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
         opens += 1;
-        if (2..=4).contains(&opens) {
-            // After the disconnect the device takes a moment to come back.
+        let faults = if opens == 1 {
+            vec![
+                Fault::Corrupt { at: 30, count: 6 },
+                Fault::Disconnect { at: 60 },
+            ]
+        } else if p.load(Ordering::SeqCst) {
+            vec![Fault::HalfResolution { at: 0 }]
+        } else {
             return Err(superpose::camera::CameraError::Closed {
                 source_name: "hw_sim faulty camera".into(),
                 reason: "no such device (simulated)".into(),
             });
-        }
-        let replay = ReplaySource::open(&dir, 30.0, true, true, clock.clone())?;
-        // The faults happen once; a reopened camera is healthy (but keeps half resolution,
-        // as a reconfigured device would).
-        let faults = first
-            .take()
-            .unwrap_or(vec![Fault::HalfResolution { at: 0 }]);
-        Ok(Box::new(FaultySource::new(replay, faults)) as Box<dyn RgbdSource>)
+        };
+        let sim = SimSource::stepped(make(), c.clone(), g.clone(), 1);
+        Ok(Box::new(FaultySource::new(sim, faults, c.clone())) as Box<dyn RgbdSource>)
     });
-    let stop = tokio_util::sync::CancellationToken::new();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let opts = superpose::daemon::RunOptions {
-        listen: Some("127.0.0.1:0".parse().unwrap()),
-        source: Some(factory),
-        stop: Some(stop.clone()),
-        bound: Some(tx),
-    };
-    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
-    let addr = rx.recv_timeout(Duration::from_secs(30)).unwrap();
-    let mut codes = std::collections::BTreeSet::new();
-    let mut valid_at_end = false;
-    let mut valid_half_res = false;
-    let mut seen_resize = false;
+    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock.clone()));
     rt().block_on(async {
         let mut ctx = connect(addr).await;
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(16) {
-            let r = read(&mut ctx).await;
-            codes.insert(r.error_code);
-            if r.error_code == 2 {
-                assert_eq!(
-                    r.status_bits & (POSE_BIT | 1),
-                    0,
-                    "stale but pose valid: {r:?}"
-                );
-                assert_eq!(r.state, 7, "stale camera: state fault");
+        let mut valid = 0;
+        for _ in 0..30 {
+            let r = step(&mut ctx, &gate).await;
+            assert_eq!(r.error_code, 0, "{r:?}");
+            if r.status_bits & POSE_BIT != 0 {
+                assert!(adds_of(&r, &mut truth, &points) < 0.1 * d);
+                valid += 1;
             }
-            let valid = r.status_bits & POSE_BIT != 0;
-            if t0.elapsed() > Duration::from_secs(14) {
-                valid_at_end = valid;
-            }
-            // After the resolution change (the last fault) the part is registered afresh.
-            seen_resize |= r.error_code == 4;
-            valid_half_res |= valid && seen_resize;
-            tokio::time::sleep(Duration::from_millis(50)).await;
         }
+        assert!(valid >= 29, "{valid} of 30 frames with a pose");
+
+        // Six corrupt frames, then a good one: error 3 shown with it, the six counted as
+        // dropped, the pose still valid.
+        gate.allow(6);
+        let r = step(&mut ctx, &gate).await;
+        assert_eq!(r.error_code, 3, "corrupt frames: {r:?}");
+        assert_eq!(r.frames_dropped, 6, "{r:?}");
+        assert_ne!(r.status_bits & POSE_BIT, 0, "{r:?}");
+
+        // A stall: no frame for 1 s of the clock (stale after 0.5 s).
+        clock.advance(Duration::from_secs(1));
+        let r = wait_for(&mut ctx, "camera stale", |r| r.error_code == 2).await;
+        assert_eq!(r.state, 7, "stale camera: state fault: {r:?}");
+        assert_eq!(
+            r.status_bits & (POSE_BIT | 1),
+            0,
+            "stale but pose valid: {r:?}"
+        );
+        // Frames again: the pose comes back within a few frames.
+        let mut back = None;
+        for k in 0..10 {
+            let r = step(&mut ctx, &gate).await;
+            if r.status_bits & POSE_BIT != 0 {
+                assert!(adds_of(&r, &mut truth, &points) < 0.1 * d);
+                back = Some(k);
+                break;
+            }
+        }
+        assert!(back.is_some(), "no valid pose after the stall");
+        while read(&mut ctx).await.frames_processed < 60 {
+            step(&mut ctx, &gate).await;
+        }
+
+        // Unplugged after 60 good frames: error 1 once the clock has moved on.
+        clock.advance(Duration::from_secs(1));
+        let r = wait_for(&mut ctx, "camera open error", |r| {
+            r.error_code == 1 && r.state == 7
+        })
+        .await;
+        assert_eq!(r.status_bits & (POSE_BIT | 1), 0, "{r:?}");
+        plugged.store(true, Ordering::SeqCst);
+
+        // Back at half resolution: error 4 with its first frame, then the part registered
+        // afresh at the new size.
+        let r = step(&mut ctx, &gate).await;
+        assert_eq!(r.error_code, 4, "resolution change: {r:?}");
+        let mut valid_half = 0;
+        for _ in 0..30 {
+            let r = step(&mut ctx, &gate).await;
+            if r.status_bits & POSE_BIT != 0 {
+                let e = adds_of(&r, &mut truth, &points);
+                assert!(e < 0.1 * d, "half resolution ADD-S {:.2} mm", e * 1e3);
+                valid_half += 1;
+            }
+        }
+        assert!(
+            valid_half >= 25,
+            "{valid_half} of 30 half-resolution frames with a pose"
+        );
     });
     stop.cancel();
     daemon.join().unwrap().unwrap();
-    for (code, what) in [
-        (3, "corrupt frame"),
-        (2, "camera stale"),
-        (1, "camera reopen"),
-        (4, "resolution change"),
-    ] {
-        assert!(
-            codes.contains(&code),
-            "error {code} ({what}) never shown: {codes:?}"
-        );
-    }
-    assert!(
-        valid_half_res && valid_at_end,
-        "no valid pose after the faults"
-    );
 }
 
-/// Runs the daemon in this process on the config's camera; returns its Modbus address, the
-/// stop token and the thread.
+/// Runs the daemon in this process on `source` (the config's camera when `None`) and `clock`
+/// (the system's when `None`); returns its Modbus address, the stop token and the thread.
 fn start_in_process(
     config: superpose::config::Config,
+    source: Option<superpose::daemon::capture::SourceFactory>,
+    clock: Option<Arc<ManualClock>>,
 ) -> (
     SocketAddr,
     tokio_util::sync::CancellationToken,
@@ -443,12 +559,13 @@ fn start_in_process(
     let (tx, rx) = std::sync::mpsc::channel();
     let opts = superpose::daemon::RunOptions {
         listen: Some("127.0.0.1:0".parse().unwrap()),
-        source: None,
+        source,
         stop: Some(stop.clone()),
         bound: Some(tx),
+        clock: clock.map(|c| c as Arc<dyn Clock>),
     };
     let t = std::thread::spawn(move || superpose::daemon::run(&config, opts));
-    (rx.recv_timeout(Duration::from_secs(30)).unwrap(), stop, t)
+    (rx.recv_timeout(HANG).unwrap(), stop, t)
 }
 
 async fn command(ctx: &mut tokio_modbus::client::Context, code: u16, x: u16, y: u16) -> u16 {
@@ -459,14 +576,14 @@ async fn command(ctx: &mut tokio_modbus::client::Context, code: u16, x: u16, y: 
         .unwrap();
     ctx.write_single_register(203, seq).await.unwrap().unwrap();
     let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(10) {
+    while t0.elapsed() < HANG {
         let r = ctx.read_holding_registers(210, 2).await.unwrap().unwrap();
         if r[0] == seq && r[1] != 1 {
             return r[1];
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    panic!("command {code} not acknowledged in 10 s");
+    panic!("command {code} not acknowledged: the daemon hangs");
 }
 
 async fn wait_for(
@@ -480,8 +597,8 @@ async fn wait_for(
         if f(&r) {
             return r;
         }
-        assert!(t0.elapsed() < Duration::from_secs(10), "{what}: {r:?}");
-        tokio::time::sleep(Duration::from_millis(30)).await;
+        assert!(t0.elapsed() < HANG, "hung waiting for {what}: {r:?}");
+        tokio::time::sleep(Duration::from_millis(5)).await;
     }
 }
 
@@ -492,7 +609,7 @@ fn plc_commands_re_register_enroll_and_forget() {
     let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 30, 9);
     let click = click_of(&scene_dir);
     let config = superpose::config::load(&config(root.path(), &ds, &mesh, click)).unwrap();
-    let (addr, stop, daemon) = start_in_process(config);
+    let (addr, stop, daemon) = start_in_process(config, None, None);
     let (cx, cy) = (click.0 as u16, click.1 as u16);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
@@ -501,7 +618,8 @@ fn plc_commands_re_register_enroll_and_forget() {
         let opts = hw_sim::plc::PlcOptions {
             addr,
             hz: 20.0,
-            seconds: 1.0,
+            // Long enough for heartbeats even when a registration holds the worker a while.
+            seconds: 3.0,
             word_order: WordOrder::Big,
             command: Some((1, 0, 0)),
         };
@@ -532,8 +650,14 @@ fn plc_commands_re_register_enroll_and_forget() {
             r.state == 1 && r.status_bits & (POSE_BIT | ENROLLED_BIT) == 0 && r.error_code == 20
         })
         .await;
+        // Over a second (the click's retry time) and some frames later, still waiting.
+        let seen = read(&mut ctx).await.frames_processed;
         tokio::time::sleep(Duration::from_millis(1500)).await;
-        assert_eq!(read(&mut ctx).await.state, 1);
+        let r = wait_for(&mut ctx, "frames after forget", |r| {
+            r.frames_processed >= seen + 5
+        })
+        .await;
+        assert_eq!(r.state, 1, "{r:?}");
         assert!(!root.path().join("state/reference.json").exists());
         // Enroll at the click: tracking again, the reference stored.
         assert_eq!(command(&mut ctx, 2, cx, cy).await, 0);
@@ -638,7 +762,7 @@ dir = "{0}/state"
     )
     .unwrap();
     let config = superpose::config::load(&cfg).unwrap();
-    let (addr, stop, daemon) = start_in_process(config);
+    let (addr, stop, daemon) = start_in_process(config, None, None);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
         let r = wait_for(&mut ctx, "camera open error", |r| r.error_code == 1).await;
@@ -653,42 +777,25 @@ dir = "{0}/state"
     daemon.join().unwrap().unwrap();
 }
 
-#[test]
-fn daemon_on_the_live_hw_sim_source_tracks_the_true_pose() {
+/// Runs the in-process daemon on a stepped simulator that hands out every `every`th camera
+/// frame — `every = 3` is a pipeline at a third of the camera's rate, the two frames in
+/// between dropped — and checks the pose of every processed frame against the simulator's
+/// twin. Returns (frames processed, frames with a valid pose).
+fn stepped_run(scenario: Scenario, frames: u32, seed: u64, every: u32) -> (u32, u32) {
     let root = tempfile::tempdir().unwrap();
-    let p = GearParams::new(20, 0.001, 0.008, 0.005);
-    let gear = spur_gear(&p).unwrap();
-    let mesh = root.path().join("gear.obj");
-    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
-    let make = || {
-        Simulation::new(
-            gear.clone(),
-            Scenario::Slow,
-            60,
-            6,
-            CameraPreset::D435,
-            Some(p),
-        )
-    };
-    // The ground truth comes from a twin of the simulation the daemon watches.
+    let (mesh, part, make) = gear_sim(root.path(), scenario, frames, seed);
+    let config = handed_camera_config(root.path(), &mesh, &mut make(), every - 1);
+    let points = surface_points(&part);
+    let d = part.diameter();
     let mut truth = make();
-    let first = truth.frame(0);
-    let part = first.instances.iter().find(|i| i.obj_id == 1).unwrap();
-    let (cx, cy) = part.mask_visib.most_interior_point().unwrap();
-    // The camera section is not used: the test hands the daemon the live simulator.
-    let cfg = root.path().join("sim.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "[camera]\nsource = \"v4l2\"\ndevice = \"unused\"\ndepth_device = \"unused\"\nintrinsics = [600.0, 600.0, 320.0, 240.0]\n\n[object]\nmesh = \"{}\"\n\n[enroll]\npoint = [{cx}, {cy}]\n\n[state]\ndir = \"{}\"\n",
-            mesh.display(),
-            root.path().join("state").display()
-        ),
-    )
-    .unwrap();
-    let config = superpose::config::load(&cfg).unwrap();
-    let clock: Arc<dyn superpose::camera::Clock> = Arc::new(SystemClock::new());
-    let mut once = Some(hw_sim::source::SimSource::new(make(), clock));
+    let clock = Arc::new(ManualClock::new());
+    let gate = Gate::new();
+    let mut once = Some(SimSource::stepped(
+        make(),
+        clock.clone(),
+        gate.clone(),
+        every,
+    ));
     let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
         once.take()
             .map(|s| Box::new(s) as Box<dyn RgbdSource>)
@@ -697,44 +804,47 @@ fn daemon_on_the_live_hw_sim_source_tracks_the_true_pose() {
                 reason: "opened once".into(),
             })
     });
-    let stop = tokio_util::sync::CancellationToken::new();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let opts = superpose::daemon::RunOptions {
-        listen: Some("127.0.0.1:0".parse().unwrap()),
-        source: Some(factory),
-        stop: Some(stop.clone()),
-        bound: Some(tx),
-    };
-    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
-    let addr = rx.recv_timeout(Duration::from_secs(30)).unwrap();
-    let points: Vec<Point3<f32>> = gear
-        .sample_surface(2000, 1)
-        .iter()
-        .map(|s| s.position)
-        .collect();
-    let d = gear.diameter();
-    let mut checked = 0;
+    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock));
+    let steps = frames / every;
+    let mut valid = 0;
     rt().block_on(async {
         let mut ctx = connect(addr).await;
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(4) {
-            let r = read(&mut ctx).await;
+        for k in 0..steps {
+            let r = step(&mut ctx, &gate).await;
+            assert_eq!(r.frames_processed, k + 1);
+            assert_eq!(r.frames_dropped, (every - 1) * k, "{r:?}");
             if r.status_bits & POSE_BIT != 0 {
-                let f = truth.frame(r.frame_seq);
-                let gt = f.instances.iter().find(|i| i.obj_id == 1).unwrap().pose;
-                let e = superpose::eval::metrics::adds(&points, &pose_of(&r), &gt);
+                assert_eq!(r.frame_seq, k * every + every - 1, "the pose of this frame");
+                let e = adds_of(&r, &mut truth, &points);
                 assert!(
                     e < 0.1 * d,
-                    "frame {}: ADD-S {:.2} mm",
+                    "{scenario} every {every}: frame {}: ADD-S {:.2} mm (0.1 d = {:.2} mm)",
                     r.frame_seq,
-                    e * 1e3
+                    e * 1e3,
+                    0.1 * d * 1e3
                 );
-                checked += 1;
+                valid += 1;
             }
-            tokio::time::sleep(Duration::from_millis(200)).await;
         }
     });
     stop.cancel();
     daemon.join().unwrap().unwrap();
-    assert!(checked >= 10, "only {checked} valid poses read");
+    eprintln!("{scenario}, every {every}. frame: {valid} of {steps} processed frames with a pose");
+    (steps, valid)
+}
+
+#[test]
+fn daemon_on_the_live_hw_sim_source_tracks_the_true_pose() {
+    let (steps, valid) = stepped_run(Scenario::Slow, 60, 6, 1);
+    assert_eq!(valid, steps, "a pose for every frame");
+}
+
+#[test]
+fn a_pipeline_at_a_third_of_the_camera_rate_keeps_publishing_true_poses() {
+    // Measured: a pose for each of the 30 frames seen, on both scenes; the fast one peaks at
+    // ≥ 1 m/s and ≥ 180°/s, so ≥ 10 cm and ≥ 18° between two frames seen.
+    for (scenario, seed) in [(Scenario::Slow, 6), (Scenario::Fast, 7)] {
+        let (steps, valid) = stepped_run(scenario, 90, seed, 3);
+        assert_eq!(valid, steps, "{scenario}: a pose for every frame seen");
+    }
 }

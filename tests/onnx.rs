@@ -240,6 +240,11 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("models checked"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     let report = root.path().join("report.json");
     let out = std::process::Command::new(bin)
         .args(["eval", "--dataset"])
@@ -262,6 +267,33 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
     assert_eq!(r["backends"]["segmenter"], "sam2");
     assert_eq!(r["backends"]["matcher"], "aliked+lightglue");
     assert_eq!(r["backends"]["pose"], "foundationpose");
+    // A model file with the wrong interface (the SAM2 encoder, or the scorer, given as the
+    // FoundationPose refiner): check-config opens it and names the file and the mismatch,
+    // exit 2, as the daemon would at start.
+    for refiner in [fixture("sam2_encoder.onnx"), fixture("fp_scorer.onnx")] {
+        let cfg = write(
+            "wrong_model.toml",
+            &format!(
+                "pose = \"onnx\"\nfp_refiner = \"{}\"\nfp_scorer = \"{}\"",
+                refiner.display(),
+                fixture("fp_scorer.onnx").display()
+            ),
+        );
+        let out = std::process::Command::new(bin)
+            .args(["check-config"])
+            .arg(&cfg)
+            .env("ORT_DYLIB_PATH", library())
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {e}", refiner.display());
+        let name = refiner.file_name().unwrap().to_string_lossy();
+        assert!(
+            e.contains(&*name) && e.contains("wrong_model.toml") && e.contains("expected"),
+            "{e}"
+        );
+        assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
+    }
     // Errors name the key.
     for (pipeline, key) in [
         ("segmenter = \"onnx\"", "sam2_encoder"),

@@ -2,22 +2,24 @@
 //! delivers corrupt frames, changes resolution or disconnects at given frames — what real
 //! USB RGB-D cameras do on a factory line, so the daemon's camera health is tested without one.
 
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::time::Duration;
 
-use superpose::camera::{CameraError, RgbdFrame, RgbdSource};
+use superpose::camera::{CameraError, Clock, RgbdFrame, RgbdSource};
 use superpose::imaging::DepthImage;
 
 /// One fault, starting when the wrapper has delivered `at` frames.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Fault {
-    /// `next_frame` blocks for this long once (a USB stall), then frames resume.
+    /// `next_frame` blocks for this long of the clock once (a USB stall), then frames resume.
     Stall {
         /// Frames delivered before.
         at: u64,
         /// How long.
         duration: Duration,
     },
-    /// No frames for this long: every call times out after 100 ms (a stopped stream).
+    /// No frames for this long of the clock: every call times out after 100 ms of real time
+    /// (a stopped stream).
     Stop {
         /// Frames delivered before.
         at: u64,
@@ -55,23 +57,27 @@ impl Fault {
     }
 }
 
-/// A source with a fault schedule.
+/// A source with a fault schedule. Stalls and stops last a duration of its [`Clock`]: with
+/// the system clock they are real time, with a manual clock they last until the test moves
+/// the clock on (the source waits for it, it never moves the clock itself).
 pub struct FaultySource<S> {
     inner: S,
     faults: Vec<Fault>,
+    clock: Arc<dyn Clock>,
     delivered: u64,
-    stop_until: Option<Instant>,
+    stop_until: Option<Duration>,
     corrupt_left: u64,
     half: bool,
 }
 
 impl<S: RgbdSource> FaultySource<S> {
-    /// Wraps `inner` with `faults` (any order).
-    pub fn new(inner: S, mut faults: Vec<Fault>) -> Self {
+    /// Wraps `inner` with `faults` (any order), timed on `clock`.
+    pub fn new(inner: S, mut faults: Vec<Fault>, clock: Arc<dyn Clock>) -> Self {
         faults.sort_by_key(|f| std::cmp::Reverse(f.at()));
         FaultySource {
             inner,
             faults,
+            clock,
             delivered: 0,
             stop_until: None,
             corrupt_left: 0,
@@ -120,10 +126,14 @@ impl<S: RgbdSource> RgbdSource for FaultySource<S> {
         )
     }
 
+    fn paced_by_consumer(&self) -> bool {
+        self.inner.paced_by_consumer()
+    }
+
     fn next_frame(&mut self) -> Result<RgbdFrame, CameraError> {
         let name = || "hw_sim faulty camera".to_string();
         if let Some(until) = self.stop_until {
-            if Instant::now() < until {
+            if self.clock.now() < until {
                 std::thread::sleep(Duration::from_millis(100));
                 return Err(CameraError::Timeout {
                     source_name: name(),
@@ -134,9 +144,14 @@ impl<S: RgbdSource> RgbdSource for FaultySource<S> {
         }
         while self.faults.last().is_some_and(|f| f.at() <= self.delivered) {
             match self.faults.pop().expect("checked") {
-                Fault::Stall { duration, .. } => std::thread::sleep(duration),
+                Fault::Stall { duration, .. } => {
+                    let until = self.clock.now() + duration;
+                    while self.clock.now() < until {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                }
                 Fault::Stop { duration, .. } => {
-                    self.stop_until = Some(Instant::now() + duration);
+                    self.stop_until = Some(self.clock.now() + duration);
                     return self.next_frame();
                 }
                 Fault::Corrupt { count, .. } => self.corrupt_left = count,

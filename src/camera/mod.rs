@@ -63,6 +63,14 @@ pub trait RgbdSource: Send {
     fn describe(&self) -> String;
     /// The next frame.
     fn next_frame(&mut self) -> Result<RgbdFrame, CameraError>;
+    /// Whether the source waits for its consumer instead of for the clock: a recorded scene
+    /// replayed as fast as it is read, or a test's stepped simulator. The daemon's capture
+    /// thread then reads the next frame only once the pipeline has taken the last one, so no
+    /// frame is dropped and the frames the pipeline sees do not depend on the machine's
+    /// speed. A live camera (the default, `false`) runs on its own and the newest frame wins.
+    fn paced_by_consumer(&self) -> bool {
+        false
+    }
 }
 
 /// Where time comes from, so that simulated sources and tests run on a simulated clock.

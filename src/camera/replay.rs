@@ -3,8 +3,10 @@
 //! simulator (a scene `hw-sim render` wrote) and how recorded sequences are re-run.
 //!
 //! Frame sequence numbers count on across loops: frame `seq` is image
-//! `image_ids[seq % len]` of the scene. Stamps are the clock's time when the frame is handed
-//! out (real time) — what a live camera's capture time is.
+//! `image_ids[seq % len]` of the scene. In real time, stamps are the clock's time when the
+//! frame is handed out — what a live camera's capture time is. Otherwise the replay is paced by
+//! its consumer (every frame is read, none dropped) and frame `seq` is stamped `seq` periods
+//! after the first: the recorded timeline, whatever the machine's speed.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -106,13 +108,19 @@ impl RgbdSource for ReplaySource {
                 reason: e.to_string(),
             })?;
         self.next += 1;
-        if self.realtime {
-            let start = *self.start.get_or_insert_with(|| self.clock.now());
-            self.clock
-                .sleep_until(start + self.period.mul_f64(seq as f64));
-        }
+        let start = *self.start.get_or_insert_with(|| self.clock.now());
+        let due = start + self.period.mul_f64(seq as f64);
         frame.seq = seq;
-        frame.stamp = self.clock.now();
+        frame.stamp = if self.realtime {
+            self.clock.sleep_until(due);
+            self.clock.now()
+        } else {
+            due
+        };
         Ok(frame)
+    }
+
+    fn paced_by_consumer(&self) -> bool {
+        !self.realtime
     }
 }

@@ -24,6 +24,9 @@ use super::{CameraError, Clock, RgbdFrame, RgbdSource};
 use crate::geometry::Intrinsics;
 use crate::imaging::DepthImage;
 
+/// Largest image side a stream may have, pixels.
+pub const MAX_SIDE: u32 = 8192;
+
 /// A stream's negotiated format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct StreamFormat {
@@ -42,13 +45,22 @@ impl StreamFormat {
         String::from_utf8_lossy(&self.fourcc).trim_end().to_string()
     }
 
-    fn row_bytes(&self, bpp: u32) -> usize {
-        (self.stride.max(self.width * bpp)) as usize
-    }
-
+    /// The row pitch in bytes for `bpp` bytes per pixel, after checking the size is one a
+    /// camera can have (a driver's or a corrupt buffer's nonsense is an error, not an
+    /// overflow). Buffers are at most [`MAX_SIDE`] pixels a side.
     fn check_len(&self, buf: &[u8], bpp: u32) -> Result<usize, String> {
-        let row = self.row_bytes(bpp);
-        let need = row * (self.height as usize - 1) + (self.width * bpp) as usize;
+        if self.width == 0 || self.height == 0 || self.width > MAX_SIDE || self.height > MAX_SIDE
+        {
+            return Err(format!(
+                "{} stream of {}×{} pixels: each side must be 1 to {MAX_SIDE}",
+                self.name(),
+                self.width,
+                self.height
+            ));
+        }
+        let packed = self.width as usize * bpp as usize;
+        let row = (self.stride as usize).max(packed);
+        let need = row * (self.height as usize - 1) + packed;
         if buf.len() < need {
             return Err(format!(
                 "{} buffer of {} bytes, {}×{} needs {need}",
@@ -102,7 +114,7 @@ pub fn decode_color(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, S
         b"YUYV" => yuyv_to_rgb(fmt, buf),
         b"RGB3" => {
             let row = fmt.check_len(buf, 3)?;
-            let mut data = Vec::with_capacity((fmt.width * fmt.height * 3) as usize);
+            let mut data = Vec::with_capacity(fmt.width as usize * fmt.height as usize * 3);
             for y in 0..fmt.height as usize {
                 data.extend_from_slice(&buf[y * row..y * row + 3 * fmt.width as usize]);
             }
@@ -136,7 +148,7 @@ pub fn decode_z16(fmt: &StreamFormat, buf: &[u8], scale_m: f64) -> Result<DepthI
         return Err(format!("depth format {} is not Z16", fmt.name()));
     }
     let row = fmt.check_len(buf, 2)?;
-    let mut raw = Vec::with_capacity((fmt.width * fmt.height) as usize);
+    let mut raw = Vec::with_capacity(fmt.width as usize * fmt.height as usize);
     for y in 0..fmt.height as usize {
         let line = &buf[y * row..y * row + 2 * fmt.width as usize];
         raw.extend(

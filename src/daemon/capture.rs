@@ -6,13 +6,17 @@
 //! Staleness (no frame for `stale` ms) is judged by the worker from the last frame's time, so
 //! it is seen even while the source blocks. A source that reports itself closed is dropped and
 //! reopened with a backoff of 100 ms doubling to 5 s.
+//!
+//! Times are the daemon's [`Clock`] (a manual one in tests), so what the registers say about
+//! the camera never depends on how fast the machine is. A source that is paced by its consumer
+//! ([`RgbdSource::paced_by_consumer`]) is read only once the worker has taken the last frame.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use super::slot::LatestSlot;
-use crate::camera::{CameraError, RgbdFrame, RgbdSource};
+use crate::camera::{CameraError, Clock, RgbdFrame, RgbdSource};
 
 /// Opens (or reopens) the camera.
 pub type SourceFactory = Box<dyn FnMut() -> Result<Box<dyn RgbdSource>, CameraError> + Send>;
@@ -33,10 +37,13 @@ pub enum CameraFault {
 pub struct CameraHealth {
     /// Whether a source is open.
     pub open: bool,
-    /// When the last good frame arrived.
-    pub last_frame: Option<Instant>,
-    /// The last fault, its message and when it happened.
-    pub fault: Option<(CameraFault, String, Instant)>,
+    /// When the last good frame arrived (daemon clock), or when a consumer-paced source was
+    /// last let read on: the time it waited for the pipeline is not the camera's delay.
+    pub last_frame: Option<Duration>,
+    /// A consumer-paced source is waiting for the pipeline to take its frame (never stale).
+    pub waiting_for_consumer: bool,
+    /// The last fault, its message and when it happened (daemon clock).
+    pub fault: Option<(CameraFault, String, Duration)>,
     /// Size of the last good frame.
     pub size: Option<(u32, u32)>,
 }
@@ -67,10 +74,15 @@ pub fn validate(frame: &RgbdFrame) -> Result<(), String> {
     Ok(())
 }
 
+/// Waits `d` of real time (a reopen backoff), waking early on `stop`.
 fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
-    let until = Instant::now() + d;
-    while !stop.load(Ordering::Relaxed) && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20).min(until - Instant::now()));
+    let until = std::time::Instant::now() + d;
+    while !stop.load(Ordering::Relaxed) {
+        let left = until.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20).min(left));
     }
 }
 
@@ -80,6 +92,7 @@ pub fn run(
     slot: Arc<LatestSlot<RgbdFrame>>,
     health: Arc<Mutex<CameraHealth>>,
     stop: Arc<AtomicBool>,
+    clock: Arc<dyn Clock>,
 ) {
     let lock = || health.lock().unwrap_or_else(|p| p.into_inner());
     let mut source: Option<Box<dyn RgbdSource>> = None;
@@ -105,7 +118,7 @@ pub fn run(
                     {
                         let mut h = lock();
                         h.open = false;
-                        h.fault = Some((CameraFault::Open, msg, Instant::now()));
+                        h.fault = Some((CameraFault::Open, msg, clock.now()));
                     }
                     sleep_unless_stopped(backoff, &stop);
                     backoff = (backoff * 2).min(Duration::from_secs(5));
@@ -113,6 +126,20 @@ pub fn run(
             }
             continue;
         };
+        if s.paced_by_consumer() && !slot.wait_empty(Duration::ZERO) {
+            // The pipeline has not taken the last frame yet: wait for it; the time waited is
+            // the pipeline's, not the camera's, so staleness counts from when it took it.
+            lock().waiting_for_consumer = true;
+            let empty = slot.wait_empty(Duration::from_millis(100));
+            let mut h = lock();
+            h.waiting_for_consumer = !empty;
+            if !empty {
+                continue;
+            }
+            if h.last_frame.is_some() {
+                h.last_frame = Some(clock.now());
+            }
+        }
         match s.next_frame() {
             Ok(frame) => {
                 if let Err(reason) = validate(&frame) {
@@ -120,7 +147,7 @@ pub fn run(
                     lock().fault = Some((
                         CameraFault::Corrupt,
                         format!("frame {}: {reason}", frame.seq),
-                        Instant::now(),
+                        clock.now(),
                     ));
                     continue;
                 }
@@ -133,24 +160,24 @@ pub fn run(
                             old.0, old.1, size.0, size.1, frame.seq
                         );
                         tracing::warn!("camera: {msg}");
-                        h.fault = Some((CameraFault::ResolutionChanged, msg, Instant::now()));
+                        h.fault = Some((CameraFault::ResolutionChanged, msg, clock.now()));
                     }
                     h.size = Some(size);
-                    h.last_frame = Some(Instant::now());
+                    h.last_frame = Some(clock.now());
                 }
                 slot.put(frame);
             }
             Err(CameraError::Timeout { .. }) => {}
             Err(e @ CameraError::BadFrame { .. }) => {
                 tracing::warn!("{e}; dropped");
-                lock().fault = Some((CameraFault::Corrupt, e.to_string(), Instant::now()));
+                lock().fault = Some((CameraFault::Corrupt, e.to_string(), clock.now()));
             }
             Err(e @ CameraError::Closed { .. }) => {
                 tracing::warn!("{e}; reopening");
                 source = None;
                 let mut h = lock();
                 h.open = false;
-                h.fault = Some((CameraFault::Open, e.to_string(), Instant::now()));
+                h.fault = Some((CameraFault::Open, e.to_string(), clock.now()));
                 drop(h);
                 sleep_unless_stopped(backoff, &stop);
             }

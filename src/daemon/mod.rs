@@ -1,12 +1,18 @@
 //! The daemon, `superpose run` (DESIGN.md sections 1, 3, 5 and 8).
 //!
-//! Threads: capture ([`capture`]: camera → [`slot::LatestSlot`], old frames dropped and
-//! counted) → the pipeline worker (one frame at a time through the [`Pipeline`], PLC commands
+//! Threads: capture ([`capture`]: camera → [`slot::LatestSlot`], old frames dropped) → the pipeline worker (one frame at a time through the [`Pipeline`], PLC commands
 //! executed between frames) → the latest result, encoded once into the register image the
 //! Modbus server ([`crate::plc::server`], on a tokio runtime) serves → the systemd notifier
 //! ([`notify`]). A heartbeat thread advances register 0 each second while the worker loop is
 //! alive. SIGTERM or SIGINT (or the caller's token) stops everything; the process then exits
 //! with 0.
+//!
+//! Every time the daemon judges (heartbeat, camera staleness, how long a fault is shown, the
+//! click retry, the rate) is read from one [`Clock`]: the system's in production, a
+//! [`crate::camera::ManualClock`] in tests, so no outcome depends on the machine's speed. The
+//! worker counts the frames it processed and the camera frames it never saw (gaps in the
+//! frame sequence: overwritten in the slot while the pipeline was busy, or lost by the camera),
+//! registers 35–38.
 //!
 //! Start-up order: the config is already checked; the mesh is loaded and prepared (a failure
 //! is an input error, exit 2: no half-working daemon); the stored reference is loaded (corrupt
@@ -16,6 +22,7 @@
 
 pub mod capture;
 pub mod notify;
+pub mod priority;
 pub mod slot;
 
 use std::net::SocketAddr;
@@ -63,6 +70,8 @@ pub struct RunOptions {
     pub stop: Option<CancellationToken>,
     /// Told the bound Modbus address once it listens (tests bind port 0).
     pub bound: Option<std::sync::mpsc::Sender<SocketAddr>>,
+    /// Where time comes from (the system clock when `None`; tests: a manual clock).
+    pub clock: Option<Arc<dyn Clock>>,
 }
 
 /// How long a transient fault (a corrupt frame, a resolution change, a failed command) stays
@@ -157,7 +166,10 @@ fn prepare(config: &Config) -> Result<Pipeline, DaemonError> {
 
 /// Runs the daemon until SIGTERM, SIGINT or `opts.stop`.
 pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
-    let clock: Arc<SystemClock> = Arc::new(SystemClock::new());
+    let clock: Arc<dyn Clock> = opts
+        .clock
+        .take()
+        .unwrap_or_else(|| Arc::new(SystemClock::new()));
     let store = ReferenceStore::new(&config.state_dir);
     let mut pipeline = prepare(config)?;
     let mut reference_fault = None;
@@ -222,10 +234,14 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     }
 
     let capture_thread = {
-        let (slot, health, stop) = (slot.clone(), health.clone(), stop.clone());
+        let (slot, health, stop, clock) =
+            (slot.clone(), health.clone(), stop.clone(), clock.clone());
         std::thread::Builder::new()
             .name("capture".into())
-            .spawn(move || capture::run(source, slot, health, stop))
+            .spawn(move || {
+                priority::lower_this_thread(priority::CAPTURE_NICE);
+                capture::run(source, slot, health, stop, clock)
+            })
             .map_err(|e| DaemonError::Runtime(format!("capture thread: {e}")))?
     };
     let worker_thread = {
@@ -247,19 +263,28 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             last_frame_at: None,
             rate: 0.0,
             last_phase: None,
+            last_seq: None,
         };
         let stop = stop.clone();
         std::thread::Builder::new()
             .name("pipeline".into())
-            .spawn(move || worker.run(&stop))
+            .spawn(move || {
+                priority::lower_this_thread(priority::PIPELINE_NICE);
+                worker.run(&stop)
+            })
             .map_err(|e| DaemonError::Runtime(format!("pipeline thread: {e}")))?
     };
     let heartbeat_thread = {
-        let (snapshot, plc, alive, stop) =
-            (snapshot.clone(), plc.clone(), alive.clone(), stop.clone());
+        let (snapshot, plc, alive, stop, clock) = (
+            snapshot.clone(),
+            plc.clone(),
+            alive.clone(),
+            stop.clone(),
+            clock.clone(),
+        );
         std::thread::Builder::new()
             .name("heartbeat".into())
-            .spawn(move || heartbeat(&snapshot, &plc, order, &alive, &stop))
+            .spawn(move || heartbeat(&snapshot, &plc, order, &alive, &stop, clock.as_ref()))
             .map_err(|e| DaemonError::Runtime(format!("heartbeat thread: {e}")))?
     };
 
@@ -368,21 +393,26 @@ async fn wait_for_stop(token: &CancellationToken) {
     }
 }
 
+/// Advances register 0 once a second of `clock` while the worker loop turns (checked every
+/// 50 ms of real time; a clock that jumps ahead gives one beat, not a burst).
 fn heartbeat(
     snapshot: &Mutex<Snapshot>,
     plc: &PlcState,
     order: WordOrder,
     alive: &AtomicU64,
     stop: &AtomicBool,
+    clock: &dyn Clock,
 ) {
+    const BEAT: Duration = Duration::from_secs(1);
     let mut seen = alive.load(Ordering::Relaxed);
-    let mut next = Instant::now() + Duration::from_secs(1);
+    let mut next = clock.now() + BEAT;
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(50));
-        if Instant::now() < next {
+        let now = clock.now();
+        if now < next {
             continue;
         }
-        next += Duration::from_secs(1);
+        next = (next + BEAT).max(now);
         let now = alive.load(Ordering::Relaxed);
         if now == seen {
             // The worker loop has not turned in a second: it is stuck; no heartbeat.
@@ -403,16 +433,21 @@ struct Worker {
     plc: Arc<PlcState>,
     order: WordOrder,
     stale: Duration,
-    clock: Arc<SystemClock>,
+    clock: Arc<dyn Clock>,
     alive: Arc<AtomicU64>,
     notifier: Notifier,
     enroll_point: Option<(f64, f64)>,
-    last_enroll_try: Option<Instant>,
+    /// When the config's click was last tried (daemon clock).
+    last_enroll_try: Option<Duration>,
     reference_fault: Option<String>,
-    command_fault: Option<(ErrorCode, Instant)>,
-    last_frame_at: Option<Instant>,
+    /// A failed command's error code and when it failed (daemon clock).
+    command_fault: Option<(ErrorCode, Duration)>,
+    /// When the last frame was processed (daemon clock).
+    last_frame_at: Option<Duration>,
     rate: f64,
     last_phase: Option<Phase>,
+    /// Sequence number of the last frame processed.
+    last_seq: Option<u64>,
 }
 
 fn state_of(phase: Phase) -> State {
@@ -471,7 +506,7 @@ impl Worker {
                         );
                         self.plc
                             .with_commands(|c| c.finish(CommandResult::Rejected));
-                        self.command_fault = Some((ErrorCode::EnrollmentFailed, Instant::now()));
+                        self.command_fault = Some((ErrorCode::EnrollmentFailed, self.clock.now()));
                         return (None, None);
                     }
                     Some(Request::Enroll {
@@ -491,9 +526,9 @@ impl Worker {
             && let Some((x, y)) = self.enroll_point
             && self
                 .last_enroll_try
-                .is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+                .is_none_or(|t| self.clock.now().saturating_sub(t) >= Duration::from_secs(1))
         {
-            self.last_enroll_try = Some(Instant::now());
+            self.last_enroll_try = Some(self.clock.now());
             return (Some(Request::Enroll { x, y }), None);
         }
         (None, None)
@@ -514,7 +549,7 @@ impl Worker {
                         Command::Enroll { .. } => ErrorCode::EnrollmentFailed,
                         _ => ErrorCode::Internal,
                     },
-                    Instant::now(),
+                    self.clock.now(),
                 ));
                 CommandResult::Failed
             }
@@ -533,12 +568,14 @@ impl Worker {
 
     /// Camera-side status: `(camera ok, error code, fault)`.
     fn camera_status(&self) -> (bool, Option<ErrorCode>, String) {
+        let now = self.clock.now();
+        let since = |t: Duration| now.saturating_sub(t);
         let h = self.health.lock().unwrap_or_else(|p| p.into_inner());
-        let stale = h.last_frame.is_none_or(|t| t.elapsed() > self.stale);
+        let stale = !h.waiting_for_consumer && h.last_frame.is_none_or(|t| since(t) > self.stale);
         let recent = h
             .fault
             .as_ref()
-            .filter(|(_, _, at)| at.elapsed() < FAULT_HOLD);
+            .filter(|(_, _, at)| since(*at) < FAULT_HOLD);
         let code = match recent {
             Some((CameraFault::Open, ..)) if !h.open => Some(ErrorCode::CameraOpen),
             _ if stale => Some(ErrorCode::CameraStale),
@@ -548,10 +585,7 @@ impl Worker {
         };
         let text = match (code, h.last_frame) {
             (Some(ErrorCode::CameraStale), Some(t)) => {
-                format!(
-                    "camera stale: no frame for {:.1} s",
-                    t.elapsed().as_secs_f64()
-                )
+                format!("camera stale: no frame for {:.1} s", since(t).as_secs_f64())
             }
             (Some(ErrorCode::CameraStale), None) => "camera: waiting for the first frame".into(),
             (Some(_), _) => recent.map(|f| f.1.clone()).unwrap_or_default(),
@@ -562,7 +596,7 @@ impl Worker {
 
     fn pipeline_error(&self) -> ErrorCode {
         if let Some((code, at)) = self.command_fault
-            && at.elapsed() < FAULT_HOLD
+            && self.clock.now().saturating_sub(at) < FAULT_HOLD
         {
             return code;
         }
@@ -605,9 +639,9 @@ impl Worker {
     }
 
     fn publish_step(&mut self, frame: &RgbdFrame, step: &Step) {
-        let now = Instant::now();
+        let now = self.clock.now();
         if let Some(t) = self.last_frame_at {
-            let dt = (now - t).as_secs_f64().max(1e-6);
+            let dt = now.saturating_sub(t).as_secs_f64().max(1e-6);
             self.rate = if self.rate == 0.0 {
                 1.0 / dt
             } else {
@@ -621,8 +655,19 @@ impl Worker {
             tracing::info!("frame {}: state {:?}", frame.seq, phase);
             self.last_phase = Some(phase);
         }
+        // Camera frames the pipeline never saw: a gap in the sequence (a source that was
+        // reopened starts its sequence again, which is no gap).
+        let gap = match self.last_seq {
+            Some(last) if frame.seq > last => frame.seq - last - 1,
+            _ => 0,
+        };
+        self.last_seq = Some(frame.seq);
         let line = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+            s.frames_processed = s.frames_processed.wrapping_add(1);
+            s.frames_dropped = s
+                .frames_dropped
+                .wrapping_add(gap.min(u32::MAX as u64) as u32);
             if let Some((pose, confidence)) = step.pose {
                 s.result_seq = s.result_seq.wrapping_add(1);
                 s.frame_seq = frame.seq as u32;
@@ -666,7 +711,7 @@ fn status_line(s: &Snapshot) -> String {
         State::Fault => "fault",
     };
     format!(
-        "{state}; pose {}; {:.1} fps; {} results; error {}",
+        "{state}; pose {}; {:.1} fps; {} results; {} frames dropped; error {}",
         if s.status.pose_valid {
             "valid"
         } else {
@@ -674,6 +719,7 @@ fn status_line(s: &Snapshot) -> String {
         },
         s.rate_fps,
         s.result_seq,
+        s.frames_dropped,
         s.error_code as u16
     )
 }

@@ -44,7 +44,7 @@ impl<T> LatestSlot<T> {
         if g.value.replace(value).is_some() {
             g.dropped += 1;
         }
-        self.ready.notify_one();
+        self.ready.notify_all();
     }
 
     /// Takes the value, waiting up to `timeout`; `None` on timeout or when closed and empty.
@@ -54,7 +54,23 @@ impl<T> LatestSlot<T> {
             .ready
             .wait_timeout_while(g, timeout, |i| i.value.is_none() && !i.closed)
             .unwrap_or_else(|p| p.into_inner());
-        g.value.take()
+        let value = g.value.take();
+        if value.is_some() {
+            // A producer may be waiting for the slot to empty.
+            self.ready.notify_all();
+        }
+        value
+    }
+
+    /// Waits up to `timeout` until the slot is empty (the worker took the last value) or
+    /// closed; whether it is empty. Consumer-paced sources wait here before reading on.
+    pub fn wait_empty(&self, timeout: Duration) -> bool {
+        let g = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        let (g, _) = self
+            .ready
+            .wait_timeout_while(g, timeout, |i| i.value.is_some() && !i.closed)
+            .unwrap_or_else(|p| p.into_inner());
+        g.value.is_none()
     }
 
     /// Frames replaced before the worker read them.
@@ -97,5 +113,18 @@ mod tests {
         let t = std::thread::spawn(move || s2.take(Duration::from_secs(10)));
         s.close();
         assert_eq!(t.join().unwrap(), None);
+    }
+
+    #[test]
+    fn a_producer_waiting_for_room_wakes_when_the_value_is_taken() {
+        let s = Arc::new(LatestSlot::new());
+        assert!(s.wait_empty(Duration::ZERO));
+        s.put(1);
+        assert!(!s.wait_empty(Duration::from_millis(5)));
+        let s2 = s.clone();
+        let t = std::thread::spawn(move || s2.wait_empty(Duration::from_secs(10)));
+        assert_eq!(s.take(Duration::ZERO), Some(1));
+        assert!(t.join().unwrap());
+        assert_eq!(s.dropped(), 0);
     }
 }

@@ -538,10 +538,13 @@ impl Pipeline {
             .symmetry
             .canonicalize(&cands[0].pose, &UnitQuaternion::identity());
         let reference = Reference::from_frame(&frame.color, &seg.mask, pose, frame.intrinsics);
-        let saved = match &self.store {
-            Some(s) => s.save(&reference).map_err(|e| e.to_string()),
-            None => Ok(()),
-        };
+        if let Some(s) = &self.store {
+            // Not stored (read-only or full state directory, no permission): the enrollment
+            // failed and nothing changes — the previous reference stays, in memory and on
+            // disk, so a restart finds what the pipeline uses.
+            s.save(&reference)
+                .map_err(|e| format!("enroll at ({x:.0}, {y:.0}): reference not stored: {e}"))?;
+        }
         self.set_reference(reference);
         self.accept(&cands, seg.mask, step);
         step.event = Event::Enrolled;
@@ -550,7 +553,7 @@ impl Pipeline {
             frame.seq,
             cands[0].score
         );
-        saved
+        Ok(())
     }
 
     /// A registration was accepted: publish it and track from it.

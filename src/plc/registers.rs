@@ -167,6 +167,11 @@ pub struct Snapshot {
     pub rate_fps: f64,
     /// Register 34: frames since the part was last seen.
     pub frames_since_seen: u16,
+    /// Registers 35–36: frames the pipeline processed since start (wraps).
+    pub frames_processed: u32,
+    /// Registers 37–38: camera frames the pipeline never saw since start (wraps): replaced in
+    /// the latest-frame slot while the pipeline was busy, or lost by the camera (sequence gaps).
+    pub frames_dropped: u32,
 }
 
 /// Encoded registers 0–115 (50–99 unused) and the encoder.
@@ -257,6 +262,8 @@ impl InputImage {
         r[32] = units_u16(s.latency_ms, 0.1);
         r[33] = units_u16(s.rate_fps, 0.1);
         r[34] = s.frames_since_seen;
+        put_u32(&mut r, 35, s.frames_processed, order);
+        put_u32(&mut r, 37, s.frames_dropped, order);
         r[112] = units_u16(confidence as f64, 0.001);
         r[113] = s.result_seq as u16;
         InputImage { regs: r }
@@ -314,6 +321,10 @@ pub struct Decoded {
     pub confidence_permille: u16,
     /// Register 113.
     pub result_seq_low: u16,
+    /// Registers 35–36 (0 when `result` stopped before them).
+    pub frames_processed: u32,
+    /// Registers 37–38 (0 when `result` stopped before them).
+    pub frames_dropped: u32,
 }
 
 fn get_u32(r: &[u16], at: usize, order: WordOrder) -> u32 {
@@ -325,13 +336,21 @@ fn get_u32(r: &[u16], at: usize, order: WordOrder) -> u32 {
 }
 
 impl Decoded {
-    /// Decodes `result` (registers 0..35 or more) and `mirror` (100..114 or more).
+    /// Decodes `result` (registers 0..35, or 0..39 with the frame counters) and `mirror`
+    /// (100..114 or more).
     pub fn from_registers(result: &[u16], mirror: &[u16], order: WordOrder) -> Option<Decoded> {
         if result.len() < 35 || mirror.len() < 14 {
             return None;
         }
         let f = |i: usize| f32::from_bits(get_u32(result, i, order));
         let m = |i: usize| get_u32(mirror, i, order) as i32;
+        let counter = |i: usize| {
+            if result.len() > i + 1 {
+                get_u32(result, i, order)
+            } else {
+                0
+            }
+        };
         Some(Decoded {
             heartbeat: result[0],
             status_bits: result[1],
@@ -347,6 +366,8 @@ impl Decoded {
             euler_mdeg: [m(6), m(8), m(10)],
             confidence_permille: mirror[12],
             result_seq_low: mirror[13],
+            frames_processed: counter(35),
+            frames_dropped: counter(37),
         })
     }
 
@@ -524,6 +545,8 @@ mod tests {
             latency_ms: 12.34,
             rate_fps: 29.97,
             frames_since_seen: 0,
+            frames_processed: 0x0003_0004,
+            frames_dropped: 5,
             ..Snapshot::default()
         }
     }
@@ -545,6 +568,8 @@ mod tests {
         assert!((f32_at(&r, 30, WordOrder::Big) - 0.87).abs() < 1e-6);
         assert_eq!(r[32], 123); // 12.3 ms in 0.1 ms units
         assert_eq!(r[33], 300);
+        let r = img.read(0, 39).unwrap();
+        assert_eq!(r[35..39], [0x0003, 0x0004, 0, 5]);
         // The mirror agrees with the floats.
         let m = img.read(100, 16).unwrap();
         let i32_at = |i: usize| (((m[i] as u32) << 16) | m[i + 1] as u32) as i32;
@@ -557,10 +582,11 @@ mod tests {
         let d = Decoded::from_registers(&r, &m, WordOrder::Big).unwrap();
         assert!(d.blocks_agree());
         assert_eq!(d.result_seq, 0x0001_0002);
+        assert_eq!((d.frames_processed, d.frames_dropped), (0x0003_0004, 5));
         assert!((d.xyz_mm[0] - 12.5).abs() < 1e-4);
         let little = InputImage::encode(&sample(), WordOrder::Little);
         let d2 = Decoded::from_registers(
-            &little.read(0, 35).unwrap(),
+            &little.read(0, 39).unwrap(),
             &little.read(100, 16).unwrap(),
             WordOrder::Little,
         )
@@ -604,8 +630,8 @@ mod tests {
             "no overflow"
         );
         assert_eq!(
-            img.read(35, 15).unwrap(),
-            vec![0; 15],
+            img.read(39, 11).unwrap(),
+            vec![0; 11],
             "reserved reads as 0"
         );
         // Saturation: a huge latency does not wrap.
