@@ -8,7 +8,9 @@
 //! - [`mesh`]: CAD models ([`mesh::Mesh`]) from OBJ, PLY and STL, units, diameter, sampling.
 //! - [`render`]: the one software rasteriser ([`render::Renderer`]) shared by the simulator,
 //!   render-and-compare scoring and the FoundationPose crops.
-//! - [`bop`]: BOP scenes and BOP19 results, the dataset format of the field.
+//! - [`frame`]: [`frame::RgbdFrame`], registered colour + depth, what every stage works on.
+//! - [`bop`]: BOP scenes and BOP19 results, the dataset format of the field (and the one
+//!   conversion of poses to its row-major rotation and millimetres).
 //! - [`camera`]: the [`camera::RgbdSource`] trait every camera (V4L2, replay, simulator) implements.
 //!
 //! ```
@@ -29,6 +31,7 @@ pub mod camera;
 pub mod config;
 pub mod daemon;
 pub mod eval;
+pub mod frame;
 pub mod geometry;
 pub mod imaging;
 pub mod matching;

@@ -18,7 +18,6 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -299,12 +298,10 @@ impl ReferenceStore {
         }
         let pose = match (m.cam_r, m.cam_t_mm) {
             (Some(r), Some(t)) => {
-                let r = Matrix3::from_row_slice(&r);
-                if !r.iter().all(|v| v.is_finite()) || !t.iter().all(|v| v.is_finite()) {
+                if !r.iter().chain(&t).all(|v| v.is_finite()) {
                     return Err(corrupt(&mpath, "pose is not finite".into()));
                 }
-                let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-                Some(PoseCo::from_parts(rot, Vector3::from(t) / 1000.0))
+                Some(crate::bop::pose_from_bop(&r, &t))
             }
             _ => None,
         };
@@ -395,25 +392,8 @@ impl ReferenceStore {
             height: reference.mask.height,
             mask_area: reference.mask.count(),
             cam_k: reference.intrinsics.map(|k| k.to_k()),
-            cam_r: reference.pose.map(|p| {
-                let r = p.rotation().to_rotation_matrix();
-                let m = r.matrix();
-                [
-                    m[(0, 0)],
-                    m[(0, 1)],
-                    m[(0, 2)],
-                    m[(1, 0)],
-                    m[(1, 1)],
-                    m[(1, 2)],
-                    m[(2, 0)],
-                    m[(2, 1)],
-                    m[(2, 2)],
-                ]
-            }),
-            cam_t_mm: reference.pose.map(|p| {
-                let t = p.translation() * 1000.0;
-                [t.x, t.y, t.z]
-            }),
+            cam_r: reference.pose.map(|p| crate::bop::pose_to_bop(&p).0),
+            cam_t_mm: reference.pose.map(|p| crate::bop::pose_to_bop(&p).1),
             image: image_entry,
             mask: mask_entry,
         };
@@ -460,6 +440,7 @@ impl ReferenceStore {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
 
     fn sample() -> Reference {
         let k = Intrinsics::new(600.0, 600.0, 32.0, 24.0, 64, 48);

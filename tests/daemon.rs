@@ -444,8 +444,9 @@ fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart()
     // clock on without a frame, so what the registers show does not depend on the machine.
     let clock = Arc::new(ManualClock::new());
     let gate = Gate::new();
-    // The first camera has corrupt frames after 30 frames and is unplugged after 60; it
-    // comes back (half resolution, as a reconfigured device would) once the test plugs it in.
+    // The first camera has corrupt frames after 30 frames, changes to half resolution after
+    // 45 and is unplugged after 60; it comes back (at half resolution, as a reconfigured
+    // device would) once the test plugs it in.
     let plugged = Arc::new(AtomicBool::new(false));
     let (c, g, p) = (clock.clone(), gate.clone(), plugged.clone());
     let mut opens = 0;
@@ -454,6 +455,7 @@ fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart()
         let faults = if opens == 1 {
             vec![
                 Fault::Corrupt { at: 30, count: 6 },
+                Fault::HalfResolution { at: 45 },
                 Fault::Disconnect { at: 60 },
             ]
         } else if p.load(Ordering::SeqCst) {
@@ -509,9 +511,21 @@ fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart()
             }
         }
         assert!(back.is_some(), "no valid pose after the stall");
+        // Half resolution from the 46th frame: error 4 with it, then the part registered
+        // afresh at the new size.
+        let mut codes = std::collections::BTreeSet::new();
         while read(&mut ctx).await.frames_processed < 60 {
-            step(&mut ctx, &gate).await;
+            let r = step(&mut ctx, &gate).await;
+            codes.insert(r.error_code);
+            if r.frames_processed > 46 && r.status_bits & POSE_BIT != 0 {
+                let e = adds_of(&r, &mut truth, &points);
+                assert!(e < 0.1 * d, "half resolution ADD-S {:.2} mm", e * 1e3);
+            }
         }
+        assert!(
+            codes.contains(&4),
+            "resolution change never shown: {codes:?}"
+        );
 
         // Unplugged after 60 good frames: error 1 once the clock has moved on.
         clock.advance(Duration::from_secs(1));
@@ -522,22 +536,22 @@ fn camera_faults_reach_the_registers_and_the_daemon_recovers_without_a_restart()
         assert_eq!(r.status_bits & (POSE_BIT | 1), 0, "{r:?}");
         plugged.store(true, Ordering::SeqCst);
 
-        // Back at half resolution: error 4 with its first frame, then the part registered
-        // afresh at the new size.
+        // Back: its first frame shows the reconnection (error 1, held 2 s of the clock), the
+        // pose valid again within a few frames and for the rest.
         let r = step(&mut ctx, &gate).await;
-        assert_eq!(r.error_code, 4, "resolution change: {r:?}");
-        let mut valid_half = 0;
+        assert_eq!(r.error_code, 1, "reconnected: {r:?}");
+        let mut valid = 0;
         for _ in 0..30 {
             let r = step(&mut ctx, &gate).await;
             if r.status_bits & POSE_BIT != 0 {
                 let e = adds_of(&r, &mut truth, &points);
-                assert!(e < 0.1 * d, "half resolution ADD-S {:.2} mm", e * 1e3);
-                valid_half += 1;
+                assert!(e < 0.1 * d, "after reconnecting: ADD-S {:.2} mm", e * 1e3);
+                valid += 1;
             }
         }
         assert!(
-            valid_half >= 25,
-            "{valid_half} of 30 half-resolution frames with a pose"
+            valid >= 25,
+            "{valid} of 30 frames with a pose after reconnecting"
         );
     });
     stop.cancel();
@@ -847,4 +861,194 @@ fn a_pipeline_at_a_third_of_the_camera_rate_keeps_publishing_true_poses() {
         let (steps, valid) = stepped_run(scenario, 90, seed, 3);
         assert_eq!(valid, steps, "{scenario}: a pose for every frame seen");
     }
+}
+
+/// A small tmpfs mounted over `dir` for the test's life (the state-fault test needs root, as
+/// CI and the set-up script run; it fails, not skips, without it).
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(dir: &Path, size: &str) -> Tmpfs {
+        std::fs::create_dir_all(dir).unwrap();
+        let out = Process::new("mount")
+            .args([
+                "-t",
+                "tmpfs",
+                "-o",
+                &format!("size={size},mode=0755"),
+                "tmpfs",
+            ])
+            .arg(dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "the state-fault test mounts a small tmpfs and needs root: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Tmpfs(dir.to_path_buf())
+    }
+
+    fn remount(&self, mode: &str) {
+        let out = Process::new("mount")
+            .args(["-o", &format!("remount,{mode}")])
+            .arg(&self.0)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Process::new("umount").arg("-l").arg(&self.0).status();
+    }
+}
+
+/// A state-directory fault and how to undo it.
+#[derive(Clone, Copy, Debug)]
+enum StateFault {
+    Full,
+    ReadOnly,
+    ManifestIsADirectory,
+}
+
+#[test]
+fn state_directory_faults_fail_the_enrollment_and_keep_the_previous_reference() {
+    const ENROLLED_BIT: u16 = 1 << 2;
+    let root = tempfile::tempdir().unwrap();
+    // Readable by the unprivileged user of the permission case.
+    std::fs::set_permissions(
+        root.path(),
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 10, 14);
+    let click = click_of(&scene_dir);
+    let cfg = config(root.path(), &ds, &mesh, click);
+    let state = root.path().join("state");
+    let tmpfs = Tmpfs::mount(&state, "2m");
+    let manifest = state.join("reference.json");
+    let store = superpose::state::ReferenceStore::new(&state);
+    let folders = || {
+        std::fs::read_dir(&state)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with("reference-"))
+            .count()
+    };
+    // `superpose enroll` on the same config: exit 1 and one line naming the state path.
+    let enroll_cli = |user: Option<&str>| {
+        let bin = env!("CARGO_BIN_EXE_superpose");
+        let mut c = match user {
+            Some(uid) => {
+                let mut c = Process::new("setpriv");
+                c.args([
+                    &format!("--reuid={uid}"),
+                    &format!("--regid={uid}"),
+                    "--clear-groups",
+                    bin,
+                ]);
+                c
+            }
+            None => Process::new(bin),
+        };
+        let out = c
+            .args(["enroll", "--config"])
+            .arg(&cfg)
+            .env("RUST_LOG", "off")
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).trim().to_string(),
+        )
+    };
+    let config = superpose::config::load(&cfg).unwrap();
+    let (addr, stop, daemon) = start_in_process(config, None, None);
+    let (cx, cy) = (click.0 as u16, click.1 as u16);
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        wait_for(&mut ctx, "enrolled and tracking", |r| {
+            r.status_bits & (POSE_BIT | ENROLLED_BIT) == POSE_BIT | ENROLLED_BIT
+        })
+        .await;
+        let good = std::fs::read(&manifest).unwrap();
+        for fault in [
+            StateFault::Full,
+            StateFault::ReadOnly,
+            StateFault::ManifestIsADirectory,
+        ] {
+            match fault {
+                StateFault::Full => {
+                    use std::io::Write;
+                    let mut f = std::fs::File::create(state.join("filler")).unwrap();
+                    while f.write_all(&[0u8; 65536]).is_ok() {}
+                }
+                StateFault::ReadOnly => tmpfs.remount("ro"),
+                StateFault::ManifestIsADirectory => {
+                    std::fs::remove_file(&manifest).unwrap();
+                    std::fs::create_dir_all(manifest.join("inside")).unwrap();
+                }
+            }
+            // The PLC's enroll command fails (3), error 21, the part still tracked with the
+            // reference it had.
+            assert_eq!(command(&mut ctx, 2, cx, cy).await, 3, "{fault:?}");
+            let r = read(&mut ctx).await;
+            assert_eq!(r.error_code, 21, "{fault:?}: {r:?}");
+            assert_ne!(r.status_bits & ENROLLED_BIT, 0, "{fault:?}: {r:?}");
+            wait_for(&mut ctx, "still tracking", |r| {
+                r.status_bits & POSE_BIT != 0
+            })
+            .await;
+            // The command line names the path, in one line.
+            let (code, err) = enroll_cli(None);
+            assert_eq!(code, Some(1), "{fault:?}: {err}");
+            assert!(
+                err.contains(&state.display().to_string()) && err.lines().count() == 1,
+                "{fault:?}: {err}"
+            );
+            assert!(err.contains("reference not stored"), "{fault:?}: {err}");
+            // Nothing half-written is left; the previous reference loads (where the fault did
+            // not take its manifest away).
+            assert_eq!(folders(), 1, "{fault:?}: a failed save leaves no folder");
+            match fault {
+                StateFault::ManifestIsADirectory => {
+                    let e = store.load().expect_err("a directory is no manifest");
+                    assert!(e.to_string().contains("reference.json"), "{e}");
+                }
+                _ => {
+                    assert_eq!(std::fs::read(&manifest).unwrap(), good, "{fault:?}");
+                    store.load().unwrap_or_else(|e| panic!("{fault:?}: {e}"));
+                }
+            }
+            match fault {
+                StateFault::Full => std::fs::remove_file(state.join("filler")).unwrap(),
+                StateFault::ReadOnly => tmpfs.remount("rw"),
+                StateFault::ManifestIsADirectory => {
+                    std::fs::remove_dir_all(&manifest).unwrap();
+                    superpose::atomic::write_atomic(&manifest, &good).unwrap();
+                }
+            }
+        }
+        // No permission: `superpose enroll` as an unprivileged user (root may write anywhere).
+        let (code, err) = enroll_cli(Some("65534"));
+        assert_eq!(code, Some(1), "{err}");
+        assert!(
+            err.contains(&state.display().to_string()) && err.contains("ermission denied"),
+            "{err}"
+        );
+        assert_eq!(std::fs::read(&manifest).unwrap(), good);
+        // The faults gone, enrollment works again and replaces the reference.
+        assert_eq!(command(&mut ctx, 2, cx, cy).await, 0);
+        assert_ne!(std::fs::read(&manifest).unwrap(), good);
+        store.load().unwrap();
+        assert_eq!(folders(), 1);
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
 }

@@ -5,7 +5,7 @@
 
 mod common;
 
-use superpose::camera::RgbdFrame;
+use superpose::frame::RgbdFrame;
 use superpose::geometry::{Intrinsics, PoseCo};
 use superpose::imaging::{DepthImage, Mask};
 use superpose::matching::ReferenceMatcher;

@@ -1,61 +1,16 @@
 //! The Modbus TCP server with a real client (tokio-modbus) and with raw malformed traffic.
 
+mod inputs;
+
 use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::net::TcpStream;
 use std::process::Command as Process;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use nalgebra::{UnitQuaternion, Vector3};
-use superpose::geometry::PoseCo;
-use superpose::plc::registers::{Command, InputImage, Snapshot, State, Status, WordOrder};
-use superpose::plc::server::{PlcState, ServerSettings, serve};
+use inputs::modbus::{healthy, mbap, raw, snapshot, start};
+use superpose::plc::registers::{Command, InputImage, WordOrder};
+use superpose::plc::server::ServerSettings;
 use tokio_modbus::prelude::*;
-
-fn snapshot(seq: u32) -> Snapshot {
-    Snapshot {
-        heartbeat: 3,
-        status: Status {
-            camera_ok: true,
-            pose_valid: true,
-            tracking: true,
-            ..Status::default()
-        },
-        state: State::Tracking,
-        result_seq: seq,
-        pose: Some(PoseCo::from_parts(
-            UnitQuaternion::identity(),
-            Vector3::new(0.0125, 0.0, 0.45),
-        )),
-        confidence: 0.9,
-        ..Snapshot::default()
-    }
-}
-
-/// Starts a server on 127.0.0.1:0 in its own runtime thread; returns its address and state.
-fn start(settings: ServerSettings) -> (SocketAddr, Arc<PlcState>) {
-    let state = Arc::new(PlcState::new(InputImage::encode(
-        &snapshot(1),
-        WordOrder::Big,
-    )));
-    let (tx, rx) = std::sync::mpsc::channel();
-    let st = state.clone();
-    std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async move {
-            let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-            tx.send(listener.local_addr().unwrap()).unwrap();
-            serve(listener, st, settings, std::future::pending())
-                .await
-                .unwrap();
-        });
-    });
-    (rx.recv().unwrap(), state)
-}
 
 fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread()
@@ -148,41 +103,33 @@ fn writes_from_outside_the_allow_list_are_refused() {
     assert_eq!(state.with_commands(|c| c.take_pending()), None);
 }
 
-/// Sends raw bytes and returns what came back within `wait` (empty if closed or silent).
-fn raw(addr: SocketAddr, bytes: &[u8], wait: Duration) -> Vec<u8> {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(wait)).unwrap();
-    let _ = s.write_all(bytes);
-    let mut buf = vec![0u8; 512];
-    match s.read(&mut buf) {
-        Ok(n) => buf[..n].to_vec(),
-        Err(_) => Vec::new(),
-    }
-}
-
-fn mbap(tid: u16, proto: u16, len: u16, unit: u8, pdu: &[u8]) -> Vec<u8> {
-    let mut v = Vec::new();
-    v.extend_from_slice(&tid.to_be_bytes());
-    v.extend_from_slice(&proto.to_be_bytes());
-    v.extend_from_slice(&len.to_be_bytes());
-    v.push(unit);
-    v.extend_from_slice(pdu);
-    v
-}
-
-fn healthy(addr: SocketAddr) {
-    // A well-formed FC04 read of register 0 still gets its answer.
-    let reply = raw(
-        addr,
-        &mbap(9, 0, 6, 1, &[0x04, 0, 0, 0, 1]),
-        Duration::from_secs(2),
-    );
-    assert_eq!(
-        &reply[..2],
-        &[0, 9],
-        "server answers after malformed traffic: {reply:?}"
-    );
-    assert_eq!(reply[7], 0x04);
+#[test]
+fn requests_for_another_unit_id_are_answered_as_a_gateway_would() {
+    let (addr, _) = start(ServerSettings {
+        unit_id: 3,
+        ..ServerSettings::default()
+    });
+    rt().block_on(async {
+        // Its own unit id, and 0 and 255 ("the device at this address"): served.
+        for unit in [3, 0, 255] {
+            let mut ctx = tcp::connect_slave(addr, Slave(unit)).await.unwrap();
+            assert!(
+                ctx.read_input_registers(0, 3).await.unwrap().is_ok(),
+                "unit {unit}"
+            );
+        }
+        // Another unit: exception 0B (gateway target device failed to respond), reads and
+        // writes alike.
+        let mut ctx = tcp::connect_slave(addr, Slave(1)).await.unwrap();
+        assert_eq!(
+            ctx.read_holding_registers(0, 3).await.unwrap(),
+            Err(ExceptionCode::GatewayTargetDevice)
+        );
+        assert_eq!(
+            ctx.write_single_register(203, 1).await.unwrap(),
+            Err(ExceptionCode::GatewayTargetDevice)
+        );
+    });
 }
 
 #[test]
@@ -208,12 +155,23 @@ fn malformed_traffic_keeps_the_server_up() {
         );
         healthy(addr);
     }
-    // FC16 announcing 0x8000 registers (tokio-modbus multiplies it by 2 as u16).
-    raw(
+    // FC16 announcing 0x8000 registers (tokio-modbus multiplies it by 2 as u16): exception 03,
+    // as for any byte count that disagrees with the quantity.
+    let reply = raw(
         addr,
         &mbap(3, 0, 8, 1, &[0x10, 0, 200, 0x80, 0x00, 0x00, 0x00]),
         short,
     );
+    assert_eq!(reply.get(7..9), Some(&[0x90, 0x03][..]), "{reply:?}");
+    healthy(addr);
+    // FC15 announcing 200 coils with one byte of them (tokio-modbus indexed past the bytes
+    // and panicked: found by fuzz/'s modbus target): exception 01, coils are not served.
+    let reply = raw(
+        addr,
+        &mbap(3, 0, 7, 1, &[0x0F, 0, 5, 0, 200, 1, 0xFF]),
+        short,
+    );
+    assert_eq!(reply.get(7..9), Some(&[0x8F, 0x01][..]), "{reply:?}");
     healthy(addr);
     // An unknown function code: exception 01.
     let reply = raw(addr, &mbap(4, 0, 2, 1, &[0x41]), short);

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use superpose::camera::RgbdFrame;
+use superpose::frame::RgbdFrame;
 use superpose::geometry::Intrinsics;
 use superpose::imaging::{DepthImage, Mask};
 use superpose::onnx::{OnnxError, Provider, RuntimeOptions};

@@ -4,8 +4,8 @@
 use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
-use superpose::camera::RgbdFrame;
 use superpose::eval::metrics;
+use superpose::frame::RgbdFrame;
 use superpose::segment::{DepthSegmenter, NoMask, Prompt, Segmenter};
 
 fn frame(f: &hw_sim::SimFrame) -> RgbdFrame {

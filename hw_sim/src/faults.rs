@@ -5,7 +5,8 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use superpose::camera::{CameraError, Clock, RgbdFrame, RgbdSource};
+use superpose::camera::{CameraError, Clock, RgbdSource};
+use superpose::frame::RgbdFrame;
 use superpose::imaging::DepthImage;
 
 /// One fault, starting when the wrapper has delivered `at` frames.

@@ -101,8 +101,8 @@ pub struct SimFrame {
 
 impl SimFrame {
     /// The frame as a camera delivers it (no ground truth).
-    pub fn rgbd(&self) -> superpose::camera::RgbdFrame {
-        superpose::camera::RgbdFrame {
+    pub fn rgbd(&self) -> superpose::frame::RgbdFrame {
+        superpose::frame::RgbdFrame {
             seq: self.index as u64,
             stamp: self.stamp,
             color: self.color.clone(),

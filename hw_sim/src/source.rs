@@ -11,7 +11,8 @@
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
-use superpose::camera::{CameraError, Clock, RgbdFrame, RgbdSource};
+use superpose::camera::{CameraError, Clock, RgbdSource};
+use superpose::frame::RgbdFrame;
 
 use crate::scene::{SimFrame, Simulation};
 

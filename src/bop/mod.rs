@@ -3,10 +3,34 @@
 //!
 //! [`Scene`] reads one scene folder; [`SceneWriter`] writes one frame at a time and the JSON
 //! files at the end (atomically). Millimetres and BOP's JSON keys live only in this module:
-//! everything it hands out is in metres ([`GtEntry::pose`], [`RgbdFrame`](crate::camera::RgbdFrame)).
+//! everything it hands out is in metres ([`GtEntry::pose`], [`RgbdFrame`](crate::frame::RgbdFrame)).
 
 pub mod results;
 pub mod scene;
+
+use crate::geometry::PoseCo;
+
+/// A pose as BOP files hold it: the rotation row-major, the translation in millimetres
+/// (`cam_R_m2c` and `cam_t_m2c` of `scene_gt.json`, R and t of the results CSV, and the stored
+/// reference's manifest). The one home of this conversion.
+pub fn pose_to_bop(pose: &PoseCo) -> ([f64; 9], [f64; 3]) {
+    let r = pose.rotation_matrix();
+    let t = pose.translation() * 1000.0;
+    let mut rows = [0.0; 9];
+    for (k, v) in rows.iter_mut().enumerate() {
+        *v = r[(k / 3, k % 3)];
+    }
+    (rows, [t.x, t.y, t.z])
+}
+
+/// The pose (metres) of a BOP row-major rotation and a translation in millimetres; the
+/// rotation is orthonormalised (files carry rounded values).
+pub fn pose_from_bop(r: &[f64; 9], t_mm: &[f64; 3]) -> PoseCo {
+    PoseCo::from_matrix(
+        &nalgebra::Matrix3::from_row_slice(r),
+        nalgebra::Vector3::from(*t_mm) / 1000.0,
+    )
+}
 
 pub use results::{ResultRow, read_results, write_results};
 pub use scene::{

@@ -33,12 +33,8 @@ pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<(), BopError> {
     s.push_str(HEADER);
     s.push('\n');
     for r in rows {
-        let m = r.pose.rotation_matrix();
-        let t = r.pose.translation() * 1000.0;
-        let rot: Vec<String> = (0..3)
-            .flat_map(|i| (0..3).map(move |j| (i, j)))
-            .map(|(i, j)| format!("{}", m[(i, j)]))
-            .collect();
+        let (m, t) = super::pose_to_bop(&r.pose);
+        let rot: Vec<String> = m.iter().map(|v| format!("{v}")).collect();
         let _ = writeln!(
             s,
             "{},{},{},{},{},{} {} {},{}",
@@ -47,9 +43,9 @@ pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<(), BopError> {
             r.obj_id,
             r.score,
             rot.join(" "),
-            t.x,
-            t.y,
-            t.z,
+            t[0],
+            t[1],
+            t[2],
             r.time_s
         );
     }
@@ -89,9 +85,9 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>, BopError> {
             im_id: int(cols[1], "im_id")?,
             obj_id: int(cols[2], "obj_id")?,
             score: nums(cols[3], 1, "score")?[0],
-            pose: PoseCo::from_matrix(
-                &nalgebra::Matrix3::from_row_slice(&r),
-                nalgebra::Vector3::new(t[0], t[1], t[2]) / 1000.0,
+            pose: super::pose_from_bop(
+                &r.try_into().expect("nine numbers"),
+                &t.try_into().expect("three numbers"),
             ),
             time_s: nums(cols[6], 1, "time")?[0],
         });

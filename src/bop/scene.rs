@@ -4,15 +4,16 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use super::BopError;
 use crate::atomic::write_atomic;
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::{self, DepthImage, Mask};
 use crate::mesh::Mesh;
+use crate::mesh::symmetry::SymmetryGroup;
 
 /// Frame rate assumed for time stamps: BOP stores none; hw_sim writes 30 fps sequences.
 pub const ASSUMED_FPS: f64 = 30.0;
@@ -51,31 +52,17 @@ pub struct GtEntry {
 impl GtEntry {
     /// From an object-to-camera pose in metres.
     pub fn from_pose(obj_id: u32, pose: &PoseCo) -> Self {
-        let r = pose.rotation_matrix();
-        let t = pose.translation() * 1000.0;
+        let (cam_r_m2c, cam_t_m2c) = super::pose_to_bop(pose);
         GtEntry {
             obj_id,
-            cam_r_m2c: [
-                r[(0, 0)],
-                r[(0, 1)],
-                r[(0, 2)],
-                r[(1, 0)],
-                r[(1, 1)],
-                r[(1, 2)],
-                r[(2, 0)],
-                r[(2, 1)],
-                r[(2, 2)],
-            ],
-            cam_t_m2c: [t.x, t.y, t.z],
+            cam_r_m2c,
+            cam_t_m2c,
         }
     }
 
     /// The object-to-camera pose in metres.
     pub fn pose(&self) -> PoseCo {
-        PoseCo::from_matrix(
-            &Matrix3::from_row_slice(&self.cam_r_m2c),
-            Vector3::from(self.cam_t_m2c) / 1000.0,
-        )
+        super::pose_from_bop(&self.cam_r_m2c, &self.cam_t_m2c)
     }
 }
 
@@ -131,6 +118,33 @@ pub struct ModelInfo {
 }
 
 impl ModelInfo {
+    /// The symmetry group its `symmetries_continuous` / `symmetries_discrete` declare (4×4
+    /// row-major transforms, translations in mm), in metres.
+    pub fn symmetry_group(&self) -> SymmetryGroup {
+        if let Some(c) = self.symmetries_continuous.first() {
+            let axis = Vector3::from(c.axis);
+            return SymmetryGroup::continuous(axis, Point3::from(Vector3::from(c.offset) / 1000.0));
+        }
+        if self.symmetries_discrete.is_empty() {
+            return SymmetryGroup::none();
+        }
+        let mut transforms = vec![Isometry3::identity()];
+        for m in &self.symmetries_discrete {
+            let mut mat = Matrix4::from_row_slice(m);
+            for r in 0..3 {
+                mat[(r, 3)] /= 1000.0;
+            }
+            let rot =
+                crate::geometry::so3::orthonormalize(&mat.fixed_view::<3, 3>(0, 0).into_owned());
+            transforms.push(Isometry3::from_parts(
+                Translation3::new(mat[(0, 3)], mat[(1, 3)], mat[(2, 3)]),
+                UnitQuaternion::from_rotation_matrix(&rot),
+            ));
+        }
+        let description = format!("{} discrete transforms (BOP models_info)", transforms.len());
+        SymmetryGroup::from_transforms(transforms, description)
+    }
+
     /// Diameter and bounding box of a mesh; symmetries are left for the caller to fill.
     pub fn from_mesh(mesh: &Mesh) -> Self {
         let (lo, hi) = mesh.bbox();

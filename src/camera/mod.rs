@@ -1,5 +1,6 @@
 //! Cameras: the [`RgbdSource`] trait every source implements (V4L2 devices, BOP replay, the
-//! hw_sim simulator), the [`RgbdFrame`] they deliver, and the [`Clock`] time comes from.
+//! hw_sim simulator), delivering [`RgbdFrame`]s (`crate::frame`, re-exported here), and the
+//! [`Clock`] time comes from.
 
 pub mod replay;
 pub mod v4l2;
@@ -8,23 +9,7 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::geometry::Intrinsics;
-use crate::imaging::DepthImage;
-
-/// One registered colour + depth frame.
-#[derive(Clone, Debug)]
-pub struct RgbdFrame {
-    /// Frame sequence number from the source (monotonic; gaps mean dropped frames).
-    pub seq: u64,
-    /// Capture time on the source's clock.
-    pub stamp: Duration,
-    /// Colour, 8-bit sRGB, registered to the depth image.
-    pub color: image::RgbImage,
-    /// Depth in metres along the optical axis; 0 = no measurement.
-    pub depth: DepthImage,
-    /// Intrinsics of both images.
-    pub intrinsics: Intrinsics,
-}
+pub use crate::frame::RgbdFrame;
 
 /// Errors from a camera source.
 #[derive(Debug, Error)]

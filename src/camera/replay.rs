@@ -12,8 +12,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::{CameraError, Clock, RgbdFrame, RgbdSource};
+use super::{CameraError, Clock, RgbdSource};
 use crate::bop::Scene;
+use crate::frame::RgbdFrame;
 
 /// A replayed BOP scene.
 pub struct ReplaySource {

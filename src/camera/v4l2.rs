@@ -20,7 +20,8 @@ use std::time::Duration;
 use v4l::buffer::Metadata;
 use v4l::io::traits::CaptureStream;
 
-use super::{CameraError, Clock, RgbdFrame, RgbdSource};
+use super::{CameraError, Clock, RgbdSource};
+use crate::frame::RgbdFrame;
 use crate::geometry::Intrinsics;
 use crate::imaging::DepthImage;
 
@@ -49,8 +50,7 @@ impl StreamFormat {
     /// camera can have (a driver's or a corrupt buffer's nonsense is an error, not an
     /// overflow). Buffers are at most [`MAX_SIDE`] pixels a side.
     fn check_len(&self, buf: &[u8], bpp: u32) -> Result<usize, String> {
-        if self.width == 0 || self.height == 0 || self.width > MAX_SIDE || self.height > MAX_SIDE
-        {
+        if self.width == 0 || self.height == 0 || self.width > MAX_SIDE || self.height > MAX_SIDE {
             return Err(format!(
                 "{} stream of {}×{} pixels: each side must be 1 to {MAX_SIDE}",
                 self.name(),

@@ -16,7 +16,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use super::slot::LatestSlot;
-use crate::camera::{CameraError, Clock, RgbdFrame, RgbdSource};
+use crate::camera::{CameraError, Clock, RgbdSource};
+use crate::frame::RgbdFrame;
 
 /// Opens (or reopens) the camera.
 pub type SourceFactory = Box<dyn FnMut() -> Result<Box<dyn RgbdSource>, CameraError> + Send>;
@@ -42,10 +43,15 @@ pub struct CameraHealth {
     pub last_frame: Option<Duration>,
     /// A consumer-paced source is waiting for the pipeline to take its frame (never stale).
     pub waiting_for_consumer: bool,
-    /// The last fault, its message and when it happened (daemon clock).
+    /// The last fault, its message and when it happened (daemon clock). A camera that comes
+    /// back is a fault too (`Open`, "reopened"), held like the others, and a new size of a
+    /// reopened camera is told in that message rather than as a resolution change that would
+    /// hide the disconnect.
     pub fault: Option<(CameraFault, String, Duration)>,
     /// Size of the last good frame.
     pub size: Option<(u32, u32)>,
+    /// The source was reopened and has not delivered a frame since.
+    pub reopened: bool,
 }
 
 /// Checks what a source delivered before the pipeline sees it.
@@ -104,7 +110,11 @@ pub fn run(
                 Ok(s) => {
                     let d = s.describe();
                     tracing::info!("camera open: {d}");
-                    lock().open = true;
+                    let mut h = lock();
+                    h.open = true;
+                    // A camera that was open before (and lost) is back.
+                    h.reopened = h.size.is_some();
+                    drop(h);
                     source = Some(s);
                     backoff = Duration::from_millis(100);
                     last_open_error.clear();
@@ -154,13 +164,26 @@ pub fn run(
                 let size = (frame.intrinsics.width, frame.intrinsics.height);
                 {
                     let mut h = lock();
-                    if let Some(old) = h.size.filter(|&old| old != size) {
+                    let old = h.size.unwrap_or(size);
+                    let now = clock.now();
+                    if std::mem::take(&mut h.reopened) {
+                        let msg = if old == size {
+                            format!("camera reopened at frame {}", frame.seq)
+                        } else {
+                            format!(
+                                "camera reopened at {}×{} (was {}×{}) at frame {}",
+                                size.0, size.1, old.0, old.1, frame.seq
+                            )
+                        };
+                        tracing::warn!("{msg}");
+                        h.fault = Some((CameraFault::Open, msg, now));
+                    } else if old != size {
                         let msg = format!(
                             "resolution changed from {}×{} to {}×{} at frame {}",
                             old.0, old.1, size.0, size.1, frame.seq
                         );
                         tracing::warn!("camera: {msg}");
-                        h.fault = Some((CameraFault::ResolutionChanged, msg, clock.now()));
+                        h.fault = Some((CameraFault::ResolutionChanged, msg, now));
                     }
                     h.size = Some(size);
                     h.last_frame = Some(clock.now());

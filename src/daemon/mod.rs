@@ -34,8 +34,9 @@ use thiserror::Error;
 use tokio_util::sync::CancellationToken;
 
 use crate::camera::replay::ReplaySource;
-use crate::camera::{Clock, RgbdFrame, SystemClock};
+use crate::camera::{Clock, SystemClock};
 use crate::config::{CameraSource, Config};
+use crate::frame::RgbdFrame;
 use crate::mesh;
 use crate::pipeline::{Phase, Pipeline, Request, Settings, Step};
 use crate::plc::registers::{
@@ -214,7 +215,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         &snapshot.lock().unwrap_or_else(|p| p.into_inner()),
         order,
     )));
-    let alive = Arc::new(AtomicU64::new(0));
+    let alive = Arc::new(Liveness::default());
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -292,6 +293,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         write_allow: config.write_allow.clone(),
         max_clients: config.max_clients,
         idle_timeout: config.idle_timeout,
+        unit_id: config.unit_id,
     };
     let server_stop = stop_token.clone();
     let served = runtime.block_on(async move {
@@ -393,18 +395,57 @@ async fn wait_for_stop(token: &CancellationToken) {
     }
 }
 
-/// Advances register 0 once a second of `clock` while the worker loop turns (checked every
-/// 50 ms of real time; a clock that jumps ahead gives one beat, not a burst).
+/// A step longer than this (of the daemon clock) counts as a stuck pipeline: the heartbeat
+/// stops until it ends.
+const STUCK: Duration = Duration::from_secs(5);
+
+/// Whether the worker is alive: its loop turns (at least every 100 ms while idle), or it is
+/// inside a step that began less than [`STUCK`] ago (a registration may take over a second
+/// on a loaded machine; that is work, not a hang).
+#[derive(Debug, Default)]
+struct Liveness {
+    turns: AtomicU64,
+    /// Clock time in ms + 1 when the running step began; 0 between steps.
+    step_since: AtomicU64,
+}
+
+impl Liveness {
+    fn turn(&self) {
+        self.turns.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn begin_step(&self, now: Duration) {
+        self.step_since
+            .store(now.as_millis() as u64 + 1, Ordering::Relaxed);
+    }
+
+    fn end_step(&self) {
+        self.step_since.store(0, Ordering::Relaxed);
+    }
+
+    /// Whether the worker made progress since `*seen` turns (updated), or works on a step
+    /// that is not stuck at `now`.
+    fn alive(&self, seen: &mut u64, now: Duration) -> bool {
+        let turns = self.turns.load(Ordering::Relaxed);
+        let since = self.step_since.load(Ordering::Relaxed);
+        let turned = turns != *seen;
+        *seen = turns;
+        turned || (since != 0 && now.saturating_sub(Duration::from_millis(since - 1)) < STUCK)
+    }
+}
+
+/// Advances register 0 once a second of `clock` while the worker is alive ([`Liveness`];
+/// checked every 50 ms of real time; a clock that jumps ahead gives one beat, not a burst).
 fn heartbeat(
     snapshot: &Mutex<Snapshot>,
     plc: &PlcState,
     order: WordOrder,
-    alive: &AtomicU64,
+    alive: &Liveness,
     stop: &AtomicBool,
     clock: &dyn Clock,
 ) {
     const BEAT: Duration = Duration::from_secs(1);
-    let mut seen = alive.load(Ordering::Relaxed);
+    let mut seen = alive.turns.load(Ordering::Relaxed);
     let mut next = clock.now() + BEAT;
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(50));
@@ -413,12 +454,10 @@ fn heartbeat(
             continue;
         }
         next = (next + BEAT).max(now);
-        let now = alive.load(Ordering::Relaxed);
-        if now == seen {
-            // The worker loop has not turned in a second: it is stuck; no heartbeat.
+        if !alive.alive(&mut seen, now) {
+            // The worker is stuck: no heartbeat.
             continue;
         }
-        seen = now;
         let mut s = snapshot.lock().unwrap_or_else(|p| p.into_inner());
         s.heartbeat = s.heartbeat.wrapping_add(1);
         plc.publish(InputImage::encode(&s, order));
@@ -434,7 +473,7 @@ struct Worker {
     order: WordOrder,
     stale: Duration,
     clock: Arc<dyn Clock>,
-    alive: Arc<AtomicU64>,
+    alive: Arc<Liveness>,
     notifier: Notifier,
     enroll_point: Option<(f64, f64)>,
     /// When the config's click was last tried (daemon clock).
@@ -468,14 +507,16 @@ impl Worker {
 
     fn work(&mut self, stop: &AtomicBool) {
         while !stop.load(Ordering::Relaxed) {
-            self.alive.fetch_add(1, Ordering::Relaxed);
+            self.alive.turn();
             let frame = self.slot.take(Duration::from_millis(100));
             let Some(frame) = frame else {
                 self.publish_idle();
                 continue;
             };
             let (request, command) = self.next_request(&frame);
+            self.alive.begin_step(self.clock.now());
             let step = self.pipeline.process(&frame, request, None);
+            self.alive.end_step();
             if let Some(Err(e)) = &step.request {
                 tracing::warn!("frame {}: {e}", frame.seq);
             }
@@ -579,9 +620,12 @@ impl Worker {
         let code = match recent {
             Some((CameraFault::Open, ..)) if !h.open => Some(ErrorCode::CameraOpen),
             _ if stale => Some(ErrorCode::CameraStale),
+            // Reopened: the disconnect stays in the register for the hold time, so a PLC
+            // polling slower than the camera came back still sees it happened.
+            Some((CameraFault::Open, ..)) => Some(ErrorCode::CameraOpen),
             Some((CameraFault::Corrupt, ..)) => Some(ErrorCode::CameraCorruptFrame),
             Some((CameraFault::ResolutionChanged, ..)) => Some(ErrorCode::CameraResolutionChanged),
-            _ => None,
+            None => None,
         };
         let text = match (code, h.last_frame) {
             (Some(ErrorCode::CameraStale), Some(t)) => {
@@ -722,4 +766,27 @@ fn status_line(s: &Snapshot) -> String {
         s.frames_dropped,
         s.error_code as u16
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn alive_while_the_loop_turns_or_a_step_is_young_stuck_otherwise() {
+        let l = Liveness::default();
+        let mut seen = 0;
+        let t = Duration::from_secs;
+        assert!(!l.alive(&mut seen, t(1)), "no turn, no step");
+        l.turn();
+        assert!(l.alive(&mut seen, t(2)));
+        assert!(!l.alive(&mut seen, t(3)), "the same turns again");
+        l.begin_step(t(3));
+        assert!(l.alive(&mut seen, t(4)), "a step of 1 s is work");
+        assert!(l.alive(&mut seen, t(7)));
+        assert!(!l.alive(&mut seen, t(8)), "a step of 5 s is stuck");
+        l.end_step();
+        l.turn();
+        assert!(l.alive(&mut seen, t(9)));
+    }
 }

@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use super::{EvalError, EvalOptions, Percentiles};
 use crate::bop::Scene;
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::matching::{BlobMatcher, Matcher};
 use crate::segment::Prompt;

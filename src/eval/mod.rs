@@ -25,7 +25,7 @@ use thiserror::Error;
 
 use crate::bop::{self, BopError, ResultRow, Scene};
 use crate::geometry::PoseCo;
-use crate::mesh::symmetry::{SymmetryGroup, SymmetrySpec};
+use crate::mesh::symmetry::SymmetrySpec;
 use crate::mesh::{self, MeshError, Units};
 use crate::pipeline::{Event, Pipeline, Request, Settings};
 use crate::pose::PoseModel;
@@ -223,7 +223,7 @@ fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
                 &models_dir.join(format!("obj_{:06}.ply", opts.obj_id)),
                 Units::Millimetres,
             )?);
-            PoseModel::with_group(mesh, SymmetryGroup::from_bop(info))
+            PoseModel::with_group(mesh, info.symmetry_group())
         }
     };
     Ok(model)

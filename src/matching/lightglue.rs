@@ -23,7 +23,7 @@ use ort::value::{Tensor, TensorElementType as T};
 
 use super::orb::{ANY_SCALE, Similarity, ransac_points};
 use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::imaging::{Mask, SquareView};
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
 use crate::segment::Prompt;

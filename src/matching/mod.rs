@@ -14,7 +14,7 @@
 pub mod lightglue;
 pub mod orb;
 
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::segment::{DepthSegmenter, Prompt};
 use crate::state::Reference;

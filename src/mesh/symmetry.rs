@@ -5,7 +5,7 @@
 //! `T·S` look identical. A gear with N teeth has the N rotations about its axis (and, when both
 //! faces are alike, N half-turns that flip it).
 
-use nalgebra::{Isometry3, Matrix4, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::Mesh;
 use crate::geometry::{KdTree, PoseCo};
@@ -93,29 +93,9 @@ impl SymmetryGroup {
         g
     }
 
-    /// From BOP `models_info.json` symmetries (4×4 row-major, translation in mm).
-    pub fn from_bop(info: &crate::bop::ModelInfo) -> Self {
-        if let Some(c) = info.symmetries_continuous.first() {
-            let axis = Vector3::from(c.axis);
-            return Self::continuous(axis, Point3::from(Vector3::from(c.offset) / 1000.0));
-        }
-        if info.symmetries_discrete.is_empty() {
-            return Self::none();
-        }
-        let mut transforms = vec![Isometry3::identity()];
-        for m in &info.symmetries_discrete {
-            let mut mat = Matrix4::from_row_slice(m);
-            for r in 0..3 {
-                mat[(r, 3)] /= 1000.0;
-            }
-            let rot =
-                crate::geometry::so3::orthonormalize(&mat.fixed_view::<3, 3>(0, 0).into_owned());
-            transforms.push(Isometry3::from_parts(
-                Translation3::new(mat[(0, 3)], mat[(1, 3)], mat[(2, 3)]),
-                UnitQuaternion::from_rotation_matrix(&rot),
-            ));
-        }
-        // The axis of the rotations that turn least (for gears: 360°/N about the gear axis).
+    /// The group of `transforms` (identity first), its axis that of the rotation that turns
+    /// least (for gears: 360°/N about the gear axis).
+    pub fn from_transforms(transforms: Vec<Isometry3<f64>>, description: String) -> Self {
         let axis = transforms
             .iter()
             .skip(1)
@@ -127,7 +107,7 @@ impl SymmetryGroup {
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|(_, a)| if a.z < 0.0 { -a } else { a });
         SymmetryGroup {
-            description: format!("{} discrete transforms (BOP models_info)", transforms.len()),
+            description,
             transforms,
             axis,
         }

@@ -23,8 +23,8 @@ use std::time::{Duration, Instant};
 
 use nalgebra::UnitQuaternion;
 
-use crate::camera::RgbdFrame;
 use crate::config::Config;
+use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::matching::{self, Matcher};

@@ -15,6 +15,63 @@ pub const RESULT_BLOCK: (u16, u16) = (0, 49);
 pub const MIRROR_BLOCK: (u16, u16) = (100, 115);
 /// First and last address of the command block.
 pub const COMMAND_BLOCK: (u16, u16) = (200, 219);
+/// The addresses of the map, by name: the encoder, the decoder and the command block use
+/// these, never a bare number (`docs/registers.md` is the same table for people).
+pub mod addr {
+    /// u16: +1 each second while the pipeline is alive.
+    pub const HEARTBEAT: u16 = 0;
+    /// u16: status bits.
+    pub const STATUS: u16 = 1;
+    /// u16: pipeline state.
+    pub const STATE: u16 = 2;
+    /// u16: error code.
+    pub const ERROR: u16 = 3;
+    /// u32: result sequence.
+    pub const RESULT_SEQ: u16 = 4;
+    /// u32: frame sequence of the pose.
+    pub const FRAME_SEQ: u16 = 6;
+    /// u32: capture time of that frame, ms.
+    pub const CAPTURE_MS: u16 = 8;
+    /// 3 × f32: x, y, z, mm.
+    pub const XYZ_MM: u16 = 10;
+    /// 4 × f32: quaternion w, x, y, z.
+    pub const QUATERNION: u16 = 16;
+    /// 3 × f32: rx, ry, rz, degrees.
+    pub const EULER_DEG: u16 = 24;
+    /// f32: confidence.
+    pub const CONFIDENCE: u16 = 30;
+    /// u16: latency, 0.1 ms.
+    pub const LATENCY: u16 = 32;
+    /// u16: pipeline rate, 0.1 fps.
+    pub const RATE: u16 = 33;
+    /// u16: frames since the part was last seen.
+    pub const FRAMES_SINCE_SEEN: u16 = 34;
+    /// u32: frames processed.
+    pub const FRAMES_PROCESSED: u16 = 35;
+    /// u32: frames dropped.
+    pub const FRAMES_DROPPED: u16 = 37;
+    /// Registers of the result block a PLC reads for the fields above.
+    pub const RESULT_FIELDS: u16 = 39;
+    /// 3 × i32: x, y, z, µm (integer mirror).
+    pub const MIRROR_XYZ_UM: u16 = 100;
+    /// 3 × i32: rx, ry, rz, millidegrees.
+    pub const MIRROR_EULER_MDEG: u16 = 106;
+    /// u16: confidence, per mille.
+    pub const MIRROR_CONFIDENCE: u16 = 112;
+    /// u16: result sequence, low word.
+    pub const MIRROR_RESULT_SEQ: u16 = 113;
+    /// Command code (holding).
+    pub const COMMAND_CODE: u16 = 200;
+    /// Enroll point x, y (holding).
+    pub const ENROLL_POINT: u16 = 201;
+    /// Command sequence: a new value executes the command (holding).
+    pub const COMMAND_SEQ: u16 = 203;
+    /// Last executed command sequence (read-only).
+    pub const LAST_COMMAND_SEQ: u16 = 210;
+    /// Last command result (read-only).
+    pub const LAST_COMMAND_RESULT: u16 = 211;
+}
+
 /// Most registers one read may ask for (Modbus limit).
 pub const MAX_READ: u16 = 125;
 /// Most registers one write may carry (Modbus limit).
@@ -61,7 +118,7 @@ pub enum ErrorCode {
     /// No error.
     #[default]
     None = 0,
-    /// The camera cannot be opened.
+    /// The camera cannot be opened, or was lost and has just been reopened.
     CameraOpen = 1,
     /// No frame for longer than the stale timeout.
     CameraStale = 2,
@@ -232,25 +289,28 @@ pub fn pose_fields(pose: &PoseCo) -> ([f64; 3], [f64; 4], [f64; 3]) {
 impl InputImage {
     /// Encodes a snapshot.
     pub fn encode(s: &Snapshot, order: WordOrder) -> Self {
+        use addr::*;
+        let at = |a: u16| a as usize;
         let mut r = [0u16; 116];
-        r[0] = s.heartbeat;
-        r[1] = s.status.bits();
-        r[2] = s.state as u16;
-        r[3] = s.error_code as u16;
-        put_u32(&mut r, 4, s.result_seq, order);
-        put_u32(&mut r, 6, s.frame_seq, order);
-        put_u32(&mut r, 8, s.capture_ms, order);
+        r[at(HEARTBEAT)] = s.heartbeat;
+        r[at(STATUS)] = s.status.bits();
+        r[at(STATE)] = s.state as u16;
+        r[at(ERROR)] = s.error_code as u16;
+        put_u32(&mut r, at(RESULT_SEQ), s.result_seq, order);
+        put_u32(&mut r, at(FRAME_SEQ), s.frame_seq, order);
+        put_u32(&mut r, at(CAPTURE_MS), s.capture_ms, order);
         if let Some(pose) = &s.pose {
             let (t, q, e) = pose_fields(pose);
             for i in 0..3 {
-                put_f32(&mut r, 10 + 2 * i, t[i] as f32, order);
-                put_f32(&mut r, 24 + 2 * i, e[i] as f32, order);
+                put_f32(&mut r, at(XYZ_MM) + 2 * i, t[i] as f32, order);
+                put_f32(&mut r, at(EULER_DEG) + 2 * i, e[i] as f32, order);
                 // Mirror: µm and millidegrees as i32.
-                put_u32(&mut r, 100 + 2 * i, units_i32(t[i], 0.001) as u32, order);
-                put_u32(&mut r, 106 + 2 * i, units_i32(e[i], 0.001) as u32, order);
+                let (um, mdeg) = (units_i32(t[i], 0.001), units_i32(e[i], 0.001));
+                put_u32(&mut r, at(MIRROR_XYZ_UM) + 2 * i, um as u32, order);
+                put_u32(&mut r, at(MIRROR_EULER_MDEG) + 2 * i, mdeg as u32, order);
             }
             for (i, v) in q.iter().enumerate() {
-                put_f32(&mut r, 16 + 2 * i, *v as f32, order);
+                put_f32(&mut r, at(QUATERNION) + 2 * i, *v as f32, order);
             }
         }
         let confidence = if s.confidence.is_finite() {
@@ -258,14 +318,14 @@ impl InputImage {
         } else {
             0.0
         };
-        put_f32(&mut r, 30, confidence, order);
-        r[32] = units_u16(s.latency_ms, 0.1);
-        r[33] = units_u16(s.rate_fps, 0.1);
-        r[34] = s.frames_since_seen;
-        put_u32(&mut r, 35, s.frames_processed, order);
-        put_u32(&mut r, 37, s.frames_dropped, order);
-        r[112] = units_u16(confidence as f64, 0.001);
-        r[113] = s.result_seq as u16;
+        put_f32(&mut r, at(CONFIDENCE), confidence, order);
+        r[at(LATENCY)] = units_u16(s.latency_ms, 0.1);
+        r[at(RATE)] = units_u16(s.rate_fps, 0.1);
+        r[at(FRAMES_SINCE_SEEN)] = s.frames_since_seen;
+        put_u32(&mut r, at(FRAMES_PROCESSED), s.frames_processed, order);
+        put_u32(&mut r, at(FRAMES_DROPPED), s.frames_dropped, order);
+        r[at(MIRROR_CONFIDENCE)] = units_u16(confidence as f64, 0.001);
+        r[at(MIRROR_RESULT_SEQ)] = s.result_seq as u16;
         InputImage { regs: r }
     }
 
@@ -339,35 +399,47 @@ impl Decoded {
     /// Decodes `result` (registers 0..35, or 0..39 with the frame counters) and `mirror`
     /// (100..114 or more).
     pub fn from_registers(result: &[u16], mirror: &[u16], order: WordOrder) -> Option<Decoded> {
-        if result.len() < 35 || mirror.len() < 14 {
+        use addr::*;
+        let m0 = MIRROR_XYZ_UM;
+        if result.len() < FRAMES_PROCESSED as usize
+            || mirror.len() <= (MIRROR_RESULT_SEQ - m0) as usize
+        {
             return None;
         }
-        let f = |i: usize| f32::from_bits(get_u32(result, i, order));
-        let m = |i: usize| get_u32(mirror, i, order) as i32;
-        let counter = |i: usize| {
-            if result.len() > i + 1 {
-                get_u32(result, i, order)
+        let u = |a: u16| get_u32(result, a as usize, order);
+        let f = |a: u16| f32::from_bits(u(a));
+        let f3 = |a: u16| [f(a), f(a + 2), f(a + 4)];
+        let m = |a: u16| get_u32(mirror, (a - m0) as usize, order) as i32;
+        let m3 = |a: u16| [m(a), m(a + 2), m(a + 4)];
+        let counter = |a: u16| {
+            if result.len() > a as usize + 1 {
+                u(a)
             } else {
                 0
             }
         };
         Some(Decoded {
-            heartbeat: result[0],
-            status_bits: result[1],
-            state: result[2],
-            error_code: result[3],
-            result_seq: get_u32(result, 4, order),
-            frame_seq: get_u32(result, 6, order),
-            xyz_mm: [f(10), f(12), f(14)],
-            quaternion_wxyz: [f(16), f(18), f(20), f(22)],
-            euler_deg: [f(24), f(26), f(28)],
-            confidence: f(30),
-            xyz_um: [m(0), m(2), m(4)],
-            euler_mdeg: [m(6), m(8), m(10)],
-            confidence_permille: mirror[12],
-            result_seq_low: mirror[13],
-            frames_processed: counter(35),
-            frames_dropped: counter(37),
+            heartbeat: result[HEARTBEAT as usize],
+            status_bits: result[STATUS as usize],
+            state: result[STATE as usize],
+            error_code: result[ERROR as usize],
+            result_seq: u(RESULT_SEQ),
+            frame_seq: u(FRAME_SEQ),
+            xyz_mm: f3(XYZ_MM),
+            quaternion_wxyz: [
+                f(QUATERNION),
+                f(QUATERNION + 2),
+                f(QUATERNION + 4),
+                f(QUATERNION + 6),
+            ],
+            euler_deg: f3(EULER_DEG),
+            confidence: f(CONFIDENCE),
+            xyz_um: m3(MIRROR_XYZ_UM),
+            euler_mdeg: m3(MIRROR_EULER_MDEG),
+            confidence_permille: mirror[(MIRROR_CONFIDENCE - m0) as usize],
+            result_seq_low: mirror[(MIRROR_RESULT_SEQ - m0) as usize],
+            frames_processed: counter(FRAMES_PROCESSED),
+            frames_dropped: counter(FRAMES_DROPPED),
         })
     }
 
@@ -437,14 +509,15 @@ impl CommandBlock {
         Ok((addr as u32..=end).map(|a| self.value(a as u16)).collect())
     }
 
-    fn value(&self, addr: u16) -> u16 {
-        match addr {
-            200 => self.code,
-            201 => self.point[0],
-            202 => self.point[1],
-            203 => self.seq,
-            210 => self.last_seq,
-            211 => self.last_result as u16,
+    fn value(&self, a: u16) -> u16 {
+        use addr::*;
+        match a {
+            COMMAND_CODE => self.code,
+            ENROLL_POINT => self.point[0],
+            a if a == ENROLL_POINT + 1 => self.point[1],
+            COMMAND_SEQ => self.seq,
+            LAST_COMMAND_SEQ => self.last_seq,
+            LAST_COMMAND_RESULT => self.last_result as u16,
             _ => 0,
         }
     }
@@ -456,15 +529,15 @@ impl CommandBlock {
             return Err(MapException::IllegalDataValue);
         }
         let end = addr as u32 + values.len() as u32 - 1;
-        if addr < COMMAND_BLOCK.0 || end > 203 {
+        if addr < COMMAND_BLOCK.0 || end > addr::COMMAND_SEQ as u32 {
             return Err(MapException::IllegalDataAddress);
         }
-        for (i, &v) in values.iter().enumerate() {
-            match addr as usize + i {
-                200 => self.code = v,
-                201 => self.point[0] = v,
-                202 => self.point[1] = v,
-                203 => {
+        for (a, &v) in (addr..).zip(values) {
+            match a {
+                addr::COMMAND_CODE => self.code = v,
+                addr::ENROLL_POINT => self.point[0] = v,
+                a if a == addr::ENROLL_POINT + 1 => self.point[1] = v,
+                addr::COMMAND_SEQ => {
                     if v != self.seq {
                         self.pending = Some(v);
                     }

@@ -5,8 +5,9 @@
 //! in the allow-list (others get exception 01). Connections are capped: when a new client
 //! comes and `max_clients` are connected, the one idle longest is closed. A connection that
 //! completes no request for `idle_timeout` (silent, or trickling a byte at a time) is closed.
-//! Nothing on an error path sleeps or panics the server; a connection whose bytes cannot be
-//! decoded is dropped and the others carry on.
+//! Nothing on an error path sleeps or panics the server: requests pass the
+//! [`FrameFilter`] (counts the codec would trust made consistent) before tokio-modbus decodes
+//! them, and a connection whose bytes cannot be decoded is dropped while the others carry on.
 
 use std::future::Future;
 use std::io;
@@ -19,12 +20,13 @@ use std::time::{Duration, Instant};
 
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio_modbus::prelude::{ExceptionCode, Request, Response};
+use tokio_modbus::prelude::{ExceptionCode, Request, Response, SlaveRequest};
 use tokio_modbus::server::Service;
 use tokio_modbus::server::tcp::Server;
 use tokio_util::sync::{CancellationToken, WaitForCancellationFutureOwned};
 
 use super::registers::{COMMAND_BLOCK, CommandBlock, InputImage, MapException};
+use super::wire::FrameFilter;
 
 /// Server settings (the `[modbus]` section).
 #[derive(Clone, Debug)]
@@ -35,6 +37,10 @@ pub struct ServerSettings {
     pub max_clients: usize,
     /// A connection that completes no request for this long is closed.
     pub idle_timeout: Duration,
+    /// The unit id this device answers to (besides 0 and 255, which Modbus TCP clients use
+    /// for "the device at this address"); requests for another get exception 0B, as a
+    /// gateway answers for a unit it does not have.
+    pub unit_id: u8,
 }
 
 impl Default for ServerSettings {
@@ -43,6 +49,7 @@ impl Default for ServerSettings {
             write_allow: vec![IpAddr::from([127, 0, 0, 1])],
             max_clients: 8,
             idle_timeout: Duration::from_secs(60),
+            unit_id: 1,
         }
     }
 }
@@ -97,20 +104,24 @@ fn exception(e: MapException) -> ExceptionCode {
 struct Connection {
     state: Arc<PlcState>,
     may_write: bool,
+    unit_id: u8,
     activity: Arc<Mutex<Instant>>,
 }
 
 impl Service for Connection {
-    type Request = Request<'static>;
+    type Request = SlaveRequest<'static>;
     type Response = Response;
     type Exception = ExceptionCode;
     type Future = std::future::Ready<Result<Response, ExceptionCode>>;
 
-    fn call(&self, req: Request<'static>) -> Self::Future {
+    fn call(&self, req: SlaveRequest<'static>) -> Self::Future {
         *self.activity.lock().unwrap_or_else(|p| p.into_inner()) = Instant::now();
         self.state.requests.fetch_add(1, Ordering::Relaxed);
+        if ![0, 255, self.unit_id].contains(&req.slave) {
+            return std::future::ready(Err(ExceptionCode::GatewayTargetDevice));
+        }
         let s = &self.state;
-        let result = match req {
+        let result = match req.request {
             Request::ReadHoldingRegisters(a, q) => {
                 s.read(a, q, true).map(Response::ReadHoldingRegisters)
             }
@@ -149,9 +160,14 @@ struct Entry {
 }
 
 /// The TCP stream of one client, closed when its token is cancelled (evicted, shut down) or
-/// when no request completes for the idle timeout.
+/// when no request completes for the idle timeout; what it reads goes through the
+/// [`FrameFilter`] before the codec sees it.
 struct Guarded {
     inner: TcpStream,
+    filter: FrameFilter,
+    /// Filtered bytes not yet handed to the codec, and how many of them were.
+    ready: Vec<u8>,
+    ready_at: usize,
     token: CancellationToken,
     closed: Pin<Box<WaitForCancellationFutureOwned>>,
     idle: Pin<Box<tokio::time::Sleep>>,
@@ -186,7 +202,30 @@ impl AsyncRead for Guarded {
         if self.idle.as_mut().poll(cx).is_ready() {
             return Poll::Ready(Err(io::Error::new(io::ErrorKind::TimedOut, "idle timeout")));
         }
-        Pin::new(&mut self.inner).poll_read(cx, buf)
+        let this = self.get_mut();
+        loop {
+            if this.ready_at < this.ready.len() {
+                let n = buf.remaining().min(this.ready.len() - this.ready_at);
+                buf.put_slice(&this.ready[this.ready_at..this.ready_at + n]);
+                this.ready_at += n;
+                return Poll::Ready(Ok(()));
+            }
+            let mut raw = [0u8; 512];
+            let mut read = ReadBuf::new(&mut raw);
+            match Pin::new(&mut this.inner).poll_read(cx, &mut read) {
+                Poll::Ready(Ok(())) if read.filled().is_empty() => return Poll::Ready(Ok(())),
+                Poll::Ready(Ok(())) => match this.filter.push(read.filled()) {
+                    Ok(bytes) => {
+                        this.ready = bytes;
+                        this.ready_at = 0;
+                    }
+                    Err(e) => {
+                        return Poll::Ready(Err(io::Error::new(io::ErrorKind::InvalidData, e)));
+                    }
+                },
+                other => return other,
+            }
+        }
     }
 }
 
@@ -247,10 +286,14 @@ pub async fn serve(
             let service = Connection {
                 state: state.clone(),
                 may_write: settings.write_allow.contains(&peer.ip()),
+                unit_id: settings.unit_id,
                 activity: activity.clone(),
             };
             let transport = Guarded {
                 inner: stream,
+                filter: FrameFilter::new(),
+                ready: Vec::new(),
+                ready_at: 0,
                 token: close.clone(),
                 closed: Box::pin(close.cancelled_owned()),
                 idle: Box::pin(tokio::time::sleep(settings.idle_timeout)),

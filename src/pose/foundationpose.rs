@@ -22,7 +22,7 @@ use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
 use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, observe, score};
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};

@@ -16,7 +16,7 @@ use nalgebra::{Point3, UnitQuaternion};
 use super::icp::{self, IcpParams};
 use super::observe::{self, Observation};
 use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, score};
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::render::Renderer;

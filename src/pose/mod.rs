@@ -19,7 +19,7 @@ use std::sync::Arc;
 use nalgebra::{Point3, Vector3};
 use thiserror::Error;
 
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::geometry::{KdTree, PoseCo};
 use crate::imaging::Mask;
 use crate::mesh::Mesh;

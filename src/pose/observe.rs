@@ -5,7 +5,7 @@
 use nalgebra::Point3;
 
 use super::NoPose;
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::imaging::{Mask, median};
 
 /// Fewest valid depth pixels a mask needs before a pose is attempted.

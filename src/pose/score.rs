@@ -11,7 +11,7 @@
 //! fewer than 20 pixels give evidence. Correct poses score about 0.8–1 on clean data; a pose
 //! off by a tenth of the diameter drops below 0.5.
 
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::render::{CropWindow, RenderOptions, Renderer, SceneObject};

@@ -21,7 +21,7 @@ use std::collections::VecDeque;
 use nalgebra::Point3;
 
 use super::{NoMask, Prompt, Segmentation, Segmenter};
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::geometry::plane::{self, Plane};
 use crate::imaging::Mask;
 use crate::rng::Rng;

@@ -7,7 +7,7 @@ pub mod sam2;
 
 use thiserror::Error;
 
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 
 pub use depth::DepthSegmenter;

@@ -18,7 +18,7 @@ use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
 use super::{NoMask, Prompt, Segmentation, Segmenter};
-use crate::camera::RgbdFrame;
+use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
 

@@ -1,0 +1,5 @@
+#![no_main]
+#[path = "../../tests/inputs/mod.rs"]
+mod inputs;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| inputs::fuzz_modbus(data));

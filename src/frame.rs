@@ -1,0 +1,23 @@
+//! The frame every stage works on: registered colour and depth with their intrinsics, its
+//! sequence number and capture time. It sits on the ground floor, beside geometry and
+//! imaging, so the stages, BOP I/O and the cameras all depend on it and not on each other.
+
+use std::time::Duration;
+
+use crate::geometry::Intrinsics;
+use crate::imaging::DepthImage;
+
+/// One registered colour + depth frame.
+#[derive(Clone, Debug)]
+pub struct RgbdFrame {
+    /// Frame sequence number from the source (monotonic; gaps mean dropped frames).
+    pub seq: u64,
+    /// Capture time on the source's clock.
+    pub stamp: Duration,
+    /// Colour, 8-bit sRGB, registered to the depth image.
+    pub color: image::RgbImage,
+    /// Depth in metres along the optical axis; 0 = no measurement.
+    pub depth: DepthImage,
+    /// Intrinsics of both images.
+    pub intrinsics: Intrinsics,
+}
