@@ -12,6 +12,8 @@
 //! scene paced by the pipeline (no frame dropped). Waits are for a condition, with a hang
 //! guard (`HANG`) far above any step's time, never a count of results per second.
 
+mod common;
+
 use std::net::SocketAddr;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
@@ -870,35 +872,21 @@ struct Tmpfs(PathBuf);
 impl Tmpfs {
     fn mount(dir: &Path, size: &str) -> Tmpfs {
         std::fs::create_dir_all(dir).unwrap();
-        let out = Process::new("mount")
-            .args([
-                "-t",
-                "tmpfs",
-                "-o",
-                &format!("size={size},mode=0755"),
-                "tmpfs",
-            ])
-            .arg(dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "the state-fault test mounts a small tmpfs and needs root: {}",
-            String::from_utf8_lossy(&out.stderr)
+        // Needs root (as CI and the set-up script run): the test fails, not skips, without.
+        let options = format!("size={size},mode=0755");
+        common::run_ok(
+            Process::new("mount")
+                .args(["-t", "tmpfs", "-o", &options, "tmpfs"])
+                .arg(dir),
         );
         Tmpfs(dir.to_path_buf())
     }
 
     fn remount(&self, mode: &str) {
-        let out = Process::new("mount")
-            .args(["-o", &format!("remount,{mode}")])
-            .arg(&self.0)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        common::run_ok(
+            Process::new("mount")
+                .args(["-o", &format!("remount,{mode}")])
+                .arg(&self.0),
         );
     }
 }

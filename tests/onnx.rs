@@ -3,6 +3,8 @@
 //! ONNX Runtime library: `scripts/setup.sh` (run by the test command) fetches it from PyPI and
 //! sets ORT_DYLIB_PATH; without it these tests fail and say so.
 
+mod common;
+
 use std::path::PathBuf;
 
 use superpose::frame::RgbdFrame;
@@ -229,16 +231,11 @@ fn the_config_switches_the_segmenter_to_sam2_and_eval_says_so() {
         ),
     );
     let bin = env!("CARGO_BIN_EXE_superpose");
-    let out = std::process::Command::new(bin)
-        .args(["check-config"])
-        .arg(&good)
-        .env("ORT_DYLIB_PATH", library())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::run_ok(
+        std::process::Command::new(bin)
+            .args(["check-config"])
+            .arg(&good)
+            .env("ORT_DYLIB_PATH", library()),
     );
     assert!(
         String::from_utf8_lossy(&out.stdout).contains("models checked"),

@@ -50,3 +50,18 @@ pub fn lmo_scene(root: &std::path::Path) -> PathBuf {
     .unwrap();
     scene_dir
 }
+
+/// Runs `cmd` and returns its output; panics with its stderr unless it exited with 0.
+pub fn run_ok(cmd: &mut std::process::Command) -> std::process::Output {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{:?}: {e}", cmd.get_program()));
+    assert!(
+        out.status.success(),
+        "{:?} failed ({}): {}",
+        cmd.get_program(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
