@@ -23,6 +23,7 @@
 pub mod capture;
 pub mod notify;
 pub mod priority;
+pub mod publish;
 pub mod slot;
 
 use std::net::SocketAddr;
@@ -489,16 +490,6 @@ struct Worker {
     last_seq: Option<u64>,
 }
 
-fn state_of(phase: Phase) -> State {
-    match phase {
-        Phase::WaitingForEnrollment => State::WaitingForEnrollment,
-        Phase::Searching => State::Searching,
-        Phase::Tracking => State::Tracking,
-        Phase::LostShort => State::LostShort,
-        Phase::LostMemory => State::LostMemory,
-    }
-}
-
 impl Worker {
     fn run(&mut self, stop: &AtomicBool) {
         self.work(stop);
@@ -659,18 +650,9 @@ impl Worker {
         let (camera_ok, code, text) = self.camera_status();
         let status = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
-            s.status.camera_ok = camera_ok;
-            if !camera_ok {
-                s.status.pose_valid = false;
-                s.status.tracking = false;
-                s.status.fault = true;
-                s.state = if self.last_frame_at.is_none() && code == Some(ErrorCode::CameraStale) {
-                    State::Starting
-                } else {
-                    State::Fault
-                };
-                s.error_code = code.unwrap_or(ErrorCode::CameraStale);
-                s.rate_fps = 0.0;
+            let any_frame_yet = self.last_frame_at.is_some();
+            if let Some(next) = publish::idle_snapshot(&s, camera_ok, code, any_frame_yet) {
+                *s = next;
                 self.plc.publish(InputImage::encode(&s, self.order));
             }
             if text.is_empty() {
@@ -706,35 +688,19 @@ impl Worker {
             _ => 0,
         };
         self.last_seq = Some(frame.seq);
+        let facts = publish::FrameFacts {
+            seq: frame.seq,
+            stamp: frame.stamp,
+            now: self.clock.now(),
+            dropped: gap,
+            enrolled: self.pipeline.enrolled(),
+            camera_ok,
+            error: camera_code.unwrap_or_else(|| self.pipeline_error()),
+            rate_fps: self.rate,
+        };
         let line = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
-            s.frames_processed = s.frames_processed.wrapping_add(1);
-            s.frames_dropped = s
-                .frames_dropped
-                .wrapping_add(gap.min(u32::MAX as u64) as u32);
-            if let Some((pose, confidence)) = step.pose {
-                s.result_seq = s.result_seq.wrapping_add(1);
-                s.frame_seq = frame.seq as u32;
-                s.capture_ms = frame.stamp.as_millis() as u32;
-                s.pose = Some(pose);
-                s.confidence = confidence as f32;
-                s.latency_ms = self.clock.now().saturating_sub(frame.stamp).as_secs_f64() * 1e3;
-            }
-            s.status = Status {
-                camera_ok,
-                models_loaded: true,
-                enrolled: self.pipeline.enrolled(),
-                pose_valid: step.pose.is_some(),
-                tracking: phase == Phase::Tracking,
-                lost: matches!(phase, Phase::LostShort | Phase::LostMemory),
-                reacquiring: matches!(phase, Phase::LostShort | Phase::LostMemory),
-                fault: false,
-                command_busy: s.status.command_busy,
-            };
-            s.state = state_of(phase);
-            s.error_code = camera_code.unwrap_or_else(|| self.pipeline_error());
-            s.rate_fps = self.rate;
-            s.frames_since_seen = step.frames_since_seen.min(u16::MAX as u32) as u16;
+            *s = publish::snapshot_of(&s, step, &facts);
             self.plc.publish(InputImage::encode(&s, self.order));
             status_line(&s)
         };
