@@ -122,9 +122,9 @@ fn parse_point(s: &str) -> Result<(f64, f64), String> {
 }
 
 fn daemon_failure(e: superpose::daemon::DaemonError) -> Failure {
-    match e {
-        superpose::daemon::DaemonError::Input(_) => Failure::Input(e.into()),
-        superpose::daemon::DaemonError::Runtime(_) => Failure::Runtime(e.into()),
+    match e.exit_code() {
+        2 => Failure::Input(e.into()),
+        _ => Failure::Runtime(e.into()),
     }
 }
 
@@ -234,7 +234,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     .map(|c| (c.mesh.clone(), c.units, c.symmetry.clone())),
                 settings: config
                     .as_ref()
-                    .map(superpose::pipeline::Settings::from_config)
+                    .map(superpose::assemble::settings)
                     .unwrap_or_default(),
                 state,
                 fps,
@@ -286,7 +286,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             // at start, so a wrong file is found before deployment, not on site.
             let onnx = c.sam2.is_some() || c.lightglue.is_some() || c.foundationpose.is_some();
             let stages = if onnx {
-                let (pose, segmenter, matcher) = superpose::pipeline::stages(Some(&c))
+                let (pose, segmenter, matcher) = superpose::assemble::stages(Some(&c))
                     .map_err(|e| Failure::Input(anyhow::anyhow!("{}: {e}", file.display())))?;
                 format!(
                     ", models checked: segmenter {}, matcher {}, pose {}",

@@ -25,6 +25,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod assemble;
 pub mod atomic;
 pub mod bop;
 pub mod camera;

@@ -58,6 +58,10 @@ pub trait RgbdSource: Send {
     }
 }
 
+/// Opens (or reopens) a camera: the daemon's capture thread calls it at start and after the
+/// camera is lost.
+pub type SourceFactory = Box<dyn FnMut() -> Result<Box<dyn RgbdSource>, CameraError> + Send>;
+
 /// Where time comes from, so that simulated sources and tests run on a simulated clock.
 pub trait Clock: Send + Sync {
     /// Time since the clock's epoch.

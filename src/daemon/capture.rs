@@ -19,8 +19,7 @@ use super::slot::LatestSlot;
 use crate::camera::{CameraError, Clock, RgbdSource};
 use crate::frame::RgbdFrame;
 
-/// Opens (or reopens) the camera.
-pub type SourceFactory = Box<dyn FnMut() -> Result<Box<dyn RgbdSource>, CameraError> + Send>;
+pub use crate::camera::SourceFactory;
 
 /// A camera fault the registers report (error codes 1, 3, 4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -34,31 +34,42 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio_util::sync::CancellationToken;
 
-use crate::camera::replay::ReplaySource;
 use crate::camera::{Clock, SystemClock};
-use crate::config::{CameraSource, Config};
+use crate::config::Config;
 use crate::frame::RgbdFrame;
-use crate::mesh;
-use crate::pipeline::{Phase, Pipeline, Request, Settings, Step};
+use crate::pipeline::{Phase, Pipeline, Request, Step};
 use crate::plc::registers::{
     Command, CommandResult, ErrorCode, InputImage, Snapshot, State, Status, WordOrder,
 };
 use crate::plc::server::{PlcState, ServerSettings, serve};
-use crate::pose::PoseModel;
 use crate::state::{Reference, ReferenceStore, StateError};
 use capture::{CameraFault, CameraHealth, SourceFactory};
 use notify::Notifier;
 use slot::LatestSlot;
 
-/// Why the daemon did not start or stopped with an error.
+/// Why the daemon did not start or stopped with an error; [`DaemonError::exit_code`] is
+/// what the process exits with.
 #[derive(Debug, Error)]
 pub enum DaemonError {
-    /// Bad input: mesh, reference image, camera settings (exit 2).
+    /// The parts cannot be built from the config: mesh, models, camera settings (exit 2).
+    #[error(transparent)]
+    Assemble(#[from] crate::assemble::AssembleError),
+    /// Bad input: a reference image, an enroll point outside the image (exit 2).
     #[error("{0}")]
     Input(String),
     /// A runtime failure: the port cannot be bound, a thread died (exit 1).
     #[error("{0}")]
     Runtime(String),
+}
+
+impl DaemonError {
+    /// 2 for bad input (the config and what it names), 1 for a runtime failure (DESIGN.md 3).
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            DaemonError::Assemble(_) | DaemonError::Input(_) => 2,
+            DaemonError::Runtime(_) => 1,
+        }
+    }
 }
 
 /// How to run, beyond the config.
@@ -80,92 +91,6 @@ pub struct RunOptions {
 /// in the error register after it happened.
 const FAULT_HOLD: Duration = Duration::from_secs(2);
 
-/// The camera the config names.
-fn source_from_config(
-    config: &Config,
-    clock: Arc<dyn Clock>,
-) -> Result<SourceFactory, DaemonError> {
-    match &config.camera.source {
-        CameraSource::Replay {
-            scene_dir,
-            realtime,
-            looping,
-            ..
-        } => {
-            let (dir, fps, realtime, looping) =
-                (scene_dir.clone(), config.camera.fps, *realtime, *looping);
-            // Open once now so a wrong folder is an input error, not a retry loop.
-            ReplaySource::open(&dir, fps, realtime, looping, clock.clone())
-                .map_err(|e| DaemonError::Input(format!("{}: {e}", config.file.display())))?;
-            Ok(Box::new(move || {
-                ReplaySource::open(&dir, fps, realtime, looping, clock.clone())
-                    .map(|s| Box::new(s) as Box<dyn crate::camera::RgbdSource>)
-            }))
-        }
-        CameraSource::V4l2 {
-            device,
-            depth_device,
-            format,
-            depth_scale_m,
-        } => {
-            let k = config.camera.intrinsics.ok_or_else(|| {
-                DaemonError::Input(format!(
-                    "{}: camera.intrinsics is required for v4l2",
-                    config.file.display()
-                ))
-            })?;
-            let (w, h) = config.camera.size.unwrap_or((640, 480));
-            let intrinsics = crate::geometry::Intrinsics::new(k[0], k[1], k[2], k[3], w, h);
-            let (device, depth_device, format) =
-                (device.clone(), depth_device.clone(), format.clone());
-            let (size, fps, scale) = (config.camera.size, config.camera.fps, *depth_scale_m);
-            // A camera that is not plugged in yet is retried with backoff (error code 1).
-            Ok(Box::new(move || {
-                crate::camera::v4l2::open(
-                    &device,
-                    &depth_device,
-                    &format,
-                    size,
-                    fps,
-                    scale,
-                    intrinsics,
-                    clock.clone(),
-                )
-            }))
-        }
-    }
-}
-
-/// The part and the configured stages as one pipeline that stores its enrollments in the
-/// state directory (the daemon's and `enroll`'s).
-fn prepare(config: &Config) -> Result<Pipeline, DaemonError> {
-    let mesh =
-        mesh::load(&config.mesh, config.units).map_err(|e| DaemonError::Input(e.to_string()))?;
-    let model = PoseModel::new(Arc::new(mesh), &config.symmetry);
-    tracing::info!(
-        "part {}: diameter {:.1} mm, symmetry {}",
-        config.mesh.display(),
-        model.diameter_m * 1e3,
-        model.symmetry.description
-    );
-    let (estimator, segmenter, matcher) =
-        crate::pipeline::stages(Some(config)).map_err(|e| DaemonError::Input(e.to_string()))?;
-    tracing::info!(
-        "stages: segmenter {}, matcher {}, pose {}",
-        segmenter.name(),
-        matcher.name(),
-        estimator.name()
-    );
-    Ok(Pipeline::new(
-        model,
-        estimator,
-        segmenter,
-        matcher,
-        Settings::from_config(config),
-    )
-    .with_store(ReferenceStore::new(&config.state_dir)))
-}
-
 /// Runs the daemon until SIGTERM, SIGINT or `opts.stop`.
 pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     let clock: Arc<dyn Clock> = opts
@@ -173,7 +98,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         .take()
         .unwrap_or_else(|| Arc::new(SystemClock::new()));
     let store = ReferenceStore::new(&config.state_dir);
-    let mut pipeline = prepare(config)?;
+    let mut pipeline = crate::assemble::pipeline(config)?;
     let mut reference_fault = None;
     match store.load() {
         Ok(r) => {
@@ -197,7 +122,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     }
     let source = match opts.source.take() {
         Some(s) => s,
-        None => source_from_config(config, clock.clone())?,
+        None => crate::assemble::source(config, clock.clone())?,
     };
     let listen = opts.listen.unwrap_or(config.listen);
     let stop_token = opts.stop.take().unwrap_or_default();
@@ -351,9 +276,9 @@ pub fn enroll(
             config.file.display()
         ))
     })?;
-    let mut pipeline = prepare(config)?;
+    let mut pipeline = crate::assemble::pipeline(config)?;
     let clock: Arc<dyn Clock> = Arc::new(SystemClock::new());
-    let mut open = source_from_config(config, clock)?;
+    let mut open = crate::assemble::source(config, clock)?;
     let mut source = open().map_err(|e| DaemonError::Runtime(e.to_string()))?;
     let skip = frame_index.unwrap_or(0);
     let mut frame = None;

@@ -198,7 +198,7 @@ pub fn run(opts: &EvalOptions) -> Result<MatchReport, EvalError> {
     let model = super::load_model(opts)?;
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
     let frames = labelled_frames(&scene, opts.obj_id)?;
-    let (_, _, mut matcher) = crate::pipeline::stages(opts.config.as_ref())
+    let (_, _, mut matcher) = crate::assemble::stages(opts.config.as_ref())
         .map_err(|e| EvalError::Dataset(e.to_string()))?;
     Ok(score(
         matcher.as_mut(),

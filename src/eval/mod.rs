@@ -233,7 +233,7 @@ fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
 pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     let model = load_model(opts)?;
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
-    let (estimator, segmenter, matcher) = crate::pipeline::stages(opts.config.as_ref())
+    let (estimator, segmenter, matcher) = crate::assemble::stages(opts.config.as_ref())
         .map_err(|e| EvalError::Dataset(e.to_string()))?;
     let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());
     if let Some(dir) = &opts.state {

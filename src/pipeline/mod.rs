@@ -23,7 +23,6 @@ use std::time::{Duration, Instant};
 
 use nalgebra::UnitQuaternion;
 
-use crate::config::Config;
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -42,47 +41,6 @@ const FRESH_MARGIN: f64 = 0.15;
 
 /// A pose estimator, a segmenter and a matcher.
 pub type Stages = (Box<dyn PoseEstimator>, Box<dyn Segmenter>, Box<dyn Matcher>);
-
-/// The stages the config asks for: the pose estimator, the segmenter (the classical RGB-D
-/// one, or SAM2 through ONNX Runtime with `segmenter = "onnx"`) and the matcher (ORB + depth
-/// blobs, or SuperPoint/ALIKED + LightGlue with `matcher = "onnx"`); the pose estimator is the
-/// geometric one or FoundationPose with `pose = "onnx"`. Without a config, the classical ones.
-pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError> {
-    let segmenter: Box<dyn Segmenter> = match config.and_then(|c| c.sam2.as_ref().map(|s| (c, s))) {
-        Some((c, (encoder, decoder))) => Box::new(crate::segment::sam2::Sam2Segmenter::open(
-            &c.onnx, encoder, decoder,
-        )?),
-        None => Box::new(crate::segment::DepthSegmenter::default()),
-    };
-    let matcher: Box<dyn Matcher> = match config.and_then(|c| c.lightglue.as_ref().map(|m| (c, m)))
-    {
-        Some((
-            c,
-            crate::config::MatcherModels::Separate {
-                extractor,
-                lightglue,
-            },
-        )) => Box::new(crate::matching::lightglue::LightGlueMatcher::open(
-            &c.onnx, extractor, lightglue, 3,
-        )?),
-        Some((c, crate::config::MatcherModels::Fused(model))) => Box::new(
-            crate::matching::lightglue::LightGlueMatcher::open_fused(&c.onnx, model, 3)?,
-        ),
-        None => Box::new(crate::matching::ReferenceMatcher::new(3)),
-    };
-    let estimator: Box<dyn PoseEstimator> =
-        match config.and_then(|c| c.foundationpose.as_ref().map(|m| (c, m))) {
-            Some((c, (refiner, scorer, batch))) => {
-                let mut fp = crate::pose::foundationpose::FoundationPoseEstimator::open(
-                    &c.onnx, refiner, scorer,
-                )?;
-                fp.max_batch = *batch;
-                Box::new(fp)
-            }
-            None => Box::new(crate::pose::GeometricEstimator::default()),
-        };
-    Ok((estimator, segmenter, matcher))
-}
 
 /// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
 #[derive(Clone, Debug)]
@@ -127,21 +85,6 @@ impl Default for Settings {
             rotation_gain: 0.5,
             confident_quality: 0.6,
             quality_drop: 0.85,
-        }
-    }
-}
-
-impl Settings {
-    /// The thresholds of a checked config.
-    pub fn from_config(c: &Config) -> Self {
-        Settings {
-            tau: c.tau,
-            sigma_m: c.sigma_m,
-            alpha: c.alpha,
-            memory: c.memory,
-            search_duty: c.search_duty,
-            loss_quality: c.loss_quality,
-            ..Settings::default()
         }
     }
 }
