@@ -41,6 +41,7 @@ pub mod onnx;
 pub mod pipeline;
 pub mod plc;
 pub mod pose;
+pub mod reference;
 pub mod render;
 pub mod rng;
 pub mod segment;

@@ -26,8 +26,8 @@ use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::frame::RgbdFrame;
 use crate::imaging::{Mask, SquareView};
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
+use crate::reference::Reference;
 use crate::segment::Prompt;
-use crate::state::Reference;
 
 const SUPERPOINT: ([TensorSpec; 1], [TensorSpec; 3]) = (
     [TensorSpec {

@@ -16,8 +16,8 @@ pub mod orb;
 
 use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
+use crate::reference::Reference;
 use crate::segment::{DepthSegmenter, Prompt};
-use crate::state::Reference;
 
 /// Finds where the reference part is in a frame.
 pub trait Matcher: Send {

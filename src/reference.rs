@@ -1,0 +1,141 @@
+//! The enrolled part as the stages use it: its segmented image (the part on pure white, the
+//! paper's "segmented image"), its mask, and the pose and camera it was taken with. It sits
+//! low, beside the frame, so the matchers depend on it and not on the state directory
+//! (`crate::state` stores and loads it).
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use crate::geometry::{Intrinsics, PoseCo};
+use crate::imaging::{self, Mask};
+
+/// A user-made segmented image that cannot be the reference (unreadable, or not the part on
+/// white).
+#[derive(Debug, Error)]
+#[error("{}: {reason}", path.display())]
+pub struct ReferenceImageError {
+    /// The image file.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// The enrolled part as the pipeline uses it.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    /// The part on pure white, the size of the camera image it was taken from.
+    pub image: image::RgbImage,
+    /// The part's pixels.
+    pub mask: Mask,
+    /// Its pose at enrollment (absent for a user-made segmented image).
+    pub pose: Option<PoseCo>,
+    /// The camera it was taken with (absent for a user-made segmented image).
+    pub intrinsics: Option<Intrinsics>,
+}
+
+impl Reference {
+    /// The reference from a frame's colour image and the part's mask: the part on white.
+    pub fn from_frame(
+        color: &image::RgbImage,
+        mask: &Mask,
+        pose: PoseCo,
+        intrinsics: Intrinsics,
+    ) -> Reference {
+        let mut image = image::RgbImage::from_pixel(color.width(), color.height(), WHITE);
+        for (i, p) in image.pixels_mut().enumerate() {
+            if mask.data[i] {
+                *p = color.as_raw()[3 * i..3 * i + 3]
+                    .try_into()
+                    .map(image::Rgb)
+                    .expect("three channels");
+            }
+        }
+        Reference {
+            image,
+            mask: mask.clone(),
+            pose: Some(pose),
+            intrinsics: Some(intrinsics),
+        }
+    }
+
+    /// A fingerprint of the reference (FNV-1a over its mask and image): matchers key what
+    /// they prepared from a reference on it, so a new enrollment is never matched with the old
+    /// one's features.
+    pub fn fingerprint(&self) -> u64 {
+        let mask: Vec<u8> = self.mask.data.iter().map(|&b| u8::from(b)).collect();
+        fnv1a64(&mask) ^ fnv1a64(self.image.as_raw()).rotate_left(1)
+    }
+
+    /// A user-made segmented image on white (`[enroll] reference`): the part is every pixel
+    /// that is not near-white.
+    pub fn from_segmented_image(path: &Path) -> Result<Reference, ReferenceImageError> {
+        let image = imaging::read_rgb(path).map_err(|e| ReferenceImageError {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
+        let mut mask = Mask::new(image.width(), image.height());
+        for (i, p) in image.pixels().enumerate() {
+            mask.data[i] = p.0.iter().any(|&c| c < 235);
+        }
+        let n = mask.count();
+        if n < 50 {
+            return Err(ReferenceImageError {
+                path: path.into(),
+                reason: format!(
+                    "only {n} pixels are not white: expected the part on a white background"
+                ),
+            });
+        }
+        Ok(Reference {
+            image,
+            mask,
+            pose: None,
+            intrinsics: None,
+        })
+    }
+}
+
+pub(crate) const WHITE: image::Rgb<u8> = image::Rgb([255, 255, 255]);
+
+/// FNV-1a, 64 bit: catches truncated and altered files (not an adversary).
+pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_segmented_image_on_white_becomes_a_reference() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("part.png");
+        let mut mask = Mask::new(64, 48);
+        for y in 10..30 {
+            for x in 20..40 {
+                mask.data[y * 64 + x] = true;
+            }
+        }
+        let color = image::RgbImage::from_pixel(64, 48, image::Rgb([10, 120, 200]));
+        let k = Intrinsics::new(600.0, 600.0, 32.0, 24.0, 64, 48);
+        let pose = PoseCo::from_parts(
+            nalgebra::UnitQuaternion::identity(),
+            nalgebra::Vector3::new(0.0, 0.0, 0.45),
+        );
+        let part = Reference::from_frame(&color, &mask, pose, k);
+        part.image.save(&p).unwrap();
+        let r = Reference::from_segmented_image(&p).unwrap();
+        assert_eq!(r.mask.count(), 400);
+        let blank = dir.path().join("blank.png");
+        image::RgbImage::from_pixel(10, 10, WHITE)
+            .save(&blank)
+            .unwrap();
+        let e = Reference::from_segmented_image(&blank)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("blank.png") && e.contains("white"), "{e}");
+    }
+}
