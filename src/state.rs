@@ -35,7 +35,7 @@ pub const VERSION: u32 = 1;
 pub const MANIFEST: &str = "reference.json";
 
 /// Why a stored reference cannot be used.
-#[derive(Debug, Error)]
+#[derive(Clone, Debug, Error)]
 pub enum StateError {
     /// No reference is stored.
     #[error("{}: no stored reference", .0.display())]

@@ -500,14 +500,8 @@ impl Worker {
     fn finish_command(&mut self, cmd: Command, step: &Step) {
         let result = match &step.request {
             Some(Ok(())) => CommandResult::Ok,
-            Some(Err(_)) => {
-                self.command_fault = Some((
-                    match cmd {
-                        Command::Enroll { .. } => ErrorCode::EnrollmentFailed,
-                        _ => ErrorCode::Internal,
-                    },
-                    self.clock.now(),
-                ));
+            Some(Err(e)) => {
+                self.command_fault = Some((publish::error_of(e), self.clock.now()));
                 CommandResult::Failed
             }
             None => CommandResult::Ok,

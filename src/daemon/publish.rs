@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use crate::pipeline::{Phase, Step};
+use crate::pipeline::{Phase, RequestError, Step};
 use crate::plc::registers::{ErrorCode, Snapshot, State, Status};
 
 /// What the worker knows about one processed frame besides the pipeline's step.
@@ -38,6 +38,16 @@ pub fn state_of(phase: Phase) -> State {
         Phase::Tracking => State::Tracking,
         Phase::LostShort => State::LostShort,
         Phase::LostMemory => State::LostMemory,
+    }
+}
+
+/// The error code (register 3) a failed request shows: 21 for a failed enrollment (not on a
+/// part, no pose, not stored), 20 for a re-register without a reference, 40 otherwise.
+pub fn error_of(e: &RequestError) -> ErrorCode {
+    match e {
+        e if e.is_enrollment() => ErrorCode::EnrollmentFailed,
+        RequestError::NotEnrolled => ErrorCode::NotEnrolled,
+        _ => ErrorCode::Internal,
     }
 }
 
@@ -178,6 +188,27 @@ mod tests {
         assert_eq!(s.heartbeat, 41);
         assert!(s.status.command_busy);
         assert_eq!(s.state, State::Searching);
+    }
+
+    #[test]
+    fn failed_requests_map_to_their_error_codes() {
+        let not_on_part = RequestError::NotOnPart {
+            x: 3.0,
+            y: 3.0,
+            reason: "nothing there".into(),
+        };
+        assert_eq!(error_of(&not_on_part), ErrorCode::EnrollmentFailed);
+        let not_stored = RequestError::NotStored {
+            x: 1.0,
+            y: 2.0,
+            error: crate::state::StateError::Write {
+                path: "/var/lib/superpose".into(),
+                reason: "Read-only file system".into(),
+            },
+        };
+        assert_eq!(error_of(&not_stored), ErrorCode::EnrollmentFailed);
+        assert!(not_stored.to_string().contains("/var/lib/superpose"));
+        assert_eq!(error_of(&RequestError::NotEnrolled), ErrorCode::NotEnrolled);
     }
 
     #[test]

@@ -166,6 +166,60 @@ fn add(slot: &mut Option<f64>, since: Instant) {
     *slot = Some(slot.unwrap_or(0.0) + since.elapsed().as_secs_f64() * 1e3);
 }
 
+/// Why a request (a click, a PLC command) failed. Nothing changed: the pipeline goes on
+/// with what it had.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum RequestError {
+    /// Re-register without a reference.
+    #[error("nothing to re-register: no reference is enrolled")]
+    NotEnrolled,
+    /// The click is not on a part: the segmenter found nothing there.
+    #[error("enroll at ({x:.0}, {y:.0}): {reason}")]
+    NotOnPart {
+        /// The click, pixels.
+        x: f64,
+        /// The click, pixels.
+        y: f64,
+        /// The segmenter's words.
+        reason: String,
+    },
+    /// The mask gave no pose.
+    #[error("enroll at ({x:.0}, {y:.0}): no pose: {reason}")]
+    NoPose {
+        /// The click, pixels.
+        x: f64,
+        /// The click, pixels.
+        y: f64,
+        /// The estimator's words.
+        reason: String,
+    },
+    /// The reference could not be stored (read-only or full state directory, no permission).
+    #[error("enroll at ({x:.0}, {y:.0}): reference not stored: {error}")]
+    NotStored {
+        /// The click, pixels.
+        x: f64,
+        /// The click, pixels.
+        y: f64,
+        /// What the store said (names the path).
+        error: crate::state::StateError,
+    },
+    /// The stored reference could not be removed.
+    #[error("forget: {0}")]
+    Forget(crate::state::StateError),
+}
+
+impl RequestError {
+    /// Whether it is an enrollment that failed (error code 21 for the PLC).
+    pub fn is_enrollment(&self) -> bool {
+        matches!(
+            self,
+            RequestError::NotOnPart { .. }
+                | RequestError::NoPose { .. }
+                | RequestError::NotStored { .. }
+        )
+    }
+}
+
 /// The result of one frame.
 #[derive(Clone, Debug)]
 pub struct Step {
@@ -183,7 +237,7 @@ pub struct Step {
     /// Stage latencies.
     pub timings: Timings,
     /// How the frame's request ended (`Err` says why it failed).
-    pub request: Option<Result<(), String>>,
+    pub request: Option<Result<(), RequestError>>,
     /// Frames since a valid pose was last published.
     pub frames_since_seen: u32,
     /// Tracking was lost in this frame (`event` may still say the part was registered
@@ -437,12 +491,17 @@ impl Pipeline {
         m
     }
 
-    fn execute(&mut self, r: Request, frame: &RgbdFrame, step: &mut Step) -> Result<(), String> {
+    fn execute(
+        &mut self,
+        r: Request,
+        frame: &RgbdFrame,
+        step: &mut Step,
+    ) -> Result<(), RequestError> {
         match r {
             Request::Enroll { x, y } => self.enroll(frame, x, y, step),
             Request::Reregister => {
                 if !self.enrolled() {
-                    return Err("nothing to re-register: no reference is enrolled".into());
+                    return Err(RequestError::NotEnrolled);
                 }
                 self.phase = Phase::Searching;
                 self.search_credit = 1.0;
@@ -459,23 +518,37 @@ impl Pipeline {
                 self.motion.reset();
                 self.prev_mask = None;
                 match &self.store {
-                    Some(s) => s.forget().map_err(|e| e.to_string()),
+                    Some(s) => s.forget().map_err(RequestError::Forget),
                     None => Ok(()),
                 }
             }
         }
     }
 
-    fn enroll(&mut self, frame: &RgbdFrame, x: f64, y: f64, step: &mut Step) -> Result<(), String> {
+    fn enroll(
+        &mut self,
+        frame: &RgbdFrame,
+        x: f64,
+        y: f64,
+        step: &mut Step,
+    ) -> Result<(), RequestError> {
         let d = self.model.diameter_m;
         let t0 = Instant::now();
         let seg = self.segmenter.segment(frame, &Prompt::click(x, y), d);
         add(&mut step.timings.segment, t0);
-        let seg = seg.map_err(|e| format!("enroll at ({x:.0}, {y:.0}): {e}"))?;
+        let seg = seg.map_err(|e| RequestError::NotOnPart {
+            x,
+            y,
+            reason: e.to_string(),
+        })?;
         let t0 = Instant::now();
         let cands = self.estimator.register(frame, &seg.mask, &self.model);
         add(&mut step.timings.register, t0);
-        let cands = cands.map_err(|e| format!("enroll at ({x:.0}, {y:.0}): no pose: {e}"))?;
+        let cands = cands.map_err(|e| RequestError::NoPose {
+            x,
+            y,
+            reason: e.to_string(),
+        })?;
         let pose = self
             .model
             .symmetry
@@ -486,7 +559,7 @@ impl Pipeline {
             // failed and nothing changes — the previous reference stays, in memory and on
             // disk, so a restart finds what the pipeline uses.
             s.save(&reference)
-                .map_err(|e| format!("enroll at ({x:.0}, {y:.0}): reference not stored: {e}"))?;
+                .map_err(|error| RequestError::NotStored { x, y, error })?;
         }
         self.set_reference(reference);
         self.accept(&cands, seg.mask, step);
