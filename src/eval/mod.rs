@@ -366,7 +366,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             rotation_step_deg: None,
             gt_rotation_step_deg: None,
             visib_fract: visib,
-            loss_reason: step.loss_reason.clone(),
+            loss_reason: step.loss_reason.as_ref().map(|r| r.to_string()),
         };
         if visible {
             let gtp = gt_pose.expect("visible has a pose");

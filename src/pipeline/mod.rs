@@ -32,6 +32,7 @@ use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::{RenderOptions, Renderer, SceneObject};
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
+pub use supervisor::LossReason;
 use supervisor::{AreaMemory, centroid_check};
 
 /// Largest turn from the tracked pose a registration from a fresh segmentation may make.
@@ -244,7 +245,7 @@ pub struct Step {
     /// again in the same frame).
     pub lost: bool,
     /// Why the loss happened.
-    pub loss_reason: Option<String>,
+    pub loss_reason: Option<LossReason>,
 }
 
 /// The supervised pipeline over one part.
@@ -588,8 +589,9 @@ impl Pipeline {
         }
     }
 
-    fn lose(&mut self, frame: &RgbdFrame, step: &mut Step, reason: String, memory: bool) {
+    fn lose(&mut self, frame: &RgbdFrame, step: &mut Step, reason: LossReason) {
         tracing::info!("frame {}: tracking lost: {reason}", frame.seq);
+        let memory = matches!(reason, LossReason::AreaMemory { .. });
         step.event = Event::Lost;
         step.pose = None;
         step.lost = true;
@@ -661,15 +663,15 @@ impl Pipeline {
         let mut tracked = match result {
             Ok(t) if t.quality >= self.settings.loss_quality => t,
             Ok(t) => {
-                let reason = format!(
-                    "quality {:.2} below {:.2}",
-                    t.quality, self.settings.loss_quality
-                );
-                self.lose(frame, step, reason, false);
+                let reason = LossReason::LowQuality {
+                    quality: t.quality,
+                    threshold: self.settings.loss_quality,
+                };
+                self.lose(frame, step, reason);
                 return;
             }
             Err(e) => {
-                self.lose(frame, step, e.to_string(), false);
+                self.lose(frame, step, LossReason::TrackingFailed(e.to_string()));
                 return;
             }
         };
@@ -714,12 +716,11 @@ impl Pipeline {
         let z = tracked.pose.transform_point(&self.model.center).z;
         let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
         if self.memory.update(mask.count() as f64 * scale, frame.stamp) {
-            let reason = format!(
-                "mask smaller than {:.0} % of the enrolled area for more than {:?}",
-                self.settings.alpha * 100.0,
-                self.settings.memory
-            );
-            self.lose(frame, step, reason, true);
+            let reason = LossReason::AreaMemory {
+                alpha: self.settings.alpha,
+                memory: self.settings.memory,
+            };
+            self.lose(frame, step, reason);
             return;
         }
         // A quality drop against the track's usual quality: the pose may be sliding into a
@@ -826,11 +827,11 @@ impl Pipeline {
             match result {
                 Ok(cands) => self.accept(&cands, mask, step),
                 Err(e) => {
-                    let reason = format!(
-                        "centroid {:.1} mm off the pose and re-registration failed: {e}",
-                        c.offset_m * 1e3
-                    );
-                    self.lose(frame, step, reason, false);
+                    let reason = LossReason::CentroidOff {
+                        offset_m: c.offset_m,
+                        registration: e.to_string(),
+                    };
+                    self.lose(frame, step, reason);
                 }
             }
             return;

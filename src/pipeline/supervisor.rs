@@ -15,6 +15,59 @@ use std::time::Duration;
 use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::Mask;
 
+/// Why tracking was lost in a frame (the supervisor's verdicts; the text is what the log
+/// and the eval report say).
+#[derive(Clone, Debug, PartialEq)]
+pub enum LossReason {
+    /// The tracked pose explains the observation too poorly.
+    LowQuality {
+        /// Its render-and-compare quality.
+        quality: f64,
+        /// `loss_quality`.
+        threshold: f64,
+    },
+    /// The tracking step itself failed (no observation to fit, …).
+    TrackingFailed(String),
+    /// The area memory: the part mostly hidden or gone for longer than `memory`.
+    AreaMemory {
+        /// α.
+        alpha: f64,
+        /// t.
+        memory: Duration,
+    },
+    /// The Lorentzian centroid test fired and the re-registration from the mask failed.
+    CentroidOff {
+        /// The centroid's offset from the pose's centre, metres at the part's depth.
+        offset_m: f64,
+        /// Why the registration failed.
+        registration: String,
+    },
+}
+
+impl std::fmt::Display for LossReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LossReason::LowQuality { quality, threshold } => {
+                write!(f, "quality {quality:.2} below {threshold:.2}")
+            }
+            LossReason::TrackingFailed(e) => write!(f, "{e}"),
+            LossReason::AreaMemory { alpha, memory } => write!(
+                f,
+                "mask smaller than {:.0} % of the enrolled area for more than {memory:?}",
+                alpha * 100.0
+            ),
+            LossReason::CentroidOff {
+                offset_m,
+                registration,
+            } => write!(
+                f,
+                "centroid {:.1} mm off the pose and re-registration failed: {registration}",
+                offset_m * 1e3
+            ),
+        }
+    }
+}
+
 /// The Lorentzian of a distance: log(1 + d² / 2σ²).
 pub fn lorentzian(distance: f64, sigma: f64) -> f64 {
     (1.0 + distance * distance / (2.0 * sigma * sigma)).ln()
