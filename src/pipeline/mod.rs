@@ -16,8 +16,16 @@
 //! Published poses are canonical among the part's symmetric equivalents and temporally
 //! consistent: the equivalent closest to the last published rotation (at first registration,
 //! the one closest to the camera's axes).
+//!
+//! Files: this one holds the step vocabulary and the state machine (`process`, requests,
+//! enrollment); `track.rs` the tracking step and its checks, `rescue.rs` the quality-drop
+//! rescue, `search.rs` the search, `supervisor.rs` the thresholds, the loss verdicts and
+//! the tests.
 
+mod rescue;
+mod search;
 pub mod supervisor;
+mod track;
 
 use std::time::{Duration, Instant};
 
@@ -26,14 +34,14 @@ use nalgebra::UnitQuaternion;
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
-use crate::matching::{self, Matcher};
+use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
 use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::{RenderOptions, Renderer, SceneObject};
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
-pub use supervisor::LossReason;
-use supervisor::{AreaMemory, centroid_check};
+use supervisor::AreaMemory;
+pub use supervisor::{LossReason, Settings};
 
 /// Largest turn from the tracked pose a registration from a fresh segmentation may make.
 const FRESH_TURN: f64 = 45.0 * std::f64::consts::PI / 180.0;
@@ -42,53 +50,6 @@ const FRESH_MARGIN: f64 = 0.15;
 
 /// A pose estimator, a segmenter and a matcher.
 pub type Stages = (Box<dyn PoseEstimator>, Box<dyn Segmenter>, Box<dyn Matcher>);
-
-/// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
-#[derive(Clone, Debug)]
-pub struct Settings {
-    /// τ: loss when the centroid offset exceeds τ · diameter.
-    pub tau: f64,
-    /// σ of the Lorentzian, metres.
-    pub sigma_m: f64,
-    /// α of the area memory.
-    pub alpha: f64,
-    /// t of the area memory, and the time lost after which the state becomes "memory".
-    pub memory: Duration,
-    /// Registration attempts per frame while lost (0..1].
-    pub search_duty: f64,
-    /// Tracking quality below which the part counts as lost.
-    pub loss_quality: f64,
-    /// Least colour agreement with the reference for a searched mask to be registered.
-    pub min_colour_agreement: f64,
-    /// Most candidates tried per search.
-    pub max_candidates: usize,
-    /// A tracked quality below this fraction of the track's running mean triggers a
-    /// re-registration from the current mask (the better pose is kept).
-    pub quality_drop: f64,
-    /// Tracking quality below which the step is retried from the last pose (no velocity).
-    pub confident_quality: f64,
-    /// Weight of the measured rotation against the predicted one while tracking (1: no
-    /// filtering).
-    pub rotation_gain: f64,
-}
-
-impl Default for Settings {
-    fn default() -> Self {
-        Settings {
-            tau: 0.2,
-            sigma_m: 0.01,
-            alpha: 0.6,
-            memory: Duration::from_secs(10),
-            search_duty: 0.25,
-            loss_quality: 0.35,
-            min_colour_agreement: 0.5,
-            max_candidates: 3,
-            rotation_gain: 0.5,
-            confident_quality: 0.6,
-            quality_drop: 0.85,
-        }
-    }
-}
 
 /// Where the pipeline stands (register 2 shows it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -605,302 +566,5 @@ impl Pipeline {
         self.search_credit = 1.0;
         // The motion history stays: a registration in this same frame continues the track
         // (fast parts), and `accept` drops it after a gap.
-    }
-
-    fn track(&mut self, frame: &RgbdFrame, step: &mut Step) {
-        let d = self.model.diameter_m;
-        let Some(predicted) = self
-            .motion
-            .predict(&self.model.center)
-            .or(self.last_published)
-        else {
-            self.phase = Phase::Searching;
-            return;
-        };
-        let mask_now = if self.oracle {
-            None
-        } else {
-            let t0 = Instant::now();
-            let projected = self
-                .renderer
-                .render(
-                    &frame.intrinsics,
-                    &[SceneObject {
-                        mesh: &self.model.mesh,
-                        pose: predicted,
-                        id: 1,
-                    }],
-                    &RenderOptions::depth_only(),
-                )
-                .mask(1);
-            let m = self
-                .prev_mask
-                .as_ref()
-                .and_then(|prev| self.segmenter.track(frame, prev, Some(&projected), d).ok())
-                .map(|s| s.mask);
-            add(&mut step.timings.segment, t0);
-            m
-        };
-        let t0 = Instant::now();
-        let mut result = self
-            .estimator
-            .track(frame, &predicted, mask_now.as_ref(), &self.model);
-        let quality = |r: &Result<crate::pose::Tracked, _>| r.as_ref().map_or(0.0, |t| t.quality);
-        if quality(&result) < self.settings.confident_quality
-            && let Some(last) = self.last_published
-        {
-            // A doubtful step: the part may have stopped or turned back (the velocity misled
-            // the prediction). Try from where it was last seen and keep the better one.
-            let still = self
-                .estimator
-                .track(frame, &last, mask_now.as_ref(), &self.model);
-            if quality(&still) > quality(&result) {
-                result = still;
-            }
-        }
-        add(&mut step.timings.track, t0);
-        step.mask = mask_now.clone();
-        let mut tracked = match result {
-            Ok(t) if t.quality >= self.settings.loss_quality => t,
-            Ok(t) => {
-                let reason = LossReason::LowQuality {
-                    quality: t.quality,
-                    threshold: self.settings.loss_quality,
-                };
-                self.lose(frame, step, reason);
-                return;
-            }
-            Err(e) => {
-                self.lose(frame, step, LossReason::TrackingFailed(e.to_string()));
-                return;
-            }
-        };
-        if self.settings.rotation_gain < 1.0 {
-            // Measurement noise on the turn about a gear's axis is a few degrees a frame: blend
-            // the measured rotation with the predicted one (an α filter on the orientation;
-            // the prediction already carries the velocity, so a turning part does not lag).
-            // The blend is about the part's centre, so the centre stays where ICP put it.
-            let c = tracked.pose.transform_point(&self.model.center);
-            let rot = predicted
-                .rotation()
-                .slerp(&tracked.pose.rotation(), self.settings.rotation_gain);
-            let t = c.coords - rot * self.model.center.coords;
-            tracked.pose = PoseCo::from_parts(rot, t);
-        }
-        // The first step after a fresh registration has no velocity: a part that moved far
-        // (it came back into view moving) may have been followed only partly. A jump of more
-        // than a quarter diameter is checked with a search, whose registration wins if it
-        // succeeds.
-        if !self.oracle
-            && !self.motion.has_velocity()
-            && (tracked.pose.transform_point(&self.model.center)
-                - predicted.transform_point(&self.model.center))
-            .norm()
-                > 0.25 * d
-        {
-            tracing::debug!(
-                "frame {}: first step after a registration jumped: searching",
-                frame.seq
-            );
-            self.search(frame, None, step);
-            if step.pose.is_some() {
-                return;
-            }
-        }
-        let Some(mask) = mask_now else {
-            step.pose = Some((tracked.pose, tracked.quality));
-            step.event = Event::Tracked;
-            return;
-        };
-        // The area memory: a part mostly hidden or gone for longer than t is lost for good.
-        let z = tracked.pose.transform_point(&self.model.center).z;
-        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
-        if self.memory.update(mask.count() as f64 * scale, frame.stamp) {
-            let reason = LossReason::AreaMemory {
-                alpha: self.settings.alpha,
-                memory: self.settings.memory,
-            };
-            self.lose(frame, step, reason);
-            return;
-        }
-        // A quality drop against the track's usual quality: the pose may be sliding into a
-        // wrong fit (a tilt, a hub on the wrong side) that still scores above the loss
-        // threshold. A registration from the current mask is tried; the better one is kept.
-        // The tracking mask was seeded from the last frame's and may carry its error (a fast
-        // part's motion blur), so a fresh segmentation from the tracked pose's centre competes
-        // too, as a search would segment it.
-        let usual = self.usual_quality.unwrap_or(tracked.quality);
-        if tracked.quality < self.settings.quality_drop * usual {
-            let mut best: Option<(Vec<Candidate>, Mask)> = None;
-            let fresh = (!self.oracle)
-                .then(|| {
-                    frame
-                        .intrinsics
-                        .project(&tracked.pose.transform_point(&self.model.center))
-                })
-                .flatten()
-                .and_then(|uv| {
-                    let t0 = Instant::now();
-                    let seg = self.segmenter.segment(frame, &Prompt::click(uv.x, uv.y), d);
-                    add(&mut step.timings.segment, t0);
-                    seg.ok().map(|s| s.mask)
-                });
-            for (m, is_fresh) in
-                std::iter::once((mask.clone(), false)).chain(fresh.map(|f| (f, true)))
-            {
-                let t0 = Instant::now();
-                let result = self.estimator.register(frame, &m, &self.model);
-                add(&mut step.timings.register, t0);
-                let Ok(cands) = result else { continue };
-                // A registration whose centre is off its own mask (Lorentzian test) explains
-                // something else (an occluder taken into the mask).
-                let off = centroid_check(
-                    &m,
-                    &cands[0].pose,
-                    &self.model.center,
-                    &frame.intrinsics,
-                    d,
-                    self.settings.tau,
-                    self.settings.sigma_m,
-                );
-                if off.is_some_and(|c| c.lost()) {
-                    continue;
-                }
-                // The tracking mask's registration is there to fix how the part is turned; its
-                // centre stays within half a diameter of the track (an occluder's pixels in
-                // the mask pull it onto the occluder's depth, diameters away).
-                let centre = |p: &PoseCo| p.transform_point(&self.model.center);
-                if !is_fresh && (centre(&cands[0].pose) - centre(&tracked.pose)).norm() > 0.5 * d {
-                    continue;
-                }
-                // The fresh mask corrects where the part is and a lagging turn (a fast part's
-                // 10–30°), not a flip: a turn of more than FRESH_TURN from the track (an
-                // occluder's cut read as the hub on the other side) is not taken from it.
-                // It must also clearly beat the track (by FRESH_MARGIN): a marginal gain is
-                // as likely an occluder's cut as a correction.
-                if is_fresh {
-                    let r = tracked.pose.rotation();
-                    let c = self.model.symmetry.canonicalize(&cands[0].pose, &r);
-                    if (r.inverse() * c.rotation()).angle() > FRESH_TURN
-                        || cands[0].score < tracked.quality + FRESH_MARGIN
-                    {
-                        continue;
-                    }
-                }
-                if cands[0].score > best.as_ref().map_or(tracked.quality, |b| b.0[0].score) {
-                    best = Some((cands, m));
-                }
-            }
-            if let Some((cands, m)) = best {
-                tracing::debug!(
-                    "frame {}: quality {:.2} against the usual {usual:.2}: re-registered ({:.2})",
-                    frame.seq,
-                    tracked.quality,
-                    cands[0].score
-                );
-                self.accept(&cands, m, step);
-                return;
-            }
-        }
-        self.usual_quality = Some(0.9 * usual + 0.1 * tracked.quality);
-        // The centroid test: over the threshold, re-register with the current mask at once.
-        let check = centroid_check(
-            &mask,
-            &tracked.pose,
-            &self.model.center,
-            &frame.intrinsics,
-            d,
-            self.settings.tau,
-            self.settings.sigma_m,
-        );
-        if let Some(c) = check.filter(|c| c.lost()) {
-            tracing::debug!(
-                "frame {}: centroid offset {:.1} mm (D = {:.2} > {:.2}): re-registering",
-                frame.seq,
-                c.offset_m * 1e3,
-                c.distance,
-                c.threshold
-            );
-            let t0 = Instant::now();
-            let result = self.estimator.register(frame, &mask, &self.model);
-            add(&mut step.timings.register, t0);
-            match result {
-                Ok(cands) => self.accept(&cands, mask, step),
-                Err(e) => {
-                    let reason = LossReason::CentroidOff {
-                        offset_m: c.offset_m,
-                        registration: e.to_string(),
-                    };
-                    self.lose(frame, step, reason);
-                }
-            }
-            return;
-        }
-        self.prev_mask = Some(mask);
-        step.pose = Some((tracked.pose, tracked.quality));
-        step.event = Event::Tracked;
-    }
-
-    fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
-        let rationed = matches!(self.phase, Phase::LostShort | Phase::LostMemory);
-        if rationed {
-            self.search_credit = (self.search_credit + self.settings.search_duty).min(1.0);
-            if self.search_credit < 1.0 - 1e-9 {
-                return;
-            }
-        }
-        let mut attempted = false;
-        if self.oracle {
-            if let Some(mask) = oracle.filter(|m| m.count() > 0) {
-                let t0 = Instant::now();
-                let result = self.estimator.register(frame, mask, &self.model);
-                add(&mut step.timings.register, t0);
-                attempted = true;
-                if let Ok(c) = result {
-                    self.accept(&c, mask.clone(), step);
-                }
-            }
-        } else {
-            let d = self.model.diameter_m;
-            let hint = self
-                .last_published
-                .and_then(|p| {
-                    frame
-                        .intrinsics
-                        .project(&p.transform_point(&self.model.center))
-                })
-                .map(|uv| (uv.x, uv.y));
-            let t0 = Instant::now();
-            let prompts = self.matcher.locate(self.reference.as_ref(), frame, d, hint);
-            add(&mut step.timings.matching, t0);
-            for prompt in prompts.iter().take(self.settings.max_candidates) {
-                let t0 = Instant::now();
-                let seg = self.segmenter.segment(frame, prompt, d);
-                add(&mut step.timings.segment, t0);
-                let Ok(seg) = seg else { continue };
-                if let Some(r) = &self.reference
-                    && let Some(a) = matching::colour_agreement(r, frame, &seg.mask)
-                    && a < self.settings.min_colour_agreement
-                {
-                    tracing::debug!(
-                        "frame {}: candidate colours agree {a:.2} with the reference: skipped",
-                        frame.seq
-                    );
-                    continue;
-                }
-                step.mask = Some(seg.mask.clone());
-                let t0 = Instant::now();
-                let result = self.estimator.register(frame, &seg.mask, &self.model);
-                add(&mut step.timings.register, t0);
-                attempted = true;
-                if let Ok(c) = result {
-                    self.accept(&c, seg.mask, step);
-                    break;
-                }
-            }
-        }
-        if attempted && rationed {
-            self.search_credit -= 1.0;
-        }
     }
 }

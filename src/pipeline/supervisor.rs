@@ -1,5 +1,7 @@
-//! The supervisor's tests (DESIGN.md section 9): the robust Lorentzian centroid distance
-//! that detects tracking loss, and the area memory that detects a long-term loss.
+//! The supervisor (DESIGN.md section 9): its thresholds ([`Settings`], one home for their
+//! defaults), its verdicts on a lost part ([`LossReason`]), and its tests — the robust
+//! Lorentzian centroid distance that detects tracking loss, and the area memory that detects
+//! a long-term loss. Where each test runs in a tracking step is `track.rs`.
 //!
 //! Units. The paper compares D = log(1 + ‖c̄ − π(Hc)‖² / 2σ²), a distance in pixels, with
 //! τ · diameter, a length in metres. Here the pixel offset between the mask's centroid and the
@@ -14,6 +16,53 @@ use std::time::Duration;
 
 use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::Mask;
+
+/// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// τ: loss when the centroid offset exceeds τ · diameter.
+    pub tau: f64,
+    /// σ of the Lorentzian, metres.
+    pub sigma_m: f64,
+    /// α of the area memory.
+    pub alpha: f64,
+    /// t of the area memory, and the time lost after which the state becomes "memory".
+    pub memory: Duration,
+    /// Registration attempts per frame while lost (0..1].
+    pub search_duty: f64,
+    /// Tracking quality below which the part counts as lost.
+    pub loss_quality: f64,
+    /// Least colour agreement with the reference for a searched mask to be registered.
+    pub min_colour_agreement: f64,
+    /// Most candidates tried per search.
+    pub max_candidates: usize,
+    /// A tracked quality below this fraction of the track's running mean triggers a
+    /// re-registration from the current mask (the better pose is kept).
+    pub quality_drop: f64,
+    /// Tracking quality below which the step is retried from the last pose (no velocity).
+    pub confident_quality: f64,
+    /// Weight of the measured rotation against the predicted one while tracking (1: no
+    /// filtering).
+    pub rotation_gain: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            tau: 0.2,
+            sigma_m: 0.01,
+            alpha: 0.6,
+            memory: Duration::from_secs(10),
+            search_duty: 0.25,
+            loss_quality: 0.35,
+            min_colour_agreement: 0.5,
+            max_candidates: 3,
+            rotation_gain: 0.5,
+            confident_quality: 0.6,
+            quality_drop: 0.85,
+        }
+    }
+}
 
 /// Why tracking was lost in a frame (the supervisor's verdicts; the text is what the log
 /// and the eval report say).

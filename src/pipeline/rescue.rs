@@ -1,0 +1,110 @@
+//! The quality-drop rescue: a tracked pose whose quality falls below `quality_drop` of the
+//! track's usual quality may be sliding into a wrong fit (a tilt, a hub on the wrong side)
+//! that still scores above the loss threshold; registrations from the tracking mask and from a
+//! fresh segmentation compete with it, under the guards that keep an occluder's pixels from
+//! winning.
+
+use std::time::Instant;
+
+use super::supervisor::centroid_check;
+use super::{FRESH_MARGIN, FRESH_TURN, Pipeline, Step, add};
+use crate::frame::RgbdFrame;
+use crate::geometry::PoseCo;
+use crate::imaging::Mask;
+use crate::pose::{Candidate, Tracked};
+use crate::segment::Prompt;
+
+impl Pipeline {
+    /// Whether a registration replaced the tracked pose (then published in `step`); else the
+    /// track's usual quality is updated with this one.
+    pub(super) fn rescue(
+        &mut self,
+        frame: &RgbdFrame,
+        tracked: &Tracked,
+        mask: &Mask,
+        step: &mut Step,
+    ) -> bool {
+        let d = self.model.diameter_m;
+        // A quality drop against the track's usual quality: the pose may be sliding into a
+        // wrong fit (a tilt, a hub on the wrong side) that still scores above the loss
+        // threshold. A registration from the current mask is tried; the better one is kept.
+        // The tracking mask was seeded from the last frame's and may carry its error (a fast
+        // part's motion blur), so a fresh segmentation from the tracked pose's centre competes
+        // too, as a search would segment it.
+        let usual = self.usual_quality.unwrap_or(tracked.quality);
+        if tracked.quality < self.settings.quality_drop * usual {
+            let mut best: Option<(Vec<Candidate>, Mask)> = None;
+            let fresh = (!self.oracle)
+                .then(|| {
+                    frame
+                        .intrinsics
+                        .project(&tracked.pose.transform_point(&self.model.center))
+                })
+                .flatten()
+                .and_then(|uv| {
+                    let t0 = Instant::now();
+                    let seg = self.segmenter.segment(frame, &Prompt::click(uv.x, uv.y), d);
+                    add(&mut step.timings.segment, t0);
+                    seg.ok().map(|s| s.mask)
+                });
+            for (m, is_fresh) in
+                std::iter::once((mask.clone(), false)).chain(fresh.map(|f| (f, true)))
+            {
+                let t0 = Instant::now();
+                let result = self.estimator.register(frame, &m, &self.model);
+                add(&mut step.timings.register, t0);
+                let Ok(cands) = result else { continue };
+                // A registration whose centre is off its own mask (Lorentzian test) explains
+                // something else (an occluder taken into the mask).
+                let off = centroid_check(
+                    &m,
+                    &cands[0].pose,
+                    &self.model.center,
+                    &frame.intrinsics,
+                    d,
+                    self.settings.tau,
+                    self.settings.sigma_m,
+                );
+                if off.is_some_and(|c| c.lost()) {
+                    continue;
+                }
+                // The tracking mask's registration is there to fix how the part is turned; its
+                // centre stays within half a diameter of the track (an occluder's pixels in
+                // the mask pull it onto the occluder's depth, diameters away).
+                let centre = |p: &PoseCo| p.transform_point(&self.model.center);
+                if !is_fresh && (centre(&cands[0].pose) - centre(&tracked.pose)).norm() > 0.5 * d {
+                    continue;
+                }
+                // The fresh mask corrects where the part is and a lagging turn (a fast part's
+                // 10–30°), not a flip: a turn of more than FRESH_TURN from the track (an
+                // occluder's cut read as the hub on the other side) is not taken from it.
+                // It must also clearly beat the track (by FRESH_MARGIN): a marginal gain is
+                // as likely an occluder's cut as a correction.
+                if is_fresh {
+                    let r = tracked.pose.rotation();
+                    let c = self.model.symmetry.canonicalize(&cands[0].pose, &r);
+                    if (r.inverse() * c.rotation()).angle() > FRESH_TURN
+                        || cands[0].score < tracked.quality + FRESH_MARGIN
+                    {
+                        continue;
+                    }
+                }
+                if cands[0].score > best.as_ref().map_or(tracked.quality, |b| b.0[0].score) {
+                    best = Some((cands, m));
+                }
+            }
+            if let Some((cands, m)) = best {
+                tracing::debug!(
+                    "frame {}: quality {:.2} against the usual {usual:.2}: re-registered ({:.2})",
+                    frame.seq,
+                    tracked.quality,
+                    cands[0].score
+                );
+                self.accept(&cands, m, step);
+                return true;
+            }
+        }
+        self.usual_quality = Some(0.9 * usual + 0.1 * tracked.quality);
+        false
+    }
+}

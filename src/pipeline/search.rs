@@ -1,0 +1,76 @@
+//! The search: the stored reference matched against the frame gives prompts, each is
+//! segmented and registered (the oracle's ground-truth mask instead, with `--init gt-mask`);
+//! while lost it runs on a duty cycle (`search_duty`) from the first lost frame.
+
+use std::time::Instant;
+
+use super::{Phase, Pipeline, Step, add};
+use crate::frame::RgbdFrame;
+use crate::imaging::Mask;
+use crate::matching;
+
+impl Pipeline {
+    /// Looks for the part and registers it; the pose, when one is found, is in `step`.
+    pub(super) fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
+        let rationed = matches!(self.phase, Phase::LostShort | Phase::LostMemory);
+        if rationed {
+            self.search_credit = (self.search_credit + self.settings.search_duty).min(1.0);
+            if self.search_credit < 1.0 - 1e-9 {
+                return;
+            }
+        }
+        let mut attempted = false;
+        if self.oracle {
+            if let Some(mask) = oracle.filter(|m| m.count() > 0) {
+                let t0 = Instant::now();
+                let result = self.estimator.register(frame, mask, &self.model);
+                add(&mut step.timings.register, t0);
+                attempted = true;
+                if let Ok(c) = result {
+                    self.accept(&c, mask.clone(), step);
+                }
+            }
+        } else {
+            let d = self.model.diameter_m;
+            let hint = self
+                .last_published
+                .and_then(|p| {
+                    frame
+                        .intrinsics
+                        .project(&p.transform_point(&self.model.center))
+                })
+                .map(|uv| (uv.x, uv.y));
+            let t0 = Instant::now();
+            let prompts = self.matcher.locate(self.reference.as_ref(), frame, d, hint);
+            add(&mut step.timings.matching, t0);
+            for prompt in prompts.iter().take(self.settings.max_candidates) {
+                let t0 = Instant::now();
+                let seg = self.segmenter.segment(frame, prompt, d);
+                add(&mut step.timings.segment, t0);
+                let Ok(seg) = seg else { continue };
+                if let Some(r) = &self.reference
+                    && let Some(a) = matching::colour_agreement(r, frame, &seg.mask)
+                    && a < self.settings.min_colour_agreement
+                {
+                    tracing::debug!(
+                        "frame {}: candidate colours agree {a:.2} with the reference: skipped",
+                        frame.seq
+                    );
+                    continue;
+                }
+                step.mask = Some(seg.mask.clone());
+                let t0 = Instant::now();
+                let result = self.estimator.register(frame, &seg.mask, &self.model);
+                add(&mut step.timings.register, t0);
+                attempted = true;
+                if let Ok(c) = result {
+                    self.accept(&c, seg.mask, step);
+                    break;
+                }
+            }
+        }
+        if attempted && rationed {
+            self.search_credit -= 1.0;
+        }
+    }
+}

@@ -1,0 +1,229 @@
+//! Tracking (DESIGN.md section 9): the pose predicted from the last frames, refined in this
+//! one, and the supervisor's checks on the result in the order they run — a doubtful step
+//! retried from the last pose, the rotation filter, the jump check after a registration, the
+//! area memory, the quality-drop rescue (`rescue.rs`) and the Lorentzian centroid test.
+
+use std::time::Instant;
+
+use super::supervisor::centroid_check;
+use super::{Event, LossReason, Phase, Pipeline, Step, add};
+use crate::frame::RgbdFrame;
+use crate::geometry::PoseCo;
+use crate::imaging::Mask;
+use crate::pose::{NoPose, Tracked};
+use crate::render::{RenderOptions, SceneObject};
+
+impl Pipeline {
+    /// One tracking step: the pose predicted from the last frames, refined in this one, then
+    /// the supervisor's checks on it in the order they run.
+    pub(super) fn track(&mut self, frame: &RgbdFrame, step: &mut Step) {
+        let d = self.model.diameter_m;
+        let Some(predicted) = self
+            .motion
+            .predict(&self.model.center)
+            .or(self.last_published)
+        else {
+            self.phase = Phase::Searching;
+            return;
+        };
+        let mask_now = self.tracking_mask(frame, &predicted, step);
+        let t0 = Instant::now();
+        let result = self.refine(frame, &predicted, mask_now.as_ref());
+        add(&mut step.timings.track, t0);
+        step.mask = mask_now.clone();
+        let mut tracked = match result {
+            Ok(t) if t.quality >= self.settings.loss_quality => t,
+            Ok(t) => {
+                let reason = LossReason::LowQuality {
+                    quality: t.quality,
+                    threshold: self.settings.loss_quality,
+                };
+                self.lose(frame, step, reason);
+                return;
+            }
+            Err(e) => {
+                self.lose(frame, step, LossReason::TrackingFailed(e.to_string()));
+                return;
+            }
+        };
+        self.filter_rotation(&predicted, &mut tracked);
+        if self.jump_found_elsewhere(frame, &predicted, &tracked, step) {
+            return;
+        }
+        let Some(mask) = mask_now else {
+            step.pose = Some((tracked.pose, tracked.quality));
+            step.event = Event::Tracked;
+            return;
+        };
+        if self.area_memory_lost(frame, &tracked, &mask, step) {
+            return;
+        }
+        if self.rescue(frame, &tracked, &mask, step) {
+            return;
+        }
+        // The centroid test: over the threshold, re-register with the current mask at once.
+        let check = centroid_check(
+            &mask,
+            &tracked.pose,
+            &self.model.center,
+            &frame.intrinsics,
+            d,
+            self.settings.tau,
+            self.settings.sigma_m,
+        );
+        if let Some(c) = check.filter(|c| c.lost()) {
+            tracing::debug!(
+                "frame {}: centroid offset {:.1} mm (D = {:.2} > {:.2}): re-registering",
+                frame.seq,
+                c.offset_m * 1e3,
+                c.distance,
+                c.threshold
+            );
+            let t0 = Instant::now();
+            let result = self.estimator.register(frame, &mask, &self.model);
+            add(&mut step.timings.register, t0);
+            match result {
+                Ok(cands) => self.accept(&cands, mask, step),
+                Err(e) => {
+                    let reason = LossReason::CentroidOff {
+                        offset_m: c.offset_m,
+                        registration: e.to_string(),
+                    };
+                    self.lose(frame, step, reason);
+                }
+            }
+            return;
+        }
+        self.prev_mask = Some(mask);
+        step.pose = Some((tracked.pose, tracked.quality));
+        step.event = Event::Tracked;
+    }
+
+    /// The mask of the part in this frame, tracked from the last one with the predicted pose's
+    /// silhouette as a guide (`None` with the oracle, which gives no masks while tracking).
+    fn tracking_mask(
+        &mut self,
+        frame: &RgbdFrame,
+        predicted: &PoseCo,
+        step: &mut Step,
+    ) -> Option<Mask> {
+        let d = self.model.diameter_m;
+        if self.oracle {
+            None
+        } else {
+            let t0 = Instant::now();
+            let projected = self
+                .renderer
+                .render(
+                    &frame.intrinsics,
+                    &[SceneObject {
+                        mesh: &self.model.mesh,
+                        pose: *predicted,
+                        id: 1,
+                    }],
+                    &RenderOptions::depth_only(),
+                )
+                .mask(1);
+            let m = self
+                .prev_mask
+                .as_ref()
+                .and_then(|prev| self.segmenter.track(frame, prev, Some(&projected), d).ok())
+                .map(|s| s.mask);
+            add(&mut step.timings.segment, t0);
+            m
+        }
+    }
+
+    /// The estimator's step from the prediction; a doubtful one (below `confident_quality`)
+    /// is retried from where the part was last seen, the better kept.
+    fn refine(
+        &mut self,
+        frame: &RgbdFrame,
+        predicted: &PoseCo,
+        mask: Option<&Mask>,
+    ) -> Result<Tracked, NoPose> {
+        let mut result = self.estimator.track(frame, predicted, mask, &self.model);
+        let quality = |r: &Result<crate::pose::Tracked, _>| r.as_ref().map_or(0.0, |t| t.quality);
+        if quality(&result) < self.settings.confident_quality
+            && let Some(last) = self.last_published
+        {
+            // A doubtful step: the part may have stopped or turned back (the velocity misled
+            // the prediction). Try from where it was last seen and keep the better one.
+            let still = self.estimator.track(frame, &last, mask, &self.model);
+            if quality(&still) > quality(&result) {
+                result = still;
+            }
+        }
+        result
+    }
+
+    /// The α filter on the orientation (`rotation_gain`).
+    fn filter_rotation(&self, predicted: &PoseCo, tracked: &mut Tracked) {
+        if self.settings.rotation_gain < 1.0 {
+            // Measurement noise on the turn about a gear's axis is a few degrees a frame: blend
+            // the measured rotation with the predicted one (an α filter on the orientation;
+            // the prediction already carries the velocity, so a turning part does not lag).
+            // The blend is about the part's centre, so the centre stays where ICP put it.
+            let c = tracked.pose.transform_point(&self.model.center);
+            let rot = predicted
+                .rotation()
+                .slerp(&tracked.pose.rotation(), self.settings.rotation_gain);
+            let t = c.coords - rot * self.model.center.coords;
+            tracked.pose = PoseCo::from_parts(rot, t);
+        }
+    }
+
+    /// The first step after a registration jumped over a quarter diameter: a search is
+    /// tried; whether it published a pose (then this frame is done).
+    fn jump_found_elsewhere(
+        &mut self,
+        frame: &RgbdFrame,
+        predicted: &PoseCo,
+        tracked: &Tracked,
+        step: &mut Step,
+    ) -> bool {
+        let d = self.model.diameter_m;
+        // The first step after a fresh registration has no velocity: a part that moved far
+        // (it came back into view moving) may have been followed only partly. A jump of more
+        // than a quarter diameter is checked with a search, whose registration wins if it
+        // succeeds.
+        if !self.oracle
+            && !self.motion.has_velocity()
+            && (tracked.pose.transform_point(&self.model.center)
+                - predicted.transform_point(&self.model.center))
+            .norm()
+                > 0.25 * d
+        {
+            tracing::debug!(
+                "frame {}: first step after a registration jumped: searching",
+                frame.seq
+            );
+            self.search(frame, None, step);
+            return step.pose.is_some();
+        }
+        false
+    }
+
+    /// The area memory: whether the part is lost for good (mostly hidden or gone longer than
+    /// t); the loss is recorded in `step`.
+    fn area_memory_lost(
+        &mut self,
+        frame: &RgbdFrame,
+        tracked: &Tracked,
+        mask: &Mask,
+        step: &mut Step,
+    ) -> bool {
+        // The area memory: a part mostly hidden or gone for longer than t is lost for good.
+        let z = tracked.pose.transform_point(&self.model.center).z;
+        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
+        if self.memory.update(mask.count() as f64 * scale, frame.stamp) {
+            let reason = LossReason::AreaMemory {
+                alpha: self.settings.alpha,
+                memory: self.settings.memory,
+            };
+            self.lose(frame, step, reason);
+            return true;
+        }
+        false
+    }
+}
