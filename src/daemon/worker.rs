@@ -1,0 +1,289 @@
+//! The pipeline worker thread: one frame at a time through the [`Pipeline`], PLC commands
+//! executed between frames, the camera's health and the step published into the register
+//! image (through [`super::publish`]) and to systemd.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use super::capture::{CameraFault, CameraHealth};
+use super::heartbeat::Liveness;
+use super::notify::Notifier;
+use super::publish;
+use super::slot::LatestSlot;
+use crate::camera::Clock;
+use crate::frame::RgbdFrame;
+use crate::pipeline::{Phase, Pipeline, Request, Step};
+use crate::plc::registers::{
+    Command, CommandResult, ErrorCode, InputImage, Snapshot, State, WordOrder,
+};
+use crate::plc::server::PlcState;
+
+/// How long a transient fault (a corrupt frame, a resolution change, a failed command) stays
+/// in the error register after it happened.
+const FAULT_HOLD: Duration = Duration::from_secs(2);
+
+/// The pipeline worker: takes the newest frame, runs the PLC's command or the config's click
+/// with it, and publishes the step into the registers and the status line.
+pub(super) struct Worker {
+    pub(super) pipeline: Pipeline,
+    pub(super) slot: Arc<LatestSlot<RgbdFrame>>,
+    pub(super) health: Arc<Mutex<CameraHealth>>,
+    pub(super) snapshot: Arc<Mutex<Snapshot>>,
+    pub(super) plc: Arc<PlcState>,
+    pub(super) order: WordOrder,
+    pub(super) stale: Duration,
+    pub(super) clock: Arc<dyn Clock>,
+    pub(super) alive: Arc<Liveness>,
+    pub(super) notifier: Notifier,
+    pub(super) enroll_point: Option<(f64, f64)>,
+    /// When the config's click was last tried (daemon clock).
+    pub(super) last_enroll_try: Option<Duration>,
+    pub(super) reference_fault: Option<String>,
+    /// A failed command's error code and when it failed (daemon clock).
+    pub(super) command_fault: Option<(ErrorCode, Duration)>,
+    /// When the last frame was processed (daemon clock).
+    pub(super) last_frame_at: Option<Duration>,
+    pub(super) rate: f64,
+    pub(super) last_phase: Option<Phase>,
+    /// Sequence number of the last frame processed.
+    pub(super) last_seq: Option<u64>,
+}
+
+impl Worker {
+    pub(super) fn run(&mut self, stop: &AtomicBool) {
+        self.work(stop);
+        self.notifier.stopping();
+    }
+
+    fn work(&mut self, stop: &AtomicBool) {
+        while !stop.load(Ordering::Relaxed) {
+            self.alive.turn();
+            let frame = self.slot.take(Duration::from_millis(100));
+            let Some(frame) = frame else {
+                self.publish_idle();
+                continue;
+            };
+            let (request, command) = self.next_request(&frame);
+            self.alive.begin_step(self.clock.now());
+            let step = self.pipeline.process(&frame, request, None);
+            self.alive.end_step();
+            if let Some(Err(e)) = &step.request {
+                tracing::warn!("frame {}: {e}", frame.seq);
+            }
+            if let Some(cmd) = command {
+                self.finish_command(cmd, &step);
+            } else if let (Some(Request::Enroll { .. }), Some(Ok(()))) = (request, &step.request) {
+                self.reference_fault = None;
+            }
+            self.publish_step(&frame, &step);
+        }
+    }
+
+    /// The PLC's pending command, or the config's click while waiting for enrollment.
+    fn next_request(&mut self, frame: &RgbdFrame) -> (Option<Request>, Option<Command>) {
+        let cmd = self.plc.with_commands(|c| c.take_pending());
+        if let Some(cmd) = cmd {
+            tracing::info!("modbus command {cmd:?}");
+            let request = match cmd {
+                Command::Reregister => Some(Request::Reregister),
+                Command::Forget => Some(Request::Forget),
+                Command::Acknowledge => None,
+                Command::Enroll { x, y } => {
+                    if !frame.intrinsics.contains(x as f64, y as f64) {
+                        tracing::warn!(
+                            "modbus command: enroll point ({x}, {y}) is outside the {}×{} image; rejected",
+                            frame.intrinsics.width,
+                            frame.intrinsics.height
+                        );
+                        self.plc
+                            .with_commands(|c| c.finish(CommandResult::Rejected));
+                        self.command_fault = Some((ErrorCode::EnrollmentFailed, self.clock.now()));
+                        return (None, None);
+                    }
+                    Some(Request::Enroll {
+                        x: x as f64,
+                        y: y as f64,
+                    })
+                }
+            };
+            if request.is_none() {
+                self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+                return (None, None);
+            }
+            self.set_busy(true);
+            return (request, Some(cmd));
+        }
+        if self.pipeline.phase() == Phase::WaitingForEnrollment
+            && let Some((x, y)) = self.enroll_point
+            && self
+                .last_enroll_try
+                .is_none_or(|t| self.clock.now().saturating_sub(t) >= Duration::from_secs(1))
+        {
+            self.last_enroll_try = Some(self.clock.now());
+            return (Some(Request::Enroll { x, y }), None);
+        }
+        (None, None)
+    }
+
+    fn set_busy(&self, busy: bool) {
+        let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+        s.status.command_busy = busy;
+        self.plc.publish(InputImage::encode(&s, self.order));
+    }
+
+    fn finish_command(&mut self, cmd: Command, step: &Step) {
+        let result = match &step.request {
+            Some(Ok(())) => CommandResult::Ok,
+            Some(Err(e)) => {
+                self.command_fault = Some((publish::error_of(e), self.clock.now()));
+                CommandResult::Failed
+            }
+            None => CommandResult::Ok,
+        };
+        if matches!(cmd, Command::Enroll { .. }) && result == CommandResult::Ok {
+            self.reference_fault = None;
+        }
+        if cmd == Command::Forget {
+            // The operator wants a new click: the config's is not used again.
+            self.enroll_point = None;
+        }
+        self.plc.with_commands(|c| c.finish(result));
+        self.set_busy(false);
+    }
+
+    /// Camera-side status: `(camera ok, error code, fault)`.
+    fn camera_status(&self) -> (bool, Option<ErrorCode>, String) {
+        let now = self.clock.now();
+        let since = |t: Duration| now.saturating_sub(t);
+        let h = self.health.lock().unwrap_or_else(|p| p.into_inner());
+        let stale = !h.waiting_for_consumer && h.last_frame.is_none_or(|t| since(t) > self.stale);
+        let recent = h
+            .fault
+            .as_ref()
+            .filter(|(_, _, at)| since(*at) < FAULT_HOLD);
+        let code = match recent {
+            Some((CameraFault::Open, ..)) if !h.open => Some(ErrorCode::CameraOpen),
+            _ if stale => Some(ErrorCode::CameraStale),
+            // Reopened: the disconnect stays in the register for the hold time, so a PLC
+            // polling slower than the camera came back still sees it happened.
+            Some((CameraFault::Open, ..)) => Some(ErrorCode::CameraOpen),
+            Some((CameraFault::Corrupt, ..)) => Some(ErrorCode::CameraCorruptFrame),
+            Some((CameraFault::ResolutionChanged, ..)) => Some(ErrorCode::CameraResolutionChanged),
+            None => None,
+        };
+        let text = match (code, h.last_frame) {
+            (Some(ErrorCode::CameraStale), Some(t)) => {
+                format!("camera stale: no frame for {:.1} s", since(t).as_secs_f64())
+            }
+            (Some(ErrorCode::CameraStale), None) => "camera: waiting for the first frame".into(),
+            (Some(_), _) => recent.map(|f| f.1.clone()).unwrap_or_default(),
+            (None, _) => String::new(),
+        };
+        (!stale, code, text)
+    }
+
+    fn pipeline_error(&self) -> ErrorCode {
+        if let Some((code, at)) = self.command_fault
+            && self.clock.now().saturating_sub(at) < FAULT_HOLD
+        {
+            return code;
+        }
+        if !self.pipeline.enrolled() {
+            return if self.reference_fault.is_some() {
+                ErrorCode::ReferenceCorrupt
+            } else {
+                ErrorCode::NotEnrolled
+            };
+        }
+        ErrorCode::None
+    }
+
+    /// No frame this turn: only the camera state can change.
+    fn publish_idle(&mut self) {
+        let (camera_ok, code, text) = self.camera_status();
+        let status = {
+            let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+            let any_frame_yet = self.last_frame_at.is_some();
+            if let Some(next) = publish::idle_snapshot(&s, camera_ok, code, any_frame_yet) {
+                *s = next;
+                self.plc.publish(InputImage::encode(&s, self.order));
+            }
+            if text.is_empty() {
+                status_line(&s)
+            } else {
+                text
+            }
+        };
+        self.notifier.status(&status);
+    }
+
+    fn publish_step(&mut self, frame: &RgbdFrame, step: &Step) {
+        let now = self.clock.now();
+        if let Some(t) = self.last_frame_at {
+            let dt = now.saturating_sub(t).as_secs_f64().max(1e-6);
+            self.rate = if self.rate == 0.0 {
+                1.0 / dt
+            } else {
+                0.9 * self.rate + 0.1 / dt
+            };
+        }
+        self.last_frame_at = Some(now);
+        let (camera_ok, camera_code, _) = self.camera_status();
+        let phase = step.phase;
+        if self.last_phase != Some(phase) {
+            tracing::info!("frame {}: state {:?}", frame.seq, phase);
+            self.last_phase = Some(phase);
+        }
+        // Camera frames the pipeline never saw: a gap in the sequence (a source that was
+        // reopened starts its sequence again, which is no gap).
+        let gap = match self.last_seq {
+            Some(last) if frame.seq > last => frame.seq - last - 1,
+            _ => 0,
+        };
+        self.last_seq = Some(frame.seq);
+        let facts = publish::FrameFacts {
+            seq: frame.seq,
+            stamp: frame.stamp,
+            now: self.clock.now(),
+            dropped: gap,
+            enrolled: self.pipeline.enrolled(),
+            camera_ok,
+            error: camera_code.unwrap_or_else(|| self.pipeline_error()),
+            rate_fps: self.rate,
+        };
+        let line = {
+            let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+            *s = publish::snapshot_of(&s, step, &facts);
+            self.plc.publish(InputImage::encode(&s, self.order));
+            status_line(&s)
+        };
+        self.notifier.frame_processed(&line);
+    }
+}
+
+/// The STATUS line systemd shows.
+pub(super) fn status_line(s: &Snapshot) -> String {
+    let state = match s.state {
+        State::Starting => "starting",
+        State::WaitingForEnrollment => "waiting for enrollment (click)",
+        State::Searching => "searching for the part",
+        State::Registering => "registering",
+        State::Tracking => "tracking",
+        State::LostShort => "lost, re-acquiring",
+        State::LostMemory => "lost, searching with the stored reference",
+        State::Fault => "fault",
+    };
+    format!(
+        "{state}; pose {}; {:.1} fps; {} results; {} frames dropped; error {}",
+        if s.status.pose_valid {
+            "valid"
+        } else {
+            "not valid"
+        },
+        s.rate_fps,
+        s.result_seq,
+        s.frames_dropped,
+        s.error_code as u16
+    )
+}
