@@ -4,7 +4,8 @@
 # (default 60); prints the read latency (p50/p99/max), the pipeline's rate and dropped frames in
 # the same run, the capture → publish latency the daemon reports, and its resident memory.
 # Usage: scripts/daemon_load.sh [SECONDS] [CLIENTS] [HZ]. Needs the demo scene (scripts/demo.sh
-# makes it).
+# makes it). SUPERPOSE_BIN=PATH runs another build of the daemon under the same load (a
+# baseline measured in the same session).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-60}
@@ -15,11 +16,11 @@ cargo build --release --workspace -q --examples
 # The demo config, with room for the clients (paths made relative to out/demo).
 sed -e 's|"\.\./out/demo/|"|' -e "s/^max_clients = [0-9]*/max_clients = $((clients + 8))/" \
     config/demo.toml > out/demo/load.toml
-./target/release/superpose run --config out/demo/load.toml --listen 127.0.0.1:5021 2>out/demo/load-daemon.log &
+${SUPERPOSE_BIN:-./target/release/superpose} run --config out/demo/load.toml --listen 127.0.0.1:5021 2>out/demo/load-daemon.log &
 pid=$!
 trap 'kill $pid 2>/dev/null || true' EXIT
 sleep 2
-./target/release/examples/modbus_load "$clients" "$hz" "$seconds" --addr 127.0.0.1:5021
+nice -n "${CLIENT_NICE:-0}" ./target/release/examples/modbus_load "$clients" "$hz" "$seconds" --addr 127.0.0.1:5021
 echo "daemon resident memory: $(grep VmRSS /proc/$pid/status | awk '{print $2/1024 " MB"}') now, peak $(grep VmHWM /proc/$pid/status | awk '{print $2/1024 " MB"}')"
 kill -TERM $pid
 wait $pid && echo "daemon stopped cleanly (exit 0)"

@@ -22,6 +22,28 @@ fn iterations() -> usize {
         .unwrap_or(1000)
 }
 
+/// The inputs cargo-fuzz found for `target` (`tests/fixtures/fuzz/<target>/`): each is fed
+/// again and must be refused in one line (before the fix, the MJPG frame in `v4l2/` kept the
+/// decoder busy for 12 s).
+fn regressions(target: Target) {
+    let dir = repo("tests/fixtures/fuzz").join(target.fuzz_name());
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    let root = tempfile::tempdir().unwrap();
+    let scratch = Scratch::new(root.path(), target);
+    for e in entries.flatten() {
+        let input = read(e.path());
+        match scratch.feed(target, &input) {
+            Ok(()) => panic!("{}: accepted", e.path().display()),
+            Err(msg) => {
+                assert!(!msg.trim().contains('\n'), "{}: {msg}", e.path().display());
+                eprintln!("{}: refused: {msg}", e.path().display());
+            }
+        }
+    }
+}
+
 /// With `SUPERPOSE_FUZZ_CORPUS=DIR`, writes the seeds of `name` to `DIR/<name>/` (the seed
 /// corpus `scripts/fuzz.sh` starts cargo-fuzz from).
 fn export_seeds(name: &str, seeds: &[Vec<u8>]) {
@@ -37,6 +59,7 @@ fn export_seeds(name: &str, seeds: &[Vec<u8>]) {
 /// Feeds `iterations()` mutations of each seed to `target`; panics name the saved input.
 fn pass(target: Target, seeds: &[Vec<u8>]) {
     export_seeds(&target.fuzz_name(), seeds);
+    regressions(target);
     let root = tempfile::tempdir().unwrap();
     let scratch = Scratch::new(root.path(), target);
     let mut rng = Rng::new(0x5eed ^ seeds.len() as u64);

@@ -46,10 +46,8 @@ impl StreamFormat {
         String::from_utf8_lossy(&self.fourcc).trim_end().to_string()
     }
 
-    /// The row pitch in bytes for `bpp` bytes per pixel, after checking the size is one a
-    /// camera can have (a driver's or a corrupt buffer's nonsense is an error, not an
-    /// overflow). Buffers are at most [`MAX_SIDE`] pixels a side.
-    fn check_len(&self, buf: &[u8], bpp: u32) -> Result<usize, String> {
+    /// Whether the size is one a camera can have: 1 to [`MAX_SIDE`] pixels a side.
+    fn check_size(&self) -> Result<(), String> {
         if self.width == 0 || self.height == 0 || self.width > MAX_SIDE || self.height > MAX_SIDE {
             return Err(format!(
                 "{} stream of {}×{} pixels: each side must be 1 to {MAX_SIDE}",
@@ -58,6 +56,14 @@ impl StreamFormat {
                 self.height
             ));
         }
+        Ok(())
+    }
+
+    /// The row pitch in bytes for `bpp` bytes per pixel, after checking the size is one a
+    /// camera can have (a driver's or a corrupt buffer's nonsense is an error, not an
+    /// overflow). Buffers are at most [`MAX_SIDE`] pixels a side.
+    fn check_len(&self, buf: &[u8], bpp: u32) -> Result<usize, String> {
+        self.check_size()?;
         let packed = self.width as usize * bpp as usize;
         let row = (self.stride as usize).max(packed);
         let need = row * (self.height as usize - 1) + packed;
@@ -121,19 +127,26 @@ pub fn decode_color(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, S
             Ok(image::RgbImage::from_raw(fmt.width, fmt.height, data).expect("size matches"))
         }
         b"MJPG" => {
-            let img = image::load_from_memory_with_format(buf, image::ImageFormat::Jpeg)
-                .map_err(|e| format!("MJPG frame: {e}"))?
-                .to_rgb8();
-            if img.dimensions() != (fmt.width, fmt.height) {
+            // The header's size is checked before anything is decoded: a corrupt frame that
+            // declares a huge image would otherwise keep the capture thread decoding it for
+            // seconds (found by fuzz/'s v4l2 target: 12 s on an 841-byte frame).
+            fmt.check_size()?;
+            let jpeg = || {
+                image::ImageReader::with_format(std::io::Cursor::new(buf), image::ImageFormat::Jpeg)
+            };
+            let (w, h) = jpeg()
+                .into_dimensions()
+                .map_err(|e| format!("MJPG frame: {e}"))?;
+            if (w, h) != (fmt.width, fmt.height) {
                 return Err(format!(
-                    "MJPG frame is {}×{}, the stream {}×{}",
-                    img.width(),
-                    img.height(),
-                    fmt.width,
-                    fmt.height
+                    "MJPG frame is {w}×{h}, the stream {}×{}",
+                    fmt.width, fmt.height
                 ));
             }
-            Ok(img)
+            Ok(jpeg()
+                .decode()
+                .map_err(|e| format!("MJPG frame: {e}"))?
+                .to_rgb8())
         }
         _ => Err(format!(
             "colour format {} is not YUYV, MJPG or RGB3",
