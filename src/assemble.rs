@@ -1,6 +1,6 @@
 //! The composition root: everything the daemon, `enroll`, `eval` and `check-config` build from
-//! a checked config, in one place — the stages, the supervisor's settings, the pipeline over
-//! the part, and the camera. The modules it assembles do not read the config themselves.
+//! a checked config, in one place — the stages, the pipeline over the part (with the
+//! supervisor's settings from `[pipeline]`), and the camera. The modules it assembles do not read the config themselves.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,7 +9,7 @@ use thiserror::Error;
 
 use crate::camera::replay::ReplaySource;
 use crate::camera::{CameraError, Clock, RgbdSource, SourceFactory};
-use crate::config::{CameraSource, Config, MatcherModels};
+use crate::config::{CameraSource, Config, MatcherChoice, PoseChoice, SegmenterChoice};
 use crate::matching::Matcher;
 use crate::mesh::{self, MeshError};
 use crate::onnx::OnnxError;
@@ -40,58 +40,51 @@ pub enum AssembleError {
     NoIntrinsics(PathBuf),
 }
 
-/// The stages the config asks for: the pose estimator, the segmenter (the classical RGB-D
-/// one, or SAM2 through ONNX Runtime with `segmenter = "onnx"`) and the matcher (ORB + depth
-/// blobs, or SuperPoint/ALIKED + LightGlue with `matcher = "onnx"`); the pose estimator is the
-/// geometric one or FoundationPose with `pose = "onnx"`. Without a config, the classical ones.
+/// The stages the config asks for: the segmenter (the classical RGB-D one, or SAM2 through
+/// ONNX Runtime), the matcher (ORB + depth blobs, or SuperPoint/ALIKED + LightGlue) and the
+/// pose estimator (the geometric one or FoundationPose). Without a config, the classical ones.
 pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError> {
-    let segmenter: Box<dyn Segmenter> = match config.and_then(|c| c.sam2.as_ref().map(|s| (c, s))) {
-        Some((c, (encoder, decoder))) => Box::new(crate::segment::sam2::Sam2Segmenter::open(
-            &c.onnx, encoder, decoder,
-        )?),
-        None => Box::new(crate::segment::DepthSegmenter::default()),
+    let classical = crate::config::PipelineConfig {
+        segmenter: SegmenterChoice::Classical,
+        matcher: MatcherChoice::Classical,
+        pose: PoseChoice::Classical,
+        onnx: Default::default(),
+        supervisor: Settings::default(),
     };
-    let matcher: Box<dyn Matcher> = match config.and_then(|c| c.lightglue.as_ref().map(|m| (c, m)))
-    {
-        Some((
-            c,
-            MatcherModels::Separate {
-                extractor,
-                lightglue,
-            },
-        )) => Box::new(crate::matching::lightglue::LightGlueMatcher::open(
-            &c.onnx, extractor, lightglue, 3,
-        )?),
-        Some((c, MatcherModels::Fused(model))) => Box::new(
-            crate::matching::lightglue::LightGlueMatcher::open_fused(&c.onnx, model, 3)?,
+    let p = config.map_or(&classical, |c| &c.pipeline);
+    let segmenter: Box<dyn Segmenter> = match &p.segmenter {
+        SegmenterChoice::Sam2 { encoder, decoder } => Box::new(
+            crate::segment::sam2::Sam2Segmenter::open(&p.onnx, encoder, decoder)?,
         ),
-        None => Box::new(crate::matching::ReferenceMatcher::new(3)),
+        SegmenterChoice::Classical => Box::new(crate::segment::DepthSegmenter::default()),
     };
-    let estimator: Box<dyn PoseEstimator> =
-        match config.and_then(|c| c.foundationpose.as_ref().map(|m| (c, m))) {
-            Some((c, (refiner, scorer, batch))) => {
-                let mut fp = crate::pose::foundationpose::FoundationPoseEstimator::open(
-                    &c.onnx, refiner, scorer,
-                )?;
-                fp.max_batch = *batch;
-                Box::new(fp)
-            }
-            None => Box::new(crate::pose::GeometricEstimator::default()),
-        };
+    let matcher: Box<dyn Matcher> = match &p.matcher {
+        MatcherChoice::LightGlue {
+            extractor,
+            lightglue,
+        } => Box::new(crate::matching::lightglue::LightGlueMatcher::open(
+            &p.onnx, extractor, lightglue, 3,
+        )?),
+        MatcherChoice::Fused(model) => Box::new(
+            crate::matching::lightglue::LightGlueMatcher::open_fused(&p.onnx, model, 3)?,
+        ),
+        MatcherChoice::Classical => Box::new(crate::matching::ReferenceMatcher::new(3)),
+    };
+    let estimator: Box<dyn PoseEstimator> = match &p.pose {
+        PoseChoice::FoundationPose {
+            refiner,
+            scorer,
+            max_batch,
+        } => {
+            let mut fp = crate::pose::foundationpose::FoundationPoseEstimator::open(
+                &p.onnx, refiner, scorer,
+            )?;
+            fp.max_batch = *max_batch;
+            Box::new(fp)
+        }
+        PoseChoice::Classical => Box::new(crate::pose::GeometricEstimator::default()),
+    };
     Ok((estimator, segmenter, matcher))
-}
-
-/// The supervisor's thresholds of a checked config (the rest keep their defaults).
-pub fn settings(c: &Config) -> Settings {
-    Settings {
-        tau: c.tau,
-        sigma_m: c.sigma_m,
-        alpha: c.alpha,
-        memory: c.memory,
-        search_duty: c.search_duty,
-        loss_quality: c.loss_quality,
-        ..Settings::default()
-    }
 }
 
 /// The camera the config names, as a factory the capture thread opens (and reopens) it with.
@@ -153,11 +146,12 @@ pub fn source(config: &Config, clock: Arc<dyn Clock>) -> Result<SourceFactory, A
 /// The part and the configured stages as one pipeline that stores its enrollments in the
 /// state directory (the daemon's and `enroll`'s).
 pub fn pipeline(config: &Config) -> Result<Pipeline, AssembleError> {
-    let mesh = mesh::load(&config.mesh, config.units)?;
-    let model = PoseModel::new(Arc::new(mesh), &config.symmetry);
+    let part = &config.object;
+    let mesh = mesh::load(&part.mesh, part.units)?;
+    let model = PoseModel::new(Arc::new(mesh), &part.symmetry);
     tracing::info!(
         "part {}: diameter {:.1} mm, symmetry {}",
-        config.mesh.display(),
+        part.mesh.display(),
         model.diameter_m * 1e3,
         model.symmetry.description
     );
@@ -168,8 +162,12 @@ pub fn pipeline(config: &Config) -> Result<Pipeline, AssembleError> {
         matcher.name(),
         estimator.name()
     );
-    Ok(
-        Pipeline::new(model, estimator, segmenter, matcher, settings(config))
-            .with_store(ReferenceStore::new(&config.state_dir)),
+    Ok(Pipeline::new(
+        model,
+        estimator,
+        segmenter,
+        matcher,
+        config.pipeline.supervisor.clone(),
     )
+    .with_store(ReferenceStore::new(&config.state_dir)))
 }

@@ -229,12 +229,16 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 scene_id: scene,
                 obj_id,
                 init,
-                mesh: config
-                    .as_ref()
-                    .map(|c| (c.mesh.clone(), c.units, c.symmetry.clone())),
+                mesh: config.as_ref().map(|c| {
+                    (
+                        c.object.mesh.clone(),
+                        c.object.units,
+                        c.object.symmetry.clone(),
+                    )
+                }),
                 settings: config
                     .as_ref()
-                    .map(superpose::assemble::settings)
+                    .map(|c| c.pipeline.supervisor.clone())
                     .unwrap_or_default(),
                 state,
                 fps,
@@ -284,8 +288,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             let c = superpose::config::load(&file).map_err(|e| Failure::Input(e.into()))?;
             // ONNX stages: open every model and check its interface exactly as the daemon does
             // at start, so a wrong file is found before deployment, not on site.
-            let onnx = c.sam2.is_some() || c.lightglue.is_some() || c.foundationpose.is_some();
-            let stages = if onnx {
+            let stages = if c.pipeline.uses_onnx() {
                 let (pose, segmenter, matcher) = superpose::assemble::stages(Some(&c))
                     .map_err(|e| Failure::Input(anyhow::anyhow!("{}: {e}", file.display())))?;
                 format!(
@@ -306,8 +309,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     superpose::config::CameraSource::Replay { scene_dir, .. } =>
                         format!("replay {}", scene_dir.display()),
                 },
-                c.mesh.display(),
-                c.listen,
+                c.object.mesh.display(),
+                c.modbus.listen,
                 c.state_dir.display()
             );
         }

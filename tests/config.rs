@@ -60,17 +60,21 @@ fn a_valid_file_gives_checked_values() {
         }
     ));
     assert_eq!(
-        c.symmetry,
+        c.object.symmetry,
         SymmetrySpec::Discrete {
             order: 20,
             axis: nalgebra::Vector3::z()
         }
     );
-    assert_eq!(c.enroll_point, Some((320.0, 240.0)));
-    assert_eq!(c.listen.port(), 5020);
-    assert_eq!(c.write_allow.len(), 2);
+    assert_eq!(c.enroll.point, Some((320.0, 240.0)));
+    assert_eq!(c.modbus.listen.port(), 5020);
+    assert_eq!(c.modbus.server.write_allow.len(), 2);
     assert_eq!(
-        (c.tau, c.alpha, c.memory.as_secs()),
+        (
+            c.pipeline.supervisor.tau,
+            c.pipeline.supervisor.alpha,
+            c.pipeline.supervisor.memory.as_secs()
+        ),
         (0.2, 0.6, 10),
         "the paper's constants by default"
     );

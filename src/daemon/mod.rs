@@ -43,7 +43,7 @@ use crate::config::Config;
 use crate::frame::RgbdFrame;
 use crate::pipeline::Request;
 use crate::plc::registers::{InputImage, Snapshot, Status};
-use crate::plc::server::{PlcState, ServerSettings, serve};
+use crate::plc::server::{PlcState, serve};
 use crate::state::{Reference, ReferenceStore, StateError};
 use capture::{CameraHealth, SourceFactory};
 use heartbeat::{Liveness, heartbeat};
@@ -97,39 +97,17 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         .clock
         .take()
         .unwrap_or_else(|| Arc::new(SystemClock::new()));
-    let store = ReferenceStore::new(&config.state_dir);
-    let mut pipeline = crate::assemble::pipeline(config)?;
-    let mut reference_fault = None;
-    match store.load() {
-        Ok(r) => {
-            tracing::info!("stored reference loaded from {}", store.dir().display());
-            pipeline = pipeline.with_reference(r);
-        }
-        Err(e) => {
-            if let StateError::Corrupt { .. } = e {
-                tracing::warn!("{e}");
-                reference_fault = Some(e.to_string());
-            } else {
-                tracing::info!("{e}");
-            }
-            if let Some(p) = &config.enroll_reference {
-                let r = Reference::from_segmented_image(p)
-                    .map_err(|e| DaemonError::Input(e.to_string()))?;
-                tracing::info!("reference image {} ({} px)", p.display(), r.mask.count());
-                pipeline = pipeline.with_reference(r);
-            }
-        }
-    }
+    let (pipeline, reference_fault) = with_reference(config, crate::assemble::pipeline(config)?)?;
     let source = match opts.source.take() {
         Some(s) => s,
         None => crate::assemble::source(config, clock.clone())?,
     };
-    let listen = opts.listen.unwrap_or(config.listen);
+    let listen = opts.listen.unwrap_or(config.modbus.listen);
     let stop_token = opts.stop.take().unwrap_or_default();
     let stop = Arc::new(AtomicBool::new(false));
     let slot: Arc<LatestSlot<RgbdFrame>> = Arc::new(LatestSlot::new());
     let health = Arc::new(Mutex::new(CameraHealth::default()));
-    let order = config.word_order;
+    let order = config.modbus.word_order;
     let snapshot = Arc::new(Mutex::new(Snapshot {
         status: Status {
             models_loaded: true,
@@ -155,7 +133,10 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     let bound = listener
         .local_addr()
         .map_err(|e| DaemonError::Runtime(format!("modbus: {e}")))?;
-    tracing::info!("modbus: serving on {bound} (unit id {})", config.unit_id);
+    tracing::info!(
+        "modbus: serving on {bound} (unit id {})",
+        config.modbus.server.unit_id
+    );
     if let Some(tx) = opts.bound.take() {
         let _ = tx.send(bound);
     }
@@ -163,13 +144,10 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     let capture_thread = {
         let (slot, health, stop, clock) =
             (slot.clone(), health.clone(), stop.clone(), clock.clone());
-        std::thread::Builder::new()
-            .name("capture".into())
-            .spawn(move || {
-                priority::lower_this_thread(priority::CAPTURE_NICE);
-                capture::run(source, slot, health, stop, clock)
-            })
-            .map_err(|e| DaemonError::Runtime(format!("capture thread: {e}")))?
+        spawn("capture", move || {
+            priority::lower_this_thread(priority::CAPTURE_NICE);
+            capture::run(source, slot, health, stop, clock)
+        })?
     };
     let worker_thread = {
         let mut worker = Worker {
@@ -183,7 +161,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             clock: clock.clone(),
             alive: alive.clone(),
             notifier: Notifier::from_env(),
-            enroll_point: config.enroll_point,
+            enroll_point: config.enroll.point,
             last_enroll_try: None,
             reference_fault,
             command_fault: None,
@@ -193,13 +171,10 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             last_seq: None,
         };
         let stop = stop.clone();
-        std::thread::Builder::new()
-            .name("pipeline".into())
-            .spawn(move || {
-                priority::lower_this_thread(priority::PIPELINE_NICE);
-                worker.run(&stop)
-            })
-            .map_err(|e| DaemonError::Runtime(format!("pipeline thread: {e}")))?
+        spawn("pipeline", move || {
+            priority::lower_this_thread(priority::PIPELINE_NICE);
+            worker.run(&stop)
+        })?
     };
     let heartbeat_thread = {
         let (snapshot, plc, alive, stop, clock) = (
@@ -209,18 +184,12 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             stop.clone(),
             clock.clone(),
         );
-        std::thread::Builder::new()
-            .name("heartbeat".into())
-            .spawn(move || heartbeat(&snapshot, &plc, order, &alive, &stop, clock.as_ref()))
-            .map_err(|e| DaemonError::Runtime(format!("heartbeat thread: {e}")))?
+        spawn("heartbeat", move || {
+            heartbeat(&snapshot, &plc, order, &alive, &stop, clock.as_ref())
+        })?
     };
 
-    let settings = ServerSettings {
-        write_allow: config.write_allow.clone(),
-        max_clients: config.max_clients,
-        idle_timeout: config.idle_timeout,
-        unit_id: config.unit_id,
-    };
+    let settings = config.modbus.server.clone();
     let server_stop = stop_token.clone();
     let served = runtime.block_on(async move {
         let server = tokio::spawn(serve(listener, plc, settings, async move {
@@ -232,25 +201,11 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     });
     stop.store(true, Ordering::Relaxed);
     slot.close();
-    // The capture thread may sit in a blocking read of a stalled camera: give every thread a
-    // moment, then leave (the process exits and takes them along).
-    let deadline = Instant::now() + Duration::from_millis(1200);
-    for (name, t) in [
+    join_all([
         ("pipeline", worker_thread),
         ("capture", capture_thread),
         ("heartbeat", heartbeat_thread),
-    ] {
-        while !t.is_finished() && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        if t.is_finished() {
-            if t.join().is_err() {
-                return Err(DaemonError::Runtime(format!("the {name} thread panicked")));
-            }
-        } else {
-            tracing::warn!("{name} thread still busy at shutdown; leaving it");
-        }
-    }
+    ])?;
     runtime.shutdown_timeout(Duration::from_millis(300));
     match served {
         Ok(Ok(())) => {
@@ -262,6 +217,66 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     }
 }
 
+/// The stored reference, if there is a good one; else the config's `[enroll] reference`
+/// image. A corrupt or foreign store is reported (the returned fault, register 3) and
+/// ignored.
+fn with_reference(
+    config: &Config,
+    mut pipeline: crate::pipeline::Pipeline,
+) -> Result<(crate::pipeline::Pipeline, Option<String>), DaemonError> {
+    let store = ReferenceStore::new(&config.state_dir);
+    let mut fault = None;
+    match store.load() {
+        Ok(r) => {
+            tracing::info!("stored reference loaded from {}", store.dir().display());
+            return Ok((pipeline.with_reference(r), None));
+        }
+        Err(e) => {
+            if let StateError::Corrupt { .. } = e {
+                tracing::warn!("{e}");
+                fault = Some(e.to_string());
+            } else {
+                tracing::info!("{e}");
+            }
+        }
+    }
+    if let Some(p) = &config.enroll.reference {
+        let r =
+            Reference::from_segmented_image(p).map_err(|e| DaemonError::Input(e.to_string()))?;
+        tracing::info!("reference image {} ({} px)", p.display(), r.mask.count());
+        pipeline = pipeline.with_reference(r);
+    }
+    Ok((pipeline, fault))
+}
+
+/// A named thread.
+fn spawn<T: Send + 'static>(
+    name: &str,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<std::thread::JoinHandle<T>, DaemonError> {
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(f)
+        .map_err(|e| DaemonError::Runtime(format!("{name} thread: {e}")))
+}
+
+/// Joins the threads at shutdown. The capture thread may sit in a blocking read of a stalled
+/// camera: every thread gets a moment, then is left (the process exits and takes it along).
+fn join_all(threads: [(&str, std::thread::JoinHandle<()>); 3]) -> Result<(), DaemonError> {
+    let deadline = Instant::now() + Duration::from_millis(1200);
+    for (name, t) in threads {
+        while !t.is_finished() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if !t.is_finished() {
+            tracing::warn!("{name} thread still busy at shutdown; leaving it");
+        } else if t.join().is_err() {
+            return Err(DaemonError::Runtime(format!("the {name} thread panicked")));
+        }
+    }
+    Ok(())
+}
+
 /// `superpose enroll`: takes frame `frame_index` of the config's camera (the first when
 /// `None`), segments the part at `point` (or `[enroll] point`), registers it and stores the
 /// reference in the state directory (atomically). Returns the pose's confidence.
@@ -270,7 +285,7 @@ pub fn enroll(
     point: Option<(f64, f64)>,
     frame_index: Option<u64>,
 ) -> Result<f64, DaemonError> {
-    let (x, y) = point.or(config.enroll_point).ok_or_else(|| {
+    let (x, y) = point.or(config.enroll.point).ok_or_else(|| {
         DaemonError::Input(format!(
             "{}: no click: give --point X,Y or set [enroll] point",
             config.file.display()

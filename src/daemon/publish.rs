@@ -121,16 +121,8 @@ mod tests {
 
     fn step(phase: Phase, pose: Option<PoseCo>) -> Step {
         Step {
-            phase,
-            event: crate::pipeline::Event::None,
             pose: pose.map(|p| (p, 0.9)),
-            mask: None,
-            segmenter_mask: None,
-            timings: Default::default(),
-            request: None,
-            frames_since_seen: 0,
-            lost: false,
-            loss_reason: None,
+            ..Step::nothing(phase)
         }
     }
 

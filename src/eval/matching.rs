@@ -192,14 +192,11 @@ pub fn run(opts: &EvalOptions) -> Result<MatchReport, EvalError> {
     let dir = opts.state.as_ref().ok_or_else(|| {
         EvalError::Dataset("--match-only needs --state DIR with an enrolled reference".into())
     })?;
-    let reference = ReferenceStore::new(dir)
-        .load()
-        .map_err(|e| EvalError::Dataset(e.to_string()))?;
+    let reference = ReferenceStore::new(dir).load()?;
     let model = super::load_model(opts)?;
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
     let frames = labelled_frames(&scene, opts.obj_id)?;
-    let (_, _, mut matcher) = crate::assemble::stages(opts.config.as_ref())
-        .map_err(|e| EvalError::Dataset(e.to_string()))?;
+    let (_, _, mut matcher) = crate::assemble::stages(opts.config.as_ref())?;
     Ok(score(
         matcher.as_mut(),
         &reference,

@@ -17,13 +17,15 @@ pub mod metrics;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use nalgebra::Point3;
 use serde::Serialize;
 use thiserror::Error;
 
 use crate::bop::{self, BopError, ResultRow, Scene};
+use crate::camera::RgbdSource;
+use crate::camera::replay::ReplaySource;
 use crate::geometry::PoseCo;
 use crate::mesh::symmetry::SymmetrySpec;
 use crate::mesh::{self, MeshError, Units};
@@ -90,6 +92,15 @@ pub enum EvalError {
     /// The model.
     #[error(transparent)]
     Mesh(#[from] MeshError),
+    /// An ONNX stage's model or runtime.
+    #[error(transparent)]
+    Onnx(#[from] crate::onnx::OnnxError),
+    /// The stored reference (`--state`).
+    #[error(transparent)]
+    State(#[from] crate::state::StateError),
+    /// The scene, replayed as a camera.
+    #[error(transparent)]
+    Camera(#[from] crate::camera::CameraError),
     /// The dataset lacks what the run needs.
     #[error("{0}")]
     Dataset(String),
@@ -233,8 +244,7 @@ fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
 pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     let model = load_model(opts)?;
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
-    let (estimator, segmenter, matcher) = crate::assemble::stages(opts.config.as_ref())
-        .map_err(|e| EvalError::Dataset(e.to_string()))?;
+    let (estimator, segmenter, matcher) = crate::assemble::stages(opts.config.as_ref())?;
     let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());
     if let Some(dir) = &opts.state {
         pipeline = pipeline.with_store(ReferenceStore::new(dir));
@@ -247,9 +257,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
                     "--init reference needs --state DIR with an enrolled reference".into(),
                 )
             })?;
-            let reference = ReferenceStore::new(dir)
-                .load()
-                .map_err(|e| EvalError::Dataset(e.to_string()))?;
+            let reference = ReferenceStore::new(dir).load()?;
             pipeline = pipeline.with_reference(reference);
         }
         InitMode::Click => {}
@@ -272,13 +280,15 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     let mut max_recover: Option<usize> = None;
     let mut prev: Option<(Option<PoseCo>, Option<PoseCo>)> = None;
     let mut ever_published = false;
-    let ids = scene.image_ids();
-    let mut per_frame = Vec::with_capacity(ids.len());
+    // The frames come as the daemon gets a recording: from the replay camera, paced by this
+    // loop, stamped on the recorded timeline.
+    let clock: Arc<dyn crate::camera::Clock> = Arc::new(crate::camera::ManualClock::new());
+    let mut replay = ReplaySource::open(&scene.dir, opts.fps, false, false, clock)?;
+    let mut per_frame = Vec::with_capacity(replay.len());
 
-    for (n, &im) in ids.iter().enumerate() {
-        let mut frame = scene.read_frame(im)?;
-        // The replay's clock: the recorded rate.
-        frame.stamp = Duration::from_secs_f64(n as f64 / opts.fps);
+    for n in 0..replay.len() {
+        let frame = replay.next_frame()?;
+        let im = replay.image_of(frame.seq);
         let gt = scene.gt_of(im, opts.obj_id);
         let visib = gt
             .map(|(i, _)| scene.visib_fract(im, i).unwrap_or(1.0))
@@ -422,7 +432,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     backends.insert("matcher".to_string(), matcher_name.to_string());
     backends.insert("pose".to_string(), pose_name.to_string());
     let report = Report {
-        frames: ids.len(),
+        frames: replay.len(),
         frames_with_gt: err_adds.len(),
         frames_with_pose,
         add_accuracy: metrics::accuracy(&err_add, 0.1 * d),

@@ -40,8 +40,8 @@ use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::{RenderOptions, Renderer, SceneObject};
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
-use supervisor::AreaMemory;
-pub use supervisor::{LossReason, Settings};
+use supervisor::Supervisor;
+pub use supervisor::{LossReason, Settings, Verdict};
 
 /// Largest turn from the tracked pose a registration from a fresh segmentation may make.
 const FRESH_TURN: f64 = 45.0 * std::f64::consts::PI / 180.0;
@@ -207,6 +207,27 @@ pub struct Step {
     pub lost: bool,
     /// Why the loss happened.
     pub loss_reason: Option<LossReason>,
+    /// The supervisor's verdict on the tracked pose (`None`: nothing was tracked).
+    pub verdict: Option<Verdict>,
+}
+
+impl Step {
+    /// A step in `phase` in which nothing happened (yet).
+    pub fn nothing(phase: Phase) -> Self {
+        Step {
+            phase,
+            event: Event::None,
+            pose: None,
+            mask: None,
+            segmenter_mask: None,
+            timings: Timings::default(),
+            request: None,
+            frames_since_seen: 0,
+            lost: false,
+            loss_reason: None,
+            verdict: None,
+        }
+    }
 }
 
 /// The supervised pipeline over one part.
@@ -217,7 +238,7 @@ pub struct Pipeline {
     matcher: Box<dyn Matcher>,
     renderer: Renderer,
     motion: ConstantVelocity,
-    settings: Settings,
+    supervisor: Supervisor,
     store: Option<ReferenceStore>,
     reference: Option<Reference>,
     /// Depth of the part's centre when the reference was taken (area normalisation).
@@ -228,7 +249,6 @@ pub struct Pipeline {
     last_published: Option<PoseCo>,
     lost_since: Option<Duration>,
     search_credit: f64,
-    memory: AreaMemory,
     /// Running mean of the tracking quality since the last registration.
     usual_quality: Option<f64>,
     frames_since_seen: u32,
@@ -249,7 +269,6 @@ impl Pipeline {
         // tracks `fast` better than the undamped model (see the pose issue's notes).
         motion.gain = 0.5;
         motion.rotation_gain = 0.5;
-        let memory = AreaMemory::new(settings.alpha, settings.memory);
         Pipeline {
             model,
             estimator,
@@ -257,7 +276,7 @@ impl Pipeline {
             matcher,
             renderer: Renderer::new(),
             motion,
-            settings,
+            supervisor: Supervisor::new(settings),
             store: None,
             reference: None,
             reference_depth: None,
@@ -267,7 +286,6 @@ impl Pipeline {
             last_published: None,
             lost_since: None,
             search_credit: 1.0,
-            memory,
             usual_quality: None,
             frames_since_seen: 0,
             frame_size: None,
@@ -299,7 +317,7 @@ impl Pipeline {
         self.reference_depth = reference
             .pose
             .map(|p| p.transform_point(&self.model.center).z);
-        self.memory.initial_area = Some(reference.mask.count() as f64);
+        self.supervisor.memory.initial_area = Some(reference.mask.count() as f64);
         self.reference = Some(reference);
     }
 
@@ -343,18 +361,7 @@ impl Pipeline {
         request: Option<Request>,
         oracle: Option<&Mask>,
     ) -> Step {
-        let mut step = Step {
-            phase: self.phase,
-            event: Event::None,
-            pose: None,
-            mask: None,
-            segmenter_mask: None,
-            timings: Timings::default(),
-            request: None,
-            frames_since_seen: 0,
-            lost: false,
-            loss_reason: None,
-        };
+        let mut step = Step::nothing(self.phase);
         let size = (frame.intrinsics.width, frame.intrinsics.height);
         if self.frame_size.is_some_and(|s| s != size) {
             // A new resolution: masks and predictions of the old one mean nothing here.
@@ -388,12 +395,12 @@ impl Pipeline {
         }
         if let Some(since) = self.lost_since
             && self.phase == Phase::LostShort
-            && frame.stamp.saturating_sub(since) > self.settings.memory
+            && frame.stamp.saturating_sub(since) > self.supervisor.settings.memory
         {
             tracing::info!(
                 "frame {}: lost for more than {:?}: memory re-search with the stored reference",
                 frame.seq,
-                self.settings.memory
+                self.supervisor.settings.memory
             );
             self.phase = Phase::LostMemory;
         }
@@ -473,7 +480,7 @@ impl Pipeline {
             Request::Forget => {
                 self.reference = None;
                 self.reference_depth = None;
-                self.memory.initial_area = None;
+                self.supervisor.memory.initial_area = None;
                 if !self.oracle {
                     self.phase = Phase::WaitingForEnrollment;
                 }
@@ -543,7 +550,7 @@ impl Pipeline {
         self.prev_mask = Some(mask);
         self.phase = Phase::Tracking;
         self.lost_since = None;
-        self.memory.reset();
+        self.supervisor.memory.reset();
         if self.frames_since_seen > 0 {
             // A fresh start: the motion of the old track does not carry over.
             self.motion.reset();

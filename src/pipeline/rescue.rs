@@ -32,7 +32,7 @@ impl Pipeline {
         // part's motion blur), so a fresh segmentation from the tracked pose's centre competes
         // too, as a search would segment it.
         let usual = self.usual_quality.unwrap_or(tracked.quality);
-        if tracked.quality < self.settings.quality_drop * usual {
+        if tracked.quality < self.supervisor.settings.quality_drop * usual {
             let mut best: Option<(Vec<Candidate>, Mask)> = None;
             let fresh = (!self.oracle)
                 .then(|| {
@@ -62,8 +62,8 @@ impl Pipeline {
                     &self.model.center,
                     &frame.intrinsics,
                     d,
-                    self.settings.tau,
-                    self.settings.sigma_m,
+                    self.supervisor.settings.tau,
+                    self.supervisor.settings.sigma_m,
                 );
                 if off.is_some_and(|c| c.lost()) {
                     continue;

@@ -14,7 +14,8 @@ impl Pipeline {
     pub(super) fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
         let rationed = matches!(self.phase, Phase::LostShort | Phase::LostMemory);
         if rationed {
-            self.search_credit = (self.search_credit + self.settings.search_duty).min(1.0);
+            self.search_credit =
+                (self.search_credit + self.supervisor.settings.search_duty).min(1.0);
             if self.search_credit < 1.0 - 1e-9 {
                 return;
             }
@@ -43,14 +44,14 @@ impl Pipeline {
             let t0 = Instant::now();
             let prompts = self.matcher.locate(self.reference.as_ref(), frame, d, hint);
             add(&mut step.timings.matching, t0);
-            for prompt in prompts.iter().take(self.settings.max_candidates) {
+            for prompt in prompts.iter().take(self.supervisor.settings.max_candidates) {
                 let t0 = Instant::now();
                 let seg = self.segmenter.segment(frame, prompt, d);
                 add(&mut step.timings.segment, t0);
                 let Ok(seg) = seg else { continue };
                 if let Some(r) = &self.reference
                     && let Some(a) = matching::colour_agreement(r, frame, &seg.mask)
-                    && a < self.settings.min_colour_agreement
+                    && a < self.supervisor.settings.min_colour_agreement
                 {
                     tracing::debug!(
                         "frame {}: candidate colours agree {a:.2} with the reference: skipped",

@@ -1,7 +1,8 @@
 //! The supervisor (DESIGN.md section 9): its thresholds ([`Settings`], one home for their
-//! defaults), its verdicts on a lost part ([`LossReason`]), and its tests — the robust
-//! Lorentzian centroid distance that detects tracking loss, and the area memory that detects
-//! a long-term loss. Where each test runs in a tracking step is `track.rs`.
+//! defaults), its judgement of every tracked pose ([`Supervisor`] → [`Verdict`], with a typed
+//! [`LossReason`]), and its tests — the robust Lorentzian centroid distance that detects
+//! tracking loss, and the area memory that detects a long-term loss. The tracking step
+//! (`track.rs`) gathers the evidence and acts on the verdict.
 //!
 //! Units. The paper compares D = log(1 + ‖c̄ − π(Hc)‖² / 2σ²), a distance in pixels, with
 //! τ · diameter, a length in metres. Here the pixel offset between the mask's centroid and the
@@ -16,9 +17,10 @@ use std::time::Duration;
 
 use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::Mask;
+use crate::pose::{NoPose, Tracked};
 
 /// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
     /// τ: loss when the centroid offset exceeds τ · diameter.
     pub tau: f64,
@@ -60,6 +62,73 @@ impl Default for Settings {
             rotation_gain: 0.5,
             confident_quality: 0.6,
             quality_drop: 0.85,
+        }
+    }
+}
+
+/// The supervisor's decision on a tracked pose.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict {
+    /// The pose explains the frame: publish it and go on tracking.
+    Keep,
+    /// The pose has drifted off the part's mask (the Lorentzian centroid test): register
+    /// again from the mask at once.
+    Reregister {
+        /// The centroid's offset from the pose's centre, metres at the part's depth.
+        offset_m: f64,
+    },
+    /// The part is lost.
+    Lost(LossReason),
+}
+
+/// The supervisor: its thresholds and the area memory it keeps across frames.
+#[derive(Clone, Debug)]
+pub struct Supervisor {
+    /// The thresholds.
+    pub settings: Settings,
+    /// The paper's memory mechanism.
+    pub memory: AreaMemory,
+}
+
+impl Supervisor {
+    /// A supervisor with `settings` and an empty memory.
+    pub fn new(settings: Settings) -> Self {
+        let memory = AreaMemory::new(settings.alpha, settings.memory);
+        Supervisor { settings, memory }
+    }
+
+    /// The refined step itself: no fit, or a fit below `loss_quality`, is a loss.
+    pub fn judge_fit(&self, result: &Result<Tracked, NoPose>) -> Verdict {
+        match result {
+            Ok(t) if t.quality >= self.settings.loss_quality => Verdict::Keep,
+            Ok(t) => Verdict::Lost(LossReason::LowQuality {
+                quality: t.quality,
+                threshold: self.settings.loss_quality,
+            }),
+            Err(e) => Verdict::Lost(LossReason::TrackingFailed(e.to_string())),
+        }
+    }
+
+    /// The tracked pose against this frame's mask: first the area memory (`area`: the mask's
+    /// pixels normalised to the enrollment depth, at `now`), then the Lorentzian centroid
+    /// test (`centroid`: `None` when it cannot be computed, which keeps the pose).
+    pub fn judge_mask(
+        &mut self,
+        area: f64,
+        now: Duration,
+        centroid: Option<CentroidCheck>,
+    ) -> Verdict {
+        if self.memory.update(area, now) {
+            return Verdict::Lost(LossReason::AreaMemory {
+                alpha: self.settings.alpha,
+                memory: self.settings.memory,
+            });
+        }
+        match centroid {
+            Some(c) if c.lost() => Verdict::Reregister {
+                offset_m: c.offset_m,
+            },
+            _ => Verdict::Keep,
         }
     }
 }
@@ -249,6 +318,61 @@ mod tests {
         assert!(c.lost());
         let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.06, 0.2, 0.01).unwrap();
         assert!(!c.lost());
+    }
+
+    fn tracked(quality: f64) -> Result<Tracked, NoPose> {
+        Ok(Tracked {
+            pose: PoseCo::identity(),
+            quality,
+            inlier_fraction: 1.0,
+        })
+    }
+
+    #[test]
+    fn a_poor_or_failed_fit_is_a_loss_with_its_reason() {
+        let s = Supervisor::new(Settings::default());
+        assert_eq!(s.judge_fit(&tracked(0.9)), Verdict::Keep);
+        assert_eq!(
+            s.judge_fit(&tracked(0.2)),
+            Verdict::Lost(LossReason::LowQuality {
+                quality: 0.2,
+                threshold: 0.35
+            })
+        );
+        assert!(matches!(
+            s.judge_fit(&Err(NoPose::NotInView)),
+            Verdict::Lost(LossReason::TrackingFailed(_))
+        ));
+    }
+
+    #[test]
+    fn a_centroid_off_the_pose_asks_for_a_registration_and_memory_outranks_it() {
+        let mut s = Supervisor::new(Settings::default());
+        let off = CentroidCheck {
+            offset_m: 0.02,
+            distance: 2.0,
+            threshold: 1.0,
+        };
+        let on = CentroidCheck {
+            distance: 0.5,
+            ..off
+        };
+        let t = Duration::from_secs;
+        assert_eq!(s.judge_mask(100.0, t(0), Some(on)), Verdict::Keep);
+        assert_eq!(s.judge_mask(100.0, t(0), None), Verdict::Keep);
+        assert_eq!(
+            s.judge_mask(100.0, t(0), Some(off)),
+            Verdict::Reregister { offset_m: 0.02 }
+        );
+        s.memory.initial_area = Some(1000.0);
+        assert_eq!(
+            s.judge_mask(100.0, t(1), Some(off)),
+            Verdict::Reregister { offset_m: 0.02 }
+        );
+        assert!(matches!(
+            s.judge_mask(100.0, t(12), Some(on)),
+            Verdict::Lost(LossReason::AreaMemory { .. })
+        ));
     }
 
     #[test]

@@ -1,12 +1,13 @@
 //! Tracking (DESIGN.md section 9): the pose predicted from the last frames, refined in this
 //! one, and the supervisor's checks on the result in the order they run — a doubtful step
-//! retried from the last pose, the rotation filter, the jump check after a registration, the
-//! area memory, the quality-drop rescue (`rescue.rs`) and the Lorentzian centroid test.
+//! retried from the last pose, the rotation filter, the jump check after a registration, then
+//! the supervisor's verdict (the area memory and the Lorentzian centroid test, `supervisor.rs`)
+//! with the quality-drop rescue (`rescue.rs`) before a kept or re-registered pose.
 
 use std::time::Instant;
 
 use super::supervisor::centroid_check;
-use super::{Event, LossReason, Phase, Pipeline, Step, add};
+use super::{Event, LossReason, Phase, Pipeline, Step, Verdict, add};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -31,72 +32,74 @@ impl Pipeline {
         let result = self.refine(frame, &predicted, mask_now.as_ref());
         add(&mut step.timings.track, t0);
         step.mask = mask_now.clone();
-        let mut tracked = match result {
-            Ok(t) if t.quality >= self.settings.loss_quality => t,
-            Ok(t) => {
-                let reason = LossReason::LowQuality {
-                    quality: t.quality,
-                    threshold: self.settings.loss_quality,
-                };
-                self.lose(frame, step, reason);
-                return;
-            }
-            Err(e) => {
-                self.lose(frame, step, LossReason::TrackingFailed(e.to_string()));
-                return;
-            }
+        if let Verdict::Lost(reason) = self.supervisor.judge_fit(&result) {
+            self.lose(frame, step, reason.clone());
+            step.verdict = Some(Verdict::Lost(reason));
+            return;
+        }
+        let Ok(mut tracked) = result else {
+            unreachable!("judge_fit keeps only a fit")
         };
         self.filter_rotation(&predicted, &mut tracked);
         if self.jump_found_elsewhere(frame, &predicted, &tracked, step) {
             return;
         }
         let Some(mask) = mask_now else {
-            step.pose = Some((tracked.pose, tracked.quality));
-            step.event = Event::Tracked;
+            self.publish_tracked(&tracked, step);
             return;
         };
-        if self.area_memory_lost(frame, &tracked, &mask, step) {
-            return;
-        }
-        if self.rescue(frame, &tracked, &mask, step) {
-            return;
-        }
-        // The centroid test: over the threshold, re-register with the current mask at once.
-        let check = centroid_check(
+        // The mask's area, normalised to the enrollment depth, for the area memory.
+        let z = tracked.pose.transform_point(&self.model.center).z;
+        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
+        let centroid = centroid_check(
             &mask,
             &tracked.pose,
             &self.model.center,
             &frame.intrinsics,
             d,
-            self.settings.tau,
-            self.settings.sigma_m,
+            self.supervisor.settings.tau,
+            self.supervisor.settings.sigma_m,
         );
-        if let Some(c) = check.filter(|c| c.lost()) {
-            tracing::debug!(
-                "frame {}: centroid offset {:.1} mm (D = {:.2} > {:.2}): re-registering",
-                frame.seq,
-                c.offset_m * 1e3,
-                c.distance,
-                c.threshold
-            );
-            let t0 = Instant::now();
-            let result = self.estimator.register(frame, &mask, &self.model);
-            add(&mut step.timings.register, t0);
-            match result {
-                Ok(cands) => self.accept(&cands, mask, step),
-                Err(e) => {
-                    let reason = LossReason::CentroidOff {
-                        offset_m: c.offset_m,
-                        registration: e.to_string(),
-                    };
-                    self.lose(frame, step, reason);
+        let verdict =
+            self.supervisor
+                .judge_mask(mask.count() as f64 * scale, frame.stamp, centroid);
+        step.verdict = Some(verdict.clone());
+        match verdict {
+            Verdict::Lost(reason) => self.lose(frame, step, reason),
+            _ if self.rescue(frame, &tracked, &mask, step) => {}
+            Verdict::Keep => {
+                self.prev_mask = Some(mask);
+                self.publish_tracked(&tracked, step);
+            }
+            Verdict::Reregister { offset_m } => {
+                tracing::debug!(
+                    "frame {}: centroid offset {:.1} mm: re-registering",
+                    frame.seq,
+                    offset_m * 1e3,
+                );
+                let t0 = Instant::now();
+                let result = self.estimator.register(frame, &mask, &self.model);
+                add(&mut step.timings.register, t0);
+                match result {
+                    Ok(cands) => self.accept(&cands, mask, step),
+                    Err(e) => {
+                        let reason = LossReason::CentroidOff {
+                            offset_m,
+                            registration: e.to_string(),
+                        };
+                        self.lose(frame, step, reason);
+                    }
                 }
             }
-            return;
         }
-        self.prev_mask = Some(mask);
+    }
+
+    fn publish_tracked(&mut self, tracked: &Tracked, step: &mut Step) {
         step.pose = Some((tracked.pose, tracked.quality));
         step.event = Event::Tracked;
+        if step.verdict.is_none() {
+            step.verdict = Some(Verdict::Keep);
+        }
     }
 
     /// The mask of the part in this frame, tracked from the last one with the predicted pose's
@@ -144,7 +147,7 @@ impl Pipeline {
     ) -> Result<Tracked, NoPose> {
         let mut result = self.estimator.track(frame, predicted, mask, &self.model);
         let quality = |r: &Result<crate::pose::Tracked, _>| r.as_ref().map_or(0.0, |t| t.quality);
-        if quality(&result) < self.settings.confident_quality
+        if quality(&result) < self.supervisor.settings.confident_quality
             && let Some(last) = self.last_published
         {
             // A doubtful step: the part may have stopped or turned back (the velocity misled
@@ -159,15 +162,16 @@ impl Pipeline {
 
     /// The α filter on the orientation (`rotation_gain`).
     fn filter_rotation(&self, predicted: &PoseCo, tracked: &mut Tracked) {
-        if self.settings.rotation_gain < 1.0 {
+        if self.supervisor.settings.rotation_gain < 1.0 {
             // Measurement noise on the turn about a gear's axis is a few degrees a frame: blend
             // the measured rotation with the predicted one (an α filter on the orientation;
             // the prediction already carries the velocity, so a turning part does not lag).
             // The blend is about the part's centre, so the centre stays where ICP put it.
             let c = tracked.pose.transform_point(&self.model.center);
-            let rot = predicted
-                .rotation()
-                .slerp(&tracked.pose.rotation(), self.settings.rotation_gain);
+            let rot = predicted.rotation().slerp(
+                &tracked.pose.rotation(),
+                self.supervisor.settings.rotation_gain,
+            );
             let t = c.coords - rot * self.model.center.coords;
             tracked.pose = PoseCo::from_parts(rot, t);
         }
@@ -200,29 +204,6 @@ impl Pipeline {
             );
             self.search(frame, None, step);
             return step.pose.is_some();
-        }
-        false
-    }
-
-    /// The area memory: whether the part is lost for good (mostly hidden or gone longer than
-    /// t); the loss is recorded in `step`.
-    fn area_memory_lost(
-        &mut self,
-        frame: &RgbdFrame,
-        tracked: &Tracked,
-        mask: &Mask,
-        step: &mut Step,
-    ) -> bool {
-        // The area memory: a part mostly hidden or gone for longer than t is lost for good.
-        let z = tracked.pose.transform_point(&self.model.center).z;
-        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
-        if self.memory.update(mask.count() as f64 * scale, frame.stamp) {
-            let reason = LossReason::AreaMemory {
-                alpha: self.settings.alpha,
-                memory: self.settings.memory,
-            };
-            self.lose(frame, step, reason);
-            return true;
         }
         false
     }

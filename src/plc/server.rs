@@ -29,7 +29,7 @@ use super::registers::{COMMAND_BLOCK, CommandBlock, InputImage, MapException};
 use super::wire::FrameFilter;
 
 /// Server settings (the `[modbus]` section).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ServerSettings {
     /// Addresses allowed to write the command block (empty: nobody).
     pub write_allow: Vec<IpAddr>,

@@ -299,13 +299,9 @@ impl PoseEstimator for FoundationPoseEstimator {
                 .into_iter()
                 .map(|r| PoseCo::from_parts(r, center.coords - r * model.center.coords))
                 .collect();
-        let threshold = self.accept_score;
         let failed = |e: OnnxError| {
             tracing::warn!("foundationpose: {e}");
-            NoPose::LowScore {
-                score: 0.0,
-                threshold,
-            }
+            NoPose::ModelFailed(e.to_string())
         };
         let iterations = self.register_iterations;
         let refined = self
@@ -348,7 +344,7 @@ impl PoseEstimator for FoundationPoseEstimator {
             .refine(frame, model, vec![*predicted], iterations)
             .map_err(|e| {
                 tracing::warn!("foundationpose: {e}");
-                NoPose::NotInView
+                NoPose::ModelFailed(e.to_string())
             })?[0];
         let s = score::score(&mut self.renderer, model, frame, mask, &pose);
         Ok(Tracked {

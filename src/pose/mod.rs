@@ -64,6 +64,10 @@ pub enum NoPose {
     /// The predicted part is behind the camera or outside the image.
     #[error("the predicted part is not in view")]
     NotInView,
+    /// The learned estimator itself failed (an ONNX Runtime error): not a judgement on the
+    /// frame, and logged as a fault.
+    #[error("the pose model failed: {0}")]
+    ModelFailed(String),
 }
 
 /// A ranked pose hypothesis.

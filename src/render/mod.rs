@@ -10,6 +10,7 @@
 
 pub mod crop;
 mod raster;
+mod triangle;
 
 pub use crop::{CropWindow, render_crops};
 pub use raster::{RenderOptions, RenderOutput, Renderer, SceneObject};

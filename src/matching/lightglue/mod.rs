@@ -19,133 +19,20 @@ use std::path::Path;
 
 use nalgebra::Point2;
 use ort::session::Session;
-use ort::value::{Tensor, TensorElementType as T};
+use ort::value::Tensor;
+
+mod interface;
+mod views;
+
+use interface::{ALIKED, FUSED, SUPERPOINT, glue_inputs, glue_outputs};
 
 use super::orb::{ANY_SCALE, Similarity, ransac_points};
 use super::{BlobMatcher, Matcher, prompts_from, then_blobs};
 use crate::frame::RgbdFrame;
 use crate::imaging::{Mask, SquareView};
-use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
+use crate::onnx::{self, OnnxError, RuntimeOptions};
 use crate::reference::Reference;
 use crate::segment::Prompt;
-
-const SUPERPOINT: ([TensorSpec; 1], [TensorSpec; 3]) = (
-    [TensorSpec {
-        name: "image",
-        ty: T::Float32,
-        dims: &[1, 1, -1, -1],
-    }],
-    [
-        TensorSpec {
-            name: "keypoints",
-            ty: T::Int64,
-            dims: &[1, -1, 2],
-        },
-        TensorSpec {
-            name: "scores",
-            ty: T::Float32,
-            dims: &[1, -1],
-        },
-        TensorSpec {
-            name: "descriptors",
-            ty: T::Float32,
-            dims: &[1, -1, 256],
-        },
-    ],
-);
-const FUSED: ([TensorSpec; 1], [TensorSpec; 3]) = (
-    [TensorSpec {
-        name: "images",
-        ty: T::Float32,
-        dims: &[-1, 1, -1, -1],
-    }],
-    [
-        TensorSpec {
-            name: "keypoints",
-            ty: T::Int64,
-            dims: &[-1, -1, 2],
-        },
-        TensorSpec {
-            name: "matches",
-            ty: T::Int64,
-            dims: &[-1, 3],
-        },
-        TensorSpec {
-            name: "mscores",
-            ty: T::Float32,
-            dims: &[-1],
-        },
-    ],
-);
-const ALIKED: ([TensorSpec; 1], [TensorSpec; 3]) = (
-    [TensorSpec {
-        name: "image",
-        ty: T::Float32,
-        dims: &[1, 3, -1, -1],
-    }],
-    [
-        TensorSpec {
-            name: "keypoints",
-            ty: T::Float32,
-            dims: &[1, -1, 2],
-        },
-        TensorSpec {
-            name: "scores",
-            ty: T::Float32,
-            dims: &[1, -1],
-        },
-        TensorSpec {
-            name: "descriptors",
-            ty: T::Float32,
-            dims: &[1, -1, 128],
-        },
-    ],
-);
-
-fn glue_inputs(dim: i64) -> [TensorSpec; 4] {
-    let d: &'static [i64] = if dim == 256 {
-        &[1, -1, 256]
-    } else {
-        &[1, -1, 128]
-    };
-    [
-        TensorSpec {
-            name: "kpts0",
-            ty: T::Float32,
-            dims: &[1, -1, 2],
-        },
-        TensorSpec {
-            name: "kpts1",
-            ty: T::Float32,
-            dims: &[1, -1, 2],
-        },
-        TensorSpec {
-            name: "desc0",
-            ty: T::Float32,
-            dims: d,
-        },
-        TensorSpec {
-            name: "desc1",
-            ty: T::Float32,
-            dims: d,
-        },
-    ]
-}
-
-fn glue_outputs(names: (&'static str, &'static str)) -> [TensorSpec; 2] {
-    [
-        TensorSpec {
-            name: names.0,
-            ty: T::Int64,
-            dims: &[-1, 2],
-        },
-        TensorSpec {
-            name: names.1,
-            ty: T::Float32,
-            dims: &[-1],
-        },
-    ]
-}
 
 /// Parts at least this many pixels across in the reference are matched in the whole frame.
 pub const WHOLE_FRAME_PX: u32 = 96;
@@ -634,89 +521,6 @@ impl LightGlueMatcher {
                 Vec::new()
             })
     }
-
-    /// Prompts from the learned match alone; empty when the part is not found. `candidates`
-    /// are where the depth blobs are (used for parts smaller than [`WHOLE_FRAME_PX`]).
-    pub fn feature_prompts(
-        &mut self,
-        reference: &Reference,
-        frame: &RgbdFrame,
-        candidates: &[Prompt],
-        diameter_m: f64,
-    ) -> Result<Vec<Prompt>, OnnxError> {
-        self.prepare(reference)?;
-        let Some(prepared) = &self.reference else {
-            return Ok(Vec::new());
-        };
-        let (centre, f_over_z, margin) = (prepared.centre, prepared.f_over_z, prepared.margin);
-        let Some(reference_view) = prepared.view else {
-            return Ok(match self.match_image(&frame.color, ANY_SCALE, 4.0)? {
-                Some((sim, points)) => prompts_from(&sim, centre, &points, frame),
-                None => Vec::new(),
-            });
-        };
-        let fx = frame.intrinsics.fx;
-        let mut best: Option<(usize, Similarity, Vec<Point2<f64>>)> = None;
-        for c in candidates {
-            let Some(&(x, y)) = c.positive.first() else {
-                continue;
-            };
-            let Some(z) = frame.depth.median_around(x, y, 2) else {
-                continue;
-            };
-            // The window that shows the part as large as the reference's view does, with
-            // the candidates' margin.
-            let widen = CANDIDATE_MARGIN / margin;
-            let side = match f_over_z {
-                Some(fz) => widen * reference_view.side * (fx / z) / fz,
-                None => CANDIDATE_MARGIN * diameter_m * fx / z,
-            };
-            if !(4.0..=4.0 * frame.intrinsics.width as f64).contains(&side) {
-                continue;
-            }
-            let view = SquareView {
-                cx: x + 0.5,
-                cy: y + 0.5,
-                side,
-                size: (reference_view.size as f64 * widen).round() as u32,
-            };
-            let img = view.cut(&frame.color);
-            tracing::debug!(
-                "lightglue: candidate ({x:.0}, {y:.0}) at {z:.3} m, window {side:.1} px"
-            );
-            // Depth-normalised views: the part has the same size in both.
-            let part_px = reference_view.size as f64 / margin;
-            let Some((sim, points)) =
-                self.match_image(&img, DEPTH_SCALES, VIEW_INLIER * part_px)?
-            else {
-                continue;
-            };
-            if best.as_ref().is_none_or(|b| points.len() > b.0) {
-                let points: Vec<Point2<f64>> = points
-                    .iter()
-                    .map(|p| {
-                        let (x, y) = view.to_source((p.x, p.y));
-                        Point2::new(x, y)
-                    })
-                    .collect();
-                best = Some((points.len(), view_similarity(view).after(&sim), points));
-            }
-        }
-        Ok(match best {
-            Some((_, sim, points)) => prompts_from(&sim, centre, &points, frame),
-            None => Vec::new(),
-        })
-    }
-}
-
-/// The similarity taking a view's pixel-index coordinates to the source's.
-fn view_similarity(view: SquareView) -> Similarity {
-    let (tx, ty) = view.to_source((0.0, 0.0));
-    Similarity {
-        scale: view.scale(),
-        angle: 0.0,
-        t: nalgebra::Vector2::new(tx, ty),
-    }
 }
 
 impl Matcher for LightGlueMatcher {
@@ -756,6 +560,7 @@ impl Matcher for LightGlueMatcher {
 
 #[cfg(test)]
 mod tests {
+    use super::views::view_similarity;
     use super::*;
 
     #[test]

@@ -1,0 +1,120 @@
+//! `[object]` (the part: its CAD, units and symmetry) and `[enroll]` (the click or the
+//! user-made reference image).
+
+use std::path::PathBuf;
+
+use nalgebra::Vector3;
+
+use super::ConfigError;
+use super::check::Checker;
+use super::raw::{RawEnroll, RawObject, RawSymmetry};
+use crate::mesh::Units;
+use crate::mesh::symmetry::SymmetrySpec;
+
+/// `[object]`, checked.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObjectConfig {
+    /// CAD file.
+    pub mesh: PathBuf,
+    /// Its units.
+    pub units: Units,
+    /// Its symmetry.
+    pub symmetry: SymmetrySpec,
+}
+
+/// `[enroll]`, checked.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EnrollConfig {
+    /// The click, pixels.
+    pub point: Option<(f64, f64)>,
+    /// A user-made reference image.
+    pub reference: Option<PathBuf>,
+}
+
+pub(super) fn check_object(ck: &Checker, o: &RawObject) -> Result<ObjectConfig, ConfigError> {
+    const S: &str = "object";
+    let mesh = ck.existing(S, "mesh", &o.mesh)?;
+    let units = match o.units.as_deref() {
+        None => Units::Auto,
+        Some(u) => u.parse().map_err(|e: String| ck.err(S, "units", e))?,
+    };
+    let axis = |a: [f64; 3]| -> Result<Vector3<f64>, ConfigError> {
+        Vector3::from(a)
+            .try_normalize(1e-9)
+            .ok_or_else(|| ck.err(S, "symmetry", "axis must not be zero"))
+    };
+    let symmetry = match &o.symmetry {
+        None => SymmetrySpec::Auto,
+        Some(RawSymmetry::Name(n)) if n == "none" => SymmetrySpec::None,
+        Some(RawSymmetry::Name(n)) if n == "auto" => SymmetrySpec::Auto,
+        Some(RawSymmetry::Name(n)) => {
+            return Err(ck.err(
+                S,
+                "symmetry",
+                format!(
+                    "{n:?} is not none, auto, {{ discrete = N, axis = [..] }} or {{ continuous = true, axis = [..] }}"
+                ),
+            ));
+        }
+        Some(RawSymmetry::Discrete { discrete, axis: a }) => {
+            if !(2..=360).contains(discrete) {
+                return Err(ck.err(
+                    S,
+                    "symmetry",
+                    format!("discrete = {discrete} is outside 2..=360"),
+                ));
+            }
+            SymmetrySpec::Discrete {
+                order: *discrete,
+                axis: axis(*a)?,
+            }
+        }
+        Some(RawSymmetry::Continuous {
+            continuous,
+            axis: a,
+        }) => {
+            if !continuous {
+                return Err(ck.err(S, "symmetry", "continuous = false: use \"none\""));
+            }
+            SymmetrySpec::Continuous { axis: axis(*a)? }
+        }
+    };
+    Ok(ObjectConfig {
+        mesh,
+        units,
+        symmetry,
+    })
+}
+
+/// `size` is the camera's requested image size, which a click must lie inside.
+pub(super) fn check_enroll(
+    ck: &Checker,
+    e: &RawEnroll,
+    size: Option<(u32, u32)>,
+) -> Result<EnrollConfig, ConfigError> {
+    const S: &str = "enroll";
+    let point = match e.point {
+        Some([x, y]) => {
+            if let Some((w, h)) = size
+                && !(x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64)
+            {
+                return Err(ck.err(
+                    S,
+                    "point",
+                    format!("({x}, {y}) is outside the {w}×{h} image"),
+                ));
+            }
+            if !(x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0) {
+                return Err(ck.err(S, "point", "needs two non-negative pixel coordinates"));
+            }
+            Some((x, y))
+        }
+        None => None,
+    };
+    let reference = e
+        .reference
+        .as_ref()
+        .map(|p| ck.existing(S, "reference", p))
+        .transpose()?;
+    Ok(EnrollConfig { point, reference })
+}
