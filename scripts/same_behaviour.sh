@@ -2,8 +2,8 @@
 # Checks that a refactor changed no behaviour: renders hw_sim scenes once, runs `superpose eval`
 # with the build in BASE (a target/release folder of the earlier commit) and with this tree's,
 # in gt-mask and click modes, and compares the reports (latencies and timings left out) and
-# the BOP results (the time column left out) run by run. Prints one line per run, and the
-# eval_matrix-style numbers of both builds; exits 1 on the first difference.
+# the BOP results (the time column left out) run by run; report keys only one build writes
+# are not compared. Prints one line per run with both builds' numbers; exits 1 on a difference.
 # Usage: scripts/same_behaviour.sh BASE_RELEASE_DIR [FRAMES]
 #   e.g. git worktree add /tmp/base HEAD~3 && (cd /tmp/base && cargo build --release)
 #        scripts/same_behaviour.sh /tmp/base/target/release
@@ -48,9 +48,20 @@ def report(who):
 def rows(who):
     return [",".join(l.split(",")[:-1]) for l in open(f"{d}/{who}-{init}.csv")]
 a, b = report("base"), report("new")
+# Keys the older build does not write yet are not compared.
+def common(x, y):
+    if isinstance(x, dict) and isinstance(y, dict):
+        keys = x.keys() & y.keys()
+        return {k: common(x[k], y[k])[0] for k in keys}, {k: common(x[k], y[k])[1] for k in keys}
+    if isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+        pairs = [common(u, v) for u, v in zip(x, y)]
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+    return x, y
+a_full, b_full = a, b
+a, b = common(a, b)
 same = a == b and rows("base") == rows("new")
 f = lambda r: "adds %.2f wrong %s false %d losses %d" % (r["adds_accuracy_0.1d"] * 100, r.get("wrong_pose_frames", "-"), r["false_pose_frames"], r["loss_events"])
-print(("same" if same else "DIFFERENT") + " | base " + f(a) + " | new " + f(b))
+print(("same" if same else "DIFFERENT") + " | base " + f(a_full) + " | new " + f(b_full))
 PY
 )
         printf "%-10s %-12s %-5s %-8s %s\n" "$g" "$sc" "$seed" "$init" "$verdict"

@@ -100,6 +100,19 @@ enum Command {
         /// The TOML file.
         file: PathBuf,
     },
+    /// Pools the published poses of eval reports: the confidence's reliability table, AUROC
+    /// and the lowest threshold with at most 1 wrong pose in 10 000 (JSON to --out or stdout).
+    Calibrate {
+        /// Eval reports (`superpose eval --report`).
+        #[arg(required = true)]
+        reports: Vec<PathBuf>,
+        /// The threshold to report what it keeps (the pipeline's acceptance score).
+        #[arg(long, default_value_t = 0.3)]
+        threshold: f64,
+        /// JSON file to write.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Summarises a BOP scene folder (frames, ground truth, visibility).
     SceneInfo {
         /// A scene folder such as DATASET/test/000001.
@@ -130,6 +143,49 @@ fn daemon_failure(e: superpose::daemon::DaemonError) -> Failure {
 
 fn eval_failure(e: eval::EvalError) -> Failure {
     Failure::Input(e.into())
+}
+
+/// `superpose calibrate`: the pooled calibration, as JSON, and a table on stderr.
+fn calibrate(
+    reports: &[PathBuf],
+    threshold: f64,
+    out: Option<&std::path::Path>,
+) -> Result<(), Failure> {
+    let mut poses = Vec::new();
+    for r in reports {
+        poses.extend(eval::calibration::read_report(r).map_err(eval_failure)?);
+    }
+    let c = eval::calibration::calibrate(&poses, threshold);
+    eprintln!("confidence   poses  right  wrong");
+    for b in &c.bins {
+        eprintln!(
+            "{:.1}–{:.1}  {:>8}  {:>5}  {:>5}",
+            b.from,
+            b.to,
+            b.poses,
+            b.right_fraction
+                .map_or("-".to_string(), |f| format!("{:.3}", f)),
+            b.wrong
+        );
+    }
+    let kept = |a: &eval::calibration::AtThreshold| {
+        a.right_kept_fraction
+            .map_or("-".into(), |f| format!("{:.2} %", f * 100.0))
+    };
+    eprintln!(
+        "{} poses ({} right, {} off, {} wrong), AUROC {}; at {:.3}: {} wrong kept, {} of the right kept; safe threshold {:.3}: {} of the right kept",
+        c.poses,
+        c.right,
+        c.off,
+        c.wrong,
+        c.auroc.map_or("-".into(), |a| format!("{a:.4}")),
+        c.at_default.threshold,
+        c.at_default.wrong_kept,
+        kept(&c.at_default),
+        c.safe_threshold.threshold,
+        kept(&c.safe_threshold),
+    );
+    write_report(out, &c)
 }
 
 /// A JSON report to `path` (atomically), or to stdout.
@@ -314,6 +370,11 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 c.state_dir.display()
             );
         }
+        Command::Calibrate {
+            reports,
+            threshold,
+            out,
+        } => calibrate(&reports, threshold, out.as_deref())?,
         Command::SceneInfo { dir } => {
             let scene = bop::Scene::open(&dir).map_err(|e| Failure::Input(e.into()))?;
             let ids = scene.image_ids();

@@ -580,6 +580,9 @@ fn bin_walls(width: f64, depth: f64, height: f64) -> Vec<(Mesh, PoseWo)> {
 
 /// Distractors around the part at the origin: three gears of the part's family (same module,
 /// other tooth counts, one of them touching the part), a box and a cylinder.
+/// How many of the clutter's distractors touch the part (the look-alikes).
+const TOUCHING: usize = 2;
+
 fn clutter(
     part: &Mesh,
     diameter: f64,
@@ -589,27 +592,32 @@ fn clutter(
 ) -> Vec<Distractor> {
     let base =
         family.unwrap_or_else(|| GearParams::new(20, diameter / 22.0, height.max(0.003), 0.0));
-    let mut meshes: Vec<Mesh> = [
-        base.teeth.saturating_sub(6).max(8),
-        base.teeth + 8,
-        base.teeth + 3,
-    ]
-    .iter()
-    .filter_map(|&z| spur_gear(&GearParams { teeth: z, ..base }).ok())
-    .map(|mut m| {
-        let c = part
-            .materials
-            .first()
-            .map_or([0.62, 0.64, 0.68], |m| m.diffuse);
-        m.materials = vec![Material {
-            name: "gear".into(),
-            diffuse: c.map(|v| v * 0.95),
-            texture: None,
-        }];
-        m.triangle_material = vec![0; m.triangles.len()];
-        m
-    })
-    .collect();
+    // Look-alikes first (the part's gear scaled 8 % down and 9 % up: the same teeth, the
+    // same colour), both touching the part; then gears of the family with other tooth counts.
+    let lookalikes = [0.92, 1.09].map(|f| GearParams {
+        module_m: base.module_m * f,
+        ..base
+    });
+    let family = [base.teeth + 8, base.teeth.saturating_sub(6).max(8)]
+        .map(|z| GearParams { teeth: z, ..base });
+    let mut meshes: Vec<Mesh> = lookalikes
+        .iter()
+        .chain(&family)
+        .filter_map(|p| spur_gear(p).ok())
+        .map(|mut m| {
+            let c = part
+                .materials
+                .first()
+                .map_or([0.62, 0.64, 0.68], |m| m.diffuse);
+            m.materials = vec![Material {
+                name: "gear".into(),
+                diffuse: c.map(|v| v * 0.95),
+                texture: None,
+            }];
+            m.triangle_material = vec![0; m.triangles.len()];
+            m
+        })
+        .collect();
     let colored = |mut m: Mesh, c: [f32; 3]| {
         m.materials = vec![Material {
             name: "d".into(),
@@ -637,8 +645,9 @@ fn clutter(
         let mut pos = None;
         for _ in 0..200 {
             let angle = rng.range(0.0, std::f64::consts::TAU);
-            // The first family gear touches the part; the others keep a gap.
-            let dist = if i == 0 {
+            // The look-alikes touch the part; the others keep a gap.
+            let touching = i < TOUCHING;
+            let dist = if touching {
                 r_part + r + 0.0005
             } else {
                 rng.range(r_part + r + 0.004, 0.11)
@@ -646,7 +655,7 @@ fn clutter(
             let (x, y) = (dist * angle.cos(), dist * angle.sin());
             if placed
                 .iter()
-                .skip(usize::from(i == 0))
+                .skip(usize::from(touching))
                 .all(|&(px, py, pr)| ((x - px).powi(2) + (y - py).powi(2)).sqrt() > pr + r + 0.001)
             {
                 pos = Some((x, y));

@@ -11,15 +11,16 @@
 //! first visible frame (enrollment, stored under `--state` when given), then no oracle.
 //! `--init reference`: no click; the reference enrolled before (`--state DIR`) starts the search.
 
+pub mod calibration;
 pub mod matching;
 pub mod metrics;
+mod tally;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::Point3;
 use serde::Serialize;
 use thiserror::Error;
 
@@ -29,9 +30,11 @@ use crate::camera::replay::ReplaySource;
 use crate::geometry::PoseCo;
 use crate::mesh::symmetry::SymmetrySpec;
 use crate::mesh::{self, MeshError, Units};
-use crate::pipeline::{Event, Pipeline, Request, Settings};
+use crate::pipeline::{Pipeline, Request, Settings};
 use crate::pose::PoseModel;
 use crate::state::ReferenceStore;
+use calibration::{Calibration, Truth};
+use tally::{Tally, Truths};
 
 /// How the run starts (DESIGN.md section 3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -169,6 +172,9 @@ pub struct Report {
     pub segmenter_iou: Option<f64>,
     /// Valid poses published while the part was absent, or with ADD-S > 0.1 d.
     pub false_pose_frames: usize,
+    /// Published poses with ADD-S > 0.2 d, the part visible or not (a pose of an absent part
+    /// counts): the poses a robot would crash on.
+    pub wrong_pose_frames: usize,
     /// Times tracking was lost.
     pub loss_events: usize,
     /// Times a pose was found again after a loss or an absence.
@@ -177,6 +183,8 @@ pub struct Report {
     pub max_frames_to_recover: Option<usize>,
     /// Frames where the published turn about the symmetry axis exceeded the true one + 2°.
     pub symmetry_jumps: usize,
+    /// Every published pose's confidence against whether it was right.
+    pub confidence: Calibration,
     /// Latency per stage, ms.
     pub latency_ms: BTreeMap<String, Percentiles>,
     /// Which segmenter produced masks.
@@ -211,6 +219,9 @@ pub struct FrameRecord {
     pub gt_rotation_step_deg: Option<f64>,
     /// Ground-truth visible fraction.
     pub visib_fract: f64,
+    /// Whether the published pose was right, off or wrong.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Truth>,
     /// Why tracking was lost in this frame.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loss_reason: Option<String>,
@@ -264,28 +275,18 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     }
     let model = pipeline.model();
     // All 4000 surface samples: ADD-S is biased upwards by the sample spacing of sparser sets.
-    let eval_points: Vec<Point3<f32>> = model.points.clone();
-    let d = model.diameter_m;
-    let symmetry = model.symmetry.clone();
+    let mut tally = Tally::new(
+        opts.init,
+        model.points.clone(),
+        model.diameter_m,
+        model.symmetry.clone(),
+        crate::pose::geometric::GeometricParams::default().accept_score,
+    );
     let mut clicked = false;
-    let mut rows = Vec::new();
-    let (mut t_match, mut t_segment, mut t_register, mut t_track, mut t_e2e) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut err_add, mut err_adds, mut err_sym) = (Vec::new(), Vec::new(), Vec::new());
-    let mut ious = Vec::new();
-    let mut seg_ious = Vec::new();
-    let (mut false_pose, mut losses, mut recoveries, mut jumps) = (0, 0, 0, 0);
-    let mut frames_with_pose = 0;
-    let mut waiting_since: Option<usize> = None;
-    let mut max_recover: Option<usize> = None;
-    let mut prev: Option<(Option<PoseCo>, Option<PoseCo>)> = None;
-    let mut ever_published = false;
     // The frames come as the daemon gets a recording: from the replay camera, paced by this
     // loop, stamped on the recorded timeline.
     let clock: Arc<dyn crate::camera::Clock> = Arc::new(crate::camera::ManualClock::new());
     let mut replay = ReplaySource::open(&scene.dir, opts.fps, false, false, clock)?;
-    let mut per_frame = Vec::with_capacity(replay.len());
-
     for n in 0..replay.len() {
         let frame = replay.next_frame()?;
         let im = replay.image_of(frame.seq);
@@ -293,14 +294,18 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         let visib = gt
             .map(|(i, _)| scene.visib_fract(im, i).unwrap_or(1.0))
             .unwrap_or(0.0);
-        let visible = gt.is_some() && visib >= 0.1;
         let gt_mask = match gt {
             Some((gi, _)) => Some(scene.read_mask_visib(im, gi)?),
             None => None,
         };
+        let truth = Truths {
+            pose: gt.map(|g| g.1),
+            visib,
+            mask: gt_mask.as_ref(),
+        };
         // The operator's one click, at the most interior point of the first visible mask.
         let request = match (&gt_mask, opts.init) {
-            (Some(m), InitMode::Click) if visible && !clicked => {
+            (Some(m), InitMode::Click) if truth.visible() && !clicked => {
                 clicked = true;
                 m.most_interior_point().map(|(x, y)| Request::Enroll {
                     x: x as f64,
@@ -311,149 +316,19 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         };
         let start = Instant::now();
         let step = pipeline.process(&frame, request, gt_mask.as_ref());
-        t_e2e.push(start.elapsed().as_secs_f64() * 1e3);
+        let e2e_ms = start.elapsed().as_secs_f64() * 1e3;
         if let Some(Err(e)) = &step.request {
             tracing::warn!("eval: frame {im}: {e}");
         }
-        let t = step.timings;
-        for (v, x) in [
-            (&mut t_match, t.matching),
-            (&mut t_segment, t.segment),
-            (&mut t_register, t.register),
-            (&mut t_track, t.track),
-        ] {
-            v.extend(x);
-        }
-        if step.lost {
-            losses += 1;
-            waiting_since.get_or_insert(n);
-        }
-        if opts.init == InitMode::GtMask {
-            if matches!(step.event, Event::Registered) {
-                ious.push(1.0);
-            }
-        } else if let Some(g) = &gt_mask {
-            if let Some(m) = &step.mask {
-                ious.push(metrics::iou(m, g));
-            }
-            if let Some(m) = &step.segmenter_mask {
-                seg_ious.push(metrics::iou(m, g));
-            }
-        }
-        let published = step.pose;
-        if published.is_some() && matches!(step.event, Event::Registered) && ever_published {
-            recoveries += usize::from(waiting_since.is_some() || step.lost);
-        }
-        ever_published |= published.is_some();
-        let event = step.event.name();
-
-        // Scoring against the ground truth (never fed back).
-        if visible && waiting_since.is_none() && published.is_none() {
-            waiting_since = Some(n);
-        }
-        if !visible {
-            waiting_since = None;
-        }
-        let pose_now = published.map(|p| p.0);
-        if let Some((p, s)) = published {
-            frames_with_pose += 1;
-            rows.push(ResultRow {
-                scene_id: opts.scene_id,
-                im_id: im,
-                obj_id: opts.obj_id,
-                score: s,
-                pose: p,
-                time_s: t_e2e[n] / 1e3,
-            });
-        }
-        let gt_pose = gt.map(|g| g.1);
-        let mut record = FrameRecord {
+        let row = ResultRow {
+            scene_id: opts.scene_id,
             im_id: im,
-            event,
-            score: published.map(|p| p.1),
-            adds_mm: None,
-            sym_add_mm: None,
-            rotation_step_deg: None,
-            gt_rotation_step_deg: None,
-            visib_fract: visib,
-            loss_reason: step.loss_reason.as_ref().map(|r| r.to_string()),
+            obj_id: opts.obj_id,
+            score: 0.0,
+            pose: PoseCo::identity(),
+            time_s: 0.0,
         };
-        if visible {
-            let gtp = gt_pose.expect("visible has a pose");
-            let (a, s, y) = match pose_now {
-                Some(p) => (
-                    metrics::add(&eval_points, &p, &gtp),
-                    metrics::adds(&eval_points, &p, &gtp),
-                    metrics::sym_add(&eval_points, &p, &gtp, &symmetry),
-                ),
-                None => (f64::INFINITY, f64::INFINITY, f64::INFINITY),
-            };
-            err_add.push(a);
-            err_adds.push(s);
-            err_sym.push(y);
-            if pose_now.is_some() {
-                record.adds_mm = Some(s * 1e3);
-                record.sym_add_mm = Some(y * 1e3);
-            }
-            if s < 0.1 * d {
-                if let Some(w) = waiting_since.take() {
-                    max_recover = Some(max_recover.unwrap_or(0).max(n - w));
-                }
-            } else if pose_now.is_some() {
-                false_pose += 1;
-            }
-        } else if pose_now.is_some() && gt.is_none() {
-            false_pose += 1;
-        }
-        if let (Some((Some(p0), Some(g0))), Some(p1), Some(g1)) = (prev, pose_now, gt_pose) {
-            // The turn about the symmetry axis, where a wrong equivalent shows up.
-            let (step, gt_step) = (
-                symmetry.twist_between(&p0, &p1).to_degrees(),
-                symmetry.twist_between(&g0, &g1).to_degrees(),
-            );
-            record.rotation_step_deg = Some(step);
-            record.gt_rotation_step_deg = Some(gt_step);
-            if step > gt_step + 2.0 {
-                jumps += 1;
-            }
-        }
-        prev = Some((pose_now, gt_pose));
-        per_frame.push(record);
+        tally.frame(n, row, &step, e2e_ms, &truth);
     }
-    let mut latency = BTreeMap::new();
-    latency.insert("match".to_string(), Percentiles::of(&t_match));
-    latency.insert("segment".to_string(), Percentiles::of(&t_segment));
-    latency.insert("register".to_string(), Percentiles::of(&t_register));
-    latency.insert("track".to_string(), Percentiles::of(&t_track));
-    latency.insert("end_to_end".to_string(), Percentiles::of(&t_e2e));
-    let mut backends = BTreeMap::new();
-    let (segmenter_name, matcher_name, pose_name) = pipeline.backends();
-    backends.insert("segmenter".to_string(), segmenter_name.to_string());
-    backends.insert("matcher".to_string(), matcher_name.to_string());
-    backends.insert("pose".to_string(), pose_name.to_string());
-    let report = Report {
-        frames: replay.len(),
-        frames_with_gt: err_adds.len(),
-        frames_with_pose,
-        add_accuracy: metrics::accuracy(&err_add, 0.1 * d),
-        adds_accuracy: metrics::accuracy(&err_adds, 0.1 * d),
-        sym_add_accuracy: metrics::accuracy(&err_sym, 0.1 * d),
-        auc_add: metrics::auc(&err_add, 0.1),
-        auc_adds: metrics::auc(&err_adds, 0.1),
-        mean_iou: (!ious.is_empty()).then(|| ious.iter().sum::<f64>() / ious.len() as f64),
-        segmenter_iou: (!seg_ious.is_empty())
-            .then(|| seg_ious.iter().sum::<f64>() / seg_ious.len() as f64),
-        false_pose_frames: false_pose,
-        loss_events: losses,
-        recoveries,
-        max_frames_to_recover: max_recover,
-        symmetry_jumps: jumps,
-        latency_ms: latency,
-        segmenter: segmenter_name.into(),
-        backends,
-        symmetry: symmetry.description.clone(),
-        diameter_mm: d * 1000.0,
-        per_frame,
-    };
-    Ok((report, rows))
+    Ok(tally.report(replay.len(), pipeline.backends()))
 }
