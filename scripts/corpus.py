@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-BIN = ROOT / "target" / "release"
+BIN = ROOT / "target" / "release"  # --bin: another build's (a baseline)
 
 # name: hw-sim gear arguments (mm), or ("mesh", path relative to the shared data, extra render args)
 GEARS = {
@@ -49,6 +49,8 @@ MESHES = {
     "banana": ("ycb_banana_textured_eleramp/textured_simple_reoriented.obj", []),
     "lmo_can": ("lmo_can_example_sam6d/obj_000005.ply", []),
 }
+SUPERPOSE = BIN / "superpose"
+NO_VERIFY = False
 HELD_OUT = {"g24hub", "g60", "g15m3", "peg_round", "banana"}
 SCENARIOS = ["static", "slow", "fast", "noise", "occlusion", "clutter", "out_of_view", "long_absence"]
 LONG = {"fast", "noise"}
@@ -95,7 +97,7 @@ def enrolled_state(name, out, data):
     if not (state / "reference.json").exists() and not (dir / "report.json").exists():
         mesh, extra = part_mesh(name, out, data)
         render(mesh, extra, "static", 5, 9001, dir, out / "log.txt")
-        run([BIN / "superpose", "eval", "--dataset", dir, "--init", "click", "--state", state,
+        run([SUPERPOSE, "eval", "--dataset", dir, "--init", "click", "--state", state,
              "--report", dir / "report.json"], out / "log.txt")
     if not (state / "reference.json").exists():
         raise RuntimeError(f"{name}: the click on {dir} enrolled nothing, see {out / 'log.txt'}")
@@ -111,9 +113,11 @@ def one(job):
         log = dir.parent / f"{dir.name}.log"
         dir.parent.mkdir(parents=True, exist_ok=True)
         render(mesh, extra, scenario, frames, seed, dir, log)
-        cmd = [BIN / "superpose", "eval", "--dataset", dir, "--init", init, "--report", report]
+        cmd = [SUPERPOSE, "eval", "--dataset", dir, "--init", init, "--report", report]
         if init == "reference":
             cmd += ["--state", enrolled_state(name, out, data)]
+        if NO_VERIFY:
+            cmd += ["--no-verify"]
         run(cmd, log)
     r = json.load(open(report))
     return summarise(r, name, scenario, seed, init, report)
@@ -173,7 +177,7 @@ def calibration(rows, out, tag):
     if not reports:
         return None
     path = out / f"calibration_{tag}.json"
-    subprocess.run([BIN / "superpose", "calibrate", *reports, "--out", path],
+    subprocess.run([SUPERPOSE, "calibrate", *reports, "--out", path],
                    stderr=subprocess.DEVNULL, check=True)
     return json.load(open(path))
 
@@ -204,7 +208,13 @@ def main():
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--inits", default=",".join(INITS))
     ap.add_argument("--out", default=str(ROOT / "out" / "corpus"))
+    ap.add_argument("--no-verify", action="store_true", help="publish every pose found, with its evidence (measures the verification)")
+    ap.add_argument("--bin", help="folder with the superpose binary to evaluate (default: this tree's target/release); hw-sim is always this tree's")
     a = ap.parse_args()
+    global SUPERPOSE, NO_VERIFY
+    NO_VERIFY = a.no_verify
+    if a.bin:
+        SUPERPOSE = Path(a.bin) / "superpose"
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     data = shared_data()

@@ -73,6 +73,10 @@ enum Command {
         /// its first prompt is inside the visible mask (no pipeline, no results CSV).
         #[arg(long)]
         match_only: bool,
+        /// Publish every pose the pipeline finds, with its evidence (no verification): for
+        /// measuring what the verification would refuse, on a corpus.
+        #[arg(long)]
+        no_verify: bool,
     },
     /// The daemon: camera → pipeline → Modbus TCP, until SIGTERM or SIGINT.
     Run {
@@ -274,6 +278,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             results,
             report,
             match_only,
+            no_verify,
         } => {
             let config = match &config {
                 Some(p) => Some(superpose::config::load(p).map_err(|e| Failure::Input(e.into()))?),
@@ -292,10 +297,17 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                         c.object.symmetry.clone(),
                     )
                 }),
-                settings: config
-                    .as_ref()
-                    .map(|c| c.pipeline.supervisor.clone())
-                    .unwrap_or_default(),
+                settings: {
+                    let mut s = config
+                        .as_ref()
+                        .map(|c| c.pipeline.supervisor.clone())
+                        .unwrap_or_default();
+                    if no_verify {
+                        s.verify_register = superpose::pose::verify::Thresholds::NONE;
+                        s.verify_track = superpose::pose::verify::Thresholds::NONE;
+                    }
+                    s
+                },
                 state,
                 fps,
                 config,

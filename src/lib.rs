@@ -11,7 +11,16 @@
 //! - [`frame`]: [`frame::RgbdFrame`], registered colour + depth, what every stage works on.
 //! - [`bop`]: BOP scenes and BOP19 results, the dataset format of the field (and the one
 //!   conversion of poses to its row-major rotation and millimetres).
+//! - [`imaging`]: masks, depth images, colour sampling; [`rng`], [`atomic`] (atomic writes).
 //! - [`camera`]: the [`camera::RgbdSource`] trait every camera (V4L2, replay, simulator) implements.
+//! - [`reference`]: the enrolled part's segmented image; [`onnx`]: ONNX Runtime for the learned
+//!   stages.
+//! - The stages: [`matching`] (reference → prompts), [`segment`] (prompt → mask), [`pose`]
+//!   (mask → pose, tracking, the score and the verification of every pose).
+//! - [`pipeline`]: the supervised pipeline (tracking, search, rescue, the supervisor's verdicts).
+//! - [`state`]: the stored reference on disk; [`config`]: the checked TOML; [`plc`]: the Modbus
+//!   register map and server.
+//! - At the top: [`assemble`] (the composition root), [`daemon`] (`superpose run`) and [`eval`].
 //!
 //! ```
 //! use superpose::geometry::{Intrinsics, PoseCo};

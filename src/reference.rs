@@ -1,7 +1,7 @@
 //! The enrolled part as the stages use it: its segmented image (the part on pure white, the
 //! paper's "segmented image"), its mask, and the pose and camera it was taken with. It sits
 //! low, beside the frame, so the matchers depend on it and not on the state directory
-//! (`crate::state` stores and loads it).
+//! (the state module stores and loads it).
 
 use std::path::{Path, PathBuf};
 

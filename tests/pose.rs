@@ -338,3 +338,45 @@ fn real_lmo_frame_can_registers_onto_a_hand_drawn_mask() {
         best.score
     );
 }
+
+/// The verification on one real frame of a 20-tooth gear: the true pose passes; a pose off
+/// to the side, a pose sunk behind the part, and the poses of a look-alike 8 % larger or 9 %
+/// smaller than the object seen (the part's model where a look-alike lies) are refused.
+#[test]
+fn verification_refuses_shifted_sunk_and_lookalike_poses() {
+    use superpose::pose::verify::{Thresholds, evidence};
+    let (model, frame, mask, truth) = gear_frame(20, 7);
+    let mut renderer = superpose::render::Renderer::new();
+    let t = Thresholds::REGISTER;
+    let d = model.diameter_m;
+    let scaled = |f: f64| {
+        let p = GearParams::new(20, 0.001 * f, 0.008, 0.005);
+        PoseModel::new(
+            Arc::new(spur_gear(&p).unwrap()),
+            &superpose::mesh::symmetry::SymmetrySpec::None,
+        )
+    };
+    let moved = |dx: f64, dz: f64| {
+        superpose::geometry::PoseCo::from_parts(
+            truth.rotation(),
+            truth.translation() + nalgebra::Vector3::new(dx, 0.0, dz),
+        )
+    };
+    let e = evidence(&mut renderer, &model, &frame, Some(&mask), &truth);
+    println!("true {e:?}");
+    assert_eq!(t.check(&e), Ok(()), "{e:?}");
+    for (what, m, pose) in [
+        ("shifted 0.15 d", &model, moved(0.15 * d, 0.0)),
+        ("sunk 0.5 d", &model, moved(0.0, 0.5 * d)),
+        ("an 8 % larger model", &scaled(1.08), truth),
+        ("a 9 % smaller model", &scaled(1.0 / 1.09), truth),
+    ] {
+        let e = evidence(&mut renderer, m, &frame, Some(&mask), &pose);
+        println!(
+            "{what}: {e:?} spill {:.2} rim {:.2}",
+            e.spill(),
+            e.rim_agreement()
+        );
+        assert!(t.check(&e).is_err(), "{what} passed: {e:?}");
+    }
+}

@@ -175,6 +175,11 @@ pub struct Report {
     /// Published poses with ADD-S > 0.2 d, the part visible or not (a pose of an absent part
     /// counts): the poses a robot would crash on.
     pub wrong_pose_frames: usize,
+    /// Poses found but refused by the verification (not published) that were right: what
+    /// the verification costs.
+    pub refused_right_frames: usize,
+    /// Poses refused that were wrong: what it saved.
+    pub refused_wrong_frames: usize,
     /// Times tracking was lost.
     pub loss_events: usize,
     /// Times a pose was found again after a loss or an absence.
@@ -222,6 +227,12 @@ pub struct FrameRecord {
     /// Whether the published pose was right, off or wrong.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<Truth>,
+    /// Whether the pose found but refused (not published) was right, off or wrong.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refused_truth: Option<Truth>,
+    /// The evidence the published (or refused) pose had.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub evidence: Option<crate::pose::verify::Evidence>,
     /// Why tracking was lost in this frame.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loss_reason: Option<String>,

@@ -49,6 +49,8 @@ pub(super) struct Tally {
     seg_ious: Vec<f64>,
     false_pose: usize,
     wrong_pose: usize,
+    refused_right: usize,
+    refused_wrong: usize,
     losses: usize,
     recoveries: usize,
     jumps: usize,
@@ -88,6 +90,8 @@ impl Tally {
             seg_ious: Vec::new(),
             false_pose: 0,
             wrong_pose: 0,
+            refused_right: 0,
+            refused_wrong: 0,
             losses: 0,
             recoveries: 0,
             jumps: 0,
@@ -161,8 +165,15 @@ impl Tally {
                 .last()
                 .filter(|_| published.is_some())
                 .map(|c| c.1),
+            refused_truth: step.refused.map(|(p, _)| {
+                let adds = truth.pose.map(|g| metrics::adds(&self.points, &p, &g));
+                Truth::of(adds, self.d)
+            }),
+            evidence: step.evidence,
             loss_reason: step.loss_reason.as_ref().map(|r| r.to_string()),
         };
+        self.refused_right += usize::from(record.refused_truth == Some(Truth::Right));
+        self.refused_wrong += usize::from(record.refused_truth == Some(Truth::Wrong));
         if visible {
             self.visible_frame(n, pose_now, truth, &mut record);
         } else if pose_now.is_some() && truth.pose.is_none() {
@@ -270,6 +281,8 @@ impl Tally {
             segmenter_iou: mean(&self.seg_ious),
             false_pose_frames: self.false_pose,
             wrong_pose_frames: self.wrong_pose,
+            refused_right_frames: self.refused_right,
+            refused_wrong_frames: self.refused_wrong,
             loss_events: self.losses,
             recoveries: self.recoveries,
             max_frames_to_recover: self.max_recover,

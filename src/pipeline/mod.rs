@@ -36,6 +36,7 @@ use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
+use crate::pose::verify::{self, Evidence, Refusal};
 use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::{RenderOptions, Renderer, SceneObject};
 use crate::segment::{Prompt, Segmenter};
@@ -209,6 +210,10 @@ pub struct Step {
     pub loss_reason: Option<LossReason>,
     /// The supervisor's verdict on the tracked pose (`None`: nothing was tracked).
     pub verdict: Option<Verdict>,
+    /// The evidence for the pose, when there is one (`pose::verify`).
+    pub evidence: Option<Evidence>,
+    /// A pose found in this frame but not published, and why (`pose::verify`).
+    pub refused: Option<(PoseCo, Refusal)>,
 }
 
 impl Step {
@@ -226,6 +231,8 @@ impl Step {
             lost: false,
             loss_reason: None,
             verdict: None,
+            evidence: None,
+            refused: None,
         }
     }
 }
@@ -405,6 +412,32 @@ impl Pipeline {
             self.phase = Phase::LostMemory;
         }
         step.segmenter_mask = step.mask.clone();
+        // Every pose, whatever found it, is verified before it is published.
+        if let Some((p, s)) = step.pose {
+            let e = match step.evidence {
+                Some(e) => e,
+                None => verify::evidence(
+                    &mut self.renderer,
+                    &self.model,
+                    frame,
+                    step.segmenter_mask.as_ref(),
+                    &p,
+                ),
+            };
+            step.evidence = Some(e);
+            let thresholds = if step.event == Event::Tracked {
+                &self.supervisor.settings.verify_track
+            } else {
+                &self.supervisor.settings.verify_register
+            };
+            match thresholds.check(&e) {
+                Ok(()) => step.pose = Some((p, verify::confidence(s, &e))),
+                Err(r) => {
+                    self.lose(frame, &mut step, LossReason::Unverified(r));
+                    step.refused = Some((p, r));
+                }
+            }
+        }
         // The mask of the pose: the model's silhouette where nothing is in front of it. It
         // is the pipeline's mask output and seeds the segmenter in the next frame; the
         // segmenter's own mask (independent of the pose) is what the tests above judged.

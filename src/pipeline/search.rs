@@ -8,6 +8,7 @@ use super::{Phase, Pipeline, Step, add};
 use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::matching;
+use crate::pose::verify;
 
 impl Pipeline {
     /// Looks for the part and registers it; the pose, when one is found, is in `step`.
@@ -64,10 +65,23 @@ impl Pipeline {
                 let result = self.estimator.register(frame, &seg.mask, &self.model);
                 add(&mut step.timings.register, t0);
                 attempted = true;
-                if let Ok(c) = result {
-                    self.accept(&c, seg.mask, step);
-                    break;
+                let Ok(c) = result else { continue };
+                // A look-alike registers too: only a candidate with the evidence is taken,
+                // else the next one is tried.
+                let e = verify::evidence(
+                    &mut self.renderer,
+                    &self.model,
+                    frame,
+                    Some(&seg.mask),
+                    &c[0].pose,
+                );
+                if let Err(r) = self.supervisor.settings.verify_register.check(&e) {
+                    tracing::debug!("frame {}: candidate refused: {r}", frame.seq);
+                    continue;
                 }
+                self.accept(&c, seg.mask, step);
+                step.evidence = Some(e);
+                break;
             }
         }
         if attempted && rationed {

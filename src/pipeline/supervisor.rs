@@ -17,6 +17,7 @@ use std::time::Duration;
 
 use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::Mask;
+use crate::pose::verify::{Refusal, Thresholds};
 use crate::pose::{NoPose, Tracked};
 
 /// Thresholds of the supervisor (DESIGN.md section 9; `[pipeline]` in the config).
@@ -46,6 +47,10 @@ pub struct Settings {
     /// Weight of the measured rotation against the predicted one while tracking (1: no
     /// filtering).
     pub rotation_gain: f64,
+    /// The least evidence a registered pose needs to be published.
+    pub verify_register: Thresholds,
+    /// The least evidence a tracked pose needs to be published.
+    pub verify_track: Thresholds,
 }
 
 impl Default for Settings {
@@ -62,6 +67,8 @@ impl Default for Settings {
             rotation_gain: 0.5,
             confident_quality: 0.6,
             quality_drop: 0.85,
+            verify_register: Thresholds::REGISTER,
+            verify_track: Thresholds::TRACK,
         }
     }
 }
@@ -153,6 +160,8 @@ pub enum LossReason {
         /// t.
         memory: Duration,
     },
+    /// The pose found does not have the evidence to be published (`pose::verify`).
+    Unverified(Refusal),
     /// The Lorentzian centroid test fired and the re-registration from the mask failed.
     CentroidOff {
         /// The centroid's offset from the pose's centre, metres at the part's depth.
@@ -169,6 +178,7 @@ impl std::fmt::Display for LossReason {
                 write!(f, "quality {quality:.2} below {threshold:.2}")
             }
             LossReason::TrackingFailed(e) => write!(f, "{e}"),
+            LossReason::Unverified(r) => write!(f, "pose not verified: {r}"),
             LossReason::AreaMemory { alpha, memory } => write!(
                 f,
                 "mask smaller than {:.0} % of the enrolled area for more than {memory:?}",

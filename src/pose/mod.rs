@@ -13,6 +13,7 @@ pub mod icp;
 pub mod motion;
 pub mod observe;
 pub mod score;
+pub mod verify;
 
 use std::sync::Arc;
 

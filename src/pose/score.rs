@@ -36,18 +36,29 @@ pub fn depth_tolerance(diameter_m: f64) -> f64 {
     0.004 + 0.05 * diameter_m
 }
 
-/// Scores `pose` against `frame` (and `mask`, when there is one).
-pub fn score(
+/// The model rendered at `pose` in a square window around it, at native resolution: window
+/// pixel (i, j) is frame pixel (x0 + i, y0 + j); depth 0 where the part is not.
+pub struct Window {
+    /// Left column in the frame.
+    pub x0: i64,
+    /// Top row in the frame.
+    pub y0: i64,
+    /// Side, pixels.
+    pub side: i64,
+    /// Rendered depth, metres, row-major `side × side`.
+    pub depth: Vec<f32>,
+}
+
+/// Renders the window of half-side `ratio · diameter / 2` (projected at the centre's depth)
+/// around the part at `pose`; `None` when the part is behind the camera.
+pub fn render_window(
     renderer: &mut Renderer,
     model: &PoseModel,
-    frame: &RgbdFrame,
-    mask: Option<&Mask>,
+    k: &crate::geometry::Intrinsics,
     pose: &PoseCo,
-) -> Score {
-    let k = &frame.intrinsics;
-    let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, 1.3) else {
-        return Score::default();
-    };
+    ratio: f64,
+) -> Option<Window> {
+    let win = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio)?;
     // Snap to whole pixels at native scale, so crop pixel (i, j) is frame pixel (x0+i, y0+j).
     let x0 = win.x0.floor() as i64;
     let y0 = win.y0.floor() as i64;
@@ -69,11 +80,33 @@ pub fn score(
         }],
         &RenderOptions::depth_only(),
     );
+    Some(Window {
+        x0,
+        y0,
+        side,
+        depth: out.depth.data,
+    })
+}
+
+/// Scores `pose` against `frame` (and `mask`, when there is one).
+pub fn score(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+    pose: &PoseCo,
+) -> Score {
+    let k = &frame.intrinsics;
+    let Some(w) = render_window(renderer, model, k, pose, 1.3) else {
+        return Score::default();
+    };
+    let (x0, y0, side) = (w.x0, w.y0, w.side);
+    let out = w.depth;
     let tol = depth_tolerance(model.diameter_m) as f32;
     let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
     for j in 0..side {
         for i in 0..side {
-            let zr = out.depth.data[(j * side + i) as usize];
+            let zr = out[(j * side + i) as usize];
             let (x, y) = (x0 + i, y0 + j);
             if zr <= 0.0 || x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
                 continue;

@@ -1,0 +1,301 @@
+//! The evidence a pose has in a frame, over the pose's expected silhouette: what the measured
+//! depth says about each rendered pixel (confirmed, seen through = free space violated, in
+//! front = an occluder or a pose sunk behind a surface, or no measurement), the same on the
+//! silhouette's rim (where a pose on a smaller look-alike overhangs), and the agreement of the
+//! pose's visible silhouette with the segmenter's mask (a larger look-alike's mask overflows
+//! it). The pipeline verifies every pose with it before publishing
+//! (`pipeline::Settings::verify`).
+
+use serde::Serialize;
+
+use super::PoseModel;
+use super::score::{depth_tolerance, render_window};
+use crate::frame::RgbdFrame;
+use crate::geometry::PoseCo;
+use crate::imaging::Mask;
+use crate::render::Renderer;
+
+/// The ring's tolerance as a share of the depth tolerance (on the corpus, 0.4 separates the
+/// ring of a 4 mm thin gear's true pose, at most 0.68 spilled, from a larger look-alike's, at
+/// least 0.82).
+const SPILL_TOLERANCE: f32 = 0.4;
+
+/// Counts over the rendered silhouette of a pose.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Evidence {
+    /// Rendered pixels of the part inside the image.
+    pub rendered: usize,
+    /// Measured depth agrees with the rendered surface.
+    pub support: usize,
+    /// Measured depth lies behind the rendered surface: the camera sees through the pose.
+    pub behind: usize,
+    /// Measured depth lies in front: an occluder, or the pose is sunk behind a surface.
+    pub front: usize,
+    /// Silhouette pixels on its rim (a rendered pixel with a 4-neighbour that is not).
+    pub rim: usize,
+    /// Rim pixels the measurement confirms.
+    pub rim_support: usize,
+    /// Rim pixels the camera sees through.
+    pub rim_behind: usize,
+    /// Pixels just outside the silhouette (a 4-neighbour of a rim pixel) with a measurement.
+    pub ring: usize,
+    /// Ring pixels whose measurement continues the rendered surface next to them: the object
+    /// extends beyond the pose's silhouette (a larger look-alike, or a pose too far).
+    pub ring_spill: usize,
+    /// IoU of the visible silhouette (rendered, minus the pixels in front) with the mask.
+    pub mask_iou: Option<f64>,
+    /// The mask's area over the visible silhouette's.
+    pub mask_ratio: Option<f64>,
+}
+
+impl Evidence {
+    /// The fraction of the rendered part the measurement confirms.
+    pub fn coverage(&self) -> f64 {
+        self.support as f64 / self.rendered.max(1) as f64
+    }
+
+    /// Of the pixels with an opinion on the surface, the fraction that sees through it.
+    pub fn free_space(&self) -> f64 {
+        self.behind as f64 / (self.support + self.behind).max(1) as f64
+    }
+
+    /// Of the ring pixels, the fraction where the surface goes on.
+    pub fn spill(&self) -> f64 {
+        self.ring_spill as f64 / self.ring.max(1) as f64
+    }
+
+    /// Of the rim pixels with an opinion, the fraction confirmed.
+    pub fn rim_agreement(&self) -> f64 {
+        self.rim_support as f64 / (self.rim_support + self.rim_behind).max(1) as f64
+    }
+}
+
+/// The evidence for `pose` in `frame`, against `mask` when there is one.
+pub fn evidence(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+    pose: &PoseCo,
+) -> Evidence {
+    let k = &frame.intrinsics;
+    let Some(w) = render_window(renderer, model, k, pose, 1.3) else {
+        return Evidence::default();
+    };
+    let tol = depth_tolerance(model.diameter_m) as f32;
+    // The surface "goes on" only when it continues the rendered one closely: a thin part's
+    // own support plane lies within `tol` of its top face, but not within this.
+    let spill_tol = SPILL_TOLERANCE * tol;
+    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < k.width as i64 && y < k.height as i64;
+    let on_part = |i: i64, j: i64| {
+        i >= 0 && j >= 0 && i < w.side && j < w.side && w.depth[(j * w.side + i) as usize] > 0.0
+    };
+    let mut e = Evidence::default();
+    let (mut visible, mut inter) = (0usize, 0usize);
+    for j in 0..w.side {
+        for i in 0..w.side {
+            let zr = w.depth[(j * w.side + i) as usize];
+            let (x, y) = (w.x0 + i, w.y0 + j);
+            if zr <= 0.0 || !inside(x, y) {
+                continue;
+            }
+            e.rendered += 1;
+            let rim =
+                !(on_part(i - 1, j) && on_part(i + 1, j) && on_part(i, j - 1) && on_part(i, j + 1));
+            e.rim += usize::from(rim);
+            let measured = frame.depth.get(x as u32, y as u32);
+            let in_front = measured.is_some_and(|zo| zo < zr - tol);
+            match measured {
+                Some(zo) if (zo - zr).abs() <= tol => {
+                    e.support += 1;
+                    e.rim_support += usize::from(rim);
+                }
+                Some(zo) if zo > zr => {
+                    e.behind += 1;
+                    e.rim_behind += usize::from(rim);
+                }
+                Some(_) => e.front += 1,
+                None => {}
+            }
+            if !in_front {
+                visible += 1;
+                if mask.is_some_and(|m| m.get(x as u32, y as u32)) {
+                    inter += 1;
+                }
+            }
+        }
+    }
+    // The ring: each pixel outside the silhouette next to it, against the nearest rendered
+    // depth.
+    for j in 0..w.side {
+        for i in 0..w.side {
+            let (x, y) = (w.x0 + i, w.y0 + j);
+            if on_part(i, j) || !inside(x, y) {
+                continue;
+            }
+            let Some(zr) = [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
+                .into_iter()
+                .filter(|&(a, b)| on_part(a, b))
+                .map(|(a, b)| w.depth[(b * w.side + a) as usize])
+                .reduce(f32::min)
+            else {
+                continue;
+            };
+            if let Some(zo) = frame.depth.get(x as u32, y as u32) {
+                e.ring += 1;
+                e.ring_spill += usize::from((zo - zr).abs() <= spill_tol);
+            }
+        }
+    }
+    if let Some(m) = mask {
+        let area = m.count();
+        e.mask_iou = Some(inter as f64 / (visible + area - inter).max(1) as f64);
+        e.mask_ratio = Some(area as f64 / visible.max(1) as f64);
+    }
+    e
+}
+
+/// The least evidence a pose must have to be published (chosen on the development corpus:
+/// `scripts/corpus.sh --no-verify` and `scripts/evidence_stats.py`, held-out parts apart).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Thresholds {
+    /// Least fraction of the rim the measurement confirms: a pose on a smaller look-alike, or
+    /// shifted off the part, overhangs its rim onto what lies behind.
+    pub min_rim_agreement: f64,
+    /// Most fraction of the surface the camera sees through.
+    pub max_free_space: f64,
+    /// Least fraction of the rendered part the measurement confirms (occlusion included: a
+    /// part less than this visible is not published).
+    pub min_coverage: f64,
+    /// Least IoU of the visible silhouette with the segmenter's mask, when there is one: a
+    /// pose sunk behind other parts, whose measurement lies in front, explains none of it.
+    pub min_mask_iou: f64,
+    /// Most fraction of the ring just outside the silhouette where the measured surface goes
+    /// on: a pose on a larger look-alike leaves its outline all around.
+    pub max_spill: f64,
+}
+
+impl Thresholds {
+    /// For a registration (a search, a re-registration, an enrollment): the pose must prove
+    /// itself — its outline confirmed, nothing seen through, the segment explained.
+    pub const REGISTER: Thresholds = Thresholds {
+        min_rim_agreement: 0.7,
+        max_free_space: 0.07,
+        min_coverage: 0.25,
+        min_mask_iou: 0.5,
+        max_spill: 0.75,
+    };
+
+    /// For a tracked pose, which follows a verified one: it must not contradict the
+    /// measurement (a fast part's motion blur softens its outline and the segment, so the rim
+    /// and the free space are looser and the segment is not asked).
+    pub const TRACK: Thresholds = Thresholds {
+        min_rim_agreement: 0.45,
+        max_free_space: 0.25,
+        min_coverage: 0.25,
+        min_mask_iou: 0.0,
+        max_spill: 0.75,
+    };
+}
+
+/// Why a pose was not published.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Refusal {
+    /// Too little of the rim is confirmed.
+    Rim {
+        /// The rim's agreement.
+        agreement: f64,
+    },
+    /// The camera sees through too much of the surface.
+    FreeSpace {
+        /// The fraction seen through.
+        fraction: f64,
+    },
+    /// Too little of the part is confirmed.
+    Coverage {
+        /// The fraction confirmed.
+        coverage: f64,
+    },
+    /// The measured surface goes on beyond the silhouette.
+    Spill {
+        /// The fraction of the ring where it does.
+        fraction: f64,
+    },
+    /// The visible silhouette and the segmenter's mask disagree.
+    Mask {
+        /// Their IoU.
+        iou: f64,
+    },
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::Rim { agreement } => {
+                write!(f, "only {:.0} % of the rim confirmed", agreement * 100.0)
+            }
+            Refusal::FreeSpace { fraction } => write!(
+                f,
+                "the camera sees through {:.0} % of the surface",
+                fraction * 100.0
+            ),
+            Refusal::Coverage { coverage } => {
+                write!(f, "only {:.0} % of the part confirmed", coverage * 100.0)
+            }
+            Refusal::Spill { fraction } => write!(
+                f,
+                "the surface goes on beyond {:.0} % of the outline",
+                fraction * 100.0
+            ),
+            Refusal::Mask { iou } => write!(
+                f,
+                "the silhouette agrees with the segment at IoU {iou:.2} only"
+            ),
+        }
+    }
+}
+
+impl Thresholds {
+    /// No verification: every pose passes (`superpose eval --no-verify`, for measuring).
+    pub const NONE: Thresholds = Thresholds {
+        min_rim_agreement: 0.0,
+        max_free_space: 1.0,
+        min_coverage: 0.0,
+        min_mask_iou: 0.0,
+        max_spill: 1.0,
+    };
+
+    /// Whether `e` is enough to publish the pose; the first check it fails.
+    pub fn check(&self, e: &Evidence) -> Result<(), Refusal> {
+        if e.coverage() < self.min_coverage {
+            return Err(Refusal::Coverage {
+                coverage: e.coverage(),
+            });
+        }
+        if e.free_space() > self.max_free_space {
+            return Err(Refusal::FreeSpace {
+                fraction: e.free_space(),
+            });
+        }
+        if let Some(iou) = e.mask_iou.filter(|&i| i < self.min_mask_iou) {
+            return Err(Refusal::Mask { iou });
+        }
+        if e.rim_agreement() < self.min_rim_agreement {
+            return Err(Refusal::Rim {
+                agreement: e.rim_agreement(),
+            });
+        }
+        if e.spill() > self.max_spill {
+            return Err(Refusal::Spill {
+                fraction: e.spill(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The published confidence: the render-and-compare score weighted by the rim's agreement
+/// (a pose that explains the part's inside but not its outline is worth less).
+pub fn confidence(score: f64, e: &Evidence) -> f64 {
+    (score * e.rim_agreement()).clamp(0.0, 1.0)
+}
