@@ -15,6 +15,25 @@ use crate::pose::{Candidate, Tracked};
 use crate::segment::Prompt;
 
 impl Pipeline {
+    /// A fresh segmentation from a click at `pose`'s projected centre, as a search would
+    /// segment the part there (`None`: the centre is out of view or nothing was segmented).
+    pub(super) fn fresh_segment(
+        &mut self,
+        frame: &RgbdFrame,
+        pose: &PoseCo,
+        step: &mut Step,
+    ) -> Option<Mask> {
+        let uv = frame
+            .intrinsics
+            .project(&pose.transform_point(&self.model.center))?;
+        let t0 = Instant::now();
+        let seg = self
+            .segmenter
+            .segment(frame, &Prompt::click(uv.x, uv.y), self.model.diameter_m);
+        add(&mut step.timings.segment, t0);
+        seg.ok().map(|s| s.mask)
+    }
+
     /// Whether a registration replaced the tracked pose (then published in `step`); else the
     /// track's usual quality is updated with this one.
     pub(super) fn rescue(
@@ -34,19 +53,11 @@ impl Pipeline {
         let usual = self.usual_quality.unwrap_or(tracked.quality);
         if tracked.quality < self.supervisor.settings.quality_drop * usual {
             let mut best: Option<(Vec<Candidate>, Mask)> = None;
-            let fresh = (!self.oracle)
-                .then(|| {
-                    frame
-                        .intrinsics
-                        .project(&tracked.pose.transform_point(&self.model.center))
-                })
-                .flatten()
-                .and_then(|uv| {
-                    let t0 = Instant::now();
-                    let seg = self.segmenter.segment(frame, &Prompt::click(uv.x, uv.y), d);
-                    add(&mut step.timings.segment, t0);
-                    seg.ok().map(|s| s.mask)
-                });
+            let fresh = if self.oracle {
+                None
+            } else {
+                self.fresh_segment(frame, &tracked.pose, step)
+            };
             for (m, is_fresh) in
                 std::iter::once((mask.clone(), false)).chain(fresh.map(|f| (f, true)))
             {

@@ -75,7 +75,7 @@ impl Pipeline {
                     Some(&seg.mask),
                     &c[0].pose,
                 );
-                if let Err(r) = self.supervisor.settings.verify_register.check(&e) {
+                if let Err(r) = self.supervisor.settings.verify_register.check(&e, true) {
                     tracing::debug!("frame {}: candidate refused: {r}", frame.seq);
                     continue;
                 }

@@ -45,6 +45,11 @@ impl Pipeline {
             return;
         }
         let Some(mask) = mask_now else {
+            // No tracking mask (the segmenter lost the part's outline): a fresh segment at
+            // the pose is what the verification checks it against.
+            if !self.oracle {
+                step.mask = self.fresh_segment(frame, &tracked.pose, step);
+            }
             self.publish_tracked(&tracked, step);
             return;
         };

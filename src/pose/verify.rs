@@ -187,13 +187,13 @@ impl Thresholds {
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
-    /// measurement (a fast part's motion blur softens its outline and the segment, so the rim
-    /// and the free space are looser and the segment is not asked).
+    /// measurement (a fast part's motion blur softens its outline and the segment, so the rim,
+    /// the free space and the segment's agreement are looser).
     pub const TRACK: Thresholds = Thresholds {
         min_rim_agreement: 0.45,
         max_free_space: 0.25,
         min_coverage: 0.25,
-        min_mask_iou: 0.0,
+        min_mask_iou: 0.45,
         max_spill: 0.75,
     };
 }
@@ -221,6 +221,8 @@ pub enum Refusal {
         /// The fraction of the ring where it does.
         fraction: f64,
     },
+    /// The pipeline segments the part, but had no segment for this pose to agree with.
+    NoSegment,
     /// The visible silhouette and the segmenter's mask disagree.
     Mask {
         /// Their IoU.
@@ -247,6 +249,7 @@ impl std::fmt::Display for Refusal {
                 "the surface goes on beyond {:.0} % of the outline",
                 fraction * 100.0
             ),
+            Refusal::NoSegment => write!(f, "no segment of the part to confirm the pose"),
             Refusal::Mask { iou } => write!(
                 f,
                 "the silhouette agrees with the segment at IoU {iou:.2} only"
@@ -265,8 +268,14 @@ impl Thresholds {
         max_spill: 1.0,
     };
 
-    /// Whether `e` is enough to publish the pose; the first check it fails.
-    pub fn check(&self, e: &Evidence) -> Result<(), Refusal> {
+    /// Whether `e` is enough to publish the pose; the first check it fails. `segmented`:
+    /// the pipeline segments the part itself (not the oracle's masks), so a pose must agree
+    /// with a segment of this frame — a tracked pose without one may have slid onto a flat
+    /// surface that confirms any flat part lying in it.
+    pub fn check(&self, e: &Evidence, segmented: bool) -> Result<(), Refusal> {
+        if segmented && e.mask_iou.is_none() {
+            return Err(Refusal::NoSegment);
+        }
         if e.coverage() < self.min_coverage {
             return Err(Refusal::Coverage {
                 coverage: e.coverage(),
