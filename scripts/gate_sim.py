@@ -3,13 +3,14 @@
 (per-frame evidence of every pose found): how many right poses each threshold set would
 refuse and which wrong or off ones it would let through, by scenario. A first-order picture
 for choosing thresholds (a refusal also changes what the pipeline does next, which only a
-real run shows). Usage: scripts/gate_sim.py REPORT.json..."""
+real run shows). Usage: scripts/gate_sim.py [--register k=v,..] [--track k=v,..] REPORT.json...
+(keys: min_rim, max_free, min_cov, min_iou, max_spill, max_front)"""
 import json
 import sys
 from collections import Counter
 
-REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.5, max_spill=0.75)
-TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_spill=0.75)
+REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_spill=0.78, max_front=0.3)
+TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_spill=0.78, max_front=1.0)
 
 
 def refusal(e, t, segmented=True):
@@ -21,6 +22,8 @@ def refusal(e, t, segmented=True):
         return "no_segment"
     if cov < t["min_cov"]:
         return "coverage"
+    if e["front"] / max(1, e["rendered"]) > t["max_front"]:
+        return "front"
     if free > t["max_free"]:
         return "free_space"
     if e["mask_iou"] is not None and e["mask_iou"] < t["min_iou"]:
@@ -32,7 +35,17 @@ def refusal(e, t, segmented=True):
     return None
 
 
-def main(paths):
+def main(args):
+    paths = []
+    it = iter(args)
+    for a in it:
+        if a in ("--register", "--track"):
+            t = REGISTER if a == "--register" else TRACK
+            for kv in next(it).split(","):
+                k, v = kv.split("=")
+                t[k] = float(v)
+        else:
+            paths.append(a)
     refused_right, passed_bad, kept = Counter(), Counter(), Counter()
     for p in paths:
         run = p.split("/")[-2]

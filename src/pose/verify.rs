@@ -17,7 +17,7 @@ use crate::render::Renderer;
 
 /// The ring's tolerance as a share of the depth tolerance (on the corpus, 0.4 separates the
 /// ring of a 4 mm thin gear's true pose, at most 0.68 spilled, from a larger look-alike's, at
-/// least 0.82).
+/// least 0.82; `max_spill` sits in that gap).
 const SPILL_TOLERANCE: f32 = 0.4;
 
 /// Counts over the rendered silhouette of a pose.
@@ -37,7 +37,7 @@ pub struct Evidence {
     pub rim_support: usize,
     /// Rim pixels the camera sees through.
     pub rim_behind: usize,
-    /// Pixels just outside the silhouette (a 4-neighbour of a rim pixel) with a measurement.
+    /// Pixels just outside the outline (a 4-neighbour of a rim pixel) with a measurement.
     pub ring: usize,
     /// Ring pixels whose measurement continues the rendered surface next to them: the object
     /// extends beyond the pose's silhouette (a larger look-alike, or a pose too far).
@@ -92,16 +92,26 @@ pub fn evidence(
     };
     let mut e = Evidence::default();
     let (mut visible, mut inter) = (0usize, 0usize);
+    let at = |i: i64, j: i64| (j * w.side + i) as usize;
+    // The outline's two sides: a pixel with a 4-neighbour across it. (The layer next in
+    // would be spared a real sensor's flying pixels at depth edges, but a look-alike 8 %
+    // smaller than the part overhangs by only 1–2 pixels at 0.45 m: on the corpus its rim
+    // agreement is 0.55 here and 0.83 one layer in, a true pose's ≥ 0.8 in both.)
+    let across = |i: i64, j: i64| {
+        let on = on_part(i, j);
+        [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
+            .into_iter()
+            .any(|(a, b)| on_part(a, b) != on)
+    };
     for j in 0..w.side {
         for i in 0..w.side {
-            let zr = w.depth[(j * w.side + i) as usize];
+            let zr = w.depth[at(i, j)];
             let (x, y) = (w.x0 + i, w.y0 + j);
             if zr <= 0.0 || !inside(x, y) {
                 continue;
             }
             e.rendered += 1;
-            let rim =
-                !(on_part(i - 1, j) && on_part(i + 1, j) && on_part(i, j - 1) && on_part(i, j + 1));
+            let rim = across(i, j);
             e.rim += usize::from(rim);
             let measured = frame.depth.get(x as u32, y as u32);
             let in_front = measured.is_some_and(|zo| zo < zr - tol);
@@ -125,18 +135,17 @@ pub fn evidence(
             }
         }
     }
-    // The ring: each pixel outside the silhouette next to it, against the nearest rendered
-    // depth.
+    // The ring outside the outline, against the nearest rendered depth (3 × 3).
     for j in 0..w.side {
         for i in 0..w.side {
             let (x, y) = (w.x0 + i, w.y0 + j);
-            if on_part(i, j) || !inside(x, y) {
+            if on_part(i, j) || !across(i, j) || !inside(x, y) {
                 continue;
             }
-            let Some(zr) = [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
-                .into_iter()
+            let Some(zr) = (-1..=1)
+                .flat_map(|b| (-1..=1).map(move |a| (i + a, j + b)))
                 .filter(|&(a, b)| on_part(a, b))
-                .map(|(a, b)| w.depth[(b * w.side + a) as usize])
+                .map(|(a, b)| w.depth[at(a, b)])
                 .reduce(f32::min)
             else {
                 continue;
@@ -173,6 +182,9 @@ pub struct Thresholds {
     /// Most fraction of the ring just outside the silhouette where the measured surface goes
     /// on: a pose on a larger look-alike leaves its outline all around.
     pub max_spill: f64,
+    /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
+    /// pose sunk behind the surfaces the camera sees. A registration must see its part.
+    pub max_front: f64,
 }
 
 impl Thresholds {
@@ -182,8 +194,9 @@ impl Thresholds {
         min_rim_agreement: 0.7,
         max_free_space: 0.07,
         min_coverage: 0.25,
-        min_mask_iou: 0.5,
-        max_spill: 0.75,
+        min_mask_iou: 0.4,
+        max_spill: 0.78,
+        max_front: 0.3,
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
@@ -194,7 +207,8 @@ impl Thresholds {
         max_free_space: 0.25,
         min_coverage: 0.25,
         min_mask_iou: 0.45,
-        max_spill: 0.75,
+        max_spill: 0.78,
+        max_front: 1.0,
     };
 }
 
@@ -219,6 +233,11 @@ pub enum Refusal {
     /// The measured surface goes on beyond the silhouette.
     Spill {
         /// The fraction of the ring where it does.
+        fraction: f64,
+    },
+    /// Too much of the part has a measurement in front of it.
+    Front {
+        /// The fraction.
         fraction: f64,
     },
     /// The pipeline segments the part, but had no segment for this pose to agree with.
@@ -249,6 +268,11 @@ impl std::fmt::Display for Refusal {
                 "the surface goes on beyond {:.0} % of the outline",
                 fraction * 100.0
             ),
+            Refusal::Front { fraction } => write!(
+                f,
+                "{:.0} % of the part lies behind what the camera sees",
+                fraction * 100.0
+            ),
             Refusal::NoSegment => write!(f, "no segment of the part to confirm the pose"),
             Refusal::Mask { iou } => write!(
                 f,
@@ -266,6 +290,7 @@ impl Thresholds {
         min_coverage: 0.0,
         min_mask_iou: 0.0,
         max_spill: 1.0,
+        max_front: 1.0,
     };
 
     /// Whether `e` is enough to publish the pose; the first check it fails. `segmented`:
@@ -280,6 +305,10 @@ impl Thresholds {
             return Err(Refusal::Coverage {
                 coverage: e.coverage(),
             });
+        }
+        let front = e.front as f64 / e.rendered.max(1) as f64;
+        if front > self.max_front {
+            return Err(Refusal::Front { fraction: front });
         }
         if e.free_space() > self.max_free_space {
             return Err(Refusal::FreeSpace {
