@@ -40,6 +40,11 @@ pub enum AssembleError {
     NoIntrinsics(PathBuf),
 }
 
+/// Prompts the matcher returns per frame: a part among same-coloured look-alikes may rank
+/// below them, and prompts of another colour are skipped before they cost a registration
+/// (the search registers at most `Settings::max_candidates`).
+const PROMPTS: usize = 6;
+
 /// The stages the config asks for: the segmenter (the classical RGB-D one, or SAM2 through
 /// ONNX Runtime), the matcher (ORB + depth blobs, or SuperPoint/ALIKED + LightGlue) and the
 /// pose estimator (the geometric one or FoundationPose). Without a config, the classical ones.
@@ -63,12 +68,12 @@ pub fn stages(config: Option<&Config>) -> Result<Stages, crate::onnx::OnnxError>
             extractor,
             lightglue,
         } => Box::new(crate::matching::lightglue::LightGlueMatcher::open(
-            &p.onnx, extractor, lightglue, 3,
+            &p.onnx, extractor, lightglue, PROMPTS,
         )?),
         MatcherChoice::Fused(model) => Box::new(
-            crate::matching::lightglue::LightGlueMatcher::open_fused(&p.onnx, model, 3)?,
+            crate::matching::lightglue::LightGlueMatcher::open_fused(&p.onnx, model, PROMPTS)?,
         ),
-        MatcherChoice::Classical => Box::new(crate::matching::ReferenceMatcher::new(3)),
+        MatcherChoice::Classical => Box::new(crate::matching::ReferenceMatcher::new(PROMPTS)),
     };
     let estimator: Box<dyn PoseEstimator> = match &p.pose {
         PoseChoice::FoundationPose {

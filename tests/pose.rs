@@ -364,7 +364,7 @@ fn verification_refuses_shifted_sunk_and_lookalike_poses() {
     };
     let e = evidence(&mut renderer, &model, &frame, Some(&mask), &truth);
     println!("true {e:?}");
-    assert_eq!(t.check(&e, true), Ok(()), "{e:?}");
+    assert_eq!(t.check(&e, true, 0.9), Ok(()), "{e:?}");
     for (what, m, pose) in [
         ("shifted 0.15 d", &model, moved(0.15 * d, 0.0)),
         ("sunk 0.5 d", &model, moved(0.0, 0.5 * d)),
@@ -377,6 +377,6 @@ fn verification_refuses_shifted_sunk_and_lookalike_poses() {
             e.spill(),
             e.rim_agreement()
         );
-        assert!(t.check(&e, true).is_err(), "{what} passed: {e:?}");
+        assert!(t.check(&e, true, 0.9).is_err(), "{what} passed: {e:?}");
     }
 }

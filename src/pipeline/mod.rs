@@ -430,7 +430,7 @@ impl Pipeline {
             } else {
                 &self.supervisor.settings.verify_register
             };
-            match thresholds.check(&e, !self.oracle) {
+            match thresholds.check(&e, !self.oracle, s) {
                 Ok(()) => step.pose = Some((p, verify::confidence(s, &e))),
                 Err(r) => {
                     self.lose(frame, &mut step, LossReason::Unverified(r));

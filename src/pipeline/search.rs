@@ -45,7 +45,13 @@ impl Pipeline {
             let t0 = Instant::now();
             let prompts = self.matcher.locate(self.reference.as_ref(), frame, d, hint);
             add(&mut step.timings.matching, t0);
-            for prompt in prompts.iter().take(self.supervisor.settings.max_candidates) {
+            // Candidates of another colour are skipped before they cost a registration; up to
+            // `max_candidates` of the part's colour are registered (look-alikes among them).
+            let mut registered = 0;
+            for prompt in &prompts {
+                if registered >= self.supervisor.settings.max_candidates {
+                    break;
+                }
                 let t0 = Instant::now();
                 let seg = self.segmenter.segment(frame, prompt, d);
                 add(&mut step.timings.segment, t0);
@@ -61,6 +67,7 @@ impl Pipeline {
                     continue;
                 }
                 step.mask = Some(seg.mask.clone());
+                registered += 1;
                 let t0 = Instant::now();
                 let result = self.estimator.register(frame, &seg.mask, &self.model);
                 add(&mut step.timings.register, t0);
@@ -75,7 +82,12 @@ impl Pipeline {
                     Some(&seg.mask),
                     &c[0].pose,
                 );
-                if let Err(r) = self.supervisor.settings.verify_register.check(&e, true) {
+                if let Err(r) = self
+                    .supervisor
+                    .settings
+                    .verify_register
+                    .check(&e, true, c[0].score)
+                {
                     tracing::debug!("frame {}: candidate refused: {r}", frame.seq);
                     continue;
                 }

@@ -37,7 +37,7 @@ pub struct Settings {
     pub loss_quality: f64,
     /// Least colour agreement with the reference for a searched mask to be registered.
     pub min_colour_agreement: f64,
-    /// Most candidates tried per search.
+    /// Most candidates of the part's colour registered per search.
     pub max_candidates: usize,
     /// A tracked quality below this fraction of the track's running mean triggers a
     /// re-registration from the current mask (the better pose is kept).

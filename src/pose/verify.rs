@@ -185,6 +185,10 @@ pub struct Thresholds {
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
     /// pose sunk behind the surfaces the camera sees. A registration must see its part.
     pub max_front: f64,
+    /// Least published confidence ([`confidence`]). For a registration it comes from the
+    /// corpus's calibration: a thin gear's look-alike registered at 0.67 where every check
+    /// above passed; 0.7 keeps 96.9 % of the right registrations (a refused one is retried).
+    pub min_confidence: f64,
 }
 
 impl Thresholds {
@@ -197,6 +201,7 @@ impl Thresholds {
         min_mask_iou: 0.4,
         max_spill: 0.78,
         max_front: 0.3,
+        min_confidence: 0.7,
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
@@ -209,6 +214,7 @@ impl Thresholds {
         min_mask_iou: 0.45,
         max_spill: 0.78,
         max_front: 1.0,
+        min_confidence: 0.0,
     };
 }
 
@@ -234,6 +240,11 @@ pub enum Refusal {
     Spill {
         /// The fraction of the ring where it does.
         fraction: f64,
+    },
+    /// The confidence is below the threshold.
+    Confidence {
+        /// The confidence.
+        confidence: f64,
     },
     /// Too much of the part has a measurement in front of it.
     Front {
@@ -268,6 +279,12 @@ impl std::fmt::Display for Refusal {
                 "the surface goes on beyond {:.0} % of the outline",
                 fraction * 100.0
             ),
+            Refusal::Confidence { confidence } => {
+                write!(
+                    f,
+                    "confidence {confidence:.2} below the acceptance threshold"
+                )
+            }
             Refusal::Front { fraction } => write!(
                 f,
                 "{:.0} % of the part lies behind what the camera sees",
@@ -291,13 +308,15 @@ impl Thresholds {
         min_mask_iou: 0.0,
         max_spill: 1.0,
         max_front: 1.0,
+        min_confidence: 0.0,
     };
 
     /// Whether `e` is enough to publish the pose; the first check it fails. `segmented`:
     /// the pipeline segments the part itself (not the oracle's masks), so a pose must agree
     /// with a segment of this frame — a tracked pose without one may have slid onto a flat
     /// surface that confirms any flat part lying in it.
-    pub fn check(&self, e: &Evidence, segmented: bool) -> Result<(), Refusal> {
+    /// `score` is the pose's render-and-compare score.
+    pub fn check(&self, e: &Evidence, segmented: bool, score: f64) -> Result<(), Refusal> {
         if segmented && e.mask_iou.is_none() {
             return Err(Refusal::NoSegment);
         }
@@ -327,6 +346,10 @@ impl Thresholds {
             return Err(Refusal::Spill {
                 fraction: e.spill(),
             });
+        }
+        let c = confidence(score, e);
+        if c < self.min_confidence {
+            return Err(Refusal::Confidence { confidence: c });
         }
         Ok(())
     }

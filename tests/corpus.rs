@@ -1,0 +1,97 @@
+//! A smoke test of the development corpus (`scripts/corpus.sh`): a few of its hardest runs,
+//! each rendered by hw_sim and evaluated as `superpose eval` does, must publish no wrong pose
+//! (ADD-S > 0.2 d, or a pose of nothing) and still find the part. The whole corpus is a bench.
+
+use std::path::Path;
+
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::scenario::Scenario;
+use hw_sim::scene::{CameraPreset, Simulation};
+use superpose::eval::{self, EvalOptions, InitMode};
+
+fn scene(root: &Path, name: &str, p: GearParams, scenario: Scenario, frames: u32, seed: u64) {
+    let mut sim = Simulation::new(
+        spur_gear(&p).unwrap(),
+        scenario,
+        frames,
+        seed,
+        CameraPreset::D435,
+        Some(p),
+    );
+    hw_sim::writer::write_dataset(&mut sim, &root.join(name), seed, &p.symmetries()).unwrap();
+}
+
+fn run(root: &Path, name: &str, init: InitMode, state: Option<&Path>) -> eval::Report {
+    let opts = EvalOptions {
+        dataset: root.join(name),
+        split: "test".into(),
+        scene_id: 1,
+        obj_id: 1,
+        init,
+        mesh: None,
+        settings: Default::default(),
+        state: state.map(Path::to_path_buf),
+        fps: 30.0,
+        config: None,
+    };
+    eval::run(&opts).unwrap().0
+}
+
+#[test]
+fn look_alikes_in_clutter_are_never_published_as_the_part() {
+    // Before the verification, the reference found the 20-tooth gear's touching look-alike
+    // (the same gear 8 % smaller) and published it in every frame (ADD-S 12.7 mm, scores
+    // 0.63-0.73). The reference is enrolled by one click on a static scene of the part.
+    // Measured now: reference 0 of 45 frames with a pose (every candidate is refused: the
+    // look-alike sees-through 10 %, the part's segment merges with the touching look-alikes),
+    // click 45 of 45, all right.
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    scene(tmp.path(), "enroll", p, Scenario::Static, 5, 9001);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 100);
+    let state = tmp.path().join("state");
+    let enrolled = run(tmp.path(), "enroll", InitMode::Click, Some(&state));
+    assert!(enrolled.frames_with_pose > 0, "the click enrolled the part");
+    let reference = run(tmp.path(), "clutter", InitMode::Reference, Some(&state));
+    let click = run(tmp.path(), "clutter", InitMode::Click, None);
+    for (init, r) in [("reference", &reference), ("click", &click)] {
+        eprintln!(
+            "{init}: {} of {} frames with a pose, ADD-S {:.3}, wrong {}, refused right {}",
+            r.frames_with_pose,
+            r.frames,
+            r.adds_accuracy,
+            r.wrong_pose_frames,
+            r.refused_right_frames
+        );
+        assert_eq!(r.wrong_pose_frames, 0, "{init}");
+    }
+    assert!(
+        click.adds_accuracy > 0.95,
+        "click: {:.3}",
+        click.adds_accuracy
+    );
+}
+
+#[test]
+fn a_fast_part_and_an_occluded_one_publish_no_wrong_pose() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(28, 0.0015, 0.010, 0.0);
+    scene(tmp.path(), "fast", p, Scenario::Fast, 60, 102);
+    scene(tmp.path(), "occlusion", p, Scenario::Occlusion, 45, 104);
+    for name in ["fast", "occlusion"] {
+        let r = run(tmp.path(), name, InitMode::Click, None);
+        eprintln!(
+            "{name}: ADD-S {:.3}, wrong {}, false {}, refused right {}",
+            r.adds_accuracy, r.wrong_pose_frames, r.false_pose_frames, r.refused_right_frames
+        );
+        assert_eq!(r.wrong_pose_frames, 0, "{name}");
+        // Measured: fast 0.933, occlusion 0.711 (frames with ≥ 10 % visible; the part is
+        // refused while the occluder covers most of it).
+        let least = if name == "fast" { 0.9 } else { 0.6 };
+        assert!(
+            r.adds_accuracy > least,
+            "{name}: ADD-S {:.3}",
+            r.adds_accuracy
+        );
+    }
+}
