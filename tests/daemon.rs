@@ -859,7 +859,7 @@ fn daemon_on_the_live_hw_sim_source_tracks_the_true_pose() {
 fn a_pipeline_at_a_third_of_the_camera_rate_keeps_publishing_true_poses() {
     // Every published pose is checked against the truth in `stepped_run`. Measured: slow,
     // a pose for each of the 30 frames seen; fast (peaks ≥ 1 m/s and ≥ 180°/s, so ≥ 10 cm and
-    // ≥ 18° between two frames seen), 25 of 30: the verification refuses a tracked pose with
+    // ≥ 18° between two frames seen), 26 of 30: the verification refuses a tracked pose with
     // no segment to agree with (before it, one such pose was published 108 mm off).
     for (scenario, seed, least) in [(Scenario::Slow, 6, 30), (Scenario::Fast, 7, 24)] {
         let (steps, valid) = stepped_run(scenario, 90, seed, 3);

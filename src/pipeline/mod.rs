@@ -26,6 +26,7 @@ mod rescue;
 mod search;
 pub mod supervisor;
 mod track;
+mod verify;
 
 use std::time::{Duration, Instant};
 
@@ -36,7 +37,7 @@ use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
-use crate::pose::verify::{self, Evidence, Refusal};
+use crate::pose::verify::{Evidence, Refusal};
 use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::{RenderOptions, Renderer, SceneObject};
 use crate::segment::{Prompt, Segmenter};
@@ -413,31 +414,7 @@ impl Pipeline {
         }
         step.segmenter_mask = step.mask.clone();
         // Every pose, whatever found it, is verified before it is published.
-        if let Some((p, s)) = step.pose {
-            let e = match step.evidence {
-                Some(e) => e,
-                None => verify::evidence(
-                    &mut self.renderer,
-                    &self.model,
-                    frame,
-                    step.segmenter_mask.as_ref(),
-                    &p,
-                ),
-            };
-            step.evidence = Some(e);
-            let thresholds = if step.event == Event::Tracked {
-                &self.supervisor.settings.verify_track
-            } else {
-                &self.supervisor.settings.verify_register
-            };
-            match thresholds.check(&e, !self.oracle, s) {
-                Ok(()) => step.pose = Some((p, verify::confidence(s, &e))),
-                Err(r) => {
-                    self.lose(frame, &mut step, LossReason::Unverified(r));
-                    step.refused = Some((p, r));
-                }
-            }
-        }
+        self.verify(frame, &mut step);
         // The mask of the pose: the model's silhouette where nothing is in front of it. It
         // is the pipeline's mask output and seeds the segmenter in the next frame; the
         // segmenter's own mask (independent of the pose) is what the tests above judged.
