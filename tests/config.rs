@@ -78,6 +78,11 @@ fn a_valid_file_gives_checked_values() {
         (0.2, 0.6, 10),
         "the paper's constants by default"
     );
+    assert_eq!(
+        c.pipeline.supervisor.verify_register,
+        superpose::pose::verify::Thresholds::REGISTER,
+        "the corpus's thresholds by default"
+    );
 }
 
 #[test]
@@ -85,7 +90,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 10] = [
+    let cases: [(&str, &str, &str, usize); 11] = [
         ("width = 640", "widht = 640", "widht", 5),
         ("units = \"mm\"", "units = \"inch\"", "object.units", 10),
         (
@@ -118,6 +123,12 @@ fn errors_name_file_line_and_key() {
             "word_order = \"cdab\"",
             "modbus.word_order",
             18,
+        ),
+        (
+            "[enroll]",
+            "[pipeline]\naccept_confidence = 1.5\n\n[enroll]",
+            "pipeline.accept_confidence",
+            14,
         ),
         (
             "[enroll]",

@@ -204,6 +204,17 @@ fn supervisor(ck: &Checker, p: &RawPipeline) -> Result<Settings, ConfigError> {
             0.0,
             1.0,
         )?,
+        verify_register: crate::pose::verify::Thresholds {
+            min_confidence: ck.in_range(
+                S,
+                "accept_confidence",
+                p.accept_confidence
+                    .unwrap_or(d.verify_register.min_confidence),
+                0.0,
+                1.0,
+            )?,
+            ..d.verify_register
+        },
         ..d
     })
 }

@@ -152,6 +152,8 @@ pub struct RawPipeline {
     pub search_duty: Option<f64>,
     /// Tracking quality below which the part counts as lost (0..1).
     pub loss_quality: Option<f64>,
+    /// Least confidence of a registered pose for it to be published (0..1).
+    pub accept_confidence: Option<f64>,
 }
 
 /// `[modbus]`.
