@@ -15,9 +15,9 @@ use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::render::Renderer;
 
-/// The ring's tolerance as a share of the depth tolerance (on the corpus, 0.4 separates the
-/// ring of a 4 mm thin gear's true pose, at most 0.68 spilled, from a larger look-alike's, at
-/// least 0.82; `max_spill` sits in that gap).
+/// The ring's tolerance as a share of the depth tolerance. At 0.4 the ring of a 4 mm thin
+/// gear's true pose spills at most 0.69 on the corpus, a larger look-alike's 0.82 there and
+/// 0.74 on the real-geometry frame of `tests/pose.rs`; `max_spill` (0.72) sits in between.
 const SPILL_TOLERANCE: f32 = 0.4;
 
 /// Counts over the rendered silhouette of a pose.
@@ -199,7 +199,7 @@ impl Thresholds {
         max_free_space: 0.07,
         min_coverage: 0.25,
         min_mask_iou: 0.4,
-        max_spill: 0.78,
+        max_spill: 0.72,
         max_front: 0.3,
         min_confidence: 0.7,
     };
@@ -212,7 +212,7 @@ impl Thresholds {
         max_free_space: 0.25,
         min_coverage: 0.25,
         min_mask_iou: 0.45,
-        max_spill: 0.78,
+        max_spill: 0.72,
         max_front: 1.0,
         min_confidence: 0.0,
     };
