@@ -137,7 +137,14 @@ impl Tally {
             self.waiting_since = None;
         }
         let pose_now = published.map(|p| p.0);
-        if let Some((p, s)) = published {
+        // Right, off or wrong, the part visible or not.
+        let truth_of = |p: &PoseCo| {
+            let adds = truth.pose.map(|g| metrics::adds(&self.points, p, &g));
+            Truth::of(adds, self.d)
+        };
+        let published_truth = published.map(|(p, _)| truth_of(&p));
+        let refused_truth = step.refused.map(|(p, _)| truth_of(&p));
+        if let (Some((p, s)), Some(verdict)) = (published, published_truth) {
             self.frames_with_pose += 1;
             self.rows.push(ResultRow {
                 score: s,
@@ -145,9 +152,6 @@ impl Tally {
                 time_s: e2e_ms / 1e3,
                 ..row
             });
-            // Right, off or wrong, the part visible or not.
-            let adds = truth.pose.map(|g| metrics::adds(&self.points, &p, &g));
-            let verdict = Truth::of(adds, self.d);
             self.wrong_pose += usize::from(verdict == Truth::Wrong);
             self.confidences.push((s, verdict));
         }
@@ -160,20 +164,13 @@ impl Tally {
             rotation_step_deg: None,
             gt_rotation_step_deg: None,
             visib_fract: truth.visib,
-            truth: self
-                .confidences
-                .last()
-                .filter(|_| published.is_some())
-                .map(|c| c.1),
-            refused_truth: step.refused.map(|(p, _)| {
-                let adds = truth.pose.map(|g| metrics::adds(&self.points, &p, &g));
-                Truth::of(adds, self.d)
-            }),
+            truth: published_truth,
+            refused_truth,
             evidence: step.evidence,
             loss_reason: step.loss_reason.as_ref().map(|r| r.to_string()),
         };
-        self.refused_right += usize::from(record.refused_truth == Some(Truth::Right));
-        self.refused_wrong += usize::from(record.refused_truth == Some(Truth::Wrong));
+        self.refused_right += usize::from(refused_truth == Some(Truth::Right));
+        self.refused_wrong += usize::from(refused_truth == Some(Truth::Wrong));
         if visible {
             self.visible_frame(n, pose_now, truth, &mut record);
         } else if pose_now.is_some() && truth.pose.is_none() {

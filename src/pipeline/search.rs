@@ -8,7 +8,6 @@ use super::{Phase, Pipeline, Step, add};
 use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::matching;
-use crate::pose::verify;
 
 impl Pipeline {
     /// Looks for the part and registers it; the pose, when one is found, is in `step`.
@@ -75,19 +74,9 @@ impl Pipeline {
                 let Ok(c) = result else { continue };
                 // A look-alike registers too: only a candidate with the evidence is taken,
                 // else the next one is tried.
-                let e = verify::evidence(
-                    &mut self.renderer,
-                    &self.model,
-                    frame,
-                    Some(&seg.mask),
-                    &c[0].pose,
-                );
-                if let Err(r) = self
-                    .supervisor
-                    .settings
-                    .verify_register
-                    .check(&e, true, c[0].score)
-                {
+                let (e, verdict) =
+                    self.judge_pose(frame, Some(&seg.mask), &c[0].pose, c[0].score, false, None);
+                if let Err(r) = verdict {
                     tracing::debug!("frame {}: candidate refused: {r}", frame.seq);
                     continue;
                 }

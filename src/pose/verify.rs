@@ -3,8 +3,8 @@
 //! front = an occluder or a pose sunk behind a surface, or no measurement), the same on the
 //! silhouette's rim (where a pose on a smaller look-alike overhangs), and the agreement of the
 //! pose's visible silhouette with the segmenter's mask (a larger look-alike's mask overflows
-//! it). The pipeline verifies every pose with it before publishing
-//! (`pipeline::Settings::verify`).
+//! it). The pipeline verifies every pose with it before publishing (`pipeline/verify.rs`,
+//! with the `verify_register` and `verify_track` thresholds of `pipeline::Settings`).
 
 use serde::Serialize;
 
@@ -57,6 +57,11 @@ impl Evidence {
     /// Of the pixels with an opinion on the surface, the fraction that sees through it.
     pub fn free_space(&self) -> f64 {
         self.behind as f64 / (self.support + self.behind).max(1) as f64
+    }
+
+    /// The fraction of the rendered part with a measurement in front of it.
+    pub fn front_fraction(&self) -> f64 {
+        self.front as f64 / self.rendered.max(1) as f64
     }
 
     /// Of the ring pixels, the fraction where the surface goes on.
@@ -325,9 +330,10 @@ impl Thresholds {
                 coverage: e.coverage(),
             });
         }
-        let front = e.front as f64 / e.rendered.max(1) as f64;
-        if front > self.max_front {
-            return Err(Refusal::Front { fraction: front });
+        if e.front_fraction() > self.max_front {
+            return Err(Refusal::Front {
+                fraction: e.front_fraction(),
+            });
         }
         if e.free_space() > self.max_free_space {
             return Err(Refusal::FreeSpace {
