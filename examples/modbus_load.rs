@@ -83,14 +83,25 @@ async fn main() -> anyhow::Result<()> {
     };
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     let mut tasks = Vec::new();
-    for _ in 0..clients {
+    let period = Duration::from_secs_f64(1.0 / hz);
+    let phase_locked = argv.iter().any(|a| a == "--phase-locked");
+    let first_tick = tokio::time::Instant::now() + Duration::from_millis(100);
+    for i in 0..clients {
+        // Independent PLCs poll at the same rate but not in the same microsecond: client i
+        // starts i/clients of a period after the first. `--phase-locked` sends all 64 in one
+        // burst each period (the worst case, and how this tool measured before).
+        let offset = if phase_locked {
+            Duration::ZERO
+        } else {
+            period.mul_f64(i as f64 / clients as f64)
+        };
         tasks.push(tokio::spawn(async move {
             let mut ctx = tcp::connect(addr).await?;
             let mut lat = Vec::new();
             let mut pipeline = Vec::new();
             let mut last_seq = None;
             let mut errors = 0usize;
-            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+            let mut tick = tokio::time::interval_at(first_tick + offset, period);
             while Instant::now() < end {
                 tick.tick().await;
                 let t0 = Instant::now();

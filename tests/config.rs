@@ -70,6 +70,10 @@ fn a_valid_file_gives_checked_values() {
     assert_eq!(c.modbus.listen.port(), 5020);
     assert_eq!(c.modbus.server.write_allow.len(), 2);
     assert_eq!(
+        c.modbus.realtime_priority, 10,
+        "the server's thread in the FIFO class by default"
+    );
+    assert_eq!(
         (
             c.pipeline.supervisor.tau,
             c.pipeline.supervisor.alpha,
@@ -90,7 +94,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 11] = [
+    let cases: [(&str, &str, &str, usize); 12] = [
         ("width = 640", "widht = 640", "widht", 5),
         ("units = \"mm\"", "units = \"inch\"", "object.units", 10),
         (
@@ -123,6 +127,12 @@ fn errors_name_file_line_and_key() {
             "word_order = \"cdab\"",
             "modbus.word_order",
             18,
+        ),
+        (
+            "word_order = \"little\"",
+            "word_order = \"little\"\nrealtime_priority = 100",
+            "modbus.realtime_priority",
+            19,
         ),
         (
             "[enroll]",

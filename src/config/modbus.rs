@@ -18,7 +18,15 @@ pub struct ModbusConfig {
     pub word_order: WordOrder,
     /// Clients, idle timeout, write permission, unit id.
     pub server: ServerSettings,
+    /// Real-time (FIFO) priority of the server's thread, 1–99; 0 leaves it in the normal
+    /// class. Refused (no `CAP_SYS_NICE`, no `LimitRTPRIO`): a warning, and the server runs
+    /// at normal priority.
+    pub realtime_priority: u8,
 }
+
+/// Default of `realtime_priority`: above every normal thread, below the kernel's own
+/// real-time threads (50 for threaded interrupts).
+pub const REALTIME_PRIORITY: u8 = 10;
 
 const S: &str = "modbus";
 
@@ -57,9 +65,17 @@ pub(super) fn check(ck: &Checker, m: &RawModbus) -> Result<ModbusConfig, ConfigE
             })
             .collect::<Result<Vec<_>, _>>()?,
     };
+    let realtime_priority = ck.in_range(
+        S,
+        "realtime_priority",
+        f64::from(m.realtime_priority.unwrap_or(REALTIME_PRIORITY)),
+        0.0,
+        99.0,
+    )? as u8;
     Ok(ModbusConfig {
         listen,
         word_order,
+        realtime_priority,
         server: ServerSettings {
             write_allow,
             max_clients,

@@ -172,6 +172,8 @@ pub struct RawModbus {
     pub idle_timeout_s: Option<f64>,
     /// Addresses allowed to write the command block.
     pub write_allow: Option<Vec<String>>,
+    /// Real-time priority of the server's thread (0: none).
+    pub realtime_priority: Option<u8>,
 }
 
 /// `[state]`.

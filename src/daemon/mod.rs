@@ -121,10 +121,22 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     )));
     let alive = Arc::new(Liveness::default());
 
+    let realtime = config.modbus.realtime_priority;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .thread_name("modbus")
+        .on_thread_start(move || {
+            if realtime == 0 {
+                return;
+            }
+            match priority::make_this_thread_realtime(realtime) {
+                Ok(()) => tracing::debug!("modbus: server thread at real-time priority {realtime}"),
+                Err(e) => tracing::warn!(
+                    "modbus: [modbus] realtime_priority = {realtime} refused ({e}); the server runs at normal priority (give the service LimitRTPRIO={realtime}, or set 0)"
+                ),
+            }
+        })
         .build()
         .map_err(|e| DaemonError::Runtime(format!("tokio runtime: {e}")))?;
     let listener = runtime

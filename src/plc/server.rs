@@ -75,7 +75,14 @@ impl PlcState {
 
     /// Publishes a new result image (what every following read sees).
     pub fn publish(&self, image: InputImage) {
-        *self.image.lock().unwrap_or_else(|p| p.into_inner()) = Arc::new(image);
+        // The lock is held for a pointer swap only: the server's real-time thread never waits
+        // on a lower-priority publisher that was preempted while allocating or freeing.
+        let image = Arc::new(image);
+        let old = std::mem::replace(
+            &mut *self.image.lock().unwrap_or_else(|p| p.into_inner()),
+            image,
+        );
+        drop(old);
     }
 
     /// Runs `f` on the command block (the pipeline takes pending commands here).
