@@ -380,3 +380,54 @@ fn verification_refuses_shifted_sunk_and_lookalike_poses() {
         assert!(t.check(&e, true, 0.9).is_err(), "{what} passed: {e:?}");
     }
 }
+
+/// The verification on real YCB-Video depth: the foam brick stands upright on the table, and
+/// at its foot the ring just outside the outline meets the table at the brick's own depth.
+/// The table is the plane the part stands on, so it does not count as the part going on: the
+/// true pose passes. A model 8 % smaller at the same place (a pose on a larger look-alike):
+/// its ring lies on the brick's faces, which the support does not explain (spill 0.47, under
+/// the threshold: 2–4 mm inside a face is beyond the ring's tolerance), and the brick's
+/// segment overflows its silhouette by 19 %: refused.
+#[test]
+fn verification_takes_the_table_at_a_standing_part_for_its_support() {
+    use superpose::bop::scene::Scene;
+    use superpose::mesh::symmetry::SymmetrySpec;
+    use superpose::mesh::{self, Units};
+    use superpose::pose::verify::{Thresholds, evidence};
+    let data = common::shared_data().join("ycbv_real_bop");
+    let scene = Scene::open(&data.join("test/000001")).unwrap();
+    let frame = scene.read_frame(0).unwrap();
+    let (index, truth) = scene.gt_of(0, 21).expect("the foam brick's ground truth");
+    let mask = scene.read_mask_visib(0, index).unwrap();
+    let brick = mesh::load(&data.join("models/obj_000021.ply"), Units::Millimetres).unwrap();
+    let model = PoseModel::new(Arc::new(brick.clone()), &SymmetrySpec::None);
+    let mut renderer = superpose::render::Renderer::new();
+    let e = evidence(&mut renderer, &model, &frame, Some(&mask), &truth);
+    println!("true {e:?} spill {:.2}", e.spill());
+    assert!(
+        e.ring_on_support > e.ring / 4,
+        "the table at the brick's foot is its support: {e:?}"
+    );
+    let score = superpose::pose::score::score(&mut renderer, &model, &frame, Some(&mask), &truth);
+    assert_eq!(
+        Thresholds::REGISTER.check(&e, true, score.score),
+        Ok(()),
+        "{e:?}, score {score:?}"
+    );
+    let centre = brick.bbox_center().cast::<f32>();
+    let mut smaller = brick;
+    for p in &mut smaller.positions {
+        *p = centre + (*p - centre) * 0.92;
+    }
+    let small = PoseModel::new(Arc::new(smaller), &SymmetrySpec::None);
+    let e = evidence(&mut renderer, &small, &frame, Some(&mask), &truth);
+    println!("8 % smaller {e:?} spill {:.2}", e.spill());
+    assert_eq!(e.ring_on_support, 0, "{e:?}");
+    assert!(
+        matches!(
+            Thresholds::REGISTER.check(&e, true, 0.9),
+            Err(superpose::pose::verify::Refusal::Overflow { .. })
+        ),
+        "{e:?}"
+    );
+}

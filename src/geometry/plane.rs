@@ -3,6 +3,8 @@
 
 use nalgebra::{Point3, Vector3};
 
+use super::Intrinsics;
+use crate::imaging::DepthImage;
 use crate::rng::Rng;
 
 /// The plane `normal · p = offset` (unit normal).
@@ -65,6 +67,75 @@ pub fn ransac(
         }
     }
     best
+}
+
+/// The plane the parts around `center` stand on (the table, a bin's floor), from the measured
+/// depth within 2.5 × `radius_px` of it (pixels), with its band's half-width: at least
+/// `base_tolerance_m`, wider for noisy depth (2.5 robust σ of the points near the plane). The
+/// normal points towards the camera, so a positive distance is in front of the support.
+/// `None` where no plane holds a good share of the surroundings.
+pub fn support(
+    k: &Intrinsics,
+    depth: &DepthImage,
+    center: (f64, f64),
+    radius_px: f64,
+    base_tolerance_m: f32,
+) -> Option<(Plane, f32)> {
+    let mut pts = Vec::new();
+    let r = (radius_px * 2.5).max(20.0);
+    let step = ((r / 40.0).ceil() as i64).max(1);
+    let (cx, cy) = (center.0 as i64, center.1 as i64);
+    let ri = r as i64;
+    for y in (cy - ri..=cy + ri).step_by(step as usize) {
+        for x in (cx - ri..=cx + ri).step_by(step as usize) {
+            if x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
+                continue;
+            }
+            if let Some(z) = depth.get(x as u32, y as u32) {
+                pts.push(k.back_project(x as f64, y as f64, z as f64).cast::<f32>());
+            }
+        }
+    }
+    let base = base_tolerance_m;
+    let mut rng = Rng::new(pts.len() as u64);
+    let mut candidates = pts;
+    // The support is the plane with the parts in front of it: a plane through the tops of
+    // several parts has the floor behind it, so look again behind it (twice at most).
+    for _ in 0..3 {
+        let (plane, inliers) = ransac(&candidates, base, 80, &mut rng)?;
+        // A support plane holds a good share of the surroundings.
+        if inliers * 5 <= candidates.len() {
+            return None;
+        }
+        // Noise grows with z²: widen the band to 2.5 robust σ of the points near the plane.
+        let mut res: Vec<f32> = candidates
+            .iter()
+            .map(|p| plane.distance(p).abs())
+            .filter(|d| *d <= 2.0 * base)
+            .collect();
+        let mid = res.len() / 2;
+        let mad = *res.select_nth_unstable_by(mid, f32::total_cmp).1;
+        let tol = (2.5 * 1.4826 * mad).max(base);
+        // Towards the camera (the origin, at distance -offset).
+        let plane = if plane.offset >= 0.0 {
+            Plane {
+                normal: -plane.normal,
+                offset: -plane.offset,
+            }
+        } else {
+            plane
+        };
+        let behind: Vec<Point3<f32>> = candidates
+            .iter()
+            .filter(|p| plane.distance(p) < -tol)
+            .copied()
+            .collect();
+        if behind.len() * 7 < candidates.len() {
+            return Some((plane, tol));
+        }
+        candidates = behind;
+    }
+    None
 }
 
 #[cfg(test)]

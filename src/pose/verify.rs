@@ -8,10 +8,13 @@
 
 use serde::Serialize;
 
+use nalgebra::Point3;
+
 use super::PoseModel;
-use super::score::{depth_tolerance, render_window};
+use super::score::{Window, depth_tolerance, render_window};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
+use crate::geometry::plane::{self, Plane};
 use crate::imaging::Mask;
 use crate::render::Renderer;
 
@@ -42,6 +45,9 @@ pub struct Evidence {
     /// Ring pixels whose measurement continues the rendered surface next to them: the object
     /// extends beyond the pose's silhouette (a larger look-alike, or a pose too far).
     pub ring_spill: usize,
+    /// Ring pixels that would spill but lie on the plane the posed part stands on (the table
+    /// at the foot of a box): the support, not the part, goes on there. Not in `ring_spill`.
+    pub ring_on_support: usize,
     /// IoU of the visible silhouette (rendered, minus the pixels in front) with the mask.
     pub mask_iou: Option<f64>,
     /// The mask's area over the visible silhouette's.
@@ -141,6 +147,7 @@ pub fn evidence(
         }
     }
     // The ring outside the outline, against the nearest rendered depth (3 × 3).
+    let mut spilled = Vec::new();
     for j in 0..w.side {
         for i in 0..w.side {
             let (x, y) = (w.x0 + i, w.y0 + j);
@@ -157,8 +164,21 @@ pub fn evidence(
             };
             if let Some(zo) = frame.depth.get(x as u32, y as u32) {
                 e.ring += 1;
-                e.ring_spill += usize::from((zo - zr).abs() <= spill_tol);
+                if (zo - zr).abs() <= spill_tol {
+                    spilled.push((x, y, zo));
+                }
             }
+        }
+    }
+    let support = match spilled.is_empty() {
+        true => None,
+        false => standing_on(frame, &w, spill_tol),
+    };
+    for (x, y, zo) in spilled {
+        let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();
+        match support {
+            Some((plane, band)) if plane.distance(&q).abs() <= band => e.ring_on_support += 1,
+            _ => e.ring_spill += 1,
         }
     }
     if let Some(m) = mask {
@@ -167,6 +187,32 @@ pub fn evidence(
         e.mask_ratio = Some(area as f64 / visible.max(1) as f64);
     }
     e
+}
+
+/// The plane the posed part stands on, with its band, when the part clearly stands out of
+/// it: most of the rendered surface more than two bands in front of it and hardly any behind
+/// it. `None` for a flat part on it (its top face within two bands: a thin look-alike's face
+/// could then pass for the table) or a pose sunk into it.
+fn standing_on(frame: &RgbdFrame, w: &Window, band_m: f32) -> Option<(Plane, f32)> {
+    let k = &frame.intrinsics;
+    let half = w.side as f64 / 2.0;
+    let centre = (w.x0 as f64 + half, w.y0 as f64 + half);
+    let (plane, band) = plane::support(k, &frame.depth, centre, half, band_m)?;
+    let mut heights: Vec<f32> = (0..w.side * w.side)
+        .filter(|&n| w.depth[n as usize] > 0.0)
+        .map(|n| {
+            let (i, j) = (n % w.side, n / w.side);
+            let z = w.depth[n as usize] as f64;
+            let p = k.back_project((w.x0 + i) as f64, (w.y0 + j) as f64, z);
+            plane.distance(&p.cast())
+        })
+        .collect();
+    if heights.is_empty() {
+        return None;
+    }
+    heights.sort_by(f32::total_cmp);
+    let quantile = |q: f64| heights[((heights.len() - 1) as f64 * q) as usize];
+    (quantile(0.5) > 2.0 * band && quantile(0.1) > -band).then_some((plane, band))
 }
 
 /// The least evidence a pose must have to be published (chosen on the development corpus:
@@ -184,15 +230,24 @@ pub struct Thresholds {
     /// Least IoU of the visible silhouette with the segmenter's mask, when there is one: a
     /// pose sunk behind other parts, whose measurement lies in front, explains none of it.
     pub min_mask_iou: f64,
+    /// Most area of the segmenter's mask over the pose's visible silhouette, when there is a
+    /// mask: the segment of a larger look-alike overflows the pose of the smaller part there
+    /// (8 % larger: area 1.18, on real YCB-V depth 1.19). Right registrations on the
+    /// no-verify corpora: median 1.03, 95 % ≤ 1.06, 99 % ≤ 1.11–1.28 (a refused one is
+    /// retried).
+    pub max_mask_ratio: f64,
     /// Most fraction of the ring just outside the silhouette where the measured surface goes
     /// on: a pose on a larger look-alike leaves its outline all around.
     pub max_spill: f64,
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
     /// pose sunk behind the surfaces the camera sees. A registration must see its part.
     pub max_front: f64,
-    /// Least published confidence ([`confidence`]). For a registration it comes from the
-    /// corpus's calibration: a thin gear's look-alike registered at 0.67 where every check
-    /// above passed; 0.7 keeps 96.9 % of the right registrations (a refused one is retried).
+    /// Least published confidence ([`confidence`]). For a registration: 0.5. On the
+    /// no-verify corpora no wrong registration passes the checks above at any confidence
+    /// (2 960 right ones do, 1 % of them below 0.43); at 0.7 (an earlier corpus, before the
+    /// spill check, had a thin gear's look-alike at 0.67) the final corpus refused 57 poses on
+    /// the confidence alone, all right (0.45–0.69), and right poses on real YCB-V depth score
+    /// 0.52–0.64 (their rims lose 1–2 px to the sensor's depth-to-colour registration).
     pub min_confidence: f64,
 }
 
@@ -204,9 +259,10 @@ impl Thresholds {
         max_free_space: 0.07,
         min_coverage: 0.25,
         min_mask_iou: 0.4,
+        max_mask_ratio: 1.15,
         max_spill: 0.72,
         max_front: 0.3,
-        min_confidence: 0.7,
+        min_confidence: 0.5,
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
@@ -217,6 +273,7 @@ impl Thresholds {
         max_free_space: 0.25,
         min_coverage: 0.25,
         min_mask_iou: 0.45,
+        max_mask_ratio: f64::INFINITY,
         max_spill: 0.72,
         max_front: 1.0,
         min_confidence: 0.0,
@@ -263,6 +320,11 @@ pub enum Refusal {
         /// Their IoU.
         iou: f64,
     },
+    /// The segment is larger than the pose's visible silhouette (a larger look-alike).
+    Overflow {
+        /// The mask's area over the silhouette's.
+        ratio: f64,
+    },
 }
 
 impl std::fmt::Display for Refusal {
@@ -296,6 +358,11 @@ impl std::fmt::Display for Refusal {
                 fraction * 100.0
             ),
             Refusal::NoSegment => write!(f, "no segment of the part to confirm the pose"),
+            Refusal::Overflow { ratio } => write!(
+                f,
+                "the segment is {:.0} % larger than the silhouette",
+                (ratio - 1.0) * 100.0
+            ),
             Refusal::Mask { iou } => write!(
                 f,
                 "the silhouette agrees with the segment at IoU {iou:.2} only"
@@ -311,6 +378,7 @@ impl Thresholds {
         max_free_space: 1.0,
         min_coverage: 0.0,
         min_mask_iou: 0.0,
+        max_mask_ratio: f64::INFINITY,
         max_spill: 1.0,
         max_front: 1.0,
         min_confidence: 0.0,
@@ -342,6 +410,9 @@ impl Thresholds {
         }
         if let Some(iou) = e.mask_iou.filter(|&i| i < self.min_mask_iou) {
             return Err(Refusal::Mask { iou });
+        }
+        if let Some(ratio) = e.mask_ratio.filter(|&r| r > self.max_mask_ratio) {
+            return Err(Refusal::Overflow { ratio });
         }
         if e.rim_agreement() < self.min_rim_agreement {
             return Err(Refusal::Rim {

@@ -24,7 +24,6 @@ use super::{NoMask, Prompt, Segmentation, Segmenter};
 use crate::frame::RgbdFrame;
 use crate::geometry::plane::{self, Plane};
 use crate::imaging::Mask;
-use crate::rng::Rng;
 
 /// Settings of the depth segmenter.
 #[derive(Clone, Debug)]
@@ -72,55 +71,13 @@ impl DepthSegmenter {
         center: (f64, f64),
         radius_px: f64,
     ) -> Option<(Plane, f32)> {
-        let k = &frame.intrinsics;
-        let mut pts = Vec::new();
-        let r = (radius_px * 2.5).max(20.0);
-        let step = ((r / 40.0).ceil() as i64).max(1);
-        let (cx, cy) = (center.0 as i64, center.1 as i64);
-        let ri = r as i64;
-        for y in (cy - ri..=cy + ri).step_by(step as usize) {
-            for x in (cx - ri..=cx + ri).step_by(step as usize) {
-                if x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
-                    continue;
-                }
-                if let Some(z) = frame.depth.get(x as u32, y as u32) {
-                    pts.push(k.back_project(x as f64, y as f64, z as f64).cast::<f32>());
-                }
-            }
-        }
-        let base = self.params.plane_tolerance_m;
-        let mut rng = Rng::new(pts.len() as u64);
-        let mut candidates = pts;
-        // The support is the plane with the parts in front of it: a plane through the tops of
-        // several parts has the floor behind it, so look again behind it (twice at most).
-        for _ in 0..3 {
-            let (plane, inliers) = plane::ransac(&candidates, base, 80, &mut rng)?;
-            // A support plane holds a good share of the surroundings.
-            if inliers * 5 <= candidates.len() {
-                return None;
-            }
-            // Noise grows with z²: widen the band to 2.5 robust σ of the points near the plane.
-            let mut res: Vec<f32> = candidates
-                .iter()
-                .map(|p| plane.distance(p).abs())
-                .filter(|d| *d <= 2.0 * base)
-                .collect();
-            let mid = res.len() / 2;
-            let mad = *res.select_nth_unstable_by(mid, f32::total_cmp).1;
-            let tol = (2.5 * 1.4826 * mad).max(base);
-            // Orient the normal towards the camera (the origin): behind = farther along it.
-            let toward = if plane.offset < 0.0 { 1.0 } else { -1.0 };
-            let behind: Vec<Point3<f32>> = candidates
-                .iter()
-                .filter(|p| toward * plane.distance(p) < -tol)
-                .copied()
-                .collect();
-            if behind.len() * 7 < candidates.len() {
-                return Some((plane, tol));
-            }
-            candidates = behind;
-        }
-        None
+        plane::support(
+            &frame.intrinsics,
+            &frame.depth,
+            center,
+            radius_px,
+            self.params.plane_tolerance_m,
+        )
     }
 
     /// Grows the region from `seeds` (pixels).
