@@ -4,8 +4,14 @@
 //! flank, tip arc, flank, root arc; a short fillet joins the root circle to the base circle when
 //! the root lies inside it), so every ring of the mesh (outline, bore, hub) shares the same
 //! angles and the faces between rings are simple strips: no polygon triangulation, no cracks.
-//! The gear axis is +z through the origin, the face width spans z ∈ [−w/2, w/2] and a hub, if
-//! any, stands on the +z face. Outer diameter = (teeth + 2) × module.
+//! The gear axis is +z through the gear's centre, the face width spans z ∈ [−w/2, w/2] and a
+//! hub, if any, stands on the +z face. Outer diameter = (teeth + 2) × module.
+//!
+//! What a real gear's CAD has besides (each optional): a keyway in the bore (it leaves a gear
+//! without rotational symmetry: one turn, and the flip about the keyway's axis), a chamfer on
+//! the outline's edges, a finer tessellation (`detail`: 30 000–60 000 triangles, as a CAD
+//! library's export), and an origin off the gear's centre (the file's coordinates are the
+//! gear's plus `origin_offset_m`).
 
 use std::f64::consts::{PI, TAU};
 use std::io::Write;
@@ -29,6 +35,14 @@ pub struct GearParams {
     pub hub: Option<(f64, f64)>,
     /// Pressure angle, degrees (20 is the standard).
     pub pressure_angle_deg: f64,
+    /// Keyway `(width, depth)` in metres, cut into the bore at +x, if any.
+    pub keyway: Option<(f64, f64)>,
+    /// Chamfer of the outline's edges on both faces, metres (0: sharp).
+    pub chamfer_m: f64,
+    /// Tessellation: points per tooth and rows of the side walls, times this (1..=8).
+    pub detail: u32,
+    /// Where the gear's centre lies in the file's coordinates, metres.
+    pub origin_offset_m: [f64; 3],
 }
 
 impl GearParams {
@@ -41,6 +55,10 @@ impl GearParams {
             bore_m,
             hub: None,
             pressure_angle_deg: 20.0,
+            keyway: None,
+            chamfer_m: 0.0,
+            detail: 1,
+            origin_offset_m: [0.0; 3],
         }
     }
 
@@ -65,7 +83,9 @@ impl GearParams {
         if !(self.bore_m.is_finite() && self.bore_m >= 0.0) {
             return Err("bore must be zero or positive".into());
         }
-        let inner_limit = self.hub.map_or(self.root_radius(), |(d, _)| d / 2.0);
+        // The outline's face ring is drawn in by the chamfer.
+        let root_inside = self.root_radius() - self.chamfer_m.max(0.0);
+        let inner_limit = self.hub.map_or(root_inside, |(d, _)| d / 2.0);
         if self.bore_m / 2.0 >= inner_limit * 0.98 {
             return Err(format!(
                 "bore {:.2} mm leaves no material inside {:.2} mm",
@@ -74,7 +94,7 @@ impl GearParams {
             ));
         }
         if let Some((d, h)) = self.hub
-            && !(d > self.bore_m && d / 2.0 < self.root_radius() && h > 0.0)
+            && !(d > self.bore_m && d / 2.0 < root_inside && h > 0.0)
         {
             return Err(
                 "hub must be wider than the bore, inside the root circle, with positive height"
@@ -84,16 +104,46 @@ impl GearParams {
         if !(5.0..=35.0).contains(&self.pressure_angle_deg) {
             return Err("pressure angle must be 5..35 degrees".into());
         }
+        if let Some((w, d)) = self.keyway {
+            if self.bore_m <= 0.0 {
+                return Err("a keyway needs a bore".into());
+            }
+            if !(w > 0.0 && d > 0.0 && w < self.bore_m) {
+                return Err("keyway width must be positive and narrower than the bore".into());
+            }
+            if self.bore_m / 2.0 + d >= inner_limit * 0.98 {
+                return Err(format!(
+                    "keyway {:.2} mm deep leaves no material inside {:.2} mm",
+                    d * 1e3,
+                    inner_limit * 2e3
+                ));
+            }
+        }
+        let chamfer_limit = (self.width_m / 2.0).min(self.module_m / 2.0);
+        if !(self.chamfer_m >= 0.0 && self.chamfer_m < chamfer_limit) {
+            return Err(format!(
+                "chamfer must be 0 or less than {:.2} mm (half the width and the module)",
+                chamfer_limit * 1e3
+            ));
+        }
+        if !(1..=8).contains(&self.detail) {
+            return Err("detail must be 1..=8".into());
+        }
+        if self.origin_offset_m.iter().any(|v| !v.is_finite()) {
+            return Err("origin offset must be finite".into());
+        }
         Ok(())
     }
 
-    /// The discrete symmetries as 4×4 transforms (metres): rotations by 360°/teeth about z,
-    /// and without a hub also the half-turns about in-plane axes through tooth centres (the
-    /// gear is the same seen from either face). Identity excluded.
+    /// The discrete symmetries as 4×4 transforms (metres, the file's coordinates): rotations
+    /// by 360°/teeth about the axis, and without a hub also the half-turns about in-plane axes
+    /// through tooth centres (the gear is the same seen from either face); with a keyway only
+    /// the half-turn about the keyway's axis is left. Identity excluded.
     pub fn symmetries(&self) -> Vec<Matrix4<f64>> {
         let mut out = Vec::new();
         let flip = Rotation3::from_axis_angle(&Vector3::x_axis(), PI);
-        for k in 0..self.teeth {
+        let turns = if self.keyway.is_some() { 1 } else { self.teeth };
+        for k in 0..turns {
             let rz =
                 Rotation3::from_axis_angle(&Vector3::z_axis(), TAU * k as f64 / self.teeth as f64);
             if k > 0 {
@@ -103,7 +153,19 @@ impl GearParams {
                 out.push((rz * flip).to_homogeneous());
             }
         }
-        out
+        // About the gear's centre: T · S · T⁻¹ in the file's coordinates.
+        let t = Matrix4::new_translation(&Vector3::from(self.origin_offset_m));
+        let t_inv = Matrix4::new_translation(&-Vector3::from(self.origin_offset_m));
+        out.into_iter().map(|s| t * s * t_inv).collect()
+    }
+
+    /// The bore's radius at angle `a`: the keyway's bottom across its width at +x.
+    fn bore_radius_at(&self, a: f64) -> f64 {
+        let r = self.bore_m / 2.0;
+        match self.keyway {
+            Some((w, d)) if a.cos() > 0.0 && (r * a.sin()).abs() < w / 2.0 => r + d,
+            _ => r,
+        }
     }
 }
 
@@ -133,7 +195,8 @@ fn outline(p: &GearParams) -> Vec<(f64, f64)> {
         psi_start
     };
     let psi_tip = psi(ra).max(0.05 * half_pitch);
-    let (n_root, n_flank, n_tip) = (3, 7, 3);
+    let d = p.detail as usize;
+    let (n_root, n_flank, n_tip) = (3 * d, 6 * d + 1, 3 * d);
     let mut pts = Vec::new();
     for k in 0..p.teeth {
         let c = TAU * k as f64 / z;
@@ -188,27 +251,48 @@ pub fn spur_gear(p: &GearParams) -> Result<Mesh, String> {
         return Err("teeth too pointed or too crowded for this module and pressure angle".into());
     }
     let mut positions: Vec<Point3<f32>> = Vec::new();
-    let ring = |positions: &mut Vec<Point3<f32>>, radius: Option<f64>, z: f64| {
-        ring_at(positions, &outline, radius, z)
-    };
-    let h = p.width_m / 2.0;
-    let out_bot = ring(&mut positions, None, -h);
-    let out_top = ring(&mut positions, None, h);
     let mut triangles = Vec::new();
-    wall(&mut triangles, &out_bot, &out_top, true);
-    let bore_r = p.bore_m / 2.0;
+    // Rings at one height: the outline drawn `inset` inwards, a circle, or the bore.
+    let shape = |positions: &mut Vec<Point3<f32>>, inset: f64, z: f64| {
+        ring_at(positions, &outline, |_, r| r - inset, z)
+    };
+    let circle = |positions: &mut Vec<Point3<f32>>, radius: f64, z: f64| {
+        ring_at(positions, &outline, |_, _| radius, z)
+    };
+    let bore = |positions: &mut Vec<Point3<f32>>, z: f64| {
+        ring_at(positions, &outline, |a, _| p.bore_radius_at(a), z)
+    };
+    let rows = p.detail as usize;
+    let h = p.width_m / 2.0;
+    let c = p.chamfer_m;
+    // The outline's wall: the faces' rings drawn in by the chamfer, the full outline `c` in
+    // from each face, and `rows` strips between.
+    let out_bot = shape(&mut positions, c, -h);
+    let out_top = shape(&mut positions, c, h);
+    let mut wall_rings = vec![out_bot.clone()];
+    if c > 0.0 {
+        wall_rings.push(shape(&mut positions, 0.0, -h + c));
+    }
+    for k in 1..rows {
+        let z = -(h - c) + 2.0 * (h - c) * k as f64 / rows as f64;
+        wall_rings.push(shape(&mut positions, 0.0, z));
+    }
+    if c > 0.0 {
+        wall_rings.push(shape(&mut positions, 0.0, h - c));
+    }
+    wall_rings.push(out_top.clone());
+    for pair in wall_rings.windows(2) {
+        wall(&mut triangles, &pair[0], &pair[1], true);
+    }
+    let has_bore = p.bore_m > 0.0;
     let top_z = h + p.hub.map_or(0.0, |(_, hh)| hh);
     // Inner edge of the +z face: the hub's foot, or the bore at the face.
     let (face_inner, bore_top) = match p.hub {
         Some((d, hh)) => {
-            let foot = ring(&mut positions, Some(d / 2.0), h);
-            let hub_top = ring(&mut positions, Some(d / 2.0), h + hh);
+            let foot = circle(&mut positions, d / 2.0, h);
+            let hub_top = circle(&mut positions, d / 2.0, h + hh);
             wall(&mut triangles, &foot, &hub_top, true);
-            let inner_top = if bore_r > 0.0 {
-                Some(ring(&mut positions, Some(bore_r), top_z))
-            } else {
-                None
-            };
+            let inner_top = has_bore.then(|| bore(&mut positions, top_z));
             cap(
                 &mut triangles,
                 &mut positions,
@@ -220,11 +304,7 @@ pub fn spur_gear(p: &GearParams) -> Result<Mesh, String> {
             (foot, inner_top)
         }
         None => {
-            let inner_top = if bore_r > 0.0 {
-                Some(ring(&mut positions, Some(bore_r), h))
-            } else {
-                None
-            };
+            let inner_top = has_bore.then(|| bore(&mut positions, h));
             (out_top.clone(), inner_top)
         }
     };
@@ -240,11 +320,7 @@ pub fn spur_gear(p: &GearParams) -> Result<Mesh, String> {
             true,
         );
     }
-    let bore_bot = if bore_r > 0.0 {
-        Some(ring(&mut positions, Some(bore_r), -h))
-    } else {
-        None
-    };
+    let bore_bot = has_bore.then(|| bore(&mut positions, -h));
     cap(
         &mut triangles,
         &mut positions,
@@ -254,7 +330,21 @@ pub fn spur_gear(p: &GearParams) -> Result<Mesh, String> {
         false,
     );
     if let (Some(bot), Some(top)) = (&bore_bot, &bore_top) {
-        wall(&mut triangles, bot, top, false);
+        let mut bore_rings = vec![bot.clone()];
+        for k in 1..rows {
+            bore_rings.push(bore(
+                &mut positions,
+                -h + (top_z + h) * k as f64 / rows as f64,
+            ));
+        }
+        bore_rings.push(top.clone());
+        for pair in bore_rings.windows(2) {
+            wall(&mut triangles, &pair[0], &pair[1], false);
+        }
+    }
+    let offset = Vector3::from(p.origin_offset_m).cast::<f32>();
+    for q in &mut positions {
+        *q += offset;
     }
     Ok(Mesh::from_triangles(
         &format!("spur gear z={} m={} mm", p.teeth, p.module_m * 1e3),
@@ -263,17 +353,17 @@ pub fn spur_gear(p: &GearParams) -> Result<Mesh, String> {
     ))
 }
 
-/// Adds one ring of vertices at height `z`: the outline itself, or a circle of `radius` at the
-/// outline's angles.
+/// Adds one ring of vertices at height `z`, one per outline angle, at the radius
+/// `radius(angle, outline radius)`.
 fn ring_at(
     positions: &mut Vec<Point3<f32>>,
     outline: &[(f64, f64)],
-    radius: Option<f64>,
+    radius: impl Fn(f64, f64) -> f64,
     z: f64,
 ) -> Vec<u32> {
     let base = positions.len() as u32;
     for &(a, r) in outline {
-        let rr = radius.unwrap_or(r);
+        let rr = radius(a, r);
         positions.push(Point3::new(
             (rr * a.cos()) as f32,
             (rr * a.sin()) as f32,
@@ -360,6 +450,18 @@ pub fn write_obj(mesh: &Mesh, p: &GearParams, path: &Path, rgb: [f32; 3]) -> std
             h * 1e3
         ))
     )?;
+    let [ox, oy, oz] = p.origin_offset_m.map(|v| v * 1e3);
+    writeln!(
+        s,
+        "# hw-sim-gear-cad keyway={} chamfer_mm={} detail={} origin_mm={ox},{oy},{oz}",
+        p.keyway.map_or("none".to_string(), |(w, d)| format!(
+            "{}x{}",
+            w * 1e3,
+            d * 1e3
+        )),
+        p.chamfer_m * 1e3,
+        p.detail,
+    )?;
     writeln!(s, "mtllib {mtl_name}\no gear\nusemtl gear_steel")?;
     for v in &mesh.positions {
         writeln!(
@@ -384,11 +486,31 @@ pub fn write_obj(mesh: &Mesh, p: &GearParams, path: &Path, rgb: [f32; 3]) -> std
 /// Reads the `# hw-sim-gear` header of an OBJ written by [`write_obj`].
 pub fn read_params(path: &Path) -> Option<GearParams> {
     let text = std::fs::read_to_string(path).ok()?;
-    let line = text
-        .lines()
-        .take(5)
-        .find(|l| l.starts_with("# hw-sim-gear "))?;
+    let head: Vec<&str> = text.lines().take(5).collect();
+    let line = head.iter().find(|l| l.starts_with("# hw-sim-gear "))?;
+    let cad = head.iter().find(|l| l.starts_with("# hw-sim-gear-cad "));
     let mut p = GearParams::new(0, 0.0, 0.0, 0.0);
+    let pair = |v: &str, sep: char| -> Option<(f64, f64)> {
+        let (a, b) = v.split_once(sep)?;
+        Some((a.parse::<f64>().ok()? * 1e-3, b.parse::<f64>().ok()? * 1e-3))
+    };
+    for kv in cad.map_or("", |l| l).split_whitespace().skip(2) {
+        let (k, v) = kv.split_once('=')?;
+        match k {
+            "keyway" if v != "none" => p.keyway = Some(pair(v, 'x')?),
+            "chamfer_mm" => p.chamfer_m = v.parse::<f64>().ok()? * 1e-3,
+            "detail" => p.detail = v.parse().ok()?,
+            "origin_mm" => {
+                let xyz: Vec<f64> = v
+                    .split(',')
+                    .map(|c| c.parse::<f64>().ok())
+                    .collect::<Option<_>>()?;
+                let [x, y, z] = <[f64; 3]>::try_from(xyz).ok()?;
+                p.origin_offset_m = [x * 1e-3, y * 1e-3, z * 1e-3];
+            }
+            _ => {}
+        }
+    }
     for kv in line.split_whitespace().skip(2) {
         let (k, v) = kv.split_once('=')?;
         match k {
@@ -396,10 +518,7 @@ pub fn read_params(path: &Path) -> Option<GearParams> {
             "module_mm" => p.module_m = v.parse::<f64>().ok()? * 1e-3,
             "width_mm" => p.width_m = v.parse::<f64>().ok()? * 1e-3,
             "bore_mm" => p.bore_m = v.parse::<f64>().ok()? * 1e-3,
-            "hub" if v != "none" => {
-                let (d, h) = v.split_once('x')?;
-                p.hub = Some((d.parse::<f64>().ok()? * 1e-3, h.parse::<f64>().ok()? * 1e-3));
-            }
+            "hub" if v != "none" => p.hub = Some(pair(v, 'x')?),
             _ => {}
         }
     }
@@ -511,8 +630,97 @@ mod tests {
         }
     }
 
+    /// What a real gear's CAD has: a keyway, chamfers, a fine tessellation, an origin off the
+    /// centre. Still watertight and outward; 30 000–60 000 triangles at detail 3; the
+    /// parameters survive the OBJ header; the keyway leaves only the flip about its axis, which
+    /// (moved with the origin) maps the mesh onto itself, and a turn by one tooth does not.
+    #[test]
+    fn cad_features_keep_the_mesh_closed_and_break_the_symmetry() {
+        let p = GearParams {
+            keyway: Some((0.002, 0.001)),
+            chamfer_m: 0.0004,
+            detail: 3,
+            origin_offset_m: [0.012, -0.005, 0.003],
+            ..GearParams::new(40, 0.001, 0.006, 0.008)
+        };
+        let m = spur_gear(&p).unwrap();
+        check_watertight(&m);
+        assert!(signed_volume(&m) > 0.0, "outward orientation");
+        assert!(
+            (30_000..=60_000).contains(&m.triangles.len()),
+            "{} triangles",
+            m.triangles.len()
+        );
+        let (lo, hi) = m.bbox();
+        let centre = (lo.coords + hi.coords).cast::<f64>() / 2.0;
+        assert!((centre - nalgebra::Vector3::new(0.012, -0.005, 0.003)).norm() < 5e-4);
+        let tmp = std::env::temp_dir().join(format!("hw-sim-cad-{}.obj", std::process::id()));
+        write_obj(&m, &p, &tmp, [0.5; 3]).unwrap();
+        assert_eq!(read_params(&tmp), Some(p));
+        let syms = p.symmetries();
+        assert_eq!(syms.len(), 1, "only the flip about the keyway's axis");
+        let key = |q: &Point3<f64>| {
+            (
+                (q.x * 1e6).round() as i64,
+                (q.y * 1e6).round() as i64,
+                (q.z * 1e6).round() as i64,
+            )
+        };
+        let set: std::collections::HashSet<_> =
+            m.positions.iter().map(|q| key(&q.cast())).collect();
+        let on_mesh = |t: &Matrix4<f64>| {
+            m.positions.iter().step_by(11).all(|q| {
+                let k = key(&t.transform_point(&q.cast::<f64>()));
+                (-2..=2).any(|dx| {
+                    (-2..=2)
+                        .any(|dy| (-2..=2).any(|dz| set.contains(&(k.0 + dx, k.1 + dy, k.2 + dz))))
+                })
+            })
+        };
+        assert!(on_mesh(&syms[0]), "the flip maps the mesh onto itself");
+        let o = Matrix4::new_translation(&nalgebra::Vector3::from(p.origin_offset_m));
+        let one_tooth = o
+            * Rotation3::from_axis_angle(&Vector3::z_axis(), TAU / 40.0).to_homogeneous()
+            * o.try_inverse().unwrap();
+        assert!(!on_mesh(&one_tooth), "a tooth's turn moves the keyway");
+        let _ = std::fs::remove_file(&tmp);
+        let _ = std::fs::remove_file(tmp.with_extension("mtl"));
+    }
+
     #[test]
     fn bad_dimensions_are_refused() {
+        for (p, why) in [
+            (
+                GearParams {
+                    keyway: Some((0.002, 0.001)),
+                    ..GearParams::new(20, 0.001, 0.005, 0.0)
+                },
+                "keyway without a bore",
+            ),
+            (
+                GearParams {
+                    keyway: Some((0.002, 0.007)),
+                    ..GearParams::new(20, 0.001, 0.005, 0.005)
+                },
+                "keyway through the root",
+            ),
+            (
+                GearParams {
+                    chamfer_m: 0.003,
+                    ..GearParams::new(20, 0.001, 0.005, 0.0)
+                },
+                "chamfer over half the width",
+            ),
+            (
+                GearParams {
+                    detail: 9,
+                    ..GearParams::new(20, 0.001, 0.005, 0.0)
+                },
+                "detail 9",
+            ),
+        ] {
+            assert!(spur_gear(&p).is_err(), "{why}");
+        }
         assert!(spur_gear(&GearParams::new(3, 0.001, 0.005, 0.0)).is_err());
         assert!(spur_gear(&GearParams::new(20, 0.001, 0.005, 0.03)).is_err());
         assert!(spur_gear(&GearParams::new(20, -1.0, 0.005, 0.0)).is_err());

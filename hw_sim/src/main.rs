@@ -44,6 +44,18 @@ enum Command {
         /// Hub height above the face, mm.
         #[arg(long, requires = "hub_diameter")]
         hub_height: Option<f64>,
+        /// Keyway in the bore, `WIDTHxDEPTH` mm (breaks the rotational symmetry).
+        #[arg(long)]
+        keyway: Option<String>,
+        /// Chamfer of the outline's edges, mm.
+        #[arg(long, default_value_t = 0.0)]
+        chamfer: f64,
+        /// Tessellation, 1–8: detail 3 on a 40-tooth gear gives ~45 000 triangles.
+        #[arg(long, default_value_t = 1)]
+        detail: u32,
+        /// The gear's centre in the file's coordinates, `X,Y,Z` mm (an origin off the part).
+        #[arg(long)]
+        origin: Option<String>,
         /// Output OBJ file.
         #[arg(long)]
         out: PathBuf,
@@ -124,12 +136,40 @@ fn run(cli: Cli) -> Result<()> {
             bore,
             hub_diameter,
             hub_height,
+            keyway,
+            chamfer,
+            detail,
+            origin,
             out,
         } => {
+            let numbers =
+                |text: &str, sep: char, n: usize, what: &str| -> anyhow::Result<Vec<f64>> {
+                    let v: Vec<f64> = text
+                        .split(sep)
+                        .map(|c| c.trim().parse::<f64>())
+                        .collect::<Result<_, _>>()
+                        .map_err(|_| anyhow::anyhow!("{what} {text:?}: not numbers"))?;
+                    anyhow::ensure!(v.len() == n, "{what} {text:?}: {n} numbers expected");
+                    Ok(v.into_iter().map(|x| x * 1e-3).collect())
+                };
+            let keyway = keyway
+                .map(|k| numbers(&k, 'x', 2, "--keyway").map(|v| (v[0], v[1])))
+                .transpose()?;
+            let origin_offset_m = match origin {
+                Some(o) => {
+                    let v = numbers(&o, ',', 3, "--origin")?;
+                    [v[0], v[1], v[2]]
+                }
+                None => [0.0; 3],
+            };
             let p = GearParams {
                 hub: hub_diameter
                     .zip(hub_height)
                     .map(|(d, h)| (d * 1e-3, h * 1e-3)),
+                keyway,
+                chamfer_m: chamfer * 1e-3,
+                detail,
+                origin_offset_m,
                 ..GearParams::new(teeth, module * 1e-3, width * 1e-3, bore * 1e-3)
             };
             let mesh = gear::spur_gear(&p)
@@ -138,12 +178,12 @@ fn run(cli: Cli) -> Result<()> {
             gear::write_obj(&mesh, &p, &out, [0.62, 0.64, 0.68])
                 .with_context(|| format!("writing {}", out.display()))?;
             println!(
-                "{}: {} teeth, module {module} mm, outer diameter {:.2} mm, {} triangles, {}-fold symmetry",
+                "{}: {} teeth, module {module} mm, outer diameter {:.2} mm, {} triangles, {} symmetries besides the identity",
                 out.display(),
                 teeth,
                 p.outer_diameter_m() * 1e3,
                 mesh.triangles.len(),
-                teeth
+                p.symmetries().len()
             );
         }
         Command::Render {

@@ -428,6 +428,23 @@ impl Mesh {
             .sum()
     }
 
+    /// The surface's centroid (area-weighted, exact: it does not depend on how the surface is
+    /// tessellated, and a symmetry axis of the surface passes through it).
+    pub fn surface_centroid(&self) -> Point3<f64> {
+        let (mut sum, mut area) = (Vector3::zeros(), 0.0);
+        for t in 0..self.triangles.len() {
+            let [a, b, c] = self.corners(t);
+            let w = self.triangle_area(t);
+            sum += w * (a.coords + b.coords + c.coords) / 3.0;
+            area += w;
+        }
+        if area > 0.0 {
+            Point3::from(sum / area)
+        } else {
+            self.bbox_center()
+        }
+    }
+
     /// `n` points drawn uniformly over the surface (triangles chosen by area), reproducibly
     /// from `seed`.
     pub fn sample_surface(&self, n: usize, seed: u64) -> Vec<SurfacePoint> {

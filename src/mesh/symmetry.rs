@@ -187,11 +187,9 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
         sum / n.max(1) as f64
     };
     let baseline = mean_nn(&mut a.iter().copied());
-    let centroid = Point3::from(
-        a.iter()
-            .fold(Vector3::zeros(), |s, p| s + p.coords.cast::<f64>())
-            / a.len() as f64,
-    );
+    // The exact centroid: the samples' mean is off the axis by ~R/√n, which a half turn
+    // doubles into an error the test below cannot tell from a missing symmetry.
+    let centroid = mesh.surface_centroid();
     let mut cov = nalgebra::Matrix3::zeros();
     for p in &a {
         let d = p.coords.cast::<f64>() - centroid.coords;
@@ -218,9 +216,12 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
             return g;
         }
     }
-    // Every order that passes at 1, 2, 3 and N/2 steps of 360°/N (a true N-fold symmetry holds
-    // at every multiple), with its worst error. Orders whose step is only close to the true
-    // one pass at small multiples but fit worse; divisors of the true order fit as well as it.
+    // Every order that passes at 1, 2, 3, 5, 7, N/4, N/3 and N/2 steps of 360°/N (a true N-fold
+    // symmetry holds at every multiple), with its worst error. An order whose step is only
+    // close to the true one passes at small multiples, and at N/2 too when both are even (a
+    // half turn is a symmetry of both: 42-fold passed for a 40-tooth gear), but its error
+    // grows with the multiple until it is half a tooth off; divisors of the true order fit
+    // as well as it.
     // Per axis the best fit wins (the largest order among fits within 3 % of it); across axes
     // the highest order (a plain gear is also 2-fold about an in-plane axis).
     let mut passing: Vec<(u32, Vector3<f64>, f64)> = Vec::new();
@@ -232,7 +233,7 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
                 continue;
             }
             let mut worst = first;
-            for k in [2, 3, n / 2] {
+            for k in [2, 3, 5, 7, n / 4, n / 3, n / 2] {
                 if k > 1 && k < n {
                     worst = worst.max(error(axis, step * k as f64));
                 }

@@ -242,12 +242,12 @@ pub struct Thresholds {
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
     /// pose sunk behind the surfaces the camera sees. A registration must see its part.
     pub max_front: f64,
-    /// Least published confidence ([`confidence`]). For a registration: 0.5. On the
-    /// no-verify corpora no wrong registration passes the checks above at any confidence
-    /// (2 960 right ones do, 1 % of them below 0.43); at 0.7 (an earlier corpus, before the
-    /// spill check, had a thin gear's look-alike at 0.67) the final corpus refused 57 poses on
-    /// the confidence alone, all right (0.45–0.69), and right poses on real YCB-V depth score
-    /// 0.52–0.64 (their rims lose 1–2 px to the sensor's depth-to-colour registration).
+    /// Least published confidence ([`confidence`]). For a registration: 0.7. The checks above
+    /// do not stop every look-alike: in the corpus's clutter a 40-tooth gear's search
+    /// registered a touching look-alike at 0.585 that passed them all (mask ratio 0.78, IoU
+    /// 0.78, spill 0.28; `out/corpus_v7` with 0.5: 70 wrong poses, all that one). It costs
+    /// right poses: 57 in the final corpus (0.45–0.69), and on real YCB-V depth right poses
+    /// score 0.52–0.64 (their rims lose 1–2 px to the sensor's depth-to-colour registration).
     pub min_confidence: f64,
 }
 
@@ -262,7 +262,7 @@ impl Thresholds {
         max_mask_ratio: 1.15,
         max_spill: 0.72,
         max_front: 0.3,
-        min_confidence: 0.5,
+        min_confidence: 0.7,
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
