@@ -237,17 +237,25 @@ fn eval_gt_mask_writes_every_report_key() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("reference.json"));
 }
 
+/// The tooth count and the axis itself: with the samples' mean as the centre a 12-tooth
+/// gear came out 2-fold about an in-plane axis, and 40 chamfered teeth at 52 000 triangles
+/// 42-fold; an axis from the samples' covariance was up to 0.9° off.
 #[test]
 fn auto_symmetry_finds_the_tooth_count() {
-    for (teeth, module, hub) in [
-        (17, 0.0012, None),
-        (20, 0.001, None),
-        (32, 0.0008, Some((0.012, 0.004))),
-        (47, 0.0005, None),
+    for (teeth, module, bore, hub, chamfer, detail) in [
+        (17, 0.0012, 0.003, None, 0.0, 1),
+        (20, 0.001, 0.003, None, 0.0, 1),
+        (32, 0.0008, 0.003, Some((0.012, 0.004)), 0.0, 1),
+        (47, 0.0005, 0.003, None, 0.0, 1),
+        (12, 0.001, 0.008, None, 0.0, 1),
+        (40, 0.001, 0.008, None, 0.0004, 3),
+        (41, 0.001, 0.008, None, 0.0004, 3),
     ] {
         let p = GearParams {
             hub,
-            ..GearParams::new(teeth, module, 0.006, 0.003)
+            chamfer_m: chamfer,
+            detail,
+            ..GearParams::new(teeth, module, 0.006, bore)
         };
         let g = superpose::mesh::symmetry::detect(&spur_gear(&p).unwrap());
         assert_eq!(
@@ -256,7 +264,7 @@ fn auto_symmetry_finds_the_tooth_count() {
             "{teeth} teeth: {}",
             g.description
         );
-        assert!(g.axis.unwrap().z.abs() > 0.999);
+        assert!(g.axis.unwrap().z.abs() > 0.99999, "{}", g.description);
     }
     let real = superpose::mesh::load(&common::gear_obj(), superpose::mesh::Units::Auto).unwrap();
     assert_eq!(

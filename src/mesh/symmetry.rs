@@ -222,7 +222,8 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
     // half turn is a symmetry of both: 42-fold passed for a 40-tooth gear), but its error
     // grows with the multiple until it is half a tooth off; divisors of the true order fit
     // as well as it.
-    // Per axis the best fit wins (the largest order among fits within 3 % of it); across axes
+    // Per axis the best fit wins (the largest order among fits within 10 % of it: the errors of
+    // a true order's many multiples scatter by a few per cent); across axes
     // the highest order (a plain gear is also 2-fold about an in-plane axis).
     let mut passing: Vec<(u32, Vector3<f64>, f64)> = Vec::new();
     for axis in &axes {
@@ -249,7 +250,7 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
         let best_fit = on_axis.iter().map(|p| p.2).fold(f64::INFINITY, f64::min);
         if let Some(p) = on_axis
             .iter()
-            .filter(|p| p.2 <= best_fit * 1.03)
+            .filter(|p| p.2 <= best_fit * 1.10)
             .max_by_key(|p| p.0)
             && best.is_none_or(|b| p.0 > b.0)
         {
