@@ -20,6 +20,7 @@
 //! - [`pipeline`]: the supervised pipeline (tracking, search, rescue, the supervisor's verdicts).
 //! - [`state`]: the stored reference on disk; [`config`]: the checked TOML; [`plc`]: the Modbus
 //!   register map and server.
+//! - [`robot`]: the robot cell — poses in the robot's base frame, rotation conventions.
 //! - At the top: [`assemble`] (the composition root), [`daemon`] (`superpose run`) and [`eval`].
 //!
 //! ```
@@ -53,5 +54,6 @@ pub mod pose;
 pub mod reference;
 pub mod render;
 pub mod rng;
+pub mod robot;
 pub mod segment;
 pub mod state;

@@ -42,6 +42,11 @@ point = [320, 240]
 listen = "127.0.0.1:5020"
 word_order = "little"
 write_allow = ["127.0.0.1", "10.0.0.7"]
+
+[robot]
+convention = "fanuc_wpr"
+camera_position_mm = [812.0, -140.5, 1250.0]
+camera_rotation = [180.0, 0.0, 90.0]
 "#
     .to_string()
 }
@@ -69,6 +74,21 @@ fn a_valid_file_gives_checked_values() {
     assert_eq!(c.enroll.point, Some((320.0, 240.0)));
     assert_eq!(c.modbus.listen.port(), 5020);
     assert_eq!(c.modbus.server.write_allow.len(), 2);
+    let robot = c.robot.expect("[robot]");
+    assert_eq!(robot.convention, superpose::robot::Convention::FanucWpr);
+    let t = robot.camera_in_base.translation() * 1000.0;
+    assert!((t - nalgebra::Vector3::new(812.0, -140.5, 1250.0)).norm() < 1e-9);
+    // W = 180 (about x), then R = 90 (about z): the camera's z axis points down (−z of the
+    // base) and its x axis along the base's y.
+    let r = robot.camera_in_base.rotation_matrix();
+    assert!(
+        (r.column(2) - nalgebra::Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9,
+        "{r}"
+    );
+    assert!(
+        (r.column(0) - nalgebra::Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-9,
+        "{r}"
+    );
     assert_eq!(
         c.modbus.realtime_priority, 10,
         "the server's thread in the FIFO class by default"
@@ -94,7 +114,19 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 12] = [
+    let cases: [(&str, &str, &str, usize); 14] = [
+        (
+            "convention = \"fanuc_wpr\"",
+            "convention = \"abb\"",
+            "robot.convention",
+            22,
+        ),
+        (
+            "camera_rotation = [180.0, 0.0, 90.0]",
+            "camera_rotation = [180.0, 0.0]",
+            "robot.camera_rotation",
+            24,
+        ),
         ("width = 640", "widht = 640", "widht", 5),
         ("units = \"mm\"", "units = \"inch\"", "object.units", 10),
         (

@@ -68,6 +68,11 @@ point = [{x}, {y}]
 listen = "127.0.0.1:5020"
 write_allow = ["127.0.0.1"]
 
+[robot]
+convention = "ur_rotvec"
+camera_position_mm = [400.0, -250.0, 900.0]
+camera_rotation = [3.0, 0.2, 0.0]
+
 [state]
 dir = "{state}"
 "#,
@@ -289,12 +294,16 @@ c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
 assert c.connect()
 for _ in range(3600):  # the part may be out of view: wait for it (hang guard 180 s)
     r = c.read_input_registers(0, count=35, slave=1).registers
-    if r[1] & 8:
+    b = c.read_input_registers(120, count=20, slave=1).registers
+    # The robot block of the same result (its sequence equals registers 4-5).
+    if r[1] & 8 and (b[0], b[1]) == (r[4], r[5]):
         break
     time.sleep(0.05)
-f = lambda i: struct.unpack(">f", struct.pack(">HH", r[i], r[i + 1]))[0]
-print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7], "xyz": [f(10), f(12), f(14)],
-                  "q": [f(16), f(18), f(20), f(22)]}))
+f = lambda regs, i: struct.unpack(">f", struct.pack(">HH", regs[i], regs[i + 1]))[0]
+print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
+                  "xyz": [f(r, 10), f(r, 12), f(r, 14)], "q": [f(r, 16), f(r, 18), f(r, 20), f(r, 22)],
+                  "base_xyz": [f(b, 2), f(b, 4), f(b, 6)], "rotvec": [f(b, 8), f(b, 10), f(b, 12)],
+                  "convention": b[16]}))
 "#;
     let py = python();
     let out = Process::new(&py)
@@ -324,6 +333,23 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7], "xyz": [f(10), f
     let (_, truth) = gt.gt_of(im, 1).unwrap();
     let e = superpose::eval::metrics::adds(&points, &pose, &truth);
     assert!(e < 0.1 * d, "pymodbus pose ADD-S {:.2} mm", e * 1e3);
+    // The robot block: the same pose in the base frame of `[robot]` (the camera 0.9 m up,
+    // looking down, tilted), its rotation as a UR rotation vector.
+    assert_eq!(v["convention"].as_u64(), Some(4), "ur_rotvec");
+    let camera_in_base = superpose::geometry::PoseBc::from_parts(
+        UnitQuaternion::from_scaled_axis(Vector3::new(3.0, 0.2, 0.0)),
+        Vector3::new(0.4, -0.25, 0.9),
+    );
+    let want = camera_in_base * pose;
+    let (bt, rv) = (num(&v["base_xyz"]), num(&v["rotvec"]));
+    let got = superpose::geometry::PoseBo::from_parts(
+        UnitQuaternion::from_scaled_axis(Vector3::new(rv[0], rv[1], rv[2])),
+        Vector3::new(bt[0], bt[1], bt[2]) / 1000.0,
+    );
+    assert!(
+        got.translation_distance_to(&want) < 1e-5 && got.rotation_angle_to(&want) < 1e-4,
+        "robot block {got:?}, expected {want:?}"
+    );
 
     // systemd saw READY, a status line and watchdog pings.
     done.store(true, Ordering::SeqCst);

@@ -13,6 +13,7 @@ mod modbus;
 mod object;
 mod pipeline;
 pub mod raw;
+mod robot;
 
 use std::path::{Path, PathBuf};
 
@@ -57,6 +58,8 @@ pub struct Config {
     pub modbus: ModbusConfig,
     /// `[state] dir`: the state folder.
     pub state_dir: PathBuf,
+    /// `[robot]`: poses also in the robot's base frame (none without the section).
+    pub robot: Option<crate::robot::RobotFrame>,
 }
 
 /// Reads and checks a configuration file.
@@ -79,6 +82,11 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let enroll = object::check_enroll(&ck, &raw.enroll, camera.size)?;
     let pipeline = pipeline::check(&ck, &raw.pipeline)?;
     let modbus = modbus::check(&ck, &raw.modbus)?;
+    let robot = raw
+        .robot
+        .as_ref()
+        .map(|r| robot::check(&ck, r))
+        .transpose()?;
     let state_dir = raw
         .state
         .dir
@@ -92,5 +100,6 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         pipeline,
         modbus,
         state_dir,
+        robot,
     })
 }

@@ -24,6 +24,20 @@ pub struct RawConfig {
     /// `[state]`.
     #[serde(default)]
     pub state: RawState,
+    /// `[robot]`, if the poses are wanted in a robot's frame.
+    pub robot: Option<RawRobot>,
+}
+
+/// `[robot]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRobot {
+    /// `quaternion`, `kuka_abc`, `fanuc_wpr`, `ur_rotvec` or `zyx_deg`.
+    pub convention: String,
+    /// The camera's origin in the base frame, mm.
+    pub camera_position_mm: Vec<f64>,
+    /// The camera's rotation in the base frame, in `convention`.
+    pub camera_rotation: Vec<f64>,
 }
 
 /// `[camera]`.

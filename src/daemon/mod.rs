@@ -113,6 +113,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             models_loaded: true,
             ..Status::default()
         },
+        robot: config.robot,
         ..Snapshot::default()
     }));
     let plc = Arc::new(PlcState::new(InputImage::encode(

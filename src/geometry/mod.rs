@@ -13,4 +13,4 @@ pub mod so3;
 pub use camera::Intrinsics;
 pub use cloud::OrganizedCloud;
 pub use kdtree::KdTree;
-pub use pose::{Camera, Frame, Object, Pose, PoseCo, PoseCw, PoseWo, World};
+pub use pose::{Base, Camera, Frame, Object, Pose, PoseBc, PoseBo, PoseCo, PoseCw, PoseWo, World};

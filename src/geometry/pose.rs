@@ -44,6 +44,11 @@ frame!(
     "world",
     "A fixed world frame (the simulator's table)."
 );
+frame!(
+    Base,
+    "base",
+    "The robot's base frame (or the work-object frame the robot is taught in)."
+);
 
 /// A rigid transform from frame `B` to frame `A`.
 pub struct Pose<A: Frame, B: Frame> {
@@ -57,6 +62,10 @@ pub type PoseCo = Pose<Camera, Object>;
 pub type PoseCw = Pose<Camera, World>;
 /// Object-to-world pose.
 pub type PoseWo = Pose<World, Object>;
+/// Camera-to-base pose: the camera's pose in the robot's base frame (hand-eye, eye-to-hand).
+pub type PoseBc = Pose<Base, Camera>;
+/// Object-to-base pose: the part in the robot's base frame.
+pub type PoseBo = Pose<Base, Object>;
 
 impl<A: Frame, B: Frame> Clone for Pose<A, B> {
     fn clone(&self) -> Self {

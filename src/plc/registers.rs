@@ -1,7 +1,8 @@
 //! The Modbus register map, the PLC contract (DESIGN.md section 5; `docs/registers.md`).
 //!
-//! A [`Snapshot`] (one published result) encodes into the result block (0–49) and the integer
-//! mirror (100–115) in one go, so a read of any range is one consistent snapshot. Every
+//! A [`Snapshot`] (one published result) encodes into the result block (0–49), the integer
+//! mirror (100–115) and the robot block (120–139) in one go, so a read of any range is one
+//! consistent snapshot. Every
 //! address is named in [`addr`]. The codes are in [`super::codes`], the command block
 //! (200–219) in [`super::commands`], the decoder in [`super::decode`]; they are re-exported
 //! here, so `plc::registers` is the whole contract in one import. Addresses and quantities are
@@ -17,6 +18,8 @@ use crate::geometry::so3;
 pub const RESULT_BLOCK: (u16, u16) = (0, 49);
 /// First and last address of the integer mirror.
 pub const MIRROR_BLOCK: (u16, u16) = (100, 115);
+/// First and last address of the robot block: the pose in the robot's base frame.
+pub const ROBOT_BLOCK: (u16, u16) = (120, 139);
 /// First and last address of the command block.
 pub const COMMAND_BLOCK: (u16, u16) = (200, 219);
 /// The addresses of the map, by name: the encoder, the decoder and the command block use
@@ -64,6 +67,14 @@ pub mod addr {
     pub const MIRROR_CONFIDENCE: u16 = 112;
     /// u16: result sequence, low word.
     pub const MIRROR_RESULT_SEQ: u16 = 113;
+    /// u32: result sequence of the robot block's pose (the same as `RESULT_SEQ`).
+    pub const ROBOT_RESULT_SEQ: u16 = 120;
+    /// 3 × f32: x, y, z in the robot's base frame, mm.
+    pub const ROBOT_XYZ_MM: u16 = 122;
+    /// 4 × f32: the rotation in the robot's convention.
+    pub const ROBOT_ROTATION: u16 = 128;
+    /// u16: the convention's code (0: no `[robot]` section).
+    pub const ROBOT_CONVENTION: u16 = 136;
     /// Command code (holding).
     pub const COMMAND_CODE: u16 = 200;
     /// Enroll point x, y (holding).
@@ -125,12 +136,14 @@ pub struct Snapshot {
     /// Registers 37–38: camera frames the pipeline never saw since start (wraps): replaced in
     /// the latest-frame slot while the pipeline was busy, or lost by the camera (sequence gaps).
     pub frames_dropped: u32,
+    /// The robot's frame (registers 120–139 give the pose in it), from `[robot]`.
+    pub robot: Option<crate::robot::RobotFrame>,
 }
 
-/// Encoded registers 0–115 (50–99 unused) and the encoder.
+/// Encoded registers 0–139 (50–99 and 116–119 unused) and the encoder.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct InputImage {
-    regs: [u16; 116],
+    regs: [u16; 140],
 }
 
 fn put_u32(regs: &mut [u16], at: usize, v: u32, order: WordOrder) {
@@ -187,7 +200,7 @@ impl InputImage {
     pub fn encode(s: &Snapshot, order: WordOrder) -> Self {
         use addr::*;
         let at = |a: u16| a as usize;
-        let mut r = [0u16; 116];
+        let mut r = [0u16; 140];
         r[at(HEARTBEAT)] = s.heartbeat;
         r[at(STATUS)] = s.status.bits();
         r[at(STATE)] = s.state as u16;
@@ -222,6 +235,21 @@ impl InputImage {
         put_u32(&mut r, at(FRAMES_DROPPED), s.frames_dropped, order);
         r[at(MIRROR_CONFIDENCE)] = units_u16(confidence as f64, 0.001);
         r[at(MIRROR_RESULT_SEQ)] = s.result_seq as u16;
+        if let Some(robot) = &s.robot {
+            r[at(ROBOT_CONVENTION)] = robot.convention.code();
+            put_u32(&mut r, at(ROBOT_RESULT_SEQ), s.result_seq, order);
+            if let Some(pose) = &s.pose {
+                let pose_bo = robot.pose_of(pose);
+                let t = pose_bo.translation() * 1000.0;
+                for (i, v) in [t.x, t.y, t.z].iter().enumerate() {
+                    put_f32(&mut r, at(ROBOT_XYZ_MM) + 2 * i, *v as f32, order);
+                }
+                let fields = robot.convention.fields(&pose_bo.rotation());
+                for (i, v) in fields.iter().enumerate() {
+                    put_f32(&mut r, at(ROBOT_ROTATION) + 2 * i, *v as f32, order);
+                }
+            }
+        }
         InputImage { regs: r }
     }
 
@@ -230,7 +258,7 @@ impl InputImage {
     pub fn read(&self, addr: u16, qty: u16) -> Result<Vec<u16>, MapException> {
         check_read_quantity(qty)?;
         let end = addr as u32 + qty as u32 - 1;
-        for (lo, hi) in [RESULT_BLOCK, MIRROR_BLOCK] {
+        for (lo, hi) in [RESULT_BLOCK, MIRROR_BLOCK, ROBOT_BLOCK] {
             if addr >= lo && end <= hi as u32 {
                 return Ok(self.regs[addr as usize..=end as usize].to_vec());
             }
@@ -285,6 +313,52 @@ mod tests {
             frames_dropped: 5,
             ..Snapshot::default()
         }
+    }
+
+    /// The robot block on a worked example: the camera 1 m along the base's x and 0.5 m up,
+    /// looking straight down (a half turn about x); the part 12.5 mm right, 3.1 mm up in the
+    /// image and 456.7 mm in front, axes as the camera's. In the base frame: x = 1000 + 12.5,
+    /// y = −(−3.1) = 3.1, z = 500 − 456.7 = 43.3 mm, rotated by the same half turn: KUKA
+    /// A, B, C = 0, 0, 180.
+    #[test]
+    fn robot_block_gives_the_pose_in_the_base_frame() {
+        use crate::geometry::PoseBc;
+        use crate::robot::{Convention, RobotFrame};
+        let down = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
+        let mut s = sample();
+        s.pose = Some(PoseCo::from_parts(
+            UnitQuaternion::identity(),
+            Vector3::new(0.0125, -0.0031, 0.4567),
+        ));
+        let image = InputImage::encode(&s, WordOrder::Big);
+        assert_eq!(
+            image.read(120, 20).unwrap(),
+            vec![0; 20],
+            "no [robot]: zeros, convention 0"
+        );
+        s.robot = Some(RobotFrame {
+            camera_in_base: PoseBc::from_parts(down, Vector3::new(1.0, 0.0, 0.5)),
+            convention: Convention::KukaAbc,
+        });
+        let r = InputImage::encode(&s, WordOrder::Big)
+            .read(120, 20)
+            .unwrap();
+        assert_eq!((r[0], r[1]), (0x0001, 0x0002), "the result sequence");
+        let f = |i: usize| f32_at(&r, i, WordOrder::Big);
+        let (x, y, z) = (f(2), f(4), f(6));
+        assert!((x - 1012.5).abs() < 1e-3 && (y - 3.1).abs() < 1e-3 && (z - 43.3).abs() < 1e-3);
+        let (a, b, c) = (f(8), f(10), f(12));
+        assert!(
+            a.abs() < 1e-4 && b.abs() < 1e-4 && (c.abs() - 180.0).abs() < 1e-4,
+            "{a} {b} {c}"
+        );
+        assert_eq!(f(14), 0.0);
+        assert_eq!(r[16], 2, "convention code: kuka_abc");
+        assert_eq!(
+            InputImage::encode(&s, WordOrder::Big).read(116, 4),
+            Err(MapException::IllegalDataAddress),
+            "116–119 are not mapped"
+        );
     }
 
     #[test]
