@@ -40,6 +40,10 @@ GEARS = {
     "g50hub": "--teeth 50 --module 1 --width 6 --bore 10 --hub-diameter 20 --hub-height 6",
     "g60": "--teeth 60 --module 0.75 --width 5 --bore 8",
     "g80": "--teeth 80 --module 0.5 --width 4 --bore 6",
+    # As a CAD library exports them: a keyway (no rotational symmetry left), chamfers,
+    # 30 000-60 000 triangles, the origin off the gear's centre.
+    "g40cad": "--teeth 40 --module 1 --width 6 --bore 8 --keyway 2x1 --chamfer 0.4 --detail 3 --origin=12,-5,3",
+    "g30cad": "--teeth 30 --module 1.25 --width 8 --bore 10 --hub-diameter 18 --hub-height 6 --keyway 3x1.5 --chamfer 0.5 --detail 3 --origin=-20,8,-4",
 }
 MESHES = {
     "industreal_gear": ("gear_industreal_isaacgymenvs/industreal_gear_small.obj", ["--symmetry-teeth", "20"]),
@@ -51,7 +55,7 @@ MESHES = {
 }
 SUPERPOSE = BIN / "superpose"
 NO_VERIFY = False
-HELD_OUT = {"g24hub", "g60", "g15m3", "peg_round", "banana"}
+HELD_OUT = {"g24hub", "g60", "g15m3", "peg_round", "banana", "g40cad", "g30cad"}
 SCENARIOS = ["static", "slow", "fast", "noise", "occlusion", "clutter", "out_of_view", "long_absence"]
 LONG = {"fast", "noise"}
 INITS = ["gt-mask", "click", "reference"]

@@ -13,4 +13,7 @@ pub mod so3;
 pub use camera::Intrinsics;
 pub use cloud::OrganizedCloud;
 pub use kdtree::KdTree;
-pub use pose::{Base, Camera, Frame, Object, Pose, PoseBc, PoseBo, PoseCo, PoseCw, PoseWo, World};
+pub use pose::{
+    Base, Camera, Flange, Frame, Object, Pose, PoseBc, PoseBf, PoseBo, PoseCo, PoseCw, PoseFc,
+    PoseWo, World,
+};

@@ -45,6 +45,11 @@ frame!(
     "A fixed world frame (the simulator's table)."
 );
 frame!(
+    Flange,
+    "flange",
+    "The robot's tool flange (where a gripper, or a camera on the arm, is mounted)."
+);
+frame!(
     Base,
     "base",
     "The robot's base frame (or the work-object frame the robot is taught in)."
@@ -66,6 +71,10 @@ pub type PoseWo = Pose<World, Object>;
 pub type PoseBc = Pose<Base, Camera>;
 /// Object-to-base pose: the part in the robot's base frame.
 pub type PoseBo = Pose<Base, Object>;
+/// Flange-to-base pose: where the robot says its flange is.
+pub type PoseBf = Pose<Base, Flange>;
+/// Camera-to-flange pose: a camera on the arm (hand-eye, eye-in-hand).
+pub type PoseFc = Pose<Flange, Camera>;
 
 impl<A: Frame, B: Frame> Clone for Pose<A, B> {
     fn clone(&self) -> Self {

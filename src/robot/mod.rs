@@ -5,6 +5,7 @@
 //! elsewhere); every published pose is also given as `pose_bo = camera_in_base · pose_co`.
 
 pub mod convention;
+pub mod handeye;
 
 pub use convention::Convention;
 
