@@ -21,6 +21,7 @@ import os
 import statistics
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -88,10 +89,19 @@ def part_mesh(name, out, data):
     return data / rel, extra
 
 
+RENDER_LOCKS = {}
+RENDER_LOCKS_GUARD = threading.Lock()
+
+
 def render(mesh, extra, scenario, frames, seed, dir, log):
-    if not (dir / "scenario.json").exists():
-        run([BIN / "hw-sim", "render", "--mesh", mesh, *extra, "--scenario", scenario,
-             "--frames", str(frames), "--seed", str(seed), "--out", dir], log)
+    # One render per folder: the click and reference runs of a scene share it, and a run that
+    # read frames while the other was still writing them failed on a half-written PNG.
+    with RENDER_LOCKS_GUARD:
+        lock = RENDER_LOCKS.setdefault(str(dir), threading.Lock())
+    with lock:
+        if not (dir / "scenario.json").exists():
+            run([BIN / "hw-sim", "render", "--mesh", mesh, *extra, "--scenario", scenario,
+                 "--frames", str(frames), "--seed", str(seed), "--out", dir], log)
 
 
 def enrolled_state(name, out, data):
