@@ -117,6 +117,19 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Hand-eye calibration from a stations CSV (the robot's flange pose and the part's pose
+    /// the appliance published, at 6–20 stations): prints the camera's pose and the residuals,
+    /// for eye-to-hand as the `[robot]` lines of the config.
+    Handeye {
+        /// The stations (see `robot::handeye::read_stations` or README "The robot frame").
+        stations: PathBuf,
+        /// eye-to-hand (camera fixed, the robot holds the part) or eye-in-hand.
+        #[arg(long, default_value = "eye-to-hand")]
+        mount: String,
+        /// The robot's rotation convention: quaternion, kuka_abc, fanuc_wpr, ur_rotvec, zyx_deg.
+        #[arg(long)]
+        convention: String,
+    },
     /// Summarises a BOP scene folder (frames, ground truth, visibility).
     SceneInfo {
         /// A scene folder such as DATASET/test/000001.
@@ -387,6 +400,11 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             threshold,
             out,
         } => calibrate(&reports, threshold, out.as_deref())?,
+        Command::Handeye {
+            stations,
+            mount,
+            convention,
+        } => handeye(&stations, &mount, &convention)?,
         Command::SceneInfo { dir } => {
             let scene = bop::Scene::open(&dir).map_err(|e| Failure::Input(e.into()))?;
             let ids = scene.image_ids();
@@ -402,5 +420,58 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             }
         }
     }
+    Ok(())
+}
+
+/// `superpose handeye`.
+fn handeye(stations: &std::path::Path, mount: &str, convention: &str) -> Result<(), Failure> {
+    use superpose::robot::Convention;
+    use superpose::robot::handeye::{self, CameraMount, Mount};
+    let input = |m: String| Failure::Input(anyhow::anyhow!(m));
+    let mount = match mount {
+        "eye-to-hand" => Mount::EyeToHand,
+        "eye-in-hand" => Mount::EyeInHand,
+        other => {
+            return Err(input(format!(
+                "--mount {other:?}: eye-to-hand or eye-in-hand"
+            )));
+        }
+    };
+    let convention = Convention::ALL
+        .iter()
+        .find(|(n, _)| *n == convention)
+        .map(|(_, c)| *c)
+        .ok_or_else(|| {
+            input(format!(
+                "--convention {convention:?}: quaternion, kuka_abc, fanuc_wpr, ur_rotvec or zyx_deg"
+            ))
+        })?;
+    let list = handeye::read_stations(stations, convention).map_err(input)?;
+    let cal = handeye::calibrate(mount, &list)
+        .map_err(|e| input(format!("{}: {e}", stations.display())))?;
+    let (what, iso) = match cal.camera {
+        CameraMount::InBase(p) => ("the camera in the robot's base", *p.isometry()),
+        CameraMount::InFlange(p) => ("the camera in the flange (a tool frame)", *p.isometry()),
+    };
+    let t = iso.translation.vector * 1e3;
+    let r = convention.fields(&iso.rotation);
+    let r = &r[..convention.arity()];
+    let list_of = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.6}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!(
+        "# hand-eye: {} stations; the part pose each implies spreads {:.3} mm and {:.4}° (RMS)",
+        cal.stations, cal.translation_rms_mm, cal.rotation_rms_deg
+    );
+    println!("# {what}");
+    if mount == Mount::EyeToHand {
+        println!("[robot]");
+        println!("convention = \"{}\"", convention.name());
+    }
+    println!("camera_position_mm = [{}]", list_of(&[t.x, t.y, t.z]));
+    println!("camera_rotation = [{}]", list_of(r));
     Ok(())
 }

@@ -242,6 +242,58 @@ fn spread(
     ((rot / n).sqrt().to_degrees(), (tr / n).sqrt() * 1e3)
 }
 
+/// Reads stations from a CSV file with a header row, one station per line: the flange's pose
+/// as the robot reports it, `flange_x_mm, flange_y_mm, flange_z_mm` and its rotation in
+/// `convention` (`flange_r1..flange_r3`, or `..flange_r4` for the quaternion), then the part's
+/// pose as the appliance published it there (registers 10–23): `object_x_mm, object_y_mm,
+/// object_z_mm, object_qw, object_qx, object_qy, object_qz`. Errors name the file and line.
+pub fn read_stations(
+    path: &std::path::Path,
+    convention: super::Convention,
+) -> Result<Vec<Station>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let n_rot = convention.arity();
+    let want = 3 + n_rot + 7;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let at = |reason: String| format!("{}:{}: {reason}", path.display(), i + 1);
+        if line.trim().is_empty() || line.trim_start().starts_with('#') {
+            continue;
+        }
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|c| c.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| at(format!("not {want} numbers: {line:?}")))?;
+        if v.len() != want {
+            return Err(at(format!(
+                "{} values, {want} expected (x y z, {n_rot} for {}, x y z qw qx qy qz)",
+                v.len(),
+                convention.name()
+            )));
+        }
+        let rotation = convention
+            .rotation(&v[3..3 + n_rot])
+            .map_err(|e| at(format!("flange rotation: {e}")))?;
+        let o = &v[3 + n_rot..];
+        let q = nalgebra::Quaternion::new(o[3], o[4], o[5], o[6]);
+        if (q.norm() - 1.0).abs() > 0.01 {
+            return Err(at(format!(
+                "object quaternion of norm {:.3}, not 1",
+                q.norm()
+            )));
+        }
+        out.push(Station {
+            flange_in_base: PoseBf::from_parts(rotation, Vector3::new(v[0], v[1], v[2]) * 1e-3),
+            object_in_camera: PoseCo::from_parts(
+                UnitQuaternion::from_quaternion(q),
+                Vector3::new(o[0], o[1], o[2]) * 1e-3,
+            ),
+        });
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
