@@ -437,15 +437,11 @@ fn handeye(stations: &std::path::Path, mount: &str, convention: &str) -> Result<
             )));
         }
     };
-    let convention = Convention::ALL
-        .iter()
-        .find(|(n, _)| *n == convention)
-        .map(|(_, c)| *c)
-        .ok_or_else(|| {
-            input(format!(
-                "--convention {convention:?}: quaternion, kuka_abc, fanuc_wpr, ur_rotvec or zyx_deg"
-            ))
-        })?;
+    let convention = Convention::from_name(convention).ok_or_else(|| {
+        input(format!(
+            "--convention {convention:?}: quaternion, kuka_abc, fanuc_wpr, ur_rotvec or zyx_deg"
+        ))
+    })?;
     let list = handeye::read_stations(stations, convention).map_err(input)?;
     let cal = handeye::calibrate(mount, &list)
         .map_err(|e| input(format!("{}: {e}", stations.display())))?;

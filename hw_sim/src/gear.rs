@@ -608,6 +608,16 @@ mod tests {
         let syms = p.symmetries();
         assert_eq!(syms.len(), 2 * 18 - 1);
         // Every transformed vertex lands on a vertex (the outline is sampled per tooth).
+        for s in &syms {
+            assert!(
+                maps_onto_itself(&m, s),
+                "symmetry maps a vertex off the mesh"
+            );
+        }
+    }
+
+    /// Whether `t` moves every 7th vertex of `m` onto a vertex of `m` (within 2 µm).
+    fn maps_onto_itself(m: &Mesh, t: &Matrix4<f64>) -> bool {
         let key = |q: &Point3<f64>| {
             (
                 (q.x * 1e6).round() as i64,
@@ -617,17 +627,12 @@ mod tests {
         };
         let set: std::collections::HashSet<_> =
             m.positions.iter().map(|q| key(&q.cast())).collect();
-        for s in &syms {
-            for q in m.positions.iter().step_by(7) {
-                let t = s.transform_point(&q.cast::<f64>());
-                let k = key(&t);
-                let hit = (-1..=1).any(|dx| {
-                    (-1..=1)
-                        .any(|dy| (-1..=1).any(|dz| set.contains(&(k.0 + dx, k.1 + dy, k.2 + dz))))
-                });
-                assert!(hit, "symmetry maps a vertex off the mesh");
-            }
-        }
+        m.positions.iter().step_by(7).all(|q| {
+            let k = key(&t.transform_point(&q.cast::<f64>()));
+            (-2..=2).any(|dx| {
+                (-2..=2).any(|dy| (-2..=2).any(|dz| set.contains(&(k.0 + dx, k.1 + dy, k.2 + dz))))
+            })
+        })
     }
 
     /// What a real gear's CAD has: a keyway, chamfers, a fine tessellation, an origin off the
@@ -659,30 +664,18 @@ mod tests {
         assert_eq!(read_params(&tmp), Some(p));
         let syms = p.symmetries();
         assert_eq!(syms.len(), 1, "only the flip about the keyway's axis");
-        let key = |q: &Point3<f64>| {
-            (
-                (q.x * 1e6).round() as i64,
-                (q.y * 1e6).round() as i64,
-                (q.z * 1e6).round() as i64,
-            )
-        };
-        let set: std::collections::HashSet<_> =
-            m.positions.iter().map(|q| key(&q.cast())).collect();
-        let on_mesh = |t: &Matrix4<f64>| {
-            m.positions.iter().step_by(11).all(|q| {
-                let k = key(&t.transform_point(&q.cast::<f64>()));
-                (-2..=2).any(|dx| {
-                    (-2..=2)
-                        .any(|dy| (-2..=2).any(|dz| set.contains(&(k.0 + dx, k.1 + dy, k.2 + dz))))
-                })
-            })
-        };
-        assert!(on_mesh(&syms[0]), "the flip maps the mesh onto itself");
+        assert!(
+            maps_onto_itself(&m, &syms[0]),
+            "the flip maps the mesh onto itself"
+        );
         let o = Matrix4::new_translation(&nalgebra::Vector3::from(p.origin_offset_m));
         let one_tooth = o
             * Rotation3::from_axis_angle(&Vector3::z_axis(), TAU / 40.0).to_homogeneous()
             * o.try_inverse().unwrap();
-        assert!(!on_mesh(&one_tooth), "a tooth's turn moves the keyway");
+        assert!(
+            !maps_onto_itself(&m, &one_tooth),
+            "a tooth's turn moves the keyway"
+        );
         let _ = std::fs::remove_file(&tmp);
         let _ = std::fs::remove_file(tmp.with_extension("mtl"));
     }

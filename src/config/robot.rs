@@ -13,11 +13,7 @@ const S: &str = "robot";
 pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigError> {
     let names: Vec<&str> = Convention::ALL.iter().map(|(n, _)| *n).collect();
     let name = ck.choice(S, "convention", Some(&r.convention), &names)?;
-    let convention = Convention::ALL
-        .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, c)| *c)
-        .unwrap_or(Convention::Quaternion);
+    let convention = Convention::from_name(name).unwrap_or(Convention::Quaternion);
     let p = &r.camera_position_mm;
     if p.len() != 3 || p.iter().any(|v| !v.is_finite()) {
         return Err(ck.err(S, "camera_position_mm", "must be [x, y, z] in mm"));

@@ -37,6 +37,11 @@ impl Convention {
         ("zyx_deg", Convention::ZyxDeg),
     ];
 
+    /// The convention of a config name.
+    pub fn from_name(name: &str) -> Option<Convention> {
+        Self::ALL.iter().find(|(n, _)| *n == name).map(|(_, c)| *c)
+    }
+
     /// The config name.
     pub fn name(self) -> &'static str {
         Self::ALL
