@@ -47,6 +47,12 @@ write_allow = ["127.0.0.1", "10.0.0.7"]
 convention = "fanuc_wpr"
 camera_position_mm = [812.0, -140.5, 1250.0]
 camera_rotation = [180.0, 0.0, 90.0]
+tool_direction = [0.0, 0.0, -1.0]
+
+[[pick]]
+position_mm = [0.0, 0.0, 4.0]
+rotation = [180.0, 0.0, 0.0]
+approach_mm = 40.0
 "#
     .to_string()
 }
@@ -74,6 +80,10 @@ fn a_valid_file_gives_checked_values() {
     assert_eq!(c.enroll.point, Some((320.0, 240.0)));
     assert_eq!(c.modbus.listen.port(), 5020);
     assert_eq!(c.modbus.server.write_allow.len(), 2);
+    let pick = c.pick.as_ref().expect("[[pick]]");
+    assert_eq!(pick.points.len(), 1);
+    assert!((pick.points[0].approach_m - 0.04).abs() < 1e-12);
+    assert_eq!(pick.max_tilt_deg, 30.0, "the default cone");
     let robot = c.robot.expect("[robot]");
     assert_eq!(robot.convention, superpose::robot::Convention::FanucWpr);
     let t = robot.camera_in_base.translation() * 1000.0;
@@ -114,7 +124,13 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 14] = [
+    let cases: [(&str, &str, &str, usize); 15] = [
+        (
+            "approach_mm = 40.0",
+            "approach_mm = -1.0",
+            "pick.approach_mm",
+            30,
+        ),
         (
             "convention = \"fanuc_wpr\"",
             "convention = \"abb\"",

@@ -73,6 +73,11 @@ convention = "ur_rotvec"
 camera_position_mm = [400.0, -250.0, 900.0]
 camera_rotation = [3.0, 0.2, 0.0]
 
+[[pick]]
+position_mm = [0.0, 0.0, 4.0]
+rotation = [0.0, 0.0, 0.0]
+approach_mm = 50.0
+
 [state]
 dir = "{state}"
 "#,
@@ -294,7 +299,7 @@ c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
 assert c.connect()
 for _ in range(3600):  # the part may be out of view: wait for it (hang guard 180 s)
     r = c.read_input_registers(0, count=35, slave=1).registers
-    b = c.read_input_registers(120, count=20, slave=1).registers
+    b = c.read_input_registers(120, count=50, slave=1).registers
     # The robot block of the same result (its sequence equals registers 4-5).
     if r[1] & 8 and (b[0], b[1]) == (r[4], r[5]):
         break
@@ -303,7 +308,9 @@ f = lambda regs, i: struct.unpack(">f", struct.pack(">HH", regs[i], regs[i + 1])
 print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
                   "xyz": [f(r, 10), f(r, 12), f(r, 14)], "q": [f(r, 16), f(r, 18), f(r, 20), f(r, 22)],
                   "base_xyz": [f(b, 2), f(b, 4), f(b, 6)], "rotvec": [f(b, 8), f(b, 10), f(b, 12)],
-                  "convention": b[16]}))
+                  "convention": b[16], "pick_seq": [b[20], b[21]], "seq": [r[4], r[5]],
+                  "pick": [f(b, 22), f(b, 24), f(b, 26)], "approach": [f(b, 36), f(b, 38), f(b, 40)],
+                  "pick_point": b[42], "tilt": f(b, 44)}))
 "#;
     let py = python();
     let out = Process::new(&py)
@@ -349,6 +356,24 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
     assert!(
         got.translation_distance_to(&want) < 1e-5 && got.rotation_angle_to(&want) < 1e-4,
         "robot block {got:?}, expected {want:?}"
+    );
+    // The pick of the same result: the grasp 4 mm along the gear's axis (either face: the
+    // plain gear's flip is a symmetry), the approach 50 mm back along the tool axis.
+    assert_eq!(v["pick_seq"], v["seq"], "{v}");
+    assert_eq!(v["pick_point"].as_u64(), Some(1), "{v}");
+    let (pick, approach) = (num(&v["pick"]), num(&v["approach"]));
+    let pick = Vector3::new(pick[0], pick[1], pick[2]) / 1000.0;
+    let approach = Vector3::new(approach[0], approach[1], approach[2]) / 1000.0;
+    let axis = want.rotation() * Vector3::z();
+    let offset = pick - want.translation();
+    assert!(
+        (offset.norm() - 0.004).abs() < 1e-5 && offset.normalize().dot(&axis).abs() > 0.9999,
+        "pick {pick} vs the part at {}",
+        want.translation()
+    );
+    assert!(
+        ((approach - pick).norm() - 0.05).abs() < 1e-5,
+        "approach {approach}"
     );
 
     // systemd saw READY, a status line and watchdog pings.

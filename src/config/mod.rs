@@ -60,6 +60,8 @@ pub struct Config {
     pub state_dir: PathBuf,
     /// `[robot]`: poses also in the robot's base frame (none without the section).
     pub robot: Option<crate::robot::RobotFrame>,
+    /// `[[pick]]`: grasps on the part, published as the gripper's pose in the base frame.
+    pub pick: Option<crate::robot::pick::PickSettings>,
 }
 
 /// Reads and checks a configuration file.
@@ -87,6 +89,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         .as_ref()
         .map(|r| robot::check(&ck, r))
         .transpose()?;
+    let pick = robot::check_picks(&ck, raw.robot.as_ref().zip(robot.as_ref()), &raw.pick)?;
     let state_dir = raw
         .state
         .dir
@@ -101,5 +104,6 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         modbus,
         state_dir,
         robot,
+        pick,
     })
 }

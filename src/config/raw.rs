@@ -26,6 +26,21 @@ pub struct RawConfig {
     pub state: RawState,
     /// `[robot]`, if the poses are wanted in a robot's frame.
     pub robot: Option<RawRobot>,
+    /// `[[pick]]`: grasps on the part (needs `[robot]`).
+    #[serde(default)]
+    pub pick: Vec<RawPick>,
+}
+
+/// One `[[pick]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPick {
+    /// The grasp point in the CAD frame, mm.
+    pub position_mm: Vec<f64>,
+    /// The tool's orientation there, CAD frame, in `[robot] convention`.
+    pub rotation: Vec<f64>,
+    /// Approach distance back along the tool axis, mm.
+    pub approach_mm: Option<f64>,
 }
 
 /// `[robot]`.
@@ -38,6 +53,10 @@ pub struct RawRobot {
     pub camera_position_mm: Vec<f64>,
     /// The camera's rotation in the base frame, in `convention`.
     pub camera_rotation: Vec<f64>,
+    /// The tool axis the robot prefers for picking, base frame.
+    pub tool_direction: Option<Vec<f64>>,
+    /// Most tilt of the tool axis from `tool_direction` for a reachable pick, degrees.
+    pub max_tilt_deg: Option<f64>,
 }
 
 /// `[camera]`.

@@ -4,8 +4,9 @@ use nalgebra::Vector3;
 
 use super::ConfigError;
 use super::check::Checker;
-use super::raw::RawRobot;
-use crate::geometry::PoseBc;
+use super::raw::{RawPick, RawRobot};
+use crate::geometry::{PoseBc, PoseOt};
+use crate::robot::pick::{PickPoint, PickSettings};
 use crate::robot::{Convention, RobotFrame};
 
 const S: &str = "robot";
@@ -25,4 +26,59 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
         camera_in_base: PoseBc::from_parts(rotation, Vector3::new(p[0], p[1], p[2]) * 1e-3),
         convention,
     })
+}
+
+/// `[[pick]]` with the `[robot]` section's tool direction and tilt limit.
+pub(super) fn check_picks(
+    ck: &Checker,
+    robot: Option<(&RawRobot, &RobotFrame)>,
+    picks: &[RawPick],
+) -> Result<Option<PickSettings>, ConfigError> {
+    if picks.is_empty() {
+        return Ok(None);
+    }
+    let Some((raw, frame)) = robot else {
+        return Err(ck.err("pick", "position_mm", "[[pick]] needs a [robot] section"));
+    };
+    let dir = raw.tool_direction.clone().unwrap_or(vec![0.0, 0.0, -1.0]);
+    if dir.len() != 3
+        || dir.iter().any(|v| !v.is_finite())
+        || Vector3::new(dir[0], dir[1], dir[2]).norm() < 1e-9
+    {
+        return Err(ck.err(S, "tool_direction", "must be a non-zero [x, y, z]"));
+    }
+    let max_tilt_deg = ck.in_range(
+        S,
+        "max_tilt_deg",
+        raw.max_tilt_deg.unwrap_or(30.0),
+        0.0,
+        180.0,
+    )?;
+    let mut points = Vec::new();
+    for p in picks {
+        let t = &p.position_mm;
+        if t.len() != 3 || t.iter().any(|v| !v.is_finite()) {
+            return Err(ck.err("pick", "position_mm", "must be [x, y, z] in mm"));
+        }
+        let rotation = frame
+            .convention
+            .rotation(&p.rotation)
+            .map_err(|e| ck.err("pick", "rotation", e))?;
+        let approach = ck.in_range(
+            "pick",
+            "approach_mm",
+            p.approach_mm.unwrap_or(50.0),
+            0.0,
+            2000.0,
+        )?;
+        points.push(PickPoint {
+            grasp: PoseOt::from_parts(rotation, Vector3::new(t[0], t[1], t[2]) * 1e-3),
+            approach_m: approach * 1e-3,
+        });
+    }
+    Ok(Some(PickSettings {
+        points,
+        tool_direction: Vector3::new(dir[0], dir[1], dir[2]).normalize(),
+        max_tilt_deg,
+    }))
 }

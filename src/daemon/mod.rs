@@ -182,6 +182,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             rate: 0.0,
             last_phase: None,
             last_seq: None,
+            pick: config.pick.clone(),
         };
         let stop = stop.clone();
         spawn("pipeline", move || {

@@ -48,6 +48,8 @@ pub(super) struct Worker {
     pub(super) last_phase: Option<Phase>,
     /// Sequence number of the last frame processed.
     pub(super) last_seq: Option<u64>,
+    /// `[[pick]]`: grasps to publish for each pose.
+    pub(super) pick: Option<crate::robot::pick::PickSettings>,
 }
 
 impl Worker {
@@ -255,6 +257,14 @@ impl Worker {
         let line = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             *s = publish::snapshot_of(&s, step, &facts);
+            s.pick = match (&s.robot, &self.pick, &s.pose) {
+                (Some(robot), Some(pick), Some(pose)) => crate::robot::pick::choose(
+                    pick,
+                    &self.pipeline.model().symmetry.transforms,
+                    &robot.pose_of(pose),
+                ),
+                _ => None,
+            };
             self.plc.publish(InputImage::encode(&s, self.order));
             status_line(&s)
         };

@@ -14,6 +14,6 @@ pub use camera::Intrinsics;
 pub use cloud::OrganizedCloud;
 pub use kdtree::KdTree;
 pub use pose::{
-    Base, Camera, Flange, Frame, Object, Pose, PoseBc, PoseBf, PoseBo, PoseCo, PoseCw, PoseFc,
-    PoseWo, World,
+    Base, Camera, Flange, Frame, Object, Pose, PoseBc, PoseBf, PoseBo, PoseBt, PoseCo, PoseCw,
+    PoseFc, PoseOt, PoseWo, Tool, World,
 };

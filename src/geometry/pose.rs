@@ -50,6 +50,11 @@ frame!(
     "The robot's tool flange (where a gripper, or a camera on the arm, is mounted)."
 );
 frame!(
+    Tool,
+    "tool",
+    "The gripper's tool frame (its z axis the approach direction, into the part)."
+);
+frame!(
     Base,
     "base",
     "The robot's base frame (or the work-object frame the robot is taught in)."
@@ -71,6 +76,10 @@ pub type PoseWo = Pose<World, Object>;
 pub type PoseBc = Pose<Base, Camera>;
 /// Object-to-base pose: the part in the robot's base frame.
 pub type PoseBo = Pose<Base, Object>;
+/// Tool-to-base pose: where the gripper must be to pick.
+pub type PoseBt = Pose<Base, Tool>;
+/// Tool-to-object pose: a grasp defined on the part's CAD.
+pub type PoseOt = Pose<Object, Tool>;
 /// Flange-to-base pose: where the robot says its flange is.
 pub type PoseBf = Pose<Base, Flange>;
 /// Camera-to-flange pose: a camera on the arm (hand-eye, eye-in-hand).

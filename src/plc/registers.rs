@@ -18,8 +18,9 @@ use crate::geometry::so3;
 pub const RESULT_BLOCK: (u16, u16) = (0, 49);
 /// First and last address of the integer mirror.
 pub const MIRROR_BLOCK: (u16, u16) = (100, 115);
-/// First and last address of the robot block: the pose in the robot's base frame.
-pub const ROBOT_BLOCK: (u16, u16) = (120, 139);
+/// First and last address of the robot block: the pose in the robot's base frame, and the
+/// pick (140–169).
+pub const ROBOT_BLOCK: (u16, u16) = (120, 169);
 /// First and last address of the command block.
 pub const COMMAND_BLOCK: (u16, u16) = (200, 219);
 /// The addresses of the map, by name: the encoder, the decoder and the command block use
@@ -75,6 +76,20 @@ pub mod addr {
     pub const ROBOT_ROTATION: u16 = 128;
     /// u16: the convention's code (0: no `[robot]` section).
     pub const ROBOT_CONVENTION: u16 = 136;
+    /// u32: result sequence of the pick below.
+    pub const PICK_RESULT_SEQ: u16 = 140;
+    /// 3 × f32: the tool's position for the pick, base frame, mm.
+    pub const PICK_XYZ_MM: u16 = 142;
+    /// 4 × f32: the tool's rotation for the pick, in the robot's convention.
+    pub const PICK_ROTATION: u16 = 148;
+    /// 3 × f32: the approach position, base frame, mm (same rotation).
+    pub const PICK_APPROACH_MM: u16 = 156;
+    /// u16: which `[[pick]]`, 1-based (0: no pick).
+    pub const PICK_POINT: u16 = 162;
+    /// u16: 1 when the tool axis is within `max_tilt_deg` of the tool direction.
+    pub const PICK_REACHABLE: u16 = 163;
+    /// f32: the tool axis's tilt from the tool direction, degrees.
+    pub const PICK_TILT_DEG: u16 = 164;
     /// Command code (holding).
     pub const COMMAND_CODE: u16 = 200;
     /// Enroll point x, y (holding).
@@ -138,12 +153,14 @@ pub struct Snapshot {
     pub frames_dropped: u32,
     /// The robot's frame (registers 120–139 give the pose in it), from `[robot]`.
     pub robot: Option<crate::robot::RobotFrame>,
+    /// The pick for `pose` (registers 140–169), from `[[pick]]`.
+    pub pick: Option<crate::robot::pick::Pick>,
 }
 
-/// Encoded registers 0–139 (50–99 and 116–119 unused) and the encoder.
+/// Encoded registers 0–169 (50–99 and 116–119 unused) and the encoder.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct InputImage {
-    regs: [u16; 140],
+    regs: [u16; 170],
 }
 
 fn put_u32(regs: &mut [u16], at: usize, v: u32, order: WordOrder) {
@@ -200,7 +217,7 @@ impl InputImage {
     pub fn encode(s: &Snapshot, order: WordOrder) -> Self {
         use addr::*;
         let at = |a: u16| a as usize;
-        let mut r = [0u16; 140];
+        let mut r = [0u16; 170];
         r[at(HEARTBEAT)] = s.heartbeat;
         r[at(STATUS)] = s.status.bits();
         r[at(STATE)] = s.state as u16;
@@ -248,6 +265,24 @@ impl InputImage {
                 for (i, v) in fields.iter().enumerate() {
                     put_f32(&mut r, at(ROBOT_ROTATION) + 2 * i, *v as f32, order);
                 }
+            }
+            if let Some(pick) = &s.pick {
+                put_u32(&mut r, at(PICK_RESULT_SEQ), s.result_seq, order);
+                let (t, a) = (
+                    pick.tool.translation() * 1000.0,
+                    pick.approach.translation() * 1000.0,
+                );
+                for i in 0..3 {
+                    put_f32(&mut r, at(PICK_XYZ_MM) + 2 * i, t[i] as f32, order);
+                    put_f32(&mut r, at(PICK_APPROACH_MM) + 2 * i, a[i] as f32, order);
+                }
+                let fields = robot.convention.fields(&pick.tool.rotation());
+                for (i, v) in fields.iter().enumerate() {
+                    put_f32(&mut r, at(PICK_ROTATION) + 2 * i, *v as f32, order);
+                }
+                r[at(PICK_POINT)] = (pick.point + 1).min(u16::MAX as usize) as u16;
+                r[at(PICK_REACHABLE)] = u16::from(pick.reachable);
+                put_f32(&mut r, at(PICK_TILT_DEG), pick.tilt_deg as f32, order);
             }
         }
         InputImage { regs: r }
@@ -341,7 +376,7 @@ mod tests {
             convention: Convention::KukaAbc,
         });
         let r = InputImage::encode(&s, WordOrder::Big)
-            .read(120, 20)
+            .read(120, 50)
             .unwrap();
         assert_eq!((r[0], r[1]), (0x0001, 0x0002), "the result sequence");
         let f = |i: usize| f32_at(&r, i, WordOrder::Big);
@@ -354,6 +389,7 @@ mod tests {
         );
         assert_eq!(f(14), 0.0);
         assert_eq!(r[16], 2, "convention code: kuka_abc");
+        assert_eq!(r[20..50], [0; 30], "no pick without [[pick]]");
         assert_eq!(
             InputImage::encode(&s, WordOrder::Big).read(116, 4),
             Err(MapException::IllegalDataAddress),

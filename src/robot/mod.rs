@@ -6,6 +6,7 @@
 
 pub mod convention;
 pub mod handeye;
+pub mod pick;
 
 pub use convention::Convention;
 
