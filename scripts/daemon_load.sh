@@ -17,7 +17,7 @@ cargo build --release --workspace -q --examples
 [ -f out/demo/slow/scenario.json ] || { echo "run scripts/demo.sh once first (it renders out/demo)" >&2; exit 2; }
 # The demo config, with room for the clients (paths made relative to out/demo).
 sed -e 's|"\.\./out/demo/|"|' -e "s/^max_clients = [0-9]*/max_clients = $((clients + 8))/" \
-    -e "s/^\[modbus\]$/[modbus]\nrealtime_priority = ${REALTIME_PRIORITY:-10}/" \
+    -e "s/^realtime_priority = [0-9]*/realtime_priority = ${REALTIME_PRIORITY:-10}/" \
     config/demo.toml > out/demo/load.toml
 ${SUPERPOSE_BIN:-./target/release/superpose} run --config out/demo/load.toml --listen 127.0.0.1:5021 2>out/demo/load-daemon.log &
 pid=$!
