@@ -86,11 +86,12 @@ fn a_valid_file_gives_checked_values() {
     assert_eq!(pick.max_tilt_deg, 30.0, "the default cone");
     let robot = c.robot.expect("[robot]");
     assert_eq!(robot.convention, superpose::robot::Convention::FanucWpr);
-    let t = robot.camera_in_base.translation() * 1000.0;
+    let camera_in_base = robot.camera_in_base.expect("the camera's pose");
+    let t = camera_in_base.translation() * 1000.0;
     assert!((t - nalgebra::Vector3::new(812.0, -140.5, 1250.0)).norm() < 1e-9);
     // W = 180 (about x), then R = 90 (about z): the camera's z axis points down (−z of the
     // base) and its x axis along the base's y.
-    let r = robot.camera_in_base.rotation_matrix();
+    let r = camera_in_base.rotation_matrix();
     assert!(
         (r.column(2) - nalgebra::Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9,
         "{r}"

@@ -1096,3 +1096,151 @@ fn state_directory_faults_fail_the_enrollment_and_keep_the_previous_reference() 
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }
+
+/// Writes `values` into the command block and a new sequence, lets one frame through (the
+/// worker takes commands between frames) and returns the command's result (register 211).
+async fn command_stepped(
+    ctx: &mut tokio_modbus::client::Context,
+    gate: &Gate,
+    at: u16,
+    values: &[u16],
+    seq: u16,
+) -> u16 {
+    ctx.write_multiple_registers(at, values)
+        .await
+        .unwrap()
+        .unwrap();
+    ctx.write_single_register(203, seq).await.unwrap().unwrap();
+    step(ctx, gate).await;
+    let r = ctx.read_holding_registers(210, 2).await.unwrap().unwrap();
+    assert_eq!(r[0], seq, "command {seq} not taken");
+    r[1]
+}
+
+/// The hand-eye calibration through the PLC: `[robot]` without a camera pose (the robot block
+/// stays 0), the PLC adds six stations — the flange pose where a robot holding the part at
+/// `y` would have it, written into 220–233 with command 5 — computes (6) and saves (7); the
+/// camera's pose is then `x` to float precision (the stations are consistent by
+/// construction: this checks the plumbing, `robot::handeye` tests the accuracy under noise),
+/// the robot block gives `x · pose`, and `handeye.json` is in the state folder.
+#[test]
+fn plc_calibrates_the_hand_eye_and_the_robot_block_uses_it() {
+    use nalgebra::{Isometry3, Translation3};
+    let root = tempfile::tempdir().unwrap();
+    let (mesh, _, make) = gear_sim(root.path(), Scenario::Fast, 150, 12);
+    // The handed camera's config, with a [robot] section that has no camera pose yet.
+    handed_camera_config(root.path(), &mesh, &mut make(), 0);
+    let cfg = root.path().join("sim.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[robot]\nconvention = \"ur_rotvec\"\n";
+    std::fs::write(&cfg, text).unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    let clock = Arc::new(ManualClock::new());
+    let gate = Gate::new();
+    let (c, g) = (clock.clone(), gate.clone());
+    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
+        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
+    });
+    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock.clone()));
+    let x = Isometry3::from_parts(
+        Translation3::new(0.4, -0.25, 0.9),
+        UnitQuaternion::from_scaled_axis(Vector3::new(3.0, 0.2, 0.0)),
+    );
+    let y = Isometry3::from_parts(
+        Translation3::new(0.0, 0.01, 0.12),
+        UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
+    );
+    let f32_regs = |v: &[f64]| -> Vec<u16> {
+        v.iter()
+            .flat_map(|x| {
+                let b = (*x as f32).to_bits();
+                [(b >> 16) as u16, b as u16]
+            })
+            .collect()
+    };
+    let f32_at = |r: &[u16], i: usize| f32::from_bits(((r[i] as u32) << 16) | r[i + 1] as u32);
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        let mut seq = 100;
+        let mut taken: Vec<PoseCo> = Vec::new();
+        for _ in 0..150 {
+            if taken.len() == 6 {
+                break;
+            }
+            let r = step(&mut ctx, &gate).await;
+            if r.status_bits & POSE_BIT == 0 {
+                continue;
+            }
+            let b = ctx.read_input_registers(120, 60).await.unwrap().unwrap();
+            assert!(b[2..8].iter().all(|&v| v == 0), "no camera pose yet: {b:?}");
+            assert_eq!(b[16], 4, "ur_rotvec");
+            let pose = pose_of(&r);
+            if taken.iter().any(|p| p.rotation_angle_to(&pose) < 0.25) {
+                continue;
+            }
+            let bf = x * pose.isometry() * y.inverse();
+            let t = bf.translation.vector * 1000.0;
+            let w = bf.rotation.scaled_axis();
+            let regs = f32_regs(&[t.x, t.y, t.z, w.x, w.y, w.z, 0.0]);
+            ctx.write_multiple_registers(220, &regs)
+                .await
+                .unwrap()
+                .unwrap();
+            seq += 1;
+            assert_eq!(
+                command_stepped(&mut ctx, &gate, 200, &[5, 0, 0], seq).await,
+                0
+            );
+            taken.push(pose);
+            let b = ctx.read_input_registers(170, 6).await.unwrap().unwrap();
+            assert_eq!(b[0] as usize, taken.len(), "stations counted");
+        }
+        assert_eq!(
+            taken.len(),
+            6,
+            "six distinct poses tracked in 150 fast frames"
+        );
+        seq += 1;
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[6, 0, 0], seq).await,
+            0
+        );
+        let b = ctx.read_input_registers(170, 6).await.unwrap().unwrap();
+        assert_eq!((b[0], b[1]), (6, 1), "six stations, computed");
+        assert!(
+            f32_at(&b, 2) < 0.01 && f32_at(&b, 4) < 0.001,
+            "spread {b:?}"
+        );
+        seq += 1;
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[7, 0, 0], seq).await,
+            0
+        );
+        assert!(root.path().join("state/handeye.json").is_file());
+        // The robot block now: the part in the base through the calibrated camera.
+        let r = wait_for(&mut ctx, "a valid pose", |r| r.status_bits & POSE_BIT != 0).await;
+        let b = ctx.read_input_registers(120, 60).await.unwrap().unwrap();
+        assert_eq!(b[51], 2, "saved and in use");
+        let want = x * pose_of(&r).isometry();
+        let got = Isometry3::from_parts(
+            Translation3::from(
+                Vector3::new(
+                    f32_at(&b, 2) as f64,
+                    f32_at(&b, 4) as f64,
+                    f32_at(&b, 6) as f64,
+                ) * 1e-3,
+            ),
+            UnitQuaternion::from_scaled_axis(Vector3::new(
+                f32_at(&b, 8) as f64,
+                f32_at(&b, 10) as f64,
+                f32_at(&b, 12) as f64,
+            )),
+        );
+        let e = want.inverse() * got;
+        assert!(
+            e.translation.vector.norm() < 2e-5 && e.rotation.angle() < 1e-4,
+            "robot block {got:?} vs {want:?}"
+        );
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}

@@ -75,7 +75,12 @@ fn handeye_prints_the_robot_section_the_config_reads() {
             .join("\n")
     );
     let c = superpose::config::parse(&tmp.path().join("c.toml"), &config).unwrap();
-    let got = *c.robot.expect("[robot]").camera_in_base.isometry();
+    let got = *c
+        .robot
+        .expect("[robot]")
+        .camera_in_base
+        .expect("a camera pose")
+        .isometry();
     let e = x.inverse() * got;
     assert!(
         e.translation.vector.norm() < 1e-5 && e.rotation.angle() < 1e-5,

@@ -49,10 +49,10 @@ pub struct RawPick {
 pub struct RawRobot {
     /// `quaternion`, `kuka_abc`, `fanuc_wpr`, `ur_rotvec` or `zyx_deg`.
     pub convention: String,
-    /// The camera's origin in the base frame, mm.
-    pub camera_position_mm: Vec<f64>,
+    /// The camera's origin in the base frame, mm (none: calibrated through the PLC).
+    pub camera_position_mm: Option<Vec<f64>>,
     /// The camera's rotation in the base frame, in `convention`.
-    pub camera_rotation: Vec<f64>,
+    pub camera_rotation: Option<Vec<f64>>,
     /// The tool axis the robot prefers for picking, base frame.
     pub tool_direction: Option<Vec<f64>>,
     /// Most tilt of the tool axis from `tool_direction` for a reachable pick, degrees.

@@ -15,15 +15,29 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
     let names: Vec<&str> = Convention::ALL.iter().map(|(n, _)| *n).collect();
     let name = ck.choice(S, "convention", Some(&r.convention), &names)?;
     let convention = Convention::from_name(name).unwrap_or(Convention::Quaternion);
-    let p = &r.camera_position_mm;
-    if p.len() != 3 || p.iter().any(|v| !v.is_finite()) {
-        return Err(ck.err(S, "camera_position_mm", "must be [x, y, z] in mm"));
-    }
-    let rotation = convention
-        .rotation(&r.camera_rotation)
-        .map_err(|e| ck.err(S, "camera_rotation", e))?;
+    let camera_in_base = match (&r.camera_position_mm, &r.camera_rotation) {
+        (None, None) => None,
+        (Some(p), Some(rot)) => {
+            if p.len() != 3 || p.iter().any(|v| !v.is_finite()) {
+                return Err(ck.err(S, "camera_position_mm", "must be [x, y, z] in mm"));
+            }
+            let rotation = convention
+                .rotation(rot)
+                .map_err(|e| ck.err(S, "camera_rotation", e))?;
+            Some(PoseBc::from_parts(
+                rotation,
+                Vector3::new(p[0], p[1], p[2]) * 1e-3,
+            ))
+        }
+        (Some(_), None) => {
+            return Err(ck.err(S, "camera_rotation", "camera_position_mm needs it too"));
+        }
+        (None, Some(_)) => {
+            return Err(ck.err(S, "camera_position_mm", "camera_rotation needs it too"));
+        }
+    };
     Ok(RobotFrame {
-        camera_in_base: PoseBc::from_parts(rotation, Vector3::new(p[0], p[1], p[2]) * 1e-3),
+        camera_in_base,
         convention,
     })
 }

@@ -91,6 +91,37 @@ pub struct RunOptions {
     pub clock: Option<Arc<dyn Clock>>,
 }
 
+/// The robot's frame: the config's camera pose, or else the hand-eye calibration the PLC saved
+/// in the state folder (with its status for registers 170–175).
+fn robot_frame(
+    config: &Config,
+) -> (
+    Option<crate::robot::RobotFrame>,
+    crate::plc::registers::HandEyeStatus,
+) {
+    let mut status = crate::plc::registers::HandEyeStatus::default();
+    let Some(mut robot) = config.robot else {
+        return (None, status);
+    };
+    if robot.camera_in_base.is_none() {
+        match crate::robot::handeye::load(&config.state_dir) {
+            Ok(Some(pose)) => {
+                tracing::info!(
+                    "robot: the camera's pose from the saved hand-eye calibration in {}",
+                    config.state_dir.display()
+                );
+                robot.camera_in_base = Some(pose);
+                status.state = 2;
+            }
+            Ok(None) => tracing::warn!(
+                "robot: no camera pose in [robot] and no saved hand-eye calibration: the robot block stays 0 until the PLC calibrates (commands 5-7)"
+            ),
+            Err(e) => tracing::warn!("robot: saved hand-eye calibration ignored: {e}"),
+        }
+    }
+    (Some(robot), status)
+}
+
 /// Runs the daemon until SIGTERM, SIGINT or `opts.stop`.
 pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     let clock: Arc<dyn Clock> = opts
@@ -108,12 +139,14 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     let slot: Arc<LatestSlot<RgbdFrame>> = Arc::new(LatestSlot::new());
     let health = Arc::new(Mutex::new(CameraHealth::default()));
     let order = config.modbus.word_order;
+    let (robot, handeye) = robot_frame(config);
     let snapshot = Arc::new(Mutex::new(Snapshot {
         status: Status {
             models_loaded: true,
             ..Status::default()
         },
-        robot: config.robot,
+        robot,
+        handeye,
         ..Snapshot::default()
     }));
     let plc = Arc::new(PlcState::new(InputImage::encode(
@@ -183,6 +216,9 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             last_phase: None,
             last_seq: None,
             pick: config.pick.clone(),
+            stations: Vec::new(),
+            calibration: None,
+            state_dir: config.state_dir.clone(),
         };
         let stop = stop.clone();
         spawn("pipeline", move || {

@@ -50,6 +50,11 @@ pub(super) struct Worker {
     pub(super) last_seq: Option<u64>,
     /// `[[pick]]`: grasps to publish for each pose.
     pub(super) pick: Option<crate::robot::pick::PickSettings>,
+    /// The hand-eye stations the PLC added, and the last computed calibration.
+    pub(super) stations: Vec<crate::robot::handeye::Station>,
+    pub(super) calibration: Option<crate::robot::handeye::Calibration>,
+    /// The state folder (where a saved calibration goes).
+    pub(super) state_dir: std::path::PathBuf,
 }
 
 impl Worker {
@@ -87,7 +92,15 @@ impl Worker {
         let cmd = self.plc.with_commands(|c| c.take_pending());
         if let Some(cmd) = cmd {
             tracing::info!("modbus command {cmd:?}");
+            if let Some(result) = self.handeye_command(&cmd) {
+                self.plc.with_commands(|c| c.finish(result));
+                return (None, None);
+            }
             let request = match cmd {
+                Command::AddStation { .. }
+                | Command::ComputeHandEye
+                | Command::SaveHandEye
+                | Command::ClearStations => None,
                 Command::Reregister => Some(Request::Reregister),
                 Command::Forget => Some(Request::Forget),
                 Command::Acknowledge => None,
@@ -126,6 +139,103 @@ impl Worker {
             return (Some(Request::Enroll { x, y }), None);
         }
         (None, None)
+    }
+
+    /// Commands 5–8, the hand-eye calibration through the PLC, answered at once (`None` for
+    /// the other commands).
+    fn handeye_command(&mut self, cmd: &Command) -> Option<CommandResult> {
+        use crate::plc::decode::get_u32;
+        use crate::robot::handeye::{self, CameraMount, Mount, Station};
+        let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+        let result = match cmd {
+            Command::AddStation { flange } => match (s.robot, s.pose) {
+                (Some(robot), Some(pose)) if s.status.pose_valid => {
+                    let f = |i: usize| f32::from_bits(get_u32(flange, 2 * i, self.order)) as f64;
+                    let fields: Vec<f64> = (3..3 + robot.convention.arity()).map(f).collect();
+                    match robot.convention.rotation(&fields) {
+                        Ok(rotation) => {
+                            self.stations.push(Station {
+                                flange_in_base: crate::geometry::PoseBf::from_parts(
+                                    rotation,
+                                    nalgebra::Vector3::new(f(0), f(1), f(2)) * 1e-3,
+                                ),
+                                object_in_camera: pose,
+                            });
+                            tracing::info!("hand-eye: station {} added", self.stations.len());
+                            CommandResult::Ok
+                        }
+                        Err(e) => {
+                            tracing::warn!("hand-eye: flange rotation in 226–233: {e}; rejected");
+                            CommandResult::Rejected
+                        }
+                    }
+                }
+                (None, _) => {
+                    tracing::warn!("hand-eye: no [robot] section; station rejected");
+                    CommandResult::Rejected
+                }
+                _ => {
+                    tracing::warn!("hand-eye: no valid pose now; station rejected");
+                    CommandResult::Rejected
+                }
+            },
+            Command::ComputeHandEye => match handeye::calibrate(Mount::EyeToHand, &self.stations) {
+                Ok(cal) => {
+                    tracing::info!(
+                        "hand-eye: {} stations, spread {:.3} mm and {:.4}°",
+                        cal.stations,
+                        cal.translation_rms_mm,
+                        cal.rotation_rms_deg
+                    );
+                    self.calibration = Some(cal);
+                    CommandResult::Ok
+                }
+                Err(e) => {
+                    tracing::warn!("{e}");
+                    CommandResult::Failed
+                }
+            },
+            Command::SaveHandEye => match (self.calibration, s.robot.as_mut()) {
+                (Some(cal), Some(robot)) => match handeye::save(&self.state_dir, &cal) {
+                    Ok(()) => {
+                        if let CameraMount::InBase(pose) = cal.camera {
+                            robot.camera_in_base = Some(pose);
+                        }
+                        tracing::info!("hand-eye: saved in {}, in use", self.state_dir.display());
+                        CommandResult::Ok
+                    }
+                    Err(e) => {
+                        tracing::warn!("hand-eye: cannot save: {e}");
+                        CommandResult::Failed
+                    }
+                },
+                _ => {
+                    tracing::warn!("hand-eye: nothing computed to save; rejected");
+                    CommandResult::Rejected
+                }
+            },
+            Command::ClearStations => {
+                self.stations.clear();
+                self.calibration = None;
+                CommandResult::Ok
+            }
+            _ => return None,
+        };
+        s.handeye.stations = self.stations.len().min(u16::MAX as usize) as u16;
+        match (cmd, &self.calibration) {
+            (Command::SaveHandEye, Some(_)) if result == CommandResult::Ok => s.handeye.state = 2,
+            (Command::ComputeHandEye, Some(cal)) if result == CommandResult::Ok => {
+                s.handeye.state = 1;
+                s.handeye.translation_rms_mm = cal.translation_rms_mm as f32;
+                s.handeye.rotation_rms_deg = cal.rotation_rms_deg as f32;
+            }
+            (Command::ClearStations, _) => {
+                s.handeye = Default::default();
+            }
+            _ => {}
+        }
+        self.plc.publish(InputImage::encode(&s, self.order));
+        Some(result)
     }
 
     fn set_busy(&self, busy: bool) {
@@ -257,11 +367,12 @@ impl Worker {
         let line = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             *s = publish::snapshot_of(&s, step, &facts);
-            s.pick = match (&s.robot, &self.pick, &s.pose) {
-                (Some(robot), Some(pick), Some(pose)) => crate::robot::pick::choose(
+            let pose_bo = s.robot.zip(s.pose).and_then(|(r, p)| r.pose_of(&p));
+            s.pick = match (&self.pick, pose_bo) {
+                (Some(pick), Some(pose_bo)) => crate::robot::pick::choose(
                     pick,
                     &self.pipeline.model().symmetry.transforms,
-                    &robot.pose_of(pose),
+                    &pose_bo,
                 ),
                 _ => None,
             };

@@ -1,6 +1,6 @@
-//! The command block (holding registers 200–219): the PLC writes a code, a point and a new
-//! command sequence; the daemon takes the command once per change of the sequence
-//! (Gocator-style handshake) and reports how it ended.
+//! The command block (holding registers 200–239): the PLC writes a code, a point (or a flange
+//! pose, 220–233) and a new command sequence; the daemon takes the command once per change of
+//! the sequence (Gocator-style handshake) and reports how it ended.
 
 use super::codes::MapException;
 use super::registers::{COMMAND_BLOCK, MAX_WRITE, addr, check_read_quantity};
@@ -21,6 +21,17 @@ pub enum Command {
     Forget,
     /// 4: acknowledge the result.
     Acknowledge,
+    /// 5: add a hand-eye station: the flange pose in 220–233 with the pose published now.
+    AddStation {
+        /// Registers 220–233 as written (decoded with the server's word order).
+        flange: [u16; 14],
+    },
+    /// 6: compute the hand-eye calibration from the stations.
+    ComputeHandEye,
+    /// 7: save it (state folder) and use it as the camera's pose in the base.
+    SaveHandEye,
+    /// 8: forget the stations and the unsaved result.
+    ClearStations,
 }
 
 /// Result of the last executed command (register 211).
@@ -38,11 +49,12 @@ pub enum CommandResult {
     Failed = 3,
 }
 
-/// The command block, holding registers 200–219.
+/// The command block, holding registers 200–239.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct CommandBlock {
     code: u16,
     point: [u16; 2],
+    flange: [u16; 14],
     seq: u16,
     last_seq: u16,
     last_result: CommandResult,
@@ -50,7 +62,7 @@ pub struct CommandBlock {
 }
 
 impl CommandBlock {
-    /// Registers `[addr, addr + qty)` inside 200–219 (FC03).
+    /// Registers `[addr, addr + qty)` inside 200–239 (FC03).
     pub fn read(&self, addr: u16, qty: u16) -> Result<Vec<u16>, MapException> {
         check_read_quantity(qty)?;
         let end = addr as u32 + qty as u32 - 1;
@@ -69,22 +81,29 @@ impl CommandBlock {
             COMMAND_SEQ => self.seq,
             LAST_COMMAND_SEQ => self.last_seq,
             LAST_COMMAND_RESULT => self.last_result as u16,
+            a if (FLANGE_POSE..FLANGE_POSE + FLANGE_POSE_LEN).contains(&a) => {
+                self.flange[(a - FLANGE_POSE) as usize]
+            }
             _ => 0,
         }
     }
 
-    /// FC06/FC16 write of `values` at `addr`: only 200–203 are writable (all or nothing).
-    /// A changed command sequence (203) makes the command pending.
+    /// FC06/FC16 write of `values` at `addr`: only 200–203 and the flange pose 220–233 are
+    /// writable (all or nothing). A changed command sequence (203) makes the command pending.
     pub fn write(&mut self, addr: u16, values: &[u16]) -> Result<(), MapException> {
         if values.is_empty() || values.len() > MAX_WRITE as usize {
             return Err(MapException::IllegalDataValue);
         }
         let end = addr as u32 + values.len() as u32 - 1;
-        if addr < COMMAND_BLOCK.0 || end > addr::COMMAND_SEQ as u32 {
+        let flange = addr::FLANGE_POSE as u32..(addr::FLANGE_POSE + addr::FLANGE_POSE_LEN) as u32;
+        let in_commands = addr >= COMMAND_BLOCK.0 && end <= addr::COMMAND_SEQ as u32;
+        let in_flange = flange.contains(&(addr as u32)) && flange.contains(&end);
+        if !(in_commands || in_flange) {
             return Err(MapException::IllegalDataAddress);
         }
         for (a, &v) in (addr..).zip(values) {
             match a {
+                a if in_flange => self.flange[(a - addr::FLANGE_POSE) as usize] = v,
                 addr::COMMAND_CODE => self.code = v,
                 addr::ENROLL_POINT => self.point[0] = v,
                 a if a == addr::ENROLL_POINT + 1 => self.point[1] = v,
@@ -112,6 +131,12 @@ impl CommandBlock {
             }),
             3 => Some(Command::Forget),
             4 => Some(Command::Acknowledge),
+            5 => Some(Command::AddStation {
+                flange: self.flange,
+            }),
+            6 => Some(Command::ComputeHandEye),
+            7 => Some(Command::SaveHandEye),
+            8 => Some(Command::ClearStations),
             _ => None,
         };
         self.last_seq = seq;

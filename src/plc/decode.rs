@@ -40,7 +40,8 @@ pub struct Decoded {
     pub frames_dropped: u32,
 }
 
-fn get_u32(r: &[u16], at: usize, order: WordOrder) -> u32 {
+/// The u32 at `at` of `r` in `order`.
+pub fn get_u32(r: &[u16], at: usize, order: WordOrder) -> u32 {
     let (a, b) = (r[at] as u32, r[at + 1] as u32);
     match order {
         WordOrder::Big => (a << 16) | b,

@@ -4,7 +4,7 @@
 //! mirror (100–115) and the robot block (120–139) in one go, so a read of any range is one
 //! consistent snapshot. Every
 //! address is named in [`addr`]. The codes are in [`super::codes`], the command block
-//! (200–219) in [`super::commands`], the decoder in [`super::decode`]; they are re-exported
+//! (200–239) in [`super::commands`], the decoder in [`super::decode`]; they are re-exported
 //! here, so `plc::registers` is the whole contract in one import. Addresses and quantities are
 //! checked before anything multiplies them; violations are Modbus exceptions.
 
@@ -20,9 +20,9 @@ pub const RESULT_BLOCK: (u16, u16) = (0, 49);
 pub const MIRROR_BLOCK: (u16, u16) = (100, 115);
 /// First and last address of the robot block: the pose in the robot's base frame, and the
 /// pick (140–169).
-pub const ROBOT_BLOCK: (u16, u16) = (120, 169);
+pub const ROBOT_BLOCK: (u16, u16) = (120, 179);
 /// First and last address of the command block.
-pub const COMMAND_BLOCK: (u16, u16) = (200, 219);
+pub const COMMAND_BLOCK: (u16, u16) = (200, 239);
 /// The addresses of the map, by name: the encoder, the decoder and the command block use
 /// these, never a bare number (`docs/registers.md` is the same table for people).
 pub mod addr {
@@ -100,6 +100,19 @@ pub mod addr {
     pub const LAST_COMMAND_SEQ: u16 = 210;
     /// Last command result (read-only).
     pub const LAST_COMMAND_RESULT: u16 = 211;
+    /// 3 × f32 + 4 × f32: the robot's flange pose for a hand-eye station (holding, 220–233):
+    /// x, y, z mm in the base, the rotation in `[robot] convention`.
+    pub const FLANGE_POSE: u16 = 220;
+    /// Registers of the flange pose.
+    pub const FLANGE_POSE_LEN: u16 = 14;
+    /// u16: hand-eye stations collected.
+    pub const HANDEYE_STATIONS: u16 = 170;
+    /// u16: hand-eye state: 0 none · 1 computed · 2 saved and in use.
+    pub const HANDEYE_STATE: u16 = 171;
+    /// f32: the stations' translation spread (RMS), mm.
+    pub const HANDEYE_TRANSLATION_RMS: u16 = 172;
+    /// f32: the stations' rotation spread (RMS), degrees.
+    pub const HANDEYE_ROTATION_RMS: u16 = 174;
 }
 
 /// Most registers one read may ask for (Modbus limit).
@@ -155,12 +168,27 @@ pub struct Snapshot {
     pub robot: Option<crate::robot::RobotFrame>,
     /// The pick for `pose` (registers 140–169), from `[[pick]]`.
     pub pick: Option<crate::robot::pick::Pick>,
+    /// The hand-eye calibration the PLC runs (registers 170–175).
+    pub handeye: HandEyeStatus,
 }
 
-/// Encoded registers 0–169 (50–99 and 116–119 unused) and the encoder.
+/// Where the PLC's hand-eye calibration stands (registers 170–175).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HandEyeStatus {
+    /// Stations collected.
+    pub stations: u16,
+    /// 0 none · 1 computed · 2 saved and in use.
+    pub state: u16,
+    /// The stations' translation spread, mm.
+    pub translation_rms_mm: f32,
+    /// The stations' rotation spread, degrees.
+    pub rotation_rms_deg: f32,
+}
+
+/// Encoded registers 0–179 (50–99 and 116–119 unused) and the encoder.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct InputImage {
-    regs: [u16; 170],
+    regs: [u16; 180],
 }
 
 fn put_u32(regs: &mut [u16], at: usize, v: u32, order: WordOrder) {
@@ -217,7 +245,7 @@ impl InputImage {
     pub fn encode(s: &Snapshot, order: WordOrder) -> Self {
         use addr::*;
         let at = |a: u16| a as usize;
-        let mut r = [0u16; 170];
+        let mut r = [0u16; 180];
         r[at(HEARTBEAT)] = s.heartbeat;
         r[at(STATUS)] = s.status.bits();
         r[at(STATE)] = s.state as u16;
@@ -255,8 +283,7 @@ impl InputImage {
         if let Some(robot) = &s.robot {
             r[at(ROBOT_CONVENTION)] = robot.convention.code();
             put_u32(&mut r, at(ROBOT_RESULT_SEQ), s.result_seq, order);
-            if let Some(pose) = &s.pose {
-                let pose_bo = robot.pose_of(pose);
+            if let Some(pose_bo) = s.pose.as_ref().and_then(|p| robot.pose_of(p)) {
                 let t = pose_bo.translation() * 1000.0;
                 for (i, v) in [t.x, t.y, t.z].iter().enumerate() {
                     put_f32(&mut r, at(ROBOT_XYZ_MM) + 2 * i, *v as f32, order);
@@ -266,6 +293,20 @@ impl InputImage {
                     put_f32(&mut r, at(ROBOT_ROTATION) + 2 * i, *v as f32, order);
                 }
             }
+            r[at(HANDEYE_STATIONS)] = s.handeye.stations;
+            r[at(HANDEYE_STATE)] = s.handeye.state;
+            put_f32(
+                &mut r,
+                at(HANDEYE_TRANSLATION_RMS),
+                s.handeye.translation_rms_mm,
+                order,
+            );
+            put_f32(
+                &mut r,
+                at(HANDEYE_ROTATION_RMS),
+                s.handeye.rotation_rms_deg,
+                order,
+            );
             if let Some(pick) = &s.pick {
                 put_u32(&mut r, at(PICK_RESULT_SEQ), s.result_seq, order);
                 let (t, a) = (
@@ -372,7 +413,7 @@ mod tests {
             "no [robot]: zeros, convention 0"
         );
         s.robot = Some(RobotFrame {
-            camera_in_base: PoseBc::from_parts(down, Vector3::new(1.0, 0.0, 0.5)),
+            camera_in_base: Some(PoseBc::from_parts(down, Vector3::new(1.0, 0.0, 0.5))),
             convention: Convention::KukaAbc,
         });
         let r = InputImage::encode(&s, WordOrder::Big)
@@ -520,5 +561,18 @@ mod tests {
         assert_eq!(c.write(10, &[1]), Err(MapException::IllegalDataAddress));
         assert_eq!(c.write(200, &[]), Err(MapException::IllegalDataValue));
         assert_eq!(c.read(199, 2), Err(MapException::IllegalDataAddress));
+        // The flange pose for a hand-eye station: 220–233 only, whole or not at all.
+        let flange: Vec<u16> = (1..=14).collect();
+        assert_eq!(c.write(220, &flange), Ok(()));
+        assert_eq!(c.read(220, 14).unwrap(), flange);
+        assert_eq!(c.write(219, &[1, 2]), Err(MapException::IllegalDataAddress));
+        assert_eq!(c.write(233, &[1, 2]), Err(MapException::IllegalDataAddress));
+        assert_eq!(c.write(204, &[1]), Err(MapException::IllegalDataAddress));
+        c.write(200, &[5]).unwrap();
+        c.write(203, &[3]).unwrap();
+        let want: [u16; 14] = std::array::from_fn(|i| i as u16 + 1);
+        assert_eq!(c.take_pending(), Some(Command::AddStation { flange: want }));
+        assert_eq!(c.read(234, 6).unwrap(), vec![0; 6]);
+        assert_eq!(c.read(239, 2), Err(MapException::IllegalDataAddress));
     }
 }

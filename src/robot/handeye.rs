@@ -294,6 +294,61 @@ pub fn read_stations(
     Ok(out)
 }
 
+/// The file in the state folder that holds the saved eye-to-hand calibration.
+pub const STORED: &str = "handeye.json";
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Stored {
+    camera_in_base_translation_mm: [f64; 3],
+    camera_in_base_quaternion_wxyz: [f64; 4],
+    stations: usize,
+    translation_rms_mm: f64,
+    rotation_rms_deg: f64,
+}
+
+/// Saves an eye-to-hand calibration atomically as `dir/handeye.json` (the previous one stays
+/// whole if this fails).
+pub fn save(dir: &std::path::Path, cal: &Calibration) -> Result<(), String> {
+    let CameraMount::InBase(pose) = cal.camera else {
+        return Err("only an eye-to-hand calibration is stored".into());
+    };
+    let (t, q) = (pose.translation() * 1e3, pose.rotation());
+    let stored = Stored {
+        camera_in_base_translation_mm: [t.x, t.y, t.z],
+        camera_in_base_quaternion_wxyz: [q.w, q.i, q.j, q.k],
+        stations: cal.stations,
+        translation_rms_mm: cal.translation_rms_mm,
+        rotation_rms_deg: cal.rotation_rms_deg,
+    };
+    let path = dir.join(STORED);
+    let text = serde_json::to_vec_pretty(&stored).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(dir)
+        .and_then(|()| crate::atomic::write_atomic(&path, &text))
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The camera's pose in the base saved in `dir` (`None` when nothing is saved there).
+pub fn load(dir: &std::path::Path) -> Result<Option<PoseBc>, String> {
+    let path = dir.join(STORED);
+    let text = match std::fs::read(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    let s: Stored =
+        serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let [w, x, y, z] = s.camera_in_base_quaternion_wxyz;
+    let q = nalgebra::Quaternion::new(w, x, y, z);
+    let t = s.camera_in_base_translation_mm;
+    if (q.norm() - 1.0).abs() > 1e-3 || t.iter().any(|v| !v.is_finite()) {
+        return Err(format!("{}: not a pose", path.display()));
+    }
+    Ok(Some(PoseBc::from_parts(
+        UnitQuaternion::from_quaternion(q),
+        Vector3::new(t[0], t[1], t[2]) * 1e-3,
+    )))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
