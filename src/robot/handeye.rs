@@ -483,6 +483,28 @@ mod tests {
     }
 
     #[test]
+    fn a_saved_calibration_loads_back_and_a_bad_file_is_named() {
+        let dir = std::env::temp_dir().join(format!("superpose-handeye-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(load(&dir), Ok(None), "nothing saved");
+        let mut rng = Rng::new(4);
+        let (x, y) = truth(&mut rng);
+        let cal = calibrate(
+            Mount::EyeToHand,
+            &stations(Mount::EyeToHand, 6, &x, &y, (0.0, 0.0), &mut rng),
+        )
+        .unwrap();
+        save(&dir, &cal).unwrap();
+        let back = load(&dir).unwrap().unwrap();
+        let (mm, deg) = error(&cal, back.isometry());
+        assert!(mm < 1e-9 && deg < 1e-9, "{mm} mm {deg}°");
+        std::fs::write(dir.join(STORED), "{").unwrap();
+        let e = load(&dir).unwrap_err();
+        assert!(e.contains("handeye.json"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn too_few_or_parallel_stations_are_refused() {
         let mut rng = Rng::new(2);
         let (x, y) = truth(&mut rng);
