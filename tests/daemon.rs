@@ -291,30 +291,11 @@ fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
     );
     assert!(valid_after_lost, "no valid pose after the part came back");
 
-    // A real external client: pymodbus decodes the same map.
-    let script = r#"
-import json, struct, sys, time
-from pymodbus.client import ModbusTcpClient
-c = ModbusTcpClient("127.0.0.1", port=int(sys.argv[1]))
-assert c.connect()
-for _ in range(3600):  # the part may be out of view: wait for it (hang guard 180 s)
-    r = c.read_input_registers(0, count=35, slave=1).registers
-    b = c.read_input_registers(120, count=50, slave=1).registers
-    # The robot block of the same result (its sequence equals registers 4-5).
-    if r[1] & 8 and (b[0], b[1]) == (r[4], r[5]):
-        break
-    time.sleep(0.05)
-f = lambda regs, i: struct.unpack(">f", struct.pack(">HH", regs[i], regs[i + 1]))[0]
-print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
-                  "xyz": [f(r, 10), f(r, 12), f(r, 14)], "q": [f(r, 16), f(r, 18), f(r, 20), f(r, 22)],
-                  "base_xyz": [f(b, 2), f(b, 4), f(b, 6)], "rotvec": [f(b, 8), f(b, 10), f(b, 12)],
-                  "convention": b[16], "pick_seq": [b[20], b[21]], "seq": [r[4], r[5]],
-                  "pick": [f(b, 22), f(b, 24), f(b, 26)], "approach": [f(b, 36), f(b, 38), f(b, 40)],
-                  "pick_point": b[42], "tilt": f(b, 44)}))
-"#;
+    // A real external client: the integrators' pymodbus example decodes the same map.
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pymodbus_client.py");
     let py = python();
     let out = Process::new(&py)
-        .args(["-c", script, &port.to_string()])
+        .args([script, "--port", &port.to_string()])
         .output()
         .unwrap_or_else(|e| panic!("{}: {e} (run scripts/setup.sh)", py.display()));
     assert!(
@@ -331,7 +312,7 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
             .map(|x| x.as_f64().unwrap())
             .collect()
     };
-    let (t, q) = (num(&v["xyz"]), num(&v["q"]));
+    let (t, q) = (num(&v["xyz_mm"]), num(&v["quaternion_wxyz"]));
     let pose = PoseCo::from_parts(
         UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
         Vector3::new(t[0], t[1], t[2]) / 1000.0,
@@ -342,13 +323,14 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
     assert!(e < 0.1 * d, "pymodbus pose ADD-S {:.2} mm", e * 1e3);
     // The robot block: the same pose in the base frame of `[robot]` (the camera 0.9 m up,
     // looking down, tilted), its rotation as a UR rotation vector.
-    assert_eq!(v["convention"].as_u64(), Some(4), "ur_rotvec");
+    assert_eq!(v["robot"]["convention"].as_u64(), Some(4), "ur_rotvec");
+    assert_eq!(v["robot"]["seq"], v["seq"], "the same result: {v}");
     let camera_in_base = superpose::geometry::PoseBc::from_parts(
         UnitQuaternion::from_scaled_axis(Vector3::new(3.0, 0.2, 0.0)),
         Vector3::new(0.4, -0.25, 0.9),
     );
     let want = camera_in_base * pose;
-    let (bt, rv) = (num(&v["base_xyz"]), num(&v["rotvec"]));
+    let (bt, rv) = (num(&v["robot"]["xyz_mm"]), num(&v["robot"]["rotation"]));
     let got = superpose::geometry::PoseBo::from_parts(
         UnitQuaternion::from_scaled_axis(Vector3::new(rv[0], rv[1], rv[2])),
         Vector3::new(bt[0], bt[1], bt[2]) / 1000.0,
@@ -359,9 +341,9 @@ print(json.dumps({"status": r[1], "frame": (r[6] << 16) | r[7],
     );
     // The pick of the same result: the grasp 4 mm along the gear's axis (either face: the
     // plain gear's flip is a symmetry), the approach 50 mm back along the tool axis.
-    assert_eq!(v["pick_seq"], v["seq"], "{v}");
-    assert_eq!(v["pick_point"].as_u64(), Some(1), "{v}");
-    let (pick, approach) = (num(&v["pick"]), num(&v["approach"]));
+    assert_eq!(v["pick"]["seq"], v["seq"], "{v}");
+    assert_eq!(v["pick"]["point"].as_u64(), Some(1), "{v}");
+    let (pick, approach) = (num(&v["pick"]["xyz_mm"]), num(&v["pick"]["approach_mm"]));
     let pick = Vector3::new(pick[0], pick[1], pick[2]) / 1000.0;
     let approach = Vector3::new(approach[0], approach[1], approach[2]) / 1000.0;
     let axis = want.rotation() * Vector3::z();
