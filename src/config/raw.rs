@@ -36,7 +36,7 @@ pub struct RawConfig {
 #[serde(deny_unknown_fields)]
 pub struct RawPick {
     /// The grasp point in the CAD frame, mm.
-    pub position_mm: Vec<f64>,
+    pub position_mm: [f64; 3],
     /// The tool's orientation there, CAD frame, in `[robot] convention`.
     pub rotation: Vec<f64>,
     /// Approach distance back along the tool axis, mm.
@@ -50,11 +50,11 @@ pub struct RawRobot {
     /// `quaternion`, `kuka_abc`, `fanuc_wpr`, `ur_rotvec` or `zyx_deg`.
     pub convention: String,
     /// The camera's origin in the base frame, mm (none: calibrated through the PLC).
-    pub camera_position_mm: Option<Vec<f64>>,
+    pub camera_position_mm: Option<[f64; 3]>,
     /// The camera's rotation in the base frame, in `convention`.
     pub camera_rotation: Option<Vec<f64>>,
     /// The tool axis the robot prefers for picking, base frame.
-    pub tool_direction: Option<Vec<f64>>,
+    pub tool_direction: Option<[f64; 3]>,
     /// Most tilt of the tool axis from `tool_direction` for a reachable pick, degrees.
     pub max_tilt_deg: Option<f64>,
 }

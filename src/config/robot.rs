@@ -11,6 +11,20 @@ use crate::robot::{Convention, RobotFrame};
 
 const S: &str = "robot";
 
+/// `section.key` as a vector of finite numbers (TOML takes `nan` and `inf`).
+fn finite(
+    ck: &Checker,
+    section: &str,
+    key: &str,
+    v: [f64; 3],
+) -> Result<Vector3<f64>, ConfigError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(Vector3::from(v))
+    } else {
+        Err(ck.err(section, key, "must be [x, y, z] of finite numbers"))
+    }
+}
+
 pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigError> {
     let names: Vec<&str> = Convention::ALL.iter().map(|(n, _)| *n).collect();
     let name = ck.choice(S, "convention", Some(&r.convention), &names)?;
@@ -18,16 +32,11 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
     let camera_in_base = match (&r.camera_position_mm, &r.camera_rotation) {
         (None, None) => None,
         (Some(p), Some(rot)) => {
-            if p.len() != 3 || p.iter().any(|v| !v.is_finite()) {
-                return Err(ck.err(S, "camera_position_mm", "must be [x, y, z] in mm"));
-            }
+            let position = finite(ck, S, "camera_position_mm", *p)?;
             let rotation = convention
                 .rotation(rot)
                 .map_err(|e| ck.err(S, "camera_rotation", e))?;
-            Some(PoseBc::from_parts(
-                rotation,
-                Vector3::new(p[0], p[1], p[2]) * 1e-3,
-            ))
+            Some(PoseBc::from_parts(rotation, position * 1e-3))
         }
         (Some(_), None) => {
             return Err(ck.err(S, "camera_rotation", "camera_position_mm needs it too"));
@@ -54,11 +63,13 @@ pub(super) fn check_picks(
     let Some((raw, frame)) = robot else {
         return Err(ck.err("pick", "position_mm", "[[pick]] needs a [robot] section"));
     };
-    let dir = raw.tool_direction.clone().unwrap_or(vec![0.0, 0.0, -1.0]);
-    if dir.len() != 3
-        || dir.iter().any(|v| !v.is_finite())
-        || Vector3::new(dir[0], dir[1], dir[2]).norm() < 1e-9
-    {
+    let dir = finite(
+        ck,
+        S,
+        "tool_direction",
+        raw.tool_direction.unwrap_or([0.0, 0.0, -1.0]),
+    )?;
+    if dir.norm() < 1e-9 {
         return Err(ck.err(S, "tool_direction", "must be a non-zero [x, y, z]"));
     }
     let max_tilt_deg = ck.in_range(
@@ -70,10 +81,7 @@ pub(super) fn check_picks(
     )?;
     let mut points = Vec::new();
     for p in picks {
-        let t = &p.position_mm;
-        if t.len() != 3 || t.iter().any(|v| !v.is_finite()) {
-            return Err(ck.err("pick", "position_mm", "must be [x, y, z] in mm"));
-        }
+        let t = finite(ck, "pick", "position_mm", p.position_mm)?;
         let rotation = frame
             .convention
             .rotation(&p.rotation)
@@ -86,13 +94,13 @@ pub(super) fn check_picks(
             2000.0,
         )?;
         points.push(PickPoint {
-            grasp: PoseOt::from_parts(rotation, Vector3::new(t[0], t[1], t[2]) * 1e-3),
+            grasp: PoseOt::from_parts(rotation, t * 1e-3),
             approach_m: approach * 1e-3,
         });
     }
     Ok(Some(PickSettings {
         points,
-        tool_direction: Vector3::new(dir[0], dir[1], dir[2]).normalize(),
+        tool_direction: dir.normalize(),
         max_tilt_deg,
     }))
 }

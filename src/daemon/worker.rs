@@ -15,7 +15,7 @@ use crate::camera::Clock;
 use crate::frame::RgbdFrame;
 use crate::pipeline::{Phase, Pipeline, Request, Step};
 use crate::plc::registers::{
-    Command, CommandResult, ErrorCode, InputImage, Snapshot, State, WordOrder,
+    Command, CommandResult, ErrorCode, HandEyeCommand, InputImage, Snapshot, State, WordOrder,
 };
 use crate::plc::server::PlcState;
 
@@ -92,15 +92,12 @@ impl Worker {
         let cmd = self.plc.with_commands(|c| c.take_pending());
         if let Some(cmd) = cmd {
             tracing::info!("modbus command {cmd:?}");
-            if let Some(result) = self.handeye_command(&cmd) {
-                self.plc.with_commands(|c| c.finish(result));
-                return (None, None);
-            }
             let request = match cmd {
-                Command::AddStation { .. }
-                | Command::ComputeHandEye
-                | Command::SaveHandEye
-                | Command::ClearStations => None,
+                Command::HandEye(cmd) => {
+                    let result = self.handeye_command(cmd);
+                    self.plc.with_commands(|c| c.finish(result));
+                    return (None, None);
+                }
                 Command::Reregister => Some(Request::Reregister),
                 Command::Forget => Some(Request::Forget),
                 Command::Acknowledge => None,
@@ -141,16 +138,21 @@ impl Worker {
         (None, None)
     }
 
-    /// Commands 5–8, the hand-eye calibration through the PLC, answered at once (`None` for
-    /// the other commands).
-    fn handeye_command(&mut self, cmd: &Command) -> Option<CommandResult> {
+    /// Commands 5–8, the hand-eye calibration through the PLC, answered at once. The
+    /// snapshot is read first and updated after: saving touches the disk, which the heartbeat
+    /// (that locks the snapshot every second) must not wait for.
+    fn handeye_command(&mut self, cmd: HandEyeCommand) -> CommandResult {
         use crate::plc::decode::get_u32;
         use crate::robot::handeye::{self, CameraMount, Mount, Station};
-        let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+        let (robot, pose) = {
+            let s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+            (s.robot, s.pose.filter(|_| s.status.pose_valid))
+        };
+        let mut saved = None;
         let result = match cmd {
-            Command::AddStation { flange } => match (s.robot, s.pose) {
-                (Some(robot), Some(pose)) if s.status.pose_valid => {
-                    let f = |i: usize| f32::from_bits(get_u32(flange, 2 * i, self.order)) as f64;
+            HandEyeCommand::AddStation { flange } => match (robot, pose) {
+                (Some(robot), Some(pose)) => {
+                    let f = |i: usize| f32::from_bits(get_u32(&flange, 2 * i, self.order)) as f64;
                     let fields: Vec<f64> = (3..3 + robot.convention.arity()).map(f).collect();
                     match robot.convention.rotation(&fields) {
                         Ok(rotation) => {
@@ -174,12 +176,12 @@ impl Worker {
                     tracing::warn!("hand-eye: no [robot] section; station rejected");
                     CommandResult::Rejected
                 }
-                _ => {
+                (Some(_), None) => {
                     tracing::warn!("hand-eye: no valid pose now; station rejected");
                     CommandResult::Rejected
                 }
             },
-            Command::ComputeHandEye => match handeye::calibrate(Mount::EyeToHand, &self.stations) {
+            HandEyeCommand::Compute => match handeye::calibrate(Mount::EyeToHand, &self.stations) {
                 Ok(cal) => {
                     tracing::info!(
                         "hand-eye: {} stations, spread {:.3} mm and {:.4}°",
@@ -195,11 +197,11 @@ impl Worker {
                     CommandResult::Failed
                 }
             },
-            Command::SaveHandEye => match (self.calibration, s.robot.as_mut()) {
-                (Some(cal), Some(robot)) => match handeye::save(&self.state_dir, &cal) {
+            HandEyeCommand::Save => match (self.calibration, robot) {
+                (Some(cal), Some(_)) => match handeye::save(&self.state_dir, &cal) {
                     Ok(()) => {
                         if let CameraMount::InBase(pose) = cal.camera {
-                            robot.camera_in_base = Some(pose);
+                            saved = Some(pose);
                         }
                         tracing::info!("hand-eye: saved in {}, in use", self.state_dir.display());
                         CommandResult::Ok
@@ -214,28 +216,32 @@ impl Worker {
                     CommandResult::Rejected
                 }
             },
-            Command::ClearStations => {
+            HandEyeCommand::Clear => {
                 self.stations.clear();
                 self.calibration = None;
                 CommandResult::Ok
             }
-            _ => return None,
         };
-        s.handeye.stations = self.stations.len().min(u16::MAX as usize) as u16;
+        let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+        let ok = result == CommandResult::Ok;
         match (cmd, &self.calibration) {
-            (Command::SaveHandEye, Some(_)) if result == CommandResult::Ok => s.handeye.state = 2,
-            (Command::ComputeHandEye, Some(cal)) if result == CommandResult::Ok => {
+            (HandEyeCommand::Save, _) if ok => {
+                if let Some(robot) = s.robot.as_mut() {
+                    robot.camera_in_base = saved;
+                }
+                s.handeye.state = 2;
+            }
+            (HandEyeCommand::Compute, Some(cal)) if ok => {
                 s.handeye.state = 1;
                 s.handeye.translation_rms_mm = cal.translation_rms_mm as f32;
                 s.handeye.rotation_rms_deg = cal.rotation_rms_deg as f32;
             }
-            (Command::ClearStations, _) => {
-                s.handeye = Default::default();
-            }
+            (HandEyeCommand::Clear, _) => s.handeye = Default::default(),
             _ => {}
         }
+        s.handeye.stations = self.stations.len().min(u16::MAX as usize) as u16;
         self.plc.publish(InputImage::encode(&s, self.order));
-        Some(result)
+        result
     }
 
     fn set_busy(&self, busy: bool) {

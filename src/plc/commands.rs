@@ -21,17 +21,24 @@ pub enum Command {
     Forget,
     /// 4: acknowledge the result.
     Acknowledge,
-    /// 5: add a hand-eye station: the flange pose in 220–233 with the pose published now.
+    /// 5–8: the hand-eye calibration.
+    HandEye(HandEyeCommand),
+}
+
+/// The hand-eye calibration's commands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HandEyeCommand {
+    /// 5: add a station: the flange pose in 220–233 with the pose published now.
     AddStation {
         /// Registers 220–233 as written (decoded with the server's word order).
         flange: [u16; 14],
     },
-    /// 6: compute the hand-eye calibration from the stations.
-    ComputeHandEye,
+    /// 6: compute the calibration from the stations.
+    Compute,
     /// 7: save it (state folder) and use it as the camera's pose in the base.
-    SaveHandEye,
+    Save,
     /// 8: forget the stations and the unsaved result.
-    ClearStations,
+    Clear,
 }
 
 /// Result of the last executed command (register 211).
@@ -131,12 +138,12 @@ impl CommandBlock {
             }),
             3 => Some(Command::Forget),
             4 => Some(Command::Acknowledge),
-            5 => Some(Command::AddStation {
+            5 => Some(Command::HandEye(HandEyeCommand::AddStation {
                 flange: self.flange,
-            }),
-            6 => Some(Command::ComputeHandEye),
-            7 => Some(Command::SaveHandEye),
-            8 => Some(Command::ClearStations),
+            })),
+            6 => Some(Command::HandEye(HandEyeCommand::Compute)),
+            7 => Some(Command::HandEye(HandEyeCommand::Save)),
+            8 => Some(Command::HandEye(HandEyeCommand::Clear)),
             _ => None,
         };
         self.last_seq = seq;

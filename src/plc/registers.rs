@@ -1,18 +1,19 @@
 //! The Modbus register map, the PLC contract (DESIGN.md section 5; `docs/registers.md`).
 //!
 //! A [`Snapshot`] (one published result) encodes into the result block (0–49), the integer
-//! mirror (100–115) and the robot block (120–139) in one go, so a read of any range is one
-//! consistent snapshot. Every
+//! mirror (100–115) and the robot block (120–179: the pose in the robot's base, the pick, the
+//! hand-eye status) in one go, so a read of any range is one consistent snapshot. Every
 //! address is named in [`addr`]. The codes are in [`super::codes`], the command block
 //! (200–239) in [`super::commands`], the decoder in [`super::decode`]; they are re-exported
 //! here, so `plc::registers` is the whole contract in one import. Addresses and quantities are
 //! checked before anything multiplies them; violations are Modbus exceptions.
 
 pub use super::codes::{ErrorCode, MapException, State, Status};
-pub use super::commands::{Command, CommandBlock, CommandResult};
+pub use super::commands::{Command, CommandBlock, CommandResult, HandEyeCommand};
 pub use super::decode::Decoded;
 use crate::geometry::PoseCo;
 use crate::geometry::so3;
+use nalgebra::Vector3;
 
 /// First and last address of the result block.
 pub const RESULT_BLOCK: (u16, u16) = (0, 49);
@@ -205,6 +206,13 @@ fn put_f32(regs: &mut [u16], at: usize, v: f32, order: WordOrder) {
     put_u32(regs, at, v.to_bits(), order);
 }
 
+/// A translation in metres as three f32 in millimetres.
+fn put_mm(regs: &mut [u16], at: usize, t: Vector3<f64>, order: WordOrder) {
+    for i in 0..3 {
+        put_f32(regs, at + 2 * i, (t[i] * 1000.0) as f32, order);
+    }
+}
+
 /// Saturating conversion to u16 units.
 fn units_u16(v: f64, per_unit: f64) -> u16 {
     let x = (v / per_unit).round();
@@ -283,15 +291,17 @@ impl InputImage {
         if let Some(robot) = &s.robot {
             r[at(ROBOT_CONVENTION)] = robot.convention.code();
             put_u32(&mut r, at(ROBOT_RESULT_SEQ), s.result_seq, order);
-            if let Some(pose_bo) = s.pose.as_ref().and_then(|p| robot.pose_of(p)) {
-                let t = pose_bo.translation() * 1000.0;
-                for (i, v) in [t.x, t.y, t.z].iter().enumerate() {
-                    put_f32(&mut r, at(ROBOT_XYZ_MM) + 2 * i, *v as f32, order);
-                }
-                let fields = robot.convention.fields(&pose_bo.rotation());
+            // A pose in the base: x, y, z in mm, then the rotation in the robot's convention.
+            let put_in_base = |r: &mut [u16], xyz: u16, rot: u16, t: Vector3<f64>, q| {
+                put_mm(r, at(xyz), t, order);
+                let fields = robot.convention.fields(&q);
                 for (i, v) in fields.iter().enumerate() {
-                    put_f32(&mut r, at(ROBOT_ROTATION) + 2 * i, *v as f32, order);
+                    put_f32(r, at(rot) + 2 * i, *v as f32, order);
                 }
+            };
+            if let Some(pose_bo) = s.pose.as_ref().and_then(|p| robot.pose_of(p)) {
+                let (t, q) = (pose_bo.translation(), pose_bo.rotation());
+                put_in_base(&mut r, ROBOT_XYZ_MM, ROBOT_ROTATION, t, q);
             }
             r[at(HANDEYE_STATIONS)] = s.handeye.stations;
             r[at(HANDEYE_STATE)] = s.handeye.state;
@@ -309,18 +319,14 @@ impl InputImage {
             );
             if let Some(pick) = &s.pick {
                 put_u32(&mut r, at(PICK_RESULT_SEQ), s.result_seq, order);
-                let (t, a) = (
-                    pick.tool.translation() * 1000.0,
-                    pick.approach.translation() * 1000.0,
+                let (t, q) = (pick.tool.translation(), pick.tool.rotation());
+                put_in_base(&mut r, PICK_XYZ_MM, PICK_ROTATION, t, q);
+                put_mm(
+                    &mut r,
+                    at(PICK_APPROACH_MM),
+                    pick.approach.translation(),
+                    order,
                 );
-                for i in 0..3 {
-                    put_f32(&mut r, at(PICK_XYZ_MM) + 2 * i, t[i] as f32, order);
-                    put_f32(&mut r, at(PICK_APPROACH_MM) + 2 * i, a[i] as f32, order);
-                }
-                let fields = robot.convention.fields(&pick.tool.rotation());
-                for (i, v) in fields.iter().enumerate() {
-                    put_f32(&mut r, at(PICK_ROTATION) + 2 * i, *v as f32, order);
-                }
                 r[at(PICK_POINT)] = (pick.point + 1).min(u16::MAX as usize) as u16;
                 r[at(PICK_REACHABLE)] = u16::from(pick.reachable);
                 put_f32(&mut r, at(PICK_TILT_DEG), pick.tilt_deg as f32, order);
@@ -571,7 +577,12 @@ mod tests {
         c.write(200, &[5]).unwrap();
         c.write(203, &[3]).unwrap();
         let want: [u16; 14] = std::array::from_fn(|i| i as u16 + 1);
-        assert_eq!(c.take_pending(), Some(Command::AddStation { flange: want }));
+        assert_eq!(
+            c.take_pending(),
+            Some(Command::HandEye(HandEyeCommand::AddStation {
+                flange: want
+            }))
+        );
         assert_eq!(c.read(234, 6).unwrap(), vec![0; 6]);
         assert_eq!(c.read(239, 2), Err(MapException::IllegalDataAddress));
     }

@@ -170,9 +170,10 @@ pub fn evidence(
             }
         }
     }
-    let support = match spilled.is_empty() {
-        true => None,
-        false => standing_on(frame, &w, spill_tol),
+    let support = if spilled.is_empty() {
+        None
+    } else {
+        standing_on(frame, &w, spill_tol)
     };
     for (x, y, zo) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();

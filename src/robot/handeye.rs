@@ -276,19 +276,12 @@ pub fn read_stations(
             .rotation(&v[3..3 + n_rot])
             .map_err(|e| at(format!("flange rotation: {e}")))?;
         let o = &v[3 + n_rot..];
-        let q = nalgebra::Quaternion::new(o[3], o[4], o[5], o[6]);
-        if (q.norm() - 1.0).abs() > 0.01 {
-            return Err(at(format!(
-                "object quaternion of norm {:.3}, not 1",
-                q.norm()
-            )));
-        }
+        let q = super::Convention::Quaternion
+            .rotation(&o[3..7])
+            .map_err(|e| at(format!("object quaternion: {e}")))?;
         out.push(Station {
             flange_in_base: PoseBf::from_parts(rotation, Vector3::new(v[0], v[1], v[2]) * 1e-3),
-            object_in_camera: PoseCo::from_parts(
-                UnitQuaternion::from_quaternion(q),
-                Vector3::new(o[0], o[1], o[2]) * 1e-3,
-            ),
+            object_in_camera: PoseCo::from_parts(q, Vector3::new(o[0], o[1], o[2]) * 1e-3),
         });
     }
     Ok(out)

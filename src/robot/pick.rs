@@ -58,7 +58,8 @@ pub fn choose(settings: &PickSettings, symmetry: &[Isometry3<f64>], pose: &PoseB
             Vector3::y()
         }
     };
-    let mut best: Option<(f64, f64, Pick)> = None;
+    // The best so far, with its wrist turn.
+    let mut best: Option<(f64, Pick)> = None;
     for (i, p) in settings.points.iter().enumerate() {
         for s in symmetry {
             let tool = *pose * PoseOt::from_isometry(s * p.grasp.isometry());
@@ -77,9 +78,9 @@ pub fn choose(settings: &PickSettings, symmetry: &[Isometry3<f64>], pose: &PoseB
                 0.0
             };
             // Tilt first (half a degree apart is the same), then the wrist's turn.
-            let better = best
-                .as_ref()
-                .is_none_or(|(bt, bw, _)| tilt < bt - 0.5 || (tilt <= bt + 0.5 && turn < *bw));
+            let better = best.as_ref().is_none_or(|(bw, b)| {
+                tilt < b.tilt_deg - 0.5 || (tilt <= b.tilt_deg + 0.5 && turn < *bw)
+            });
             if better {
                 let back = Isometry3::from_parts(
                     Translation3::new(0.0, 0.0, -p.approach_m),
@@ -87,7 +88,6 @@ pub fn choose(settings: &PickSettings, symmetry: &[Isometry3<f64>], pose: &PoseB
                 );
                 let approach = PoseBt::from_isometry(tool.isometry() * back);
                 best = Some((
-                    tilt,
                     turn,
                     Pick {
                         tool,
@@ -100,7 +100,7 @@ pub fn choose(settings: &PickSettings, symmetry: &[Isometry3<f64>], pose: &PoseB
             }
         }
     }
-    best.map(|(_, _, p)| p)
+    best.map(|(_, p)| p)
 }
 
 #[cfg(test)]
