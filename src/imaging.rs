@@ -171,18 +171,30 @@ impl Mask {
 
     /// Tight bounding box `(x_min, y_min, width, height)` as BOP's `bbox_*`; `None` if empty.
     pub fn bbox(&self) -> Option<[u32; 4]> {
-        let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
-        for y in 0..self.height {
-            for x in 0..self.width {
-                if self.data[(y * self.width + x) as usize] {
-                    x0 = x0.min(x);
-                    y0 = y0.min(y);
-                    x1 = x1.max(x);
-                    y1 = y1.max(y);
-                }
-            }
+        let w = self.width as usize;
+        if w == 0 {
+            return None;
         }
-        (x0 != u32::MAX).then(|| [x0, y0, x1 - x0 + 1, y1 - y0 + 1])
+        let (mut x0, mut x1) = (usize::MAX, 0);
+        let mut rows = None;
+        for (y, row) in self.data.chunks_exact(w).enumerate() {
+            // Whole 64-pixel runs first (this fold vectorises): most rows are empty.
+            if !row.chunks(64).any(|c| c.iter().fold(false, |a, &b| a | b)) {
+                continue;
+            }
+            let first = row.iter().position(|&b| b).unwrap_or(0);
+            let last = row.iter().rposition(|&b| b).unwrap_or(0);
+            x0 = x0.min(first);
+            x1 = x1.max(last);
+            rows = Some((rows.map_or(y, |(y0, _)| y0), y));
+        }
+        let (y0, y1) = rows?;
+        Some([
+            x0 as u32,
+            y0 as u32,
+            (x1 - x0 + 1) as u32,
+            (y1 - y0 + 1) as u32,
+        ])
     }
 
     /// The pixel farthest from the mask's border (chamfer 3-4 distance), the "most interior

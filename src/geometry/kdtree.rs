@@ -50,6 +50,40 @@ impl KdTree {
         self.nearest_within(q, f32::INFINITY)
     }
 
+    /// Every point within `radius` of `q`, appended to `out` as (index, squared distance), in
+    /// no particular order.
+    pub fn within(&self, q: &Point3<f32>, radius: f32, out: &mut Vec<(usize, f32)>) {
+        self.collect(0, self.points.len(), 0, q, radius * radius, out);
+    }
+
+    fn collect(
+        &self,
+        lo: usize,
+        hi: usize,
+        depth: usize,
+        q: &Point3<f32>,
+        r2: f32,
+        out: &mut Vec<(usize, f32)>,
+    ) {
+        if lo >= hi {
+            return;
+        }
+        let mid = (lo + hi) / 2;
+        let p = &self.points[mid];
+        let d2 = (p - q).norm_squared();
+        if d2 <= r2 {
+            out.push((self.index[mid] as usize, d2));
+        }
+        let axis = depth % 3;
+        let diff = q[axis] - p[axis];
+        if diff < 0.0 || diff * diff <= r2 {
+            self.collect(lo, mid, depth + 1, q, r2, out);
+        }
+        if diff >= 0.0 || diff * diff <= r2 {
+            self.collect(mid + 1, hi, depth + 1, q, r2, out);
+        }
+    }
+
     fn search(&self, lo: usize, hi: usize, depth: usize, q: &Point3<f32>, best: &mut (usize, f32)) {
         if lo >= hi {
             return;
@@ -122,5 +156,14 @@ mod tests {
             tree.nearest_within(&Point3::new(5.0, 5.0, 5.0), 1.0)
                 .is_none()
         );
+        let q = Point3::new(0.5, 0.5, 0.05);
+        let mut found = Vec::new();
+        tree.within(&q, 0.1, &mut found);
+        let mut found: Vec<usize> = found.into_iter().map(|f| f.0).collect();
+        found.sort();
+        let brute: Vec<usize> = (0..pts.len())
+            .filter(|&i| (pts[i] - q).norm_squared() <= 0.01)
+            .collect();
+        assert_eq!(found, brute);
     }
 }

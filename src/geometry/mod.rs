@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod cloud;
 pub mod kdtree;
+pub mod nearest;
 pub mod plane;
 pub mod pose;
 pub mod so3;
@@ -13,6 +14,7 @@ pub mod so3;
 pub use camera::Intrinsics;
 pub use cloud::OrganizedCloud;
 pub use kdtree::KdTree;
+pub use nearest::NearestGrid;
 pub use pose::{
     Base, Camera, Flange, Frame, Object, Pose, PoseBc, PoseBf, PoseBo, PoseBt, PoseCo, PoseCw,
     PoseFc, PoseOt, PoseWo, Tool, World,

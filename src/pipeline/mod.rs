@@ -37,9 +37,10 @@ use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
+use crate::pose::score::{Window, render_window};
 use crate::pose::verify::{Evidence, Refusal};
 use crate::pose::{Candidate, PoseEstimator, PoseModel};
-use crate::render::{RenderOptions, Renderer, SceneObject};
+use crate::render::Renderer;
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
 use supervisor::Supervisor;
@@ -245,6 +246,9 @@ pub struct Pipeline {
     segmenter: Box<dyn Segmenter>,
     matcher: Box<dyn Matcher>,
     renderer: Renderer,
+    /// The part rendered at the last pose verified in this frame, which the pose's mask
+    /// reuses (cleared every frame).
+    window: Option<(PoseCo, Window)>,
     motion: ConstantVelocity,
     supervisor: Supervisor,
     store: Option<ReferenceStore>,
@@ -283,6 +287,7 @@ impl Pipeline {
             segmenter,
             matcher,
             renderer: Renderer::new(),
+            window: None,
             motion,
             supervisor: Supervisor::new(settings),
             store: None,
@@ -370,6 +375,7 @@ impl Pipeline {
         oracle: Option<&Mask>,
     ) -> Step {
         let mut step = Step::nothing(self.phase);
+        self.window = None;
         let size = (frame.intrinsics.width, frame.intrinsics.height);
         if self.frame_size.is_some_and(|s| s != size) {
             // A new resolution: masks and predictions of the old one mean nothing here.
@@ -448,26 +454,38 @@ impl Pipeline {
     /// Pixels where the model at `pose` is visible in `frame`: its rendered silhouette minus
     /// the pixels where the observed depth lies clearly in front (an occluder).
     fn pose_mask(&mut self, frame: &RgbdFrame, pose: &PoseCo) -> Mask {
-        let out = self.renderer.render(
-            &frame.intrinsics,
-            &[SceneObject {
-                mesh: &self.model.mesh,
-                pose: *pose,
-                id: 1,
-            }],
-            &RenderOptions::depth_only(),
-        );
         let tol = (0.1 * self.model.diameter_m).max(0.003) as f32;
-        let mut m = out.mask(1);
-        for (i, inside) in m.data.iter_mut().enumerate() {
-            if *inside {
-                let z = frame.depth.data[i];
-                if z > 0.0 && z < out.depth.data[i] - tol {
-                    *inside = false;
-                }
-            }
+        let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
+        let depth = &frame.depth.data;
+        self.with_window(frame, pose, |win, _| {
+            win.silhouette(w, h, |i, zr| {
+                let z = depth[i];
+                !(z > 0.0 && z < zr - tol)
+            })
+        })
+        .unwrap_or_else(|| Mask::new(w, h))
+    }
+
+    /// `f` of the part rendered at `pose` in `frame` (the verification's window, rendered
+    /// once per pose and frame); `None` when the part is behind the camera.
+    fn with_window<R>(
+        &mut self,
+        frame: &RgbdFrame,
+        pose: &PoseCo,
+        f: impl FnOnce(&Window, &PoseModel) -> R,
+    ) -> Option<R> {
+        let cached = matches!(&self.window, Some((p, _)) if p.isometry() == pose.isometry());
+        if !cached {
+            self.window = render_window(
+                &mut self.renderer,
+                &self.model,
+                &frame.intrinsics,
+                pose,
+                crate::pose::verify::WINDOW_RATIO,
+            )
+            .map(|w| (*pose, w));
         }
-        m
+        self.window.as_ref().map(|(_, w)| f(w, &self.model))
     }
 
     fn execute(

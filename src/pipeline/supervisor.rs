@@ -203,12 +203,16 @@ pub fn lorentzian(distance: f64, sigma: f64) -> f64 {
 
 /// Centroid of a mask's pixels, or `None` for an empty mask.
 pub fn centroid(mask: &Mask) -> Option<(f64, f64)> {
+    let [x0, y0, bw, bh] = mask.bbox()?;
     let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
-    for (i, &b) in mask.data.iter().enumerate() {
-        if b {
-            sx += (i % mask.width as usize) as f64;
-            sy += (i / mask.width as usize) as f64;
-            n += 1;
+    for y in y0..y0 + bh {
+        let row = (y * mask.width) as usize;
+        for x in x0..x0 + bw {
+            if mask.data[row + x as usize] {
+                sx += x as f64;
+                sy += y as f64;
+                n += 1;
+            }
         }
     }
     (n > 0).then(|| (sx / n as f64, sy / n as f64))

@@ -11,8 +11,8 @@ use super::{Event, LossReason, Phase, Pipeline, Step, Verdict, add};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
+use crate::pose::score::render_window;
 use crate::pose::{NoPose, Tracked};
-use crate::render::{RenderOptions, SceneObject};
 
 impl Pipeline {
     /// One tracking step: the pose predicted from the last frames, refined in this one, then
@@ -120,18 +120,12 @@ impl Pipeline {
             None
         } else {
             let t0 = Instant::now();
-            let projected = self
-                .renderer
-                .render(
-                    &frame.intrinsics,
-                    &[SceneObject {
-                        mesh: &self.model.mesh,
-                        pose: *predicted,
-                        id: 1,
-                    }],
-                    &RenderOptions::depth_only(),
-                )
-                .mask(1);
+            let k = &frame.intrinsics;
+            let projected = render_window(&mut self.renderer, &self.model, k, predicted, 1.3)
+                .map_or_else(
+                    || Mask::new(k.width, k.height),
+                    |w| w.silhouette(k.width, k.height, |_, _| true),
+                );
             let m = self
                 .prev_mask
                 .as_ref()

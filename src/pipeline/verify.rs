@@ -41,7 +41,10 @@ impl Pipeline {
         evidence: Option<Evidence>,
     ) -> (Evidence, Result<(), Refusal>) {
         let e = evidence.unwrap_or_else(|| {
-            verify::evidence(&mut self.renderer, &self.model, frame, mask, pose)
+            self.with_window(frame, pose, |w, model| {
+                verify::evidence_in(w, model, frame, mask)
+            })
+            .unwrap_or_default()
         });
         let settings = &self.supervisor.settings;
         let thresholds = if tracked {

@@ -148,10 +148,13 @@ impl FoundationPoseEstimator {
             };
             let c = pose.transform_point(&model.center).cast::<f32>();
             let kc = win.intrinsics(k, CROP);
+            // A crop pixel at the part's nearest depth, for the level of detail.
+            let zc = c.z as f64;
+            let pixel_m = model.diameter_m * ratio / CROP as f64 * (zc - half_d as f64) / zc;
             let out = self.renderer.render(
                 &kc,
                 &[SceneObject {
-                    mesh: &model.mesh,
+                    mesh: model.mesh_for_pixel(pixel_m),
                     pose: *pose,
                     id: 1,
                 }],

@@ -107,7 +107,7 @@ fn accumulate(
     let (mut inliers, mut sq) = (0usize, 0.0f64);
     for q in observed {
         let qm = inv * q;
-        let Some((j, _)) = model.tree.nearest_within(&qm, gate2) else {
+        let Some((j, _)) = model.nearest.nearest_within(&qm, gate2) else {
             continue;
         };
         let n = model.normals[j];

@@ -21,7 +21,7 @@ use nalgebra::{Point3, Vector3};
 use thiserror::Error;
 
 use crate::frame::RgbdFrame;
-use crate::geometry::{KdTree, PoseCo};
+use crate::geometry::{NearestGrid, PoseCo};
 use crate::imaging::Mask;
 use crate::mesh::Mesh;
 use crate::mesh::symmetry::{self, SymmetryGroup, SymmetrySpec};
@@ -92,8 +92,18 @@ pub struct Tracked {
     pub inlier_fraction: f64,
 }
 
+/// Surface samples of a part: ICP's and the score's fixed budget, whatever the CAD's size.
+pub const SURFACE_SAMPLES: usize = 4000;
+
+/// Widest ICP correspondence gate the nearest-sample grid answers in constant time, in
+/// diameters (the registration's first gate); wider searches use the k-d tree.
+pub const ICP_REACH: f64 = 0.25;
+
+/// Most cells of the nearest-sample grid (a long thin part gets coarser cells).
+const GRID_CELLS: usize = 150_000;
+
 /// A part prepared for pose estimation: the mesh, a dense surface sample with normals and its
-/// k-d tree (model frame), the diameter and centre, and the symmetry group.
+/// nearest-point index (model frame), the diameter and centre, and the symmetry group.
 pub struct PoseModel {
     /// The mesh (metres, CAD frame).
     pub mesh: Arc<Mesh>,
@@ -101,22 +111,87 @@ pub struct PoseModel {
     pub points: Vec<Point3<f32>>,
     /// Unit normals of the samples.
     pub normals: Vec<Vector3<f32>>,
-    /// k-d tree over `points`.
-    pub tree: KdTree,
+    /// Nearest-sample index over `points` (exact; constant time for searches within
+    /// [`ICP_REACH`] diameters).
+    pub nearest: NearestGrid,
     /// Diameter, metres.
     pub diameter_m: f64,
     /// Bounding-box centre, model frame.
     pub center: Point3<f64>,
     /// Symmetries.
     pub symmetry: SymmetryGroup,
+    /// Coarser copies of `mesh` for rendering, finest first (see [`PoseModel::mesh_at`]).
+    pub levels: Vec<Level>,
+}
+
+/// A level of detail: the mesh with its vertices clustered on a grid of `cell_m`.
+pub struct Level {
+    /// Clustering cell, metres.
+    pub cell_m: f64,
+    /// The coarser mesh (same frame and units).
+    pub mesh: Mesh,
+}
+
+/// Levels of detail are built at cells of the diameter over these: 1/1024 (a part 2000 px
+/// across) to 1/32 (a part 64 px across).
+const LEVEL_DIVISORS: [f64; 6] = [1024.0, 512.0, 256.0, 128.0, 64.0, 32.0];
+
+/// A level is kept only if it has at most this fraction of the triangles of the previous one.
+const LEVEL_REDUCTION: f64 = 0.75;
+
+/// The levels of detail of `mesh` (diameter `d`), finest first.
+fn levels_of(mesh: &Mesh, d: f64) -> Vec<Level> {
+    let mut levels: Vec<Level> = Vec::new();
+    for div in LEVEL_DIVISORS {
+        let cell_m = d / div;
+        let coarser = mesh.clustered(cell_m);
+        let previous = levels
+            .last()
+            .map_or(mesh.triangles.len(), |l| l.mesh.triangles.len());
+        if (coarser.triangles.len() as f64) <= LEVEL_REDUCTION * previous as f64 {
+            levels.push(Level {
+                cell_m,
+                mesh: coarser,
+            });
+        }
+    }
+    levels
 }
 
 impl PoseModel {
+    /// The mesh to render at `pose` under `k`: the coarsest level whose cell is at most half
+    /// a pixel at the part's nearest depth (its silhouette and depth then stay within a pixel
+    /// of the full mesh's), else the full mesh. The cost of a render then follows the part's
+    /// size in the image, not the CAD's triangle count.
+    pub fn mesh_at(&self, k: &crate::geometry::Intrinsics, pose: &PoseCo) -> &Mesh {
+        let z = pose.transform_point(&self.center).z - 0.5 * self.diameter_m;
+        let pixel_m = z.max(1e-3) / k.fx.max(k.fy);
+        self.mesh_for_pixel(pixel_m)
+    }
+
+    /// The coarsest mesh whose clustering cell is at most half of `pixel_m`.
+    pub fn mesh_for_pixel(&self, pixel_m: f64) -> &Mesh {
+        self.levels
+            .iter()
+            .rev()
+            .find(|l| l.cell_m <= 0.5 * pixel_m)
+            .map_or(&*self.mesh, |l| &l.mesh)
+    }
+
     /// Prepares `mesh`. `Auto` symmetry is detected (and logged); explicit axes pass through
     /// the mesh's bounding-box centre.
     pub fn new(mesh: Arc<Mesh>, symmetry: &SymmetrySpec) -> PoseModel {
-        let samples = mesh.sample_surface(4000, 0x5eed);
+        let samples = mesh.sample_surface(SURFACE_SAMPLES, 0x5eed);
         let points: Vec<Point3<f32>> = samples.iter().map(|s| s.position).collect();
+        let diameter_m = mesh.diameter();
+        // Cells about 1.5 sample spacings wide: a handful of candidates each near the surface.
+        let spacing = (mesh.surface_area() / SURFACE_SAMPLES as f64).sqrt();
+        let nearest = NearestGrid::new(
+            &points,
+            (1.5 * spacing) as f32,
+            (ICP_REACH * diameter_m) as f32,
+            GRID_CELLS,
+        );
         let normals = samples.iter().map(|s| s.normal).collect();
         let center = mesh.bbox_center();
         let group = match symmetry {
@@ -128,8 +203,9 @@ impl PoseModel {
             SymmetrySpec::Continuous { axis } => SymmetryGroup::continuous(*axis, center),
         };
         PoseModel {
-            tree: KdTree::new(&points),
-            diameter_m: mesh.diameter(),
+            levels: levels_of(&mesh, diameter_m),
+            nearest,
+            diameter_m,
             points,
             normals,
             center,

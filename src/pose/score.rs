@@ -49,6 +49,37 @@ pub struct Window {
     pub depth: Vec<f32>,
 }
 
+impl Window {
+    /// The rendered depth at frame pixel `(x, y)`, 0 off the part or outside the window.
+    pub fn depth_at(&self, x: i64, y: i64) -> f32 {
+        let (i, j) = (x - self.x0, y - self.y0);
+        if i < 0 || j < 0 || i >= self.side || j >= self.side {
+            0.0
+        } else {
+            self.depth[(j * self.side + i) as usize]
+        }
+    }
+
+    /// The part's silhouette as a frame-sized mask (`width × height`), without the pixels
+    /// where `keep` says no (given the frame pixel index and the rendered depth).
+    pub fn silhouette(&self, width: u32, height: u32, keep: impl Fn(usize, f32) -> bool) -> Mask {
+        let mut m = Mask::new(width, height);
+        let (x_lo, y_lo) = (self.x0.max(0), self.y0.max(0));
+        let x_hi = (self.x0 + self.side).min(width as i64);
+        let y_hi = (self.y0 + self.side).min(height as i64);
+        for y in y_lo..y_hi {
+            for x in x_lo..x_hi {
+                let z = self.depth_at(x, y);
+                let i = (y * width as i64 + x) as usize;
+                if z > 0.0 && keep(i, z) {
+                    m.data[i] = true;
+                }
+            }
+        }
+        m
+    }
+}
+
 /// Renders the window of half-side `ratio · diameter / 2` (projected at the centre's depth)
 /// around the part at `pose`; `None` when the part is behind the camera.
 pub fn render_window(
@@ -74,7 +105,7 @@ pub fn render_window(
     let out = renderer.render(
         &kc,
         &[SceneObject {
-            mesh: &model.mesh,
+            mesh: model.mesh_at(k, pose),
             pose: *pose,
             id: 1,
         }],

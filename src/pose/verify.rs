@@ -89,10 +89,24 @@ pub fn evidence(
     mask: Option<&Mask>,
     pose: &PoseCo,
 ) -> Evidence {
+    match render_window(renderer, model, &frame.intrinsics, pose, WINDOW_RATIO) {
+        Some(w) => evidence_in(&w, model, frame, mask),
+        None => Evidence::default(),
+    }
+}
+
+/// The window [`evidence`] renders: 1.3 diameters around the part.
+pub const WINDOW_RATIO: f64 = 1.3;
+
+/// The evidence from `w`, the part rendered at the pose (by [`render_window`] with
+/// [`WINDOW_RATIO`]).
+pub fn evidence_in(
+    w: &Window,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+) -> Evidence {
     let k = &frame.intrinsics;
-    let Some(w) = render_window(renderer, model, k, pose, 1.3) else {
-        return Evidence::default();
-    };
     let tol = depth_tolerance(model.diameter_m) as f32;
     // The surface "goes on" only when it continues the rendered one closely: a thin part's
     // own support plane lies within `tol` of its top face, but not within this.
@@ -173,7 +187,7 @@ pub fn evidence(
     let support = if spilled.is_empty() {
         None
     } else {
-        standing_on(frame, &w, spill_tol)
+        standing_on(frame, w, spill_tol)
     };
     for (x, y, zo) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();

@@ -1,0 +1,111 @@
+//! Cost against the CAD's complexity (issue 13): the same 42 mm, 40-tooth gear with a keyway (no
+//! exact symmetry, so every one of the 252 hypotheses is tried) tessellated from ~11 k to ~272 k
+//! triangles, at 640×480 on a hw_sim D435 `slow` scene. For each: registration from the
+//! ground-truth mask, one tracking step, the score's render window, and one whole tracked frame
+//! through the pipeline from a click enrollment. One thread. Read the growth from the smallest
+//! mesh to the largest, in the same run.
+//!
+//! `SUPERPOSE_BENCH_DETAILS=1,3,8` picks the tessellations (default 1,3,6,8).
+
+use std::sync::Arc;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::scenario::Scenario;
+use hw_sim::scene::{CameraPreset, Simulation};
+use superpose::matching::ReferenceMatcher;
+use superpose::mesh::symmetry::SymmetrySpec;
+use superpose::pipeline::{Pipeline, Request, Settings};
+use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel, score};
+use superpose::render::Renderer;
+use superpose::segment::DepthSegmenter;
+
+fn cad_gear(detail: u32) -> superpose::mesh::Mesh {
+    let mut p = GearParams::new(40, 0.001, 0.006, 0.008);
+    p.keyway = Some((0.002, 0.001));
+    p.chamfer_m = 0.0004;
+    p.detail = detail;
+    spur_gear(&p).expect("a valid gear")
+}
+
+fn details() -> Vec<u32> {
+    std::env::var("SUPERPOSE_BENCH_DETAILS")
+        .ok()
+        .map(|s| s.split(',').filter_map(|d| d.trim().parse().ok()).collect())
+        .unwrap_or_else(|| vec![1, 3, 6, 8])
+}
+
+fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("cad_complexity_640x480");
+    for detail in details() {
+        let mesh = cad_gear(detail);
+        let tris = mesh.triangles.len();
+        let label = format!("{}k_triangles", (tris + 500) / 1000);
+        let mut sim = Simulation::new(
+            mesh.clone(),
+            Scenario::Slow,
+            30,
+            9,
+            CameraPreset::D435,
+            None,
+        );
+        let frame = |i: u32, sim: &mut Simulation| {
+            let f = sim.frame(i);
+            let part = f
+                .instances
+                .iter()
+                .find(|p| p.obj_id == 1)
+                .cloned()
+                .expect("part visible");
+            (f.rgbd(), part)
+        };
+        let (f0, p0) = frame(0, &mut sim);
+        let (f1, _) = frame(1, &mut sim);
+        let (f2, _) = frame(2, &mut sim);
+        let mesh = Arc::new(mesh);
+        let model = PoseModel::new(mesh.clone(), &SymmetrySpec::None);
+        let mut est = GeometricEstimator::default();
+        group.bench_function(BenchmarkId::new("register", &label), |b| {
+            b.iter(|| est.register(&f0, &p0.mask_visib, &model).unwrap())
+        });
+        let start = est.register(&f0, &p0.mask_visib, &model).unwrap()[0].pose;
+        group.bench_function(BenchmarkId::new("track_step", &label), |b| {
+            b.iter(|| est.track(&f1, &start, None, &model).unwrap())
+        });
+        let mut renderer = Renderer::new();
+        group.bench_function(BenchmarkId::new("score", &label), |b| {
+            b.iter(|| score::score(&mut renderer, &model, &f1, None, &start))
+        });
+        let mut pipeline = Pipeline::new(
+            PoseModel::new(mesh.clone(), &SymmetrySpec::None),
+            Box::new(GeometricEstimator::default()),
+            Box::new(DepthSegmenter::default()),
+            Box::new(ReferenceMatcher::new(3)),
+            Settings::default(),
+        );
+        let (cx, cy) = p0.mask_visib.most_interior_point().unwrap();
+        pipeline.process(
+            &f0,
+            Some(Request::Enroll {
+                x: cx as f64,
+                y: cy as f64,
+            }),
+            None,
+        );
+        let mut flip = false;
+        group.bench_function(BenchmarkId::new("tracked_frame", &label), |b| {
+            b.iter(|| {
+                flip = !flip;
+                pipeline.process(if flip { &f1 } else { &f2 }, None, None)
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10);
+    targets = bench
+}
+criterion_main!(benches);
