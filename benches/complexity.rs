@@ -5,7 +5,8 @@
 //! through the pipeline from a click enrollment. One thread. Read the growth from the smallest
 //! mesh to the largest, in the same run.
 //!
-//! `SUPERPOSE_BENCH_DETAILS=1,3,8` picks the tessellations (default 1,3,6,8).
+//! `SUPERPOSE_BENCH_DETAILS=1,3,8` picks the tessellations (default 1,3,6,8). The image-size
+//! axis: the ~52 k-triangle gear also at 1920×1080 (a D415's colour stream).
 
 use std::sync::Arc;
 
@@ -36,19 +37,16 @@ fn details() -> Vec<u32> {
 }
 
 fn bench(c: &mut Criterion) {
-    let mut group = c.benchmark_group("cad_complexity_640x480");
-    for detail in details() {
+    let mut group = c.benchmark_group("cad_complexity");
+    let runs = details()
+        .into_iter()
+        .map(|d| (d, CameraPreset::D435, "640x480"))
+        .chain([(3, CameraPreset::D415Hd, "1920x1080")]);
+    for (detail, camera, size) in runs {
         let mesh = cad_gear(detail);
         let tris = mesh.triangles.len();
-        let label = format!("{}k_triangles", (tris + 500) / 1000);
-        let mut sim = Simulation::new(
-            mesh.clone(),
-            Scenario::Slow,
-            30,
-            9,
-            CameraPreset::D435,
-            None,
-        );
+        let label = format!("{}k_triangles_{size}", (tris + 500) / 1000);
+        let mut sim = Simulation::new(mesh.clone(), Scenario::Slow, 30, 9, camera, None);
         let frame = |i: u32, sim: &mut Simulation| {
             let f = sim.frame(i);
             let part = f

@@ -69,6 +69,11 @@ enum Command {
         /// JSON report to write.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Play the frames at `--fps` against the pipeline's cost: `measured` (its wall time)
+        /// or `TRACK_MS,SEARCH_MS` (declared, reproducible); frames that arrive while it is
+        /// busy are dropped and every PLC read is scored (the report's `realtime` block).
+        #[arg(long)]
+        realtime: Option<eval::realtime::CostModel>,
         /// Score the matcher alone: the reference in `--state` against every frame, a hit when
         /// its first prompt is inside the visible mask (no pipeline, no results CSV).
         #[arg(long)]
@@ -292,6 +297,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             report,
             match_only,
             no_verify,
+            realtime,
         } => {
             let config = match &config {
                 Some(p) => Some(superpose::config::load(p).map_err(|e| Failure::Input(e.into()))?),
@@ -324,6 +330,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 state,
                 fps,
                 config,
+                realtime,
             };
             if match_only {
                 let rep = eval::matching::run(&opts).map_err(eval_failure)?;
@@ -364,6 +371,19 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 rep.latency_ms["track"].p50.unwrap_or(f64::NAN),
                 rep.latency_ms["register"].p50.unwrap_or(f64::NAN),
             );
+            if let Some(rt) = &rep.realtime {
+                eprintln!(
+                    "eval --realtime ({}): {} frames processed, {} dropped; reads: ADD-S {:.2} % of {} with gt, {} wrong; result age p50 {:.0} ms, p95 {:.0} ms",
+                    rt.cost_model,
+                    rt.frames_processed,
+                    rt.frames_dropped,
+                    rt.adds_accuracy * 100.0,
+                    rt.reads_with_gt,
+                    rt.wrong_pose_reads,
+                    rt.result_age_ms.p50.unwrap_or(f64::NAN),
+                    rt.result_age_ms.p95.unwrap_or(f64::NAN),
+                );
+            }
         }
         Command::CheckConfig { file } => {
             let c = superpose::config::load(&file).map_err(|e| Failure::Input(e.into()))?;

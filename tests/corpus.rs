@@ -7,6 +7,7 @@ use std::path::Path;
 use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
+use superpose::eval::realtime::CostModel;
 use superpose::eval::{self, EvalOptions, InitMode};
 
 fn scene(root: &Path, name: &str, p: GearParams, scenario: Scenario, frames: u32, seed: u64) {
@@ -22,6 +23,16 @@ fn scene(root: &Path, name: &str, p: GearParams, scenario: Scenario, frames: u32
 }
 
 fn run(root: &Path, name: &str, init: InitMode, state: Option<&Path>) -> eval::Report {
+    run_with(root, name, init, state, None)
+}
+
+fn run_with(
+    root: &Path,
+    name: &str,
+    init: InitMode,
+    state: Option<&Path>,
+    realtime: Option<CostModel>,
+) -> eval::Report {
     let opts = EvalOptions {
         dataset: root.join(name),
         split: "test".into(),
@@ -33,6 +44,7 @@ fn run(root: &Path, name: &str, init: InitMode, state: Option<&Path>) -> eval::R
         state: state.map(Path::to_path_buf),
         fps: 30.0,
         config: None,
+        realtime,
     };
     eval::run(&opts).unwrap().0
 }
@@ -94,4 +106,50 @@ fn a_fast_part_and_an_occluded_one_publish_no_wrong_pose() {
             r.adds_accuracy
         );
     }
+}
+
+#[test]
+fn realtime_replay_drops_what_a_busy_pipeline_misses_and_scores_every_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(28, 0.0015, 0.010, 0.0);
+    scene(tmp.path(), "fast", p, Scenario::Fast, 40, 106);
+    let offline = run(tmp.path(), "fast", InitMode::Click, None);
+    // Free frames: every frame processed, every read holds its own frame's result, so the
+    // reads score as the offline run does.
+    let free = CostModel::Declared {
+        track_ms: 0.0,
+        search_ms: 0.0,
+    };
+    let r = run_with(tmp.path(), "fast", InitMode::Click, None, Some(free));
+    let rt = r.realtime.as_ref().expect("a realtime block");
+    assert_eq!(
+        (rt.frames_processed, rt.frames_dropped, rt.reads),
+        (40, 0, 40)
+    );
+    assert_eq!(rt.adds_accuracy, offline.adds_accuracy);
+    assert!((rt.result_age_ms.p50.unwrap() - 1000.0 / 30.0).abs() < 1e-9);
+    // A pipeline at 61.7 ms a frame, 30 fps: busy back to back, it takes the latest frame
+    // each time it is free; over the run's 1.33 s that is 21-22 frames.
+    let slow = CostModel::Declared {
+        track_ms: 61.7,
+        search_ms: 61.7,
+    };
+    let r = run_with(tmp.path(), "fast", InitMode::Click, None, Some(slow));
+    let rt = r.realtime.as_ref().unwrap();
+    eprintln!(
+        "offline ADD-S {:.3}; at 61.7 ms a frame: {} processed, {} dropped, ADD-S {:.3}, wrong {}",
+        offline.adds_accuracy,
+        rt.frames_processed,
+        rt.frames_dropped,
+        rt.adds_accuracy,
+        rt.wrong_pose_reads
+    );
+    assert_eq!(rt.frames_processed + rt.frames_dropped, 40);
+    assert!(
+        (21..=22).contains(&rt.frames_processed),
+        "{}",
+        rt.frames_processed
+    );
+    assert_eq!(rt.wrong_pose_reads, 0);
+    assert!(rt.adds_accuracy > 0.5, "{:.3}", rt.adds_accuracy);
 }

@@ -29,6 +29,9 @@ pub enum CameraPreset {
     D435,
     /// Azure Kinect, NFOV unbinned depth mode, 640×576.
     KinectNfov,
+    /// Intel RealSense D415 colour at 1920×1080 (depth aligned to it), the stereo sensor model
+    /// of the D435.
+    D415Hd,
 }
 
 impl CameraPreset {
@@ -37,6 +40,7 @@ impl CameraPreset {
         match self {
             CameraPreset::D435 => Intrinsics::new(615.9, 616.2, 319.6, 241.3, 640, 480),
             CameraPreset::KinectNfov => Intrinsics::new(504.2, 504.4, 321.9, 334.1, 640, 576),
+            CameraPreset::D415Hd => Intrinsics::new(1375.6, 1375.1, 953.2, 544.8, 1920, 1080),
         }
     }
 
@@ -60,8 +64,9 @@ impl std::str::FromStr for CameraPreset {
         match s {
             "d435" => Ok(CameraPreset::D435),
             "kinect-nfov" => Ok(CameraPreset::KinectNfov),
+            "d415-1080p" => Ok(CameraPreset::D415Hd),
             _ => Err(format!(
-                "unknown camera {s:?} (expected d435 or kinect-nfov)"
+                "unknown camera {s:?} (expected d435, kinect-nfov or d415-1080p)"
             )),
         }
     }

@@ -14,6 +14,7 @@
 pub mod calibration;
 pub mod matching;
 pub mod metrics;
+pub mod realtime;
 mod tally;
 
 use std::collections::BTreeMap;
@@ -84,6 +85,9 @@ pub struct EvalOptions {
     pub fps: f64,
     /// The config, when given: the stages' backends (ONNX models).
     pub config: Option<crate::config::Config>,
+    /// Play the frames at their recorded rate against the pipeline's cost (`--realtime`):
+    /// frames that arrive while it is busy are dropped, and the PLC's reads are scored.
+    pub realtime: Option<realtime::CostModel>,
 }
 
 /// Errors of an evaluation run.
@@ -200,6 +204,10 @@ pub struct Report {
     pub symmetry: String,
     /// Diameter, mm.
     pub diameter_mm: f64,
+    /// With `--realtime`: frames processed and dropped, and the PLC's reads scored (the
+    /// rest of the report then covers the processed frames).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<realtime::RealtimeReport>,
     /// One line per frame, for plots and debugging.
     pub per_frame: Vec<FrameRecord>,
 }
@@ -298,6 +306,9 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
     // loop, stamped on the recorded timeline.
     let clock: Arc<dyn crate::camera::Clock> = Arc::new(crate::camera::ManualClock::new());
     let mut replay = ReplaySource::open(&scene.dir, opts.fps, false, false, clock)?;
+    let mut realtime = opts.realtime.map(|cost| {
+        realtime::Realtime::new(cost, opts.fps, model.points.clone(), model.diameter_m)
+    });
     for n in 0..replay.len() {
         let frame = replay.next_frame()?;
         let im = replay.image_of(frame.seq);
@@ -314,6 +325,12 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             visib,
             mask: gt_mask.as_ref(),
         };
+        if let Some(rt) = &mut realtime
+            && !rt.takes(n)
+        {
+            rt.read(n, truth.visible());
+            continue;
+        }
         // The operator's one click, at the most interior point of the first visible mask.
         let request = match (&gt_mask, opts.init) {
             (Some(m), InitMode::Click) if truth.visible() && !clicked => {
@@ -339,7 +356,13 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             pose: PoseCo::identity(),
             time_s: 0.0,
         };
+        if let Some(rt) = &mut realtime {
+            rt.processed(n, &step, e2e_ms, truth.pose);
+            rt.read(n, truth.visible());
+        }
         tally.frame(n, row, &step, e2e_ms, &truth);
     }
-    Ok(tally.report(replay.len(), pipeline.backends()))
+    let (mut report, rows) = tally.report(replay.len(), pipeline.backends());
+    report.realtime = realtime.map(|rt| rt.report(replay.len()));
+    Ok((report, rows))
 }

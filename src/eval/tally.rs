@@ -290,6 +290,7 @@ impl Tally {
             backends,
             symmetry: self.symmetry.description.clone(),
             diameter_mm: d * 1000.0,
+            realtime: None,
             per_frame: self.per_frame,
         };
         (report, self.rows)
