@@ -5,8 +5,9 @@
 //! through the pipeline from a click enrollment. One thread. Read the growth from the smallest
 //! mesh to the largest, in the same run.
 //!
-//! `SUPERPOSE_BENCH_DETAILS=1,3,8` picks the tessellations (default 1,3,6,8). The image-size
-//! axis: the ~52 k-triangle gear also at 1920×1080 (a D415's colour stream).
+//! The image-size axis: the ~52 k-triangle gear also at 1920×1080 (a D415's colour stream).
+//! `SUPERPOSE_BENCH_DETAILS=1,3,8,hd` picks the tessellations at 640×480 and `hd` the
+//! 1920×1080 row (default 1,3,6,8,hd).
 
 use std::sync::Arc;
 
@@ -29,20 +30,20 @@ fn cad_gear(detail: u32) -> superpose::mesh::Mesh {
     spur_gear(&p).expect("a valid gear")
 }
 
-fn details() -> Vec<u32> {
-    std::env::var("SUPERPOSE_BENCH_DETAILS")
-        .ok()
-        .map(|s| s.split(',').filter_map(|d| d.trim().parse().ok()).collect())
-        .unwrap_or_else(|| vec![1, 3, 6, 8])
+/// The rows: (tessellation, camera, image size).
+fn rows() -> Vec<(u32, CameraPreset, &'static str)> {
+    let spec = std::env::var("SUPERPOSE_BENCH_DETAILS").unwrap_or_else(|_| "1,3,6,8,hd".into());
+    spec.split(',')
+        .filter_map(|t| match t.trim() {
+            "hd" => Some((3, CameraPreset::D415Hd, "1920x1080")),
+            d => d.parse().ok().map(|d| (d, CameraPreset::D435, "640x480")),
+        })
+        .collect()
 }
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("cad_complexity");
-    let runs = details()
-        .into_iter()
-        .map(|d| (d, CameraPreset::D435, "640x480"))
-        .chain([(3, CameraPreset::D415Hd, "1920x1080")]);
-    for (detail, camera, size) in runs {
+    for (detail, camera, size) in rows() {
         let mesh = cad_gear(detail);
         let tris = mesh.triangles.len();
         let label = format!("{}k_triangles_{size}", (tris + 500) / 1000);

@@ -77,7 +77,7 @@ enum Command {
         /// Seed: the same seed gives the same bytes.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Camera preset: d435 or kinect-nfov.
+        /// Camera preset: d435, kinect-nfov or d415-1080p (1920×1080).
         #[arg(long, default_value = "d435")]
         camera: CameraPreset,
         /// Declare an N-fold symmetry about the model's z axis through its bounding-box centre

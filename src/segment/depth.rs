@@ -270,7 +270,8 @@ impl DepthSegmenter {
             (zn - z).abs() <= self.params.jump_rel * z + self.params.jump_abs_m
         };
         let mut found = Vec::new();
-        for pixels in components(k.width, k.height, |i| off[i], continuous) {
+        let all = [0, 0, k.width, k.height];
+        for pixels in components(k.width, k.height, all, |i| off[i], continuous) {
             let n = pixels.len();
             let zsum: f64 = pixels.iter().map(|&i| depth_at(i) as f64).sum();
             let mut blob = Mask::new(k.width, k.height);
@@ -350,8 +351,9 @@ impl Segmenter for DepthSegmenter {
         if inner.count() < 5 {
             inner = source.clone();
         }
-        let seeds: Vec<(u32, u32)> = (0..inner.height)
-            .flat_map(|y| (0..inner.width).map(move |x| (x, y)))
+        let [x0, y0, bw, bh] = inner.bbox().ok_or(NoMask::NothingToTrack)?;
+        let seeds: Vec<(u32, u32)> = (y0..y0 + bh)
+            .flat_map(|y| (x0..x0 + bw).map(move |x| (x, y)))
             .filter(|&(x, y)| inner.get(x, y) && frame.depth.get(x, y).is_some())
             .step_by(3)
             .collect();
@@ -363,17 +365,21 @@ impl Segmenter for DepthSegmenter {
 }
 
 /// The 4-connected components of the pixels where `member` holds, two neighbours joined when
-/// `joined` holds for them; each component as its pixel indices.
+/// `joined` holds for them; each component as its pixel indices. Every member lies in `bbox`
+/// (`[x, y, w, h]`, the whole image for a search), which is all that is scanned.
 fn components(
     width: u32,
     height: u32,
+    bbox: [u32; 4],
     member: impl Fn(usize) -> bool,
     joined: impl Fn(usize, usize) -> bool,
 ) -> Vec<Vec<usize>> {
     let (w, h) = (width as i64, height as i64);
     let mut seen = vec![false; (w * h) as usize];
     let mut out = Vec::new();
-    for start in 0..seen.len() {
+    let starts = (bbox[1]..bbox[1] + bbox[3])
+        .flat_map(|y| (bbox[0]..bbox[0] + bbox[2]).map(move |x| (y * width + x) as usize));
+    for start in starts {
         if seen[start] || !member(start) {
             continue;
         }
@@ -403,7 +409,10 @@ fn components(
 /// The largest 4-connected component.
 fn largest_component(mask: &Mask) -> Mask {
     let mut out = Mask::new(mask.width, mask.height);
-    let parts = components(mask.width, mask.height, |i| mask.data[i], |_, _| true);
+    let Some(bbox) = mask.bbox() else {
+        return out;
+    };
+    let parts = components(mask.width, mask.height, bbox, |i| mask.data[i], |_, _| true);
     if let Some(best) = parts.iter().max_by_key(|p| p.len()) {
         for &i in best {
             out.data[i] = true;
