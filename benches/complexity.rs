@@ -9,18 +9,17 @@
 //! `SUPERPOSE_BENCH_DETAILS=1,3,8,hd` picks the tessellations at 640×480 and `hd` the
 //! 1920×1080 row (default 1,3,6,8,hd).
 
+mod common;
+
 use std::sync::Arc;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
-use superpose::matching::ReferenceMatcher;
 use superpose::mesh::symmetry::SymmetrySpec;
-use superpose::pipeline::{Pipeline, Request, Settings};
 use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel, score};
 use superpose::render::Renderer;
-use superpose::segment::DepthSegmenter;
 
 fn cad_gear(detail: u32) -> superpose::mesh::Mesh {
     let mut p = GearParams::new(40, 0.001, 0.006, 0.008);
@@ -75,21 +74,10 @@ fn bench(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("score", &label), |b| {
             b.iter(|| score::score(&mut renderer, &model, &f1, None, &start))
         });
-        let mut pipeline = Pipeline::new(
+        let mut pipeline = common::enrolled_pipeline(
             PoseModel::new(mesh.clone(), &SymmetrySpec::None),
-            Box::new(GeometricEstimator::default()),
-            Box::new(DepthSegmenter::default()),
-            Box::new(ReferenceMatcher::new(3)),
-            Settings::default(),
-        );
-        let (cx, cy) = p0.mask_visib.most_interior_point().unwrap();
-        pipeline.process(
             &f0,
-            Some(Request::Enroll {
-                x: cx as f64,
-                y: cy as f64,
-            }),
-            None,
+            &p0.mask_visib,
         );
         let mut flip = false;
         group.bench_function(BenchmarkId::new("tracked_frame", &label), |b| {

@@ -12,7 +12,6 @@ use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::matching::{Matcher, ReferenceMatcher};
 use superpose::mesh::symmetry::SymmetrySpec;
-use superpose::pipeline::{Pipeline, Request, Settings};
 use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel};
 use superpose::segment::{DepthSegmenter, Segmenter};
 use superpose::state::Reference;
@@ -60,21 +59,10 @@ fn bench(c: &mut Criterion) {
     // The pipeline: enrolled on frame 0, then frames 1 and 2 alternately (a tracked frame
     // each time: the part moves little).
     let (f2, _) = to_frame(sim.frame(2));
-    let mut pipeline = Pipeline::new(
+    let mut pipeline = common::enrolled_pipeline(
         PoseModel::new(model.mesh.clone(), &SymmetrySpec::Auto),
-        Box::new(GeometricEstimator::default()),
-        Box::new(DepthSegmenter::default()),
-        Box::new(ReferenceMatcher::new(3)),
-        Settings::default(),
-    );
-    let (cx, cy) = p0.mask_visib.most_interior_point().unwrap();
-    pipeline.process(
         &f0,
-        Some(Request::Enroll {
-            x: cx as f64,
-            y: cy as f64,
-        }),
-        None,
+        &p0.mask_visib,
     );
     let mut flip = false;
     c.bench_function("pipeline_tracked_frame_small_gear_640x480", |b| {

@@ -88,7 +88,9 @@ fn the_nearest_sample_grid_finds_what_the_tree_finds_on_icp_queries() {
     // quarter diameter (the registration's first gate), and far points.
     let mut seed = 7u64;
     let mut next = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((seed >> 11) as f64 / (1u64 << 53) as f64) as f32 - 0.5
     };
     let mut answered = 0;
@@ -102,7 +104,11 @@ fn the_nearest_sample_grid_finds_what_the_tree_finds_on_icp_queries() {
         let gate = [0.02f32, 0.05, 0.1, 0.25][i % 4] * d;
         let want = tree.nearest_within(&q, gate * gate);
         let got = model.nearest.nearest_within(&q, gate * gate);
-        assert_eq!(got.map(|g| g.1), want.map(|w| w.1), "query {q:?} gate {gate}");
+        assert_eq!(
+            got.map(|g| g.1),
+            want.map(|w| w.1),
+            "query {q:?} gate {gate}"
+        );
         answered += usize::from(got.is_some());
     }
     assert!(answered > 5_000, "{answered}");

@@ -1,10 +1,18 @@
-//! What the benches share: the small real gear of ../shared/data.
+//! What the benches share: the small real gear of ../shared/data, and the pipeline enrolled
+//! on a frame.
 
 use std::path::PathBuf;
 
+use superpose::frame::RgbdFrame;
+use superpose::imaging::Mask;
+use superpose::matching::ReferenceMatcher;
 use superpose::mesh::{self, Mesh, Units};
+use superpose::pipeline::{Pipeline, Request, Settings};
+use superpose::pose::{GeometricEstimator, PoseModel};
+use superpose::segment::DepthSegmenter;
 
 /// The IndustReal small gear (`SUPERPOSE_SHARED_DATA`, default ../shared/data).
+#[allow(dead_code)] // the complexity bench makes its own gears
 pub fn small_gear() -> Mesh {
     let data = std::env::var_os("SUPERPOSE_SHARED_DATA")
         .map(PathBuf::from)
@@ -14,4 +22,27 @@ pub fn small_gear() -> Mesh {
         Units::Auto,
     )
     .expect("the shared gear mesh (set SUPERPOSE_SHARED_DATA)")
+}
+
+/// The classical pipeline over `model`, enrolled by a click at the most interior point of the
+/// part's `mask` in `frame` (the benches' tracked frames follow from there).
+#[allow(dead_code)] // not every bench tracks
+pub fn enrolled_pipeline(model: PoseModel, frame: &RgbdFrame, mask: &Mask) -> Pipeline {
+    let mut pipeline = Pipeline::new(
+        model,
+        Box::new(GeometricEstimator::default()),
+        Box::new(DepthSegmenter::default()),
+        Box::new(ReferenceMatcher::new(3)),
+        Settings::default(),
+    );
+    let (x, y) = mask.most_interior_point().expect("the part is visible");
+    pipeline.process(
+        frame,
+        Some(Request::Enroll {
+            x: x as f64,
+            y: y as f64,
+        }),
+        None,
+    );
+    pipeline
 }
