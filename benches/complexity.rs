@@ -47,19 +47,9 @@ fn bench(c: &mut Criterion) {
         let tris = mesh.triangles.len();
         let label = format!("{}k_triangles_{size}", (tris + 500) / 1000);
         let mut sim = Simulation::new(mesh.clone(), Scenario::Slow, 30, 9, camera, None);
-        let frame = |i: u32, sim: &mut Simulation| {
-            let f = sim.frame(i);
-            let part = f
-                .instances
-                .iter()
-                .find(|p| p.obj_id == 1)
-                .cloned()
-                .expect("part visible");
-            (f.rgbd(), part)
-        };
-        let (f0, p0) = frame(0, &mut sim);
-        let (f1, _) = frame(1, &mut sim);
-        let (f2, _) = frame(2, &mut sim);
+        let (f0, p0) = common::with_part(sim.frame(0));
+        let (f1, _) = common::with_part(sim.frame(1));
+        let (f2, _) = common::with_part(sim.frame(2));
         let mesh = Arc::new(mesh);
         let model = PoseModel::new(mesh.clone(), &SymmetrySpec::None);
         let mut est = GeometricEstimator::default();

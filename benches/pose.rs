@@ -26,17 +26,8 @@ fn bench(c: &mut Criterion) {
         CameraPreset::D435,
         None,
     );
-    let to_frame = |f: hw_sim::SimFrame| {
-        let part = f
-            .instances
-            .iter()
-            .find(|i| i.obj_id == 1)
-            .cloned()
-            .expect("part visible");
-        (f.rgbd(), part)
-    };
-    let (f0, p0) = to_frame(sim.frame(0));
-    let (f1, _) = to_frame(sim.frame(1));
+    let (f0, p0) = common::with_part(sim.frame(0));
+    let (f1, _) = common::with_part(sim.frame(1));
     let model = PoseModel::new(Arc::new(gear), &SymmetrySpec::Auto);
     let mut est = GeometricEstimator::default();
     c.bench_function("register_small_gear_640x480", |b| {
@@ -58,7 +49,7 @@ fn bench(c: &mut Criterion) {
     });
     // The pipeline: enrolled on frame 0, then frames 1 and 2 alternately (a tracked frame
     // each time: the part moves little).
-    let (f2, _) = to_frame(sim.frame(2));
+    let (f2, _) = common::with_part(sim.frame(2));
     let mut pipeline = common::enrolled_pipeline(
         PoseModel::new(model.mesh.clone(), &SymmetrySpec::Auto),
         &f0,

@@ -11,6 +11,9 @@ use superpose::pipeline::{Pipeline, Request, Settings};
 use superpose::pose::{GeometricEstimator, PoseModel};
 use superpose::segment::DepthSegmenter;
 
+use hw_sim::SimFrame;
+use hw_sim::scene::SimInstance;
+
 /// The IndustReal small gear (`SUPERPOSE_SHARED_DATA`, default ../shared/data).
 #[allow(dead_code)] // the complexity bench makes its own gears
 pub fn small_gear() -> Mesh {
@@ -22,6 +25,18 @@ pub fn small_gear() -> Mesh {
         Units::Auto,
     )
     .expect("the shared gear mesh (set SUPERPOSE_SHARED_DATA)")
+}
+
+/// A simulated frame and the part in it (object 1).
+#[allow(dead_code)] // not every bench simulates
+pub fn with_part(f: SimFrame) -> (RgbdFrame, SimInstance) {
+    let part = f
+        .instances
+        .iter()
+        .find(|i| i.obj_id == 1)
+        .cloned()
+        .expect("part visible");
+    (f.rgbd(), part)
 }
 
 /// The classical pipeline over `model`, enrolled by a click at the most interior point of the

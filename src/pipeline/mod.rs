@@ -37,7 +37,7 @@ use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
-use crate::pose::score::{Window, render_window};
+use crate::pose::score::{WINDOW_RATIO, Window, render_window};
 use crate::pose::verify::{Evidence, Refusal};
 use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::Renderer;
@@ -481,7 +481,7 @@ impl Pipeline {
                 &self.model,
                 &frame.intrinsics,
                 pose,
-                crate::pose::verify::WINDOW_RATIO,
+                WINDOW_RATIO,
             )
             .map(|w| (*pose, w));
         }

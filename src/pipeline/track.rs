@@ -11,7 +11,7 @@ use super::{Event, LossReason, Phase, Pipeline, Step, Verdict, add};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
-use crate::pose::score::render_window;
+use crate::pose::score::{WINDOW_RATIO, render_window};
 use crate::pose::{NoPose, Tracked};
 
 impl Pipeline {
@@ -121,11 +121,12 @@ impl Pipeline {
         } else {
             let t0 = Instant::now();
             let k = &frame.intrinsics;
-            let projected = render_window(&mut self.renderer, &self.model, k, predicted, 1.3)
-                .map_or_else(
-                    || Mask::new(k.width, k.height),
-                    |w| w.silhouette(k.width, k.height, |_, _| true),
-                );
+            let projected =
+                render_window(&mut self.renderer, &self.model, k, predicted, WINDOW_RATIO)
+                    .map_or_else(
+                        || Mask::new(k.width, k.height),
+                        |w| w.silhouette(k.width, k.height, |_, _| true),
+                    );
             let m = self
                 .prev_mask
                 .as_ref()

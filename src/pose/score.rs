@@ -80,6 +80,10 @@ impl Window {
     }
 }
 
+/// The window the score and the verification render (and the pipeline's silhouettes): 1.3
+/// diameters around the part.
+pub const WINDOW_RATIO: f64 = 1.3;
+
 /// Renders the window of half-side `ratio · diameter / 2` (projected at the centre's depth)
 /// around the part at `pose`; `None` when the part is behind the camera.
 pub fn render_window(
@@ -128,7 +132,7 @@ pub fn score(
     pose: &PoseCo,
 ) -> Score {
     let k = &frame.intrinsics;
-    let Some(w) = render_window(renderer, model, k, pose, 1.3) else {
+    let Some(w) = render_window(renderer, model, k, pose, WINDOW_RATIO) else {
         return Score::default();
     };
     let (x0, y0, side) = (w.x0, w.y0, w.side);

@@ -11,7 +11,7 @@ use serde::Serialize;
 use nalgebra::Point3;
 
 use super::PoseModel;
-use super::score::{Window, depth_tolerance, render_window};
+use super::score::{WINDOW_RATIO, Window, depth_tolerance, render_window};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::geometry::plane::{self, Plane};
@@ -94,9 +94,6 @@ pub fn evidence(
         None => Evidence::default(),
     }
 }
-
-/// The window [`evidence`] renders: 1.3 diameters around the part.
-pub const WINDOW_RATIO: f64 = 1.3;
 
 /// The evidence from `w`, the part rendered at the pose (by [`render_window`] with
 /// [`WINDOW_RATIO`]).
