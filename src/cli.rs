@@ -82,6 +82,11 @@ enum Command {
         /// measuring what the verification would refuse, on a corpus.
         #[arg(long)]
         no_verify: bool,
+        /// Every frame a trigger for up to N instances of the part (a bin): each found pose
+        /// scored against every ground-truth instance of the object (no tracking, no results
+        /// CSV; the report is `eval::instances`'s).
+        #[arg(long, value_name = "N")]
+        instances: Option<usize>,
     },
     /// The daemon: camera → pipeline → Modbus TCP, until SIGTERM or SIGINT.
     Run {
@@ -298,6 +303,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             match_only,
             no_verify,
             realtime,
+            instances,
         } => {
             let config = match &config {
                 Some(p) => Some(superpose::config::load(p).map_err(|e| Failure::Input(e.into()))?),
@@ -332,6 +338,22 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 config,
                 realtime,
             };
+            if let Some(max) = instances {
+                let rep = eval::instances::run(&opts, max).map_err(eval_failure)?;
+                write_report(report.as_deref(), &rep)?;
+                eprintln!(
+                    "{} triggers: {} of {} present parts found, {} poses published, {} wrong; rank τ median {}; trigger p50 {:.0} ms",
+                    rep.triggers,
+                    rep.present_found,
+                    rep.present,
+                    rep.found,
+                    rep.wrong_pose_frames,
+                    rep.rank_tau_median
+                        .map_or("-".into(), |t| format!("{t:.2}")),
+                    rep.time_ms.p50.unwrap_or(0.0)
+                );
+                return Ok(());
+            }
             if match_only {
                 let rep = eval::matching::run(&opts).map_err(eval_failure)?;
                 write_report(report.as_deref(), &rep)?;

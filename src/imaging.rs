@@ -197,9 +197,9 @@ impl Mask {
         ])
     }
 
-    /// The pixel farthest from the mask's border (chamfer 3-4 distance), the "most interior
-    /// point" where an operator would click; `None` for an empty mask.
-    pub fn most_interior_point(&self) -> Option<(u32, u32)> {
+    /// Chamfer 3-4 distance of every pixel to the nearest pixel outside the mask (the image
+    /// border counts as outside): 3 per step along an axis, 4 per diagonal step, 0 outside.
+    pub fn chamfer_distance(&self) -> Vec<u32> {
         let (w, h) = (self.width as usize, self.height as usize);
         let big = u32::MAX / 2;
         let mut d: Vec<u32> = self.data.iter().map(|&b| if b { big } else { 0 }).collect();
@@ -236,6 +236,14 @@ impl Mask {
                 d[i] = d[i].min(v);
             }
         }
+        d
+    }
+
+    /// The pixel farthest from the mask's border ([`Mask::chamfer_distance`]), the "most
+    /// interior point" where an operator would click; `None` for an empty mask.
+    pub fn most_interior_point(&self) -> Option<(u32, u32)> {
+        let w = self.width as usize;
+        let d = self.chamfer_distance();
         let best = *d.iter().max()?;
         if best == 0 {
             return None;

@@ -68,7 +68,7 @@ enum Command {
         /// Units of the mesh file: mm, m or auto.
         #[arg(long, default_value = "auto")]
         units: Units,
-        /// static, slow, fast, occlusion, out_of_view, long_absence, clutter or noise.
+        /// static, slow, fast, occlusion, out_of_view, long_absence, clutter, noise or bin.
         #[arg(long)]
         scenario: Scenario,
         /// Number of frames (30 fps).

@@ -33,11 +33,14 @@ pub enum Scenario {
     Clutter,
     /// Slow motion under a harsh sensor model.
     Noise,
+    /// A bin of 5–12 identical parts lying still, touching and stacked: what a picking
+    /// cell's trigger sees (every copy is BOP obj_id 1).
+    Bin,
 }
 
 impl Scenario {
     /// All scenarios.
-    pub const ALL: [Scenario; 8] = [
+    pub const ALL: [Scenario; 9] = [
         Scenario::Static,
         Scenario::Slow,
         Scenario::Fast,
@@ -46,6 +49,7 @@ impl Scenario {
         Scenario::LongAbsence,
         Scenario::Clutter,
         Scenario::Noise,
+        Scenario::Bin,
     ];
 
     /// The name used on the command line.
@@ -59,6 +63,7 @@ impl Scenario {
             Scenario::LongAbsence => "long_absence",
             Scenario::Clutter => "clutter",
             Scenario::Noise => "noise",
+            Scenario::Bin => "bin",
         }
     }
 }
@@ -146,6 +151,7 @@ impl Motion {
         let (x0, y0) = self.start_xy;
         let slow_yaw = self.yaw0 + 10f64.to_radians() * t;
         match self.scenario {
+            Scenario::Bin => Some(on_table(x0, y0, self.yaw0)),
             Scenario::Static | Scenario::Occlusion => {
                 Some(on_table(x0, y0, self.yaw0 + 2f64.to_radians() * t))
             }

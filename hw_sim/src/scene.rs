@@ -131,6 +131,8 @@ impl SimFrame {
 struct Distractor {
     mesh: Arc<Mesh>,
     pose_wo: PoseWo,
+    /// BOP object id: 1 for another copy of the part (a bin), 2.. for other objects.
+    obj_id: u32,
 }
 
 /// A configured simulation: part, scene, camera, motion and sensor.
@@ -184,15 +186,20 @@ impl Simulation {
             sensor.blur_subframes = 1;
         }
         let table = textured_table(&mut rng.fork(1));
-        let walls = if scenario == Scenario::Clutter {
-            bin_walls(0.36, 0.28, 0.08)
-        } else {
-            Vec::new()
+        let walls = match scenario {
+            Scenario::Clutter => bin_walls(0.36, 0.28, 0.08),
+            Scenario::Bin => bin_walls(BIN_INNER.0, BIN_INNER.1, 0.04),
+            _ => Vec::new(),
         };
-        let distractors = if scenario == Scenario::Clutter {
-            clutter(&part, diameter, hi.z - lo.z, family, &mut rng.fork(2))
-        } else {
-            Vec::new()
+        let part_center = nalgebra::center(&lo, &hi).coords;
+        let part = Arc::new(part);
+        let distractors = match scenario {
+            Scenario::Clutter => clutter(&part, diameter, hi.z - lo.z, family, &mut rng.fork(2)),
+            Scenario::Bin => {
+                let first = motion.part(0.0).expect("a bin's part is always there");
+                bin(&part, part_center, first.center, &mut rng.fork(3))
+            }
+            _ => Vec::new(),
         };
         let mut sim = Simulation {
             scenario,
@@ -200,8 +207,8 @@ impl Simulation {
             intrinsics,
             sensor,
             seed,
-            part_center: nalgebra::center(&lo, &hi).coords,
-            part: Arc::new(part),
+            part_center,
+            part,
             pose_cw,
             motion,
             table,
@@ -224,11 +231,12 @@ impl Simulation {
     /// The models of the scene with their BOP object ids (1 = part).
     pub fn models(&self) -> Vec<(u32, &Mesh)> {
         let mut v = vec![(1, self.part.as_ref())];
+        // A bin's copies of the part are obj_id 1 too: one model.
         v.extend(
             self.distractors
                 .iter()
-                .enumerate()
-                .map(|(i, d)| (i as u32 + 2, d.mesh.as_ref())),
+                .filter(|d| d.obj_id != 1)
+                .map(|d| (d.obj_id, d.mesh.as_ref())),
         );
         v
     }
@@ -408,7 +416,7 @@ impl Simulation {
             poses.push((1, PART_ID, cw * p, self.part.clone()));
         }
         for (i, d) in self.distractors.iter().enumerate() {
-            poses.push((i as u32 + 2, 2 + i as u16, cw * d.pose_wo, d.mesh.clone()));
+            poses.push((d.obj_id, 2 + i as u16, cw * d.pose_wo, d.mesh.clone()));
         }
         let k = self.intrinsics;
         // A canvas three times the image, centred on it, for the whole silhouette.
@@ -681,7 +689,92 @@ fn clutter(
         out.push(Distractor {
             mesh: Arc::new(mesh),
             pose_wo,
+            obj_id: out.len() as u32 + 2,
         });
     }
     out
+}
+
+/// Inner size of the bin of the `bin` scenario (x, y), metres.
+const BIN_INNER: (f64, f64) = (0.30, 0.22);
+
+/// The other parts of a bin around the part (its bounding-box centre at `first`): copies of
+/// it (obj_id 1), 5–12 parts in all. Three quarters lie on the bin's floor, most of them
+/// touching one already there (0.5 mm between the teeth's tips), some upside down; a quarter
+/// lie flat on top of one on the floor, offset by up to a third of the radius.
+fn bin(
+    part: &Arc<Mesh>,
+    center: Vector3<f64>,
+    first: Vector3<f64>,
+    rng: &mut Rng,
+) -> Vec<Distractor> {
+    let (lo, hi) = part.bbox();
+    let r = (hi.x - lo.x).max(hi.y - lo.y) / 2.0;
+    let height = hi.z - lo.z;
+    let total = 5 + rng.below(8);
+    let stacked = total / 4;
+    let (half_x, half_y) = (BIN_INNER.0 / 2.0 - r - 0.002, BIN_INNER.1 / 2.0 - r - 0.002);
+    let inside = |x: f64, y: f64| x.abs() <= half_x && y.abs() <= half_y;
+    let apart = |placed: &[(f64, f64)], x: f64, y: f64| {
+        placed
+            .iter()
+            .all(|&(px, py)| ((x - px).powi(2) + (y - py).powi(2)).sqrt() > 2.0 * r + 0.0003)
+    };
+    let mut floor = vec![(first.x, first.y)];
+    while floor.len() < total - stacked {
+        let mut spot = None;
+        for _ in 0..300 {
+            let (x, y) = if rng.chance(0.7) {
+                let (px, py) = floor[rng.below(floor.len())];
+                let a = rng.range(0.0, std::f64::consts::TAU);
+                (
+                    px + (2.0 * r + 0.0005) * a.cos(),
+                    py + (2.0 * r + 0.0005) * a.sin(),
+                )
+            } else {
+                (rng.range(-half_x, half_x), rng.range(-half_y, half_y))
+            };
+            if inside(x, y) && apart(&floor, x, y) {
+                spot = Some((x, y));
+                break;
+            }
+        }
+        let Some(spot) = spot else { break };
+        floor.push(spot);
+    }
+    let mut top: Vec<(f64, f64)> = Vec::new();
+    for &(bx, by) in floor.iter().skip(1).take(stacked) {
+        let (d, a) = (
+            rng.range(0.0, r / 3.0),
+            rng.range(0.0, std::f64::consts::TAU),
+        );
+        let (x, y) = (bx + d * a.cos(), by + d * a.sin());
+        if inside(x, y) && apart(&top, x, y) {
+            top.push((x, y));
+        }
+    }
+    let spots = floor
+        .iter()
+        .skip(1)
+        .map(|&(x, y)| (x, y, height / 2.0))
+        .chain(top.iter().map(|&(x, y)| (x, y, 1.5 * height)));
+    spots
+        .map(|(x, y, z)| {
+            let yaw = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                rng.range(0.0, std::f64::consts::TAU),
+            );
+            let flip = if rng.chance(0.3) {
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+            } else {
+                UnitQuaternion::identity()
+            };
+            let rotation = yaw * flip;
+            Distractor {
+                mesh: part.clone(),
+                pose_wo: PoseWo::from_parts(rotation, Vector3::new(x, y, z) - rotation * center),
+                obj_id: 1,
+            }
+        })
+        .collect()
 }

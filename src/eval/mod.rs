@@ -12,6 +12,7 @@
 //! `--init reference`: no click; the reference enrolled before (`--state DIR`) starts the search.
 
 pub mod calibration;
+pub mod instances;
 pub mod matching;
 pub mod metrics;
 pub mod realtime;

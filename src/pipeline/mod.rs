@@ -22,6 +22,7 @@
 //! rescue, `search.rs` the search, `supervisor.rs` the thresholds, the loss verdicts and
 //! the tests.
 
+mod instances;
 mod rescue;
 mod search;
 pub mod supervisor;
@@ -43,6 +44,7 @@ use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::Renderer;
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
+pub use instances::{Found, Instances, height_above, pickability};
 use supervisor::Supervisor;
 pub use supervisor::{LossReason, Settings, Verdict};
 

@@ -178,6 +178,14 @@ impl PoseModel {
             .map_or(&*self.mesh, |l| &l.mesh)
     }
 
+    /// The part's thinnest extent, metres: the smallest side of its bounding box (a gear's
+    /// face width, lying in its CAD frame as usual; an upper bound for a part turned in its
+    /// file).
+    pub fn thickness_m(&self) -> f64 {
+        let (lo, hi) = self.mesh.bbox();
+        (hi - lo).min()
+    }
+
     /// Prepares `mesh`. `Auto` symmetry is detected (and logged); explicit axes pass through
     /// the mesh's bounding-box centre.
     pub fn new(mesh: Arc<Mesh>, symmetry: &SymmetrySpec) -> PoseModel {

@@ -3,6 +3,7 @@
 //! RGB-D segmenter ([`depth`]) as the default. SAM2 (ONNX) implements the same trait.
 
 pub mod depth;
+pub mod instances;
 pub mod sam2;
 
 use thiserror::Error;

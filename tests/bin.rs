@@ -1,0 +1,128 @@
+//! Several parts per trigger: hw_sim's bin of identical gears (touching, stacked, some upside
+//! down) written as a BOP scene, every frame a trigger of `superpose eval --instances`.
+
+use std::path::Path;
+
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::scenario::Scenario;
+use hw_sim::scene::{CameraPreset, Simulation};
+use superpose::eval::{EvalOptions, InitMode, instances};
+
+fn bin(root: &Path, p: GearParams, seed: u64) -> Simulation {
+    let mut sim = Simulation::new(
+        spur_gear(&p).unwrap(),
+        Scenario::Bin,
+        1,
+        seed,
+        CameraPreset::D435,
+        Some(p),
+    );
+    hw_sim::writer::write_dataset(&mut sim, root, seed, &p.symmetries()).unwrap();
+    sim
+}
+
+#[test]
+fn the_bin_has_touching_and_stacked_copies_of_the_part() {
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    for seed in 1..=4 {
+        let mut sim = Simulation::new(
+            spur_gear(&p).unwrap(),
+            Scenario::Bin,
+            1,
+            seed,
+            CameraPreset::D435,
+            Some(p),
+        );
+        let f = sim.frame(0);
+        let n = f.instances.len();
+        assert!((5..=12).contains(&n), "seed {seed}: {n} parts in view");
+        assert!(
+            f.instances.iter().all(|i| i.obj_id == 1),
+            "all are the part"
+        );
+        // One BOP model for all of them.
+        assert_eq!(sim.models().len(), 1);
+        let centres: Vec<_> = f
+            .instances
+            .iter()
+            .map(|i| i.pose.isometry().translation.vector)
+            .collect();
+        let touching = (0..n)
+            .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+            .filter(|&(a, b)| {
+                let d = (centres[a] - centres[b]).norm();
+                (d - 0.044).abs() < 0.002
+            })
+            .count();
+        assert!(touching >= 1, "seed {seed}: no two parts touch");
+    }
+    // Stacking: over four seeds some part is mostly hidden by another one lying on it.
+    let hidden = (1..=4)
+        .map(|seed| {
+            let mut sim = Simulation::new(
+                spur_gear(&p).unwrap(),
+                Scenario::Bin,
+                1,
+                seed,
+                CameraPreset::D435,
+                Some(p),
+            );
+            let f = sim.frame(0);
+            f.instances
+                .iter()
+                .filter(|i| i.info.visib_fract < 0.9)
+                .count()
+        })
+        .sum::<usize>();
+    assert!(hidden >= 2, "{hidden} parts partly under another");
+}
+
+#[test]
+fn a_trigger_finds_the_free_parts_of_a_bin_and_no_wrong_pose() {
+    // Measured when written (seeds 1-3 of this gear): 16 of 18 present parts found (the two
+    // missed are two-thirds visible under a stacked one), 0 wrong, the first pose a free part
+    // in each, the rank order τ 1.0 where scored.
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let mut present = 0;
+    let mut found = 0;
+    for seed in 1..=3 {
+        let dir = tmp.path().join(format!("bin{seed}"));
+        bin(&dir, p, seed);
+        let opts = EvalOptions {
+            dataset: dir,
+            split: "test".into(),
+            scene_id: 1,
+            obj_id: 1,
+            init: InitMode::Click,
+            mesh: None,
+            settings: Default::default(),
+            state: None,
+            fps: 30.0,
+            config: None,
+            realtime: None,
+        };
+        let rep = instances::run(&opts, 12).unwrap();
+        assert_eq!(rep.triggers, 1);
+        assert_eq!(rep.wrong_pose_frames, 0, "seed {seed}: {:?}", rep.rows);
+        assert_eq!(
+            rep.found, rep.right,
+            "seed {seed}: loose poses {:?}",
+            rep.rows
+        );
+        assert!(
+            rep.first_free >= 1.0,
+            "seed {seed}: first pose {:?}",
+            rep.rows
+        );
+        if let Some(tau) = rep.rank_tau_median {
+            assert!(tau > 0.0, "seed {seed}: rank order τ {tau}");
+        }
+        present += rep.present;
+        found += rep.present_found;
+    }
+    assert!(
+        found as f64 >= 0.8 * present as f64,
+        "{found} of {present} present parts found"
+    );
+}
