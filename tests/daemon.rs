@@ -1226,3 +1226,134 @@ fn plc_calibrates_the_hand_eye_and_the_robot_block_uses_it() {
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }
+
+/// Registers 180–186, the trigger block.
+async fn trigger(ctx: &mut tokio_modbus::client::Context) -> Vec<u16> {
+    ctx.read_input_registers(180, 7).await.unwrap().unwrap()
+}
+
+/// Trigger mode on hw_sim's bin (a stepped camera): the PLC triggers with an id (command 9,
+/// 204), the daemon answers busy, then done with the id echoed, the parts' count and the most
+/// pickable in the pose registers; "next" (10) pages through the others — each a new result,
+/// each the true pose of a distinct part — and past the last says "empty" with the valid bit
+/// cleared. Continuous-mode commands are unchanged; a trigger in continuous mode is rejected.
+#[test]
+fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
+    let root = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.path().join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let make = {
+        let gear = gear.clone();
+        move || {
+            Simulation::new(
+                gear.clone(),
+                Scenario::Bin,
+                30,
+                3,
+                CameraPreset::D435,
+                Some(p),
+            )
+        }
+    };
+    handed_camera_config(root.path(), &mesh, &mut make(), 0);
+    let cfg = root.path().join("sim.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n";
+    std::fs::write(&cfg, text).unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    let truth = make().frame(0).instances;
+    let points = surface_points(&gear);
+    let d = gear.diameter();
+    let clock = Arc::new(ManualClock::new());
+    let gate = Gate::new();
+    let (c, g) = (clock.clone(), gate.clone());
+    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
+        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
+    });
+    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock));
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        // The first frame enrolls at the config's click; then the daemon waits for a trigger.
+        step(&mut ctx, &gate).await;
+        let t = trigger(&mut ctx).await;
+        assert_eq!(t[0] & (1 << 4), 1 << 4, "trigger mode: {t:?}");
+        let r = step(&mut ctx, &gate).await;
+        assert_eq!(r.state, 8, "state 8: trigger mode");
+        let t = trigger(&mut ctx).await;
+        assert_eq!(t[0] & 1, 1, "ready: {t:?}");
+        // Command 9 with its id in 204.
+        ctx.write_multiple_registers(200, &[9, 0, 0, 1, 4711])
+            .await
+            .unwrap()
+            .unwrap();
+        // The frame taken with the command was captured before it: the trigger waits for
+        // the next one.
+        step(&mut ctx, &gate).await;
+        let t = trigger(&mut ctx).await;
+        assert_eq!(t[0] & 0b110, 0b010, "busy, not done: {t:?}");
+        let before = r.result_seq;
+        let r = step(&mut ctx, &gate).await;
+        let t = trigger(&mut ctx).await;
+        assert_eq!(t[0] & 0b1111, 0b0101, "ready and done: {t:?}");
+        assert_eq!((t[1], t[2]), (4711, 1), "the id echoed, a part shown");
+        let found = t[3] as usize;
+        assert!(
+            found >= 3,
+            "{found} parts found in a bin of {}",
+            truth.len()
+        );
+        assert_eq!(t[4], 1, "the first shown");
+        let cmd = ctx.read_holding_registers(210, 2).await.unwrap().unwrap();
+        assert_eq!(cmd, vec![1, 0], "command done");
+        // Each part shown is a new result, the true pose of a part not shown before.
+        let mut seen = Vec::new();
+        let mut r = r;
+        let mut last_pick = u16::MAX;
+        for k in 0..found {
+            assert_eq!(r.result_seq, before + 1 + k as u32, "a new result per part");
+            assert!(r.status_bits & POSE_BIT != 0, "part {k}: valid");
+            let t = trigger(&mut ctx).await;
+            assert_eq!(t[4] as usize, k + 1);
+            assert!(
+                t[5] <= last_pick,
+                "ranked: pickability {} after {last_pick}",
+                t[5]
+            );
+            last_pick = t[5];
+            let pose = pose_of(&r);
+            let (i, e) = truth
+                .iter()
+                .enumerate()
+                .map(|(i, g)| (i, superpose::eval::metrics::adds(&points, &pose, &g.pose)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap();
+            assert!(e < 0.1 * d, "part {k}: ADD-S {:.2} mm", e * 1e3);
+            assert!(!seen.contains(&i), "part {k}: shown twice");
+            seen.push(i);
+            assert_eq!(
+                command_stepped(&mut ctx, &gate, 200, &[10, 0, 0], 2 + k as u16).await,
+                0
+            );
+            r = read(&mut ctx).await;
+        }
+        let t = trigger(&mut ctx).await;
+        assert_eq!((t[2], t[4]), (2, 0), "past the last: empty");
+        assert_eq!(r.status_bits & POSE_BIT, 0, "and not valid");
+        // Back to continuous mode (12): a trigger there is rejected.
+        let mut seq = 2 + found as u16;
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[12, 0, 0], seq).await,
+            0
+        );
+        seq += 1;
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[9, 0, 0], seq).await,
+            2
+        );
+        let t = trigger(&mut ctx).await;
+        assert_eq!(t[0] & (1 << 4), 0, "continuous mode");
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}

@@ -14,6 +14,7 @@ mod object;
 mod pipeline;
 pub mod raw;
 mod robot;
+mod trigger;
 
 use std::path::{Path, PathBuf};
 
@@ -23,6 +24,7 @@ pub use camera::{CameraConfig, CameraSource};
 pub use modbus::ModbusConfig;
 pub use object::{EnrollConfig, ObjectConfig};
 pub use pipeline::{MatcherChoice, PipelineConfig, PoseChoice, SegmenterChoice};
+pub use trigger::{Mode, TriggerConfig};
 
 use check::Checker;
 use raw::RawConfig;
@@ -62,6 +64,8 @@ pub struct Config {
     pub robot: Option<crate::robot::RobotFrame>,
     /// `[[pick]]`: grasps on the part, published as the gripper's pose in the base frame.
     pub pick: Option<crate::robot::pick::PickSettings>,
+    /// `[trigger]`: continuous tracking or the trigger handshake.
+    pub trigger: TriggerConfig,
 }
 
 /// Reads and checks a configuration file.
@@ -90,6 +94,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         .map(|r| robot::check(&ck, r))
         .transpose()?;
     let pick = robot::check_picks(&ck, raw.robot.as_ref().zip(robot.as_ref()), &raw.pick)?;
+    let trigger = trigger::check(&ck, &raw.trigger)?;
     let state_dir = raw
         .state
         .dir
@@ -105,5 +110,6 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         state_dir,
         robot,
         pick,
+        trigger,
     })
 }

@@ -29,6 +29,19 @@ pub struct RawConfig {
     /// `[[pick]]`: grasps on the part (needs `[robot]`).
     #[serde(default)]
     pub pick: Vec<RawPick>,
+    /// `[trigger]`.
+    #[serde(default)]
+    pub trigger: RawTrigger,
+}
+
+/// `[trigger]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTrigger {
+    /// `continuous` or `trigger`.
+    pub mode: Option<String>,
+    /// Most parts one trigger finds.
+    pub max_instances: Option<u32>,
 }
 
 /// One `[[pick]]`.

@@ -28,6 +28,7 @@ pub mod notify;
 pub mod priority;
 pub mod publish;
 pub mod slot;
+mod trigger;
 mod worker;
 
 use std::net::SocketAddr;
@@ -147,6 +148,10 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         },
         robot,
         handeye,
+        trigger: crate::plc::registers::TriggerStatus {
+            mode: config.trigger.mode == crate::config::Mode::Trigger,
+            ..Default::default()
+        },
         ..Snapshot::default()
     }));
     let plc = Arc::new(PlcState::new(InputImage::encode(
@@ -219,6 +224,10 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             stations: Vec::new(),
             calibration: None,
             state_dir: config.state_dir.clone(),
+            mode: config.trigger.mode,
+            max_instances: config.trigger.max_instances,
+            trigger: Default::default(),
+            trigger_fresh: false,
         };
         let stop = stop.clone();
         spawn("pipeline", move || {

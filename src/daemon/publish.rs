@@ -6,6 +6,7 @@
 
 use std::time::Duration;
 
+use crate::geometry::PoseCo;
 use crate::pipeline::{Phase, RequestError, Step};
 use crate::plc::registers::{ErrorCode, Snapshot, State, Status};
 
@@ -86,6 +87,62 @@ pub fn snapshot_of(prev: &Snapshot, step: &Step, facts: &FrameFacts) -> Snapshot
     s
 }
 
+/// The part a trigger put into the pose registers: its pose, confidence, and the frame the
+/// trigger searched.
+#[derive(Clone, Copy, Debug)]
+pub struct Shown {
+    /// The pose.
+    pub pose: PoseCo,
+    /// Its confidence.
+    pub confidence: f64,
+    /// The trigger's frame: sequence and capture time.
+    pub seq: u64,
+    /// Capture time (daemon clock).
+    pub stamp: Duration,
+}
+
+/// The snapshot in trigger mode after a frame the worker took (`facts`): `shown` is the part
+/// the pose registers hold, `fresh` when it was put there in this turn (a trigger or a
+/// "next": a new result). The valid bit in trigger mode: set while the registers hold a
+/// verified part of the last trigger and the camera delivers; the pose belongs to the
+/// trigger's frame (registers 6–9 name it), not to the frame just taken.
+pub fn trigger_snapshot(
+    prev: &Snapshot,
+    shown: Option<&Shown>,
+    fresh: bool,
+    facts: &FrameFacts,
+) -> Snapshot {
+    let mut s = *prev;
+    s.frames_processed = s.frames_processed.wrapping_add(1);
+    s.frames_dropped = s
+        .frames_dropped
+        .wrapping_add(facts.dropped.min(u32::MAX as u64) as u32);
+    if let (true, Some(p)) = (fresh, shown) {
+        s.result_seq = s.result_seq.wrapping_add(1);
+        s.frame_seq = p.seq as u32;
+        s.capture_ms = p.stamp.as_millis() as u32;
+        s.pose = Some(p.pose);
+        s.confidence = p.confidence as f32;
+        s.latency_ms = facts.now.saturating_sub(p.stamp).as_secs_f64() * 1e3;
+    }
+    s.status = Status {
+        camera_ok: facts.camera_ok,
+        models_loaded: true,
+        enrolled: facts.enrolled,
+        pose_valid: shown.is_some() && facts.camera_ok,
+        tracking: false,
+        lost: false,
+        reacquiring: false,
+        fault: false,
+        command_busy: prev.status.command_busy,
+    };
+    s.state = State::Trigger;
+    s.error_code = facts.error;
+    s.rate_fps = facts.rate_fps;
+    s.frames_since_seen = 0;
+    s
+}
+
 /// The snapshot after a turn without a frame, or `None` when nothing changes (the camera is
 /// fine, only slower than the worker). A camera that is not ok clears the valid bit and
 /// shows the fault (state "starting" before the first frame ever came).
@@ -116,7 +173,6 @@ pub fn idle_snapshot(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::PoseCo;
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn step(phase: Phase, pose: Option<PoseCo>) -> Step {
@@ -164,6 +220,39 @@ mod tests {
         );
         assert_eq!(s2.pose.unwrap().translation().x, 0.01);
         assert_eq!((s2.frames_processed, s2.frames_dropped), (2, 4));
+    }
+
+    #[test]
+    fn a_trigger_result_is_valid_while_shown_and_names_the_trigger_frame() {
+        let shown = Shown {
+            pose: pose(0.02),
+            confidence: 0.8,
+            seq: 5,
+            stamp: Duration::from_millis(500),
+        };
+        let s1 = trigger_snapshot(&Snapshot::default(), Some(&shown), true, &facts(6));
+        assert!(s1.status.pose_valid && !s1.status.tracking);
+        assert_eq!(
+            (s1.state, s1.result_seq, s1.frame_seq),
+            (State::Trigger, 1, 5)
+        );
+        assert!((s1.latency_ms - 125.0).abs() < 1e-9, "{}", s1.latency_ms);
+        // The next frame is only watched: the same result, still valid.
+        let s2 = trigger_snapshot(&s1, Some(&shown), false, &facts(7));
+        assert_eq!((s2.result_seq, s2.frame_seq), (1, 5));
+        assert!(s2.status.pose_valid);
+        // Past the last part, or the camera gone: not valid, the last pose kept.
+        let s3 = trigger_snapshot(&s2, None, false, &facts(8));
+        assert!(!s3.status.pose_valid && s3.pose.is_some());
+        let gone = FrameFacts {
+            camera_ok: false,
+            ..facts(9)
+        };
+        assert!(
+            !trigger_snapshot(&s2, Some(&shown), false, &gone)
+                .status
+                .pose_valid
+        );
     }
 
     #[test]

@@ -55,6 +55,14 @@ pub(super) struct Worker {
     pub(super) calibration: Option<crate::robot::handeye::Calibration>,
     /// The state folder (where a saved calibration goes).
     pub(super) state_dir: std::path::PathBuf,
+    /// Continuous tracking or the trigger handshake (`[trigger] mode`, commands 11 and 12).
+    pub(super) mode: crate::config::Mode,
+    /// Most parts one trigger finds.
+    pub(super) max_instances: usize,
+    /// The trigger under way and the last one's parts.
+    pub(super) trigger: super::trigger::TriggerRun,
+    /// A trigger or a "next" put a new part into the pose registers this turn.
+    pub(super) trigger_fresh: bool,
 }
 
 impl Worker {
@@ -68,10 +76,15 @@ impl Worker {
             self.alive.turn();
             let frame = self.slot.take(Duration::from_millis(100));
             let Some(frame) = frame else {
+                self.trigger_timeout();
                 self.publish_idle();
                 continue;
             };
             let (request, command) = self.next_request(&frame);
+            if request.is_none() && self.in_trigger_mode() {
+                self.trigger_turn(&frame);
+                continue;
+            }
             self.alive.begin_step(self.clock.now());
             let step = self.pipeline.process(&frame, request, None);
             self.alive.end_step();
@@ -92,11 +105,17 @@ impl Worker {
         let cmd = self.plc.with_commands(|c| c.take_pending());
         if let Some(cmd) = cmd {
             tracing::info!("modbus command {cmd:?}");
+            if self.trigger_command(cmd) {
+                return (None, None);
+            }
             let request = match cmd {
                 Command::HandEye(cmd) => {
                     let result = self.handeye_command(cmd);
                     self.plc.with_commands(|c| c.finish(result));
                     return (None, None);
+                }
+                Command::Trigger { .. } | Command::Next | Command::Mode(_) => {
+                    unreachable!("answered by trigger_command")
                 }
                 Command::Reregister => Some(Request::Reregister),
                 Command::Forget => Some(Request::Forget),
@@ -244,7 +263,7 @@ impl Worker {
         result
     }
 
-    fn set_busy(&self, busy: bool) {
+    pub(super) fn set_busy(&self, busy: bool) {
         let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
         s.status.command_busy = busy;
         self.plc.publish(InputImage::encode(&s, self.order));
@@ -336,7 +355,9 @@ impl Worker {
         self.notifier.status(&status);
     }
 
-    fn publish_step(&mut self, frame: &RgbdFrame, step: &Step) {
+    /// What the worker knows about `frame` besides the pipeline's step (the rate, the frames
+    /// it never saw, the camera), updated for this frame.
+    pub(super) fn frame_facts(&mut self, frame: &RgbdFrame) -> publish::FrameFacts {
         let now = self.clock.now();
         if let Some(t) = self.last_frame_at {
             let dt = now.saturating_sub(t).as_secs_f64().max(1e-6);
@@ -348,11 +369,6 @@ impl Worker {
         }
         self.last_frame_at = Some(now);
         let (camera_ok, camera_code, _) = self.camera_status();
-        let phase = step.phase;
-        if self.last_phase != Some(phase) {
-            tracing::info!("frame {}: state {:?}", frame.seq, phase);
-            self.last_phase = Some(phase);
-        }
         // Camera frames the pipeline never saw: a gap in the sequence (a source that was
         // reopened starts its sequence again, which is no gap).
         let gap = match self.last_seq {
@@ -360,7 +376,7 @@ impl Worker {
             _ => 0,
         };
         self.last_seq = Some(frame.seq);
-        let facts = publish::FrameFacts {
+        publish::FrameFacts {
             seq: frame.seq,
             stamp: frame.stamp,
             now: self.clock.now(),
@@ -369,19 +385,33 @@ impl Worker {
             camera_ok,
             error: camera_code.unwrap_or_else(|| self.pipeline_error()),
             rate_fps: self.rate,
+        }
+    }
+
+    /// The pick (registers 140–169) for the snapshot's pose, in the robot's frame.
+    pub(super) fn with_pick(&self, s: &mut Snapshot) {
+        let pose_bo = s.robot.zip(s.pose).and_then(|(r, p)| r.pose_of(&p));
+        s.pick = match (&self.pick, pose_bo) {
+            (Some(pick), Some(pose_bo)) => crate::robot::pick::choose(
+                pick,
+                &self.pipeline.model().symmetry.transforms,
+                &pose_bo,
+            ),
+            _ => None,
         };
+    }
+
+    fn publish_step(&mut self, frame: &RgbdFrame, step: &Step) {
+        let phase = step.phase;
+        if self.last_phase != Some(phase) {
+            tracing::info!("frame {}: state {:?}", frame.seq, phase);
+            self.last_phase = Some(phase);
+        }
+        let facts = self.frame_facts(frame);
         let line = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             *s = publish::snapshot_of(&s, step, &facts);
-            let pose_bo = s.robot.zip(s.pose).and_then(|(r, p)| r.pose_of(&p));
-            s.pick = match (&self.pick, pose_bo) {
-                (Some(pick), Some(pose_bo)) => crate::robot::pick::choose(
-                    pick,
-                    &self.pipeline.model().symmetry.transforms,
-                    &pose_bo,
-                ),
-                _ => None,
-            };
+            self.with_pick(&mut s);
             self.plc.publish(InputImage::encode(&s, self.order));
             status_line(&s)
         };
@@ -400,6 +430,7 @@ pub(super) fn status_line(s: &Snapshot) -> String {
         State::LostShort => "lost, re-acquiring",
         State::LostMemory => "lost, searching with the stored reference",
         State::Fault => "fault",
+        State::Trigger => "trigger mode",
     };
     format!(
         "{state}; pose {}; {:.1} fps; {} results; {} frames dropped; error {}",

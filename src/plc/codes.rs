@@ -34,6 +34,8 @@ pub enum State {
     LostMemory = 6,
     /// A fault (see the error code).
     Fault = 7,
+    /// Trigger mode: waiting for the PLC's trigger, or showing its result (registers 180–186).
+    Trigger = 8,
 }
 
 /// Error codes (register 3). Stable numbers: PLC programs switch on them.

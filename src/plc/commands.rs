@@ -1,5 +1,5 @@
 //! The command block (holding registers 200–239): the PLC writes a code, a point (or a flange
-//! pose, 220–233) and a new command sequence; the daemon takes the command once per change of
+//! pose, 220–233, or a trigger id, 204) and a new command sequence; the daemon takes the command once per change of
 //! the sequence (Gocator-style handshake) and reports how it ended.
 
 use super::codes::MapException;
@@ -23,6 +23,15 @@ pub enum Command {
     Acknowledge,
     /// 5–8: the hand-eye calibration.
     HandEye(HandEyeCommand),
+    /// 9: trigger: find the parts in the next frame (trigger mode).
+    Trigger {
+        /// Holding 204, echoed in 181 with the result.
+        id: u16,
+    },
+    /// 10: the next part of the last trigger into the pose registers.
+    Next,
+    /// 11: trigger mode; 12: continuous mode.
+    Mode(crate::config::Mode),
 }
 
 /// The hand-eye calibration's commands.
@@ -63,6 +72,7 @@ pub struct CommandBlock {
     point: [u16; 2],
     flange: [u16; 14],
     seq: u16,
+    trigger_id: u16,
     last_seq: u16,
     last_result: CommandResult,
     pending: Option<u16>,
@@ -86,6 +96,7 @@ impl CommandBlock {
             ENROLL_POINT => self.point[0],
             a if a == ENROLL_POINT + 1 => self.point[1],
             COMMAND_SEQ => self.seq,
+            TRIGGER_ID_IN => self.trigger_id,
             LAST_COMMAND_SEQ => self.last_seq,
             LAST_COMMAND_RESULT => self.last_result as u16,
             a if (FLANGE_POSE..FLANGE_POSE + FLANGE_POSE_LEN).contains(&a) => {
@@ -95,7 +106,7 @@ impl CommandBlock {
         }
     }
 
-    /// FC06/FC16 write of `values` at `addr`: only 200–203 and the flange pose 220–233 are
+    /// FC06/FC16 write of `values` at `addr`: only 200–204 and the flange pose 220–233 are
     /// writable (all or nothing). A changed command sequence (203) makes the command pending.
     pub fn write(&mut self, addr: u16, values: &[u16]) -> Result<(), MapException> {
         if values.is_empty() || values.len() > MAX_WRITE as usize {
@@ -103,7 +114,7 @@ impl CommandBlock {
         }
         let end = addr as u32 + values.len() as u32 - 1;
         let flange = addr::FLANGE_POSE as u32..(addr::FLANGE_POSE + addr::FLANGE_POSE_LEN) as u32;
-        let in_commands = addr >= COMMAND_BLOCK.0 && end <= addr::COMMAND_SEQ as u32;
+        let in_commands = addr >= COMMAND_BLOCK.0 && end <= addr::TRIGGER_ID_IN as u32;
         let in_flange = flange.contains(&(addr as u32)) && flange.contains(&end);
         if !(in_commands || in_flange) {
             return Err(MapException::IllegalDataAddress);
@@ -120,6 +131,7 @@ impl CommandBlock {
                     }
                     self.seq = v;
                 }
+                addr::TRIGGER_ID_IN => self.trigger_id = v,
                 _ => unreachable!("checked above"),
             }
         }
@@ -144,6 +156,12 @@ impl CommandBlock {
             6 => Some(Command::HandEye(HandEyeCommand::Compute)),
             7 => Some(Command::HandEye(HandEyeCommand::Save)),
             8 => Some(Command::HandEye(HandEyeCommand::Clear)),
+            9 => Some(Command::Trigger {
+                id: self.trigger_id,
+            }),
+            10 => Some(Command::Next),
+            11 => Some(Command::Mode(crate::config::Mode::Trigger)),
+            12 => Some(Command::Mode(crate::config::Mode::Continuous)),
             _ => None,
         };
         self.last_seq = seq;

@@ -107,3 +107,44 @@ impl Decoded {
             && self.result_seq as u16 == self.result_seq_low
     }
 }
+
+/// The trigger block (registers 180–186) as a PLC reads it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TriggerDecoded {
+    /// Register 180: 0 ready · 1 busy · 2 done · 3 error · 4 trigger mode.
+    pub bits: u16,
+    /// Register 181: the id of the trigger whose result is shown.
+    pub id: u16,
+    /// Register 182: 0 none yet · 1 a part in the pose registers · 2 empty · 3 failed.
+    pub outcome: u16,
+    /// Register 183: parts found.
+    pub found: u16,
+    /// Register 184: which one the pose registers hold, 1-based.
+    pub index: u16,
+    /// Register 185: its pickability, per mille.
+    pub pickability_permille: u16,
+    /// Register 186: the trigger's time, ms.
+    pub time_ms: u16,
+}
+
+impl TriggerDecoded {
+    /// Decodes registers 180.. (at least 7 of them).
+    pub fn from_registers(r: &[u16]) -> Option<TriggerDecoded> {
+        use addr::*;
+        let at = |a: u16| r.get((a - TRIGGER_BITS) as usize).copied();
+        Some(TriggerDecoded {
+            bits: at(TRIGGER_BITS)?,
+            id: at(TRIGGER_ID)?,
+            outcome: at(TRIGGER_OUTCOME)?,
+            found: at(TRIGGER_FOUND)?,
+            index: at(TRIGGER_INDEX)?,
+            pickability_permille: at(TRIGGER_PICKABILITY)?,
+            time_ms: at(TRIGGER_TIME_MS)?,
+        })
+    }
+
+    /// Bit 2: the result of trigger `id` is in.
+    pub fn done(&self) -> bool {
+        self.bits & 4 != 0
+    }
+}

@@ -1,8 +1,8 @@
 //! The Modbus register map, the PLC contract (DESIGN.md section 5; `docs/registers.md`).
 //!
 //! A [`Snapshot`] (one published result) encodes into the result block (0–49), the integer
-//! mirror (100–115) and the robot block (120–179: the pose in the robot's base, the pick, the
-//! hand-eye status) in one go, so a read of any range is one consistent snapshot. Every
+//! mirror (100–115), the robot block (120–179: the pose in the robot's base, the pick, the
+//! hand-eye status) and the trigger block (180–189) in one go, so a read of any range is one consistent snapshot. Every
 //! address is named in [`addr`]. The codes are in [`super::codes`], the command block
 //! (200–239) in [`super::commands`], the decoder in [`super::decode`]; they are re-exported
 //! here, so `plc::registers` is the whole contract in one import. Addresses and quantities are
@@ -22,6 +22,9 @@ pub const MIRROR_BLOCK: (u16, u16) = (100, 115);
 /// First and last address of the robot block: the pose in the robot's base frame, and the
 /// pick (140–169).
 pub const ROBOT_BLOCK: (u16, u16) = (120, 179);
+/// First and last address of the trigger block: the handshake of a picking cell's trigger
+/// (readable together with the robot block: 120–189 is one span).
+pub const TRIGGER_BLOCK: (u16, u16) = (180, 189);
 /// First and last address of the command block.
 pub const COMMAND_BLOCK: (u16, u16) = (200, 239);
 /// The addresses of the map, by name: the encoder, the decoder and the command block use
@@ -91,12 +94,29 @@ pub mod addr {
     pub const PICK_REACHABLE: u16 = 163;
     /// f32: the tool axis's tilt from the tool direction, degrees.
     pub const PICK_TILT_DEG: u16 = 164;
+    /// u16: trigger bits: 0 ready · 1 busy · 2 done · 3 error · 4 trigger mode.
+    pub const TRIGGER_BITS: u16 = 180;
+    /// u16: the trigger id of the result shown (holding 204 at the trigger).
+    pub const TRIGGER_ID: u16 = 181;
+    /// u16: outcome: 0 none yet · 1 a part in the pose registers · 2 empty · 3 failed.
+    pub const TRIGGER_OUTCOME: u16 = 182;
+    /// u16: parts the trigger found.
+    pub const TRIGGER_FOUND: u16 = 183;
+    /// u16: which of them the pose registers hold, 1-based (0: none).
+    pub const TRIGGER_INDEX: u16 = 184;
+    /// u16: its pickability, per mille.
+    pub const TRIGGER_PICKABILITY: u16 = 185;
+    /// u16: how long the trigger took, ms (saturates).
+    pub const TRIGGER_TIME_MS: u16 = 186;
     /// Command code (holding).
     pub const COMMAND_CODE: u16 = 200;
     /// Enroll point x, y (holding).
     pub const ENROLL_POINT: u16 = 201;
     /// Command sequence: a new value executes the command (holding).
     pub const COMMAND_SEQ: u16 = 203;
+    /// The trigger's id, echoed in 181 with its result (holding; write it before, or with,
+    /// the sequence).
+    pub const TRIGGER_ID_IN: u16 = 204;
     /// Last executed command sequence (read-only).
     pub const LAST_COMMAND_SEQ: u16 = 210;
     /// Last command result (read-only).
@@ -171,6 +191,46 @@ pub struct Snapshot {
     pub pick: Option<crate::robot::pick::Pick>,
     /// The hand-eye calibration the PLC runs (registers 170–175).
     pub handeye: HandEyeStatus,
+    /// The trigger handshake (registers 180–186).
+    pub trigger: TriggerStatus,
+}
+
+/// The trigger handshake (registers 180–186).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TriggerStatus {
+    /// Trigger mode (bit 4).
+    pub mode: bool,
+    /// A trigger would be taken now: trigger mode, the camera delivering, none under way (bit 0).
+    pub ready: bool,
+    /// A trigger is under way (bit 1).
+    pub busy: bool,
+    /// The result of trigger `id` is in (bit 2).
+    pub done: bool,
+    /// That trigger failed (bit 3; outcome 3).
+    pub error: bool,
+    /// The trigger's id (holding 204 when it was commanded).
+    pub id: u16,
+    /// 0 none yet · 1 a part in the pose registers · 2 empty · 3 failed.
+    pub outcome: u16,
+    /// Parts found.
+    pub found: u16,
+    /// Which one the pose registers hold, 1-based (0: none).
+    pub index: u16,
+    /// Its pickability 0..1.
+    pub pickability: f64,
+    /// How long the trigger took, ms.
+    pub time_ms: f64,
+}
+
+impl TriggerStatus {
+    /// Register 180.
+    pub fn bits(&self) -> u16 {
+        u16::from(self.ready)
+            | (u16::from(self.busy) << 1)
+            | (u16::from(self.done) << 2)
+            | (u16::from(self.error) << 3)
+            | (u16::from(self.mode) << 4)
+    }
 }
 
 /// Where the PLC's hand-eye calibration stands (registers 170–175).
@@ -186,10 +246,10 @@ pub struct HandEyeStatus {
     pub rotation_rms_deg: f32,
 }
 
-/// Encoded registers 0–179 (50–99 and 116–119 unused) and the encoder.
+/// Encoded registers 0–189 (50–99 and 116–119 unused) and the encoder.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct InputImage {
-    regs: [u16; 180],
+    regs: [u16; 190],
 }
 
 fn put_u32(regs: &mut [u16], at: usize, v: u32, order: WordOrder) {
@@ -253,7 +313,7 @@ impl InputImage {
     pub fn encode(s: &Snapshot, order: WordOrder) -> Self {
         use addr::*;
         let at = |a: u16| a as usize;
-        let mut r = [0u16; 180];
+        let mut r = [0u16; 190];
         r[at(HEARTBEAT)] = s.heartbeat;
         r[at(STATUS)] = s.status.bits();
         r[at(STATE)] = s.state as u16;
@@ -332,6 +392,14 @@ impl InputImage {
                 put_f32(&mut r, at(PICK_TILT_DEG), pick.tilt_deg as f32, order);
             }
         }
+        let t = &s.trigger;
+        r[at(TRIGGER_BITS)] = t.bits();
+        r[at(TRIGGER_ID)] = t.id;
+        r[at(TRIGGER_OUTCOME)] = t.outcome;
+        r[at(TRIGGER_FOUND)] = t.found;
+        r[at(TRIGGER_INDEX)] = t.index;
+        r[at(TRIGGER_PICKABILITY)] = units_u16(t.pickability, 0.001);
+        r[at(TRIGGER_TIME_MS)] = units_u16(t.time_ms, 1.0);
         InputImage { regs: r }
     }
 
@@ -340,7 +408,7 @@ impl InputImage {
     pub fn read(&self, addr: u16, qty: u16) -> Result<Vec<u16>, MapException> {
         check_read_quantity(qty)?;
         let end = addr as u32 + qty as u32 - 1;
-        for (lo, hi) in [RESULT_BLOCK, MIRROR_BLOCK, ROBOT_BLOCK] {
+        for (lo, hi) in [RESULT_BLOCK, MIRROR_BLOCK, (ROBOT_BLOCK.0, TRIGGER_BLOCK.1)] {
             if addr >= lo && end <= hi as u32 {
                 return Ok(self.regs[addr as usize..=end as usize].to_vec());
             }
@@ -551,7 +619,7 @@ mod tests {
         // Writing the same sequence again does nothing; a new one runs again.
         c.write(203, &[1]).unwrap();
         assert_eq!(c.take_pending(), None);
-        c.write(200, &[9]).unwrap();
+        c.write(200, &[99]).unwrap();
         c.write(203, &[2]).unwrap();
         assert_eq!(c.take_pending(), None, "unknown code");
         assert_eq!(
@@ -573,9 +641,13 @@ mod tests {
         assert_eq!(c.read(220, 14).unwrap(), flange);
         assert_eq!(c.write(219, &[1, 2]), Err(MapException::IllegalDataAddress));
         assert_eq!(c.write(233, &[1, 2]), Err(MapException::IllegalDataAddress));
-        assert_eq!(c.write(204, &[1]), Err(MapException::IllegalDataAddress));
+        assert_eq!(c.write(205, &[1]), Err(MapException::IllegalDataAddress));
+        // The trigger carries the id in 204, written with the code and the sequence.
+        c.write(200, &[9, 0, 0, 4, 777]).unwrap();
+        assert_eq!(c.take_pending(), Some(Command::Trigger { id: 777 }));
+        assert_eq!(c.read(204, 1).unwrap(), vec![777]);
         c.write(200, &[5]).unwrap();
-        c.write(203, &[3]).unwrap();
+        c.write(203, &[5]).unwrap();
         let want: [u16; 14] = std::array::from_fn(|i| i as u16 + 1);
         assert_eq!(
             c.take_pending(),

@@ -1,0 +1,214 @@
+//! Trigger mode (`[trigger] mode = "trigger"`, or command 11): the worker watches the frames
+//! without tracking until the PLC's trigger (command 9, its id in holding 204). The first
+//! frame captured after the command is searched for every part
+//! ([`Pipeline::find_instances`](crate::pipeline::Pipeline::find_instances)); the most
+//! pickable goes into the pose registers (and the robot block and the pick), the others wait
+//! for command 10 ("next"). Registers 180–186 carry the handshake: ready, busy, done, the id,
+//! the outcome, how many, which one. A trigger that gets no new frame within the camera's
+//! stale time fails (outcome 3).
+
+use std::time::{Duration, Instant};
+
+use super::publish::{self, Shown};
+use super::worker::Worker;
+use crate::config::Mode;
+use crate::frame::RgbdFrame;
+use crate::pipeline::Found;
+use crate::plc::registers::{Command, CommandResult, InputImage, TriggerStatus};
+
+/// Outcome register values (182).
+const OUTCOME_PART: u16 = 1;
+const OUTCOME_EMPTY: u16 = 2;
+const OUTCOME_FAILED: u16 = 3;
+
+/// The trigger under way and the last one's parts.
+#[derive(Default)]
+pub(super) struct TriggerRun {
+    /// A trigger taken but not run yet: its id and when it was commanded (daemon clock).
+    pending: Option<(u16, Duration)>,
+    /// The last trigger's parts, most pickable first.
+    found: Vec<Found>,
+    /// Which of them the pose registers hold.
+    shown: Option<usize>,
+    /// The last trigger's frame: sequence and capture time.
+    frame: (u64, Duration),
+}
+
+impl TriggerRun {
+    fn shown(&self) -> Option<Shown> {
+        let f = &self.found[self.shown?];
+        Some(Shown {
+            pose: f.pose,
+            confidence: f.confidence,
+            seq: self.frame.0,
+            stamp: self.frame.1,
+        })
+    }
+}
+
+impl Worker {
+    /// Whether this turn belongs to the trigger handshake rather than to tracking.
+    pub(super) fn in_trigger_mode(&self) -> bool {
+        self.mode == Mode::Trigger
+    }
+
+    /// Commands 9–12, taken by [`Worker::next_request`]: `true` when the command is the
+    /// trigger's (answered here, or when the trigger has run).
+    pub(super) fn trigger_command(&mut self, cmd: Command) -> bool {
+        match cmd {
+            Command::Mode(mode) => {
+                if mode != self.mode {
+                    tracing::info!("modbus command: {mode:?} mode");
+                }
+                self.mode = mode;
+                self.trigger = TriggerRun::default();
+                self.update_trigger(|t| {
+                    *t = TriggerStatus {
+                        mode: mode == Mode::Trigger,
+                        ready: mode == Mode::Trigger,
+                        ..TriggerStatus::default()
+                    }
+                });
+                self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+            }
+            Command::Trigger { .. } | Command::Next if self.mode != Mode::Trigger => {
+                tracing::warn!(
+                    "modbus command {cmd:?}: not in trigger mode (command 11); rejected"
+                );
+                self.plc
+                    .with_commands(|c| c.finish(CommandResult::Rejected));
+            }
+            Command::Trigger { id } => {
+                // The last trigger's parts are stale from now on.
+                self.trigger = TriggerRun {
+                    pending: Some((id, self.clock.now())),
+                    ..TriggerRun::default()
+                };
+                self.update_trigger(|t| {
+                    t.ready = false;
+                    t.busy = true;
+                    t.done = false;
+                    t.error = false;
+                });
+            }
+            Command::Next => {
+                let next = self.trigger.shown.map_or(0, |i| i + 1);
+                self.trigger.shown = (next < self.trigger.found.len()).then_some(next);
+                let shown = self.trigger.shown;
+                let pickability = shown.map_or(0.0, |i| self.trigger.found[i].pickability);
+                self.update_trigger(|t| {
+                    t.index = shown.map_or(0, |i| i as u16 + 1);
+                    t.outcome = if shown.is_some() {
+                        OUTCOME_PART
+                    } else {
+                        OUTCOME_EMPTY
+                    };
+                    t.pickability = pickability;
+                });
+                self.trigger_fresh = shown.is_some();
+                self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+            }
+            _ => return false,
+        }
+        true
+    }
+
+    /// A frame in trigger mode: the pending trigger runs on it when it was captured after the
+    /// command, then the registers are published.
+    pub(super) fn trigger_turn(&mut self, frame: &RgbdFrame) {
+        if let Some((id, since)) = self.trigger.pending
+            && frame.stamp > since
+        {
+            self.alive.begin_step(self.clock.now());
+            let t0 = Instant::now();
+            let result = self.pipeline.find_instances(frame, self.max_instances);
+            let time_ms = t0.elapsed().as_secs_f64() * 1e3;
+            self.alive.end_step();
+            tracing::info!(
+                "trigger {id}: frame {}: {} parts ({} regions, {} refused) in {time_ms:.0} ms",
+                frame.seq,
+                result.found.len(),
+                result.regions,
+                result.refused
+            );
+            self.trigger = TriggerRun {
+                pending: None,
+                shown: (!result.found.is_empty()).then_some(0),
+                found: result.found,
+                frame: (frame.seq, frame.stamp),
+            };
+            let (found, first) = (self.trigger.found.len(), self.trigger.found.first());
+            let pickability = first.map_or(0.0, |f| f.pickability);
+            self.update_trigger(|t| {
+                *t = TriggerStatus {
+                    mode: true,
+                    ready: true,
+                    busy: false,
+                    done: true,
+                    error: false,
+                    id,
+                    outcome: if found > 0 {
+                        OUTCOME_PART
+                    } else {
+                        OUTCOME_EMPTY
+                    },
+                    found: found.min(u16::MAX as usize) as u16,
+                    index: u16::from(found > 0),
+                    pickability,
+                    time_ms,
+                }
+            });
+            self.trigger_fresh = found > 0;
+            self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+            self.set_busy(false);
+        }
+        let facts = self.frame_facts(frame);
+        let shown = self.trigger.shown();
+        let fresh = std::mem::take(&mut self.trigger_fresh);
+        let line = {
+            let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+            *s = publish::trigger_snapshot(&s, shown.as_ref(), fresh, &facts);
+            s.trigger.ready = s.trigger.mode && !s.trigger.busy && facts.camera_ok;
+            self.with_pick(&mut s);
+            self.plc.publish(InputImage::encode(&s, self.order));
+            super::worker::status_line(&s)
+        };
+        self.notifier.frame_processed(&line);
+    }
+
+    /// A turn without a frame: a trigger waiting longer than the camera's stale time for a
+    /// frame fails.
+    pub(super) fn trigger_timeout(&mut self) {
+        let Some((id, since)) = self.trigger.pending else {
+            return;
+        };
+        if self.clock.now().saturating_sub(since) <= self.stale {
+            return;
+        }
+        tracing::warn!("trigger {id}: no frame from the camera; failed");
+        self.trigger = TriggerRun::default();
+        self.update_trigger(|t| {
+            *t = TriggerStatus {
+                mode: true,
+                done: true,
+                error: true,
+                id,
+                outcome: OUTCOME_FAILED,
+                ..TriggerStatus::default()
+            }
+        });
+        self.plc.with_commands(|c| c.finish(CommandResult::Failed));
+        self.set_busy(false);
+    }
+
+    fn update_trigger(&self, f: impl FnOnce(&mut TriggerStatus)) {
+        let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+        f(&mut s.trigger);
+        if self.mode == Mode::Trigger {
+            // Nothing shown (a new trigger under way, "next" past the last): the valid bit
+            // drops at once, not with the next frame.
+            s.status.pose_valid &= self.trigger.shown.is_some();
+        }
+        self.plc.publish(InputImage::encode(&s, self.order));
+    }
+}
