@@ -629,7 +629,7 @@ mod tests {
         // Read-only and outside registers refuse writes, all or nothing.
         assert_eq!(c.write(210, &[5]), Err(MapException::IllegalDataAddress));
         assert_eq!(
-            c.write(202, &[1, 2, 3]),
+            c.write(203, &[1, 2, 3]),
             Err(MapException::IllegalDataAddress)
         );
         assert_eq!(c.write(10, &[1]), Err(MapException::IllegalDataAddress));
