@@ -105,6 +105,11 @@ fn a_valid_file_gives_checked_values() {
         "the server's thread in the FIFO class by default"
     );
     assert_eq!(
+        (c.trigger.mode, c.trigger.max_instances),
+        (config::Mode::Continuous, 8),
+        "continuous tracking by default"
+    );
+    assert_eq!(
         (
             c.pipeline.supervisor.tau,
             c.pipeline.supervisor.alpha,
@@ -125,7 +130,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 15] = [
+    let cases: [(&str, &str, &str, usize); 17] = [
         (
             "approach_mm = 40.0",
             "approach_mm = -1.0",
@@ -194,6 +199,18 @@ fn errors_name_file_line_and_key() {
             "[pipeline]\npose = \"cnn\"\n\n[enroll]",
             "pipeline.pose",
             14,
+        ),
+        (
+            "[enroll]",
+            "[trigger]\nmode = \"burst\"\n\n[enroll]",
+            "trigger.mode",
+            14,
+        ),
+        (
+            "[enroll]",
+            "[trigger]\nmode = \"trigger\"\nmax_instances = 0\n\n[enroll]",
+            "trigger.max_instances",
+            15,
         ),
         (
             "[enroll]",
