@@ -1357,3 +1357,45 @@ fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }
+
+/// `hw-sim plc`'s pick cycles (the simulated PLC's code) against the daemon on a replayed bin
+/// in trigger mode, with `[robot]` and `[[pick]]`: every cycle's trigger answered with its
+/// id, every part valid with the robot block and the pick of the same result, "next" past
+/// the last clears the valid bit.
+#[test]
+fn hw_sim_plc_runs_pick_cycles_against_the_daemon() {
+    let root = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.path().join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    // One image, looped: every trigger sees the same bin, whichever frame it gets.
+    let mut sim = Simulation::new(gear, Scenario::Bin, 1, 5, CameraPreset::D435, Some(p));
+    let ds = root.path().join("ds");
+    let (scene_dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 5, &p.symmetries()).unwrap();
+    let cfg = config(root.path(), &ds, &mesh, click_of(&scene_dir));
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n";
+    std::fs::write(&cfg, text).unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    let (addr, stop, daemon) = start_in_process(config, None, None);
+    let opts = hw_sim::plc::PlcOptions {
+        addr,
+        hz: 10.0,
+        seconds: 0.0,
+        word_order: WordOrder::Big,
+        command: None,
+    };
+    let mut log = Vec::new();
+    let report = rt()
+        .block_on(hw_sim::plc::pick_cycles(&opts, 3, &mut log))
+        .unwrap();
+    let log = String::from_utf8_lossy(&log);
+    assert_eq!((report.cycles, report.errors), (3, 0), "{log}");
+    assert!(
+        report.parts >= 9,
+        "{} parts in 3 triggers: {log}",
+        report.parts
+    );
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}

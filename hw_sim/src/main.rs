@@ -108,6 +108,10 @@ enum Command {
         /// At the end, command 1 (re-register now).
         #[arg(long)]
         reregister: bool,
+        /// After polling, N pick cycles in trigger mode: trigger (9) with an id, wait for
+        /// done, read every part (pose, robot block, pick), next (10) past the last.
+        #[arg(long, value_name = "N")]
+        pick_cycles: Option<usize>,
     },
 }
 
@@ -226,6 +230,7 @@ fn run(cli: Cli) -> Result<()> {
             word_order,
             enroll,
             reregister,
+            pick_cycles,
         } => {
             let word_order = match word_order.as_str() {
                 "big" => superpose::plc::registers::WordOrder::Big,
@@ -257,6 +262,13 @@ fn run(cli: Cli) -> Result<()> {
             let report = rt.block_on(hw_sim::plc::run(&opts, &mut std::io::stdout()))?;
             if !report.ok(command.is_some()) {
                 bail!("the register map failed its checks (see above)");
+            }
+            if let Some(n) = pick_cycles {
+                let pick =
+                    rt.block_on(hw_sim::plc::pick_cycles(&opts, n, &mut std::io::stdout()))?;
+                if pick.errors > 0 || pick.cycles < n {
+                    bail!("the pick cycles failed their checks (see above)");
+                }
             }
         }
     }

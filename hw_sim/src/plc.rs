@@ -172,3 +172,146 @@ pub async fn run(
     )?;
     Ok(report)
 }
+
+/// What `hw-sim plc --pick-cycles N` saw.
+#[derive(Clone, Debug, Default)]
+pub struct PickReport {
+    /// Cycles completed (trigger, every part read, "next" past the last).
+    pub cycles: usize,
+    /// Contract violations: a timeout, a wrong id, a part without the valid bit, a robot
+    /// block or pick of another result, an index or count that does not add up, an exception.
+    pub errors: usize,
+    /// Parts read over all cycles.
+    pub parts: usize,
+    /// Cycles that found no part (outcome 2 at once).
+    pub empty: usize,
+    /// Trigger times the appliance reported (register 186), ms.
+    pub trigger_ms: Vec<u16>,
+}
+
+/// Runs `cycles` pick cycles against the appliance: trigger mode (command 11); per cycle a
+/// trigger with a fresh id (9, id in 204), wait for done with that id, then for every part:
+/// the pose valid, the robot block's and the pick's sequence equal to the result's, the index
+/// counting up, the pickability not rising; command 10; past the last part outcome 2 and the
+/// valid bit cleared. At the end, continuous mode again (12) if it was on before.
+pub async fn pick_cycles(
+    opts: &PlcOptions,
+    cycles: usize,
+    log: &mut (dyn std::io::Write + Send),
+) -> anyhow::Result<PickReport> {
+    use superpose::plc::decode::{TriggerDecoded, get_u32};
+    let mut ctx = tcp::connect(opts.addr).await?;
+    let order = opts.word_order;
+    let mut report = PickReport::default();
+    let mut seq = ctx.read_holding_registers(203, 1).await??[0];
+    let was_continuous = ctx.read_holding_registers(180, 1).await??[0] & (1 << 4) == 0;
+    let wait = Duration::from_secs(30);
+    // One command: write the block with a new sequence, wait until 210 follows it.
+    macro_rules! command {
+        ($values:expr) => {{
+            seq = seq.wrapping_add(1);
+            let mut v: Vec<u16> = $values.to_vec();
+            v.insert(3, seq);
+            ctx.write_multiple_registers(200, &v).await??;
+            let t0 = Instant::now();
+            loop {
+                let r = ctx.read_holding_registers(210, 2).await??;
+                if r[0] == seq && r[1] != 1 {
+                    break Some(r[1]);
+                }
+                if t0.elapsed() > wait {
+                    break None;
+                }
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        }};
+    }
+    if command!([11, 0, 0]) != Some(0) {
+        writeln!(log, "pick: trigger mode (command 11) refused")?;
+        report.errors += 1;
+        return Ok(report);
+    }
+    for cycle in 0..cycles {
+        let id = (cycle as u16).wrapping_mul(7).wrapping_add(101);
+        let result = command!([9, 0, 0, id]);
+        let t = ctx.read_holding_registers(180, 7).await??;
+        let Some(t) = TriggerDecoded::from_registers(&t) else {
+            report.errors += 1;
+            continue;
+        };
+        if result != Some(0) || !t.done() || t.id != id {
+            writeln!(
+                log,
+                "pick: cycle {cycle}: trigger {id}: result {result:?}, block {t:?}"
+            )?;
+            report.errors += 1;
+            continue;
+        }
+        report.trigger_ms.push(t.time_ms);
+        if t.outcome == 2 {
+            report.empty += 1;
+        }
+        let mut ok = true;
+        let mut last_pick = u16::MAX;
+        for k in 0..t.found {
+            let r = ctx.read_holding_registers(0, 35).await??;
+            let robot = ctx.read_holding_registers(120, 70).await??;
+            let b = TriggerDecoded::from_registers(&robot[60..]).unwrap_or(t);
+            let result_seq = get_u32(&r, 4, order);
+            let valid = r[1] & (1 << 3) != 0;
+            // The robot block and the pick name the result they belong to (0 without them).
+            let same = |at: usize| {
+                let s = get_u32(&robot, at - 120, order);
+                s == 0 || s == result_seq
+            };
+            if !valid
+                || b.index != k + 1
+                || b.pickability_permille > last_pick
+                || !same(120)
+                || !same(140)
+            {
+                writeln!(
+                    log,
+                    "pick: cycle {cycle}: part {}: valid {valid}, block {b:?}, result {result_seq}",
+                    k + 1
+                )?;
+                ok = false;
+            }
+            last_pick = b.pickability_permille;
+            report.parts += 1;
+            if command!([10, 0, 0, id]) != Some(0) {
+                ok = false;
+            }
+        }
+        let r = ctx.read_holding_registers(0, 2).await??;
+        let b = TriggerDecoded::from_registers(&ctx.read_holding_registers(180, 7).await??);
+        if r[1] & (1 << 3) != 0 || b.is_none_or(|b| b.outcome != 2 || b.index != 0) {
+            writeln!(
+                log,
+                "pick: cycle {cycle}: past the last part: status {:#b}, block {b:?}",
+                r[1]
+            )?;
+            ok = false;
+        }
+        if ok {
+            report.cycles += 1;
+        } else {
+            report.errors += 1;
+        }
+    }
+    if was_continuous && command!([12, 0, 0]) != Some(0) {
+        report.errors += 1;
+    }
+    let mut ms = report.trigger_ms.clone();
+    ms.sort_unstable();
+    writeln!(
+        log,
+        "pick: {} of {cycles} cycles, {} errors, {} parts ({} empty triggers), trigger p50 {} ms",
+        report.cycles,
+        report.errors,
+        report.parts,
+        report.empty,
+        ms.get(ms.len() / 2).copied().unwrap_or(0)
+    )?;
+    Ok(report)
+}

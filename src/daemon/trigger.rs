@@ -1,6 +1,6 @@
 //! Trigger mode (`[trigger] mode = "trigger"`, or command 11): the worker watches the frames
 //! without tracking until the PLC's trigger (command 9, its id in holding 204). The first
-//! frame captured after the command is searched for every part
+//! frame the camera delivers after the command was taken is searched for every part
 //! ([`Pipeline::find_instances`](crate::pipeline::Pipeline::find_instances)); the most
 //! pickable goes into the pose registers (and the robot block and the pick), the others wait
 //! for command 10 ("next"). Registers 180–186 carry the handshake: ready, busy, done, the id,
@@ -24,8 +24,9 @@ const OUTCOME_FAILED: u16 = 3;
 /// The trigger under way and the last one's parts.
 #[derive(Default)]
 pub(super) struct TriggerRun {
-    /// A trigger taken but not run yet: its id and when it was commanded (daemon clock).
-    pending: Option<(u16, Duration)>,
+    /// A trigger taken but not run yet: its id, the sequence of the frame in hand when it
+    /// was taken, and when (daemon clock).
+    pending: Option<(u16, u64, Duration)>,
     /// The last trigger's parts, most pickable first.
     found: Vec<Found>,
     /// Which of them the pose registers hold.
@@ -52,9 +53,9 @@ impl Worker {
         self.mode == Mode::Trigger
     }
 
-    /// Commands 9–12, taken by [`Worker::next_request`]: `true` when the command is the
-    /// trigger's (answered here, or when the trigger has run).
-    pub(super) fn trigger_command(&mut self, cmd: Command) -> bool {
+    /// Commands 9–12, taken by [`Worker::next_request`] with frame `seq` in hand: `true`
+    /// when the command is the trigger's (answered here, or when the trigger has run).
+    pub(super) fn trigger_command(&mut self, cmd: Command, seq: u64) -> bool {
         match cmd {
             Command::Mode(mode) => {
                 if mode != self.mode {
@@ -81,7 +82,7 @@ impl Worker {
             Command::Trigger { id } => {
                 // The last trigger's parts are stale from now on.
                 self.trigger = TriggerRun {
-                    pending: Some((id, self.clock.now())),
+                    pending: Some((id, seq, self.clock.now())),
                     ..TriggerRun::default()
                 };
                 self.update_trigger(|t| {
@@ -113,11 +114,13 @@ impl Worker {
         true
     }
 
-    /// A frame in trigger mode: the pending trigger runs on it when it was captured after the
-    /// command, then the registers are published.
+    /// A frame in trigger mode: the pending trigger runs on it when the camera delivered it
+    /// after the command was taken (not the frame in hand then, captured before it; a
+    /// reopened camera counts its frames from 0 again, so any other one), then the registers
+    /// are published.
     pub(super) fn trigger_turn(&mut self, frame: &RgbdFrame) {
-        if let Some((id, since)) = self.trigger.pending
-            && frame.stamp > since
+        if let Some((id, taken_with, _)) = self.trigger.pending
+            && frame.seq != taken_with
         {
             self.alive.begin_step(self.clock.now());
             let t0 = Instant::now();
@@ -179,7 +182,7 @@ impl Worker {
     /// A turn without a frame: a trigger waiting longer than the camera's stale time for a
     /// frame fails.
     pub(super) fn trigger_timeout(&mut self) {
-        let Some((id, since)) = self.trigger.pending else {
+        let Some((id, _, since)) = self.trigger.pending else {
             return;
         };
         if self.clock.now().saturating_sub(since) <= self.stale {

@@ -105,7 +105,7 @@ impl Worker {
         let cmd = self.plc.with_commands(|c| c.take_pending());
         if let Some(cmd) = cmd {
             tracing::info!("modbus command {cmd:?}");
-            if self.trigger_command(cmd) {
+            if self.trigger_command(cmd, frame.seq) {
                 return (None, None);
             }
             let request = match cmd {
