@@ -1,5 +1,6 @@
 //! Several parts per trigger: hw_sim's bin of identical gears (touching, stacked, some upside
-//! down) written as a BOP scene, every frame a trigger of `superpose eval --instances`.
+//! down, two same-coloured look-alikes 8 % and 12 % smaller among them) written as a BOP
+//! scene, every frame a trigger of `superpose eval --instances`.
 
 use std::path::Path;
 
@@ -22,7 +23,7 @@ fn bin(root: &Path, p: GearParams, seed: u64) -> Simulation {
 }
 
 #[test]
-fn the_bin_has_touching_and_stacked_copies_of_the_part() {
+fn the_bin_has_touching_and_stacked_copies_of_the_part_and_look_alikes() {
     let p = GearParams::new(20, 0.002, 0.008, 0.008);
     for seed in 1..=4 {
         let mut sim = Simulation::new(
@@ -36,12 +37,17 @@ fn the_bin_has_touching_and_stacked_copies_of_the_part() {
         let f = sim.frame(0);
         let n = f.instances.len();
         assert!((5..=12).contains(&n), "seed {seed}: {n} parts in view");
+        let ids: Vec<u32> = f.instances.iter().map(|i| i.obj_id).collect();
         assert!(
-            f.instances.iter().all(|i| i.obj_id == 1),
-            "all are the part"
+            ids.iter().filter(|&&i| i == 1).count() >= 3,
+            "seed {seed}: copies of the part: {ids:?}"
         );
-        // One BOP model for all of them.
-        assert_eq!(sim.models().len(), 1);
+        assert!(
+            ids.contains(&2) && ids.contains(&3),
+            "seed {seed}: the look-alikes: {ids:?}"
+        );
+        // One BOP model for all copies, one per look-alike.
+        assert_eq!(sim.models().len(), 3);
         let centres: Vec<_> = f
             .instances
             .iter()
@@ -70,7 +76,7 @@ fn the_bin_has_touching_and_stacked_copies_of_the_part() {
             let f = sim.frame(0);
             f.instances
                 .iter()
-                .filter(|i| i.info.visib_fract < 0.9)
+                .filter(|i| i.obj_id == 1 && i.info.visib_fract < 0.9)
                 .count()
         })
         .sum::<usize>();
@@ -79,9 +85,10 @@ fn the_bin_has_touching_and_stacked_copies_of_the_part() {
 
 #[test]
 fn a_trigger_finds_the_free_parts_of_a_bin_and_no_wrong_pose() {
-    // Measured when written (seeds 1-3 of this gear): 16 of 18 present parts found (the two
-    // missed are two-thirds visible under a stacked one), 0 wrong, the first pose a free part
-    // in each, the rank order τ 1.0 where scored.
+    // Measured when written (seeds 1-3 of this gear): 12 of 12 present parts found, 0 wrong
+    // (no look-alike published), the first pose a free part in each, the rank order τ 1.0
+    // where scored. Before the look-alikes took two floor spots: 16 of 18 (the two missed
+    // two-thirds visible under a stacked part).
     let tmp = tempfile::tempdir().unwrap();
     let p = GearParams::new(20, 0.002, 0.008, 0.008);
     let mut present = 0;

@@ -1370,9 +1370,9 @@ fn hw_sim_plc_runs_pick_cycles_against_the_daemon() {
     let mesh = root.path().join("gear.obj");
     hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
     // One image, looped: every trigger sees the same bin, whichever frame it gets.
-    let mut sim = Simulation::new(gear, Scenario::Bin, 1, 5, CameraPreset::D435, Some(p));
+    let mut sim = Simulation::new(gear, Scenario::Bin, 1, 2, CameraPreset::D435, Some(p));
     let ds = root.path().join("ds");
-    let (scene_dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 5, &p.symmetries()).unwrap();
+    let (scene_dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 2, &p.symmetries()).unwrap();
     let cfg = config(root.path(), &ds, &mesh, click_of(&scene_dir));
     let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n";
     std::fs::write(&cfg, text).unwrap();

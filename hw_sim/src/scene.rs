@@ -197,7 +197,7 @@ impl Simulation {
             Scenario::Clutter => clutter(&part, diameter, hi.z - lo.z, family, &mut rng.fork(2)),
             Scenario::Bin => {
                 let first = motion.part(0.0).expect("a bin's part is always there");
-                bin(&part, part_center, first.center, &mut rng.fork(3))
+                bin(&part, part_center, first.center, family, &mut rng.fork(3))
             }
             _ => Vec::new(),
         };
@@ -701,11 +701,14 @@ const BIN_INNER: (f64, f64) = (0.30, 0.22);
 /// The other parts of a bin around the part (its bounding-box centre at `first`): copies of
 /// it (obj_id 1), 5–12 parts in all. Three quarters lie on the bin's floor, most of them
 /// touching one already there (0.5 mm between the teeth's tips), some upside down; a quarter
-/// lie flat on top of one on the floor, offset by up to a third of the radius.
+/// lie flat on top of one on the floor, offset by up to a third of the radius. With the
+/// part's gear `family`, the last two on the floor are look-alikes instead (obj_ids 2 and 3):
+/// the same gear 8 % and 12 % smaller, the same colour — what a trigger must never publish.
 fn bin(
     part: &Arc<Mesh>,
     center: Vector3<f64>,
     first: Vector3<f64>,
+    family: Option<GearParams>,
     rng: &mut Rng,
 ) -> Vec<Distractor> {
     let (lo, hi) = part.bbox();
@@ -753,13 +756,46 @@ fn bin(
             top.push((x, y));
         }
     }
+    // The look-alikes take the last two floor spots (none has a part on top of it).
+    let lookalikes: Vec<Arc<Mesh>> = family
+        .into_iter()
+        .flat_map(|p| {
+            [0.92, 0.88].map(|f| GearParams {
+                module_m: p.module_m * f,
+                ..p
+            })
+        })
+        .filter_map(|p| spur_gear(&p).ok())
+        .map(|mut m| {
+            m.materials = part.materials.clone();
+            m.triangle_material = vec![0; m.triangles.len()];
+            Arc::new(m)
+        })
+        .collect();
+    let on_floor = floor.len() - 1;
     let spots = floor
         .iter()
         .skip(1)
         .map(|&(x, y)| (x, y, height / 2.0))
         .chain(top.iter().map(|&(x, y)| (x, y, 1.5 * height)));
     spots
-        .map(|(x, y, z)| {
+        .enumerate()
+        .map(|(n, (x, y, z))| {
+            // The last floor spots (none of them has a part on top).
+            let lookalike = (n < on_floor && n + lookalikes.len() >= on_floor && n >= stacked)
+                .then(|| n + lookalikes.len() - on_floor);
+            let (mesh, obj_id, z) = match lookalike.and_then(|k| lookalikes.get(k).map(|m| (k, m)))
+            {
+                Some((k, m)) => {
+                    let (lo, hi) = m.bbox();
+                    (m.clone(), k as u32 + 2, (hi.z - lo.z) / 2.0)
+                }
+                None => (part.clone(), 1, z),
+            };
+            let center = match lookalike {
+                Some(_) => nalgebra::center(&mesh.bbox().0, &mesh.bbox().1).coords,
+                None => center,
+            };
             let yaw = UnitQuaternion::from_axis_angle(
                 &Vector3::z_axis(),
                 rng.range(0.0, std::f64::consts::TAU),
@@ -771,9 +807,9 @@ fn bin(
             };
             let rotation = yaw * flip;
             Distractor {
-                mesh: part.clone(),
+                mesh,
                 pose_wo: PoseWo::from_parts(rotation, Vector3::new(x, y, z) - rotation * center),
-                obj_id: 1,
+                obj_id,
             }
         })
         .collect()
