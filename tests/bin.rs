@@ -9,31 +9,28 @@ use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::eval::{EvalOptions, InitMode, instances};
 
-fn bin(root: &Path, p: GearParams, seed: u64) -> Simulation {
-    let mut sim = Simulation::new(
+/// A one-frame bin of gear `p`.
+fn sim(p: GearParams, seed: u64) -> Simulation {
+    Simulation::new(
         spur_gear(&p).unwrap(),
         Scenario::Bin,
         1,
         seed,
         CameraPreset::D435,
         Some(p),
-    );
-    hw_sim::writer::write_dataset(&mut sim, root, seed, &p.symmetries()).unwrap();
-    sim
+    )
+}
+
+/// The bin written as a BOP dataset in `root`.
+fn bin(root: &Path, p: GearParams, seed: u64) {
+    hw_sim::writer::write_dataset(&mut sim(p, seed), root, seed, &p.symmetries()).unwrap();
 }
 
 #[test]
 fn the_bin_has_touching_and_stacked_copies_of_the_part_and_look_alikes() {
     let p = GearParams::new(20, 0.002, 0.008, 0.008);
     for seed in 1..=4 {
-        let mut sim = Simulation::new(
-            spur_gear(&p).unwrap(),
-            Scenario::Bin,
-            1,
-            seed,
-            CameraPreset::D435,
-            Some(p),
-        );
+        let mut sim = sim(p, seed);
         let f = sim.frame(0);
         let n = f.instances.len();
         assert!((5..=12).contains(&n), "seed {seed}: {n} parts in view");
@@ -65,16 +62,9 @@ fn the_bin_has_touching_and_stacked_copies_of_the_part_and_look_alikes() {
     // Stacking: over four seeds some part is mostly hidden by another one lying on it.
     let hidden = (1..=4)
         .map(|seed| {
-            let mut sim = Simulation::new(
-                spur_gear(&p).unwrap(),
-                Scenario::Bin,
-                1,
-                seed,
-                CameraPreset::D435,
-                Some(p),
-            );
-            let f = sim.frame(0);
-            f.instances
+            sim(p, seed)
+                .frame(0)
+                .instances
                 .iter()
                 .filter(|i| i.obj_id == 1 && i.info.visib_fract < 0.9)
                 .count()
