@@ -9,7 +9,7 @@ use thiserror::Error;
 
 use crate::camera::replay::ReplaySource;
 use crate::camera::{CameraError, Clock, RgbdSource, SourceFactory};
-use crate::config::{CameraSource, Config, MatcherChoice, PoseChoice, SegmenterChoice};
+use crate::config::{CameraSource, Config, MatcherChoice, PartConfig, PoseChoice, SegmenterChoice};
 use crate::matching::Matcher;
 use crate::mesh::{self, MeshError};
 use crate::onnx::OnnxError;
@@ -148,10 +148,17 @@ pub fn source(config: &Config, clock: Arc<dyn Clock>) -> Result<SourceFactory, A
     }
 }
 
-/// The part and the configured stages as one pipeline that stores its enrollments in the
-/// state directory (the daemon's and `enroll`'s).
+/// The part in use at start and the configured stages as one pipeline that stores its
+/// enrollments in its state folder (the daemon's and `enroll`'s).
 pub fn pipeline(config: &Config) -> Result<Pipeline, AssembleError> {
-    let part = &config.object;
+    pipeline_of(config, config.part())
+}
+
+/// Recipe `part` and the configured stages as one pipeline over it (its own stages: a
+/// recipe switch reloads nothing).
+pub fn pipeline_of(config: &Config, part: &PartConfig) -> Result<Pipeline, AssembleError> {
+    let state_dir = &part.state_dir;
+    let part = &part.object;
     let mesh = mesh::load(&part.mesh, part.units)?;
     let model = PoseModel::new(Arc::new(mesh), &part.symmetry);
     tracing::info!(
@@ -174,5 +181,5 @@ pub fn pipeline(config: &Config) -> Result<Pipeline, AssembleError> {
         matcher,
         config.pipeline.supervisor.clone(),
     )
-    .with_store(ReferenceStore::new(&config.state_dir)))
+    .with_store(ReferenceStore::new(state_dir)))
 }

@@ -317,9 +317,9 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 init,
                 mesh: config.as_ref().map(|c| {
                     (
-                        c.object.mesh.clone(),
-                        c.object.units,
-                        c.object.symmetry.clone(),
+                        c.part().object.mesh.clone(),
+                        c.part().object.units,
+                        c.part().object.symmetry.clone(),
                     )
                 }),
                 settings: {
@@ -432,7 +432,15 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     superpose::config::CameraSource::Replay { scene_dir, .. } =>
                         format!("replay {}", scene_dir.display()),
                 },
-                c.object.mesh.display(),
+                c.parts
+                    .iter()
+                    .map(|p| if p.name.is_empty() {
+                        p.object.mesh.display().to_string()
+                    } else {
+                        format!("{}: {}", p.name, p.object.mesh.display())
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 c.modbus.listen,
                 c.state_dir.display()
             );

@@ -71,16 +71,16 @@ fn a_valid_file_gives_checked_values() {
         }
     ));
     assert_eq!(
-        c.object.symmetry,
+        c.part().object.symmetry,
         SymmetrySpec::Discrete {
             order: 20,
             axis: nalgebra::Vector3::z()
         }
     );
-    assert_eq!(c.enroll.point, Some((320.0, 240.0)));
+    assert_eq!(c.part().enroll.point, Some((320.0, 240.0)));
     assert_eq!(c.modbus.listen.port(), 5020);
     assert_eq!(c.modbus.server.write_allow.len(), 2);
-    let pick = c.pick.as_ref().expect("[[pick]]");
+    let pick = c.part().pick.as_ref().expect("[[pick]]");
     assert_eq!(pick.points.len(), 1);
     assert!((pick.points[0].approach_m - 0.04).abs() < 1e-12);
     assert_eq!(pick.max_tilt_deg, 30.0, "the default cone");
@@ -263,4 +263,50 @@ fn check_config_exits_0_or_2_with_one_line() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("c.toml:2: camera.source"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+#[test]
+fn recipes_are_parts_with_their_own_state_folders() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("c.toml");
+    let good = valid(tmp.path());
+    std::fs::write(tmp.path().join("other.stl"), "solid y\nendsolid y\n").unwrap();
+    let one_part = "[object]\nmesh = \"part.stl\"\nunits = \"mm\"\nsymmetry = { discrete = 20, axis = [0, 0, 2] }\n\n[enroll]\npoint = [320, 240]\n";
+    let recipes = "[state]\ndir = \"st\"\n\n[[part]]\nname = \"gear-20\"\n[part.object]\nmesh = \"part.stl\"\nunits = \"mm\"\n[part.enroll]\npoint = [100, 200]\n[[part.pick]]\nposition_mm = [0.0, 0.0, 4.0]\nrotation = [180.0, 0.0, 0.0]\n\n[[part]]\nname = \"gear_32\"\n[part.object]\nmesh = \"other.stl\"\n";
+    assert!(good.contains(one_part));
+    let text = good
+        .replacen(one_part, "", 1)
+        .replacen(
+            "[[pick]]\nposition_mm = [0.0, 0.0, 4.0]\nrotation = [180.0, 0.0, 0.0]\napproach_mm = 40.0\n",
+            recipes,
+            1,
+        );
+    let c = config::parse(&file, &text).unwrap();
+    let names: Vec<&str> = c.parts.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["gear-20", "gear_32"]);
+    assert_eq!(c.parts[0].state_dir, tmp.path().join("st/gear-20"));
+    assert_eq!(c.parts[1].state_dir, tmp.path().join("st/gear_32"));
+    assert_eq!(c.parts[0].enroll.point, Some((100.0, 200.0)));
+    assert!(c.parts[0].pick.is_some() && c.parts[1].pick.is_none());
+    assert_eq!(c.part().name, "gear-20", "the first in use at start");
+    // The one part: its state is the state folder itself.
+    let one = config::parse(&file, &good).unwrap();
+    assert_eq!((one.parts.len(), one.part().name.as_str()), (1, ""));
+    assert_eq!(one.part().state_dir, one.state_dir);
+    // Errors name the key.
+    let both = format!("{good}\n{recipes}");
+    let e = config::parse(&file, &both).unwrap_err();
+    assert!(e.to_string().contains("exclude each other"), "{e}");
+    let twice = text.replacen("gear_32", "gear-20", 1);
+    let e = config::parse(&file, &twice).unwrap_err();
+    assert!(e.key == "part.name" && e.reason.contains("twice"), "{e}");
+    let bad_name = text.replacen("gear_32", "../etc", 1);
+    let e = config::parse(&file, &bad_name).unwrap_err();
+    assert_eq!(e.key, "part.name", "{e}");
+    let missing = text.replacen("other.stl", "nothing.stl", 1);
+    let e = config::parse(&file, &missing).unwrap_err();
+    assert_eq!(e.key, "part.object.mesh", "{e}");
+    let none = good.replacen(one_part, "", 1);
+    let e = config::parse(&file, &none).unwrap_err();
+    assert!(e.reason.contains("[object]"), "{e}");
 }

@@ -1399,3 +1399,112 @@ fn hw_sim_plc_runs_pick_cycles_against_the_daemon() {
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }
+
+/// A trigger (command sequence `seq`, id `id`) on the stepped camera: the command, the frame
+/// taken with it, the frame it runs on; the parts found.
+async fn trigger_stepped(
+    ctx: &mut tokio_modbus::client::Context,
+    gate: &Gate,
+    seq: u16,
+    id: u16,
+) -> u16 {
+    ctx.write_multiple_registers(200, &[9, 0, 0, seq, id])
+        .await
+        .unwrap()
+        .unwrap();
+    step(ctx, gate).await;
+    step(ctx, gate).await;
+    let t = trigger(ctx).await;
+    assert_eq!((t[0] & 4, t[1]), (4, id), "trigger {id} done: {t:?}");
+    t[3]
+}
+
+/// Recipes: two `[[part]]`s (the bin's 20-tooth gear and a 30-tooth one of module 1.5, 9 %
+/// larger), trigger mode on a bin of the first. Recipe 1 finds its parts; command 13 switches
+/// to recipe 2 (register 39 says 2), whose trigger finds none — a larger gear is not posed on
+/// the smaller ones; back to recipe 1, the parts again. Each recipe's reference is stored in
+/// its own folder.
+#[test]
+fn recipes_switch_parts_through_the_plc() {
+    let root = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.path().join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let q = GearParams::new(30, 0.0015, 0.008, 0.008);
+    let other = root.path().join("gear30.obj");
+    hw_sim::gear::write_obj(&spur_gear(&q).unwrap(), &q, &other, [0.75, 0.55, 0.2]).unwrap();
+    let make = {
+        let gear = gear.clone();
+        move || {
+            Simulation::new(
+                gear.clone(),
+                Scenario::Bin,
+                30,
+                2,
+                CameraPreset::D435,
+                Some(p),
+            )
+        }
+    };
+    let f = make().frame(0);
+    let (cx, cy) = f.instances[0].mask_visib.most_interior_point().unwrap();
+    let cfg = root.path().join("recipes.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[camera]\nsource = \"v4l2\"\ndevice = \"unused\"\ndepth_device = \"unused\"\nintrinsics = [600.0, 600.0, 320.0, 240.0]\nstale_ms = 500\n\n[trigger]\nmode = \"trigger\"\n\n[modbus]\nwrite_allow = [\"127.0.0.1\"]\n\n[state]\ndir = \"{}\"\n\n[[part]]\nname = \"gear20\"\n[part.object]\nmesh = \"{}\"\nunits = \"mm\"\n[part.enroll]\npoint = [{cx}, {cy}]\n\n[[part]]\nname = \"gear30\"\n[part.object]\nmesh = \"{}\"\nunits = \"mm\"\n",
+            root.path().join("state").display(),
+            mesh.display(),
+            other.display()
+        ),
+    )
+    .unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    assert_eq!(config.parts.len(), 2);
+    let clock = Arc::new(ManualClock::new());
+    let gate = Gate::new();
+    let (c, g) = (clock.clone(), gate.clone());
+    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
+        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
+    });
+    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock));
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        // Enrolled at recipe 1's click on the first frame.
+        step(&mut ctx, &gate).await;
+        let found = trigger_stepped(&mut ctx, &gate, 1, 1).await;
+        assert!(found >= 3, "recipe 1: {found} parts");
+        let r = ctx.read_holding_registers(39, 1).await.unwrap().unwrap();
+        assert_eq!(r[0], 1, "recipe 1 in use");
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[13, 2, 0], 2).await,
+            0
+        );
+        let r = read(&mut ctx).await;
+        assert_eq!(r.status_bits & POSE_BIT, 0, "no pose of the other part");
+        let r = ctx.read_holding_registers(39, 1).await.unwrap().unwrap();
+        assert_eq!(r[0], 2, "recipe 2 in use");
+        let found2 = trigger_stepped(&mut ctx, &gate, 3, 2).await;
+        assert_eq!(found2, 0, "the 30-tooth gear is not in the bin");
+        let t = trigger(&mut ctx).await;
+        assert_eq!(t[2], 2, "empty");
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[13, 3, 0], 4).await,
+            2,
+            "no recipe 3"
+        );
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[13, 1, 0], 5).await,
+            0
+        );
+        let again = trigger_stepped(&mut ctx, &gate, 6, 3).await;
+        assert_eq!(again, found, "recipe 1 again, the same bin");
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+    assert!(
+        root.path().join("state/gear20").is_dir(),
+        "recipe 1's reference folder"
+    );
+}

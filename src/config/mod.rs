@@ -23,6 +23,7 @@ use thiserror::Error;
 pub use camera::{CameraConfig, CameraSource};
 pub use modbus::ModbusConfig;
 pub use object::{EnrollConfig, ObjectConfig};
+
 pub use pipeline::{MatcherChoice, PipelineConfig, PoseChoice, SegmenterChoice};
 pub use trigger::{Mode, TriggerConfig};
 
@@ -50,10 +51,9 @@ pub struct Config {
     pub file: PathBuf,
     /// `[camera]`.
     pub camera: CameraConfig,
-    /// `[object]`.
-    pub object: ObjectConfig,
-    /// `[enroll]`.
-    pub enroll: EnrollConfig,
+    /// The parts: `[object]` + `[enroll]` + `[[pick]]` as the one part, or the `[[part]]`
+    /// recipes in file order (never empty; the first is the one in use at start).
+    pub parts: Vec<PartConfig>,
     /// `[pipeline]`.
     pub pipeline: PipelineConfig,
     /// `[modbus]`.
@@ -62,10 +62,32 @@ pub struct Config {
     pub state_dir: PathBuf,
     /// `[robot]`: poses also in the robot's base frame (none without the section).
     pub robot: Option<crate::robot::RobotFrame>,
-    /// `[[pick]]`: grasps on the part, published as the gripper's pose in the base frame.
-    pub pick: Option<crate::robot::pick::PickSettings>,
     /// `[trigger]`: continuous tracking or the trigger handshake.
     pub trigger: TriggerConfig,
+}
+
+/// One part (a recipe): its CAD, its click or reference image, its grasps, and where its
+/// enrolled reference is stored.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PartConfig {
+    /// `[[part]] name` (empty for the one part of `[object]`).
+    pub name: String,
+    /// `[object]` or `[part.object]`.
+    pub object: ObjectConfig,
+    /// `[enroll]` or `[part.enroll]`.
+    pub enroll: EnrollConfig,
+    /// `[[pick]]` or `[[part.pick]]`: grasps, published as the gripper's pose in the base.
+    pub pick: Option<crate::robot::pick::PickSettings>,
+    /// Its stored reference's folder: `[state] dir` for the one part, `[state] dir`/name for
+    /// a recipe.
+    pub state_dir: PathBuf,
+}
+
+impl Config {
+    /// The part in use at start: the one part, or the first recipe.
+    pub fn part(&self) -> &PartConfig {
+        &self.parts[0]
+    }
 }
 
 /// Reads and checks a configuration file.
@@ -84,8 +106,6 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let ck = Checker::new(path, text);
     let raw: RawConfig = toml::from_str(text).map_err(|e| ck.syntax(&e))?;
     let camera = camera::check(&ck, &raw.camera)?;
-    let object = object::check_object(&ck, &raw.object)?;
-    let enroll = object::check_enroll(&ck, &raw.enroll, camera.size)?;
     let pipeline = pipeline::check(&ck, &raw.pipeline)?;
     let modbus = modbus::check(&ck, &raw.modbus)?;
     let robot = raw
@@ -93,23 +113,83 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         .as_ref()
         .map(|r| robot::check(&ck, r))
         .transpose()?;
-    let pick = robot::check_picks(&ck, raw.robot.as_ref().zip(robot.as_ref()), &raw.pick)?;
     let trigger = trigger::check(&ck, &raw.trigger)?;
     let state_dir = raw
         .state
         .dir
         .as_ref()
         .map_or_else(|| PathBuf::from("/var/lib/superpose"), |d| ck.resolve(d));
+    let with_robot = raw.robot.as_ref().zip(robot.as_ref());
+    let parts = match (&raw.object, raw.part.is_empty()) {
+        (Some(o), true) => vec![PartConfig {
+            name: String::new(),
+            object: object::check_object(&ck, "object", o)?,
+            enroll: object::check_enroll(&ck, "enroll", &raw.enroll, camera.size)?,
+            pick: robot::check_picks(&ck, "pick", with_robot, &raw.pick)?,
+            state_dir: state_dir.clone(),
+        }],
+        (None, true) => {
+            return Err(ck.err(
+                "",
+                "object",
+                "the part is missing: add [object] (or [[part]] recipes)",
+            ));
+        }
+        (Some(_), false) => {
+            return Err(ck.err(
+                "object",
+                "",
+                "[object] and [[part]] exclude each other: with recipes, every part is a [[part]]",
+            ));
+        }
+        (None, false) => {
+            if raw.enroll.point.is_some() || raw.enroll.reference.is_some() || !raw.pick.is_empty()
+            {
+                return Err(ck.err(
+                    "enroll",
+                    "",
+                    "with [[part]] recipes, the click and the grasps are [part.enroll] and [[part.pick]]",
+                ));
+            }
+            let mut parts: Vec<PartConfig> = Vec::new();
+            for p in &raw.part {
+                let valid = !p.name.is_empty()
+                    && p.name.len() <= 64
+                    && p.name
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+                if !valid {
+                    return Err(ck.err(
+                        "part",
+                        "name",
+                        format!(
+                            "{:?}: 1-64 letters, digits, - or _ (it names the part's state folder)",
+                            p.name
+                        ),
+                    ));
+                }
+                if parts.iter().any(|q| q.name == p.name) {
+                    return Err(ck.err("part", "name", format!("{:?} is used twice", p.name)));
+                }
+                parts.push(PartConfig {
+                    name: p.name.clone(),
+                    object: object::check_object(&ck, "part.object", &p.object)?,
+                    enroll: object::check_enroll(&ck, "part.enroll", &p.enroll, camera.size)?,
+                    pick: robot::check_picks(&ck, "part.pick", with_robot, &p.pick)?,
+                    state_dir: state_dir.join(&p.name),
+                });
+            }
+            parts
+        }
+    };
     Ok(Config {
         file: path.to_path_buf(),
         camera,
-        object,
-        enroll,
+        parts,
         pipeline,
         modbus,
         state_dir,
         robot,
-        pick,
         trigger,
     })
 }

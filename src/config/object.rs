@@ -31,17 +31,21 @@ pub struct EnrollConfig {
     pub reference: Option<PathBuf>,
 }
 
-pub(super) fn check_object(ck: &Checker, o: &RawObject) -> Result<ObjectConfig, ConfigError> {
-    const S: &str = "object";
-    let mesh = ck.existing(S, "mesh", &o.mesh)?;
+/// `o` is `section` (`object`, or `part.object` of a recipe).
+pub(super) fn check_object(
+    ck: &Checker,
+    section: &str,
+    o: &RawObject,
+) -> Result<ObjectConfig, ConfigError> {
+    let mesh = ck.existing(section, "mesh", &o.mesh)?;
     let units = match o.units.as_deref() {
         None => Units::Auto,
-        Some(u) => u.parse().map_err(|e: String| ck.err(S, "units", e))?,
+        Some(u) => u.parse().map_err(|e: String| ck.err(section, "units", e))?,
     };
     let axis = |a: [f64; 3]| -> Result<Vector3<f64>, ConfigError> {
         Vector3::from(a)
             .try_normalize(1e-9)
-            .ok_or_else(|| ck.err(S, "symmetry", "axis must not be zero"))
+            .ok_or_else(|| ck.err(section, "symmetry", "axis must not be zero"))
     };
     let symmetry = match &o.symmetry {
         None => SymmetrySpec::Auto,
@@ -49,7 +53,7 @@ pub(super) fn check_object(ck: &Checker, o: &RawObject) -> Result<ObjectConfig, 
         Some(RawSymmetry::Name(n)) if n == "auto" => SymmetrySpec::Auto,
         Some(RawSymmetry::Name(n)) => {
             return Err(ck.err(
-                S,
+                section,
                 "symmetry",
                 format!(
                     "{n:?} is not none, auto, {{ discrete = N, axis = [..] }} or {{ continuous = true, axis = [..] }}"
@@ -59,7 +63,7 @@ pub(super) fn check_object(ck: &Checker, o: &RawObject) -> Result<ObjectConfig, 
         Some(RawSymmetry::Discrete { discrete, axis: a }) => {
             if !(2..=360).contains(discrete) {
                 return Err(ck.err(
-                    S,
+                    section,
                     "symmetry",
                     format!("discrete = {discrete} is outside 2..=360"),
                 ));
@@ -74,7 +78,7 @@ pub(super) fn check_object(ck: &Checker, o: &RawObject) -> Result<ObjectConfig, 
             axis: a,
         }) => {
             if !continuous {
-                return Err(ck.err(S, "symmetry", "continuous = false: use \"none\""));
+                return Err(ck.err(section, "symmetry", "continuous = false: use \"none\""));
             }
             SymmetrySpec::Continuous { axis: axis(*a)? }
         }
@@ -89,23 +93,23 @@ pub(super) fn check_object(ck: &Checker, o: &RawObject) -> Result<ObjectConfig, 
 /// `size` is the camera's requested image size, which a click must lie inside.
 pub(super) fn check_enroll(
     ck: &Checker,
+    section: &str,
     e: &RawEnroll,
     size: Option<(u32, u32)>,
 ) -> Result<EnrollConfig, ConfigError> {
-    const S: &str = "enroll";
     let point = match e.point {
         Some([x, y]) => {
             if let Some((w, h)) = size
                 && !(x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64)
             {
                 return Err(ck.err(
-                    S,
+                    section,
                     "point",
                     format!("({x}, {y}) is outside the {w}×{h} image"),
                 ));
             }
             if !(x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0) {
-                return Err(ck.err(S, "point", "needs two non-negative pixel coordinates"));
+                return Err(ck.err(section, "point", "needs two non-negative pixel coordinates"));
             }
             Some((x, y))
         }
@@ -114,7 +118,7 @@ pub(super) fn check_enroll(
     let reference = e
         .reference
         .as_ref()
-        .map(|p| ck.existing(S, "reference", p))
+        .map(|p| ck.existing(section, "reference", p))
         .transpose()?;
     Ok(EnrollConfig { point, reference })
 }

@@ -10,8 +10,8 @@ use serde::Deserialize;
 pub struct RawConfig {
     /// `[camera]`.
     pub camera: RawCamera,
-    /// `[object]`.
-    pub object: RawObject,
+    /// `[object]` (the one part; absent with `[[part]]`).
+    pub object: Option<RawObject>,
     /// `[enroll]`.
     #[serde(default)]
     pub enroll: RawEnroll,
@@ -32,6 +32,26 @@ pub struct RawConfig {
     /// `[trigger]`.
     #[serde(default)]
     pub trigger: RawTrigger,
+    /// `[[part]]`: recipes, several parts switched by the PLC (instead of `[object]`,
+    /// `[enroll]` and `[[pick]]`).
+    #[serde(default)]
+    pub part: Vec<RawPart>,
+}
+
+/// One `[[part]]`: a recipe.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPart {
+    /// Its name: the folder of its stored reference inside `[state] dir`.
+    pub name: String,
+    /// `[part.object]`.
+    pub object: RawObject,
+    /// `[part.enroll]`.
+    #[serde(default)]
+    pub enroll: RawEnroll,
+    /// `[[part.pick]]`.
+    #[serde(default)]
+    pub pick: Vec<RawPick>,
 }
 
 /// `[trigger]`.

@@ -52,8 +52,10 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
 }
 
 /// `[[pick]]` with the `[robot]` section's tool direction and tilt limit.
+/// `picks` are `section` (`pick`, or `part.pick` of a recipe).
 pub(super) fn check_picks(
     ck: &Checker,
+    section: &str,
     robot: Option<(&RawRobot, &RobotFrame)>,
     picks: &[RawPick],
 ) -> Result<Option<PickSettings>, ConfigError> {
@@ -61,7 +63,11 @@ pub(super) fn check_picks(
         return Ok(None);
     }
     let Some((raw, frame)) = robot else {
-        return Err(ck.err("pick", "position_mm", "[[pick]] needs a [robot] section"));
+        return Err(ck.err(
+            section,
+            "position_mm",
+            format!("[[{section}]] needs a [robot] section"),
+        ));
     };
     let dir = finite(
         ck,
@@ -81,13 +87,13 @@ pub(super) fn check_picks(
     )?;
     let mut points = Vec::new();
     for p in picks {
-        let t = finite(ck, "pick", "position_mm", p.position_mm)?;
+        let t = finite(ck, section, "position_mm", p.position_mm)?;
         let rotation = frame
             .convention
             .rotation(&p.rotation)
-            .map_err(|e| ck.err("pick", "rotation", e))?;
+            .map_err(|e| ck.err(section, "rotation", e))?;
         let approach = ck.in_range(
-            "pick",
+            section,
             "approach_mm",
             p.approach_mm.unwrap_or(50.0),
             0.0,

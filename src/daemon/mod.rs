@@ -27,6 +27,7 @@ mod heartbeat;
 pub mod notify;
 pub mod priority;
 pub mod publish;
+mod recipe;
 pub mod slot;
 mod trigger;
 mod worker;
@@ -129,7 +130,20 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         .clock
         .take()
         .unwrap_or_else(|| Arc::new(SystemClock::new()));
-    let (pipeline, reference_fault) = with_reference(config, crate::assemble::pipeline(config)?)?;
+    // Every recipe's pipeline is built now: a switch reloads nothing.
+    let mut recipes = Vec::new();
+    for part in &config.parts {
+        let (pipeline, fault) = with_reference(part, crate::assemble::pipeline_of(config, part)?)?;
+        recipes.push(recipe::Parked {
+            name: part.name.clone(),
+            pipeline: Some(pipeline),
+            enroll_point: part.enroll.point,
+            pick: part.pick.clone(),
+            reference_fault: fault,
+        });
+    }
+    let first = recipes[0].pipeline.take().expect("built above");
+    let (pipeline, reference_fault) = (first, recipes[0].reference_fault.take());
     let source = match opts.source.take() {
         Some(s) => s,
         None => crate::assemble::source(config, clock.clone())?,
@@ -212,7 +226,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             clock: clock.clone(),
             alive: alive.clone(),
             notifier: Notifier::from_env(),
-            enroll_point: config.enroll.point,
+            enroll_point: config.part().enroll.point,
             last_enroll_try: None,
             reference_fault,
             command_fault: None,
@@ -220,7 +234,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             rate: 0.0,
             last_phase: None,
             last_seq: None,
-            pick: config.pick.clone(),
+            pick: config.part().pick.clone(),
             stations: Vec::new(),
             calibration: None,
             state_dir: config.state_dir.clone(),
@@ -228,6 +242,9 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             max_instances: config.trigger.max_instances,
             trigger: Default::default(),
             trigger_fresh: false,
+            recipes,
+            recipe: 0,
+            reregister_pending: false,
         };
         let stop = stop.clone();
         spawn("pipeline", move || {
@@ -280,10 +297,10 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
 /// image. A corrupt or foreign store is reported (the returned fault, register 3) and
 /// ignored.
 fn with_reference(
-    config: &Config,
+    part: &crate::config::PartConfig,
     mut pipeline: crate::pipeline::Pipeline,
 ) -> Result<(crate::pipeline::Pipeline, Option<String>), DaemonError> {
-    let store = ReferenceStore::new(&config.state_dir);
+    let store = ReferenceStore::new(&part.state_dir);
     let mut fault = None;
     match store.load() {
         Ok(r) => {
@@ -299,7 +316,7 @@ fn with_reference(
             }
         }
     }
-    if let Some(p) = &config.enroll.reference {
+    if let Some(p) = &part.enroll.reference {
         let r =
             Reference::from_segmented_image(p).map_err(|e| DaemonError::Input(e.to_string()))?;
         tracing::info!("reference image {} ({} px)", p.display(), r.mask.count());
@@ -344,7 +361,7 @@ pub fn enroll(
     point: Option<(f64, f64)>,
     frame_index: Option<u64>,
 ) -> Result<f64, DaemonError> {
-    let (x, y) = point.or(config.enroll.point).ok_or_else(|| {
+    let (x, y) = point.or(config.part().enroll.point).ok_or_else(|| {
         DaemonError::Input(format!(
             "{}: no click: give --point X,Y or set [enroll] point",
             config.file.display()

@@ -63,6 +63,8 @@ impl Worker {
                 }
                 self.mode = mode;
                 self.trigger = TriggerRun::default();
+                // Tracking resumes from a fresh registration.
+                self.reregister_pending |= mode == Mode::Continuous;
                 self.update_trigger(|t| {
                     *t = TriggerStatus {
                         mode: mode == Mode::Trigger,

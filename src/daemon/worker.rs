@@ -63,6 +63,12 @@ pub(super) struct Worker {
     pub(super) trigger: super::trigger::TriggerRun,
     /// A trigger or a "next" put a new part into the pose registers this turn.
     pub(super) trigger_fresh: bool,
+    /// The recipes (`[[part]]`): the ones not in use, parked; the one in use is above.
+    pub(super) recipes: Vec<super::recipe::Parked>,
+    /// Which recipe is in use (0-based).
+    pub(super) recipe: usize,
+    /// A recipe switched to: its pipeline registers afresh on the next frame.
+    pub(super) reregister_pending: bool,
 }
 
 impl Worker {
@@ -117,6 +123,11 @@ impl Worker {
                 Command::Trigger { .. } | Command::Next | Command::Mode(_) => {
                     unreachable!("answered by trigger_command")
                 }
+                Command::Recipe { n } => {
+                    let result = self.switch_recipe(n);
+                    self.plc.with_commands(|c| c.finish(result));
+                    return (None, None);
+                }
                 Command::Reregister => Some(Request::Reregister),
                 Command::Forget => Some(Request::Forget),
                 Command::Acknowledge => None,
@@ -144,6 +155,14 @@ impl Worker {
             }
             self.set_busy(true);
             return (request, Some(cmd));
+        }
+        // A recipe switched to, or tracking resumed after triggers: the track it had is
+        // not trusted (a trigger does not use it).
+        if !self.in_trigger_mode()
+            && std::mem::take(&mut self.reregister_pending)
+            && self.pipeline.enrolled()
+        {
+            return (Some(Request::Reregister), None);
         }
         if self.pipeline.phase() == Phase::WaitingForEnrollment
             && let Some((x, y)) = self.enroll_point

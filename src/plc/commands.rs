@@ -32,6 +32,11 @@ pub enum Command {
     Next,
     /// 11: trigger mode; 12: continuous mode.
     Mode(crate::config::Mode),
+    /// 13: switch to recipe `n` (1-based, in 201).
+    Recipe {
+        /// The recipe's number: its place among the config's `[[part]]`s.
+        n: u16,
+    },
 }
 
 /// The hand-eye calibration's commands.
@@ -162,6 +167,7 @@ impl CommandBlock {
             10 => Some(Command::Next),
             11 => Some(Command::Mode(crate::config::Mode::Trigger)),
             12 => Some(Command::Mode(crate::config::Mode::Continuous)),
+            13 => Some(Command::Recipe { n: self.point[0] }),
             _ => None,
         };
         self.last_seq = seq;

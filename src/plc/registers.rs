@@ -64,6 +64,9 @@ pub mod addr {
     pub const FRAMES_DROPPED: u16 = 37;
     /// Registers of the result block a PLC reads for the fields above.
     pub const RESULT_FIELDS: u16 = 39;
+    /// u16: the recipe in use, 1-based (its place among the config's `[[part]]`s; 1 for the
+    /// one part).
+    pub const RECIPE: u16 = 39;
     /// 3 × i32: x, y, z, µm (integer mirror).
     pub const MIRROR_XYZ_UM: u16 = 100;
     /// 3 × i32: rx, ry, rz, millidegrees.
@@ -193,6 +196,8 @@ pub struct Snapshot {
     pub handeye: HandEyeStatus,
     /// The trigger handshake (registers 180–186).
     pub trigger: TriggerStatus,
+    /// Register 39: the recipe in use, 0-based (published 1-based).
+    pub recipe: u16,
 }
 
 /// The trigger handshake (registers 180–186).
@@ -346,6 +351,7 @@ impl InputImage {
         r[at(FRAMES_SINCE_SEEN)] = s.frames_since_seen;
         put_u32(&mut r, at(FRAMES_PROCESSED), s.frames_processed, order);
         put_u32(&mut r, at(FRAMES_DROPPED), s.frames_dropped, order);
+        r[at(RECIPE)] = s.recipe.saturating_add(1);
         r[at(MIRROR_CONFIDENCE)] = units_u16(confidence as f64, 0.001);
         r[at(MIRROR_RESULT_SEQ)] = s.result_seq as u16;
         if let Some(robot) = &s.robot {
