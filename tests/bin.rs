@@ -33,11 +33,11 @@ fn the_bin_has_touching_and_stacked_copies_of_the_part_and_look_alikes() {
         let mut sim = sim(p, seed);
         let f = sim.frame(0);
         let n = f.instances.len();
-        assert!((5..=12).contains(&n), "seed {seed}: {n} parts in view");
         let ids: Vec<u32> = f.instances.iter().map(|i| i.obj_id).collect();
+        let copies = ids.iter().filter(|&&i| i == 1).count();
         assert!(
-            ids.iter().filter(|&&i| i == 1).count() >= 3,
-            "seed {seed}: copies of the part: {ids:?}"
+            (5..=12).contains(&copies),
+            "seed {seed}: {copies} copies of the part in view: {ids:?}"
         );
         assert!(
             ids.contains(&2) && ids.contains(&3),

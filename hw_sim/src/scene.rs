@@ -699,10 +699,10 @@ fn clutter(
 const BIN_INNER: (f64, f64) = (0.30, 0.22);
 
 /// The other parts of a bin around the part (its bounding-box centre at `first`): copies of
-/// it (obj_id 1), 5–12 parts in all. Three quarters lie on the bin's floor, most of them
+/// it (obj_id 1), 5–12 copies in all. Three quarters lie on the bin's floor, most of them
 /// touching one already there (0.5 mm between the teeth's tips), some upside down; a quarter
 /// lie flat on top of one on the floor, offset by up to a third of the radius. With the
-/// part's gear `family`, the last two on the floor are look-alikes instead (obj_ids 2 and 3):
+/// part's gear `family`, two more on the floor, the last ones, are look-alikes (obj_ids 2 and 3):
 /// the same gear 8 % and 12 % smaller, the same colour — what a trigger must never publish.
 fn bin(
     part: &Arc<Mesh>,
@@ -714,8 +714,10 @@ fn bin(
     let (lo, hi) = part.bbox();
     let r = (hi.x - lo.x).max(hi.y - lo.y) / 2.0;
     let height = hi.z - lo.z;
-    let total = 5 + rng.below(8);
-    let stacked = total / 4;
+    // 5-12 copies of the part, and the look-alikes besides.
+    let copies = 5 + rng.below(8);
+    let stacked = copies / 4;
+    let total = copies + if family.is_some() { 2 } else { 0 };
     let (half_x, half_y) = (BIN_INNER.0 / 2.0 - r - 0.002, BIN_INNER.1 / 2.0 - r - 0.002);
     let inside = |x: f64, y: f64| x.abs() <= half_x && y.abs() <= half_y;
     let apart = |placed: &[(f64, f64)], x: f64, y: f64| {
