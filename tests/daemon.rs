@@ -1485,6 +1485,12 @@ fn recipes_switch_parts_through_the_plc() {
         assert_eq!(r.status_bits & POSE_BIT, 0, "no pose of the other part");
         let r = ctx.read_holding_registers(39, 1).await.unwrap().unwrap();
         assert_eq!(r[0], 2, "recipe 2 in use");
+        let t = trigger(&mut ctx).await;
+        assert_eq!(
+            (t[2], t[3]),
+            (0, 0),
+            "recipe 1's trigger result is gone: {t:?}"
+        );
         let found2 = trigger_stepped(&mut ctx, &gate, 3, 2).await;
         assert_eq!(found2, 0, "the 30-tooth gear is not in the bin");
         let t = trigger(&mut ctx).await;

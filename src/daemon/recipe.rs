@@ -6,7 +6,7 @@
 
 use super::worker::Worker;
 use crate::pipeline::Pipeline;
-use crate::plc::registers::{CommandResult, InputImage};
+use crate::plc::registers::{CommandResult, InputImage, TriggerStatus};
 use crate::robot::pick::PickSettings;
 
 /// A recipe not in use.
@@ -59,10 +59,15 @@ impl Worker {
         tracing::info!("recipe {n} ({}) in use", self.recipes[to].name);
         let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
         s.recipe = to as u16;
-        // The pose of the other part is no pose of this one.
+        // The pose of the other part is no pose of this one, nor its trigger's result.
         s.status.pose_valid = false;
         s.status.tracking = false;
         s.pick = None;
+        s.trigger = TriggerStatus {
+            mode: s.trigger.mode,
+            ready: s.trigger.mode && s.status.camera_ok,
+            ..TriggerStatus::default()
+        };
         self.plc.publish(InputImage::encode(&s, self.order));
         CommandResult::Ok
     }

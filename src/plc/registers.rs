@@ -596,9 +596,10 @@ mod tests {
             Err(MapException::IllegalDataAddress),
             "no overflow"
         );
+        assert_eq!(img.read(39, 1).unwrap(), vec![1], "recipe 1 in use");
         assert_eq!(
-            img.read(39, 11).unwrap(),
-            vec![0; 11],
+            img.read(40, 10).unwrap(),
+            vec![0; 10],
             "reserved reads as 0"
         );
         // Saturation: a huge latency does not wrap.
