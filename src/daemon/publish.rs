@@ -160,6 +160,8 @@ pub fn idle_snapshot(
     s.status.pose_valid = false;
     s.status.tracking = false;
     s.status.fault = true;
+    // No trigger can be served without frames.
+    s.trigger.ready = false;
     s.state = if !any_frame_yet && code == Some(ErrorCode::CameraStale) {
         State::Starting
     } else {
@@ -302,6 +304,19 @@ mod tests {
         assert!(idle_snapshot(&tracking, true, None, true).is_none());
         let stale = idle_snapshot(&tracking, false, Some(ErrorCode::CameraStale), true).unwrap();
         assert!(!stale.status.pose_valid && !stale.status.camera_ok && stale.status.fault);
+        let ready = Snapshot {
+            trigger: crate::plc::registers::TriggerStatus {
+                mode: true,
+                ready: true,
+                ..Default::default()
+            },
+            ..tracking
+        };
+        let gone = idle_snapshot(&ready, false, Some(ErrorCode::CameraStale), true).unwrap();
+        assert!(
+            !gone.trigger.ready && gone.trigger.mode,
+            "not ready without a camera"
+        );
         assert_eq!(
             (stale.state, stale.error_code),
             (State::Fault, ErrorCode::CameraStale)
