@@ -348,6 +348,9 @@ impl Worker {
         if !self.pipeline.enrolled() {
             return if self.reference_fault.is_some() {
                 ErrorCode::ReferenceCorrupt
+            } else if self.in_trigger_mode() {
+                // A trigger needs the CAD only (a reference adds the colour check).
+                ErrorCode::None
             } else {
                 ErrorCode::NotEnrolled
             };
