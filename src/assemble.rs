@@ -148,14 +148,8 @@ pub fn source(config: &Config, clock: Arc<dyn Clock>) -> Result<SourceFactory, A
     }
 }
 
-/// The part in use at start and the configured stages as one pipeline that stores its
-/// enrollments in its state folder (the daemon's and `enroll`'s).
-pub fn pipeline(config: &Config) -> Result<Pipeline, AssembleError> {
-    pipeline_of(config, config.part())
-}
-
-/// Recipe `part` and the configured stages as one pipeline over it (its own stages: a
-/// recipe switch reloads nothing).
+/// Part (recipe) `part` and the configured stages as one pipeline over it that stores its
+/// enrollments in its state folder (the daemon's, one per recipe, and `enroll`'s).
 pub fn pipeline_of(config: &Config, part: &PartConfig) -> Result<Pipeline, AssembleError> {
     let state_dir = &part.state_dir;
     let part = &part.object;

@@ -108,6 +108,9 @@ enum Command {
         /// Which frame of the camera (default: the first).
         #[arg(long)]
         frame: Option<u64>,
+        /// Which recipe (`[[part]] name`; default: the first part).
+        #[arg(long)]
+        part: Option<String>,
     },
     /// Checks a configuration file: exit 0, or one line naming the file, line and key (exit 2).
     CheckConfig {
@@ -245,12 +248,24 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             config,
             point,
             frame,
+            part,
         } => {
             let c = superpose::config::load(&config).map_err(|e| Failure::Input(e.into()))?;
-            let score = superpose::daemon::enroll(&c, point, frame).map_err(daemon_failure)?;
+            let chosen = match &part {
+                None => c.part(),
+                Some(name) => c.parts.iter().find(|p| &p.name == name).ok_or_else(|| {
+                    let names: Vec<&str> = c.parts.iter().map(|p| p.name.as_str()).collect();
+                    Failure::Input(anyhow::anyhow!(
+                        "{}: --part {name:?}: no such [[part]] (the config has {names:?})",
+                        config.display()
+                    ))
+                })?,
+            };
+            let score =
+                superpose::daemon::enroll(&c, chosen, point, frame).map_err(daemon_failure)?;
             println!(
                 "enrolled: reference stored in {} (pose confidence {score:.2})",
-                c.state_dir.display()
+                chosen.state_dir.display()
             );
         }
         Command::MeshInfo { file, units } => {

@@ -1514,3 +1514,49 @@ fn recipes_switch_parts_through_the_plc() {
         "recipe 1's reference folder"
     );
 }
+
+/// `superpose enroll --part NAME` enrolls that recipe into its own state folder; an unknown
+/// name is one line naming the config's parts (exit 2).
+#[test]
+fn enroll_takes_the_recipe_by_name() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 3, 12);
+    let (x, y) = click_of(&scene_dir);
+    let cfg = root.path().join("recipes.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[camera]\nsource = \"sim\"\ndataset = \"{}\"\nscene = 1\nrealtime = false\n\n[state]\ndir = \"{}\"\n\n[[part]]\nname = \"big\"\n[part.object]\nmesh = \"{m}\"\nunits = \"mm\"\n\n[[part]]\nname = \"small\"\n[part.object]\nmesh = \"{m}\"\nunits = \"mm\"\n[part.enroll]\npoint = [{x}, {y}]\n",
+            ds.display(),
+            root.path().join("state").display(),
+            m = mesh.display()
+        ),
+    )
+    .unwrap();
+    let enroll = |part: &str| {
+        Process::new(env!("CARGO_BIN_EXE_superpose"))
+            .args(["enroll", "--config"])
+            .arg(&cfg)
+            .args(["--part", part])
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap()
+    };
+    let out = enroll("small");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let small = superpose::state::ReferenceStore::new(root.path().join("state/small"));
+    assert!(small.load().is_ok(), "stored in the recipe's folder");
+    let big = superpose::state::ReferenceStore::new(root.path().join("state/big"));
+    assert!(big.load().is_err(), "the other recipe untouched");
+    let out = enroll("medium");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("medium") && err.contains("small") && err.trim().lines().count() == 1,
+        "{err}"
+    );
+}

@@ -354,20 +354,21 @@ fn join_all(threads: [(&str, std::thread::JoinHandle<()>); 3]) -> Result<(), Dae
 }
 
 /// `superpose enroll`: takes frame `frame_index` of the config's camera (the first when
-/// `None`), segments the part at `point` (or `[enroll] point`), registers it and stores the
-/// reference in the state directory (atomically). Returns the pose's confidence.
+/// `None`), segments `part` at `point` (or its `[enroll] point`), registers it and stores the
+/// reference in its state folder (atomically). Returns the pose's confidence.
 pub fn enroll(
     config: &Config,
+    part: &crate::config::PartConfig,
     point: Option<(f64, f64)>,
     frame_index: Option<u64>,
 ) -> Result<f64, DaemonError> {
-    let (x, y) = point.or(config.part().enroll.point).ok_or_else(|| {
+    let (x, y) = point.or(part.enroll.point).ok_or_else(|| {
         DaemonError::Input(format!(
             "{}: no click: give --point X,Y or set [enroll] point",
             config.file.display()
         ))
     })?;
-    let mut pipeline = crate::assemble::pipeline(config)?;
+    let mut pipeline = crate::assemble::pipeline_of(config, part)?;
     let clock: Arc<dyn Clock> = Arc::new(SystemClock::new());
     let mut open = crate::assemble::source(config, clock)?;
     let mut source = open().map_err(|e| DaemonError::Runtime(e.to_string()))?;
