@@ -617,6 +617,36 @@ fn start_in_process(
     (rx.recv_timeout(HANG).unwrap(), stop, t)
 }
 
+/// An in-process daemon on `make`'s simulation as a stepped camera (one frame per
+/// `Gate::allow`) on a manual clock: the address, the stop token, the thread and the gate.
+fn start_stepped(
+    config: superpose::config::Config,
+    make: impl Fn() -> Simulation + Send + 'static,
+) -> (
+    SocketAddr,
+    tokio_util::sync::CancellationToken,
+    std::thread::JoinHandle<Result<(), superpose::daemon::DaemonError>>,
+    Gate,
+) {
+    let clock = Arc::new(ManualClock::new());
+    let gate = Gate::new();
+    let (c, g) = (clock.clone(), gate.clone());
+    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
+        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
+    });
+    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock));
+    (addr, stop, daemon, gate)
+}
+
+/// The bins' 20-tooth gear (module 2 mm, 44 mm across), written as `root/gear.obj`.
+fn bin_gear(root: &Path) -> (GearParams, superpose::mesh::Mesh, PathBuf) {
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    (p, gear, mesh)
+}
+
 async fn command(ctx: &mut tokio_modbus::client::Context, code: u16, x: u16, y: u16) -> u16 {
     let seq = ctx.read_holding_registers(203, 1).await.unwrap().unwrap()[0].wrapping_add(1);
     ctx.write_multiple_registers(200, &[code, x, y])
@@ -1116,13 +1146,7 @@ fn plc_calibrates_the_hand_eye_and_the_robot_block_uses_it() {
     let text = std::fs::read_to_string(&cfg).unwrap() + "\n[robot]\nconvention = \"ur_rotvec\"\n";
     std::fs::write(&cfg, text).unwrap();
     let config = superpose::config::load(&cfg).unwrap();
-    let clock = Arc::new(ManualClock::new());
-    let gate = Gate::new();
-    let (c, g) = (clock.clone(), gate.clone());
-    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
-        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
-    });
-    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock.clone()));
+    let (addr, stop, daemon, gate) = start_stepped(config, make);
     let x = Isometry3::from_parts(
         Translation3::new(0.4, -0.25, 0.9),
         UnitQuaternion::from_scaled_axis(Vector3::new(3.0, 0.2, 0.0)),
@@ -1240,10 +1264,7 @@ async fn trigger(ctx: &mut tokio_modbus::client::Context) -> Vec<u16> {
 #[test]
 fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
     let root = tempfile::tempdir().unwrap();
-    let p = GearParams::new(20, 0.002, 0.008, 0.008);
-    let gear = spur_gear(&p).unwrap();
-    let mesh = root.path().join("gear.obj");
-    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let (p, gear, mesh) = bin_gear(root.path());
     let make = {
         let gear = gear.clone();
         move || {
@@ -1265,13 +1286,7 @@ fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
     let truth = make().frame(0).instances;
     let points = surface_points(&gear);
     let d = gear.diameter();
-    let clock = Arc::new(ManualClock::new());
-    let gate = Gate::new();
-    let (c, g) = (clock.clone(), gate.clone());
-    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
-        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
-    });
-    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock));
+    let (addr, stop, daemon, gate) = start_stepped(config, make);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
         // The first frame enrolls at the config's click; then the daemon waits for a trigger.
@@ -1365,10 +1380,7 @@ fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
 #[test]
 fn hw_sim_plc_runs_pick_cycles_against_the_daemon() {
     let root = tempfile::tempdir().unwrap();
-    let p = GearParams::new(20, 0.002, 0.008, 0.008);
-    let gear = spur_gear(&p).unwrap();
-    let mesh = root.path().join("gear.obj");
-    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let (p, gear, mesh) = bin_gear(root.path());
     // One image, looped: every trigger sees the same bin, whichever frame it gets.
     let mut sim = Simulation::new(gear, Scenario::Bin, 1, 2, CameraPreset::D435, Some(p));
     let ds = root.path().join("ds");
@@ -1427,10 +1439,7 @@ async fn trigger_stepped(
 #[test]
 fn recipes_switch_parts_through_the_plc() {
     let root = tempfile::tempdir().unwrap();
-    let p = GearParams::new(20, 0.002, 0.008, 0.008);
-    let gear = spur_gear(&p).unwrap();
-    let mesh = root.path().join("gear.obj");
-    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let (p, gear, mesh) = bin_gear(root.path());
     let q = GearParams::new(30, 0.0015, 0.008, 0.008);
     let other = root.path().join("gear30.obj");
     hw_sim::gear::write_obj(&spur_gear(&q).unwrap(), &q, &other, [0.75, 0.55, 0.2]).unwrap();
@@ -1462,13 +1471,7 @@ fn recipes_switch_parts_through_the_plc() {
     .unwrap();
     let config = superpose::config::load(&cfg).unwrap();
     assert_eq!(config.parts.len(), 2);
-    let clock = Arc::new(ManualClock::new());
-    let gate = Gate::new();
-    let (c, g) = (clock.clone(), gate.clone());
-    let factory: superpose::daemon::capture::SourceFactory = Box::new(move || {
-        Ok(Box::new(SimSource::stepped(make(), c.clone(), g.clone(), 1)) as Box<dyn RgbdSource>)
-    });
-    let (addr, stop, daemon) = start_in_process(config, Some(factory), Some(clock));
+    let (addr, stop, daemon, gate) = start_stepped(config, make);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
         // Enrolled at recipe 1's click on the first frame.

@@ -189,6 +189,34 @@ pub struct PickReport {
     pub trigger_ms: Vec<u16>,
 }
 
+/// How long a pick cycle's command may take (a trigger included).
+const COMMAND_WAIT: Duration = Duration::from_secs(30);
+
+/// One command of a pick cycle: `values` written at 200 with the next sequence in 203
+/// (`values[..3]` before it, the rest after it: the trigger id in 204), then 210 polled until it
+/// follows; register 211, or `None` when it did not within [`COMMAND_WAIT`].
+async fn command(
+    ctx: &mut tokio_modbus::client::Context,
+    seq: &mut u16,
+    values: &[u16],
+) -> anyhow::Result<Option<u16>> {
+    *seq = seq.wrapping_add(1);
+    let mut v = values.to_vec();
+    v.insert(3, *seq);
+    ctx.write_multiple_registers(200, &v).await??;
+    let t0 = Instant::now();
+    loop {
+        let r = ctx.read_holding_registers(210, 2).await??;
+        if r[0] == *seq && r[1] != 1 {
+            return Ok(Some(r[1]));
+        }
+        if t0.elapsed() > COMMAND_WAIT {
+            return Ok(None);
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
 /// Runs `cycles` pick cycles against the appliance: trigger mode (command 11); per cycle a
 /// trigger with a fresh id (9, id in 204), wait for done with that id, then for every part:
 /// the pose valid, the robot block's and the pick's sequence equal to the result's, the index
@@ -205,35 +233,14 @@ pub async fn pick_cycles(
     let mut report = PickReport::default();
     let mut seq = ctx.read_holding_registers(203, 1).await??[0];
     let was_continuous = ctx.read_holding_registers(180, 1).await??[0] & (1 << 4) == 0;
-    let wait = Duration::from_secs(30);
-    // One command: write the block with a new sequence, wait until 210 follows it.
-    macro_rules! command {
-        ($values:expr) => {{
-            seq = seq.wrapping_add(1);
-            let mut v: Vec<u16> = $values.to_vec();
-            v.insert(3, seq);
-            ctx.write_multiple_registers(200, &v).await??;
-            let t0 = Instant::now();
-            loop {
-                let r = ctx.read_holding_registers(210, 2).await??;
-                if r[0] == seq && r[1] != 1 {
-                    break Some(r[1]);
-                }
-                if t0.elapsed() > wait {
-                    break None;
-                }
-                tokio::time::sleep(Duration::from_millis(10)).await;
-            }
-        }};
-    }
-    if command!([11, 0, 0]) != Some(0) {
+    if command(&mut ctx, &mut seq, &[11, 0, 0]).await? != Some(0) {
         writeln!(log, "pick: trigger mode (command 11) refused")?;
         report.errors += 1;
         return Ok(report);
     }
     for cycle in 0..cycles {
         let id = (cycle as u16).wrapping_mul(7).wrapping_add(101);
-        let result = command!([9, 0, 0, id]);
+        let result = command(&mut ctx, &mut seq, &[9, 0, 0, id]).await?;
         let t = ctx.read_holding_registers(180, 7).await??;
         let Some(t) = TriggerDecoded::from_registers(&t) else {
             report.errors += 1;
@@ -279,7 +286,7 @@ pub async fn pick_cycles(
             }
             last_pick = b.pickability_permille;
             report.parts += 1;
-            if command!([10, 0, 0, id]) != Some(0) {
+            if command(&mut ctx, &mut seq, &[10, 0, 0, id]).await? != Some(0) {
                 ok = false;
             }
         }
@@ -299,7 +306,7 @@ pub async fn pick_cycles(
             report.errors += 1;
         }
     }
-    if was_continuous && command!([12, 0, 0]) != Some(0) {
+    if was_continuous && command(&mut ctx, &mut seq, &[12, 0, 0]).await? != Some(0) {
         report.errors += 1;
     }
     let mut ms = report.trigger_ms.clone();

@@ -783,20 +783,18 @@ fn bin(
     spots
         .enumerate()
         .map(|(n, (x, y, z))| {
-            // The last floor spots (none of them has a part on top).
-            let lookalike = (n < on_floor && n + lookalikes.len() >= on_floor && n >= stacked)
-                .then(|| n + lookalikes.len() - on_floor);
-            let (mesh, obj_id, z) = match lookalike.and_then(|k| lookalikes.get(k).map(|m| (k, m)))
-            {
+            // The last floor spots (none of them has a part on top) are the look-alikes.
+            let lookalike = (n < on_floor && n >= stacked)
+                .then(|| (n + lookalikes.len()).checked_sub(on_floor))
+                .flatten()
+                .and_then(|k| lookalikes.get(k).map(|m| (k, m)));
+            let (mesh, obj_id, z, center) = match lookalike {
                 Some((k, m)) => {
                     let (lo, hi) = m.bbox();
-                    (m.clone(), k as u32 + 2, (hi.z - lo.z) / 2.0)
+                    let centre = nalgebra::center(&lo, &hi).coords;
+                    (m.clone(), k as u32 + 2, (hi.z - lo.z) / 2.0, centre)
                 }
-                None => (part.clone(), 1, z),
-            };
-            let center = match lookalike {
-                Some(_) => nalgebra::center(&mesh.bbox().0, &mesh.bbox().1).coords,
-                None => center,
+                None => (part.clone(), 1, z, center),
             };
             let yaw = UnitQuaternion::from_axis_angle(
                 &Vector3::z_axis(),

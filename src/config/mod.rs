@@ -23,7 +23,6 @@ use thiserror::Error;
 pub use camera::{CameraConfig, CameraSource};
 pub use modbus::ModbusConfig;
 pub use object::{EnrollConfig, ObjectConfig};
-
 pub use pipeline::{MatcherChoice, PipelineConfig, PoseChoice, SegmenterChoice};
 pub use trigger::{Mode, TriggerConfig};
 
@@ -153,24 +152,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
             }
             let mut parts: Vec<PartConfig> = Vec::new();
             for p in &raw.part {
-                let valid = !p.name.is_empty()
-                    && p.name.len() <= 64
-                    && p.name
-                        .chars()
-                        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-                if !valid {
-                    return Err(ck.err(
-                        "part",
-                        "name",
-                        format!(
-                            "{:?}: 1-64 letters, digits, - or _ (it names the part's state folder)",
-                            p.name
-                        ),
-                    ));
-                }
-                if parts.iter().any(|q| q.name == p.name) {
-                    return Err(ck.err("part", "name", format!("{:?} is used twice", p.name)));
-                }
+                check_recipe_name(&ck, &p.name, &parts)?;
                 parts.push(PartConfig {
                     name: p.name.clone(),
                     object: object::check_object(&ck, "part.object", &p.object)?,
@@ -192,4 +174,24 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         robot,
         trigger,
     })
+}
+
+/// A recipe's name names its state folder: 1–64 of `[A-Za-z0-9_-]`, and not one of `before`'s.
+fn check_recipe_name(ck: &Checker, name: &str, before: &[PartConfig]) -> Result<(), ConfigError> {
+    let valid = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if !valid {
+        return Err(ck.err(
+            "part",
+            "name",
+            format!("{name:?}: 1-64 letters, digits, - or _ (it names the part's state folder)"),
+        ));
+    }
+    if before.iter().any(|q| q.name == name) {
+        return Err(ck.err("part", "name", format!("{name:?} is used twice")));
+    }
+    Ok(())
 }

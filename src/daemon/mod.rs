@@ -142,8 +142,14 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             reference_fault: fault,
         });
     }
-    let first = recipes[0].pipeline.take().expect("built above");
-    let (pipeline, reference_fault) = (first, recipes[0].reference_fault.take());
+    // The first is in use: the worker holds its pipeline, click, grasps and fault.
+    let first = &mut recipes[0];
+    let pipeline = first.pipeline.take().expect("built above");
+    let (reference_fault, enroll_point, pick) = (
+        first.reference_fault.take(),
+        first.enroll_point,
+        first.pick.take(),
+    );
     let source = match opts.source.take() {
         Some(s) => s,
         None => crate::assemble::source(config, clock.clone())?,
@@ -226,7 +232,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             clock: clock.clone(),
             alive: alive.clone(),
             notifier: Notifier::from_env(),
-            enroll_point: config.part().enroll.point,
+            enroll_point,
             last_enroll_try: None,
             reference_fault,
             command_fault: None,
@@ -234,7 +240,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             rate: 0.0,
             last_phase: None,
             last_seq: None,
-            pick: config.part().pick.clone(),
+            pick,
             stations: Vec::new(),
             calibration: None,
             state_dir: config.state_dir.clone(),

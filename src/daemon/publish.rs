@@ -105,7 +105,8 @@ pub struct Shown {
 /// the pose registers hold, `fresh` when it was put there in this turn (a trigger or a
 /// "next": a new result). The valid bit in trigger mode: set while the registers hold a
 /// verified part of the last trigger and the camera delivers; the pose belongs to the
-/// trigger's frame (registers 6–9 name it), not to the frame just taken.
+/// trigger's frame (registers 6–9 name it), not to the frame just taken. Ready (register
+/// 180 bit 0): trigger mode, no trigger under way, the camera delivering.
 pub fn trigger_snapshot(
     prev: &Snapshot,
     shown: Option<&Shown>,
@@ -136,6 +137,7 @@ pub fn trigger_snapshot(
         fault: false,
         command_busy: prev.status.command_busy,
     };
+    s.trigger.ready = s.trigger.mode && !s.trigger.busy && facts.camera_ok;
     s.state = State::Trigger;
     s.error_code = facts.error;
     s.rate_fps = facts.rate_fps;
@@ -232,8 +234,19 @@ mod tests {
             seq: 5,
             stamp: Duration::from_millis(500),
         };
-        let s1 = trigger_snapshot(&Snapshot::default(), Some(&shown), true, &facts(6));
+        let mode = Snapshot {
+            trigger: crate::plc::registers::TriggerStatus {
+                mode: true,
+                ..Default::default()
+            },
+            ..Snapshot::default()
+        };
+        let s1 = trigger_snapshot(&mode, Some(&shown), true, &facts(6));
         assert!(s1.status.pose_valid && !s1.status.tracking);
+        assert!(
+            s1.trigger.ready,
+            "ready: trigger mode, none under way, camera ok"
+        );
         assert_eq!(
             (s1.state, s1.result_seq, s1.frame_seq),
             (State::Trigger, 1, 5)
@@ -250,11 +263,8 @@ mod tests {
             camera_ok: false,
             ..facts(9)
         };
-        assert!(
-            !trigger_snapshot(&s2, Some(&shown), false, &gone)
-                .status
-                .pose_valid
-        );
+        let s4 = trigger_snapshot(&s2, Some(&shown), false, &gone);
+        assert!(!s4.status.pose_valid && !s4.trigger.ready);
     }
 
     #[test]

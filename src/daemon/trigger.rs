@@ -53,9 +53,9 @@ impl Worker {
         self.mode == Mode::Trigger
     }
 
-    /// Commands 9–12, taken by [`Worker::next_request`] with frame `seq` in hand: `true`
-    /// when the command is the trigger's (answered here, or when the trigger has run).
-    pub(super) fn trigger_command(&mut self, cmd: Command, seq: u64) -> bool {
+    /// Commands 9–12, taken by [`Worker::next_request`] with frame `seq` in hand: answered
+    /// here, or (a trigger) when the trigger has run.
+    pub(super) fn trigger_command(&mut self, cmd: Command, seq: u64) {
         match cmd {
             Command::Mode(mode) => {
                 if mode != self.mode {
@@ -111,9 +111,8 @@ impl Worker {
                 self.trigger_fresh = shown.is_some();
                 self.plc.with_commands(|c| c.finish(CommandResult::Ok));
             }
-            _ => return false,
+            _ => unreachable!("next_request hands over commands 9-12 only"),
         }
-        true
     }
 
     /// A frame in trigger mode: the pending trigger runs on it when the camera delivered it
@@ -173,7 +172,6 @@ impl Worker {
         let line = {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             *s = publish::trigger_snapshot(&s, shown.as_ref(), fresh, &facts);
-            s.trigger.ready = s.trigger.mode && !s.trigger.busy && facts.camera_ok;
             self.with_pick(&mut s);
             self.plc.publish(InputImage::encode(&s, self.order));
             super::worker::status_line(&s)

@@ -111,9 +111,6 @@ impl Worker {
         let cmd = self.plc.with_commands(|c| c.take_pending());
         if let Some(cmd) = cmd {
             tracing::info!("modbus command {cmd:?}");
-            if self.trigger_command(cmd, frame.seq) {
-                return (None, None);
-            }
             let request = match cmd {
                 Command::HandEye(cmd) => {
                     let result = self.handeye_command(cmd);
@@ -121,7 +118,8 @@ impl Worker {
                     return (None, None);
                 }
                 Command::Trigger { .. } | Command::Next | Command::Mode(_) => {
-                    unreachable!("answered by trigger_command")
+                    self.trigger_command(cmd, frame.seq);
+                    return (None, None);
                 }
                 Command::Recipe { n } => {
                     let result = self.switch_recipe(n);

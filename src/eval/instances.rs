@@ -12,10 +12,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::{EvalError, EvalOptions, Percentiles, load_model, metrics};
-use crate::bop::Scene;
+use super::{EvalError, EvalOptions, Percentiles, metrics, scene_and_pipeline};
 use crate::geometry::PoseCo;
-use crate::pipeline::{Pipeline, height_above, pickability};
+use crate::pipeline::{height_above, pickability};
 use crate::state::ReferenceStore;
 
 /// A found pose is right below this ADD-S (diameters).
@@ -91,10 +90,7 @@ pub struct InstancesReport {
 
 /// Runs every frame of the scene as a trigger for up to `max` instances.
 pub fn run(opts: &EvalOptions, max: usize) -> Result<InstancesReport, EvalError> {
-    let model = load_model(opts)?;
-    let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
-    let (estimator, segmenter, matcher) = crate::assemble::stages(opts.config.as_ref())?;
-    let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());
+    let (scene, mut pipeline) = scene_and_pipeline(opts)?;
     if let Some(dir) = &opts.state {
         // The stored reference, when there is one, skips regions of another colour.
         if let Ok(r) = ReferenceStore::new(dir).load() {

@@ -271,12 +271,18 @@ fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
     Ok(model)
 }
 
-/// Runs an evaluation; returns the report and the BOP19 result rows.
-pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
+/// The run's scene and a pipeline over its part with the configured stages and settings.
+fn scene_and_pipeline(opts: &EvalOptions) -> Result<(Scene, Pipeline), EvalError> {
     let model = load_model(opts)?;
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
     let (estimator, segmenter, matcher) = crate::assemble::stages(opts.config.as_ref())?;
-    let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());
+    let pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());
+    Ok((scene, pipeline))
+}
+
+/// Runs an evaluation; returns the report and the BOP19 result rows.
+pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
+    let (scene, mut pipeline) = scene_and_pipeline(opts)?;
     if let Some(dir) = &opts.state {
         pipeline = pipeline.with_store(ReferenceStore::new(dir));
     }

@@ -17,7 +17,6 @@ use nalgebra::Point3;
 
 use crate::geometry::PoseCo;
 use crate::geometry::plane::Plane;
-use crate::matching;
 use crate::pose::verify::{self, Evidence};
 use crate::segment::instances;
 
@@ -96,10 +95,7 @@ impl Pipeline {
             if out.found.len() >= max || out.registered >= REGIONS_PER_INSTANCE * max.max(1) {
                 break;
             }
-            if let Some(r) = &self.reference
-                && let Some(a) = matching::colour_agreement(r, frame, &region.mask)
-                && a < self.supervisor.settings.min_colour_agreement
-            {
+            if self.other_colour(frame, &region.mask) {
                 continue;
             }
             out.registered += 1;

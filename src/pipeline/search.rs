@@ -10,6 +10,25 @@ use crate::imaging::Mask;
 use crate::matching;
 
 impl Pipeline {
+    /// Whether the pixels of `mask` disagree in colour with the stored reference (below
+    /// `min_colour_agreement`): a candidate of another colour, skipped before it costs a
+    /// registration. `false` without a reference.
+    pub(super) fn other_colour(&self, frame: &RgbdFrame, mask: &Mask) -> bool {
+        let Some(r) = &self.reference else {
+            return false;
+        };
+        match matching::colour_agreement(r, frame, mask) {
+            Some(a) if a < self.supervisor.settings.min_colour_agreement => {
+                tracing::debug!(
+                    "frame {}: candidate colours agree {a:.2} with the reference: skipped",
+                    frame.seq
+                );
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Looks for the part and registers it; the pose, when one is found, is in `step`.
     pub(super) fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
         let rationed = matches!(self.phase, Phase::LostShort | Phase::LostMemory);
@@ -55,14 +74,7 @@ impl Pipeline {
                 let seg = self.segmenter.segment(frame, prompt, d);
                 add(&mut step.timings.segment, t0);
                 let Ok(seg) = seg else { continue };
-                if let Some(r) = &self.reference
-                    && let Some(a) = matching::colour_agreement(r, frame, &seg.mask)
-                    && a < self.supervisor.settings.min_colour_agreement
-                {
-                    tracing::debug!(
-                        "frame {}: candidate colours agree {a:.2} with the reference: skipped",
-                        frame.seq
-                    );
+                if self.other_colour(frame, &seg.mask) {
                     continue;
                 }
                 step.mask = Some(seg.mask.clone());

@@ -1,6 +1,6 @@
 //! The command block (holding registers 200–239): the PLC writes a code, a point (or a flange
-//! pose, 220–233, or a trigger id, 204) and a new command sequence; the daemon takes the command once per change of
-//! the sequence (Gocator-style handshake) and reports how it ended.
+//! pose, 220–233, or a trigger id, 204) and a new command sequence; the daemon takes the
+//! command once per change of the sequence (Gocator-style handshake) and reports how it ended.
 
 use super::codes::MapException;
 use super::registers::{COMMAND_BLOCK, MAX_WRITE, addr, check_read_quantity};

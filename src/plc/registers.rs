@@ -2,11 +2,12 @@
 //!
 //! A [`Snapshot`] (one published result) encodes into the result block (0–49), the integer
 //! mirror (100–115), the robot block (120–179: the pose in the robot's base, the pick, the
-//! hand-eye status) and the trigger block (180–189) in one go, so a read of any range is one consistent snapshot. Every
-//! address is named in [`addr`]. The codes are in [`super::codes`], the command block
-//! (200–239) in [`super::commands`], the decoder in [`super::decode`]; they are re-exported
-//! here, so `plc::registers` is the whole contract in one import. Addresses and quantities are
-//! checked before anything multiplies them; violations are Modbus exceptions.
+//! hand-eye status) and the trigger block (180–189) in one go, so a read of any range is one
+//! consistent snapshot. Every address is named in [`addr`]. The codes are in
+//! [`super::codes`], the command block (200–239) in [`super::commands`], the decoder in
+//! [`super::decode`]; they are re-exported here, so `plc::registers` is the whole contract in
+//! one import. Addresses and quantities are checked before anything multiplies them;
+//! violations are Modbus exceptions.
 
 pub use super::codes::{ErrorCode, MapException, State, Status};
 pub use super::commands::{Command, CommandBlock, CommandResult, HandEyeCommand};

@@ -367,7 +367,7 @@ impl Segmenter for DepthSegmenter {
 /// The 4-connected components of the pixels where `member` holds, two neighbours joined when
 /// `joined` holds for them; each component as its pixel indices. Every member lies in `bbox`
 /// (`[x, y, w, h]`, the whole image for a search), which is all that is scanned.
-fn components(
+pub(super) fn components(
     width: u32,
     height: u32,
     bbox: [u32; 4],

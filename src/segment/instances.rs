@@ -23,6 +23,7 @@ use std::collections::VecDeque;
 
 use nalgebra::Point3;
 
+use super::depth::components;
 use crate::frame::RgbdFrame;
 use crate::geometry::plane::{self, Plane};
 use crate::imaging::Mask;
@@ -100,50 +101,36 @@ pub fn split(frame: &RgbdFrame, diameter_m: f64, thickness_m: f64) -> Split {
     let radius_px = |depth: f64| k.fx * diameter_m / depth / 2.0;
     let core_units = |depth: f64| 3.0 * (0.1 * radius_px(depth)).max(2.5);
     let is_core = |i: usize| dist[i] as f64 >= core_units(z[i] as f64);
-    // Cores: 4-connected components of the core pixels.
-    let mut label = vec![0u32; w * h];
-    let mut cores: Vec<(Vec<usize>, f64)> = Vec::new();
-    for start in 0..w * h {
-        if label[start] != 0 || !is_core(start) {
-            continue;
-        }
-        let id = cores.len() as u32 + 1;
-        label[start] = id;
-        let mut stack = vec![start];
-        let mut pixels = Vec::new();
-        while let Some(i) = stack.pop() {
-            pixels.push(i);
-            for j in neighbours(i, w, h) {
-                if label[j] == 0 && is_core(j) {
-                    label[j] = id;
-                    stack.push(j);
-                }
-            }
-        }
-        let depth = pixels.iter().map(|&i| z[i] as f64).sum::<f64>() / pixels.len() as f64;
-        cores.push((pixels, depth));
-    }
-    // Too small for the part: unlabel (walls, noise).
+    // Cores: 4-connected components of the core pixels, the ones too small for the part
+    // dropped (walls, noise).
     let expected = |depth: f64| std::f64::consts::PI * radius_px(depth).powi(2);
-    let mut keep = vec![false; cores.len() + 1];
-    for (n, (pixels, depth)) in cores.iter().enumerate() {
-        if pixels.len() as f64 >= 0.1 * expected(*depth) {
-            keep[n + 1] = true;
-        } else {
-            for &i in pixels {
-                label[i] = 0;
-            }
+    let cores: Vec<(Vec<usize>, f64)> = components(
+        k.width,
+        k.height,
+        [0, 0, k.width, k.height],
+        is_core,
+        |_, _| true,
+    )
+    .into_iter()
+    .map(|pixels| {
+        let depth = pixels.iter().map(|&i| z[i] as f64).sum::<f64>() / pixels.len() as f64;
+        (pixels, depth)
+    })
+    .filter(|(pixels, depth)| pixels.len() as f64 >= 0.1 * expected(*depth))
+    .collect();
+    let mut label = vec![0u32; w * h];
+    for (n, (pixels, _)) in cores.iter().enumerate() {
+        for &i in pixels {
+            label[i] = n as u32 + 1;
         }
     }
     // All kept cores grow at once.
     let mut reach = vec![u16::MAX; w * h];
     let mut queue = VecDeque::new();
-    for (n, (pixels, _)) in cores.iter().enumerate() {
-        if keep[n + 1] {
-            for &i in pixels {
-                reach[i] = 0;
-                queue.push_back(i);
-            }
+    for (pixels, _) in &cores {
+        for &i in pixels {
+            reach[i] = 0;
+            queue.push_back(i);
         }
     }
     while let Some(i) = queue.pop_front() {
@@ -166,7 +153,6 @@ pub fn split(frame: &RgbdFrame, diameter_m: f64, thickness_m: f64) -> Split {
     let mut regions: Vec<Region> = cores
         .iter()
         .enumerate()
-        .filter(|(n, _)| keep[n + 1])
         .map(|(n, (pixels, depth))| {
             let mut mask = Mask::new(k.width, k.height);
             let id = n as u32 + 1;
