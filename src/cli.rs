@@ -491,7 +491,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
 /// `superpose handeye`.
 fn handeye(stations: &std::path::Path, mount: &str, convention: &str) -> Result<(), Failure> {
     use superpose::robot::Convention;
-    use superpose::robot::handeye::{self, CameraMount, Mount};
+    use superpose::robot::handeye;
+    use superpose::robot::{CameraMount, Mount};
     let input = |m: String| Failure::Input(anyhow::anyhow!(m));
     let mount = match mount {
         "eye-to-hand" => Mount::EyeToHand,
@@ -512,7 +513,7 @@ fn handeye(stations: &std::path::Path, mount: &str, convention: &str) -> Result<
         .map_err(|e| input(format!("{}: {e}", stations.display())))?;
     let (what, iso) = match cal.camera {
         CameraMount::InBase(p) => ("the camera in the robot's base", *p.isometry()),
-        CameraMount::InFlange(p) => ("the camera in the flange (a tool frame)", *p.isometry()),
+        CameraMount::InFlange(p) => ("the camera in the flange", *p.isometry()),
     };
     let t = iso.translation.vector * 1e3;
     let r = convention.fields(&iso.rotation);
@@ -527,10 +528,19 @@ fn handeye(stations: &std::path::Path, mount: &str, convention: &str) -> Result<
         "# hand-eye: {} stations; the part pose each implies spreads {:.3} mm and {:.4}° (RMS)",
         cal.stations, cal.translation_rms_mm, cal.rotation_rms_deg
     );
+    if !cal.rejected.is_empty() {
+        let rows: Vec<String> = cal.rejected.iter().map(|i| (i + 1).to_string()).collect();
+        println!(
+            "# left out: station(s) {} of {} (they disagree with the others: a pose flipped onto a near-symmetry, or a flange pose from another station)",
+            rows.join(", "),
+            list.len()
+        );
+    }
     println!("# {what}");
-    if mount == Mount::EyeToHand {
-        println!("[robot]");
-        println!("convention = \"{}\"", convention.name());
+    println!("[robot]");
+    println!("convention = \"{}\"", convention.name());
+    if mount == Mount::EyeInHand {
+        println!("mount = \"{}\"", mount.name());
     }
     println!("camera_position_mm = [{}]", list_of(&[t.x, t.y, t.z]));
     println!("camera_rotation = [{}]", list_of(r));

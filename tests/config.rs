@@ -86,7 +86,9 @@ fn a_valid_file_gives_checked_values() {
     assert_eq!(pick.max_tilt_deg, 30.0, "the default cone");
     let robot = c.robot.expect("[robot]");
     assert_eq!(robot.convention, superpose::robot::Convention::FanucWpr);
-    let camera_in_base = robot.camera_in_base.expect("the camera's pose");
+    let Some(superpose::robot::CameraMount::InBase(camera_in_base)) = robot.camera else {
+        panic!("the camera's pose in the base: {robot:?}");
+    };
     let t = camera_in_base.translation() * 1000.0;
     assert!((t - nalgebra::Vector3::new(812.0, -140.5, 1250.0)).norm() < 1e-9);
     // W = 180 (about x), then R = 90 (about z): the camera's z axis points down (−z of the
@@ -130,7 +132,13 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 17] = [
+    let cases: [(&str, &str, &str, usize); 18] = [
+        (
+            "convention = \"fanuc_wpr\"",
+            "convention = \"fanuc_wpr\"\nmount = \"wrist\"",
+            "robot.mount",
+            23,
+        ),
         (
             "approach_mm = 40.0",
             "approach_mm = -1.0",

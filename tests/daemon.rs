@@ -1155,15 +1155,6 @@ fn plc_calibrates_the_hand_eye_and_the_robot_block_uses_it() {
         Translation3::new(0.0, 0.01, 0.12),
         UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
     );
-    let f32_regs = |v: &[f64]| -> Vec<u16> {
-        v.iter()
-            .flat_map(|x| {
-                let b = (*x as f32).to_bits();
-                [(b >> 16) as u16, b as u16]
-            })
-            .collect()
-    };
-    let f32_at = |r: &[u16], i: usize| f32::from_bits(((r[i] as u32) << 16) | r[i + 1] as u32);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
         let mut seq = 100;
@@ -1251,6 +1242,54 @@ fn plc_calibrates_the_hand_eye_and_the_robot_block_uses_it() {
     daemon.join().unwrap().unwrap();
 }
 
+/// A 30-frame bin of the bins' gear (`seed`) on the stepped camera's config with `extra`
+/// appended (trigger mode and more): the gear's parameters and mesh, the simulation's maker
+/// and the config.
+fn bin_in_trigger_mode(
+    root: &Path,
+    seed: u64,
+    extra: &str,
+) -> (
+    superpose::mesh::Mesh,
+    impl Fn() -> Simulation + Send + use<>,
+    superpose::config::Config,
+) {
+    let (p, gear, mesh) = bin_gear(root);
+    let make = {
+        let gear = gear.clone();
+        move || {
+            Simulation::new(
+                gear.clone(),
+                Scenario::Bin,
+                30,
+                seed,
+                CameraPreset::D435,
+                Some(p),
+            )
+        }
+    };
+    handed_camera_config(root, &mesh, &mut make(), 0);
+    let cfg = root.join("sim.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n" + extra;
+    std::fs::write(&cfg, text).unwrap();
+    (gear, make, superpose::config::load(&cfg).unwrap())
+}
+
+/// `v` as big-endian f32 register pairs.
+fn f32_regs(v: &[f64]) -> Vec<u16> {
+    v.iter()
+        .flat_map(|x| {
+            let b = (*x as f32).to_bits();
+            [(b >> 16) as u16, b as u16]
+        })
+        .collect()
+}
+
+/// The big-endian f32 at `r[i..i + 2]`.
+fn f32_at(r: &[u16], i: usize) -> f32 {
+    f32::from_bits(((r[i] as u32) << 16) | r[i + 1] as u32)
+}
+
 /// Registers 180–186, the trigger block.
 async fn trigger(ctx: &mut tokio_modbus::client::Context) -> Vec<u16> {
     ctx.read_input_registers(180, 7).await.unwrap().unwrap()
@@ -1264,25 +1303,7 @@ async fn trigger(ctx: &mut tokio_modbus::client::Context) -> Vec<u16> {
 #[test]
 fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
     let root = tempfile::tempdir().unwrap();
-    let (p, gear, mesh) = bin_gear(root.path());
-    let make = {
-        let gear = gear.clone();
-        move || {
-            Simulation::new(
-                gear.clone(),
-                Scenario::Bin,
-                30,
-                3,
-                CameraPreset::D435,
-                Some(p),
-            )
-        }
-    };
-    handed_camera_config(root.path(), &mesh, &mut make(), 0);
-    let cfg = root.path().join("sim.toml");
-    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n";
-    std::fs::write(&cfg, text).unwrap();
-    let config = superpose::config::load(&cfg).unwrap();
+    let (gear, make, config) = bin_in_trigger_mode(root.path(), 3, "");
     let truth = make().frame(0).instances;
     let points = surface_points(&gear);
     let d = gear.diameter();
@@ -1408,6 +1429,125 @@ fn hw_sim_plc_runs_pick_cycles_against_the_daemon() {
         "{} parts in 3 triggers: {log}",
         report.parts
     );
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}
+
+/// A camera on the arm (`[robot] mount = "eye_in_hand"`, the camera's pose in the flange in
+/// the config, ABB quaternions): the PLC writes the flange pose the robot has while the camera
+/// looks at the bin into 220–233 and triggers; the robot block gives each part in the base as
+/// flange · camera-in-flange · pose, which is the part's true pose in the base (the table's
+/// frame placed in the base) within 0.1 d. A trigger with a flange pose that is no pose (a zero
+/// quaternion) is rejected; in continuous mode (no flange pose per frame) the robot block
+/// gives no pose in the base.
+#[test]
+fn a_camera_on_the_arm_gives_the_trigger_parts_in_the_base() {
+    use nalgebra::{Isometry3, Translation3};
+    let root = tempfile::tempdir().unwrap();
+    // The table in the base, and the camera in the flange.
+    let table_in_base = Isometry3::from_parts(
+        Translation3::new(0.6, 0.1, -0.05),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4),
+    );
+    let x = Isometry3::from_parts(
+        Translation3::new(0.03, -0.05, 0.11),
+        UnitQuaternion::from_euler_angles(0.1, -0.05, 0.2),
+    );
+    let (q, t) = (x.rotation, x.translation.vector * 1e3);
+    let robot = format!(
+        "\n[robot]\nconvention = \"quaternion\"\nmount = \"eye_in_hand\"\ncamera_position_mm = [{}, {}, {}]\ncamera_rotation = [{}, {}, {}, {}]\n",
+        t.x, t.y, t.z, q.w, q.i, q.j, q.k
+    );
+    let (gear, make, config) = bin_in_trigger_mode(root.path(), 4, &robot);
+    let mut sim = make();
+    let camera_in_table = sim.pose_cw().isometry().inverse();
+    let truth = sim.frame(0).instances;
+    let flange = table_in_base * camera_in_table * x.inverse();
+    let points = surface_points(&gear);
+    let d = gear.diameter();
+    let (addr, stop, daemon, gate) = start_stepped(config, make);
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        step(&mut ctx, &gate).await;
+        step(&mut ctx, &gate).await;
+        // Not a pose: the trigger is rejected.
+        ctx.write_multiple_registers(220, &[0; 14])
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[9, 0, 0], 1).await,
+            2,
+            "a zero quaternion is rejected"
+        );
+        let (ft, fq) = (flange.translation.vector * 1e3, flange.rotation);
+        let regs = f32_regs(&[ft.x, ft.y, ft.z, fq.w, fq.i, fq.j, fq.k]);
+        ctx.write_multiple_registers(220, &regs)
+            .await
+            .unwrap()
+            .unwrap();
+        let found = trigger_stepped(&mut ctx, &gate, 2, 77).await as usize;
+        assert!(found >= 3, "{found} parts");
+        for k in 0..found {
+            let r = read(&mut ctx).await;
+            assert!(r.status_bits & POSE_BIT != 0, "part {k}: valid");
+            let b = ctx.read_input_registers(120, 20).await.unwrap().unwrap();
+            assert_eq!(b[16], 1, "quaternion");
+            let got = superpose::geometry::PoseBo::from_parts(
+                UnitQuaternion::from_quaternion(Quaternion::new(
+                    f32_at(&b, 8) as f64,
+                    f32_at(&b, 10) as f64,
+                    f32_at(&b, 12) as f64,
+                    f32_at(&b, 14) as f64,
+                )),
+                Vector3::new(
+                    f32_at(&b, 2) as f64,
+                    f32_at(&b, 4) as f64,
+                    f32_at(&b, 6) as f64,
+                ) * 1e-3,
+            );
+            // The chain itself, to float precision.
+            let want = flange * x * pose_of(&r).isometry();
+            let e = want.inverse() * got.isometry();
+            assert!(
+                e.translation.vector.norm() < 2e-5 && e.rotation.angle() < 1e-4,
+                "part {k}: {got:?}"
+            );
+            // And the part's true pose in the base.
+            let e = truth
+                .iter()
+                .map(|g| {
+                    let true_in_base = superpose::geometry::PoseCo::from_isometry(
+                        table_in_base * camera_in_table * g.pose.isometry(),
+                    );
+                    let got = superpose::geometry::PoseCo::from_isometry(*got.isometry());
+                    superpose::eval::metrics::adds(&points, &got, &true_in_base)
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(e < 0.1 * d, "part {k}: ADD-S in the base {:.2} mm", e * 1e3);
+            assert_eq!(
+                command_stepped(&mut ctx, &gate, 200, &[10, 0, 0], 3 + k as u16).await,
+                0
+            );
+        }
+        // Continuous mode: tracked poses have no flange pose, so none in the base.
+        let seq = 3 + found as u16;
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[12, 0, 0], seq).await,
+            0
+        );
+        let mut tracked = false;
+        for _ in 0..10 {
+            let r = step(&mut ctx, &gate).await;
+            if r.state != 8 && r.status_bits & POSE_BIT != 0 {
+                tracked = true;
+                break;
+            }
+        }
+        assert!(tracked, "tracking resumes in 10 frames");
+        let b = ctx.read_input_registers(120, 20).await.unwrap().unwrap();
+        assert_eq!(b[2..16], [0; 14], "no pose in the base while tracking");
+    });
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }

@@ -1,6 +1,8 @@
 //! The robot cell from the outside: `superpose handeye` on a stations file of a simulated
 //! robot, its `[robot]` lines read back by the config checker.
 
+mod common;
+
 use std::process::Command;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -78,7 +80,7 @@ fn handeye_prints_the_robot_section_the_config_reads() {
     let got = *c
         .robot
         .expect("[robot]")
-        .camera_in_base
+        .camera
         .expect("a camera pose")
         .isometry();
     let e = x.inverse() * got;
@@ -99,4 +101,137 @@ fn handeye_prints_the_robot_section_the_config_reads() {
         err.contains("stations.csv:2:") && err.trim().lines().count() == 1,
         "{err}"
     );
+}
+
+/// The hand-eye calibration on `n` stations of hw_sim's robot cell (`seed`): each station's
+/// frame registered by the pipeline from a click on the part (its own pose errors), the
+/// stations it refuses left out as a PLC would; the recovered camera's error (mm, degrees),
+/// the stations used, and the worst station pose's rotation error (degrees).
+fn rendered_calibration(
+    mount: superpose::robot::Mount,
+    part: &superpose::mesh::Mesh,
+    family: Option<hw_sim::gear::GearParams>,
+    n: usize,
+    seed: u64,
+) -> Result<(f64, f64, usize, usize, f64), superpose::robot::handeye::HandEyeError> {
+    use hw_sim::robot::Cell;
+    use superpose::pipeline::{Pipeline, Request};
+    let mut sim = hw_sim::Simulation::new(
+        part.clone(),
+        hw_sim::Scenario::Static,
+        n as u32,
+        seed,
+        hw_sim::CameraPreset::D435,
+        family,
+    );
+    let cell = Cell::new(mount, &sim, seed);
+    let shots = cell.stations(&mut sim, n, seed);
+    let model = superpose::pose::PoseModel::new(
+        std::sync::Arc::new(part.clone()),
+        &superpose::mesh::symmetry::SymmetrySpec::Auto,
+    );
+    let (estimator, segmenter, matcher) = superpose::assemble::stages(None).unwrap();
+    let mut pipeline = Pipeline::new(
+        model,
+        estimator,
+        segmenter,
+        matcher,
+        superpose::pipeline::Settings::default(),
+    );
+    let mut stations = Vec::new();
+    let mut worst = 0.0f64;
+    for shot in &shots {
+        let truth = shot.frame.instances.iter().find(|i| i.obj_id == 1).unwrap();
+        let (x, y) = truth.mask_visib.most_interior_point().unwrap();
+        let click = Request::Enroll {
+            x: x as f64,
+            y: y as f64,
+        };
+        let step = pipeline.process(&shot.frame.rgbd(), Some(click), None);
+        let Some((pose, _)) = step.pose else {
+            continue;
+        };
+        worst = worst.max(pose.rotation_angle_to(&truth.pose).to_degrees());
+
+        stations.push(superpose::robot::handeye::Station {
+            flange_in_base: shot.flange_in_base,
+            object_in_camera: pose,
+        });
+    }
+    let cal = superpose::robot::handeye::calibrate(mount, &stations)?;
+    let e = cell.camera.inverse() * cal.camera.isometry();
+    Ok((
+        e.translation.vector.norm() * 1e3,
+        e.rotation.angle().to_degrees(),
+        stations.len(),
+        cal.rejected.len(),
+        worst,
+    ))
+}
+
+fn mustard() -> superpose::mesh::Mesh {
+    superpose::mesh::load(
+        &common::shared_data().join("ycb_mustard_mesh_isaac_ros/textured_simple.obj"),
+        superpose::mesh::Units::Metres,
+    )
+    .unwrap()
+}
+
+/// The hand-eye calibration on rendered frames (hw_sim's robot cell, the pipeline's own pose
+/// errors, the robot's repeatability 0.03 mm and 0.01°), the YCB mustard bottle at 20
+/// stations: the camera within 0.5 mm and 0.15° for both mounts (the goal, 0.1°, is met by the
+/// median of five cells, `handeye_table`; this cell is the worst of them in rotation: 8 of its
+/// 18 poses are the bottle seen flipped about its long axis, left out). A keyed gear does not
+/// show its orientation to the pipeline (its teeth and flat faces look the same turned by a
+/// tooth or upside down): seen from around with the camera on the arm, its stations do not
+/// agree, and the calibration is refused rather than returned wrong.
+#[test]
+fn handeye_on_rendered_frames_recovers_the_camera() {
+    use superpose::robot::Mount;
+    use superpose::robot::handeye::HandEyeError;
+    let part = mustard();
+    for mount in [Mount::EyeToHand, Mount::EyeInHand] {
+        let (mm, deg, posed, left_out, _) =
+            rendered_calibration(mount, &part, None, 20, 1).unwrap();
+        println!("{mount:?}: {mm:.3} mm {deg:.4}°, {posed} posed, {left_out} left out");
+        assert!(mm < 0.5 && deg < 0.15, "{mount:?}: {mm:.3} mm {deg:.4}°");
+        assert!(
+            posed - left_out >= 10,
+            "{mount:?}: {posed} posed, {left_out} left out"
+        );
+    }
+    let mut p = hw_sim::gear::GearParams::new(20, 0.002, 0.010, 0.010);
+    p.keyway = Some((0.003, 0.0015));
+    let gear = hw_sim::gear::spur_gear(&p).unwrap();
+    let r = rendered_calibration(Mount::EyeInHand, &gear, Some(p), 10, 1);
+    assert!(
+        matches!(r, Err(HandEyeError::Disagree { .. })),
+        "a keyed gear from around: {r:?}"
+    );
+}
+
+/// The table of the closing note: both mounts, 6, 10 and 20 stations, five cells each, the
+/// YCB mustard bottle as the calibration part. Opt-in (about three minutes):
+/// `cargo test --release --test robot handeye_table -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn handeye_table() {
+    use superpose::robot::Mount;
+    let part = mustard();
+    for mount in [Mount::EyeToHand, Mount::EyeInHand] {
+        for n in [6, 10, 20] {
+            let mut runs: Vec<_> = (1..=5)
+                .map(|seed| rendered_calibration(mount, &part, None, n, seed).unwrap())
+                .collect();
+            let used: Vec<(usize, usize)> = runs.iter().map(|r| (r.2, r.3)).collect();
+            runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mm: Vec<f64> = runs.iter().map(|r| r.0).collect();
+            let mut deg: Vec<f64> = runs.iter().map(|r| r.1).collect();
+            deg.sort_by(f64::total_cmp);
+            println!(
+                "{mount:?} {n:2} stations: median {:.3} mm {:.4}°, worst {:.3} mm {:.4}°; (posed, left out) {used:?}",
+                mm[2], deg[2], mm[4], deg[4]
+            );
+        }
+    }
 }

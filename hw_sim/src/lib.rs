@@ -6,11 +6,13 @@
 //! [`sensor`] degrades the clean render the way real depth cameras do, [`writer`] writes
 //! the result as a BOP scene with exact ground truth, and [`source::SimSource`] serves the same
 //! frames live through superpose's `RgbdSource`; [`faults`] makes any source misbehave like a
-//! real camera on a schedule.
+//! real camera on a schedule; [`robot`] is a robot cell whose hand-eye
+//! transform is known, for the calibration.
 
 pub mod faults;
 pub mod gear;
 pub mod plc;
+pub mod robot;
 pub mod scenario;
 pub mod scene;
 pub mod sensor;

@@ -154,6 +154,8 @@ pub struct Simulation {
     walls: Vec<(Mesh, PoseWo)>,
     distractors: Vec<Distractor>,
     occluder: Option<(Mesh, f64, f64)>,
+    /// The part where a robot holds it, instead of where the motion puts it.
+    held: Option<PoseWo>,
     renderer: Renderer,
 }
 
@@ -215,6 +217,7 @@ impl Simulation {
             walls,
             distractors,
             occluder: None,
+            held: None,
             renderer: Renderer::new(),
         };
         if scenario == Scenario::Occlusion {
@@ -251,7 +254,22 @@ impl Simulation {
         self.pose_cw
     }
 
-    fn part_pose_wo(&self, t: f64) -> Option<PoseWo> {
+    /// Puts the part at `pose` in every frame from now on, whatever the scenario's motion
+    /// says (a robot holding it for a hand-eye station).
+    pub fn hold_part(&mut self, pose: PoseWo) {
+        self.held = Some(pose);
+    }
+
+    /// Moves the camera to `pose_cw` (a camera on the robot's arm).
+    pub fn move_camera(&mut self, pose_cw: PoseCw) {
+        self.pose_cw = pose_cw;
+    }
+
+    /// The part's pose at time `t`: held, or where the motion puts it.
+    pub fn part_pose_wo(&self, t: f64) -> Option<PoseWo> {
+        if self.held.is_some() {
+            return self.held;
+        }
         self.motion.part(t).map(|s| {
             // Rotate about the bounding-box centre, then put that centre where the motion says.
             PoseWo::from_parts(s.rotation, s.center - s.rotation * self.part_center)

@@ -82,9 +82,12 @@ pub struct RawPick {
 pub struct RawRobot {
     /// `quaternion`, `kuka_abc`, `fanuc_wpr`, `ur_rotvec` or `zyx_deg`.
     pub convention: String,
-    /// The camera's origin in the base frame, mm (none: calibrated through the PLC).
+    /// `eye_to_hand` (the camera fixed; default) or `eye_in_hand` (on the flange).
+    pub mount: Option<String>,
+    /// The camera's origin in the base frame (eye-in-hand: in the flange), mm (none:
+    /// calibrated through the PLC).
     pub camera_position_mm: Option<[f64; 3]>,
-    /// The camera's rotation in the base frame, in `convention`.
+    /// The camera's rotation in the base frame (eye-in-hand: in the flange), in `convention`.
     pub camera_rotation: Option<Vec<f64>>,
     /// The tool axis the robot prefers for picking, base frame.
     pub tool_direction: Option<[f64; 3]>,

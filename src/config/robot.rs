@@ -5,9 +5,9 @@ use nalgebra::Vector3;
 use super::ConfigError;
 use super::check::Checker;
 use super::raw::{RawPick, RawRobot};
-use crate::geometry::{PoseBc, PoseOt};
+use crate::geometry::PoseOt;
 use crate::robot::pick::{PickPoint, PickSettings};
-use crate::robot::{Convention, RobotFrame};
+use crate::robot::{CameraMount, Convention, Mount, RobotFrame};
 
 const S: &str = "robot";
 
@@ -29,14 +29,20 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
     let names: Vec<&str> = Convention::ALL.iter().map(|(n, _)| *n).collect();
     let name = ck.choice(S, "convention", Some(&r.convention), &names)?;
     let convention = Convention::from_name(name).unwrap_or(Convention::Quaternion);
-    let camera_in_base = match (&r.camera_position_mm, &r.camera_rotation) {
+    let mounts = [Mount::EyeToHand.name(), Mount::EyeInHand.name()];
+    let mount = Mount::from_name(ck.choice(S, "mount", r.mount.as_deref(), &mounts)?);
+    let mount = mount.unwrap_or_default();
+    let camera = match (&r.camera_position_mm, &r.camera_rotation) {
         (None, None) => None,
         (Some(p), Some(rot)) => {
             let position = finite(ck, S, "camera_position_mm", *p)?;
             let rotation = convention
                 .rotation(rot)
                 .map_err(|e| ck.err(S, "camera_rotation", e))?;
-            Some(PoseBc::from_parts(rotation, position * 1e-3))
+            Some(CameraMount::of(
+                mount,
+                nalgebra::Isometry3::from_parts((position * 1e-3).into(), rotation),
+            ))
         }
         (Some(_), None) => {
             return Err(ck.err(S, "camera_rotation", "camera_position_mm needs it too"));
@@ -46,7 +52,8 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
         }
     };
     Ok(RobotFrame {
-        camera_in_base,
+        mount,
+        camera,
         convention,
     })
 }

@@ -105,16 +105,22 @@ fn robot_frame(
     let Some(mut robot) = config.robot else {
         return (None, status);
     };
-    if robot.camera_in_base.is_none() {
+    if robot.camera.is_none() {
         match crate::robot::handeye::load(&config.state_dir) {
-            Ok(Some(pose)) => {
+            Ok(Some(camera)) if camera.mount() == robot.mount => {
                 tracing::info!(
                     "robot: the camera's pose from the saved hand-eye calibration in {}",
                     config.state_dir.display()
                 );
-                robot.camera_in_base = Some(pose);
+                robot.camera = Some(camera);
                 status.state = 2;
             }
+            Ok(Some(camera)) => tracing::warn!(
+                "robot: the saved hand-eye calibration in {} is {}, [robot] mount is {}: ignored (the robot block stays 0 until the PLC calibrates)",
+                config.state_dir.display(),
+                camera.mount().name(),
+                robot.mount.name()
+            ),
             Ok(None) => tracing::warn!(
                 "robot: no camera pose in [robot] and no saved hand-eye calibration: the robot block stays 0 until the PLC calibrates (commands 5-7)"
             ),

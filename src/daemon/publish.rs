@@ -65,6 +65,9 @@ pub fn snapshot_of(prev: &Snapshot, step: &Step, facts: &FrameFacts) -> Snapshot
         s.frame_seq = facts.seq as u32;
         s.capture_ms = facts.stamp.as_millis() as u32;
         s.pose = Some(pose);
+        // Tracking has no flange pose for its frames: a camera on the arm gives no pose in
+        // the base in continuous mode.
+        s.flange = None;
         s.confidence = confidence as f32;
         s.latency_ms = facts.now.saturating_sub(facts.stamp).as_secs_f64() * 1e3;
     }
@@ -99,6 +102,8 @@ pub struct Shown {
     pub seq: u64,
     /// Capture time (daemon clock).
     pub stamp: Duration,
+    /// The flange's pose the PLC wrote with the trigger (a camera on the arm).
+    pub flange: Option<crate::geometry::PoseBf>,
 }
 
 /// The snapshot in trigger mode after a frame the worker took (`facts`): `shown` is the part
@@ -123,6 +128,7 @@ pub fn trigger_snapshot(
         s.frame_seq = p.seq as u32;
         s.capture_ms = p.stamp.as_millis() as u32;
         s.pose = Some(p.pose);
+        s.flange = p.flange;
         s.confidence = p.confidence as f32;
         s.latency_ms = facts.now.saturating_sub(p.stamp).as_secs_f64() * 1e3;
     }
@@ -233,6 +239,7 @@ mod tests {
             confidence: 0.8,
             seq: 5,
             stamp: Duration::from_millis(500),
+            flange: None,
         };
         let mode = Snapshot {
             trigger: crate::plc::registers::TriggerStatus {

@@ -5,7 +5,9 @@
 //! pickable goes into the pose registers (and the robot block and the pick), the others wait
 //! for command 10 ("next"). Registers 180–186 carry the handshake: ready, busy, done, the id,
 //! the outcome, how many, which one. A trigger that gets no new frame within the camera's
-//! stale time fails (outcome 3).
+//! stale time fails (outcome 3). With a camera on the arm (`[robot] mount = "eye_in_hand"`)
+//! the flange pose in 220–233 is taken with the trigger: the trigger's parts are in the base
+//! through it.
 
 use std::time::{Duration, Instant};
 
@@ -13,8 +15,11 @@ use super::publish::{self, Shown};
 use super::worker::Worker;
 use crate::config::Mode;
 use crate::frame::RgbdFrame;
+use crate::geometry::PoseBf;
 use crate::pipeline::Found;
+use crate::plc::decode;
 use crate::plc::registers::{Command, CommandResult, InputImage, TriggerStatus};
+use crate::robot::Mount;
 
 /// Outcome register values (182).
 const OUTCOME_PART: u16 = 1;
@@ -33,6 +38,8 @@ pub(super) struct TriggerRun {
     shown: Option<usize>,
     /// The last trigger's frame: sequence and capture time.
     frame: (u64, Duration),
+    /// The flange's pose written with the trigger (a camera on the arm).
+    flange: Option<PoseBf>,
 }
 
 impl TriggerRun {
@@ -43,6 +50,7 @@ impl TriggerRun {
             confidence: f.confidence,
             seq: self.frame.0,
             stamp: self.frame.1,
+            flange: self.flange,
         })
     }
 }
@@ -81,10 +89,30 @@ impl Worker {
                 self.plc
                     .with_commands(|c| c.finish(CommandResult::Rejected));
             }
-            Command::Trigger { id } => {
+            Command::Trigger { id, flange } => {
+                // A camera on the arm: the flange's pose the PLC wrote with the trigger is
+                // where the camera is for this trigger's frame.
+                let robot = self
+                    .snapshot
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .robot;
+                let flange = match robot.filter(|r| r.mount == Mount::EyeInHand) {
+                    None => None,
+                    Some(r) => match decode::flange_pose(&flange, self.order, r.convention) {
+                        Ok(f) => Some(f),
+                        Err(e) => {
+                            tracing::warn!("trigger {id}: {e}; rejected");
+                            self.plc
+                                .with_commands(|c| c.finish(CommandResult::Rejected));
+                            return;
+                        }
+                    },
+                };
                 // The last trigger's parts are stale from now on.
                 self.trigger = TriggerRun {
                     pending: Some((id, seq, self.clock.now())),
+                    flange,
                     ..TriggerRun::default()
                 };
                 self.update_trigger(|t| {
@@ -140,6 +168,7 @@ impl Worker {
                 shown: (!result.found.is_empty()).then_some(0),
                 found: result.found,
                 frame: (frame.seq, frame.stamp),
+                flange: self.trigger.flange,
             };
             let (found, first) = (self.trigger.found.len(), self.trigger.found.first());
             let pickability = first.map_or(0.0, |f| f.pickability);

@@ -178,8 +178,7 @@ impl Worker {
     /// snapshot is read first and updated after: saving touches the disk, which the heartbeat
     /// (that locks the snapshot every second) must not wait for.
     fn handeye_command(&mut self, cmd: HandEyeCommand) -> CommandResult {
-        use crate::plc::decode::get_u32;
-        use crate::robot::handeye::{self, CameraMount, Mount, Station};
+        use crate::robot::handeye::{self, Station};
         let (robot, pose) = {
             let s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             (s.robot, s.pose.filter(|_| s.status.pose_valid))
@@ -188,22 +187,17 @@ impl Worker {
         let result = match cmd {
             HandEyeCommand::AddStation { flange } => match (robot, pose) {
                 (Some(robot), Some(pose)) => {
-                    let f = |i: usize| f32::from_bits(get_u32(&flange, 2 * i, self.order)) as f64;
-                    let fields: Vec<f64> = (3..3 + robot.convention.arity()).map(f).collect();
-                    match robot.convention.rotation(&fields) {
-                        Ok(rotation) => {
+                    match crate::plc::decode::flange_pose(&flange, self.order, robot.convention) {
+                        Ok(flange_in_base) => {
                             self.stations.push(Station {
-                                flange_in_base: crate::geometry::PoseBf::from_parts(
-                                    rotation,
-                                    nalgebra::Vector3::new(f(0), f(1), f(2)) * 1e-3,
-                                ),
+                                flange_in_base,
                                 object_in_camera: pose,
                             });
                             tracing::info!("hand-eye: station {} added", self.stations.len());
                             CommandResult::Ok
                         }
                         Err(e) => {
-                            tracing::warn!("hand-eye: flange rotation in 226–233: {e}; rejected");
+                            tracing::warn!("hand-eye: {e}; rejected");
                             CommandResult::Rejected
                         }
                     }
@@ -217,28 +211,32 @@ impl Worker {
                     CommandResult::Rejected
                 }
             },
-            HandEyeCommand::Compute => match handeye::calibrate(Mount::EyeToHand, &self.stations) {
-                Ok(cal) => {
-                    tracing::info!(
-                        "hand-eye: {} stations, spread {:.3} mm and {:.4}°",
-                        cal.stations,
-                        cal.translation_rms_mm,
-                        cal.rotation_rms_deg
-                    );
-                    self.calibration = Some(cal);
-                    CommandResult::Ok
+            HandEyeCommand::Compute => {
+                match robot.map(|r| handeye::calibrate(r.mount, &self.stations)) {
+                    None => {
+                        tracing::warn!("hand-eye: no [robot] section; rejected");
+                        CommandResult::Rejected
+                    }
+                    Some(Ok(cal)) => {
+                        tracing::info!(
+                            "hand-eye: {} stations, spread {:.3} mm and {:.4}°",
+                            cal.stations,
+                            cal.translation_rms_mm,
+                            cal.rotation_rms_deg
+                        );
+                        self.calibration = Some(cal);
+                        CommandResult::Ok
+                    }
+                    Some(Err(e)) => {
+                        tracing::warn!("{e}");
+                        CommandResult::Failed
+                    }
                 }
-                Err(e) => {
-                    tracing::warn!("{e}");
-                    CommandResult::Failed
-                }
-            },
-            HandEyeCommand::Save => match (self.calibration, robot) {
-                (Some(cal), Some(_)) => match handeye::save(&self.state_dir, &cal) {
+            }
+            HandEyeCommand::Save => match (&self.calibration, robot) {
+                (Some(cal), Some(_)) => match handeye::save(&self.state_dir, cal) {
                     Ok(()) => {
-                        if let CameraMount::InBase(pose) = cal.camera {
-                            saved = Some(pose);
-                        }
+                        saved = Some(cal.camera);
                         tracing::info!("hand-eye: saved in {}, in use", self.state_dir.display());
                         CommandResult::Ok
                     }
@@ -263,7 +261,7 @@ impl Worker {
         match (cmd, &self.calibration) {
             (HandEyeCommand::Save, _) if ok => {
                 if let Some(robot) = s.robot.as_mut() {
-                    robot.camera_in_base = saved;
+                    robot.camera = saved;
                 }
                 s.handeye.state = 2;
             }
@@ -271,6 +269,7 @@ impl Worker {
                 s.handeye.state = 1;
                 s.handeye.translation_rms_mm = cal.translation_rms_mm as f32;
                 s.handeye.rotation_rms_deg = cal.rotation_rms_deg as f32;
+                s.handeye.rejected = cal.rejected.len().min(u16::MAX as usize) as u16;
             }
             (HandEyeCommand::Clear, _) => s.handeye = Default::default(),
             _ => {}
@@ -410,7 +409,10 @@ impl Worker {
 
     /// The pick (registers 140–169) for the snapshot's pose, in the robot's frame.
     pub(super) fn with_pick(&self, s: &mut Snapshot) {
-        let pose_bo = s.robot.zip(s.pose).and_then(|(r, p)| r.pose_of(&p));
+        let pose_bo = s
+            .robot
+            .zip(s.pose)
+            .and_then(|(r, p)| r.pose_of(&p, s.flange.as_ref()));
         s.pick = match (&self.pick, pose_bo) {
             (Some(pick), Some(pose_bo)) => crate::robot::pick::choose(
                 pick,

@@ -27,6 +27,8 @@ pub enum Command {
     Trigger {
         /// Holding 204, echoed in 181 with the result.
         id: u16,
+        /// Registers 220–233 as written: the flange's pose for a camera on the arm.
+        flange: [u16; 14],
     },
     /// 10: the next part of the last trigger into the pose registers.
     Next,
@@ -163,6 +165,7 @@ impl CommandBlock {
             8 => Some(Command::HandEye(HandEyeCommand::Clear)),
             9 => Some(Command::Trigger {
                 id: self.trigger_id,
+                flange: self.flange,
             }),
             10 => Some(Command::Next),
             11 => Some(Command::Mode(crate::config::Mode::Trigger)),

@@ -148,3 +148,25 @@ impl TriggerDecoded {
         self.bits & 4 != 0
     }
 }
+
+/// The flange pose the PLC wrote into 220–233 (x, y, z in mm, then the rotation in the
+/// robot's `convention`, f32 each), for a hand-eye station or a trigger of a camera on the arm.
+pub fn flange_pose(
+    regs: &[u16; 14],
+    order: WordOrder,
+    convention: crate::robot::Convention,
+) -> Result<crate::geometry::PoseBf, String> {
+    let f = |i: usize| f32::from_bits(get_u32(regs, 2 * i, order)) as f64;
+    let position = nalgebra::Vector3::new(f(0), f(1), f(2));
+    if !position.iter().all(|v| v.is_finite()) {
+        return Err("flange position in 220–225 is not finite".into());
+    }
+    let fields: Vec<f64> = (3..3 + convention.arity()).map(f).collect();
+    let rotation = convention
+        .rotation(&fields)
+        .map_err(|e| format!("flange rotation in 226–233: {e}"))?;
+    Ok(crate::geometry::PoseBf::from_parts(
+        rotation,
+        position * 1e-3,
+    ))
+}

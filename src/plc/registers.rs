@@ -138,6 +138,8 @@ pub mod addr {
     pub const HANDEYE_TRANSLATION_RMS: u16 = 172;
     /// f32: the stations' rotation spread (RMS), degrees.
     pub const HANDEYE_ROTATION_RMS: u16 = 174;
+    /// u16: hand-eye stations the computed calibration left out (they disagree).
+    pub const HANDEYE_REJECTED: u16 = 176;
 }
 
 /// Most registers one read may ask for (Modbus limit).
@@ -176,6 +178,9 @@ pub struct Snapshot {
     /// When the part is not tracked the registers keep the last good pose with
     /// `status.pose_valid` cleared — never a wrong one.
     pub pose: Option<PoseCo>,
+    /// The flange's pose when `pose`'s frame was captured, as the PLC wrote it with the
+    /// trigger (a camera on the arm; `None` in continuous mode).
+    pub flange: Option<crate::geometry::PoseBf>,
     /// Confidence 0..1 of that pose.
     pub confidence: f32,
     /// Register 32: capture → publish latency, ms.
@@ -250,6 +255,8 @@ pub struct HandEyeStatus {
     pub translation_rms_mm: f32,
     /// The stations' rotation spread, degrees.
     pub rotation_rms_deg: f32,
+    /// Stations the computed calibration left out.
+    pub rejected: u16,
 }
 
 /// Encoded registers 0–189 (50–99 and 116–119 unused) and the encoder.
@@ -366,12 +373,17 @@ impl InputImage {
                     put_f32(r, at(rot) + 2 * i, *v as f32, order);
                 }
             };
-            if let Some(pose_bo) = s.pose.as_ref().and_then(|p| robot.pose_of(p)) {
+            if let Some(pose_bo) = s
+                .pose
+                .as_ref()
+                .and_then(|p| robot.pose_of(p, s.flange.as_ref()))
+            {
                 let (t, q) = (pose_bo.translation(), pose_bo.rotation());
                 put_in_base(&mut r, ROBOT_XYZ_MM, ROBOT_ROTATION, t, q);
             }
             r[at(HANDEYE_STATIONS)] = s.handeye.stations;
             r[at(HANDEYE_STATE)] = s.handeye.state;
+            r[at(HANDEYE_REJECTED)] = s.handeye.rejected;
             put_f32(
                 &mut r,
                 at(HANDEYE_TRANSLATION_RMS),
@@ -479,8 +491,8 @@ mod tests {
     /// A, B, C = 0, 0, 180.
     #[test]
     fn robot_block_gives_the_pose_in_the_base_frame() {
-        use crate::geometry::PoseBc;
-        use crate::robot::{Convention, RobotFrame};
+        use crate::geometry::{PoseBc, PoseBf, PoseFc};
+        use crate::robot::{CameraMount, Convention, Mount, RobotFrame};
         let down = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
         let mut s = sample();
         s.pose = Some(PoseCo::from_parts(
@@ -494,7 +506,11 @@ mod tests {
             "no [robot]: zeros, convention 0"
         );
         s.robot = Some(RobotFrame {
-            camera_in_base: Some(PoseBc::from_parts(down, Vector3::new(1.0, 0.0, 0.5))),
+            mount: Mount::EyeToHand,
+            camera: Some(CameraMount::InBase(PoseBc::from_parts(
+                down,
+                Vector3::new(1.0, 0.0, 0.5),
+            ))),
             convention: Convention::KukaAbc,
         });
         let r = InputImage::encode(&s, WordOrder::Big)
@@ -517,6 +533,33 @@ mod tests {
             Err(MapException::IllegalDataAddress),
             "116–119 are not mapped"
         );
+        // A camera on the arm, 100 mm along the flange's z, looking along it: without the
+        // flange's pose of the frame (tracking) no pose in the base; with the flange 500 mm
+        // above the base's origin turned a half turn about x (the trigger's), the part is at
+        // x = 12.5, y = 3.1, z = 500 − 100 − 456.7 = −56.7 mm, A, B, C = 0, 0, 180.
+        s.robot = Some(RobotFrame {
+            mount: Mount::EyeInHand,
+            camera: Some(CameraMount::InFlange(PoseFc::from_parts(
+                UnitQuaternion::identity(),
+                Vector3::new(0.0, 0.0, 0.1),
+            ))),
+            convention: Convention::KukaAbc,
+        });
+        let r = InputImage::encode(&s, WordOrder::Big)
+            .read(120, 20)
+            .unwrap();
+        assert_eq!(r[2..16], [0; 14], "no flange pose: no pose in the base");
+        s.flange = Some(PoseBf::from_parts(down, Vector3::new(0.0, 0.0, 0.5)));
+        let r = InputImage::encode(&s, WordOrder::Big)
+            .read(120, 20)
+            .unwrap();
+        let f = |i: usize| f32_at(&r, i, WordOrder::Big);
+        let (x, y, z) = (f(2), f(4), f(6));
+        assert!(
+            (x - 12.5).abs() < 1e-3 && (y - 3.1).abs() < 1e-3 && (z + 56.7).abs() < 1e-3,
+            "{x} {y} {z}"
+        );
+        assert!((f(12).abs() - 180.0).abs() < 1e-4);
     }
 
     #[test]
@@ -650,13 +693,20 @@ mod tests {
         assert_eq!(c.write(219, &[1, 2]), Err(MapException::IllegalDataAddress));
         assert_eq!(c.write(233, &[1, 2]), Err(MapException::IllegalDataAddress));
         assert_eq!(c.write(205, &[1]), Err(MapException::IllegalDataAddress));
-        // The trigger carries the id in 204, written with the code and the sequence.
+        // The trigger carries the id in 204, written with the code and the sequence, and the
+        // flange pose written before (a camera on the arm).
+        let want: [u16; 14] = std::array::from_fn(|i| i as u16 + 1);
         c.write(200, &[9, 0, 0, 4, 777]).unwrap();
-        assert_eq!(c.take_pending(), Some(Command::Trigger { id: 777 }));
+        assert_eq!(
+            c.take_pending(),
+            Some(Command::Trigger {
+                id: 777,
+                flange: want
+            })
+        );
         assert_eq!(c.read(204, 1).unwrap(), vec![777]);
         c.write(200, &[5]).unwrap();
         c.write(203, &[5]).unwrap();
-        let want: [u16; 14] = std::array::from_fn(|i| i as u16 + 1);
         assert_eq!(
             c.take_pending(),
             Some(Command::HandEye(HandEyeCommand::AddStation {

@@ -13,17 +13,9 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
+use super::{CameraMount, Mount};
 use crate::geometry::so3;
-use crate::geometry::{PoseBc, PoseBf, PoseCo, PoseFc};
-
-/// Where the camera is mounted.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mount {
-    /// Fixed above the cell; the robot holds the part.
-    EyeToHand,
-    /// On the robot's flange; the part lies fixed.
-    EyeInHand,
-}
+use crate::geometry::{PoseBf, PoseCo};
 
 /// One station: the robot's flange pose and the part's pose the appliance measured there.
 #[derive(Clone, Copy, Debug)]
@@ -34,22 +26,16 @@ pub struct Station {
     pub object_in_camera: PoseCo,
 }
 
-/// The calibrated camera.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum CameraMount {
-    /// Eye-to-hand: the camera in the robot's base.
-    InBase(PoseBc),
-    /// Eye-in-hand: the camera in the flange.
-    InFlange(PoseFc),
-}
-
 /// A calibration and how well it explains the stations.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
     /// The camera's pose.
     pub camera: CameraMount,
     /// Stations used.
     pub stations: usize,
+    /// Stations left out (0-based, in the order given): they disagree with the others (a
+    /// pose flipped onto a near-symmetry, a flange pose mistyped).
+    pub rejected: Vec<usize>,
     /// RMS over the stations of the rotation of `Y` each one implies against their common
     /// `Y`, degrees.
     pub rotation_rms_deg: f64,
@@ -68,6 +54,16 @@ pub enum HandEyeError {
         "hand-eye: the stations' rotations span fewer than two axes (turn the flange about at least two different axes, by 20° or more)"
     )]
     Degenerate,
+    /// Fewer than three stations agree on one calibration.
+    #[error(
+        "hand-eye: only {agreeing} of {of} stations agree on one camera pose (the part must show its orientation: a part with a near-symmetry, e.g. a flat gear, can be seen upside down)"
+    )]
+    Disagree {
+        /// The most stations that agree.
+        agreeing: usize,
+        /// Stations given.
+        of: usize,
+    },
 }
 
 /// Relative motions smaller than this carry no axis.
@@ -90,19 +86,129 @@ pub fn calibrate(mount: Mount, stations: &[Station]) -> Result<Calibration, Hand
             }
         })
         .unzip();
-    let x0 = park_martin(&p, &q)?;
-    let (x, y) = refine(&p, &q, x0);
-    let (rotation_rms_deg, translation_rms_mm) = spread(&p, &q, &x, &y);
-    let camera = match mount {
-        Mount::EyeToHand => CameraMount::InBase(PoseBc::from_isometry(x)),
-        Mount::EyeInHand => CameraMount::InFlange(PoseFc::from_isometry(x)),
+    let mut agree = consensus(&p, &q)?;
+    let (x, y) = loop {
+        let (pa, qa): (Vec<_>, Vec<_>) = agree.iter().map(|&i| (p[i], q[i])).unzip();
+        let (x, y) = refine(&pa, &qa, park_martin(&pa, &qa)?);
+        // Stations the refined calibration explains join (or leave) the set once more: now
+        // within three times the median disagreement (no tighter than half a degree and 2 mm).
+        let again = agreeing(&p, &q, &x, &y, Some(&agree));
+        if again == agree || again.len() < 3 {
+            break (x, y);
+        }
+        agree = again;
     };
+    let (pa, qa): (Vec<_>, Vec<_>) = agree.iter().map(|&i| (p[i], q[i])).unzip();
+    let (rotation_rms_deg, translation_rms_mm) = spread(&pa, &qa, &x, &y);
+    let rejected: Vec<usize> = (0..p.len()).filter(|i| !agree.contains(i)).collect();
+    if !rejected.is_empty() {
+        tracing::warn!(
+            "hand-eye: stations {:?} (1-based) disagree with the other {} by more than {AGREE_DEG}° or {AGREE_MM} mm: left out",
+            rejected.iter().map(|i| i + 1).collect::<Vec<_>>(),
+            agree.len()
+        );
+    }
     Ok(Calibration {
-        camera,
-        stations: stations.len(),
+        camera: CameraMount::of(mount, x),
+        stations: agree.len(),
+        rejected,
         rotation_rms_deg,
         translation_rms_mm,
     })
+}
+
+/// A station agrees with a calibration when the part pose it implies is within this of the
+/// common one: far above a pose estimate's error (a degree, a millimetre or two, times the
+/// lever of the camera's distance), far below a pose flipped onto a near-symmetry.
+const AGREE_DEG: f64 = 5.0;
+const AGREE_MM: f64 = 20.0;
+
+/// The stations that agree with `x` and `y`: within `AGREE_DEG` and `AGREE_MM`, and with
+/// `within` (the set they were fitted to) within three times its median disagreement, no
+/// tighter than `TIGHT_DEG` and `TIGHT_MM`.
+fn agreeing(
+    p: &[Isometry3<f64>],
+    q: &[Isometry3<f64>],
+    x: &Isometry3<f64>,
+    y: &Isometry3<f64>,
+    within: Option<&[usize]>,
+) -> Vec<usize> {
+    let off: Vec<(f64, f64)> = implied(p, q, x)
+        .iter()
+        .map(|yi| {
+            let e = y.inverse() * yi;
+            (
+                e.rotation.angle().to_degrees(),
+                e.translation.vector.norm() * 1e3,
+            )
+        })
+        .collect();
+    let (mut deg, mut mm) = (AGREE_DEG, AGREE_MM);
+    if let Some(set) = within {
+        let median = |f: &dyn Fn(&(f64, f64)) -> f64| {
+            let mut v: Vec<f64> = set.iter().map(|&i| f(&off[i])).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        deg = deg.min((3.0 * median(&|o| o.0)).max(TIGHT_DEG));
+        mm = mm.min((3.0 * median(&|o| o.1)).max(TIGHT_MM));
+    }
+    (0..off.len())
+        .filter(|&i| off[i].0 < deg && off[i].1 < mm)
+        .collect()
+}
+
+/// The tightest agreement asked of a station after the refinement.
+const TIGHT_DEG: f64 = 0.5;
+const TIGHT_MM: f64 = 2.0;
+
+/// The largest set of stations that agree on one calibration: each triple's closed form (all
+/// of them up to 14 stations, 400 drawn at random beyond) and all stations' closed form are
+/// tried, the one most stations agree with wins. One pose flipped onto a near-symmetry of the
+/// part (a gear upside down) would otherwise pull every station's solution off.
+fn consensus(p: &[Isometry3<f64>], q: &[Isometry3<f64>]) -> Result<Vec<usize>, HandEyeError> {
+    let n = p.len();
+    let mut triples: Vec<[usize; 3]> = Vec::new();
+    if n <= 14 {
+        for a in 0..n {
+            for b in a + 1..n {
+                for c in b + 1..n {
+                    triples.push([a, b, c]);
+                }
+            }
+        }
+    } else {
+        let mut rng = crate::rng::Rng::new(n as u64);
+        while triples.len() < 400 {
+            let (a, b, c) = (rng.below(n), rng.below(n), rng.below(n));
+            if a != b && b != c && a != c {
+                triples.push([a, b, c]);
+            }
+        }
+    }
+    let mut best: Option<Vec<usize>> = park_martin(p, q).ok().map(|x| {
+        let y = mean(&implied(p, q, &x));
+        agreeing(p, q, &x, &y, None)
+    });
+    for t in triples {
+        let (pt, qt): (Vec<_>, Vec<_>) = t.iter().map(|&i| (p[i], q[i])).unzip();
+        let Ok(x) = park_martin(&pt, &qt) else {
+            continue;
+        };
+        let y = mean(&implied(&pt, &qt, &x));
+        let agree = agreeing(p, q, &x, &y, None);
+        if best.as_ref().is_none_or(|b| agree.len() > b.len()) {
+            best = Some(agree);
+        }
+    }
+    match best {
+        Some(b) if b.len() >= 3 => Ok(b),
+        Some(b) => Err(HandEyeError::Disagree {
+            agreeing: b.len(),
+            of: n,
+        }),
+        None => Err(HandEyeError::Degenerate),
+    }
 }
 
 /// `P_j⁻¹ P_i · X = X · Q_j Q_i⁻¹` for every pair: the closed form.
@@ -287,28 +393,37 @@ pub fn read_stations(
     Ok(out)
 }
 
-/// The file in the state folder that holds the saved eye-to-hand calibration.
+/// The file in the state folder that holds the saved calibration.
 pub const STORED: &str = "handeye.json";
 
+/// `handeye.json`: the camera's pose in the base (eye-to-hand) or in the flange (eye-in-hand).
+/// Files of the first version have no `mount` and name the pose `camera_in_base_…`.
 #[derive(serde::Serialize, serde::Deserialize)]
 struct Stored {
-    camera_in_base_translation_mm: [f64; 3],
-    camera_in_base_quaternion_wxyz: [f64; 4],
+    #[serde(default = "eye_to_hand")]
+    mount: String,
+    #[serde(alias = "camera_in_base_translation_mm")]
+    camera_translation_mm: [f64; 3],
+    #[serde(alias = "camera_in_base_quaternion_wxyz")]
+    camera_quaternion_wxyz: [f64; 4],
     stations: usize,
     translation_rms_mm: f64,
     rotation_rms_deg: f64,
 }
 
-/// Saves an eye-to-hand calibration atomically as `dir/handeye.json` (the previous one stays
-/// whole if this fails).
+fn eye_to_hand() -> String {
+    Mount::EyeToHand.name().into()
+}
+
+/// Saves a calibration atomically as `dir/handeye.json` (the previous one stays whole if this
+/// fails).
 pub fn save(dir: &std::path::Path, cal: &Calibration) -> Result<(), String> {
-    let CameraMount::InBase(pose) = cal.camera else {
-        return Err("only an eye-to-hand calibration is stored".into());
-    };
-    let (t, q) = (pose.translation() * 1e3, pose.rotation());
+    let iso = cal.camera.isometry();
+    let (t, q) = (iso.translation.vector * 1e3, iso.rotation);
     let stored = Stored {
-        camera_in_base_translation_mm: [t.x, t.y, t.z],
-        camera_in_base_quaternion_wxyz: [q.w, q.i, q.j, q.k],
+        mount: cal.camera.mount().name().into(),
+        camera_translation_mm: [t.x, t.y, t.z],
+        camera_quaternion_wxyz: [q.w, q.i, q.j, q.k],
         stations: cal.stations,
         translation_rms_mm: cal.translation_rms_mm,
         rotation_rms_deg: cal.rotation_rms_deg,
@@ -320,8 +435,8 @@ pub fn save(dir: &std::path::Path, cal: &Calibration) -> Result<(), String> {
         .map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// The camera's pose in the base saved in `dir` (`None` when nothing is saved there).
-pub fn load(dir: &std::path::Path) -> Result<Option<PoseBc>, String> {
+/// The camera's pose saved in `dir` (`None` when nothing is saved there).
+pub fn load(dir: &std::path::Path) -> Result<Option<CameraMount>, String> {
     let path = dir.join(STORED);
     let text = match std::fs::read(&path) {
         Ok(t) => t,
@@ -330,15 +445,25 @@ pub fn load(dir: &std::path::Path) -> Result<Option<PoseBc>, String> {
     };
     let s: Stored =
         serde_json::from_slice(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let [w, x, y, z] = s.camera_in_base_quaternion_wxyz;
+    let mount = Mount::from_name(&s.mount).ok_or_else(|| {
+        format!(
+            "{}: mount {:?}: eye_to_hand or eye_in_hand",
+            path.display(),
+            s.mount
+        )
+    })?;
+    let [w, x, y, z] = s.camera_quaternion_wxyz;
     let q = nalgebra::Quaternion::new(w, x, y, z);
-    let t = s.camera_in_base_translation_mm;
+    let t = s.camera_translation_mm;
     if (q.norm() - 1.0).abs() > 1e-3 || t.iter().any(|v| !v.is_finite()) {
         return Err(format!("{}: not a pose", path.display()));
     }
-    Ok(Some(PoseBc::from_parts(
-        UnitQuaternion::from_quaternion(q),
-        Vector3::new(t[0], t[1], t[2]) * 1e-3,
+    Ok(Some(CameraMount::of(
+        mount,
+        Isometry3::from_parts(
+            Translation3::from(Vector3::new(t[0], t[1], t[2]) * 1e-3),
+            UnitQuaternion::from_quaternion(q),
+        ),
     )))
 }
 
@@ -415,11 +540,7 @@ mod tests {
     }
 
     fn error(cal: &Calibration, x: &Isometry3<f64>) -> (f64, f64) {
-        let got = match cal.camera {
-            CameraMount::InBase(p) => *p.isometry(),
-            CameraMount::InFlange(p) => *p.isometry(),
-        };
-        let e = x.inverse() * got;
+        let e = x.inverse() * cal.camera.isometry();
         (
             e.translation.vector.norm() * 1e3,
             e.rotation.angle().to_degrees(),
@@ -475,22 +596,68 @@ mod tests {
         }
     }
 
+    /// Two of ten stations with the part seen upside down (turned half a turn about an axis
+    /// of its own): left out, and the rest give the exact transform. When no three stations
+    /// agree, no calibration.
+    #[test]
+    fn stations_that_disagree_are_left_out() {
+        let mut rng = Rng::new(5);
+        for mount in [Mount::EyeToHand, Mount::EyeInHand] {
+            let (x, y) = truth(&mut rng);
+            let mut s = stations(mount, 10, &x, &y, (0.0, 0.0), &mut rng);
+            for (i, axis) in [(3, Vector3::x()), (7, Vector3::y())] {
+                let flipped = *s[i].object_in_camera.isometry()
+                    * Isometry3::rotation(axis * std::f64::consts::PI);
+                s[i].object_in_camera = PoseCo::from_isometry(flipped);
+            }
+            let cal = calibrate(mount, &s).unwrap();
+            assert_eq!(cal.rejected, vec![3, 7], "{mount:?}");
+            assert_eq!(cal.stations, 8);
+            let (mm, deg) = error(&cal, &x);
+            assert!(mm < 1e-6 && deg < 1e-6, "{mount:?}: {mm} mm {deg}°");
+        }
+        // Two stations agreeing at most: refused.
+        let (x, y) = truth(&mut rng);
+        let mut s = stations(Mount::EyeToHand, 4, &x, &y, (0.0, 0.0), &mut rng);
+        for (i, st) in s.iter_mut().enumerate().skip(1) {
+            let axis = [Vector3::x(), Vector3::y(), Vector3::z()][i - 1];
+            st.object_in_camera = PoseCo::from_isometry(
+                *st.object_in_camera.isometry() * Isometry3::rotation(axis * 2.0),
+            );
+        }
+        assert!(matches!(
+            calibrate(Mount::EyeToHand, &s),
+            Err(HandEyeError::Disagree { .. })
+        ));
+    }
+
     #[test]
     fn a_saved_calibration_loads_back_and_a_bad_file_is_named() {
         let dir = std::env::temp_dir().join(format!("superpose-handeye-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(load(&dir), Ok(None), "nothing saved");
         let mut rng = Rng::new(4);
-        let (x, y) = truth(&mut rng);
-        let cal = calibrate(
-            Mount::EyeToHand,
-            &stations(Mount::EyeToHand, 6, &x, &y, (0.0, 0.0), &mut rng),
+        for mount in [Mount::EyeToHand, Mount::EyeInHand] {
+            let (x, y) = truth(&mut rng);
+            let cal = calibrate(mount, &stations(mount, 6, &x, &y, (0.0, 0.0), &mut rng)).unwrap();
+            save(&dir, &cal).unwrap();
+            let back = load(&dir).unwrap().unwrap();
+            assert_eq!(back.mount(), mount);
+            let e = cal.camera.isometry().inverse() * back.isometry();
+            assert!(e.translation.vector.norm() < 1e-12 && e.rotation.angle() < 1e-9);
+        }
+        // A file of the first version (eye-to-hand only, no mount).
+        std::fs::write(
+            dir.join(STORED),
+            r#"{"camera_in_base_translation_mm": [800, -200, 1100],
+                "camera_in_base_quaternion_wxyz": [0, 1, 0, 0],
+                "stations": 6, "translation_rms_mm": 0.2, "rotation_rms_deg": 0.03}"#,
         )
         .unwrap();
-        save(&dir, &cal).unwrap();
-        let back = load(&dir).unwrap().unwrap();
-        let (mm, deg) = error(&cal, back.isometry());
-        assert!(mm < 1e-9 && deg < 1e-9, "{mm} mm {deg}°");
+        let CameraMount::InBase(p) = load(&dir).unwrap().unwrap() else {
+            panic!("an eye-to-hand calibration");
+        };
+        assert!((p.translation() - Vector3::new(0.8, -0.2, 1.1)).norm() < 1e-12);
         std::fs::write(dir.join(STORED), "{").unwrap();
         let e = load(&dir).unwrap_err();
         assert!(e.contains("handeye.json"), "{e}");
