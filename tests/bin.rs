@@ -123,3 +123,41 @@ fn a_trigger_finds_the_free_parts_of_a_bin_and_no_wrong_pose() {
         "{found} of {present} present parts found"
     );
 }
+
+/// `[trigger] near_mm`: a preferred point (here the centre of the part a trigger ranked last)
+/// puts the part there first, the others after it by their own pickability.
+#[test]
+fn a_preferred_point_puts_the_part_there_first() {
+    use std::sync::Arc;
+    use superpose::pipeline::{Pipeline, Preference, Settings};
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let frame = sim(p, 2).frame(0).rgbd();
+    let model = superpose::pose::PoseModel::new(
+        Arc::new(gear),
+        &superpose::mesh::symmetry::SymmetrySpec::Auto,
+    );
+    let (estimator, segmenter, matcher) = superpose::assemble::stages(None).unwrap();
+    let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, Settings::default());
+    let centre =
+        |f: &superpose::pipeline::Found| f.pose.transform_point(&nalgebra::Point3::origin());
+    let plain = pipeline.find_instances(&frame, 12, None);
+    assert!(plain.found.len() >= 3, "{} parts", plain.found.len());
+    let last = centre(plain.found.last().unwrap());
+    let prefer = Preference {
+        point: last,
+        radius_m: 0.1,
+    };
+    let near = pipeline.find_instances(&frame, 12, Some(&prefer));
+    assert_eq!(near.found.len(), plain.found.len());
+    assert!(
+        (centre(&near.found[0]) - last).norm() < 0.01,
+        "the part at the point first: {:?}",
+        near.found.iter().map(centre).collect::<Vec<_>>()
+    );
+    assert!(
+        near.found
+            .windows(2)
+            .all(|w| w[0].pickability >= w[1].pickability)
+    );
+}

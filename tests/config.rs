@@ -132,7 +132,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 18] = [
+    let cases: [(&str, &str, &str, usize); 19] = [
         (
             "convention = \"fanuc_wpr\"",
             "convention = \"fanuc_wpr\"\nmount = \"wrist\"",
@@ -218,6 +218,12 @@ fn errors_name_file_line_and_key() {
             "[enroll]",
             "[trigger]\nmode = \"trigger\"\nmax_instances = 0\n\n[enroll]",
             "trigger.max_instances",
+            15,
+        ),
+        (
+            "[enroll]",
+            "[trigger]\nmode = \"trigger\"\nnear_radius_mm = 100\n\n[enroll]",
+            "trigger.near_radius_mm",
             15,
         ),
         (

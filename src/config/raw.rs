@@ -62,6 +62,10 @@ pub struct RawTrigger {
     pub mode: Option<String>,
     /// Most parts one trigger finds.
     pub max_instances: Option<u32>,
+    /// The point the parts given first are nearest, camera frame, mm.
+    pub near_mm: Option<[f64; 3]>,
+    /// Beyond this from `near_mm` a part's pickability counts half, mm.
+    pub near_radius_mm: Option<f64>,
 }
 
 /// One `[[pick]]`.

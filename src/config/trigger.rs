@@ -23,7 +23,12 @@ pub struct TriggerConfig {
     pub mode: Mode,
     /// Most parts one trigger finds (`max_instances`, 1–64).
     pub max_instances: usize,
+    /// Parts near this point first (`near_mm`, `near_radius_mm`).
+    pub prefer: Option<crate::pipeline::Preference>,
 }
+
+/// Default of `near_radius_mm`.
+pub const NEAR_RADIUS_MM: f64 = 300.0;
 
 /// Default of `max_instances`.
 pub const MAX_INSTANCES: usize = 8;
@@ -33,6 +38,7 @@ impl Default for TriggerConfig {
         TriggerConfig {
             mode: Mode::Continuous,
             max_instances: MAX_INSTANCES,
+            prefer: None,
         }
     }
 }
@@ -51,8 +57,27 @@ pub(super) fn check(ck: &Checker, t: &RawTrigger) -> Result<TriggerConfig, Confi
         1.0,
         64.0,
     )? as usize;
+    let radius = ck.in_range(
+        S,
+        "near_radius_mm",
+        t.near_radius_mm.unwrap_or(NEAR_RADIUS_MM),
+        1.0,
+        10_000.0,
+    )?;
+    let prefer = match t.near_mm {
+        None if t.near_radius_mm.is_some() => {
+            return Err(ck.err(S, "near_radius_mm", "needs near_mm"));
+        }
+        None => None,
+        Some(p) if p.iter().all(|v| v.is_finite()) => Some(crate::pipeline::Preference {
+            point: nalgebra::Point3::new(p[0], p[1], p[2]) * 1e-3,
+            radius_m: radius * 1e-3,
+        }),
+        Some(_) => return Err(ck.err(S, "near_mm", "must be [x, y, z] of finite numbers")),
+    };
     Ok(TriggerConfig {
         mode,
         max_instances,
+        prefer,
     })
 }

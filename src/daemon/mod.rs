@@ -252,6 +252,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             state_dir: config.state_dir.clone(),
             mode: config.trigger.mode,
             max_instances: config.trigger.max_instances,
+            prefer: config.trigger.prefer,
             trigger: Default::default(),
             trigger_fresh: false,
             recipes,

@@ -153,7 +153,9 @@ impl Worker {
         {
             self.alive.begin_step(self.clock.now());
             let t0 = Instant::now();
-            let result = self.pipeline.find_instances(frame, self.max_instances);
+            let result =
+                self.pipeline
+                    .find_instances(frame, self.max_instances, self.prefer.as_ref());
             let time_ms = t0.elapsed().as_secs_f64() * 1e3;
             self.alive.end_step();
             tracing::info!(

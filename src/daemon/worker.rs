@@ -59,6 +59,8 @@ pub(super) struct Worker {
     pub(super) mode: crate::config::Mode,
     /// Most parts one trigger finds.
     pub(super) max_instances: usize,
+    /// Parts near this point first (`[trigger] near_mm`).
+    pub(super) prefer: Option<crate::pipeline::Preference>,
     /// The trigger under way and the last one's parts.
     pub(super) trigger: super::trigger::TriggerRun,
     /// A trigger or a "next" put a new part into the pose registers this turn.

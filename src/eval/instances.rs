@@ -103,7 +103,7 @@ pub fn run(opts: &EvalOptions, max: usize) -> Result<InstancesReport, EvalError>
     for im in scene.image_ids() {
         let frame = scene.read_frame(im)?;
         let start = Instant::now();
-        let result = pipeline.find_instances(&frame, max);
+        let result = pipeline.find_instances(&frame, max, None);
         let time_ms = start.elapsed().as_secs_f64() * 1e3;
         let truths: Vec<(PoseCo, f64)> = scene
             .gt
@@ -121,7 +121,7 @@ pub fn run(opts: &EvalOptions, max: usize) -> Result<InstancesReport, EvalError>
             let h = result
                 .plane
                 .map_or(0.0, |plane| height_above(&plane, &points, p));
-            pickability(*v, h / d, 1.0)
+            pickability(*v, h / d, 1.0, None)
         };
         let mut taken = vec![false; truths.len()];
         let (mut right, mut wrong) = (0, 0);

@@ -7,7 +7,9 @@
 //! confidence`, where `visible` is the fraction of the pose's silhouette not covered by
 //! something in front (a part under another is not picked first), `height` the part's top
 //! above the support plane over its diameter (capped at 1: the top of a pile first), and
-//! `confidence` the published confidence.
+//! `confidence` the published confidence. With a preferred point (`[trigger] near_mm`, e.g.
+//! the middle of the bin, away from its walls, or where the robot reaches best) it is scaled
+//! by `1 − 0.5 · min(1, distance / radius)`: a part at the radius or beyond counts half.
 
 use std::time::Instant;
 
@@ -26,6 +28,8 @@ const PICK_VISIBLE: f64 = 0.4;
 const PICK_HEIGHT: f64 = 0.4;
 /// Weight of the confidence.
 const PICK_CONFIDENCE: f64 = 0.2;
+/// What a part at the preferred point's radius or beyond loses of its pickability.
+const PICK_FAR: f64 = 0.5;
 /// Two poses whose centres are closer than this (diameters) are one part.
 const SAME_PART: f64 = 0.5;
 /// Most regions registered per trigger, in multiples of the instances asked for.
@@ -65,10 +69,33 @@ pub struct Instances {
     pub timings: Timings,
 }
 
+/// Where the parts a trigger should give first are (`[trigger] near_mm`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Preference {
+    /// The point, camera frame, metres.
+    pub point: Point3<f64>,
+    /// Beyond this distance from it a part counts half, metres.
+    pub radius_m: f64,
+}
+
 /// Pickability 0..1 (module documentation) of a part `visible` 0..1, its top `height` part
-/// diameters above the support, posed with `confidence`.
-pub fn pickability(visible: f64, height: f64, confidence: f64) -> f64 {
-    PICK_VISIBLE * visible + PICK_HEIGHT * height.clamp(0.0, 1.0) + PICK_CONFIDENCE * confidence
+/// diameters above the support, posed with `confidence`, `distance` metres from the
+/// preferred point when there is one.
+pub fn pickability(
+    visible: f64,
+    height: f64,
+    confidence: f64,
+    near: Option<(f64, &Preference)>,
+) -> f64 {
+    let base = PICK_VISIBLE * visible
+        + PICK_HEIGHT * height.clamp(0.0, 1.0)
+        + PICK_CONFIDENCE * confidence;
+    match near {
+        Some((distance, pref)) => {
+            base * (1.0 - PICK_FAR * (distance / pref.radius_m.max(1e-6)).min(1.0))
+        }
+        None => base,
+    }
 }
 
 /// The highest of the model's `points` at `pose` above `plane`, metres.
@@ -81,8 +108,14 @@ pub fn height_above(plane: &Plane, points: &[Point3<f32>], pose: &PoseCo) -> f64
 
 impl Pipeline {
     /// Every instance of the part in `frame`, at most `max`, verified and ranked (module
-    /// documentation). Independent of tracking: the pipeline's phase and track are untouched.
-    pub fn find_instances(&mut self, frame: &RgbdFrame, max: usize) -> Instances {
+    /// documentation), nearest `prefer` first when given. Independent of tracking: the
+    /// pipeline's phase and track are untouched.
+    pub fn find_instances(
+        &mut self,
+        frame: &RgbdFrame,
+        max: usize,
+        prefer: Option<&Preference>,
+    ) -> Instances {
         self.window = None;
         let mut out = Instances::default();
         let d = self.model.diameter_m;
@@ -136,7 +169,12 @@ impl Pipeline {
                 evidence: e,
                 visible,
                 height_m,
-                pickability: pickability(visible, height_m.unwrap_or(0.0) / d, confidence),
+                pickability: pickability(
+                    visible,
+                    height_m.unwrap_or(0.0) / d,
+                    confidence,
+                    prefer.map(|p| ((centre - p.point).norm(), p)),
+                ),
             });
         }
         out.found

@@ -44,7 +44,7 @@ use crate::pose::{Candidate, PoseEstimator, PoseModel};
 use crate::render::Renderer;
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
-pub use instances::{Found, Instances, height_above, pickability};
+pub use instances::{Found, Instances, Preference, height_above, pickability};
 use supervisor::Supervisor;
 pub use supervisor::{LossReason, Settings, Verdict};
 
