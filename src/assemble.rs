@@ -35,9 +35,6 @@ pub enum AssembleError {
         /// What the camera said.
         error: CameraError,
     },
-    /// A V4L2 camera without `camera.intrinsics`.
-    #[error("{}: camera.intrinsics is required for v4l2", .0.display())]
-    NoIntrinsics(PathBuf),
 }
 
 /// Prompts the matcher returns per frame: a part among same-coloured look-alikes may rank
@@ -116,33 +113,11 @@ pub fn source(config: &Config, clock: Arc<dyn Clock>) -> Result<SourceFactory, A
                     .map(|s| Box::new(s) as Box<dyn RgbdSource>)
             }))
         }
-        CameraSource::V4l2 {
-            device,
-            depth_device,
-            format,
-            depth_scale_m,
-        } => {
-            let k = config
-                .camera
-                .intrinsics
-                .ok_or_else(|| AssembleError::NoIntrinsics(config.file.clone()))?;
-            let (w, h) = config.camera.size.unwrap_or((640, 480));
-            let intrinsics = crate::geometry::Intrinsics::new(k[0], k[1], k[2], k[3], w, h);
-            let (device, depth_device, format) =
-                (device.clone(), depth_device.clone(), format.clone());
-            let (size, fps, scale) = (config.camera.size, config.camera.fps, *depth_scale_m);
+        CameraSource::V4l2(settings) => {
+            let (settings, fps) = (settings.as_ref().clone(), config.camera.fps);
             // A camera that is not plugged in yet is retried with backoff (error code 1).
             Ok(Box::new(move || {
-                crate::camera::v4l2::open(
-                    &device,
-                    &depth_device,
-                    &format,
-                    size,
-                    fps,
-                    scale,
-                    intrinsics,
-                    clock.clone(),
-                )
+                crate::camera::v4l2::open(&settings, fps, clock.clone())
             }))
         }
     }

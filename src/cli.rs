@@ -442,8 +442,18 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 "{}: ok (camera {}, mesh {}, modbus {}, state {}{stages})",
                 file.display(),
                 match &c.camera.source {
-                    superpose::config::CameraSource::V4l2 { device, .. } =>
-                        format!("v4l2 {device}"),
+                    superpose::config::CameraSource::V4l2(v) => format!(
+                        "v4l2 {} {} + {} {}{}",
+                        v.device,
+                        v.format,
+                        v.depth_device,
+                        v.depth_format,
+                        if v.depth_sensor.is_some() {
+                            ", registered here"
+                        } else {
+                            ""
+                        }
+                    ),
                     superpose::config::CameraSource::Replay { scene_dir, .. } =>
                         format!("replay {}", scene_dir.display()),
                 },

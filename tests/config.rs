@@ -8,7 +8,12 @@ use superpose::mesh::symmetry::SymmetrySpec;
 
 #[test]
 fn example_files_have_only_known_keys() {
-    for name in ["demo.toml", "realsense.toml", "bop-replay.toml"] {
+    for name in [
+        "demo.toml",
+        "realsense.toml",
+        "kinect.toml",
+        "bop-replay.toml",
+    ] {
         let p = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("config")
             .join(name);
@@ -323,4 +328,86 @@ fn recipes_are_parts_with_their_own_state_folders() {
     let none = good.replacen(one_part, "", 1);
     let e = config::parse(&file, &none).unwrap_err();
     assert!(e.reason.contains("[object]"), "{e}");
+}
+
+/// The camera examples parse into what they say: the RealSense's Z16 depth registered here
+/// from its depth sensor 14.7 mm to the colour sensor's left, the Kinect's Y10B disparity with
+/// its model and both lenses. Bad camera keys name themselves.
+#[test]
+fn camera_examples_register_depth_on_the_host() {
+    use superpose::camera::v4l2::DepthEncoding;
+    use superpose::config::CameraSource;
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("part.stl"), "solid x\nendsolid x\n").unwrap();
+    let example = |name: &str| {
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("config")
+                .join(name),
+        )
+        .unwrap()
+        .replace("/etc/superpose/gear.stl", "part.stl")
+        .replace("/var/lib/superpose", "state");
+        (tmp.path().join(name), text)
+    };
+    let (file, text) = example("realsense.toml");
+    let c = config::parse(&file, &text).unwrap();
+    let CameraSource::V4l2(v) = &c.camera.source else {
+        panic!("v4l2");
+    };
+    assert_eq!(
+        (v.format.as_str(), v.depth_format.as_str()),
+        ("YUYV", "Z16")
+    );
+    assert_eq!(v.depth_encoding, DepthEncoding::Depth { scale_m: 0.001 });
+    let (depth, pose) = v.depth_sensor.expect("registered on the host");
+    assert_eq!(depth.intrinsics.fx, 385.4);
+    assert!((pose.translation.vector.x + 0.0147).abs() < 1e-12);
+    let (file, text) = example("kinect.toml");
+    let c = config::parse(&file, &text).unwrap();
+    let CameraSource::V4l2(v) = &c.camera.source else {
+        panic!("v4l2");
+    };
+    assert_eq!(
+        (v.format.as_str(), v.depth_format.as_str()),
+        ("GRBG", "Y10B")
+    );
+    assert!(matches!(
+        v.depth_encoding,
+        DepthEncoding::KinectDisparity { invalid: 1023, .. }
+    ));
+    assert!(!v.color.distortion.is_none());
+    assert!(!v.depth_sensor.unwrap().0.distortion.is_none());
+    for (from, to, key) in [
+        (
+            "depth_format = \"Y10B\"",
+            "depth_format = \"Y12\"",
+            "camera.depth_format",
+        ),
+        (
+            "depth_encoding = \"kinect_disparity\"",
+            "depth_encoding = \"depth\"",
+            "camera.kinect_disparity",
+        ),
+        (
+            "distortion = [-0.2639, 0.9992, -0.00076, 0.00504, -1.3046]",
+            "distortion = [-0.2639, 0.9992]",
+            "camera.depth_sensor.distortion",
+        ),
+        (
+            "rotation_wxyz = [1.0, 0.0, 0.0, 0.0]",
+            "rotation_wxyz = [2.0, 0.0, 0.0, 0.0]",
+            "camera.depth_sensor.rotation_wxyz",
+        ),
+        ("width = 640\nheight = 480\nfps", "fps", "camera.width"),
+    ] {
+        let bad = text.replacen(from, to, 1);
+        assert_ne!(bad, text, "{from}");
+        let e = config::parse(&file, &bad).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains(key) && msg.contains("kinect.toml") && !msg.contains('\n'),
+            "{to}: {msg}"
+        );
+    }
 }

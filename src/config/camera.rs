@@ -5,22 +5,16 @@ use std::time::Duration;
 
 use super::ConfigError;
 use super::check::Checker;
-use super::raw::RawCamera;
+use super::raw::{RawCamera, RawDepthSensor};
+use crate::camera::register::Sensor;
+use crate::camera::v4l2::{COLOR_FORMATS, DEPTH_FORMATS, DepthEncoding, Settings};
+use crate::geometry::{Distortion, Intrinsics};
 
 /// Where frames come from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CameraSource {
-    /// A V4L2 RGB-D camera (RealSense D4xx, Kinect) as colour and Z16 depth nodes.
-    V4l2 {
-        /// Colour node.
-        device: String,
-        /// Depth node.
-        depth_device: String,
-        /// Colour FourCC.
-        format: String,
-        /// Metres per Z16 unit.
-        depth_scale_m: f64,
-    },
+    /// A V4L2 RGB-D camera (RealSense D4xx, Orbbec, Kinect v1) as colour and depth nodes.
+    V4l2(Box<crate::camera::v4l2::Settings>),
     /// A BOP scene replayed (or an hw_sim scene, `sim`).
     Replay {
         /// Scene folder.
@@ -52,8 +46,17 @@ pub struct CameraConfig {
 const S: &str = "camera";
 
 pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigError> {
+    let size = match (c.width, c.height) {
+        (Some(w), Some(h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => Some((w, h)),
+        (None, None) => None,
+        _ => return Err(ck.err(S, "width", "width and height go together, 16..=8192")),
+    };
+    let intrinsics = match c.intrinsics {
+        Some(k) => Some(pinhole(ck, S, k)?),
+        None => None,
+    };
     let source = match c.source.as_str() {
-        "v4l2" => v4l2(ck, c)?,
+        "v4l2" => v4l2(ck, c, size, intrinsics)?,
         "bop" | "sim" => {
             let dataset = c
                 .dataset
@@ -77,29 +80,7 @@ pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigE
         }
         other => return Err(ck.err(S, "source", format!("{other:?} is not v4l2, bop or sim"))),
     };
-    let size = match (c.width, c.height) {
-        (Some(w), Some(h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => Some((w, h)),
-        (None, None) => None,
-        _ => return Err(ck.err(S, "width", "width and height go together, 16..=8192")),
-    };
     let fps = ck.in_range(S, "fps", c.fps.unwrap_or(30.0), 1.0, 240.0)?;
-    if matches!(source, CameraSource::V4l2 { .. }) && c.intrinsics.is_none() {
-        // V4L2 reports no calibration, and a guessed focal length gives a wrong pose.
-        return Err(ck.err(
-            S,
-            "intrinsics",
-            "v4l2 needs intrinsics = [fx, fy, cx, cy] of the colour image (from the camera's calibration, e.g. `rs-enumerate-devices -c`)",
-        ));
-    }
-    if let Some(k) = c.intrinsics
-        && !(k.iter().all(|v| v.is_finite()) && k[0] > 0.0 && k[1] > 0.0)
-    {
-        return Err(ck.err(
-            S,
-            "intrinsics",
-            "needs [fx, fy, cx, cy] with positive focal lengths",
-        ));
-    }
     let stale_ms = ck.in_range(
         S,
         "stale_ms",
@@ -111,12 +92,43 @@ pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigE
         source,
         size,
         fps,
-        intrinsics: c.intrinsics,
+        intrinsics,
         stale: Duration::from_millis(stale_ms as u64),
     })
 }
 
-fn v4l2(ck: &Checker, c: &RawCamera) -> Result<CameraSource, ConfigError> {
+/// `[fx, fy, cx, cy]` with finite values and positive focal lengths.
+fn pinhole(ck: &Checker, section: &str, k: [f64; 4]) -> Result<[f64; 4], ConfigError> {
+    if k.iter().all(|v| v.is_finite()) && k[0] > 0.0 && k[1] > 0.0 {
+        Ok(k)
+    } else {
+        Err(ck.err(
+            section,
+            "intrinsics",
+            "needs [fx, fy, cx, cy] with positive focal lengths",
+        ))
+    }
+}
+
+fn lens(ck: &Checker, section: &str, d: &Option<Vec<f64>>) -> Result<Distortion, ConfigError> {
+    match d {
+        None => Ok(Distortion::default()),
+        Some(c) => Distortion::from_slice(c).ok_or_else(|| {
+            ck.err(
+                section,
+                "distortion",
+                "must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3] of finite numbers",
+            )
+        }),
+    }
+}
+
+fn v4l2(
+    ck: &Checker,
+    c: &RawCamera,
+    size: Option<(u32, u32)>,
+    intrinsics: Option<[f64; 4]>,
+) -> Result<CameraSource, ConfigError> {
     let device = c
         .device
         .clone()
@@ -124,21 +136,125 @@ fn v4l2(ck: &Checker, c: &RawCamera) -> Result<CameraSource, ConfigError> {
     let depth_device = c
         .depth_device
         .clone()
-        .ok_or_else(|| ck.err(S, "source", "v4l2 needs `depth_device` (the Z16 node)"))?;
+        .ok_or_else(|| ck.err(S, "source", "v4l2 needs `depth_device` (the depth node)"))?;
     let format = ck
-        .choice(S, "format", c.format.as_deref(), &["YUYV", "MJPG", "RGB3"])?
+        .choice(S, "format", c.format.as_deref(), &COLOR_FORMATS)?
         .to_string();
-    let depth_scale_m = ck.in_range(
+    let depth_format = ck
+        .choice(S, "depth_format", c.depth_format.as_deref(), &DEPTH_FORMATS)?
+        .to_string();
+    let depth_encoding = match ck.choice(
         S,
-        "depth_scale_m",
-        c.depth_scale_m.unwrap_or(0.001),
-        1e-6,
-        0.1,
-    )?;
-    Ok(CameraSource::V4l2 {
+        "depth_encoding",
+        c.depth_encoding.as_deref(),
+        &["depth", "kinect_disparity"],
+    )? {
+        "kinect_disparity" => {
+            let model = if depth_format == "Y10B" {
+                DepthEncoding::KINECT_10BIT
+            } else {
+                DepthEncoding::KINECT_11BIT
+            };
+            match (model, c.kinect_disparity) {
+                (_, Some([a, b])) if !(a.is_finite() && b.is_finite() && a != 0.0) => {
+                    return Err(ck.err(S, "kinect_disparity", "must be [a, b], finite, a not 0"));
+                }
+                (DepthEncoding::KinectDisparity { invalid, .. }, Some([a, b])) => {
+                    DepthEncoding::KinectDisparity { a, b, invalid }
+                }
+                (m, _) => m,
+            }
+        }
+        _ => {
+            if c.kinect_disparity.is_some() {
+                return Err(ck.err(
+                    S,
+                    "kinect_disparity",
+                    "needs depth_encoding = \"kinect_disparity\"",
+                ));
+            }
+            DepthEncoding::Depth {
+                scale_m: ck.in_range(
+                    S,
+                    "depth_scale_m",
+                    c.depth_scale_m.unwrap_or(0.001),
+                    1e-6,
+                    0.1,
+                )?,
+            }
+        }
+    };
+    // V4L2 reports no calibration, and a guessed focal length gives a wrong pose.
+    let k = intrinsics.ok_or_else(|| {
+        ck.err(
+            S,
+            "intrinsics",
+            "v4l2 needs intrinsics = [fx, fy, cx, cy] of the colour image (from the camera's calibration, e.g. `rs-enumerate-devices -c`)",
+        )
+    })?;
+    let depth_sensor = match &c.depth_sensor {
+        None => None,
+        Some(d) => {
+            if size.is_none() {
+                return Err(ck.err(
+                    S,
+                    "width",
+                    "[camera.depth_sensor] needs the colour size: width and height",
+                ));
+            }
+            Some(depth_sensor(ck, d)?)
+        }
+    };
+    let (w, h) = size.unwrap_or((640, 480));
+    Ok(CameraSource::V4l2(Box::new(Settings {
         device,
         depth_device,
         format,
-        depth_scale_m,
-    })
+        depth_format,
+        depth_encoding,
+        color: Sensor {
+            intrinsics: Intrinsics::new(k[0], k[1], k[2], k[3], w, h),
+            distortion: lens(ck, S, &c.distortion)?,
+        },
+        size,
+        depth_sensor,
+    })))
+}
+
+fn depth_sensor(
+    ck: &Checker,
+    d: &RawDepthSensor,
+) -> Result<(Sensor, nalgebra::Isometry3<f64>), ConfigError> {
+    const D: &str = "camera.depth_sensor";
+    let k = pinhole(ck, D, d.intrinsics)?;
+    for (key, v) in [("width", d.width), ("height", d.height)] {
+        if !(16..=8192).contains(&v) {
+            return Err(ck.err(D, key, "must be 16..=8192"));
+        }
+    }
+    if !d.position_mm.iter().all(|v| v.is_finite()) {
+        return Err(ck.err(D, "position_mm", "must be [x, y, z] of finite numbers"));
+    }
+    let rotation = match d.rotation_wxyz {
+        None => nalgebra::UnitQuaternion::identity(),
+        Some(q) => {
+            let q = nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]);
+            let unit = (q.norm() - 1.0).abs() < 1e-3;
+            if !unit {
+                return Err(ck.err(D, "rotation_wxyz", "must be a unit quaternion [w, x, y, z]"));
+            }
+            nalgebra::UnitQuaternion::from_quaternion(q)
+        }
+    };
+    let p = d.position_mm;
+    Ok((
+        Sensor {
+            intrinsics: Intrinsics::new(k[0], k[1], k[2], k[3], d.width, d.height),
+            distortion: lens(ck, D, &d.distortion)?,
+        },
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(p[0] * 1e-3, p[1] * 1e-3, p[2] * 1e-3),
+            rotation,
+        ),
+    ))
 }

@@ -107,10 +107,20 @@ pub struct RawCamera {
     pub source: String,
     /// V4L2 colour node, e.g. `/dev/video4`.
     pub device: Option<String>,
-    /// V4L2 depth node (Z16).
+    /// V4L2 depth node.
     pub depth_device: Option<String>,
-    /// Colour format: `YUYV`, `MJPG` or `RGB3`.
+    /// Colour format: `YUYV`, `MJPG`, `RGB3` or 8-bit Bayer (`GRBG`, `RGGB`, `GBRG`, `BA81`).
     pub format: Option<String>,
+    /// Depth format: `Z16`, `Y16` or `Y10B`.
+    pub depth_format: Option<String>,
+    /// `depth` (samples × `depth_scale_m`) or `kinect_disparity`.
+    pub depth_encoding: Option<String>,
+    /// A Kinect's disparity model `[a, b]`: z = 1 / (a · d + b) m.
+    pub kinect_disparity: Option<[f64; 2]>,
+    /// The colour lens, `[k1, k2, p1, p2(, k3)]`.
+    pub distortion: Option<Vec<f64>>,
+    /// The depth sensor, when the camera does not register depth to colour itself.
+    pub depth_sensor: Option<RawDepthSensor>,
     /// Width, pixels.
     pub width: Option<u32>,
     /// Height, pixels.
@@ -132,6 +142,24 @@ pub struct RawCamera {
     /// Start again at the end.
     #[serde(rename = "loop")]
     pub looping: Option<bool>,
+}
+
+/// `[camera.depth_sensor]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDepthSensor {
+    /// `[fx, fy, cx, cy]` of the depth image.
+    pub intrinsics: [f64; 4],
+    /// Width of the depth image, pixels.
+    pub width: u32,
+    /// Height of the depth image, pixels.
+    pub height: u32,
+    /// The depth lens, `[k1, k2, p1, p2(, k3)]`.
+    pub distortion: Option<Vec<f64>>,
+    /// The depth sensor's origin in the colour sensor's frame, mm.
+    pub position_mm: [f64; 3],
+    /// Its rotation in the colour sensor's frame, a unit quaternion `[w, x, y, z]`.
+    pub rotation_wxyz: Option<[f64; 4]>,
 }
 
 /// `[object]`.

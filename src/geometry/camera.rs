@@ -6,8 +6,9 @@
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// Pinhole camera intrinsics with the image size they belong to. No lens distortion:
-/// RGB-D cameras deliver rectified, registered images.
+/// Pinhole camera intrinsics with the image size they belong to. No lens distortion: the
+/// pipeline sees an ideal pinhole image (a distorting camera's frames are undistorted and
+/// registered on capture, [`crate::camera::register`], with [`super::Distortion`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
     /// Focal length along x, pixels.

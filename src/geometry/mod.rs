@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod cloud;
 pub mod kdtree;
+pub mod lens;
 pub mod nearest;
 pub mod plane;
 pub mod pose;
@@ -14,6 +15,7 @@ pub mod so3;
 pub use camera::Intrinsics;
 pub use cloud::OrganizedCloud;
 pub use kdtree::KdTree;
+pub use lens::Distortion;
 pub use nearest::NearestGrid;
 pub use pose::{
     Base, Camera, Flange, Frame, Object, Pose, PoseBc, PoseBf, PoseBo, PoseBt, PoseCo, PoseCw,

@@ -294,11 +294,13 @@ fn read_scene(dir: &Path) -> Result<(), String> {
 }
 
 fn v4l2(bytes: &[u8]) -> Result<(), String> {
-    use superpose::camera::v4l2::{StreamFormat, decode_color, decode_z16};
+    use superpose::camera::v4l2::{DepthEncoding, StreamFormat, decode_color, decode_depth};
     if bytes.len() < 8 {
         return Err("short".into());
     }
-    let fourccs = [*b"YUYV", *b"MJPG", *b"RGB3", *b"Z16 ", *b"GREY"];
+    let fourccs = [
+        *b"YUYV", *b"MJPG", *b"RGB3", *b"Z16 ", *b"GREY", *b"GRBG", *b"BA81", *b"Y16 ", *b"Y10B",
+    ];
     let u16_at = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]) as u32;
     let fmt = StreamFormat {
         fourcc: fourccs[bytes[0] as usize % fourccs.len()],
@@ -316,8 +318,13 @@ fn v4l2(bytes: &[u8]) -> Result<(), String> {
         stride: u16_at(6) % 512,
     };
     let buf = &bytes[8..];
-    if fmt.fourcc == *b"Z16 " {
-        decode_z16(&fmt, buf, 0.001).map(drop)
+    if matches!(&fmt.fourcc, b"Z16 " | b"Y16 " | b"Y10B") {
+        let encoding = if bytes[1] & 4 == 0 {
+            DepthEncoding::Depth { scale_m: 0.001 }
+        } else {
+            DepthEncoding::KINECT_10BIT
+        };
+        decode_depth(&fmt, buf, &encoding).map(drop)
     } else {
         decode_color(&fmt, buf).map(drop)
     }

@@ -1,7 +1,9 @@
 //! Decoding V4L2 buffers into images: YUYV (BT.601, limited range), MJPG (with `image`, after
-//! checking the JPEG header's size against the stream), RGB3, and Z16 depth (little-endian
-//! u16 times the depth scale; 0 = no depth). Every buffer's length is checked against its
-//! format before a pixel is read.
+//! checking the JPEG header's size against the stream), RGB3, 8-bit Bayer (GRBG, RGGB, GBRG,
+//! BGGR: a Kinect v1's colour node; bilinear demosaic); depth as Z16 or Y16 (little-endian
+//! u16) or Y10B (10-bit, bit-packed big-endian: a Kinect v1's depth node), each either depth
+//! times a scale (0 = no depth) or a Kinect's disparity (see [`DepthEncoding`]). Every
+//! buffer's length is checked against its format before a pixel is read.
 
 use crate::imaging::DepthImage;
 
@@ -128,28 +130,173 @@ pub fn decode_color(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, S
                 .map_err(|e| format!("MJPG frame: {e}"))?
                 .to_rgb8())
         }
+        b"GRBG" | b"RGGB" | b"GBRG" | b"BA81" => bayer_to_rgb(fmt, buf),
         _ => Err(format!(
-            "colour format {} is not YUYV, MJPG or RGB3",
-            fmt.name()
+            "colour format {} is not {}",
+            fmt.name(),
+            COLOR_FORMATS.join(", ")
         )),
     }
 }
 
-/// Decodes a Z16 buffer (little-endian u16 × `scale_m`; 0 = no depth).
-pub fn decode_z16(fmt: &StreamFormat, buf: &[u8], scale_m: f64) -> Result<DepthImage, String> {
-    if &fmt.fourcc != b"Z16 " {
-        return Err(format!("depth format {} is not Z16", fmt.name()));
+/// The colour FourCCs [`decode_color`] reads (`BA81` is BGGR).
+pub const COLOR_FORMATS: [&str; 7] = ["YUYV", "MJPG", "RGB3", "GRBG", "RGGB", "GBRG", "BA81"];
+
+/// The depth FourCCs [`decode_depth`] reads.
+pub const DEPTH_FORMATS: [&str; 3] = ["Z16", "Y16", "Y10B"];
+
+/// Which colour the Bayer mosaic of `fourcc` has at `(x, y)`: 0 red, 1 green, 2 blue.
+fn bayer_channel(fourcc: &[u8; 4], x: usize, y: usize) -> usize {
+    // The 2×2 tile, row-major: the pattern's name read left to right, top to bottom.
+    let tile: [usize; 4] = match fourcc {
+        b"GRBG" => [1, 0, 2, 1],
+        b"RGGB" => [0, 1, 1, 2],
+        b"GBRG" => [1, 2, 0, 1],
+        _ => [2, 1, 1, 0], // BA81: BGGR
+    };
+    tile[(y % 2) * 2 + x % 2]
+}
+
+/// 8-bit Bayer → RGB, bilinear: each missing colour is the mean of the pixels of that colour
+/// in the 3×3 neighbourhood.
+fn bayer_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, String> {
+    let row = fmt.check_len(buf, 1)?;
+    let (w, h) = (fmt.width as usize, fmt.height as usize);
+    let mut out = image::RgbImage::new(fmt.width, fmt.height);
+    for y in 0..h {
+        for x in 0..w {
+            let mut sum = [0u32; 3];
+            let mut n = [0u32; 3];
+            for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                    let c = bayer_channel(&fmt.fourcc, xx, yy);
+                    sum[c] += buf[yy * row + xx] as u32;
+                    n[c] += 1;
+                }
+            }
+            let own = bayer_channel(&fmt.fourcc, x, y);
+            let rgb: [u8; 3] = std::array::from_fn(|c| {
+                if c == own {
+                    buf[y * row + x]
+                } else {
+                    // None of that colour only in an image one pixel wide or high.
+                    (sum[c] + n[c] / 2).checked_div(n[c]).unwrap_or(0) as u8
+                }
+            });
+            out.put_pixel(x as u32, y as u32, image::Rgb(rgb));
+        }
     }
-    let row = fmt.check_len(buf, 2)?;
-    let mut raw = Vec::with_capacity(fmt.width as usize * fmt.height as usize);
-    for y in 0..fmt.height as usize {
-        let line = &buf[y * row..y * row + 2 * fmt.width as usize];
-        raw.extend(
-            line.chunks_exact(2)
-                .map(|b| u16::from_le_bytes([b[0], b[1]])),
-        );
+    Ok(out)
+}
+
+/// How a depth stream's samples become metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DepthEncoding {
+    /// Depth in units of `scale_m` (RealSense Z16 in mm: 0.001; Orbbec Y16); 0 = no depth.
+    Depth {
+        /// Metres per unit.
+        scale_m: f64,
+    },
+    /// A Kinect v1's disparity `d`: `z = 1 / (a · d + b)` metres (Burrus's model; for the
+    /// 11-bit disparity a = −0.0030711016, b = 3.3309495161), `d ≥ invalid` or a depth outside
+    /// 0.3–10 m = no depth.
+    KinectDisparity {
+        /// Metres⁻¹ per disparity unit.
+        a: f64,
+        /// Metres⁻¹.
+        b: f64,
+        /// The first value that means "no reading" (2047 for 11 bits, 1023 for 10).
+        invalid: u16,
+    },
+}
+
+impl DepthEncoding {
+    /// The Kinect v1 model for the 11-bit disparity (Y16 of libfreenect's 11-bit mode).
+    pub const KINECT_11BIT: DepthEncoding = DepthEncoding::KinectDisparity {
+        a: -0.0030711016,
+        b: 3.3309495161,
+        invalid: 2047,
+    };
+
+    /// The Kinect v1 model for the kernel driver's 10-bit packed mode (Y10B), taken as the
+    /// 11-bit disparity halved: unverified on a device, so `kinect_disparity` sets a and b.
+    pub const KINECT_10BIT: DepthEncoding = DepthEncoding::KinectDisparity {
+        a: -0.0061422032,
+        b: 3.3309495161,
+        invalid: 1023,
+    };
+
+    fn metres(&self, raw: u16) -> f32 {
+        match *self {
+            DepthEncoding::Depth { scale_m } => (raw as f64 * scale_m) as f32,
+            DepthEncoding::KinectDisparity { a, b, invalid } => {
+                if raw >= invalid {
+                    return 0.0;
+                }
+                let z = 1.0 / (a * raw as f64 + b);
+                if (0.3..=10.0).contains(&z) {
+                    z as f32
+                } else {
+                    0.0
+                }
+            }
+        }
     }
-    Ok(DepthImage::from_u16(fmt.width, fmt.height, &raw, scale_m))
+}
+
+/// Decodes a depth buffer: Z16 or Y16 (little-endian u16) or Y10B (10-bit big-endian bit
+/// stream, rows padded to the stride), each sample through `encoding`.
+pub fn decode_depth(
+    fmt: &StreamFormat,
+    buf: &[u8],
+    encoding: &DepthEncoding,
+) -> Result<DepthImage, String> {
+    let (w, h) = (fmt.width as usize, fmt.height as usize);
+    let mut out = DepthImage::new(fmt.width, fmt.height);
+    match &fmt.fourcc {
+        b"Z16 " | b"Y16 " => {
+            let row = fmt.check_len(buf, 2)?;
+            for y in 0..h {
+                let line = &buf[y * row..y * row + 2 * w];
+                for (x, b) in line.chunks_exact(2).enumerate() {
+                    out.data[y * w + x] = encoding.metres(u16::from_le_bytes([b[0], b[1]]));
+                }
+            }
+        }
+        b"Y10B" => {
+            fmt.check_size()?;
+            let packed = (w * 10).div_ceil(8);
+            let row = (fmt.stride as usize).max(packed);
+            let need = row * (h - 1) + packed;
+            if buf.len() < need {
+                return Err(format!(
+                    "Y10B buffer of {} bytes, {}×{} needs {need}",
+                    buf.len(),
+                    w,
+                    h
+                ));
+            }
+            for y in 0..h {
+                let line = &buf[y * row..y * row + packed];
+                for x in 0..w {
+                    // Bits 10x .. 10x + 9 of the row, most significant first.
+                    let bit = 10 * x;
+                    let (byte, shift) = (bit / 8, bit % 8);
+                    let two = (line[byte] as u32) << 8 | *line.get(byte + 1).unwrap_or(&0) as u32;
+                    let v = (two << shift >> 6) & 0x3ff;
+                    out.data[y * w + x] = encoding.metres(v as u16);
+                }
+            }
+        }
+        _ => {
+            return Err(format!(
+                "depth format {} is not {}",
+                fmt.name(),
+                DEPTH_FORMATS.join(", ")
+            ));
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -192,15 +339,99 @@ pub(super) mod tests {
         let buf = [1, 2, 3, 4, 5, 6, 0, 0, 0, 0, 0, 0, 7, 8, 9, 10, 11, 12];
         let img = decode_color(&padded, &buf).unwrap();
         assert_eq!(img.get_pixel(1, 1).0, [10, 11, 12]);
-        let d = decode_z16(&fmt(b"Z16 ", 3, 2), &z16(3, 2, 450), 0.001).unwrap();
+        let mm = DepthEncoding::Depth { scale_m: 0.001 };
+        let d = decode_depth(&fmt(b"Z16 ", 3, 2), &z16(3, 2, 450), &mm).unwrap();
         assert!((d.get(2, 1).unwrap() - 0.45).abs() < 1e-6);
         assert_eq!(d.get(0, 0).map(|_| ()), Some(()));
-        let holes = decode_z16(&fmt(b"Z16 ", 3, 2), &z16(3, 2, 0), 0.001).unwrap();
+        let holes = decode_depth(&fmt(b"Z16 ", 3, 2), &z16(3, 2, 0), &mm).unwrap();
         assert_eq!(holes.get(1, 1), None);
         // Truncated buffers and wrong formats are errors that say so.
         let e = decode_color(&f, &[0; 7]).unwrap_err();
         assert!(e.contains("7 bytes"), "{e}");
-        assert!(decode_z16(&fmt(b"Y16 ", 3, 2), &z16(3, 2, 1), 0.001).is_err());
+        assert!(decode_depth(&fmt(b"GREY", 3, 2), &z16(3, 2, 1), &mm).is_err());
         assert!(decode_color(&fmt(b"MJPG", 4, 2), b"not a jpeg").is_err());
+    }
+
+    /// Y16 with a scale (an Orbbec's 0.1 mm units), and a Kinect's 11-bit disparity in Y16:
+    /// by hand, d = 700 is 1 / (−0.0030711016 · 700 + 3.3309495161) = 1 / 1.18118 = 0.8466 m; 2047 is no
+    /// reading. A wrong size is refused in one line.
+    #[test]
+    fn y16_depth_and_kinect_disparity() {
+        let f = fmt(b"Y16 ", 2, 1);
+        let orbbec = DepthEncoding::Depth { scale_m: 0.0001 };
+        let d = decode_depth(&f, &[0x10, 0x27, 0, 0], &orbbec).unwrap();
+        assert!((d.get(0, 0).unwrap() - 1.0).abs() < 1e-6, "10000 × 0.1 mm");
+        assert_eq!(d.get(1, 0), None);
+        let buf: Vec<u8> = [700u16, 2047]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let d = decode_depth(&f, &buf, &DepthEncoding::KINECT_11BIT).unwrap();
+        assert!(
+            (d.get(0, 0).unwrap() - 0.8466).abs() < 1e-4,
+            "{:?}",
+            d.get(0, 0)
+        );
+        assert_eq!(d.get(1, 0), None, "2047: no reading");
+        let e = decode_depth(&fmt(b"Y16 ", 4, 4), &buf, &orbbec).unwrap_err();
+        assert!(e.contains("4 bytes") && !e.contains('\n'), "{e}");
+    }
+
+    /// Y10B, the kernel Kinect driver's depth: four 10-bit values in five bytes, most
+    /// significant bit first. Values 1, 2, 1023, 512 pack (by hand) to
+    /// 0000000001 0000000010 1111111111 1000000000 = 00 40 2F FE 00.
+    #[test]
+    fn y10b_unpacks_big_endian_bits() {
+        let f = fmt(b"Y10B", 4, 1);
+        let raw = DepthEncoding::Depth { scale_m: 1.0 };
+        let d = decode_depth(&f, &[0x00, 0x40, 0x2f, 0xfe, 0x00], &raw).unwrap();
+        assert_eq!(d.data, vec![1.0, 2.0, 1023.0, 512.0]);
+        // 1023 is the 10-bit mode's "no reading".
+        let d = decode_depth(
+            &f,
+            &[0x00, 0x40, 0x2f, 0xfe, 0x00],
+            &DepthEncoding::KINECT_10BIT,
+        )
+        .unwrap();
+        assert_eq!(d.get(2, 0), None);
+        let e = decode_depth(&f, &[0; 4], &raw).unwrap_err();
+        assert!(e.contains("needs 5"), "{e}");
+        // A stride (the driver's bytes per line) is honoured.
+        let padded = StreamFormat {
+            stride: 8,
+            ..fmt(b"Y10B", 4, 2)
+        };
+        let mut buf = vec![0x00, 0x40, 0x2f, 0xfe, 0x00, 9, 9, 9];
+        buf.extend_from_slice(&[0xff, 0xc0, 0, 0, 0]);
+        let d = decode_depth(&padded, &buf, &raw).unwrap();
+        assert_eq!(d.data[4..], [1023.0, 0.0, 0.0, 0.0]);
+    }
+
+    /// Bayer GRBG (a Kinect v1's colour node): a uniform colour comes back as itself, and
+    /// each pixel keeps its own sample; RGGB reads the same scene from its own tile.
+    #[test]
+    fn bayer_mosaics_demosaic_bilinearly() {
+        let (w, h) = (6, 4);
+        let colour = [200u8, 120, 40];
+        let mosaic = |fourcc: &[u8; 4]| -> Vec<u8> {
+            (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .map(|(x, y)| colour[bayer_channel(fourcc, x, y)])
+                .collect()
+        };
+        for fourcc in [b"GRBG", b"RGGB", b"GBRG", b"BA81"] {
+            let img = decode_color(&fmt(fourcc, w as u32, h as u32), &mosaic(fourcc)).unwrap();
+            assert!(img.pixels().all(|p| p.0 == colour), "{fourcc:?}");
+        }
+        // GRBG: (0, 0) is green, (1, 0) red, (0, 1) blue.
+        assert_eq!(
+            (
+                bayer_channel(b"GRBG", 0, 0),
+                bayer_channel(b"GRBG", 1, 0),
+                bayer_channel(b"GRBG", 0, 1)
+            ),
+            (1, 0, 2)
+        );
+        assert!(decode_color(&fmt(b"GRBG", 6, 4), &[0; 23]).is_err());
     }
 }

@@ -1,17 +1,18 @@
-//! V4L2 RGB-D capture: a colour node (YUYV, MJPG or RGB3) and a Z16 depth node, as a
-//! RealSense D4xx, an Orbbec or a Kinect exposes them over UVC.
+//! V4L2 RGB-D capture: a colour node (YUYV, MJPG, RGB3 or 8-bit Bayer) and a depth node (Z16,
+//! Y16 or Y10B; depth or a Kinect's disparity), as a RealSense D4xx, an Orbbec or a Kinect v1
+//! exposes them over UVC or the kernel's gspca_kinect.
 //!
 //! [`V4l2Source`] is generic over v4l's `CaptureStream`, so the pairing and decoding are tested
 //! with mock streams (there is no /dev/video on the build machines); [`open`] opens the real
 //! nodes, sets the format, and logs what the driver negotiated. Colour and depth are paired by
 //! the drivers' buffer time stamps: a pair is accepted when the two are less than half a frame
 //! period apart; otherwise the older frame is dropped and the next one read. v4l does no pixel
-//! conversion: YUYV is converted here (BT.601, limited range), MJPG decoded with `image`, Z16
-//! read as little-endian u16 times the depth scale (0 = no depth).
+//! conversion: it is done here ([`decode`]).
 //!
-//! Depth must be registered to colour (the same pixels): use the device's depth-to-colour
-//! alignment or matching resolutions; V4L2 reports no calibration, so the config gives the
-//! colour intrinsics.
+//! Depth is registered to colour on the host ([`crate::camera::register`]) when the config
+//! gives the depth sensor (`[camera.depth_sensor]`: its intrinsics, lens and pose); without
+//! it the two streams must be the same size and already registered. V4L2 reports no
+//! calibration: the config (or a calibration file) gives the intrinsics.
 
 use std::io;
 use std::sync::Arc;
@@ -22,8 +23,11 @@ use v4l::io::traits::CaptureStream;
 
 mod decode;
 
-pub use decode::{MAX_SIDE, StreamFormat, decode_color, decode_z16};
+pub use decode::{
+    COLOR_FORMATS, DEPTH_FORMATS, DepthEncoding, MAX_SIDE, StreamFormat, decode_color, decode_depth,
+};
 
+use super::register::{Registration, Sensor};
 use super::{CameraError, Clock, RgbdSource};
 use crate::frame::RgbdFrame;
 use crate::geometry::Intrinsics;
@@ -40,7 +44,8 @@ pub struct V4l2Source<C, D> {
     depth: D,
     color_format: StreamFormat,
     depth_format: StreamFormat,
-    depth_scale_m: f64,
+    depth_encoding: DepthEncoding,
+    registration: Option<Registration>,
     intrinsics: Intrinsics,
     max_skew: Duration,
     clock: Arc<dyn Clock>,
@@ -55,8 +60,11 @@ where
     C: for<'a> CaptureStream<'a, Item = [u8]> + Send,
     D: for<'a> CaptureStream<'a, Item = [u8]> + Send,
 {
-    /// Wraps two started (or startable) streams. The formats must have the same size, the
-    /// colour one YUYV, MJPG or RGB3 and the depth one Z16, and `intrinsics` that size.
+    /// Wraps two started (or startable) streams. The colour format is one of
+    /// [`COLOR_FORMATS`], the depth one of [`DEPTH_FORMATS`]; with a `registration` the
+    /// streams are the sizes it was prepared for (depth is registered into the colour view
+    /// and the frame has its intrinsics), without one they are the same size and already
+    /// registered (the frame has `intrinsics` at that size).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         name: String,
@@ -64,7 +72,8 @@ where
         color_format: StreamFormat,
         depth: D,
         depth_format: StreamFormat,
-        depth_scale_m: f64,
+        depth_encoding: DepthEncoding,
+        registration: Option<Registration>,
         intrinsics: Intrinsics,
         fps: f64,
         clock: Arc<dyn Clock>,
@@ -73,35 +82,62 @@ where
             source_name: name.clone(),
             reason,
         };
-        if (color_format.width, color_format.height) != (depth_format.width, depth_format.height) {
-            return Err(closed(format!(
-                "colour is {}×{} but depth {}×{}: depth must be registered to colour at the same size",
-                color_format.width, color_format.height, depth_format.width, depth_format.height
-            )));
-        }
-        if !matches!(&color_format.fourcc, b"YUYV" | b"MJPG" | b"RGB3") {
-            return Err(closed(format!(
-                "colour format {} is not YUYV, MJPG or RGB3",
-                color_format.name()
-            )));
-        }
-        if &depth_format.fourcc != b"Z16 " {
-            return Err(closed(format!(
-                "depth format {} is not Z16",
-                depth_format.name()
-            )));
-        }
-        let intrinsics = Intrinsics {
-            width: color_format.width,
-            height: color_format.height,
-            ..intrinsics
+        let (cs, ds) = (
+            (color_format.width, color_format.height),
+            (depth_format.width, depth_format.height),
+        );
+        let intrinsics = match &registration {
+            None if cs != ds => {
+                return Err(closed(format!(
+                    "colour is {}×{} but depth {}×{}: depth must be registered to colour at the same size, or [camera.depth_sensor] given to register it here",
+                    cs.0, cs.1, ds.0, ds.1
+                )));
+            }
+            None => Intrinsics {
+                width: cs.0,
+                height: cs.1,
+                ..intrinsics
+            },
+            Some(r) => {
+                let k = r.intrinsics();
+                if (k.width, k.height) != cs || r.depth_size() != ds {
+                    return Err(closed(format!(
+                        "the driver gives colour {}×{} and depth {}×{}, the calibration is for colour {}×{} and depth {}×{}",
+                        cs.0,
+                        cs.1,
+                        ds.0,
+                        ds.1,
+                        k.width,
+                        k.height,
+                        r.depth_size().0,
+                        r.depth_size().1
+                    )));
+                }
+                k
+            }
         };
+        let name_of = |f: &StreamFormat| f.name();
+        if !COLOR_FORMATS.contains(&name_of(&color_format).as_str()) {
+            return Err(closed(format!(
+                "colour format {} is not {}",
+                color_format.name(),
+                COLOR_FORMATS.join(", ")
+            )));
+        }
+        if !DEPTH_FORMATS.contains(&name_of(&depth_format).as_str()) {
+            return Err(closed(format!(
+                "depth format {} is not {}",
+                depth_format.name(),
+                DEPTH_FORMATS.join(", ")
+            )));
+        }
         Ok(V4l2Source {
             color,
             depth,
             color_format,
             depth_format,
-            depth_scale_m,
+            depth_encoding,
+            registration,
             intrinsics,
             max_skew: Duration::from_secs_f64(0.5 / fps.max(1.0)),
             clock,
@@ -143,14 +179,20 @@ where
 {
     fn describe(&self) -> String {
         format!(
-            "{}: colour {} {}×{}, depth Z16 {}×{} ({} m per unit)",
+            "{}: colour {} {}×{}, depth {} {}×{} ({:?}), {}",
             self.name,
             self.color_format.name(),
             self.color_format.width,
             self.color_format.height,
+            self.depth_format.name(),
             self.depth_format.width,
             self.depth_format.height,
-            self.depth_scale_m
+            self.depth_encoding,
+            if self.registration.is_some() {
+                "registered on the host"
+            } else {
+                "registered by the camera"
+            }
         )
     }
 
@@ -167,18 +209,26 @@ where
                 let used = if used == 0 { buf.len() } else { used };
                 let img = decode_color(&fmt, &buf[..used]);
                 let img = img.map_err(|r| self.bad(r))?;
+                let img = match &self.registration {
+                    Some(r) => r.color(img),
+                    None => img,
+                };
                 self.pending_color = Some((stamp_of(&meta), img));
             }
             if self.pending_depth.is_none() {
                 let fmt = self.depth_format;
-                let scale = self.depth_scale_m;
+                let encoding = self.depth_encoding;
                 let (buf, meta) = match self.depth.next() {
                     Ok((b, m)) => (b, *m),
                     Err(e) => return Err(self.io_error("depth", e)),
                 };
                 let used = (meta.bytesused as usize).min(buf.len());
                 let used = if used == 0 { buf.len() } else { used };
-                let depth = decode_z16(&fmt, &buf[..used], scale).map_err(|r| self.bad(r))?;
+                let depth = decode_depth(&fmt, &buf[..used], &encoding).map_err(|r| self.bad(r))?;
+                let depth = match &self.registration {
+                    Some(r) => r.depth(&depth),
+                    None => depth,
+                };
                 self.pending_depth = Some((stamp_of(&meta), depth));
             }
             let (tc, td) = (
@@ -265,38 +315,73 @@ pub fn open_node(
     ))
 }
 
+/// A V4L2 RGB-D camera as the config describes it (`[camera]`, `[camera.depth_sensor]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    /// Colour node, e.g. `/dev/video4`.
+    pub device: String,
+    /// Depth node.
+    pub depth_device: String,
+    /// Colour FourCC, one of [`COLOR_FORMATS`].
+    pub format: String,
+    /// Depth FourCC, one of [`DEPTH_FORMATS`].
+    pub depth_format: String,
+    /// How depth samples become metres.
+    pub depth_encoding: DepthEncoding,
+    /// The colour sensor: intrinsics at the size asked for, and lens.
+    pub color: Sensor,
+    /// The size asked of the colour node (`None`: the driver's).
+    pub size: Option<(u32, u32)>,
+    /// The depth sensor and its pose in the colour sensor's frame, when depth is registered
+    /// on the host (`None`: the camera registers it, at the colour size).
+    pub depth_sensor: Option<(Sensor, nalgebra::Isometry3<f64>)>,
+}
+
+fn fourcc_of(name: &str) -> [u8; 4] {
+    let mut fourcc = [b' '; 4];
+    for (d, s) in fourcc.iter_mut().zip(name.bytes()) {
+        *d = s;
+    }
+    fourcc
+}
+
 /// Opens the configured colour and depth nodes as one source.
-#[allow(clippy::too_many_arguments)]
 pub fn open(
-    device: &str,
-    depth_device: &str,
-    format: &str,
-    size: Option<(u32, u32)>,
+    settings: &Settings,
     fps: f64,
-    depth_scale_m: f64,
-    intrinsics: Intrinsics,
     clock: Arc<dyn Clock>,
 ) -> Result<Box<dyn RgbdSource>, CameraError> {
+    let (device, depth_device) = (&settings.device, &settings.depth_device);
     let name = format!("v4l2 {device} + {depth_device}");
     let closed = |what: &str, e: io::Error| CameraError::Closed {
         source_name: format!("v4l2 {what}"),
         reason: e.to_string(),
     };
-    let mut fourcc = [b' '; 4];
-    for (d, s) in fourcc.iter_mut().zip(format.bytes()) {
-        *d = s;
-    }
-    let (color, cf) = open_node(device, fourcc, size, fps).map_err(|e| closed(device, e))?;
-    let (depth, df) =
-        open_node(depth_device, *b"Z16 ", size, fps).map_err(|e| closed(depth_device, e))?;
+    let depth_size = match &settings.depth_sensor {
+        Some((d, _)) => Some((d.intrinsics.width, d.intrinsics.height)),
+        None => settings.size,
+    };
+    let (color, cf) = open_node(device, fourcc_of(&settings.format), settings.size, fps)
+        .map_err(|e| closed(device, e))?;
+    let (depth, df) = open_node(
+        depth_device,
+        fourcc_of(&settings.depth_format),
+        depth_size,
+        fps,
+    )
+    .map_err(|e| closed(depth_device, e))?;
+    let registration = settings
+        .depth_sensor
+        .map(|(d, pose)| Registration::new(d, settings.color, pose));
     Ok(Box::new(V4l2Source::new(
         name,
         color,
         cf,
         depth,
         df,
-        depth_scale_m,
-        intrinsics,
+        settings.depth_encoding,
+        registration,
+        settings.color.intrinsics,
         fps,
         clock,
     )?))
@@ -390,7 +475,8 @@ mod tests {
             fmt(b"YUYV", w, h),
             depth,
             fmt(b"Z16 ", w, h),
-            0.001,
+            DepthEncoding::Depth { scale_m: 0.001 },
+            None,
             k,
             30.0,
             clock,
@@ -418,7 +504,8 @@ mod tests {
             fmt(b"YUYV", 4, 2),
             MockStream::new(vec![]),
             fmt(b"Z16 ", 8, 4),
-            0.001,
+            DepthEncoding::Depth { scale_m: 0.001 },
+            None,
             k,
             30.0,
             clock,
