@@ -6,7 +6,8 @@
 //! [`sensor`] degrades the clean render the way real depth cameras do, [`writer`] writes
 //! the result as a BOP scene with exact ground truth, and [`source::SimSource`] serves the same
 //! frames live through superpose's `RgbdSource`; [`faults`] makes any source misbehave like a
-//! real camera on a schedule; [`robot`] is a robot cell whose hand-eye
+//! real camera on a schedule; [`streams`] encodes frames as a RealSense's or a Kinect's
+//! V4L2 byte streams (two sensors apart, their lenses, their formats); [`robot`] is a robot cell whose hand-eye
 //! transform is known, for the calibration.
 
 pub mod faults;
@@ -17,6 +18,7 @@ pub mod scenario;
 pub mod scene;
 pub mod sensor;
 pub mod source;
+pub mod streams;
 pub mod writer;
 
 pub use scenario::Scenario;

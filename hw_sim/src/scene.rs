@@ -371,6 +371,34 @@ impl Simulation {
             .count(PART_ID)
     }
 
+    /// Frame `index`'s depth as a separate depth sensor sees it (a RealSense's left imager, a
+    /// Kinect's IR camera): from its own pose (`color_from_depth`: the depth sensor's pose in
+    /// the colour sensor's frame, the colour sensor being this simulation's camera) through
+    /// its own ideal pinhole `intrinsics`, with the sensor model. Its lens is the caller's
+    /// ([`crate::streams`]).
+    pub fn depth_sensor_view(
+        &mut self,
+        index: u32,
+        intrinsics: Intrinsics,
+        color_from_depth: nalgebra::Isometry3<f64>,
+    ) -> DepthImage {
+        let t = (index % self.frames.max(1)) as f64 / FPS;
+        let (cw, k) = (self.pose_cw, self.intrinsics);
+        self.pose_cw = PoseCw::from_isometry(color_from_depth.inverse() * cw.isometry());
+        self.intrinsics = intrinsics;
+        let clean = self.render_at(t, &RenderOptions::depth_only());
+        (self.pose_cw, self.intrinsics) = (cw, k);
+        let rng = Rng::new(self.seed).fork(0x2000 + index as u64);
+        sensor::degrade_depth(&clean, &self.sensor, &mut rng.fork(2))
+    }
+
+    /// Frame `index`'s exact depth from this simulation's camera (the colour sensor), without
+    /// the sensor model: what a registration should reproduce.
+    pub fn clean_depth(&mut self, index: u32) -> DepthImage {
+        let t = (index % self.frames.max(1)) as f64 / FPS;
+        self.render_at(t, &RenderOptions::depth_only()).depth
+    }
+
     /// Renders frame `index` (its time is `index / 30 s`, wrapping around the run length so a
     /// live source can loop).
     pub fn frame(&mut self, index: u32) -> SimFrame {

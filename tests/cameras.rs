@@ -1,0 +1,157 @@
+//! Real RGB-D cameras through the V4L2 path: hw_sim renders a scene as a RealSense D435's and
+//! a Kinect v1's two sensors see it and encodes their exact byte streams (YUYV + Z16, Bayer
+//! GRBG + Y10B disparity, both lenses of the Kinect distorting); superpose's V4L2 source
+//! decodes them and registers depth to colour on the host; the registered depth is checked
+//! against the simulator's exact depth from the colour sensor.
+
+use std::sync::Arc;
+
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::streams::{BufferStream, Rig};
+use hw_sim::{CameraPreset, Scenario, Simulation};
+use superpose::camera::register::Registration;
+use superpose::camera::v4l2::V4l2Source;
+use superpose::camera::{Clock, ManualClock, RgbdSource};
+use superpose::imaging::DepthImage;
+
+/// Registered against exact depth: (median |Δz| mm over pixels with both, share of exact
+/// pixels the registration gives a depth, share of edge pixels — an exact depth step of more
+/// than 3 mm to a neighbour: the part's outline on the table — more than 3 mm off or missing).
+fn compare(got: &DepthImage, truth: &DepthImage) -> (f64, f64, f64) {
+    let (w, h) = (truth.width as i64, truth.height as i64);
+    let at = |d: &DepthImage, x: i64, y: i64| d.data[(y * w + x) as usize];
+    let (mut errs, mut exact, mut covered, mut edge, mut edge_bad) = (Vec::new(), 0, 0, 0, 0);
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let z = at(truth, x, y);
+            if z <= 0.0 {
+                continue;
+            }
+            exact += 1;
+            let g = at(got, x, y);
+            let is_edge = [(-1, 0), (1, 0), (0, -1), (0, 1)].iter().any(|(dx, dy)| {
+                let n = at(truth, x + dx, y + dy);
+                n <= 0.0 || (n - z).abs() > 0.003
+            });
+            if g > 0.0 {
+                covered += 1;
+                errs.push(((g - z).abs() * 1000.0) as f64);
+            }
+            if is_edge {
+                edge += 1;
+                edge_bad += usize::from(!(g > 0.0 && (g - z).abs() < 0.003));
+            }
+        }
+    }
+    errs.sort_by(f64::total_cmp);
+    (
+        errs[errs.len() / 2],
+        covered as f64 / exact as f64,
+        edge_bad as f64 / edge.max(1) as f64,
+    )
+}
+
+#[test]
+fn realsense_and_kinect_streams_register_to_the_colour_view() {
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    for (name, rig_of) in [
+        ("realsense", Rig::realsense as fn(_) -> Rig),
+        ("kinect", Rig::kinect as fn(_) -> Rig),
+    ] {
+        let mut sim = Simulation::new(
+            gear.clone(),
+            Scenario::Static,
+            3,
+            1,
+            CameraPreset::D435,
+            Some(p),
+        );
+        let rig = rig_of(sim.intrinsics);
+        let (cf, df) = rig.formats();
+        let (mut colour, mut depth, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..3 {
+            let (c, d) = rig.buffers(&mut sim, i);
+            colour.push((c, 1.0 + i as f64 / 30.0));
+            depth.push((d, 1.0 + i as f64 / 30.0 + 0.002));
+            truth.push(sim.clean_depth(i));
+        }
+        let clock: Arc<dyn Clock> = Arc::new(ManualClock::new());
+        let registered = |registration: Option<Registration>| {
+            let mut src = V4l2Source::new(
+                name.into(),
+                BufferStream::new(colour.clone()),
+                cf,
+                BufferStream::new(depth.clone()),
+                df,
+                rig.encoding,
+                registration,
+                rig.color.intrinsics,
+                30.0,
+                clock.clone(),
+            )
+            .unwrap();
+            (0..3)
+                .map(|_| src.next_frame().unwrap())
+                .collect::<Vec<_>>()
+        };
+        let frames = registered(Some(Registration::new(
+            rig.depth,
+            rig.color,
+            rig.color_from_depth,
+        )));
+        for (f, t) in frames.iter().zip(&truth) {
+            let (median_mm, coverage, edge_bad) = compare(&f.depth, t);
+            println!(
+                "{name} frame {}: median |Δz| {median_mm:.2} mm, {:.1} % covered, {:.1} % of edge pixels wrong",
+                f.seq,
+                100.0 * coverage,
+                100.0 * edge_bad
+            );
+            assert_eq!(f.intrinsics, rig.color.intrinsics);
+            assert!(median_mm < 1.5, "{name}: median {median_mm} mm");
+            assert!(coverage > 0.85, "{name}: {coverage} covered");
+            assert!(
+                edge_bad < 0.35,
+                "{name}: {edge_bad} of the edge pixels wrong"
+            );
+        }
+        // The pipeline on the registered frame poses the part as on the aligned render.
+        let aligned = sim.frame(0);
+        let gt = aligned.instances.iter().find(|i| i.obj_id == 1).unwrap();
+        let (x, y) = gt.mask_visib.most_interior_point().unwrap();
+        let points: Vec<_> = gear.positions.iter().step_by(5).copied().collect();
+        let mut adds = Vec::new();
+        for frame in [aligned.rgbd(), frames[0].clone()] {
+            let model = superpose::pose::PoseModel::new(
+                Arc::new(gear.clone()),
+                &superpose::mesh::symmetry::SymmetrySpec::Auto,
+            );
+            let (e, s, m) = superpose::assemble::stages(None).unwrap();
+            let mut pipeline =
+                superpose::pipeline::Pipeline::new(model, e, s, m, Default::default());
+            let click = superpose::pipeline::Request::Enroll {
+                x: x as f64,
+                y: y as f64,
+            };
+            let step = pipeline.process(&frame, Some(click), None);
+            let (pose, _) = step.pose.expect("a pose");
+            adds.push(superpose::eval::metrics::adds(&points, &pose, &gt.pose) * 1e3);
+        }
+        println!(
+            "{name}: ADD-S {:.2} mm aligned, {:.2} mm registered",
+            adds[0], adds[1]
+        );
+        assert!(adds[1] < 0.05 * gear.diameter() * 1e3, "{name}: {adds:?}");
+        // The depth taken as aligned, as the V4L2 path did before: what registration fixes.
+        let (cw, ch) = (rig.color.intrinsics.width, rig.color.intrinsics.height);
+        if (cw, ch) == (rig.depth.intrinsics.width, rig.depth.intrinsics.height) {
+            let raw = registered(None);
+            let (median_mm, _, edge_bad) = compare(&raw[0].depth, &truth[0]);
+            println!(
+                "{name} unregistered: median |Δz| {median_mm:.2} mm, {:.1} % of edge pixels wrong",
+                100.0 * edge_bad
+            );
+        }
+    }
+}
