@@ -143,6 +143,13 @@ enum Command {
         #[arg(long)]
         convention: String,
     },
+    /// Lists the V4L2 nodes (formats, sizes, rates) and the pairs that look like an RGB-D
+    /// camera, with the `[camera]` lines to use.
+    Cameras {
+        /// Where the nodes are.
+        #[arg(long, default_value = "/dev")]
+        dev: PathBuf,
+    },
     /// Summarises a BOP scene folder (frames, ground truth, visibility).
     SceneInfo {
         /// A scene folder such as DATASET/test/000001.
@@ -480,6 +487,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             mount,
             convention,
         } => handeye(&stations, &mount, &convention)?,
+        Command::Cameras { dev } => {
+            let found = superpose::camera::v4l2::list::list(&dev);
+            print!("{}", superpose::camera::v4l2::list::report(&found));
+        }
         Command::SceneInfo { dir } => {
             let scene = bop::Scene::open(&dir).map_err(|e| Failure::Input(e.into()))?;
             let ids = scene.image_ids();

@@ -155,3 +155,23 @@ fn realsense_and_kinect_streams_register_to_the_colour_view() {
         }
     }
 }
+
+/// `superpose cameras`: no nodes, "no V4L2 devices"; a `video0` that is no device is named
+/// with why it cannot be queried.
+#[test]
+fn cameras_lists_what_it_finds() {
+    let run = |dev: &std::path::Path| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_superpose"))
+            .args(["cameras", "--dev"])
+            .arg(dev)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    assert_eq!(run(tmp.path()), "no V4L2 devices\n");
+    std::fs::write(tmp.path().join("video0"), "").unwrap();
+    let text = run(tmp.path());
+    assert!(text.contains("video0: cannot be queried"), "{text}");
+}

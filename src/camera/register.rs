@@ -32,10 +32,10 @@ pub struct Sensor {
 #[derive(Clone, Debug)]
 pub struct Registration {
     color: Intrinsics,
-    rotation: Matrix3<f32>,
     translation: Vector3<f32>,
-    /// The depth sensor's undistorted ray `(x, y, 1)` of every depth pixel, row-major.
-    rays: Vec<[f32; 2]>,
+    /// The depth sensor's undistorted ray `(x, y, 1)` of every depth pixel, row-major, turned
+    /// into the colour sensor's axes (so a point is `z · ray + translation` there).
+    rays: Vec<[f32; 3]>,
     depth_size: (u32, u32),
     /// Colour pixels per depth pixel at equal depth (the footprint's scale), x and y.
     scale: (f32, f32),
@@ -50,13 +50,15 @@ impl Registration {
     /// coordinates, metres).
     pub fn new(depth: Sensor, color: Sensor, color_from_depth: Isometry3<f64>) -> Registration {
         let k = depth.intrinsics;
+        let rotation: Matrix3<f64> = color_from_depth.rotation.to_rotation_matrix().into_inner();
         let mut rays = Vec::with_capacity(k.pixel_count());
         for v in 0..k.height {
             for u in 0..k.width {
                 let (x, y) = depth
                     .distortion
                     .undistort((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy);
-                rays.push([x as f32, y as f32]);
+                let r = rotation * Vector3::new(x, y, 1.0);
+                rays.push([r.x as f32, r.y as f32, r.z as f32]);
             }
         }
         let c = color.intrinsics;
@@ -74,11 +76,6 @@ impl Registration {
         });
         Registration {
             color: c,
-            rotation: color_from_depth
-                .rotation
-                .to_rotation_matrix()
-                .into_inner()
-                .cast(),
             translation: color_from_depth.translation.vector.cast(),
             rays,
             depth_size: (k.width, k.height),
@@ -108,34 +105,35 @@ impl Registration {
         let (w, h) = (c.width as i32, c.height as i32);
         let (fx, fy, cx, cy) = (c.fx as f32, c.fy as f32, c.cx as f32, c.cy as f32);
         let mut out = DepthImage::new(c.width, c.height);
-        let r = &self.rotation;
         let t = &self.translation;
+        let (sx, sy) = (0.5 * self.scale.0, 0.5 * self.scale.1);
+        let stride = c.width as usize;
         for (z, ray) in raw.data.iter().zip(&self.rays) {
             let z = *z;
             if !(z > 0.0 && z.is_finite()) {
                 continue;
             }
-            let p = Vector3::new(ray[0] * z, ray[1] * z, z);
-            let q = r * p + t;
-            if q.z <= 1e-4 {
+            let qz = z * ray[2] + t.z;
+            if qz <= 1e-4 {
                 continue;
             }
-            let inv = 1.0 / q.z;
-            let (u, v) = (fx * q.x * inv + cx, fy * q.y * inv + cy);
-            // The depth pixel's square, half a pixel each way at depth z, seen at q.z: the
+            let inv = 1.0 / qz;
+            let (qx, qy) = (z * ray[0] + t.x, z * ray[1] + t.y);
+            let (u, v) = (fx * qx * inv + cx, fy * qy * inv + cy);
+            // The depth pixel's square, half a pixel each way at depth z, seen at qz: the
             // colour pixels whose centres it covers (neighbours' squares tile, so a surface
             // has no gaps, and an edge does not grow into the background).
-            let (hx, hy) = (0.5 * self.scale.0 * z * inv, 0.5 * self.scale.1 * z * inv);
-            let x0 = ((u - hx).ceil() as i32).max(0);
-            let x1 = ((u + hx).ceil() as i32 - 1).min(w - 1);
-            let y0 = ((v - hy).ceil() as i32).max(0);
-            let y1 = ((v + hy).ceil() as i32 - 1).min(h - 1);
-            for y in y0..=y1 {
-                let row = y as usize * c.width as usize;
-                for x in x0..=x1 {
-                    let d = &mut out.data[row + x as usize];
-                    if *d == 0.0 || q.z < *d {
-                        *d = q.z;
+            let (hx, hy) = (sx * z * inv, sy * z * inv);
+            let x0 = ceil(u - hx).max(0);
+            let x1 = (ceil(u + hx) - 1).min(w - 1);
+            let y0 = ceil(v - hy).max(0);
+            let y1 = (ceil(v + hy) - 1).min(h - 1);
+            for y in y0..y1 + 1 {
+                let row = &mut out.data[y as usize * stride..][..stride];
+                for x in x0..x1 + 1 {
+                    let d = &mut row[x as usize];
+                    if *d == 0.0 || qz < *d {
+                        *d = qz;
                     }
                 }
             }
@@ -163,6 +161,14 @@ impl Registration {
         }
         out
     }
+}
+
+/// `x.ceil() as i32` without the libm call the baseline x86-64 target makes of `ceil`
+/// (a quarter of the registration's time); saturating like `as` for huge values.
+#[inline]
+fn ceil(x: f32) -> i32 {
+    let t = x as i32;
+    t + i32::from((t as f32) < x)
 }
 
 #[cfg(test)]

@@ -22,6 +22,7 @@ use v4l::buffer::Metadata;
 use v4l::io::traits::CaptureStream;
 
 mod decode;
+pub mod list;
 
 pub use decode::{
     COLOR_FORMATS, DEPTH_FORMATS, DepthEncoding, MAX_SIDE, StreamFormat, decode_color, decode_depth,
