@@ -411,3 +411,71 @@ fn camera_examples_register_depth_on_the_host() {
         );
     }
 }
+
+/// Calibration files instead of inline numbers: a ROS `camera_info` for the colour sensor and
+/// an OpenCV `FileStorage` file for the depth sensor give the same camera as config/kinect.toml
+/// says inline; a file beside inline intrinsics, or of another size, is an error that names
+/// the key.
+#[test]
+fn calibration_files_give_the_sensors() {
+    use superpose::config::CameraSource;
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("part.stl"), "solid x\nendsolid x\n").unwrap();
+    std::fs::write(
+        tmp.path().join("rgb.yaml"),
+        "image_width: 640\nimage_height: 480\ncamera_name: rgb\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [525.0, 0.0, 319.5, 0.0, 525.0, 239.5, 0.0, 0.0, 1.0]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]\n",
+    )
+    .unwrap();
+    std::fs::write(
+        tmp.path().join("depth.yaml"),
+        "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 594.2, 0., 339.3, 0., 591.0,\n       242.7, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 5\n   cols: 1\n   dt: d\n   data: [ -0.2639, 0.9992, -0.00076, 0.00504, -1.3046 ]\n",
+    )
+    .unwrap();
+    let inline =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/kinect.toml"))
+            .unwrap()
+            .replace("/etc/superpose/gear.stl", "part.stl")
+            .replace("/var/lib/superpose", "state");
+    let files = inline
+        .replace(
+            "width = 640\nheight = 480\nfps = 30",
+            "fps = 30\ncalibration = \"rgb.yaml\"",
+        )
+        .replace("intrinsics = [525.0, 525.0, 319.5, 239.5]\n", "")
+        .replace("distortion = [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]\n", "")
+        .replace(
+            "intrinsics = [594.2, 591.0, 339.3, 242.7]\nwidth = 640\nheight = 480\ndistortion = [-0.2639, 0.9992, -0.00076, 0.00504, -1.3046]\n",
+            "calibration = \"depth.yaml\"\n",
+        );
+    assert!(!files.contains("594.2"), "{files}");
+    let file = tmp.path().join("k.toml");
+    let a = config::parse(&file, &inline).unwrap();
+    let b = config::parse(&file, &files).unwrap();
+    let (CameraSource::V4l2(a), CameraSource::V4l2(b)) = (&a.camera.source, &b.camera.source)
+    else {
+        panic!("v4l2");
+    };
+    assert_eq!(a, b);
+    for (from, to, key) in [
+        (
+            "calibration = \"rgb.yaml\"",
+            "calibration = \"rgb.yaml\"\nintrinsics = [525.0, 525.0, 319.5, 239.5]",
+            "camera.intrinsics",
+        ),
+        (
+            "calibration = \"rgb.yaml\"",
+            "calibration = \"rgb.yaml\"\nwidth = 1280\nheight = 720",
+            "camera.calibration",
+        ),
+        (
+            "calibration = \"depth.yaml\"",
+            "calibration = \"missing.yaml\"",
+            "camera.depth_sensor.calibration",
+        ),
+    ] {
+        let bad = files.replacen(from, to, 1);
+        assert_ne!(bad, files, "{from}");
+        let e = config::parse(&file, &bad).unwrap_err().to_string();
+        assert!(e.contains(key) && !e.contains('\n'), "{to}: {e}");
+    }
+}

@@ -2,6 +2,7 @@
 //! hw_sim simulator), delivering [`RgbdFrame`]s (`crate::frame`, re-exported here), and the
 //! [`Clock`] time comes from.
 
+pub mod calibration;
 pub mod register;
 pub mod replay;
 pub mod v4l2;

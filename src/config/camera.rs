@@ -46,17 +46,25 @@ pub struct CameraConfig {
 const S: &str = "camera";
 
 pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigError> {
-    let size = match (c.width, c.height) {
+    let mut size = match (c.width, c.height) {
         (Some(w), Some(h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => Some((w, h)),
         (None, None) => None,
         _ => return Err(ck.err(S, "width", "width and height go together, 16..=8192")),
     };
-    let intrinsics = match c.intrinsics {
+    let mut intrinsics = match c.intrinsics {
         Some(k) => Some(pinhole(ck, S, k)?),
         None => None,
     };
+    let mut color_lens = lens(ck, S, &c.distortion)?;
+    if let Some(file) = &c.calibration {
+        let cal = calibration_file(ck, S, file, (c.intrinsics, &c.distortion), size)?;
+        let k = cal.intrinsics;
+        size = Some((k.width, k.height));
+        intrinsics = Some([k.fx, k.fy, k.cx, k.cy]);
+        color_lens = cal.distortion;
+    }
     let source = match c.source.as_str() {
-        "v4l2" => v4l2(ck, c, size, intrinsics)?,
+        "v4l2" => v4l2(ck, c, size, intrinsics, color_lens)?,
         "bop" | "sim" => {
             let dataset = c
                 .dataset
@@ -123,11 +131,54 @@ fn lens(ck: &Checker, section: &str, d: &Option<Vec<f64>>) -> Result<Distortion,
     }
 }
 
+/// `section.calibration`, read, when the section does not also give what it gives (`given`:
+/// its intrinsics and distortion) and its size agrees with the section's (`size`).
+fn calibration_file(
+    ck: &Checker,
+    section: &str,
+    file: &std::path::Path,
+    given: (Option<[f64; 4]>, &Option<Vec<f64>>),
+    size: Option<(u32, u32)>,
+) -> Result<crate::camera::calibration::Calibration, ConfigError> {
+    for (key, there) in [
+        ("intrinsics", given.0.is_some()),
+        ("distortion", given.1.is_some()),
+    ] {
+        if there {
+            return Err(ck.err(
+                section,
+                key,
+                "the calibration file gives it: one or the other",
+            ));
+        }
+    }
+    let path = ck.existing(section, "calibration", file)?;
+    let cal =
+        crate::camera::calibration::read(&path).map_err(|e| ck.err(section, "calibration", e))?;
+    let k = cal.intrinsics;
+    if let Some((w, h)) = size
+        && (w, h) != (k.width, k.height)
+    {
+        return Err(ck.err(
+            section,
+            "calibration",
+            format!(
+                "{} is calibrated at {}×{}, the section asks for {w}×{h}",
+                path.display(),
+                k.width,
+                k.height
+            ),
+        ));
+    }
+    Ok(cal)
+}
+
 fn v4l2(
     ck: &Checker,
     c: &RawCamera,
     size: Option<(u32, u32)>,
     intrinsics: Option<[f64; 4]>,
+    color_lens: Distortion,
 ) -> Result<CameraSource, ConfigError> {
     let device = c
         .device
@@ -214,7 +265,7 @@ fn v4l2(
         depth_encoding,
         color: Sensor {
             intrinsics: Intrinsics::new(k[0], k[1], k[2], k[3], w, h),
-            distortion: lens(ck, S, &c.distortion)?,
+            distortion: color_lens,
         },
         size,
         depth_sensor,
@@ -226,12 +277,40 @@ fn depth_sensor(
     d: &RawDepthSensor,
 ) -> Result<(Sensor, nalgebra::Isometry3<f64>), ConfigError> {
     const D: &str = "camera.depth_sensor";
-    let k = pinhole(ck, D, d.intrinsics)?;
-    for (key, v) in [("width", d.width), ("height", d.height)] {
-        if !(16..=8192).contains(&v) {
-            return Err(ck.err(D, key, "must be 16..=8192"));
+    let size = match (d.width, d.height) {
+        (Some(w), Some(h)) => {
+            for (key, v) in [("width", w), ("height", h)] {
+                if !(16..=8192).contains(&v) {
+                    return Err(ck.err(D, key, "must be 16..=8192"));
+                }
+            }
+            Some((w, h))
         }
-    }
+        (None, None) => None,
+        _ => return Err(ck.err(D, "width", "width and height go together")),
+    };
+    let sensor = match &d.calibration {
+        Some(file) => {
+            let cal = calibration_file(ck, D, file, (d.intrinsics, &d.distortion), size)?;
+            Sensor {
+                intrinsics: cal.intrinsics,
+                distortion: cal.distortion,
+            }
+        }
+        None => {
+            let k = d.intrinsics.ok_or_else(|| {
+                ck.err(D, "intrinsics", "needs intrinsics (or a calibration file)")
+            })?;
+            let k = pinhole(ck, D, k)?;
+            let (w, h) = size.ok_or_else(|| {
+                ck.err(D, "width", "needs width and height (or a calibration file)")
+            })?;
+            Sensor {
+                intrinsics: Intrinsics::new(k[0], k[1], k[2], k[3], w, h),
+                distortion: lens(ck, D, &d.distortion)?,
+            }
+        }
+    };
     if !d.position_mm.iter().all(|v| v.is_finite()) {
         return Err(ck.err(D, "position_mm", "must be [x, y, z] of finite numbers"));
     }
@@ -248,10 +327,7 @@ fn depth_sensor(
     };
     let p = d.position_mm;
     Ok((
-        Sensor {
-            intrinsics: Intrinsics::new(k[0], k[1], k[2], k[3], d.width, d.height),
-            distortion: lens(ck, D, &d.distortion)?,
-        },
+        sensor,
         nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(p[0] * 1e-3, p[1] * 1e-3, p[2] * 1e-3),
             rotation,

@@ -121,6 +121,9 @@ pub struct RawCamera {
     pub distortion: Option<Vec<f64>>,
     /// The depth sensor, when the camera does not register depth to colour itself.
     pub depth_sensor: Option<RawDepthSensor>,
+    /// The colour sensor's calibration file (ROS `camera_info` or OpenCV YAML), instead of
+    /// `intrinsics` and `distortion`.
+    pub calibration: Option<PathBuf>,
     /// Width, pixels.
     pub width: Option<u32>,
     /// Height, pixels.
@@ -148,12 +151,14 @@ pub struct RawCamera {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawDepthSensor {
+    /// The depth sensor's calibration file, instead of the next four keys.
+    pub calibration: Option<PathBuf>,
     /// `[fx, fy, cx, cy]` of the depth image.
-    pub intrinsics: [f64; 4],
+    pub intrinsics: Option<[f64; 4]>,
     /// Width of the depth image, pixels.
-    pub width: u32,
+    pub width: Option<u32>,
     /// Height of the depth image, pixels.
-    pub height: u32,
+    pub height: Option<u32>,
     /// The depth lens, `[k1, k2, p1, p2(, k3)]`.
     pub distortion: Option<Vec<f64>>,
     /// The depth sensor's origin in the colour sensor's frame, mm.
