@@ -112,6 +112,22 @@ enum Command {
         #[arg(long)]
         part: Option<String>,
     },
+    /// Records what the config's camera sees as a BOP scene (rgb, depth, scene_camera.json) in
+    /// OUT/test/000001, to replay (`source = "bop"`) and evaluate a site's sequence.
+    Record {
+        /// The TOML config (its `[camera]`).
+        #[arg(long)]
+        config: PathBuf,
+        /// Frames to record.
+        #[arg(long)]
+        frames: u32,
+        /// The dataset folder to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop before the images pass this size, MB.
+        #[arg(long, default_value_t = 2000.0)]
+        max_mb: f64,
+    },
     /// Checks a configuration file: exit 0, or one line naming the file, line and key (exit 2).
     CheckConfig {
         /// The TOML file.
@@ -274,6 +290,34 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 "enrolled: reference stored in {} (pose confidence {score:.2})",
                 chosen.state_dir.display()
             );
+        }
+        Command::Record {
+            config,
+            frames,
+            out,
+            max_mb,
+        } => {
+            let c = superpose::config::load(&config).map_err(|e| Failure::Input(e.into()))?;
+            let clock: std::sync::Arc<dyn superpose::camera::Clock> =
+                std::sync::Arc::new(superpose::camera::SystemClock::new());
+            let mut open =
+                superpose::assemble::source(&c, clock).map_err(|e| Failure::Input(e.into()))?;
+            let mut source = open().map_err(|e| {
+                Failure::Runtime(anyhow::anyhow!("{}: camera: {e}", config.display()))
+            })?;
+            let max = (max_mb.max(0.0) * 1e6) as u64;
+            let r = superpose::camera::record::record(source.as_mut(), frames, &out, max)
+                .map_err(|e| Failure::Runtime(e.into()))?;
+            println!(
+                "recorded {} frames ({:.1} MB, {} corrupt skipped) in {}",
+                r.frames,
+                r.bytes as f64 / 1e6,
+                r.bad,
+                r.dir.display()
+            );
+            if let Some(why) = r.stopped {
+                println!("{why}");
+            }
         }
         Command::MeshInfo { file, units } => {
             let m = mesh::load(&file, units).map_err(|e| Failure::Input(e.into()))?;

@@ -175,3 +175,81 @@ fn cameras_lists_what_it_finds() {
     let text = run(tmp.path());
     assert!(text.contains("video0: cannot be queried"), "{text}");
 }
+
+/// `superpose record`: a replayed hw_sim scene (the config's camera) written as a BOP scene,
+/// frame by frame the same images (colour exactly, depth to its 0.1 mm steps) with their
+/// intrinsics; a size limit stops it early with the scene still valid.
+#[test]
+fn record_writes_what_the_camera_sees_as_a_bop_scene() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let mut sim = Simulation::new(
+        gear.clone(),
+        Scenario::Slow,
+        4,
+        2,
+        CameraPreset::D435,
+        Some(p),
+    );
+    let ds = tmp.path().join("ds");
+    hw_sim::writer::write_dataset(&mut sim, &ds, 2, &p.symmetries()).unwrap();
+    let mesh = tmp.path().join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let cfg = tmp.path().join("c.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[camera]\nsource = \"bop\"\ndataset = \"ds\"\nrealtime = false\nloop = false\n\n[object]\nmesh = \"gear.obj\"\nunits = \"mm\"\n\n[enroll]\npoint = [320, 240]\n"
+        ),
+    )
+    .unwrap();
+    let record = |out: &std::path::Path, frames: &str, max_mb: &str| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_superpose"))
+            .args(["record", "--config"])
+            .arg(&cfg)
+            .args(["--frames", frames, "--max-mb", max_mb, "--out"])
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let out = tmp.path().join("rec");
+    let text = record(&out, "3", "100");
+    assert!(text.contains("recorded 3 frames"), "{text}");
+    let original =
+        superpose::bop::Scene::open(&superpose::bop::Scene::path(&ds, "test", 1)).unwrap();
+    let copy = superpose::bop::Scene::open(&superpose::bop::Scene::path(&out, "test", 1)).unwrap();
+    assert_eq!(copy.image_ids(), vec![0, 1, 2]);
+    for (a, b) in original.image_ids().iter().zip(copy.image_ids()) {
+        let (fa, fb) = (
+            original.read_frame(*a).unwrap(),
+            copy.read_frame(b).unwrap(),
+        );
+        assert_eq!(fa.color, fb.color);
+        assert_eq!(fa.intrinsics, fb.intrinsics);
+        let worst = fa
+            .depth
+            .data
+            .iter()
+            .zip(&fb.depth.data)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst <= 0.00006, "depth off by {worst} m");
+    }
+    // A limit of 0.3 MB, less than one frame's PNGs: the first is written (the size of a
+    // frame is known once one is), the second is not begun.
+    let small = tmp.path().join("small");
+    let text = record(&small, "3", "0.3");
+    assert!(
+        text.contains("recorded 1 frames") && text.contains("size limit"),
+        "{text}"
+    );
+    let s = superpose::bop::Scene::open(&superpose::bop::Scene::path(&small, "test", 1)).unwrap();
+    assert_eq!(s.image_ids(), vec![0]);
+}

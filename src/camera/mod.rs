@@ -3,6 +3,7 @@
 //! [`Clock`] time comes from.
 
 pub mod calibration;
+pub mod record;
 pub mod register;
 pub mod replay;
 pub mod v4l2;
