@@ -199,9 +199,7 @@ fn record_writes_what_the_camera_sees_as_a_bop_scene() {
     let cfg = tmp.path().join("c.toml");
     std::fs::write(
         &cfg,
-        format!(
-            "[camera]\nsource = \"bop\"\ndataset = \"ds\"\nrealtime = false\nloop = false\n\n[object]\nmesh = \"gear.obj\"\nunits = \"mm\"\n\n[enroll]\npoint = [320, 240]\n"
-        ),
+        "[camera]\nsource = \"bop\"\ndataset = \"ds\"\nrealtime = false\nloop = false\n\n[object]\nmesh = \"gear.obj\"\nunits = \"mm\"\n\n[enroll]\npoint = [320, 240]\n",
     )
     .unwrap();
     let record = |out: &std::path::Path, frames: &str, max_mb: &str| {
