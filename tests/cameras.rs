@@ -7,10 +7,10 @@
 use std::sync::Arc;
 
 use hw_sim::gear::{GearParams, spur_gear};
-use hw_sim::streams::{BufferStream, Rig};
+use hw_sim::streams::Rig;
 use hw_sim::{CameraPreset, Scenario, Simulation};
 use superpose::camera::register::Registration;
-use superpose::camera::v4l2::V4l2Source;
+use superpose::camera::v4l2::{BufferStream, V4l2Source};
 use superpose::camera::{Clock, ManualClock, RgbdSource};
 use superpose::imaging::DepthImage;
 

@@ -2,17 +2,14 @@
 //! camera is, depth from its own pose, intrinsics and lens), each image through its lens and
 //! encoded the way the device's driver delivers it — a RealSense D435 (YUYV colour, Z16 depth
 //! in mm) or a Kinect v1 on gspca_kinect (Bayer GRBG colour, 10-bit packed disparity, Y10B).
-//! [`BufferStream`] hands the buffers to superpose's V4L2 source as a driver would.
-
-use std::io;
+//! superpose's [`BufferStream`](superpose::camera::v4l2::BufferStream) hands the buffers to
+//! its V4L2 source as a driver would.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use superpose::camera::register::Sensor;
 use superpose::camera::v4l2::{DepthEncoding, StreamFormat};
 use superpose::geometry::{Distortion, Intrinsics};
 use superpose::imaging::DepthImage;
-use v4l::buffer::Metadata;
-use v4l::io::traits::{CaptureStream, Stream};
 
 use crate::scene::Simulation;
 
@@ -225,62 +222,4 @@ pub fn y10b_disparity(depth: &DepthImage, encoding: &DepthEncoding) -> Vec<u8> {
         }
     }
     out
-}
-
-/// A capture stream that hands out prepared buffers with their time stamps, as a V4L2 driver
-/// would; `TimedOut` when they are used up.
-pub struct BufferStream {
-    frames: Vec<(Vec<u8>, Metadata)>,
-    next: usize,
-}
-
-impl BufferStream {
-    /// The buffers, each with its capture time, seconds.
-    pub fn new(frames: Vec<(Vec<u8>, f64)>) -> Self {
-        let frames = frames
-            .into_iter()
-            .enumerate()
-            .map(|(i, (buf, t))| {
-                let meta = Metadata {
-                    bytesused: buf.len() as u32,
-                    timestamp: v4l::timestamp::Timestamp::new(
-                        t.floor() as _,
-                        ((t - t.floor()) * 1e6).round() as _,
-                    ),
-                    sequence: i as u32,
-                    ..Metadata::default()
-                };
-                (buf, meta)
-            })
-            .collect();
-        BufferStream { frames, next: 0 }
-    }
-}
-
-impl Stream for BufferStream {
-    type Item = [u8];
-    fn start(&mut self) -> io::Result<()> {
-        Ok(())
-    }
-    fn stop(&mut self) -> io::Result<()> {
-        Ok(())
-    }
-}
-
-impl<'a> CaptureStream<'a> for BufferStream {
-    fn queue(&mut self, _index: usize) -> io::Result<()> {
-        Ok(())
-    }
-    fn dequeue(&mut self) -> io::Result<usize> {
-        if self.next >= self.frames.len() {
-            return Err(io::Error::new(io::ErrorKind::TimedOut, "no buffer"));
-        }
-        self.next += 1;
-        Ok(self.next - 1)
-    }
-    fn next(&'a mut self) -> io::Result<(&'a [u8], &'a Metadata)> {
-        let i = self.dequeue()?;
-        let (b, m) = &self.frames[i];
-        Ok((b.as_slice(), m))
-    }
 }

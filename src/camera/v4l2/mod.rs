@@ -388,73 +388,69 @@ pub fn open(
     )?))
 }
 
+/// A capture stream that hands out prepared buffers with their time stamps, as a V4L2 driver
+/// would; `TimedOut` when they are used up. For tests and tools that feed recorded or
+/// simulated buffers (hw_sim's camera streams) through [`V4l2Source`].
+pub struct BufferStream {
+    frames: Vec<(Vec<u8>, Metadata)>,
+    next: usize,
+}
+
+impl BufferStream {
+    /// The buffers, each with its capture time, seconds.
+    pub fn new(frames: Vec<(Vec<u8>, f64)>) -> Self {
+        let frames = frames
+            .into_iter()
+            .enumerate()
+            .map(|(i, (buf, t))| {
+                let meta = Metadata {
+                    bytesused: buf.len() as u32,
+                    timestamp: v4l::timestamp::Timestamp::new(
+                        t.floor() as _,
+                        ((t - t.floor()) * 1e6).round() as _,
+                    ),
+                    sequence: i as u32,
+                    ..Metadata::default()
+                };
+                (buf, meta)
+            })
+            .collect();
+        BufferStream { frames, next: 0 }
+    }
+}
+
+impl v4l::io::traits::Stream for BufferStream {
+    type Item = [u8];
+    fn start(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+    fn stop(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl<'a> CaptureStream<'a> for BufferStream {
+    fn queue(&mut self, _index: usize) -> io::Result<()> {
+        Ok(())
+    }
+    fn dequeue(&mut self) -> io::Result<usize> {
+        if self.next >= self.frames.len() {
+            return Err(io::Error::new(io::ErrorKind::TimedOut, "no buffer"));
+        }
+        self.next += 1;
+        Ok(self.next - 1)
+    }
+    fn next(&'a mut self) -> io::Result<(&'a [u8], &'a Metadata)> {
+        let i = self.dequeue()?;
+        let (b, m) = &self.frames[i];
+        Ok((b.as_slice(), m))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::camera::ManualClock;
-    use v4l::io::traits::Stream;
-
-    /// A capture stream that hands out prepared buffers, as a V4L2 driver would.
-    struct MockStream {
-        frames: Vec<(Vec<u8>, Metadata)>,
-        next: usize,
-        current: Option<usize>,
-    }
-
-    impl MockStream {
-        fn new(frames: Vec<(Vec<u8>, f64)>) -> Self {
-            let frames = frames
-                .into_iter()
-                .enumerate()
-                .map(|(i, (buf, t))| {
-                    let meta = Metadata {
-                        bytesused: buf.len() as u32,
-                        timestamp: v4l::timestamp::Timestamp::new(
-                            t.floor() as _,
-                            ((t - t.floor()) * 1e6).round() as _,
-                        ),
-                        sequence: i as u32,
-                        ..Metadata::default()
-                    };
-                    (buf, meta)
-                })
-                .collect();
-            MockStream {
-                frames,
-                next: 0,
-                current: None,
-            }
-        }
-    }
-
-    impl Stream for MockStream {
-        type Item = [u8];
-        fn start(&mut self) -> io::Result<()> {
-            Ok(())
-        }
-        fn stop(&mut self) -> io::Result<()> {
-            Ok(())
-        }
-    }
-
-    impl<'a> CaptureStream<'a> for MockStream {
-        fn queue(&mut self, _index: usize) -> io::Result<()> {
-            Ok(())
-        }
-        fn dequeue(&mut self) -> io::Result<usize> {
-            if self.next >= self.frames.len() {
-                return Err(io::Error::new(io::ErrorKind::TimedOut, "no buffer"));
-            }
-            self.next += 1;
-            Ok(self.next - 1)
-        }
-        fn next(&'a mut self) -> io::Result<(&'a [u8], &'a Metadata)> {
-            let i = self.dequeue()?;
-            self.current = Some(i);
-            let (b, m) = &self.frames[i];
-            Ok((b.as_slice(), m))
-        }
-    }
 
     use super::decode::tests::{fmt, yuyv, z16};
 
@@ -462,12 +458,12 @@ mod tests {
     fn colour_and_depth_pair_by_time_stamp_and_drop_the_older() {
         let (w, h) = (4, 2);
         // Depth starts one frame late: colour frame 0 has no partner and is dropped.
-        let color = MockStream::new(vec![
+        let color = BufferStream::new(vec![
             (yuyv(w, h, 100, 128, 128), 1.000),
             (yuyv(w, h, 110, 128, 128), 1.033),
             (yuyv(w, h, 120, 128, 128), 1.067),
         ]);
-        let depth = MockStream::new(vec![(z16(w, h, 500), 1.034), (z16(w, h, 510), 1.066)]);
+        let depth = BufferStream::new(vec![(z16(w, h, 500), 1.034), (z16(w, h, 510), 1.066)]);
         let k = Intrinsics::new(600.0, 600.0, 2.0, 1.0, w, h);
         let clock: Arc<dyn Clock> = Arc::new(ManualClock::new());
         let mut s = V4l2Source::new(
@@ -501,9 +497,9 @@ mod tests {
         let clock: Arc<dyn Clock> = Arc::new(ManualClock::new());
         let e = V4l2Source::new(
             "mock".into(),
-            MockStream::new(vec![]),
+            BufferStream::new(vec![]),
             fmt(b"YUYV", 4, 2),
-            MockStream::new(vec![]),
+            BufferStream::new(vec![]),
             fmt(b"Z16 ", 8, 4),
             DepthEncoding::Depth { scale_m: 0.001 },
             None,
