@@ -251,3 +251,58 @@ fn record_writes_what_the_camera_sees_as_a_bop_scene() {
     let s = superpose::bop::Scene::open(&superpose::bop::Scene::path(&small, "test", 1)).unwrap();
     assert_eq!(s.image_ids(), vec![0]);
 }
+
+/// `superpose eval` on scenes written through the cameras' streams (`hw-sim render --streams`):
+/// a slowly moving gear, clicked once, tracked as well as on the aligned render (ADD-S
+/// accuracy within one point), no wrong pose. (On `fast`, with the gear in the air and its
+/// depth shadow wide, the registered outline weakens the rim evidence and most registrations
+/// are refused: 0 wrong, but 8–18 % accuracy against 90 % aligned — see issue 16's note.)
+#[test]
+fn eval_through_the_streams_matches_the_aligned_render() {
+    use superpose::eval::{EvalOptions, InitMode};
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(20, 0.002, 0.008, 0.008);
+    let gear = spur_gear(&p).unwrap();
+    let mut accuracy = Vec::new();
+    for streams in ["aligned", "realsense", "kinect"] {
+        let mut sim = Simulation::new(
+            gear.clone(),
+            Scenario::Slow,
+            20,
+            3,
+            CameraPreset::D435,
+            Some(p),
+        );
+        let rig = match streams {
+            "realsense" => Some(Rig::realsense(sim.intrinsics)),
+            "kinect" => Some(Rig::kinect(sim.intrinsics)),
+            _ => None,
+        };
+        let ds = tmp.path().join(streams);
+        hw_sim::writer::write_dataset_through(&mut sim, &ds, 3, &p.symmetries(), rig.as_ref())
+            .unwrap();
+        let opts = EvalOptions {
+            dataset: ds,
+            split: "test".into(),
+            scene_id: 1,
+            obj_id: 1,
+            init: InitMode::Click,
+            mesh: None,
+            settings: Default::default(),
+            state: None,
+            fps: 30.0,
+            config: None,
+            realtime: None,
+        };
+        let (report, _) = superpose::eval::run(&opts).unwrap();
+        println!(
+            "{streams}: ADD-S accuracy {:.3}, {} of {} frames posed, {} wrong",
+            report.adds_accuracy, report.frames_with_pose, report.frames, report.wrong_pose_frames
+        );
+        assert_eq!(report.wrong_pose_frames, 0, "{streams}");
+        accuracy.push(report.adds_accuracy);
+    }
+    for a in &accuracy[1..] {
+        assert!((a - accuracy[0]).abs() <= 0.01, "{accuracy:?}");
+    }
+}

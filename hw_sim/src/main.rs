@@ -84,6 +84,11 @@ enum Command {
         /// (for meshes not written by `hw-sim gear`, which records its own).
         #[arg(long)]
         symmetry_teeth: Option<u32>,
+        /// Write each frame as a real camera's V4L2 streams deliver it and superpose registers
+        /// it (realsense: YUYV + Z16, depth sensor 14.7 mm beside; kinect: Bayer + Y10B
+        /// disparity, both lenses distorting) instead of the aligned render.
+        #[arg(long)]
+        streams: Option<String>,
         /// Output dataset folder.
         #[arg(long)]
         out: PathBuf,
@@ -198,6 +203,7 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             camera,
             symmetry_teeth,
+            streams,
             out,
         } => {
             if frames == 0 {
@@ -211,7 +217,19 @@ fn run(cli: Cli) -> Result<()> {
                 (None, None) => Vec::new(),
             };
             let mut sim = Simulation::new(part, scenario, frames, seed, camera, family);
-            let (dir, summary) = hw_sim::writer::write_dataset(&mut sim, &out, seed, &symmetries)?;
+            let rig = match streams.as_deref() {
+                None => None,
+                Some("realsense") => Some(hw_sim::streams::Rig::realsense(sim.intrinsics)),
+                Some("kinect") => Some(hw_sim::streams::Rig::kinect(sim.intrinsics)),
+                Some(other) => bail!("--streams {other:?}: realsense or kinect"),
+            };
+            let (dir, summary) = hw_sim::writer::write_dataset_through(
+                &mut sim,
+                &out,
+                seed,
+                &symmetries,
+                rig.as_ref(),
+            )?;
             println!(
                 "{}: {} frames of {} ({} with the part visible), peak {:.2} m/s and {:.0} deg/s, max occlusion {:.0} %",
                 dir.display(),

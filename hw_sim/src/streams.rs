@@ -6,12 +6,12 @@
 //! its V4L2 source as a driver would.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use superpose::camera::register::Sensor;
-use superpose::camera::v4l2::{DepthEncoding, StreamFormat};
+use superpose::camera::register::{Registration, Sensor};
+use superpose::camera::v4l2::{DepthEncoding, StreamFormat, decode_color, decode_depth};
 use superpose::geometry::{Distortion, Intrinsics};
 use superpose::imaging::DepthImage;
 
-use crate::scene::Simulation;
+use crate::scene::{SimFrame, Simulation};
 
 /// Which device's streams.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,14 +101,40 @@ impl Rig {
     /// Frame `index` of `sim` as this camera's two buffers (colour, depth).
     pub fn buffers(&self, sim: &mut Simulation, index: u32) -> (Vec<u8>, Vec<u8>) {
         let frame = sim.frame(index);
+        self.buffers_of(sim, &frame)
+    }
+
+    /// `frame` (rendered by `sim`) as this camera's two buffers: its colour through the
+    /// colour lens, the depth sensor's own view of the same moment through its lens.
+    pub fn buffers_of(&self, sim: &mut Simulation, frame: &SimFrame) -> (Vec<u8>, Vec<u8>) {
         let ideal_depth =
-            sim.depth_sensor_view(index, self.depth.intrinsics, self.color_from_depth);
+            sim.depth_sensor_view(frame.index, self.depth.intrinsics, self.color_from_depth);
         let color = through_lens_rgb(&frame.color, &self.color);
         let depth = through_lens_depth(&ideal_depth, &self.depth);
         match self.device {
             Device::RealSense => (yuyv(&color), z16(&depth)),
             Device::Kinect => (bayer_grbg(&color), y10b_disparity(&depth, &self.encoding)),
         }
+    }
+
+    /// `frame` as the appliance gets it from this camera: encoded, then decoded and registered
+    /// by superpose's V4L2 code (colour and depth in the colour sensor's pinhole view).
+    pub fn through(
+        &self,
+        sim: &mut Simulation,
+        frame: &SimFrame,
+        registration: &Registration,
+    ) -> Result<(image::RgbImage, DepthImage), String> {
+        let (c, d) = self.buffers_of(sim, frame);
+        let (cf, df) = self.formats();
+        let color = registration.color(decode_color(&cf, &c)?);
+        let depth = registration.depth(&decode_depth(&df, &d, &self.encoding)?);
+        Ok((color, depth))
+    }
+
+    /// The registration superpose prepares for this camera's calibration.
+    pub fn registration(&self) -> Registration {
+        Registration::new(self.depth, self.color, self.color_from_depth)
     }
 }
 

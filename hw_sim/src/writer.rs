@@ -40,6 +40,19 @@ pub fn write_dataset(
     seed: u64,
     symmetries: &[Matrix4<f64>],
 ) -> Result<(PathBuf, RunSummary), BopError> {
+    write_dataset_through(sim, out, seed, symmetries, None)
+}
+
+/// [`write_dataset`], each frame's images as `camera` delivers them and superpose registers
+/// them (`None`: the aligned render); the ground truth is the colour sensor's.
+pub fn write_dataset_through(
+    sim: &mut Simulation,
+    out: &Path,
+    seed: u64,
+    symmetries: &[Matrix4<f64>],
+    camera: Option<&crate::streams::Rig>,
+) -> Result<(PathBuf, RunSummary), BopError> {
+    let registration = camera.map(|c| c.registration());
     let models = out.join("models");
     std::fs::create_dir_all(&models).map_err(|e| BopError::io(&models, e))?;
     let mut infos = BTreeMap::new();
@@ -86,7 +99,17 @@ pub fn write_dataset(
             let in_image = part.mask.count().max(1) as f64;
             max_occlusion = max_occlusion.max(1.0 - part.mask_visib.count() as f64 / in_image);
         }
-        writer.write_frame(i, &frame.color, &frame.depth, &frame.intrinsics, &instances)?;
+        match (camera, &registration) {
+            (Some(rig), Some(reg)) => {
+                let (color, depth) = rig
+                    .through(sim, &frame, reg)
+                    .map_err(|e| BopError::io(out, std::io::Error::other(e)))?;
+                writer.write_frame(i, &color, &depth, &frame.intrinsics, &instances)?;
+            }
+            _ => {
+                writer.write_frame(i, &frame.color, &frame.depth, &frame.intrinsics, &instances)?
+            }
+        }
     }
     let dir = writer.finish()?;
     let (v, w) = sim.motion().peak_speeds();
