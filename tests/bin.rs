@@ -2,6 +2,8 @@
 //! down, two same-coloured look-alikes 8 % and 12 % smaller among them) written as a BOP
 //! scene, every frame a trigger of `superpose eval --instances`.
 
+mod common;
+
 use std::path::Path;
 
 use hw_sim::gear::{GearParams, spur_gear};
@@ -86,19 +88,7 @@ fn a_trigger_finds_the_free_parts_of_a_bin_and_no_wrong_pose() {
     for seed in 1..=3 {
         let dir = tmp.path().join(format!("bin{seed}"));
         bin(&dir, p, seed);
-        let opts = EvalOptions {
-            dataset: dir,
-            split: "test".into(),
-            scene_id: 1,
-            obj_id: 1,
-            init: InitMode::Click,
-            mesh: None,
-            settings: Default::default(),
-            state: None,
-            fps: 30.0,
-            config: None,
-            realtime: None,
-        };
+        let opts = EvalOptions::new(dir, InitMode::Click);
         let rep = instances::run(&opts, 12).unwrap();
         assert_eq!(rep.triggers, 1);
         assert_eq!(rep.wrong_pose_frames, 0, "seed {seed}: {:?}", rep.rows);
@@ -128,17 +118,11 @@ fn a_trigger_finds_the_free_parts_of_a_bin_and_no_wrong_pose() {
 /// puts the part there first, the others after it by their own pickability.
 #[test]
 fn a_preferred_point_puts_the_part_there_first() {
-    use std::sync::Arc;
-    use superpose::pipeline::{Pipeline, Preference, Settings};
+    use superpose::pipeline::Preference;
     let p = GearParams::new(20, 0.002, 0.008, 0.008);
     let gear = spur_gear(&p).unwrap();
     let frame = sim(p, 2).frame(0).rgbd();
-    let model = superpose::pose::PoseModel::new(
-        Arc::new(gear),
-        &superpose::mesh::symmetry::SymmetrySpec::Auto,
-    );
-    let (estimator, segmenter, matcher) = superpose::assemble::stages(None).unwrap();
-    let mut pipeline = Pipeline::new(model, estimator, segmenter, matcher, Settings::default());
+    let mut pipeline = common::classical_pipeline(&gear);
     let centre =
         |f: &superpose::pipeline::Found| f.pose.transform_point(&nalgebra::Point3::origin());
     let plain = pipeline.find_instances(&frame, 12, None);

@@ -4,6 +4,8 @@
 //! decodes them and registers depth to colour on the host; the registered depth is checked
 //! against the simulator's exact depth from the colour sensor.
 
+mod common;
+
 use std::sync::Arc;
 
 use hw_sim::gear::{GearParams, spur_gear};
@@ -123,13 +125,7 @@ fn realsense_and_kinect_streams_register_to_the_colour_view() {
         let points: Vec<_> = gear.positions.iter().step_by(5).copied().collect();
         let mut adds = Vec::new();
         for frame in [aligned.rgbd(), frames[0].clone()] {
-            let model = superpose::pose::PoseModel::new(
-                Arc::new(gear.clone()),
-                &superpose::mesh::symmetry::SymmetrySpec::Auto,
-            );
-            let (e, s, m) = superpose::assemble::stages(None).unwrap();
-            let mut pipeline =
-                superpose::pipeline::Pipeline::new(model, e, s, m, Default::default());
+            let mut pipeline = common::classical_pipeline(&gear);
             let click = superpose::pipeline::Request::Enroll {
                 x: x as f64,
                 y: y as f64,
@@ -281,19 +277,7 @@ fn eval_through_the_streams_matches_the_aligned_render() {
         let ds = tmp.path().join(streams);
         hw_sim::writer::write_dataset_through(&mut sim, &ds, 3, &p.symmetries(), rig.as_ref())
             .unwrap();
-        let opts = EvalOptions {
-            dataset: ds,
-            split: "test".into(),
-            scene_id: 1,
-            obj_id: 1,
-            init: InitMode::Click,
-            mesh: None,
-            settings: Default::default(),
-            state: None,
-            fps: 30.0,
-            config: None,
-            realtime: None,
-        };
+        let opts = EvalOptions::new(ds, InitMode::Click);
         let (report, _) = superpose::eval::run(&opts).unwrap();
         println!(
             "{streams}: ADD-S accuracy {:.3}, {} of {} frames posed, {} wrong",

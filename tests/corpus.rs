@@ -34,17 +34,9 @@ fn run_with(
     realtime: Option<CostModel>,
 ) -> eval::Report {
     let opts = EvalOptions {
-        dataset: root.join(name),
-        split: "test".into(),
-        scene_id: 1,
-        obj_id: 1,
-        init,
-        mesh: None,
-        settings: Default::default(),
         state: state.map(Path::to_path_buf),
-        fps: 30.0,
-        config: None,
         realtime,
+        ..EvalOptions::new(root.join(name), init)
     };
     eval::run(&opts).unwrap().0
 }

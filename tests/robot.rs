@@ -115,7 +115,7 @@ fn rendered_calibration(
     seed: u64,
 ) -> Result<(f64, f64, usize, usize, f64), superpose::robot::handeye::HandEyeError> {
     use hw_sim::robot::Cell;
-    use superpose::pipeline::{Pipeline, Request};
+    use superpose::pipeline::Request;
     let mut sim = hw_sim::Simulation::new(
         part.clone(),
         hw_sim::Scenario::Static,
@@ -126,18 +126,7 @@ fn rendered_calibration(
     );
     let cell = Cell::new(mount, &sim, seed);
     let shots = cell.stations(&mut sim, n, seed);
-    let model = superpose::pose::PoseModel::new(
-        std::sync::Arc::new(part.clone()),
-        &superpose::mesh::symmetry::SymmetrySpec::Auto,
-    );
-    let (estimator, segmenter, matcher) = superpose::assemble::stages(None).unwrap();
-    let mut pipeline = Pipeline::new(
-        model,
-        estimator,
-        segmenter,
-        matcher,
-        superpose::pipeline::Settings::default(),
-    );
+    let mut pipeline = common::classical_pipeline(part);
     let mut stations = Vec::new();
     let mut worst = 0.0f64;
     for shot in &shots {

@@ -267,12 +267,11 @@ impl Simulation {
 
     /// The part's pose at time `t`: held, or where the motion puts it.
     pub fn part_pose_wo(&self, t: f64) -> Option<PoseWo> {
-        if self.held.is_some() {
-            return self.held;
-        }
-        self.motion.part(t).map(|s| {
-            // Rotate about the bounding-box centre, then put that centre where the motion says.
-            PoseWo::from_parts(s.rotation, s.center - s.rotation * self.part_center)
+        self.held.or_else(|| {
+            self.motion.part(t).map(|s| {
+                // Rotate about the bounding-box centre, then put that centre where the motion says.
+                PoseWo::from_parts(s.rotation, s.center - s.rotation * self.part_center)
+            })
         })
     }
 
@@ -371,6 +370,11 @@ impl Simulation {
             .count(PART_ID)
     }
 
+    /// Frame `index`'s time on the run's clock, seconds (wrapping around the run length).
+    fn time_of(&self, index: u32) -> f64 {
+        (index % self.frames.max(1)) as f64 / FPS
+    }
+
     /// Frame `index`'s depth as a separate depth sensor sees it (a RealSense's left imager, a
     /// Kinect's IR camera): from its own pose (`color_from_depth`: the depth sensor's pose in
     /// the colour sensor's frame, the colour sensor being this simulation's camera) through
@@ -382,7 +386,7 @@ impl Simulation {
         intrinsics: Intrinsics,
         color_from_depth: nalgebra::Isometry3<f64>,
     ) -> DepthImage {
-        let t = (index % self.frames.max(1)) as f64 / FPS;
+        let t = self.time_of(index);
         let (cw, k) = (self.pose_cw, self.intrinsics);
         self.pose_cw = PoseCw::from_isometry(color_from_depth.inverse() * cw.isometry());
         self.intrinsics = intrinsics;
@@ -395,15 +399,14 @@ impl Simulation {
     /// Frame `index`'s exact depth from this simulation's camera (the colour sensor), without
     /// the sensor model: what a registration should reproduce.
     pub fn clean_depth(&mut self, index: u32) -> DepthImage {
-        let t = (index % self.frames.max(1)) as f64 / FPS;
+        let t = self.time_of(index);
         self.render_at(t, &RenderOptions::depth_only()).depth
     }
 
     /// Renders frame `index` (its time is `index / 30 s`, wrapping around the run length so a
     /// live source can loop).
     pub fn frame(&mut self, index: u32) -> SimFrame {
-        let local = index % self.frames.max(1);
-        let t = local as f64 / FPS;
+        let t = self.time_of(index);
         let rng = Rng::new(self.seed).fork(0x1000 + index as u64);
         let clean = self.render_at(t, &RenderOptions::all());
         // Motion blur: average the colour over the exposure.

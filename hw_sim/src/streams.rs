@@ -139,21 +139,13 @@ impl Rig {
 }
 
 /// What a sensor with `s`'s lens records of the ideal image `ideal`: each recorded pixel is
-/// the ideal image where its ray points (nearest for depth, bilinear for colour).
-fn lens_source(s: &Sensor, u: u32, v: u32) -> (f64, f64) {
-    let k = s.intrinsics;
-    let (x, y) = s
-        .distortion
-        .undistort((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy);
-    (x * k.fx + k.cx, y * k.fy + k.cy)
-}
-
+/// the ideal image where its ray points (bilinear here, nearest for depth below).
 fn through_lens_rgb(ideal: &image::RgbImage, s: &Sensor) -> image::RgbImage {
     if s.distortion.is_none() {
         return ideal.clone();
     }
     image::RgbImage::from_fn(ideal.width(), ideal.height(), |u, v| {
-        let (x, y) = lens_source(s, u, v);
+        let (x, y) = s.ideal_pixel(u as f64, v as f64);
         let c =
             superpose::imaging::bilinear(ideal, x + 0.5, y + 0.5, superpose::imaging::Edge::Clamp);
         image::Rgb(c.map(|c| c.round().clamp(0.0, 255.0) as u8))
@@ -167,7 +159,7 @@ fn through_lens_depth(ideal: &DepthImage, s: &Sensor) -> DepthImage {
     let mut out = DepthImage::new(ideal.width, ideal.height);
     for v in 0..ideal.height {
         for u in 0..ideal.width {
-            let (x, y) = lens_source(s, u, v);
+            let (x, y) = s.ideal_pixel(u as f64, v as f64);
             let (xi, yi) = (x.round(), y.round());
             if xi >= 0.0 && yi >= 0.0 && (xi as u32) < ideal.width && (yi as u32) < ideal.height {
                 out.data[(v * ideal.width + u) as usize] =

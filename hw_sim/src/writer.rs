@@ -52,7 +52,7 @@ pub fn write_dataset_through(
     symmetries: &[Matrix4<f64>],
     camera: Option<&crate::streams::Rig>,
 ) -> Result<(PathBuf, RunSummary), BopError> {
-    let registration = camera.map(|c| c.registration());
+    let camera = camera.map(|c| (c, c.registration()));
     let models = out.join("models");
     std::fs::create_dir_all(&models).map_err(|e| BopError::io(&models, e))?;
     let mut infos = BTreeMap::new();
@@ -99,14 +99,14 @@ pub fn write_dataset_through(
             let in_image = part.mask.count().max(1) as f64;
             max_occlusion = max_occlusion.max(1.0 - part.mask_visib.count() as f64 / in_image);
         }
-        match (camera, &registration) {
-            (Some(rig), Some(reg)) => {
+        match &camera {
+            Some((rig, reg)) => {
                 let (color, depth) = rig
                     .through(sim, &frame, reg)
                     .map_err(|e| BopError::io(out, std::io::Error::other(e)))?;
                 writer.write_frame(i, &color, &depth, &frame.intrinsics, &instances)?;
             }
-            _ => {
+            None => {
                 writer.write_frame(i, &frame.color, &frame.depth, &frame.intrinsics, &instances)?
             }
         }

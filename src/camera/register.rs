@@ -28,6 +28,30 @@ pub struct Sensor {
     pub distortion: Distortion,
 }
 
+impl Sensor {
+    /// The ideal (undistorted) normalised ray `(x, y)` of the sensor's pixel `(u, v)`.
+    pub fn ray_of(&self, u: f64, v: f64) -> (f64, f64) {
+        let r = self.intrinsics.ray(u, v);
+        self.distortion.undistort(r.x, r.y)
+    }
+
+    /// Where the ideal pinhole view's pixel `(u, v)` is in the image the lens makes.
+    pub fn distorted_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        let r = self.intrinsics.ray(u, v);
+        self.pixel(self.distortion.distort(r.x, r.y))
+    }
+
+    /// Where the sensor's pixel `(u, v)` is in the ideal pinhole view.
+    pub fn ideal_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        self.pixel(self.ray_of(u, v))
+    }
+
+    fn pixel(&self, (x, y): (f64, f64)) -> (f64, f64) {
+        let k = &self.intrinsics;
+        (x * k.fx + k.cx, y * k.fy + k.cy)
+    }
+}
+
 /// Depth → colour registration, prepared for one pair of stream sizes.
 #[derive(Clone, Debug)]
 pub struct Registration {
@@ -54,9 +78,7 @@ impl Registration {
         let mut rays = Vec::with_capacity(k.pixel_count());
         for v in 0..k.height {
             for u in 0..k.width {
-                let (x, y) = depth
-                    .distortion
-                    .undistort((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy);
+                let (x, y) = depth.ray_of(u as f64, v as f64);
                 let r = rotation * Vector3::new(x, y, 1.0);
                 rays.push([r.x as f32, r.y as f32, r.z as f32]);
             }
@@ -66,10 +88,8 @@ impl Registration {
             let mut map = Vec::with_capacity(c.pixel_count());
             for v in 0..c.height {
                 for u in 0..c.width {
-                    let (xd, yd) = color
-                        .distortion
-                        .distort((u as f64 - c.cx) / c.fx, (v as f64 - c.cy) / c.fy);
-                    map.push([(xd * c.fx + c.cx) as f32, (yd * c.fy + c.cy) as f32]);
+                    let (ud, vd) = color.distorted_pixel(u as f64, v as f64);
+                    map.push([ud as f32, vd as f32]);
                 }
             }
             map
@@ -276,11 +296,7 @@ mod tests {
         color.distortion = Distortion::from_slice(&[-0.2, 0.05, 0.0, 0.0]).unwrap();
         let reg = Registration::new(sensor(60.0, w, h), color, Isometry3::identity());
         // A bright dot at the ideal pixel (50, 10), drawn where the lens puts it.
-        let k = color.intrinsics;
-        let (xd, yd) = color
-            .distortion
-            .distort((50.0 - k.cx) / k.fx, (10.0 - k.cy) / k.fy);
-        let (ud, vd) = (xd * k.fx + k.cx, yd * k.fy + k.cy);
+        let (ud, vd) = color.distorted_pixel(50.0, 10.0);
         let mut raw = image::RgbImage::new(w, h);
         raw.put_pixel(
             ud.round() as u32,

@@ -46,11 +46,7 @@ pub struct CameraConfig {
 const S: &str = "camera";
 
 pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigError> {
-    let mut size = match (c.width, c.height) {
-        (Some(w), Some(h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => Some((w, h)),
-        (None, None) => None,
-        _ => return Err(ck.err(S, "width", "width and height go together, 16..=8192")),
-    };
+    let mut size = image_size(ck, S, c.width, c.height)?;
     let mut intrinsics = match c.intrinsics {
         Some(k) => Some(pinhole(ck, S, k)?),
         None => None,
@@ -103,6 +99,22 @@ pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigE
         intrinsics,
         stale: Duration::from_millis(stale_ms as u64),
     })
+}
+
+/// `section.width` and `height`: both or neither, 16 to 8192 pixels.
+fn image_size(
+    ck: &Checker,
+    section: &str,
+    width: Option<u32>,
+    height: Option<u32>,
+) -> Result<Option<(u32, u32)>, ConfigError> {
+    match (width, height) {
+        (Some(w), Some(h)) if (16..=8192).contains(&w) && (16..=8192).contains(&h) => {
+            Ok(Some((w, h)))
+        }
+        (None, None) => Ok(None),
+        _ => Err(ck.err(section, "width", "width and height go together, 16..=8192")),
+    }
 }
 
 /// `[fx, fy, cx, cy]` with finite values and positive focal lengths.
@@ -277,18 +289,7 @@ fn depth_sensor(
     d: &RawDepthSensor,
 ) -> Result<(Sensor, nalgebra::Isometry3<f64>), ConfigError> {
     const D: &str = "camera.depth_sensor";
-    let size = match (d.width, d.height) {
-        (Some(w), Some(h)) => {
-            for (key, v) in [("width", w), ("height", h)] {
-                if !(16..=8192).contains(&v) {
-                    return Err(ck.err(D, key, "must be 16..=8192"));
-                }
-            }
-            Some((w, h))
-        }
-        (None, None) => None,
-        _ => return Err(ck.err(D, "width", "width and height go together")),
-    };
+    let size = image_size(ck, D, d.width, d.height)?;
     let sensor = match &d.calibration {
         Some(file) => {
             let cal = calibration_file(ck, D, file, (d.intrinsics, &d.distortion), size)?;
@@ -311,9 +312,7 @@ fn depth_sensor(
             }
         }
     };
-    if !d.position_mm.iter().all(|v| v.is_finite()) {
-        return Err(ck.err(D, "position_mm", "must be [x, y, z] of finite numbers"));
-    }
+    let position = ck.finite(D, "position_mm", d.position_mm)? * 1e-3;
     let rotation = match d.rotation_wxyz {
         None => nalgebra::UnitQuaternion::identity(),
         Some(q) => {
@@ -325,12 +324,8 @@ fn depth_sensor(
             nalgebra::UnitQuaternion::from_quaternion(q)
         }
     };
-    let p = d.position_mm;
     Ok((
         sensor,
-        nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(p[0] * 1e-3, p[1] * 1e-3, p[2] * 1e-3),
-            rotation,
-        ),
+        nalgebra::Isometry3::from_parts(position.into(), rotation),
     ))
 }

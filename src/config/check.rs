@@ -95,6 +95,20 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// `section.key` as a vector of finite numbers (TOML takes `nan` and `inf`).
+    pub(super) fn finite(
+        &self,
+        section: &str,
+        key: &str,
+        v: [f64; 3],
+    ) -> Result<nalgebra::Vector3<f64>, ConfigError> {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(nalgebra::Vector3::from(v))
+        } else {
+            Err(self.err(section, key, "must be [x, y, z] of finite numbers"))
+        }
+    }
+
     /// One of a few words (`None`: the first).
     pub(super) fn choice<'v>(
         &self,

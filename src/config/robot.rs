@@ -1,7 +1,5 @@
 //! `[robot]`: the camera's pose in the robot's base frame and the robot's rotation convention.
 
-use nalgebra::Vector3;
-
 use super::ConfigError;
 use super::check::Checker;
 use super::raw::{RawPick, RawRobot};
@@ -10,20 +8,6 @@ use crate::robot::pick::{PickPoint, PickSettings};
 use crate::robot::{CameraMount, Convention, Mount, RobotFrame};
 
 const S: &str = "robot";
-
-/// `section.key` as a vector of finite numbers (TOML takes `nan` and `inf`).
-fn finite(
-    ck: &Checker,
-    section: &str,
-    key: &str,
-    v: [f64; 3],
-) -> Result<Vector3<f64>, ConfigError> {
-    if v.iter().all(|x| x.is_finite()) {
-        Ok(Vector3::from(v))
-    } else {
-        Err(ck.err(section, key, "must be [x, y, z] of finite numbers"))
-    }
-}
 
 pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigError> {
     let names: Vec<&str> = Convention::ALL.iter().map(|(n, _)| *n).collect();
@@ -35,7 +19,7 @@ pub(super) fn check(ck: &Checker, r: &RawRobot) -> Result<RobotFrame, ConfigErro
     let camera = match (&r.camera_position_mm, &r.camera_rotation) {
         (None, None) => None,
         (Some(p), Some(rot)) => {
-            let position = finite(ck, S, "camera_position_mm", *p)?;
+            let position = ck.finite(S, "camera_position_mm", *p)?;
             let rotation = convention
                 .rotation(rot)
                 .map_err(|e| ck.err(S, "camera_rotation", e))?;
@@ -76,8 +60,7 @@ pub(super) fn check_picks(
             format!("[[{section}]] needs a [robot] section"),
         ));
     };
-    let dir = finite(
-        ck,
+    let dir = ck.finite(
         S,
         "tool_direction",
         raw.tool_direction.unwrap_or([0.0, 0.0, -1.0]),
@@ -94,7 +77,7 @@ pub(super) fn check_picks(
     )?;
     let mut points = Vec::new();
     for p in picks {
-        let t = finite(ck, section, "position_mm", p.position_mm)?;
+        let t = ck.finite(section, "position_mm", p.position_mm)?;
         let rotation = frame
             .convention
             .rotation(&p.rotation)

@@ -69,11 +69,10 @@ pub(super) fn check(ck: &Checker, t: &RawTrigger) -> Result<TriggerConfig, Confi
             return Err(ck.err(S, "near_radius_mm", "needs near_mm"));
         }
         None => None,
-        Some(p) if p.iter().all(|v| v.is_finite()) => Some(crate::pipeline::Preference {
-            point: nalgebra::Point3::new(p[0], p[1], p[2]) * 1e-3,
+        Some(p) => Some(crate::pipeline::Preference {
+            point: nalgebra::Point3::from(ck.finite(S, "near_mm", p)? * 1e-3),
             radius_m: radius * 1e-3,
         }),
-        Some(_) => return Err(ck.err(S, "near_mm", "must be [x, y, z] of finite numbers")),
     };
     Ok(TriggerConfig {
         mode,

@@ -91,6 +91,27 @@ pub struct EvalOptions {
     pub realtime: Option<realtime::CostModel>,
 }
 
+impl EvalOptions {
+    /// Object 1 of scene 1 of the `test` split of `dataset`, started by `init`, at 30 fps,
+    /// with the dataset's model and the default thresholds (what `superpose eval --dataset D
+    /// --init I` runs).
+    pub fn new(dataset: PathBuf, init: InitMode) -> EvalOptions {
+        EvalOptions {
+            dataset,
+            split: "test".into(),
+            scene_id: 1,
+            obj_id: 1,
+            init,
+            mesh: None,
+            settings: Settings::default(),
+            state: None,
+            fps: 30.0,
+            config: None,
+            realtime: None,
+        }
+    }
+}
+
 /// Errors of an evaluation run.
 #[derive(Debug, Error)]
 pub enum EvalError {

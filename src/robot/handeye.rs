@@ -87,18 +87,17 @@ pub fn calibrate(mount: Mount, stations: &[Station]) -> Result<Calibration, Hand
         })
         .unzip();
     let mut agree = consensus(&p, &q)?;
-    let (x, y) = loop {
-        let (pa, qa): (Vec<_>, Vec<_>) = agree.iter().map(|&i| (p[i], q[i])).unzip();
+    let (x, y, pa, qa) = loop {
+        let (pa, qa) = pick(&p, &q, &agree);
         let (x, y) = refine(&pa, &qa, park_martin(&pa, &qa)?);
         // Stations the refined calibration explains join (or leave) the set once more: now
         // within three times the median disagreement (no tighter than half a degree and 2 mm).
         let again = agreeing(&p, &q, &x, &y, Some(&agree));
         if again == agree || again.len() < 3 {
-            break (x, y);
+            break (x, y, pa, qa);
         }
         agree = again;
     };
-    let (pa, qa): (Vec<_>, Vec<_>) = agree.iter().map(|&i| (p[i], q[i])).unzip();
     let (rotation_rms_deg, translation_rms_mm) = spread(&pa, &qa, &x, &y);
     let rejected: Vec<usize> = (0..p.len()).filter(|i| !agree.contains(i)).collect();
     if !rejected.is_empty() {
@@ -115,6 +114,15 @@ pub fn calibrate(mount: Mount, stations: &[Station]) -> Result<Calibration, Hand
         rotation_rms_deg,
         translation_rms_mm,
     })
+}
+
+/// The station equations numbered `which`.
+fn pick(
+    p: &[Isometry3<f64>],
+    q: &[Isometry3<f64>],
+    which: &[usize],
+) -> (Vec<Isometry3<f64>>, Vec<Isometry3<f64>>) {
+    which.iter().map(|&i| (p[i], q[i])).unzip()
 }
 
 /// A station agrees with a calibration when the part pose it implies is within this of the
@@ -191,7 +199,7 @@ fn consensus(p: &[Isometry3<f64>], q: &[Isometry3<f64>]) -> Result<Vec<usize>, H
         agreeing(p, q, &x, &y, None)
     });
     for t in triples {
-        let (pt, qt): (Vec<_>, Vec<_>) = t.iter().map(|&i| (p[i], q[i])).unzip();
+        let (pt, qt) = pick(p, q, &t);
         let Ok(x) = park_martin(&pt, &qt) else {
             continue;
         };

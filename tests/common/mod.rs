@@ -65,3 +65,14 @@ pub fn run_ok(cmd: &mut std::process::Command) -> std::process::Output {
     );
     out
 }
+
+/// The classical (weight-free) pipeline over `part`, its symmetry found from the mesh,
+/// default thresholds.
+pub fn classical_pipeline(part: &superpose::mesh::Mesh) -> superpose::pipeline::Pipeline {
+    let model = superpose::pose::PoseModel::new(
+        std::sync::Arc::new(part.clone()),
+        &superpose::mesh::symmetry::SymmetrySpec::Auto,
+    );
+    let (estimator, segmenter, matcher) = superpose::assemble::stages(None).unwrap();
+    superpose::pipeline::Pipeline::new(model, estimator, segmenter, matcher, Default::default())
+}

@@ -45,8 +45,13 @@ impl StreamFormat {
     /// camera can have (a driver's or a corrupt buffer's nonsense is an error, not an
     /// overflow). Buffers are at most [`MAX_SIDE`] pixels a side.
     pub(super) fn check_len(&self, buf: &[u8], bpp: u32) -> Result<usize, String> {
+        self.check_rows(buf, self.width as usize * bpp as usize)
+    }
+
+    /// The same for rows of `packed` bytes of pixels (a bit-packed format's `width · bits / 8`
+    /// rounded up), padded to the stride.
+    fn check_rows(&self, buf: &[u8], packed: usize) -> Result<usize, String> {
         self.check_size()?;
-        let packed = self.width as usize * bpp as usize;
         let row = (self.stride as usize).max(packed);
         let need = row * (self.height as usize - 1) + packed;
         if buf.len() < need {
@@ -264,18 +269,8 @@ pub fn decode_depth(
             }
         }
         b"Y10B" => {
-            fmt.check_size()?;
             let packed = (w * 10).div_ceil(8);
-            let row = (fmt.stride as usize).max(packed);
-            let need = row * (h - 1) + packed;
-            if buf.len() < need {
-                return Err(format!(
-                    "Y10B buffer of {} bytes, {}×{} needs {need}",
-                    buf.len(),
-                    w,
-                    h
-                ));
-            }
+            let row = fmt.check_rows(buf, packed)?;
             for y in 0..h {
                 let line = &buf[y * row..y * row + packed];
                 for x in 0..w {

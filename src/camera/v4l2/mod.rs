@@ -52,6 +52,8 @@ pub struct V4l2Source<C, D> {
     clock: Arc<dyn Clock>,
     name: String,
     seq: u64,
+    /// The last decoded buffers waiting for a partner (as the sensors give them: registered
+    /// once paired).
     pending_color: Option<(Duration, image::RgbImage)>,
     pending_depth: Option<(Duration, DepthImage)>,
 }
@@ -117,15 +119,14 @@ where
                 k
             }
         };
-        let name_of = |f: &StreamFormat| f.name();
-        if !COLOR_FORMATS.contains(&name_of(&color_format).as_str()) {
+        if !COLOR_FORMATS.contains(&color_format.name().as_str()) {
             return Err(closed(format!(
                 "colour format {} is not {}",
                 color_format.name(),
                 COLOR_FORMATS.join(", ")
             )));
         }
-        if !DEPTH_FORMATS.contains(&name_of(&depth_format).as_str()) {
+        if !DEPTH_FORMATS.contains(&depth_format.name().as_str()) {
             return Err(closed(format!(
                 "depth format {} is not {}",
                 depth_format.name(),
@@ -210,10 +211,6 @@ where
                 let used = if used == 0 { buf.len() } else { used };
                 let img = decode_color(&fmt, &buf[..used]);
                 let img = img.map_err(|r| self.bad(r))?;
-                let img = match &self.registration {
-                    Some(r) => r.color(img),
-                    None => img,
-                };
                 self.pending_color = Some((stamp_of(&meta), img));
             }
             if self.pending_depth.is_none() {
@@ -226,10 +223,6 @@ where
                 let used = (meta.bytesused as usize).min(buf.len());
                 let used = if used == 0 { buf.len() } else { used };
                 let depth = decode_depth(&fmt, &buf[..used], &encoding).map_err(|r| self.bad(r))?;
-                let depth = match &self.registration {
-                    Some(r) => r.depth(&depth),
-                    None => depth,
-                };
                 self.pending_depth = Some((stamp_of(&meta), depth));
             }
             let (tc, td) = (
@@ -240,6 +233,12 @@ where
             if skew <= self.max_skew {
                 let (_, color) = self.pending_color.take().expect("read above");
                 let (_, depth) = self.pending_depth.take().expect("read above");
+                // Registered only once paired: a frame dropped for its time stamp costs no
+                // registration.
+                let (color, depth) = match &self.registration {
+                    Some(r) => (r.color(color), r.depth(&depth)),
+                    None => (color, depth),
+                };
                 let seq = self.seq;
                 self.seq += 1;
                 return Ok(RgbdFrame {
