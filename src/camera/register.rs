@@ -58,14 +58,15 @@ pub struct Registration {
     color: Intrinsics,
     translation: Vector3<f32>,
     /// The depth sensor's undistorted ray `(x, y, 1)` of every depth pixel, row-major, turned
-    /// into the colour sensor's axes (so a point is `z · ray + translation` there).
-    rays: Vec<[f32; 3]>,
+    /// into the colour sensor's axes (so a point is `z · ray + translation` there): the x, y
+    /// and z components apart.
+    rays: [Vec<f32>; 3],
     depth_size: (u32, u32),
     /// Colour pixels per depth pixel at equal depth (the footprint's scale), x and y.
     scale: (f32, f32),
-    /// For each pixel of the ideal colour view, where the distorted colour image has it
-    /// (`None` for an ideal colour lens).
-    color_map: Option<Vec<[f32; 2]>>,
+    /// For each pixel of the ideal colour view, where the distorted colour image has it, as
+    /// a bilinear tap (`None` for an ideal colour lens).
+    color_map: Option<Vec<Tap>>,
 }
 
 impl Registration {
@@ -75,12 +76,14 @@ impl Registration {
     pub fn new(depth: Sensor, color: Sensor, color_from_depth: Isometry3<f64>) -> Registration {
         let k = depth.intrinsics;
         let rotation: Matrix3<f64> = color_from_depth.rotation.to_rotation_matrix().into_inner();
-        let mut rays = Vec::with_capacity(k.pixel_count());
+        let mut rays: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(k.pixel_count()));
         for v in 0..k.height {
             for u in 0..k.width {
                 let (x, y) = depth.ray_of(u as f64, v as f64);
                 let r = rotation * Vector3::new(x, y, 1.0);
-                rays.push([r.x as f32, r.y as f32, r.z as f32]);
+                for (axis, value) in rays.iter_mut().zip([r.x, r.y, r.z]) {
+                    axis.push(value as f32);
+                }
             }
         }
         let c = color.intrinsics;
@@ -89,7 +92,7 @@ impl Registration {
             for v in 0..c.height {
                 for u in 0..c.width {
                     let (ud, vd) = color.distorted_pixel(u as f64, v as f64);
-                    map.push([ud as f32, vd as f32]);
+                    map.push(Tap::at(ud, vd, c.width, c.height));
                 }
             }
             map
@@ -123,42 +126,56 @@ impl Registration {
         );
         let c = &self.color;
         let (w, h) = (c.width as i32, c.height as i32);
-        let (fx, fy, cx, cy) = (c.fx as f32, c.fy as f32, c.cx as f32, c.cy as f32);
+        // The z-buffer, +∞ where empty, 0 (a hole) at the end.
         let mut out = DepthImage::new(c.width, c.height);
-        let t = &self.translation;
+        out.data.fill(f32::INFINITY);
+        let zbuf = &mut out.data;
+        let row_len = self.depth_size.0 as usize;
+        let mut feet = Footprints::with_len(row_len);
+        for (r, zs) in raw.data.chunks_exact(row_len).enumerate() {
+            self.footprints(zs, r * row_len..(r + 1) * row_len, &mut feet);
+            feet.splat(zbuf, w, h);
+        }
+        for d in &mut out.data {
+            *d = if d.is_finite() { *d } else { 0.0 };
+        }
+        out
+    }
+
+    /// The footprints of one row of depth pixels `zs` (their rays `rays`) in the colour view:
+    /// a first pass without a branch (the edges rounded to a 1/1024-pixel grid by float
+    /// arithmetic, not by `as`), so that it runs several pixels at a time.
+    fn footprints(&self, zs: &[f32], rays: std::ops::Range<usize>, out: &mut Footprints) {
+        let c = &self.color;
+        let (fx, fy, cx, cy) = (c.fx as f32, c.fy as f32, c.cx as f32, c.cy as f32);
+        let t = self.translation;
         let (sx, sy) = (0.5 * self.scale.0, 0.5 * self.scale.1);
-        let stride = c.width as usize;
-        for (z, ray) in raw.data.iter().zip(&self.rays) {
-            let z = *z;
-            if !(z > 0.0 && z.is_finite()) {
-                continue;
-            }
-            let qz = z * ray[2] + t.z;
-            if qz <= 1e-4 {
-                continue;
-            }
+        let n = zs.len();
+        let rx = &self.rays[0][rays.clone()][..n];
+        let ry = &self.rays[1][rays.clone()][..n];
+        let rz = &self.rays[2][rays][..n];
+        let (x0s, y0s) = (&mut out.x0[..n], &mut out.y0[..n]);
+        let (nxs, nys, qzs) = (&mut out.nx[..n], &mut out.ny[..n], &mut out.z[..n]);
+        for i in 0..n {
+            let z = zs[i];
+            let qz = z * rz[i] + t.z;
+            let valid = z > 0.0 && z < f32::INFINITY && qz > 1e-4;
             let inv = 1.0 / qz;
-            let (qx, qy) = (z * ray[0] + t.x, z * ray[1] + t.y);
-            let (u, v) = (fx * qx * inv + cx, fy * qy * inv + cy);
+            let (u, v) = (
+                fx * (z * rx[i] + t.x) * inv + cx,
+                fy * (z * ry[i] + t.y) * inv + cy,
+            );
             // The depth pixel's square, half a pixel each way at depth z, seen at qz: the
             // colour pixels whose centres it covers (neighbours' squares tile, so a surface
             // has no gaps, and an edge does not grow into the background).
             let (hx, hy) = (sx * z * inv, sy * z * inv);
-            let x0 = ceil(u - hx).max(0);
-            let x1 = (ceil(u + hx) - 1).min(w - 1);
-            let y0 = ceil(v - hy).max(0);
-            let y1 = (ceil(v + hy) - 1).min(h - 1);
-            for y in y0..y1 + 1 {
-                let row = &mut out.data[y as usize * stride..][..stride];
-                for x in x0..x1 + 1 {
-                    let d = &mut row[x as usize];
-                    if *d == 0.0 || qz < *d {
-                        *d = qz;
-                    }
-                }
-            }
+            let (x0, y0) = (ceil(u - hx), ceil(v - hy));
+            x0s[i] = x0;
+            y0s[i] = y0;
+            nxs[i] = if valid { ceil(u + hx) - x0 } else { 0 };
+            nys[i] = ceil(v + hy) - y0;
+            qzs[i] = qz;
         }
-        out
     }
 
     /// `raw` (the colour sensor's image) in its ideal pinhole view: undistorted when the lens
@@ -167,28 +184,129 @@ impl Registration {
         let Some(map) = &self.color_map else {
             return raw;
         };
-        let c = &self.color;
-        let mut out = image::RgbImage::new(c.width, c.height);
-        for (px, src) in out.pixels_mut().zip(map) {
-            // `bilinear` takes continuous coordinates (pixel centres at +½).
-            let s = crate::imaging::bilinear(
-                &raw,
-                src[0] as f64 + 0.5,
-                src[1] as f64 + 0.5,
-                crate::imaging::Edge::Clamp,
-            );
-            *px = image::Rgb(s.map(|v| v.round().clamp(0.0, 255.0) as u8));
+        let w = self.color.width as usize;
+        let src = raw.as_raw();
+        let mut out = Vec::with_capacity(map.len() * 3);
+        for tap in map {
+            let (wx, wy) = (tap.wx as u32, tap.wy as u32);
+            let at = |k: usize| -> [u32; 3] { std::array::from_fn(|ch| src[3 * k + ch] as u32) };
+            let i = tap.index as usize;
+            let (a, b, c, d) = (at(i), at(i + 1), at(i + w), at(i + w + 1));
+            for ch in 0..3 {
+                let top = a[ch] * (256 - wx) + b[ch] * wx;
+                let bottom = c[ch] * (256 - wx) + d[ch] * wx;
+                out.push(((top * (256 - wy) + bottom * wy + (1 << 15)) >> 16) as u8);
+            }
         }
-        out
+        image::RgbImage::from_raw(self.color.width, self.color.height, out)
+            .expect("the map has a tap per pixel of the colour view")
     }
 }
 
-/// `x.ceil() as i32` without the libm call the baseline x86-64 target makes of `ceil`
-/// (a quarter of the registration's time); saturating like `as` for huge values.
+/// Where one pixel of the ideal colour view samples the distorted colour image: the top left
+/// of its 2 × 2 neighbourhood (row-major index) and the weights of the right column and the
+/// bottom row in 1/256 (fixed point: a per-pixel float bilinear took 42 ms at 640 × 480).
+#[derive(Clone, Copy, Debug)]
+struct Tap {
+    index: u32,
+    wx: u16,
+    wy: u16,
+}
+
+impl Tap {
+    /// The tap of pixel-index coordinates `(x, y)` (integers at pixel centres) in a `w` × `h`
+    /// image, outside it clamped to its edge.
+    fn at(x: f64, y: f64, w: u32, h: u32) -> Tap {
+        let axis = |x: f64, n: u32| -> (u32, u16) {
+            let x0 = x.floor();
+            if x0 < 0.0 {
+                (0, 0)
+            } else if x0 >= (n - 1) as f64 {
+                (n - 2, 256)
+            } else {
+                (x0 as u32, ((x - x0) * 256.0).round() as u16)
+            }
+        };
+        let ((x0, wx), (y0, wy)) = (axis(x, w), axis(y, h));
+        Tap {
+            index: y0 * w + x0,
+            wx,
+            wy,
+        }
+    }
+}
+
+/// One row's footprints in the colour view: each depth pixel covers the `nx` × `ny` colour
+/// pixels from `(x0, y0)` at depth `z` (none when `nx` is 0: no depth).
+struct Footprints {
+    x0: Vec<i32>,
+    y0: Vec<i32>,
+    nx: Vec<i32>,
+    ny: Vec<i32>,
+    z: Vec<f32>,
+}
+
+impl Footprints {
+    fn with_len(n: usize) -> Footprints {
+        Footprints {
+            x0: vec![0; n],
+            y0: vec![0; n],
+            nx: vec![0; n],
+            ny: vec![0; n],
+            z: vec![0.0; n],
+        }
+    }
+
+    /// Writes the footprints into `zbuf` (`w` × `h`), the nearest surface winning.
+    #[inline(never)]
+    fn splat(&self, zbuf: &mut [f32], w: i32, h: i32) {
+        let stride = w as usize;
+        let all = self
+            .x0
+            .iter()
+            .zip(&self.y0)
+            .zip(&self.nx)
+            .zip(&self.ny)
+            .zip(&self.z);
+        for ((((&x0, &y0), &nx), &ny), &qz) in all {
+            if nx <= 0 || ny <= 0 {
+                continue;
+            }
+            // The usual footprint (at most 2 × 2 colour pixels: a colour sensor up to twice
+            // as fine as the depth sensor) inside the image: four writes without a branch, a
+            // pixel written twice where the footprint is one pixel wide or high (the nearest
+            // depth wins all the same). (Writing the pairs as pairs stalls the next
+            // footprint's read of the same pixel: three times slower.)
+            if nx <= 2 && ny <= 2 && x0 >= 0 && x0 < w - 1 && y0 >= 0 && y0 < h - 1 {
+                let i = y0 as usize * stride + x0 as usize;
+                let (right, down) = ((nx - 1) as usize, (ny - 1) as usize * stride);
+                for k in [i, i + right, i + down, i + down + right] {
+                    let d = &mut zbuf[k];
+                    *d = if qz < *d { qz } else { *d };
+                }
+            } else {
+                for y in y0.max(0)..(y0 + ny).min(h) {
+                    for x in x0.max(0)..(x0 + nx).min(w) {
+                        let d = &mut zbuf[y as usize * stride + x as usize];
+                        *d = d.min(qz);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The least integer not below `x`, for |x| < 16 000 (clamped there, twice the largest image;
+/// NaN gives some value): `x` rounded to 1/256 by adding 1.5 · 2²³ (the float's mantissa then
+/// holds it), the ceiling taken in integers. Branch-free, unlike `as i32`, which saturates and
+/// so keeps the footprints' loop from running several pixels at a time.
 #[inline]
 fn ceil(x: f32) -> i32 {
-    let t = x as i32;
-    t + i32::from((t as f32) < x)
+    const MAGIC: f32 = 12_582_912.0;
+    let fixed = (x.clamp(-16_000.0, 16_000.0) * 256.0 + MAGIC)
+        .to_bits()
+        .wrapping_sub(MAGIC.to_bits()) as i32;
+    fixed.wrapping_add(255) >> 8
 }
 
 #[cfg(test)]
@@ -289,6 +407,23 @@ mod tests {
 
     /// A distorting colour lens: the colour image is undistorted with the same map the depth
     /// is registered through, so a point lands on the same pixel in both.
+    #[test]
+    fn ceil_rounds_up_to_the_next_integer() {
+        for (x, c) in [
+            (-2.5, -2),
+            (-1.0, -1),
+            (-0.001, 0),
+            (0.0, 0),
+            (0.3, 1),
+            (1.0, 1),
+            (639.2, 640),
+            (8191.9, 8192),
+            (1e9, 16_000),
+        ] {
+            assert_eq!(ceil(x), c, "ceil({x})");
+        }
+    }
+
     #[test]
     fn a_distorted_colour_image_is_undistorted_into_the_pinhole_view() {
         let (w, h) = (64, 48);
