@@ -137,7 +137,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 19] = [
+    let cases: [(&str, &str, &str, usize); 20] = [
         (
             "convention = \"fanuc_wpr\"",
             "convention = \"fanuc_wpr\"\nmount = \"wrist\"",
@@ -237,6 +237,12 @@ fn errors_name_file_line_and_key() {
             "pipeline.sam2_encoder",
             13,
         ),
+        (
+            "[enroll]",
+            "[state]\nsnapshots = 20000\n\n[enroll]",
+            "state.snapshots",
+            14,
+        ),
     ];
     for (from, to, key, line) in cases {
         let text = good.replacen(from, to, 1);
@@ -319,9 +325,11 @@ fn recipes_are_parts_with_their_own_state_folders() {
     let twice = text.replacen("gear_32", "gear-20", 1);
     let e = config::parse(&file, &twice).unwrap_err();
     assert!(e.key == "part.name" && e.reason.contains("twice"), "{e}");
-    let bad_name = text.replacen("gear_32", "../etc", 1);
-    let e = config::parse(&file, &bad_name).unwrap_err();
-    assert_eq!(e.key, "part.name", "{e}");
+    for bad in ["../etc", "snapshots"] {
+        let bad_name = text.replacen("gear_32", bad, 1);
+        let e = config::parse(&file, &bad_name).unwrap_err();
+        assert_eq!(e.key, "part.name", "{e}");
+    }
     let missing = text.replacen("other.stl", "nothing.stl", 1);
     let e = config::parse(&file, &missing).unwrap_err();
     assert_eq!(e.key, "part.object.mesh", "{e}");

@@ -1376,8 +1376,35 @@ fn a_plc_triggers_a_bin_and_pages_through_its_parts() {
         let t = trigger(&mut ctx).await;
         assert_eq!((t[2], t[4]), (2, 0), "past the last: empty");
         assert_eq!(r.status_bits & POSE_BIT, 0, "and not valid");
-        // Back to continuous mode (12): a trigger there is rejected.
+        // A snapshot (14) now: the trigger's frame and all its parts, for a failed pick.
         let mut seq = 2 + found as u16;
+        assert_eq!(
+            command_stepped(&mut ctx, &gate, 200, &[14, 0, 0], seq).await,
+            0
+        );
+        seq += 1;
+        let snaps: Vec<_> = std::fs::read_dir(root.path().join("state/snapshots"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        assert_eq!(snaps.len(), 1, "{snaps:?}");
+        let record: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(snaps[0].join("snapshot.json")).unwrap())
+                .unwrap();
+        assert_eq!(
+            (&record["mode"], &record["trigger_id"]),
+            (&"trigger".into(), &4711.into())
+        );
+        let rows = superpose::bop::read_results(&snaps[0].join("results.csv")).unwrap();
+        assert_eq!(rows.len(), found, "every part of the trigger");
+        for row in &rows {
+            let e = truth
+                .iter()
+                .map(|g| superpose::eval::metrics::adds(&points, &row.pose, &g.pose))
+                .fold(f64::INFINITY, f64::min);
+            assert!(e < 0.1 * d, "snapshot part: ADD-S {:.2} mm", e * 1e3);
+        }
+        // Back to continuous mode (12): a trigger there is rejected.
         assert_eq!(
             command_stepped(&mut ctx, &gate, 200, &[12, 0, 0], seq).await,
             0
@@ -1702,4 +1729,82 @@ fn enroll_takes_the_recipe_by_name() {
         err.contains("medium") && err.contains("small") && err.trim().lines().count() == 1,
         "{err}"
     );
+}
+
+/// Command 14 saves the frame whose result the registers show with that result: a one-frame
+/// BOP scene (the replayed frame's own pixels), `results.csv` with the published pose (right
+/// against that frame's ground truth), `snapshot.json`; the newest `[state] snapshots` are
+/// kept. A full state folder fails the command (211 = 3, error 23), leaves nothing half
+/// written and loses none of the earlier snapshots, and tracking goes on.
+#[test]
+fn a_snapshot_keeps_the_frame_and_the_pose_the_plc_saw() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 10, 21);
+    let click = click_of(&scene_dir);
+    let path = config(root.path(), &ds, &mesh, click);
+    // [state] is the config's last section.
+    let text = std::fs::read_to_string(&path).unwrap() + "snapshots = 2\n";
+    std::fs::write(&path, text).unwrap();
+    let config = superpose::config::load(&path).unwrap();
+    let (addr, stop, daemon) = start_in_process(config, None, None);
+    let folder = root.path().join("state/snapshots");
+    let listed = || {
+        let mut names: Vec<String> = std::fs::read_dir(&folder)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        names
+    };
+    rt().block_on(async {
+        let mut ctx = connect(addr).await;
+        wait_for(&mut ctx, "first pose", |r| r.status_bits & POSE_BIT != 0).await;
+        for _ in 0..3 {
+            assert_eq!(command(&mut ctx, 14, 0, 0).await, 0);
+        }
+        let names = listed();
+        assert_eq!(names.len(), 2, "{names:?}");
+        assert!(
+            names.iter().all(|n| n.starts_with("snapshot-")),
+            "{names:?}"
+        );
+        // The newest: a scene whose frame is one of the replayed ones, with its pose.
+        let snap = folder.join(names.last().unwrap());
+        let taken = Scene::open(&snap.join("test/000001")).unwrap();
+        let frame = taken.read_frame(0).unwrap();
+        let original = Scene::open(&scene_dir).unwrap();
+        let im = original
+            .image_ids()
+            .into_iter()
+            .find(|&i| original.read_frame(i).unwrap().color == frame.color)
+            .expect("the snapshot's image is a frame of the scene");
+        let record: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(snap.join("snapshot.json")).unwrap()).unwrap();
+        assert_eq!(record["pose_valid"], true, "{record}");
+        assert_eq!(record["mode"], "continuous");
+        assert_eq!(record["parts"].as_array().unwrap().len(), 1, "{record}");
+        assert!(record["parts"][0]["base"].is_object(), "{record}");
+        assert!(record["parts"][0]["confidence"].as_f64().unwrap() >= 0.7);
+        let rows = superpose::bop::read_results(&snap.join("results.csv")).unwrap();
+        assert_eq!(rows.len(), 1);
+        let (_, gt) = original.gt_of(im, 1).unwrap();
+        let part = superpose::mesh::load(&mesh, superpose::mesh::Units::Millimetres).unwrap();
+        let adds = superpose::eval::metrics::adds(&surface_points(&part), &rows[0].pose, &gt);
+        assert!(adds < 0.1 * part.diameter(), "ADD-S {adds} m of frame {im}");
+        // A full state folder: failed, nothing half written, the earlier snapshots kept.
+        {
+            let _full = Tmpfs::mount(&folder, "200k");
+            assert_eq!(command(&mut ctx, 14, 0, 0).await, 3);
+            let r = read(&mut ctx).await;
+            assert_eq!(r.error_code, 23, "{r:?}");
+            assert_eq!(listed(), Vec::<String>::new());
+        }
+        assert_eq!(listed(), names);
+        wait_for(&mut ctx, "still tracking", |r| {
+            r.status_bits & POSE_BIT != 0
+        })
+        .await;
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
 }

@@ -59,6 +59,9 @@ pub struct Config {
     pub modbus: ModbusConfig,
     /// `[state] dir`: the state folder.
     pub state_dir: PathBuf,
+    /// `[state] snapshots`: most snapshots kept in the state folder (PLC command 14; 0: the
+    /// command is rejected).
+    pub snapshots: usize,
     /// `[robot]`: poses also in the robot's base frame (none without the section).
     pub robot: Option<crate::robot::RobotFrame>,
     /// `[trigger]`: continuous tracking or the trigger handshake.
@@ -89,6 +92,10 @@ impl Config {
     }
 }
 
+/// Default of `[state] snapshots`: a day's failed picks at a few a shift, about 40 MB at
+/// 640 × 480.
+const SNAPSHOTS: usize = 20;
+
 /// Reads and checks a configuration file.
 pub fn load(path: &Path) -> Result<Config, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
@@ -118,6 +125,13 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         .dir
         .as_ref()
         .map_or_else(|| PathBuf::from("/var/lib/superpose"), |d| ck.resolve(d));
+    let snapshots = ck.in_range(
+        "state",
+        "snapshots",
+        raw.state.snapshots.unwrap_or(SNAPSHOTS as u32) as f64,
+        0.0,
+        10_000.0,
+    )? as usize;
     let with_robot = raw.robot.as_ref().zip(robot.as_ref());
     let parts = match (&raw.object, raw.part.is_empty()) {
         (Some(o), true) => vec![PartConfig {
@@ -171,6 +185,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         pipeline,
         modbus,
         state_dir,
+        snapshots,
         robot,
         trigger,
     })
@@ -188,6 +203,13 @@ fn check_recipe_name(ck: &Checker, name: &str, before: &[PartConfig]) -> Result<
             "part",
             "name",
             format!("{name:?}: 1-64 letters, digits, - or _ (it names the part's state folder)"),
+        ));
+    }
+    if name == crate::daemon::snapshot::FOLDER {
+        return Err(ck.err(
+            "part",
+            "name",
+            format!("{name:?} is the snapshots' folder in [state] dir; choose another name"),
         ));
     }
     if before.iter().any(|q| q.name == name) {

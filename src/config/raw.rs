@@ -288,4 +288,6 @@ pub struct RawModbus {
 pub struct RawState {
     /// Folder for the stored reference.
     pub dir: Option<PathBuf>,
+    /// Most snapshots kept (command 14; 0: none taken).
+    pub snapshots: Option<u32>,
 }

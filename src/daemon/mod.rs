@@ -29,6 +29,7 @@ pub mod priority;
 pub mod publish;
 mod recipe;
 pub mod slot;
+pub mod snapshot;
 mod trigger;
 mod worker;
 
@@ -258,6 +259,8 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             recipes,
             recipe: 0,
             reregister_pending: false,
+            last_frame: None,
+            snapshots: config.snapshots,
         };
         let stop = stop.clone();
         spawn("pipeline", move || {

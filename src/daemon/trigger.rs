@@ -40,9 +40,17 @@ pub(super) struct TriggerRun {
     frame: (u64, Duration),
     /// The flange's pose written with the trigger (a camera on the arm).
     flange: Option<PoseBf>,
+    /// The last trigger's frame and id (for a snapshot, command 14).
+    image: Option<(RgbdFrame, u16)>,
 }
 
 impl TriggerRun {
+    /// The last trigger's frame, id and parts.
+    pub(super) fn image(&self) -> Option<(&RgbdFrame, u16, &[Found])> {
+        let (frame, id) = self.image.as_ref()?;
+        Some((frame, *id, &self.found))
+    }
+
     fn shown(&self) -> Option<Shown> {
         let f = &self.found[self.shown?];
         Some(Shown {
@@ -171,6 +179,7 @@ impl Worker {
                 found: result.found,
                 frame: (frame.seq, frame.stamp),
                 flange: self.trigger.flange,
+                image: Some((frame.clone(), id)),
             };
             let (found, first) = (self.trigger.found.len(), self.trigger.found.first());
             let pickability = first.map_or(0.0, |f| f.pickability);

@@ -71,6 +71,10 @@ pub(super) struct Worker {
     pub(super) recipe: usize,
     /// A recipe switched to: its pipeline registers afresh on the next frame.
     pub(super) reregister_pending: bool,
+    /// The frame processed last (whose result the registers show in continuous mode).
+    pub(super) last_frame: Option<RgbdFrame>,
+    /// `[state] snapshots`: most kept (command 14).
+    pub(super) snapshots: usize,
 }
 
 impl Worker {
@@ -91,6 +95,7 @@ impl Worker {
             let (request, command) = self.next_request(&frame);
             if request.is_none() && self.in_trigger_mode() {
                 self.trigger_turn(&frame);
+                self.last_frame = Some(frame);
                 continue;
             }
             self.alive.begin_step(self.clock.now());
@@ -105,6 +110,7 @@ impl Worker {
                 self.reference_fault = None;
             }
             self.publish_step(&frame, &step);
+            self.last_frame = Some(frame);
         }
     }
 
@@ -125,6 +131,11 @@ impl Worker {
                 }
                 Command::Recipe { n } => {
                     let result = self.switch_recipe(n);
+                    self.plc.with_commands(|c| c.finish(result));
+                    return (None, None);
+                }
+                Command::Snapshot => {
+                    let result = self.save_snapshot(frame);
                     self.plc.with_commands(|c| c.finish(result));
                     return (None, None);
                 }

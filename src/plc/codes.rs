@@ -63,6 +63,8 @@ pub enum ErrorCode {
     EnrollmentFailed = 21,
     /// The stored reference is unreadable or foreign; ignored.
     ReferenceCorrupt = 22,
+    /// A snapshot (command 14) could not be written to the state folder; see the log.
+    SnapshotFailed = 23,
     /// Registration found no pose that explains the observation.
     RegistrationFailed = 30,
     /// An internal error; see the log.

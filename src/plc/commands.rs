@@ -39,6 +39,9 @@ pub enum Command {
         /// The recipe's number: its place among the config's `[[part]]`s.
         n: u16,
     },
+    /// 14: save a snapshot (the frame of the result shown and the result) in the state
+    /// folder.
+    Snapshot,
 }
 
 /// The hand-eye calibration's commands.
@@ -171,6 +174,7 @@ impl CommandBlock {
             11 => Some(Command::Mode(crate::config::Mode::Trigger)),
             12 => Some(Command::Mode(crate::config::Mode::Continuous)),
             13 => Some(Command::Recipe { n: self.point[0] }),
+            14 => Some(Command::Snapshot),
             _ => None,
         };
         self.last_seq = seq;
