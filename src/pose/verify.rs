@@ -48,6 +48,10 @@ pub struct Evidence {
     /// Ring pixels that would spill but lie on the plane the posed part stands on (the table
     /// at the foot of a box): the support, not the part, goes on there. Not in `ring_spill`.
     pub ring_on_support: usize,
+    /// The posed part stands clearly out of a support plane found around it, so the ring's
+    /// pixels on that plane were taken out of the spill: what spills is the part's own
+    /// surface going on (judged by [`Thresholds::max_spill_standing`]).
+    pub standing: bool,
     /// IoU of the visible silhouette (rendered, minus the pixels in front) with the mask.
     pub mask_iou: Option<f64>,
     /// The mask's area over the visible silhouette's.
@@ -186,6 +190,7 @@ pub fn evidence_in(
     } else {
         standing_on(frame, w, spill_tol)
     };
+    e.standing = support.is_some();
     for (x, y, zo) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();
         match support {
@@ -251,6 +256,13 @@ pub struct Thresholds {
     /// Most fraction of the ring just outside the silhouette where the measured surface goes
     /// on: a pose on a larger look-alike leaves its outline all around.
     pub max_spill: f64,
+    /// The same for a part that stands out of its support plane ([`Evidence::standing`]):
+    /// the table's pixels are out of the spill then, so the bound can be tight. Right poses
+    /// on the corpora (`out/corpus_v9`, `out/corpus_t1`: 8 692 standing) spill at most 0.32
+    /// (registrations 0.13); a 12-tooth gear's search registered a touching 5–15 % larger
+    /// look-alike that spilled 0.61 (then tracked at 0.59–0.66: 41 wrong poses, under
+    /// `max_spill`'s 0.72, which a thin gear's true pose needs where no plane is found).
+    pub max_spill_standing: f64,
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
     /// pose sunk behind the surfaces the camera sees. A registration must see its part.
     pub max_front: f64,
@@ -273,6 +285,7 @@ impl Thresholds {
         min_mask_iou: 0.4,
         max_mask_ratio: 1.15,
         max_spill: 0.72,
+        max_spill_standing: 0.45,
         max_front: 0.3,
         min_confidence: 0.7,
     };
@@ -287,6 +300,7 @@ impl Thresholds {
         min_mask_iou: 0.45,
         max_mask_ratio: f64::INFINITY,
         max_spill: 0.72,
+        max_spill_standing: 0.45,
         max_front: 1.0,
         min_confidence: 0.0,
     };
@@ -392,6 +406,7 @@ impl Thresholds {
         min_mask_iou: 0.0,
         max_mask_ratio: f64::INFINITY,
         max_spill: 1.0,
+        max_spill_standing: 1.0,
         max_front: 1.0,
         min_confidence: 0.0,
     };
@@ -431,7 +446,12 @@ impl Thresholds {
                 agreement: e.rim_agreement(),
             });
         }
-        if e.spill() > self.max_spill {
+        let max_spill = if e.standing {
+            self.max_spill.min(self.max_spill_standing)
+        } else {
+            self.max_spill
+        };
+        if e.spill() > max_spill {
             return Err(Refusal::Spill {
                 fraction: e.spill(),
             });
@@ -448,4 +468,47 @@ impl Thresholds {
 /// (a pose that explains the part's inside but not its outline is worth less).
 pub fn confidence(score: f64, e: &Evidence) -> f64 {
     (score * e.rim_agreement()).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A registration's evidence that passes every check, its ring spilling `spill`.
+    fn spilling(spill: f64, standing: bool) -> Evidence {
+        Evidence {
+            rendered: 1000,
+            support: 950,
+            behind: 10,
+            front: 20,
+            rim: 150,
+            rim_support: 140,
+            rim_behind: 5,
+            ring: 150,
+            ring_spill: (spill * 150.0).round() as usize,
+            ring_on_support: if standing { 40 } else { 0 },
+            standing,
+            mask_iou: Some(0.85),
+            mask_ratio: Some(1.02),
+        }
+    }
+
+    /// A thin part's true pose spills onto the table it lies on (no plane is found that it
+    /// stands out of): up to `max_spill`. A part standing out of its plane has the table taken
+    /// out of the spill: what is left is its own surface going on, bounded tighter — the
+    /// larger look-alike the 12-tooth gear's search registered (0.61) is refused.
+    #[test]
+    fn a_standing_part_spills_less_than_a_thin_one_may() {
+        let t = Thresholds::REGISTER;
+        assert_eq!(t.check(&spilling(0.61, false), true, 0.9), Ok(()));
+        assert!(matches!(
+            t.check(&spilling(0.61, true), true, 0.9),
+            Err(Refusal::Spill { .. })
+        ));
+        assert_eq!(t.check(&spilling(0.3, true), true, 0.9), Ok(()));
+        assert!(matches!(
+            t.check(&spilling(0.75, false), true, 0.9),
+            Err(Refusal::Spill { .. })
+        ));
+    }
 }
