@@ -15,7 +15,15 @@ use superpose::mesh::symmetry::SymmetryGroup;
 use superpose::pose::{GeometricEstimator, NoPose, PoseEstimator, PoseModel};
 
 fn gear_frame(teeth: u32, seed: u64) -> (PoseModel, RgbdFrame, Mask, superpose::geometry::PoseCo) {
-    let p = GearParams::new(teeth, 0.001, 0.008, 0.005);
+    gear_frame_of(GearParams::new(teeth, 0.001, 0.008, 0.005), seed)
+}
+
+/// [`gear_frame`] for any gear.
+fn gear_frame_of(
+    p: GearParams,
+    seed: u64,
+) -> (PoseModel, RgbdFrame, Mask, superpose::geometry::PoseCo) {
+    let teeth = p.teeth;
     let mesh = spur_gear(&p).unwrap();
     let mut sim = Simulation::new(
         mesh.clone(),
@@ -387,6 +395,28 @@ fn verification_refuses_shifted_sunk_and_lookalike_poses() {
         );
         assert!(t.check(&e, true, 0.9).is_err(), "{what} passed: {e:?}");
     }
+}
+
+/// A thin gear (80 teeth, module 0.5 mm, 4 mm wide: thinner than the depth tolerance) lying
+/// on the table: its true pose passes; the pose moved 0.3 d across the table sees the table
+/// where its face should be — within the tolerance of the face, but nearer the table than
+/// the face — and is refused.
+#[test]
+fn a_thin_parts_pose_on_the_table_beside_it_is_refused() {
+    use superpose::pose::verify::{Thresholds, evidence};
+    let (model, frame, mask, truth) = gear_frame_of(GearParams::new(80, 0.0005, 0.004, 0.006), 5);
+    let mut renderer = superpose::render::Renderer::new();
+    let e = evidence(&mut renderer, &model, &frame, Some(&mask), &truth);
+    println!("true {e:?}");
+    assert_eq!(Thresholds::REGISTER.check(&e, true, 0.9), Ok(()), "{e:?}");
+    let beside = superpose::geometry::PoseCo::from_parts(
+        truth.rotation(),
+        truth.translation() + nalgebra::Vector3::new(0.3 * model.diameter_m, 0.0, 0.0),
+    );
+    let e = evidence(&mut renderer, &model, &frame, None, &beside);
+    println!("beside {e:?}");
+    assert!(e.on_table * 10 > e.rendered, "the table seen: {e:?}");
+    assert!(Thresholds::REGISTER.check(&e, false, 0.9).is_err(), "{e:?}");
 }
 
 /// The verification on real YCB-Video depth: the foam brick stands upright on the table, and

@@ -23,6 +23,15 @@ use crate::render::Renderer;
 /// 0.74 on the real-geometry frame of `tests/pose.rs`; `max_spill` (0.72) sits in between.
 const SPILL_TOLERANCE: f32 = 0.4;
 
+/// The table is looked for under a pose when at least one in this many of its rendered pixels
+/// is confirmed only loosely, the measurement well behind the surface (the fit costs a RANSAC).
+const DEEP_SHARE: usize = 20;
+
+/// The least band of that table: clean depth (σ 0.5 mm) gives a band of 1.25 mm, so a face
+/// 4 mm up (a thin gear) is told from the table; noisy depth widens the band until the check
+/// gives up (an 80-tooth gear in `noise` lost 40–75 points of ADD-S with a 2.4 mm floor).
+const TABLE_BAND_M: f32 = 0.001;
+
 /// Counts over the rendered silhouette of a pose.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Evidence {
@@ -48,6 +57,11 @@ pub struct Evidence {
     /// Ring pixels that would spill but lie on the plane the posed part stands on (the table
     /// at the foot of a box): the support, not the part, goes on there. Not in `ring_spill`.
     pub ring_on_support: usize,
+    /// Rendered pixels whose measurement agreed within the depth tolerance but lies on the
+    /// support plane, nearer it than the rendered surface, which stands clearly above it: the
+    /// camera sees the table there, not the part (a thin part's pose moved onto the table
+    /// beside it). Counted in `behind` (and `rim_behind`), not in `support`.
+    pub on_table: usize,
     /// The posed part stands clearly out of a support plane found around it, so the ring's
     /// pixels on that plane were taken out of the spill: what spills is the part's own
     /// surface going on (judged by [`Thresholds::max_spill_standing`]).
@@ -118,6 +132,9 @@ pub fn evidence_in(
     };
     let mut e = Evidence::default();
     let (mut visible, mut inter) = (0usize, 0usize);
+    // Confirmed pixels whose measurement lies well behind the rendered surface (but within
+    // the tolerance): where a thin part's face could be the table under it.
+    let mut deep = Vec::new();
     let at = |i: i64, j: i64| (j * w.side + i) as usize;
     // The outline's two sides: a pixel with a 4-neighbour across it. (The layer next in
     // would be spared a real sensor's flying pixels at depth edges, but a look-alike 8 %
@@ -145,6 +162,9 @@ pub fn evidence_in(
                 Some(zo) if (zo - zr).abs() <= tol => {
                     e.support += 1;
                     e.rim_support += usize::from(rim);
+                    if zo - zr > spill_tol {
+                        deep.push((x, y, zo, zr, rim));
+                    }
                 }
                 Some(zo) if zo > zr => {
                     e.behind += 1;
@@ -158,6 +178,26 @@ pub fn evidence_in(
                 if mask.is_some_and(|m| m.get(x as u32, y as u32)) {
                     inter += 1;
                 }
+            }
+        }
+    }
+    if deep.len() * DEEP_SHARE >= e.rendered
+        && let Some((plane, band)) = support_plane(frame, w, TABLE_BAND_M)
+    {
+        for &(x, y, zo, zr, rim) in &deep {
+            let height = |z: f32| {
+                let q: Point3<f32> = k.back_project(x as f64, y as f64, z as f64).cast();
+                plane.distance(&q)
+            };
+            let (measured, rendered) = (height(zo), height(zr));
+            // The face more than two bands (5 σ of the depth noise) above the plane: a face
+            // pixel's noise takes it below halfway about once in 200.
+            if rendered > 2.0 * band && measured.abs() < rendered / 2.0 {
+                e.on_table += 1;
+                e.support -= 1;
+                e.behind += 1;
+                e.rim_support -= usize::from(rim);
+                e.rim_behind += usize::from(rim);
             }
         }
     }
@@ -206,15 +246,20 @@ pub fn evidence_in(
     e
 }
 
+/// The support plane around the window `w` (the table, a bin's floor), with its band.
+fn support_plane(frame: &RgbdFrame, w: &Window, band_m: f32) -> Option<(Plane, f32)> {
+    let half = w.side as f64 / 2.0;
+    let centre = (w.x0 as f64 + half, w.y0 as f64 + half);
+    plane::support(&frame.intrinsics, &frame.depth, centre, half, band_m)
+}
+
 /// The plane the posed part stands on, with its band, when the part clearly stands out of
 /// it: most of the rendered surface more than two bands in front of it and hardly any behind
 /// it. `None` for a flat part on it (its top face within two bands: a thin look-alike's face
 /// could then pass for the table) or a pose sunk into it.
 fn standing_on(frame: &RgbdFrame, w: &Window, band_m: f32) -> Option<(Plane, f32)> {
     let k = &frame.intrinsics;
-    let half = w.side as f64 / 2.0;
-    let centre = (w.x0 as f64 + half, w.y0 as f64 + half);
-    let (plane, band) = plane::support(k, &frame.depth, centre, half, band_m)?;
+    let (plane, band) = support_plane(frame, w, band_m)?;
     let mut heights: Vec<f32> = (0..w.side * w.side)
         .filter(|&n| w.depth[n as usize] > 0.0)
         .map(|n| {
@@ -487,6 +532,7 @@ mod tests {
             ring: 150,
             ring_spill: (spill * 150.0).round() as usize,
             ring_on_support: if standing { 40 } else { 0 },
+            on_table: 0,
             standing,
             mask_iou: Some(0.85),
             mask_ratio: Some(1.02),
