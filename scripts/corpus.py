@@ -8,6 +8,14 @@ tuned on and for the held-out parts separately.
 
 Usage: scripts/corpus.sh [--jobs N] [--seeds N] [--frames N] [--long-frames N]
                          [--parts a,b] [--scenarios a,b] [--inits a,b] [--out DIR]
+                         [--seed-base N] [--streams realsense|kinect]
+
+A scene's seed is seed-base + 17 x (seed number) + the scenario's place in the full list, so a
+subset of scenarios renders the same scenes as the whole corpus; another --seed-base gives
+scenes nobody tuned on (corpora before this rule numbered a subset's scenarios from 0: their
+folders' seeds say which scene they hold). --streams renders every scene, the enrollment's
+too, as that camera's V4L2 streams deliver it and superpose registers it (`hw-sim render
+--streams`), instead of the aligned render.
 
 Parts: `hw-sim gear` gears (teeth 12-80, module 0.5-3 mm, bores, hubs) and the real meshes
 in ../shared/data. HELD_OUT parts are never used to choose a constant: their tables are
@@ -56,6 +64,7 @@ MESHES = {
 }
 SUPERPOSE = BIN / "superpose"
 NO_VERIFY = False
+STREAMS = []  # --streams: hw-sim render's extra arguments
 HELD_OUT = {"g24hub", "g60", "g15m3", "peg_round", "banana", "g40cad", "g30cad"}
 SCENARIOS = ["static", "slow", "fast", "noise", "occlusion", "clutter", "out_of_view", "long_absence"]
 LONG = {"fast", "noise"}
@@ -100,8 +109,8 @@ def render(mesh, extra, scenario, frames, seed, dir, log):
         lock = RENDER_LOCKS.setdefault(str(dir), threading.Lock())
     with lock:
         if not (dir / "scenario.json").exists():
-            run([BIN / "hw-sim", "render", "--mesh", mesh, *extra, "--scenario", scenario,
-                 "--frames", str(frames), "--seed", str(seed), "--out", dir], log)
+            run([BIN / "hw-sim", "render", "--mesh", mesh, *extra, *STREAMS, "--scenario",
+                 scenario, "--frames", str(frames), "--seed", str(seed), "--out", dir], log)
 
 
 def enrolled_state(name, out, data):
@@ -223,10 +232,13 @@ def main():
     ap.add_argument("--inits", default=",".join(INITS))
     ap.add_argument("--out", default=str(ROOT / "out" / "corpus"))
     ap.add_argument("--no-verify", action="store_true", help="publish every pose found, with its evidence (measures the verification)")
+    ap.add_argument("--seed-base", type=int, default=100, help="first seed (another gives scenes nobody tuned on)")
+    ap.add_argument("--streams", choices=["realsense", "kinect"], help="render through that camera's streams, registered by superpose")
     ap.add_argument("--bin", help="folder with the superpose binary to evaluate (default: this tree's target/release); hw-sim is always this tree's")
     a = ap.parse_args()
-    global SUPERPOSE, NO_VERIFY
+    global SUPERPOSE, NO_VERIFY, STREAMS
     NO_VERIFY = a.no_verify
+    STREAMS = ["--streams", a.streams] if a.streams else []
     if a.bin:
         SUPERPOSE = Path(a.bin) / "superpose"
     out = Path(a.out)
@@ -238,9 +250,11 @@ def main():
             sys.exit(f"corpus: unknown part {p!r} (one of {', '.join([*GEARS, *MESHES])})")
     jobs = []
     for p in parts:
-        for si, sc in enumerate(a.scenarios.split(",")):
+        for sc in a.scenarios.split(","):
+            if sc not in SCENARIOS:
+                sys.exit(f"corpus: unknown scenario {sc!r} (one of {', '.join(SCENARIOS)})")
             for k in range(a.seeds):
-                seed = 100 + 17 * k + si
+                seed = a.seed_base + 17 * k + SCENARIOS.index(sc)
                 frames = a.long_frames if sc in LONG else a.frames
                 for init in a.inits.split(","):
                     jobs.append((p, sc, seed, init, frames, out, data))
