@@ -76,6 +76,29 @@ fn look_alikes_in_clutter_are_never_published_as_the_part() {
     );
 }
 
+/// The 12-tooth gear of the corpus in clutter on a seed the corpus had not used before this
+/// test: the reference's search registered the touching larger look-alike (spill 0.61, rim
+/// fully confirmed, confidence 0.83) and published it in 41 of 45 frames, 19 mm off. A part
+/// standing out of its support plane may spill at most 0.45 now; measured: 29 of 45 frames
+/// right, 0 wrong.
+#[test]
+fn a_larger_look_alike_beside_a_small_gear_is_not_published() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(12, 0.002, 0.010, 0.006);
+    scene(tmp.path(), "enroll", p, Scenario::Static, 5, 9001);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 100);
+    let state = tmp.path().join("state");
+    let enrolled = run(tmp.path(), "enroll", InitMode::Click, Some(&state));
+    assert!(enrolled.frames_with_pose > 0, "the click enrolled the part");
+    let r = run(tmp.path(), "clutter", InitMode::Reference, Some(&state));
+    eprintln!(
+        "reference: {} of {} frames with a pose, ADD-S {:.3}, wrong {}",
+        r.frames_with_pose, r.frames, r.adds_accuracy, r.wrong_pose_frames
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
+}
+
 #[test]
 fn a_fast_part_and_an_occluded_one_publish_no_wrong_pose() {
     let tmp = tempfile::tempdir().unwrap();
