@@ -260,11 +260,13 @@ impl super::worker::Worker {
                 CommandResult::Ok
             }
             Err(e) => {
+                use crate::plc::registers::{ErrorCode, InputImage};
                 tracing::warn!("{e}");
-                self.command_fault = Some((
-                    crate::plc::registers::ErrorCode::SnapshotFailed,
-                    self.clock.now(),
-                ));
+                self.command_fault = Some((ErrorCode::SnapshotFailed, self.clock.now()));
+                // The error register with the result (211), not a frame later.
+                let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
+                s.error_code = ErrorCode::SnapshotFailed;
+                self.plc.publish(InputImage::encode(&s, self.order));
                 CommandResult::Failed
             }
         }
