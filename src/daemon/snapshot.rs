@@ -203,13 +203,7 @@ impl super::worker::Worker {
             Some((frame, id, found)) if in_trigger => {
                 let parts = found
                     .iter()
-                    .map(|f| PartRecord {
-                        pose: PoseRecord::of(f.pose.isometry()),
-                        base: robot_pose(&s, &f.pose),
-                        confidence: f.confidence,
-                        pickability: Some(f.pickability),
-                        pose_co: f.pose,
-                    })
+                    .map(|f| PartRecord::of(&s, f.pose, f.confidence, Some(f.pickability)))
                     .collect();
                 (frame, Some(id), parts)
             }
@@ -218,13 +212,7 @@ impl super::worker::Worker {
                 let parts = s
                     .pose
                     .filter(|_| s.status.pose_valid)
-                    .map(|pose| PartRecord {
-                        pose: PoseRecord::of(pose.isometry()),
-                        base: robot_pose(&s, &pose),
-                        confidence: s.confidence as f64,
-                        pickability: None,
-                        pose_co: pose,
-                    })
+                    .map(|pose| PartRecord::of(&s, pose, s.confidence as f64, None))
                     .into_iter()
                     .collect();
                 (frame, None, parts)
@@ -269,6 +257,24 @@ impl super::worker::Worker {
                 self.plc.publish(InputImage::encode(&s, self.order));
                 CommandResult::Failed
             }
+        }
+    }
+}
+
+impl PartRecord {
+    /// A part at `pose` (camera frame), in the base too when the registers `s` give one.
+    fn of(
+        s: &crate::plc::registers::Snapshot,
+        pose: PoseCo,
+        confidence: f64,
+        pickability: Option<f64>,
+    ) -> PartRecord {
+        PartRecord {
+            pose: PoseRecord::of(pose.isometry()),
+            base: robot_pose(s, &pose),
+            confidence,
+            pickability,
+            pose_co: pose,
         }
     }
 }
