@@ -9,8 +9,9 @@ crate's medians; then, here:
   correspondence distance of our last iteration (5 % of the diameter; ours starts at 20 % and
   shrinks). It builds its k-d tree of the model in each call (ours is built once per part), so
   the tree's build is timed apart and subtracted as well.
-- OpenCV: ORB (FAST + oriented BRIEF, 500 features) detected and described on the reference and
-  the frame, brute-force Hamming kNN with the ratio test, RANSAC similarity
+- OpenCV: ORB (FAST + oriented BRIEF, 500 features) detected and described on the frame (the
+  reference's described once, as ours is at enrollment; the time with the reference described
+  in every call is printed too), brute-force Hamming kNN with the ratio test, RANSAC similarity
   (`estimateAffinePartial2D`, as ours) on the matches.
 Prints the medians and the ratios (ours / theirs: below 1 is faster).
 
@@ -93,8 +94,8 @@ def main():
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
     ref_mask = (reference < 250).astype(np.uint8) * 255
 
-    def orb_pipeline():
-        k1, d1 = orb.detectAndCompute(reference, ref_mask)
+    def orb_pipeline(described=None):
+        k1, d1 = described or orb.detectAndCompute(reference, ref_mask)
         k2, d2 = orb.detectAndCompute(frame, None)
         if d1 is None or d2 is None:
             return 0
@@ -108,7 +109,11 @@ def main():
         return int(inl.sum()) if inl is not None else 0
 
     inliers = orb_pipeline()
-    cv_ms = median_ms(orb_pipeline, min(runs, 50))
+    cv_both_ms = median_ms(orb_pipeline, min(runs, 50))
+    # Ours describes the reference once (at enrollment) and only the frame per call: the same
+    # work for OpenCV is the comparison.
+    described = orb.detectAndCompute(reference, ref_mask)
+    cv_ms = median_ms(lambda: orb_pipeline(described), min(runs, 50))
 
     icp_vs = ours["icp_ms"] / o3d_ms
     icp_vs_no_tree = ours["icp_ms"] / max(o3d_ms - tree_ms, 1e-6)
@@ -117,7 +122,9 @@ def main():
         "ours": ours,
         "open3d": {"icp_ms": round(o3d_ms, 4), "kdtree_build_ms": round(tree_ms, 4),
                    "fitness": round(reg.fitness, 3), "version": o3d.__version__},
-        "opencv": {"orb_pipeline_ms": round(cv_ms, 3), "ransac_inliers": inliers,
+        "opencv": {"orb_pipeline_ms": round(cv_ms, 3),
+                   "orb_pipeline_describing_the_reference_too_ms": round(cv_both_ms, 3),
+                   "ransac_inliers": inliers,
                    "version": cv2.__version__},
         "ratio_icp_ours_over_open3d": round(icp_vs, 3),
         "ratio_icp_ours_over_open3d_without_its_tree_build": round(icp_vs_no_tree, 3),

@@ -59,12 +59,30 @@ impl Reference {
         }
     }
 
-    /// A fingerprint of the reference (FNV-1a over its mask and image): matchers key what
-    /// they prepared from a reference on it, so a new enrollment is never matched with the old
-    /// one's features.
+    /// A fingerprint of the reference (its mask, its image and their sizes, hashed a word at
+    /// a time): matchers key what they prepared from a reference on it, so a new enrollment is
+    /// never matched with the old one's features. It is taken on every search, so it reads
+    /// 64 mask pixels or 8 image bytes per step (FNV-1a byte by byte was 3 ms, a fifth of an
+    /// ORB search).
     pub fn fingerprint(&self) -> u64 {
-        let mask: Vec<u8> = self.mask.data.iter().map(|&b| u8::from(b)).collect();
-        fnv1a64(&mask) ^ fnv1a64(self.image.as_raw()).rotate_left(1)
+        let mask = self.mask.data.chunks(64).map(|bits| {
+            bits.iter()
+                .enumerate()
+                .fold(0u64, |w, (i, &b)| w | (u64::from(b) << i))
+        });
+        let image = self.image.as_raw().chunks(8).map(|bytes| {
+            let mut word = [0u8; 8];
+            word[..bytes.len()].copy_from_slice(bytes);
+            u64::from_le_bytes(word)
+        });
+        let sizes = [self.mask.width, self.mask.height, self.image.width()].map(u64::from);
+        sizes
+            .into_iter()
+            .chain(mask)
+            .chain(image)
+            .fold(0xcbf2_9ce4_8422_2325, |h, w| {
+                (h ^ w).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(23)
+            })
     }
 
     /// A user-made segmented image on white (`[enroll] reference`): the part is every pixel
@@ -108,6 +126,25 @@ pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fingerprint_sees_one_pixel_of_the_mask_or_the_image_change() {
+        let k = Intrinsics::new(600.0, 600.0, 32.0, 24.0, 64, 48);
+        let mut mask = Mask::new(64, 48);
+        mask.data[700..900].iter_mut().for_each(|b| *b = true);
+        let color = image::RgbImage::from_pixel(64, 48, image::Rgb([10, 120, 200]));
+        let r = Reference::from_frame(&color, &mask, PoseCo::identity(), k);
+        let mut other_mask = r.clone();
+        other_mask.mask.data[901] = true;
+        let mut other_image = r.clone();
+        other_image.image.as_mut()[3 * 64 * 48 - 1] ^= 1;
+        let keys = [&r, &other_mask, &other_image].map(Reference::fingerprint);
+        assert_eq!(r.fingerprint(), r.clone().fingerprint());
+        assert!(
+            keys[0] != keys[1] && keys[0] != keys[2] && keys[1] != keys[2],
+            "{keys:?}"
+        );
+    }
 
     #[test]
     fn a_segmented_image_on_white_becomes_a_reference() {

@@ -1,11 +1,17 @@
 //! ORB-style matching of the stored reference against a frame: FAST-9 corners on an image
 //! pyramid (scale step 1.25, 6 levels, so a part at 0.5–2× the reference size is matched),
-//! orientation from the intensity centroid, 256-bit rotated BRIEF on a 5×5 box-smoothed image,
+//! orientation from the intensity centroid, 256-bit rotated BRIEF on a 5×5 box-smoothed image
+//! (the pattern rotated ahead of time to 64 orientations, as OpenCV's ORB does to 30),
 //! Hamming distance with the ratio test, and RANSAC on a similarity transform (rotation, scale,
 //! translation: the 2-point model is robust with the few dozen matches a small part gives; a
 //! full homography needs four). The reference's most interior pixel, mapped through the
 //! transform, becomes the prompt, followed by inlier points spread over the part. Too few
 //! inliers (or too small a share of the matches) is "not found": no prompt on clutter.
+//!
+//! Cost (issue 13, `scripts/baselines.py`): every pass over the pixels (grey, pyramid, blur,
+//! FAST) is integer arithmetic on whole rows that baseline x86-64 (SSE2) vectorises — 16-bit
+//! lanes where the values fit, no libm rounding, no division per pixel, no clamped reads
+//! inside the border margin.
 
 use nalgebra::{Point2, Vector2};
 
@@ -85,62 +91,102 @@ struct Gray {
 }
 
 impl Gray {
-    fn at(&self, x: i32, y: i32) -> i16 {
-        self.v[(y.clamp(0, self.h - 1) * self.w + x.clamp(0, self.w - 1)) as usize]
-    }
-
     fn from_rgb(img: &image::RgbImage) -> Gray {
         Gray {
             w: img.width() as i32,
             h: img.height() as i32,
             v: img
-                .pixels()
+                .as_raw()
+                .chunks_exact(3)
                 .map(|p| ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32) >> 8) as i16)
                 .collect(),
         }
     }
 
     /// Bilinear resampling to `w`×`h` (each level is at most 1.25× smaller than the one it
-    /// comes from, so bilinear does not alias).
+    /// comes from, so bilinear does not alias), in fixed point: weights in 1/256, the result
+    /// rounded to the nearest level. The two rows are blended first (the products are exact
+    /// integers, so the order of the two passes does not change the result).
     fn resized(&self, w: i32, h: i32) -> Gray {
         let (sx, sy) = (self.w as f64 / w as f64, self.h as f64 / h as f64);
+        let tap = |i: i32, scale: f64, n: i32| {
+            let f = ((i as f64 + 0.5) * scale - 0.5).max(0.0);
+            let i0 = f as i32;
+            (
+                i0.min(n - 1) as usize,
+                (i0 + 1).min(n - 1) as usize,
+                round((f - i0 as f64) * 256.0),
+            )
+        };
+        let columns: Vec<(usize, usize, i32)> = (0..w).map(|x| tap(x, sx, self.w)).collect();
+        let stride = self.w as usize;
+        // 255·256 fits 16 bits: the row blend runs on u16 lanes (SSE2 has no 32-bit multiply).
+        let mut blend = vec![0u16; stride];
         let mut v = Vec::with_capacity((w * h) as usize);
         for y in 0..h {
-            let fy = ((y as f64 + 0.5) * sy - 0.5).max(0.0);
-            let (y0, ty) = (fy as i32, fy.fract());
-            for x in 0..w {
-                let fx = ((x as f64 + 0.5) * sx - 0.5).max(0.0);
-                let (x0, tx) = (fx as i32, fx.fract());
-                let top = self.at(x0, y0) as f64 * (1.0 - tx) + self.at(x0 + 1, y0) as f64 * tx;
-                let bottom =
-                    self.at(x0, y0 + 1) as f64 * (1.0 - tx) + self.at(x0 + 1, y0 + 1) as f64 * tx;
-                v.push((top * (1.0 - ty) + bottom * ty).round() as i16);
+            let (y0, y1, wy) = tap(y, sy, self.h);
+            let top = &self.v[y0 * stride..(y0 + 1) * stride];
+            let bottom = &self.v[y1 * stride..(y1 + 1) * stride];
+            let (wt, wb) = ((256 - wy) as u16, wy as u16);
+            for ((b, &t), &u) in blend.iter_mut().zip(top).zip(bottom) {
+                *b = t as u16 * wt + u as u16 * wb;
             }
+            v.extend(columns.iter().map(|&(x0, x1, wx)| {
+                let sum = blend[x0] as i32 * (256 - wx) + blend[x1] as i32 * wx;
+                ((sum + (1 << 15)) >> 16) as i16
+            }));
         }
         Gray { w, h, v }
     }
 
-    /// 5×5 box blur (what BRIEF compares), from an integral image.
+    /// 5×5 box blur (what BRIEF compares), the window cut at the border: running sums of
+    /// five rows per column, then of five columns along the row.
     fn smoothed(&self) -> Gray {
         let (w, h) = (self.w as usize, self.h as usize);
-        let mut integral = vec![0i32; (w + 1) * (h + 1)];
-        for y in 0..h {
-            let mut row = 0i32;
-            for x in 0..w {
-                row += self.v[y * w + x] as i32;
-                integral[(y + 1) * (w + 1) + x + 1] = integral[y * (w + 1) + x + 1] + row;
-            }
+        // Five rows of 0..=255 and five such columns fit 16 bits.
+        let mut columns = vec![0u16; w];
+        for row in self.v.chunks_exact(w).take(2) {
+            columns
+                .iter_mut()
+                .zip(row)
+                .for_each(|(c, &v)| *c += v as u16);
         }
         let mut v = vec![0i16; self.v.len()];
         for y in 0..h {
-            let (y0, y1) = (y.saturating_sub(2), (y + 3).min(h));
-            for x in 0..w {
+            if y + 2 < h {
+                let row = &self.v[(y + 2) * w..(y + 3) * w];
+                columns
+                    .iter_mut()
+                    .zip(row)
+                    .for_each(|(c, &v)| *c += v as u16);
+            }
+            if y >= 3 {
+                let row = &self.v[(y - 3) * w..(y - 2) * w];
+                columns
+                    .iter_mut()
+                    .zip(row)
+                    .for_each(|(c, &v)| *c -= v as u16);
+            }
+            let rows = ((y + 3).min(h) - y.saturating_sub(2)) as i32;
+            let out = &mut v[y * w..(y + 1) * w];
+            let window = |x: usize| {
                 let (x0, x1) = (x.saturating_sub(2), (x + 3).min(w));
-                let sum = integral[y1 * (w + 1) + x1]
-                    - integral[y0 * (w + 1) + x1]
-                    - integral[y1 * (w + 1) + x0]
-                    + integral[y0 * (w + 1) + x0];
-                v[y * w + x] = (sum / ((y1 - y0) * (x1 - x0)) as i32) as i16;
+                let sum: u16 = columns[x0..x1].iter().sum();
+                divide_small(sum as i32, rows * (x1 - x0) as i32)
+            };
+            if w < 6 {
+                (0..w).for_each(|x| out[x] = window(x));
+                continue;
+            }
+            for x in (0..2).chain(w - 2..w) {
+                out[x] = window(x);
+            }
+            // The interior: the window slides by one column.
+            let mut sum: u16 = columns[..5].iter().sum();
+            out[2] = divide_small(sum as i32, rows * 5);
+            for ((o, &add), &sub) in out[3..w - 2].iter_mut().zip(&columns[5..]).zip(&columns) {
+                sum = sum + add - sub;
+                *o = divide_small(sum as i32, rows * 5);
             }
         }
         Gray {
@@ -151,78 +197,128 @@ impl Gray {
     }
 }
 
-/// FAST-9 corners with a score (sum of the arc's contrast), 3×3 non-maximum suppression.
-fn fast(g: &Gray, t: i16, allowed: &dyn Fn(i32, i32) -> bool) -> Vec<(i32, i32, i32)> {
-    let margin = PATCH + 3;
-    let mut score = vec![0i32; g.v.len()];
-    for y in margin..g.h - margin {
-        for x in margin..g.w - margin {
-            if !allowed(x, y) {
-                continue;
-            }
-            let c = g.at(x, y);
-            let brighter = |v: i16| v > c + t;
-            let darker = |v: i16| v < c - t;
-            // Quick rejection on the four compass points: a run of 9 covers at least two.
-            let compass = [
-                g.at(x, y - 3),
-                g.at(x + 3, y),
-                g.at(x, y + 3),
-                g.at(x - 3, y),
-            ];
-            if compass.iter().filter(|&&v| brighter(v)).count() < 2
-                && compass.iter().filter(|&&v| darker(v)).count() < 2
-            {
-                continue;
-            }
-            let ring: [i16; 16] = CIRCLE.map(|(dx, dy)| g.at(x + dx, y + dy));
-            let mut best = 0;
-            for test in [&brighter as &dyn Fn(i16) -> bool, &darker] {
-                let mut run = 0;
-                for i in 0..25 {
-                    if test(ring[i % 16]) {
-                        run += 1;
-                        if run >= 9 {
-                            best = ring.iter().map(|&v| (v - c).abs() as i32 - t as i32).sum();
-                            break;
-                        }
-                    } else {
-                        run = 0;
-                    }
-                }
-            }
-            score[(y * g.w + x) as usize] = best;
+/// `sum / n` for 0 ≤ sum ≤ 25·255 and 1 ≤ n ≤ 25 (a box sum and its pixel count), by a
+/// multiplication: ⌈2¹⁸/n⌉ errs by less than 1 per 2¹⁸, so the product's error stays below
+/// sum/2¹⁸ < 1/n, which cannot carry floor(sum/n) to the next integer. An integer division
+/// per pixel was half of the smoothing's time.
+fn divide_small(sum: i32, n: i32) -> i16 {
+    const SHIFT: u32 = 18;
+    const RECIPROCALS: [u32; 26] = {
+        let mut r = [0u32; 26];
+        let mut n = 1;
+        while n < 26 {
+            r[n] = (1u32 << SHIFT).div_ceil(n as u32);
+            n += 1;
         }
-    }
-    let mut out = Vec::new();
-    for y in margin..g.h - margin {
-        for x in margin..g.w - margin {
-            let s = score[(y * g.w + x) as usize];
-            if s > 0
-                && (-1..=1).all(|dy| {
-                    (-1..=1).all(|dx| {
-                        (dx == 0 && dy == 0) || score[((y + dy) * g.w + x + dx) as usize] <= s
-                    })
-                })
-            {
-                out.push((x, y, s));
-            }
-        }
-    }
-    out
+        r
+    };
+    ((sum as u32 * RECIPROCALS[n as usize]) >> SHIFT) as i16
 }
 
-/// The intensity-centroid orientation of the patch at (x, y).
+/// `x.round()` (half away from zero) for |x| < 2³¹, without the libm call that baseline x86-64
+/// makes of `f64::round`.
+fn round(x: f64) -> i32 {
+    let t = x as i32;
+    let f = x - t as f64;
+    t + i32::from(f >= 0.5) - i32::from(f <= -0.5)
+}
+
+/// Whether the 16-bit circular mask has a run of at least 9 set bits.
+fn has_arc_of_nine(bits: u32) -> bool {
+    let doubled = bits | (bits << 16);
+    let mut run = doubled;
+    for k in 1..9 {
+        run &= doubled >> k;
+    }
+    run != 0
+}
+
+/// FAST-9 corners with a score (sum of the ring's contrast), 3×3 non-maximum suppression;
+/// only where `allowed` (one flag per pixel) holds, when given.
+fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>) -> Vec<(i32, i32, i32)> {
+    let margin = (PATCH + 3) as usize;
+    let (w, h) = (g.w as usize, g.h as usize);
+    let ring: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
+    let mut score = vec![0i32; g.v.len()];
+    let mut scored = Vec::new();
+    let mut candidate = vec![false; w];
+    for y in margin..h - margin {
+        let row = &g.v[y * w..(y + 1) * w];
+        let (up, down) = (
+            &g.v[(y - 3) * w..(y - 2) * w],
+            &g.v[(y + 3) * w..(y + 4) * w],
+        );
+        // Quick rejection on the four compass points, a pass over the row without branches:
+        // nine consecutive ring pixels cover two neighbouring compass points.
+        let span = margin..w - margin;
+        for (x, flag) in candidate[span.clone()].iter_mut().enumerate() {
+            let x = x + margin;
+            let (hi, lo) = (row[x] + t, row[x] - t);
+            let (n, e, s, w) = (up[x], row[x + 3], down[x], row[x - 3]);
+            let two = |f: &dyn Fn(i16) -> bool| {
+                (f(n) & f(e)) | (f(e) & f(s)) | (f(s) & f(w)) | (f(w) & f(n))
+            };
+            *flag = two(&|v| v > hi) | two(&|v| v < lo);
+        }
+        for x in span.filter(|&x| candidate[x]) {
+            let i = y * w + x;
+            if allowed.is_some_and(|a| !a[i]) {
+                continue;
+            }
+            let c = g.v[i];
+            let (hi, lo) = (c + t, c - t);
+            let (mut bright, mut dark, mut contrast) = (0u32, 0u32, 0i32);
+            for (k, &o) in ring.iter().enumerate() {
+                let v = g.v[(i as isize + o) as usize];
+                bright |= u32::from(v > hi) << k;
+                dark |= u32::from(v < lo) << k;
+                contrast += (v - c).abs() as i32 - t as i32;
+            }
+            if (has_arc_of_nine(bright) || has_arc_of_nine(dark)) && contrast > 0 {
+                score[i] = contrast;
+                scored.push(i);
+            }
+        }
+    }
+    scored
+        .into_iter()
+        .filter(|&i| {
+            let s = score[i];
+            [
+                i - w - 1,
+                i - w,
+                i - w + 1,
+                i - 1,
+                i + 1,
+                i + w - 1,
+                i + w,
+                i + w + 1,
+            ]
+            .iter()
+            .all(|&j| score[j] <= s)
+        })
+        .map(|i| ((i % w) as i32, (i / w) as i32, score[i]))
+        .collect()
+}
+
+/// The intensity-centroid orientation of the patch at (x, y), at least `PATCH` from the border.
 fn orientation(g: &Gray, x: i32, y: i32) -> f64 {
     let (mut m10, mut m01) = (0i64, 0i64);
     for dy in -PATCH..=PATCH {
-        for dx in -PATCH..=PATCH {
-            if dx * dx + dy * dy <= PATCH * PATCH {
-                let v = g.at(x + dx, y + dy) as i64;
-                m10 += dx as i64 * v;
-                m01 += dy as i64 * v;
-            }
+        let half = PATCH * PATCH - dy * dy;
+        let reach = (0..=PATCH)
+            .take_while(|dx| dx * dx <= half)
+            .last()
+            .unwrap_or(0);
+        let row = ((y + dy) * g.w + x) as usize;
+        let (mut sum, mut moment) = (0i64, 0i64);
+        for dx in -reach..=reach {
+            let v = g.v[(row as isize + dx as isize) as usize] as i64;
+            sum += v;
+            moment += dx as i64 * v;
         }
+        m10 += moment;
+        m01 += dy as i64 * sum;
     }
     (m01 as f64).atan2(m10 as f64)
 }
@@ -236,10 +332,42 @@ fn pattern() -> Vec<[(f64, f64); 2]> {
     (0..256).map(|_| [(p(), p()), (p(), p())]).collect()
 }
 
+/// Orientations the pattern is rotated to ahead of time (5.6° apart: a point of the pattern
+/// moves at most 0.64 px from where the exact angle puts it). OpenCV's ORB uses 30.
+const ANGLE_BINS: usize = 64;
+
+/// The pattern rotated to each bin's angle, as whole-pixel offsets (dx, dy): within
+/// 13·√2 < 18.5 px of the keypoint, which is at least PATCH + 3 = 18 px from the border.
+type RotatedPattern = [[[(i8, i8); 2]; 256]; ANGLE_BINS];
+
+fn rotated_patterns() -> &'static RotatedPattern {
+    static TABLE: std::sync::OnceLock<Box<RotatedPattern>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let pairs = pattern();
+        let mut table = Box::new([[[(0i8, 0i8); 2]; 256]; ANGLE_BINS]);
+        for (bin, rotated) in table.iter_mut().enumerate() {
+            let angle = bin as f64 * std::f64::consts::TAU / ANGLE_BINS as f64;
+            let (c, s) = (angle.cos(), angle.sin());
+            let turn =
+                |(px, py): (f64, f64)| (round(c * px - s * py) as i8, round(s * px + c * py) as i8);
+            for (out, &[a, b]) in rotated.iter_mut().zip(&pairs) {
+                *out = [turn(a), turn(b)];
+            }
+        }
+        table
+    })
+}
+
+/// The bin of an angle in radians.
+fn angle_bin(angle: f64) -> usize {
+    let turns = angle / std::f64::consts::TAU;
+    round((turns - turns.floor()) * ANGLE_BINS as f64) as usize % ANGLE_BINS
+}
+
 /// Features of `img` (only where `mask` holds, when given), over the pyramid.
 pub fn features(img: &image::RgbImage, mask: Option<&Mask>, params: &OrbParams) -> Vec<Feature> {
     let base = Gray::from_rgb(img);
-    let pairs = pattern();
+    let patterns = rotated_patterns();
     let mut all = Vec::new();
     for level in 0..params.levels {
         let scale = params.scale_step.powi(level as i32);
@@ -250,39 +378,42 @@ pub fn features(img: &image::RgbImage, mask: Option<&Mask>, params: &OrbParams) 
         if w < 2 * (PATCH + 4) || h < 2 * (PATCH + 4) {
             break;
         }
+        let resized;
         let g = if level == 0 {
-            Gray {
-                w: base.w,
-                h: base.h,
-                v: base.v.clone(),
-            }
+            &base
         } else {
-            base.resized(w, h)
+            resized = base.resized(w, h);
+            &resized
         };
         let smooth = g.smoothed();
-        let allowed = |x: i32, y: i32| {
-            mask.is_none_or(|m| {
-                let (fx, fy) = ((x as f64 * scale) as u32, (y as f64 * scale) as u32);
-                fx < m.width && fy < m.height && m.get(fx, fy)
-            })
-        };
-        let mut corners = fast(&g, params.fast_threshold, &allowed);
+        // The mask at this level: a pixel is allowed where the full-resolution pixel it
+        // starts in is on the part.
+        let allowed: Option<Vec<bool>> = mask.map(|m| {
+            let columns: Vec<u32> = (0..w).map(|x| (x as f64 * scale) as u32).collect();
+            let mut allowed = Vec::with_capacity((w * h) as usize);
+            for y in 0..h {
+                let fy = (y as f64 * scale) as u32;
+                allowed.extend(
+                    columns
+                        .iter()
+                        .map(|&fx| fx < m.width && fy < m.height && m.get(fx, fy)),
+                );
+            }
+            allowed
+        });
+        let mut corners = fast(g, params.fast_threshold, allowed.as_deref());
         corners.sort_by_key(|c| std::cmp::Reverse(c.2));
         // Fewer keypoints at the coarser levels (their area is smaller).
         let quota = ((params.max_keypoints as f64) / scale.powi(2) / 2.5).ceil() as usize;
         for &(x, y, _) in corners.iter().take(quota.max(20)) {
-            let angle = orientation(&g, x, y);
-            let (c, s) = (angle.cos(), angle.sin());
+            let angle = orientation(g, x, y);
+            let centre = (y * g.w + x) as isize;
+            let at = |(dx, dy): (i8, i8)| {
+                smooth.v[(centre + dy as isize * g.w as isize + dx as isize) as usize]
+            };
             let mut bits = [0u64; 4];
-            for (i, [(ax, ay), (bx, by)]) in pairs.iter().enumerate() {
-                let rot = |px: f64, py: f64| {
-                    (
-                        x + (c * px - s * py).round() as i32,
-                        y + (s * px + c * py).round() as i32,
-                    )
-                };
-                let (p, q) = (rot(*ax, *ay), rot(*bx, *by));
-                if smooth.at(p.0, p.1) < smooth.at(q.0, q.1) {
+            for (i, &[a, b]) in patterns[angle_bin(angle)].iter().enumerate() {
+                if at(a) < at(b) {
                     bits[i / 64] |= 1 << (i % 64);
                 }
             }
@@ -439,6 +570,95 @@ pub fn ransac_points(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn noise(w: i32, h: i32, seed: u64) -> Gray {
+        let mut rng = Rng::new(seed);
+        let v = (0..w * h).map(|_| rng.below(256) as i16).collect();
+        Gray { w, h, v }
+    }
+
+    #[test]
+    fn a_small_division_by_multiplication_is_exact() {
+        for n in 1..=25 {
+            for sum in 0..=25 * 255 {
+                assert_eq!(divide_small(sum, n), (sum / n) as i16, "{sum} / {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn rounding_without_libm_is_rounding() {
+        for i in -4000i32..=4000 {
+            let x = i as f64 / 16.0 + [0.0, 1e-9, -1e-9][i.rem_euclid(3) as usize];
+            assert_eq!(round(x), x.round() as i32, "{x}");
+        }
+    }
+
+    #[test]
+    fn an_arc_of_nine_is_found_across_the_wrap() {
+        let naive =
+            |bits: u32| (0..16).any(|start| (0..9).all(|k| bits & (1 << ((start + k) % 16)) != 0));
+        for bits in 0..1u32 << 16 {
+            assert_eq!(has_arc_of_nine(bits), naive(bits), "{bits:016b}");
+        }
+    }
+
+    #[test]
+    fn the_box_blur_is_the_mean_of_the_window_cut_at_the_border() {
+        for (w, h) in [(40, 30), (5, 7), (3, 3), (6, 2)] {
+            let g = noise(w, h, 7 + w as u64);
+            let smooth = g.smoothed();
+            for y in 0..h {
+                for x in 0..w {
+                    let (mut sum, mut n) = (0i32, 0i32);
+                    for yy in (y - 2).max(0)..(y + 3).min(h) {
+                        for xx in (x - 2).max(0)..(x + 3).min(w) {
+                            sum += g.v[(yy * w + xx) as usize] as i32;
+                            n += 1;
+                        }
+                    }
+                    assert_eq!(
+                        smooth.v[(y * w + x) as usize],
+                        (sum / n) as i16,
+                        "{w}x{h} ({x}, {y})"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_fixed_point_resampling_is_bilinear_within_one_level() {
+        let g = noise(64, 48, 3);
+        let small = g.resized(51, 38);
+        let (sx, sy) = (64.0 / 51.0, 48.0 / 38.0);
+        let at = |x: i32, y: i32| g.v[(y.min(47) * 64 + x.min(63)) as usize] as f64;
+        for y in 0..38 {
+            for x in 0..51 {
+                let fx = ((x as f64 + 0.5) * sx - 0.5).max(0.0);
+                let fy = ((y as f64 + 0.5) * sy - 0.5).max(0.0);
+                let (x0, y0, tx, ty) = (fx as i32, fy as i32, fx.fract(), fy.fract());
+                let top = at(x0, y0) * (1.0 - tx) + at(x0 + 1, y0) * tx;
+                let bottom = at(x0, y0 + 1) * (1.0 - tx) + at(x0 + 1, y0 + 1) * tx;
+                let exact = top * (1.0 - ty) + bottom * ty;
+                let got = small.v[(y * 51 + x) as usize] as f64;
+                assert!((got - exact).abs() <= 1.0, "({x}, {y}): {got} vs {exact}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_rotated_pattern_bin_turns_the_pattern_by_its_angle() {
+        let pairs = pattern();
+        let table = rotated_patterns();
+        assert_eq!(angle_bin(0.0), 0);
+        assert_eq!(angle_bin(-std::f64::consts::FRAC_PI_2), 3 * ANGLE_BINS / 4);
+        assert_eq!(angle_bin(std::f64::consts::PI - 1e-6), ANGLE_BINS / 2);
+        // A quarter turn: (x, y) -> (-y, x).
+        for (&[a, _], [ra, _]) in pairs.iter().zip(&table[ANGLE_BINS / 4]) {
+            assert_eq!((ra.0 as i32, ra.1 as i32), (round(-a.1), round(a.0)));
+        }
+    }
 
     #[test]
     fn a_similarity_after_another_applies_both_in_order() {
