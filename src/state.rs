@@ -237,11 +237,7 @@ impl ReferenceStore {
     /// it was.
     pub fn save(&self, reference: &Reference) -> Result<(), StateError> {
         std::fs::create_dir_all(&self.dir).map_err(|e| write_err(&self.dir, &e))?;
-        let stamp = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis())
-            .unwrap_or(0);
-        let name = format!("reference-{stamp}-{}", std::process::id());
+        let name = format!("reference-{}-{}", unix_ms(), std::process::id());
         let folder = self.dir.join(&name);
         std::fs::create_dir(&folder).map_err(|e| write_err(&folder, &e))?;
         match self.write_reference(&folder, &name, reference) {
@@ -353,6 +349,14 @@ impl ReferenceStore {
             }
         }
     }
+}
+
+/// Milliseconds since the Unix epoch, now (what the state's and the snapshots' folder names
+/// are stamped with).
+pub fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 #[cfg(test)]

@@ -16,6 +16,7 @@ use serde::Serialize;
 use crate::bop::{ResultRow, SceneWriter, write_results};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
+use crate::state::unix_ms;
 
 /// The snapshots' folder inside the state folder (a recipe may not take this name).
 pub const FOLDER: &str = "snapshots";
@@ -174,13 +175,6 @@ fn prune(root: &Path, keep: usize) {
             tracing::warn!("snapshot {}: cannot remove: {e}", root.join(old).display());
         }
     }
-}
-
-/// Milliseconds since the Unix epoch, now.
-pub fn unix_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
 }
 
 impl super::worker::Worker {
