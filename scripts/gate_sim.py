@@ -9,7 +9,7 @@ import json
 import sys
 from collections import Counter
 
-REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_ratio=1.15, max_spill=0.72, max_spill_standing=0.45, max_front=0.3)
+REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_ratio=1.15, max_spill=0.6, max_spill_standing=0.45, max_front=0.3)
 TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_ratio=float("inf"), max_spill=0.72, max_spill_standing=0.45, max_front=1.0)
 
 

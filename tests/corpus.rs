@@ -99,6 +99,32 @@ fn a_larger_look_alike_beside_a_small_gear_is_not_published() {
     assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
 }
 
+/// The 80-tooth 4 mm gear of the corpus (41 mm) in clutter, on a seed nobody tuned on (305):
+/// the reference's search registers the touching 9 % larger look-alike, 24–26 mm off. With
+/// `max_spill` 0.72 for registrations: 5 wrong poses here (registrations spilling 0.61–0.66);
+/// with 0.6 (right registrations spill at most 0.57 on five corpora): 1 wrong left, a
+/// registration spilling 0.53 with mask IoU 0.74 (`out/corpus_o1`, the same case in click
+/// mode) — inside the right registrations' range of both. Opt-in until a check separates it:
+/// `cargo test --release --test corpus -- --ignored`.
+#[test]
+#[ignore = "issue 12: one wrong pose left (a registration on the larger look-alike, spill 0.53, IoU 0.74)"]
+fn a_thin_gears_larger_look_alike_is_not_registered() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(80, 0.0005, 0.004, 0.006);
+    scene(tmp.path(), "enroll", p, Scenario::Static, 5, 9001);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 305);
+    let state = tmp.path().join("state");
+    let enrolled = run(tmp.path(), "enroll", InitMode::Click, Some(&state));
+    assert!(enrolled.frames_with_pose > 0, "the click enrolled the part");
+    let r = run(tmp.path(), "clutter", InitMode::Reference, Some(&state));
+    eprintln!(
+        "reference: {} of {} frames with a pose, ADD-S {:.3}, wrong {}",
+        r.frames_with_pose, r.frames, r.adds_accuracy, r.wrong_pose_frames
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
+}
+
 #[test]
 fn a_fast_part_and_an_occluded_one_publish_no_wrong_pose() {
     let tmp = tempfile::tempdir().unwrap();

@@ -20,7 +20,8 @@ use crate::render::Renderer;
 
 /// The ring's tolerance as a share of the depth tolerance. At 0.4 the ring of a 4 mm thin
 /// gear's true pose spills at most 0.69 on the corpus, a larger look-alike's 0.82 there and
-/// 0.74 on the real-geometry frame of `tests/pose.rs`; `max_spill` (0.72) sits in between.
+/// 0.74 on the real-geometry frame of `tests/pose.rs`; `max_spill` (0.72 tracked, 0.6
+/// registered) sits in between.
 const SPILL_TOLERANCE: f32 = 0.4;
 
 /// The table is looked for under a pose when at least one in this many of its rendered pixels
@@ -299,7 +300,13 @@ pub struct Thresholds {
     /// retried).
     pub max_mask_ratio: f64,
     /// Most fraction of the ring just outside the silhouette where the measured surface goes
-    /// on: a pose on a larger look-alike leaves its outline all around.
+    /// on: a pose on a larger look-alike leaves its outline all around. A tracked thin gear's
+    /// true pose spills up to 0.70 where no support plane is found (`out/corpus_v9`, the
+    /// 80-tooth gear), so tracking allows 0.72. Right registrations of a part not standing out
+    /// of a plane spill at most 0.57 on five corpora (`out/corpus_v9`, `_t1`–`_t4`: 10 457
+    /// registrations); the 80-tooth gear's search in clutter registered a touching larger
+    /// look-alike at 0.66 (mask IoU 0.75, ratio 0.81: 2 wrong poses, the last in
+    /// `out/corpus_t4`), so a registration allows 0.6.
     pub max_spill: f64,
     /// The same for a part that stands out of its support plane ([`Evidence::standing`]):
     /// the table's pixels are out of the spill then, so the bound can be tight. Right poses
@@ -329,7 +336,7 @@ impl Thresholds {
         min_coverage: 0.25,
         min_mask_iou: 0.4,
         max_mask_ratio: 1.15,
-        max_spill: 0.72,
+        max_spill: 0.6,
         max_spill_standing: 0.45,
         max_front: 0.3,
         min_confidence: 0.7,
@@ -545,16 +552,33 @@ mod tests {
     /// larger look-alike the 12-tooth gear's search registered (0.61) is refused.
     #[test]
     fn a_standing_part_spills_less_than_a_thin_one_may() {
-        let t = Thresholds::REGISTER;
-        assert_eq!(t.check(&spilling(0.61, false), true, 0.9), Ok(()));
+        for t in [Thresholds::REGISTER, Thresholds::TRACK] {
+            assert_eq!(t.check(&spilling(0.55, false), true, 0.9), Ok(()));
+            assert!(matches!(
+                t.check(&spilling(0.55, true), true, 0.9),
+                Err(Refusal::Spill { .. })
+            ));
+            assert_eq!(t.check(&spilling(0.3, true), true, 0.9), Ok(()));
+            assert!(matches!(
+                t.check(&spilling(0.75, false), true, 0.9),
+                Err(Refusal::Spill { .. })
+            ));
+        }
+    }
+
+    /// A tracked thin gear's true pose spills up to 0.70 (no plane under it); a registration
+    /// must prove itself: the 80-tooth gear's larger look-alike (0.66) is refused there.
+    #[test]
+    fn a_registration_spills_less_than_a_tracked_pose_may() {
+        let look_alike = spilling(0.66, false);
         assert!(matches!(
-            t.check(&spilling(0.61, true), true, 0.9),
+            Thresholds::REGISTER.check(&look_alike, true, 0.9),
             Err(Refusal::Spill { .. })
         ));
-        assert_eq!(t.check(&spilling(0.3, true), true, 0.9), Ok(()));
-        assert!(matches!(
-            t.check(&spilling(0.75, false), true, 0.9),
-            Err(Refusal::Spill { .. })
-        ));
+        assert_eq!(Thresholds::TRACK.check(&look_alike, true, 0.9), Ok(()));
+        assert_eq!(
+            Thresholds::REGISTER.check(&spilling(0.57, false), true, 0.9),
+            Ok(())
+        );
     }
 }
