@@ -83,10 +83,17 @@ fn look_alikes_in_clutter_are_never_published_as_the_part() {
 /// right, 0 wrong.
 #[test]
 fn a_larger_look_alike_beside_a_small_gear_is_not_published() {
+    let r = reference_in_clutter(GearParams::new(12, 0.002, 0.010, 0.006), 100);
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
+}
+
+/// The gear `p` enrolled by a click on a static scene (the corpus's enrollment seed), then its
+/// reference searched for in a 45-frame clutter scene of `seed`.
+fn reference_in_clutter(p: GearParams, seed: u64) -> eval::Report {
     let tmp = tempfile::tempdir().unwrap();
-    let p = GearParams::new(12, 0.002, 0.010, 0.006);
     scene(tmp.path(), "enroll", p, Scenario::Static, 5, 9001);
-    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 100);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, seed);
     let state = tmp.path().join("state");
     let enrolled = run(tmp.path(), "enroll", InitMode::Click, Some(&state));
     assert!(enrolled.frames_with_pose > 0, "the click enrolled the part");
@@ -95,8 +102,7 @@ fn a_larger_look_alike_beside_a_small_gear_is_not_published() {
         "reference: {} of {} frames with a pose, ADD-S {:.3}, wrong {}",
         r.frames_with_pose, r.frames, r.adds_accuracy, r.wrong_pose_frames
     );
-    assert_eq!(r.wrong_pose_frames, 0);
-    assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
+    r
 }
 
 /// The 80-tooth 4 mm gear of the corpus (41 mm) in clutter, on a seed nobody tuned on (305):
@@ -109,18 +115,7 @@ fn a_larger_look_alike_beside_a_small_gear_is_not_published() {
 #[test]
 #[ignore = "issue 12: one wrong pose left (a registration on the larger look-alike, spill 0.53, IoU 0.74)"]
 fn a_thin_gears_larger_look_alike_is_not_registered() {
-    let tmp = tempfile::tempdir().unwrap();
-    let p = GearParams::new(80, 0.0005, 0.004, 0.006);
-    scene(tmp.path(), "enroll", p, Scenario::Static, 5, 9001);
-    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 305);
-    let state = tmp.path().join("state");
-    let enrolled = run(tmp.path(), "enroll", InitMode::Click, Some(&state));
-    assert!(enrolled.frames_with_pose > 0, "the click enrolled the part");
-    let r = run(tmp.path(), "clutter", InitMode::Reference, Some(&state));
-    eprintln!(
-        "reference: {} of {} frames with a pose, ADD-S {:.3}, wrong {}",
-        r.frames_with_pose, r.frames, r.adds_accuracy, r.wrong_pose_frames
-    );
+    let r = reference_in_clutter(GearParams::new(80, 0.0005, 0.004, 0.006), 305);
     assert_eq!(r.wrong_pose_frames, 0);
     assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
 }
