@@ -80,8 +80,8 @@ impl Reference {
             .into_iter()
             .chain(mask)
             .chain(image)
-            .fold(0xcbf2_9ce4_8422_2325, |h, w| {
-                (h ^ w).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(23)
+            .fold(FNV_OFFSET, |h, w| {
+                (h ^ w).wrapping_mul(FNV_PRIME).rotate_left(23)
             })
     }
 
@@ -118,10 +118,14 @@ pub(crate) const WHITE: image::Rgb<u8> = image::Rgb([255, 255, 255]);
 
 /// FNV-1a, 64 bit: catches truncated and altered files (not an adversary).
 pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    bytes
+        .iter()
+        .fold(FNV_OFFSET, |h, &b| (h ^ b as u64).wrapping_mul(FNV_PRIME))
 }
+
+/// FNV-1a's 64-bit offset basis and prime (also the fingerprint's mixing constants).
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
 #[cfg(test)]
 mod tests {

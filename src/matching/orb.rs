@@ -301,15 +301,26 @@ fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>) -> Vec<(i32, i32, i32)> {
         .collect()
 }
 
+/// Half-widths of the circular patch's rows: row `dy` spans |dx| ≤ `REACH[dy + PATCH]`
+/// (dx² + dy² ≤ PATCH²).
+const REACH: [i32; 2 * PATCH as usize + 1] = {
+    let mut reach = [0; 2 * PATCH as usize + 1];
+    let mut dy = -PATCH;
+    while dy <= PATCH {
+        let mut dx = 0;
+        while (dx + 1) * (dx + 1) + dy * dy <= PATCH * PATCH {
+            dx += 1;
+        }
+        reach[(dy + PATCH) as usize] = dx;
+        dy += 1;
+    }
+    reach
+};
+
 /// The intensity-centroid orientation of the patch at (x, y), at least `PATCH` from the border.
 fn orientation(g: &Gray, x: i32, y: i32) -> f64 {
     let (mut m10, mut m01) = (0i64, 0i64);
-    for dy in -PATCH..=PATCH {
-        let half = PATCH * PATCH - dy * dy;
-        let reach = (0..=PATCH)
-            .take_while(|dx| dx * dx <= half)
-            .last()
-            .unwrap_or(0);
+    for (dy, &reach) in (-PATCH..=PATCH).zip(&REACH) {
         let row = ((y + dy) * g.w + x) as usize;
         let (mut sum, mut moment) = (0i64, 0i64);
         for dx in -reach..=reach {
