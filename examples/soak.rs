@@ -160,6 +160,7 @@ fn main() -> anyhow::Result<()> {
         stop: Some(stop.clone()),
         bound: Some(tx),
         clock: None,
+        ..Default::default()
     };
     let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
     let addr = rx.recv_timeout(Duration::from_secs(60))?;

@@ -11,8 +11,9 @@ if ! need_cmd cargo; then
 fi
 
 # Debian packages: systemd for `systemd-analyze` (the unit test), libclang-dev for the v4l
-# crate's bindings (V4L2 capture). Listed here so one place installs them.
-DEB_PACKAGES=(systemd libclang-dev)
+# crate's bindings (V4L2 capture), chromium and chromium-driver for the web page's browser
+# test (tests/web.rs). Listed here so one place installs them.
+DEB_PACKAGES=(systemd libclang-dev chromium chromium-driver)
 missing=()
 for p in "${DEB_PACKAGES[@]}"; do
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
@@ -24,13 +25,20 @@ if [ ${#missing[@]} -gt 0 ]; then
     DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${missing[@]}"
 fi
 
-# A real external Modbus client for the tests: pymodbus from PyPI, in a venv inside the
-# repository (ignored by git). Tests find it at .venv/bin/python (or $SUPERPOSE_PYTHON).
-PYMODBUS_VERSION=3.8.6
+# Real external clients for the tests, from PyPI, in a venv inside the repository (ignored by
+# git): pymodbus (a Modbus client), selenium (drives Chromium through chromium-driver) and
+# prometheus-client (its parser reads /metrics). Tests find it at .venv/bin/python (or
+# $SUPERPOSE_PYTHON).
+PY_PACKAGES=(pymodbus==3.8.6 selenium==4.40.0 prometheus-client==0.26.0)
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-if ! "$here/.venv/bin/python" -c "import pymodbus, sys; sys.exit(pymodbus.__version__ != '$PYMODBUS_VERSION')" 2>/dev/null; then
+if ! "$here/.venv/bin/python" - "${PY_PACKAGES[@]}" 2>/dev/null <<'PY'
+import sys
+from importlib.metadata import version
+sys.exit(any(version(n) != v for n, v in (p.split("==") for p in sys.argv[1:])))
+PY
+then
     python3 -m venv "$here/.venv"
-    "$here/.venv/bin/pip" install --quiet --disable-pip-version-check "pymodbus==$PYMODBUS_VERSION"
+    "$here/.venv/bin/pip" install --quiet --disable-pip-version-check "${PY_PACKAGES[@]}"
 fi
 
 # The ONNX Runtime library for the learned backends and their tests, from the onnxruntime PyPI

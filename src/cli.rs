@@ -96,6 +96,10 @@ enum Command {
         /// Modbus address, overriding `[modbus] listen` (e.g. 127.0.0.1:5020).
         #[arg(long)]
         listen: Option<std::net::SocketAddr>,
+        /// The operator's web page and /metrics at this address, overriding `[web] listen`
+        /// (e.g. 127.0.0.1:8080).
+        #[arg(long)]
+        web: Option<std::net::SocketAddr>,
     },
     /// The click: segments the part at a pixel of a frame, registers it and stores the reference.
     Enroll {
@@ -259,10 +263,15 @@ fn write_report(
 
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        Command::Run { config, listen } => {
+        Command::Run {
+            config,
+            listen,
+            web,
+        } => {
             let c = superpose::config::load(&config).map_err(|e| Failure::Input(e.into()))?;
             let opts = superpose::daemon::RunOptions {
                 listen,
+                web,
                 ..Default::default()
             };
             superpose::daemon::run(&c, opts).map_err(daemon_failure)?;

@@ -21,7 +21,8 @@
 //! - [`state`]: the stored reference on disk; [`config`]: the checked TOML; [`plc`]: the Modbus
 //!   register map and server.
 //! - [`robot`]: the robot cell — poses in the robot's base frame, rotation conventions.
-//! - At the top: [`assemble`] (the composition root), [`daemon`] (`superpose run`) and [`eval`].
+//! - At the top: [`assemble`] (the composition root), [`daemon`] (`superpose run`), [`web`]
+//!   (its operator page and metrics) and [`eval`]; [`overlay`] draws poses for both.
 //!
 //! ```
 //! use superpose::geometry::{Intrinsics, PoseCo};
@@ -48,6 +49,7 @@ pub mod imaging;
 pub mod matching;
 pub mod mesh;
 pub mod onnx;
+pub mod overlay;
 pub mod pipeline;
 pub mod plc;
 pub mod pose;
@@ -57,3 +59,4 @@ pub mod rng;
 pub mod robot;
 pub mod segment;
 pub mod state;
+pub mod web;

@@ -612,6 +612,7 @@ fn start_in_process(
         stop: Some(stop.clone()),
         bound: Some(tx),
         clock: clock.map(|c| c as Arc<dyn Clock>),
+        ..Default::default()
     };
     let t = std::thread::spawn(move || superpose::daemon::run(&config, opts));
     (rx.recv_timeout(HANG).unwrap(), stop, t)

@@ -15,6 +15,7 @@ mod pipeline;
 pub mod raw;
 mod robot;
 mod trigger;
+mod web;
 
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,7 @@ pub use modbus::ModbusConfig;
 pub use object::{EnrollConfig, ObjectConfig};
 pub use pipeline::{MatcherChoice, PipelineConfig, PoseChoice, SegmenterChoice};
 pub use trigger::{Mode, TriggerConfig};
+pub use web::WebConfig;
 
 use check::Checker;
 use raw::RawConfig;
@@ -66,6 +68,8 @@ pub struct Config {
     pub robot: Option<crate::robot::RobotFrame>,
     /// `[trigger]`: continuous tracking or the trigger handshake.
     pub trigger: TriggerConfig,
+    /// `[web]`: the operator's page and the metrics.
+    pub web: WebConfig,
 }
 
 /// One part (a recipe): its CAD, its click or reference image, its grasps, and where its
@@ -114,6 +118,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let camera = camera::check(&ck, &raw.camera)?;
     let pipeline = pipeline::check(&ck, &raw.pipeline)?;
     let modbus = modbus::check(&ck, &raw.modbus)?;
+    let web = web::check(&ck, &raw.web)?;
     let robot = raw
         .robot
         .as_ref()
@@ -188,6 +193,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         snapshots,
         robot,
         trigger,
+        web,
     })
 }
 

@@ -24,6 +24,9 @@ pub struct RawConfig {
     /// `[state]`.
     #[serde(default)]
     pub state: RawState,
+    /// `[web]`.
+    #[serde(default)]
+    pub web: RawWeb,
     /// `[robot]`, if the poses are wanted in a robot's frame.
     pub robot: Option<RawRobot>,
     /// `[[pick]]`: grasps on the part (needs `[robot]`).
@@ -280,6 +283,16 @@ pub struct RawModbus {
     pub write_allow: Option<Vec<String>>,
     /// Real-time priority of the server's thread (0: none).
     pub realtime_priority: Option<u8>,
+}
+
+/// `[web]`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawWeb {
+    /// `ADDR:PORT`; absent: no web server.
+    pub listen: Option<String>,
+    /// Most HTTP connections at once.
+    pub max_clients: Option<usize>,
 }
 
 /// `[state]`.

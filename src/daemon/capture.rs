@@ -51,6 +51,35 @@ pub struct CameraHealth {
     pub size: Option<(u32, u32)>,
     /// The source was reopened and has not delivered a frame since.
     pub reopened: bool,
+    /// Faults recorded since start, by [`CameraFault`] (`/metrics`; a failed reopen counts
+    /// each retry).
+    pub faults: [u64; 3],
+}
+
+impl CameraHealth {
+    /// Records a fault of `kind` at `at` (daemon clock) and counts it.
+    pub fn record(&mut self, kind: CameraFault, msg: String, at: Duration) {
+        self.faults[kind as usize] += 1;
+        self.fault = Some((kind, msg, at));
+    }
+}
+
+impl CameraFault {
+    /// Every kind, in the order of [`CameraHealth::faults`].
+    pub const ALL: [CameraFault; 3] = [
+        CameraFault::Open,
+        CameraFault::Corrupt,
+        CameraFault::ResolutionChanged,
+    ];
+
+    /// Lower-case name (the metrics' label).
+    pub fn label(self) -> &'static str {
+        match self {
+            CameraFault::Open => "open",
+            CameraFault::Corrupt => "corrupt",
+            CameraFault::ResolutionChanged => "resolution_changed",
+        }
+    }
 }
 
 /// Checks what a source delivered before the pipeline sees it.
@@ -127,7 +156,7 @@ pub fn run(
                     {
                         let mut h = lock();
                         h.open = false;
-                        h.fault = Some((CameraFault::Open, msg, clock.now()));
+                        h.record(CameraFault::Open, msg, clock.now());
                     }
                     sleep_unless_stopped(backoff, &stop);
                     backoff = (backoff * 2).min(Duration::from_secs(5));
@@ -153,11 +182,11 @@ pub fn run(
             Ok(frame) => {
                 if let Err(reason) = validate(&frame) {
                     tracing::warn!("camera: frame {}: {reason}; dropped", frame.seq);
-                    lock().fault = Some((
+                    lock().record(
                         CameraFault::Corrupt,
                         format!("frame {}: {reason}", frame.seq),
                         clock.now(),
-                    ));
+                    );
                     continue;
                 }
                 let size = (frame.intrinsics.width, frame.intrinsics.height);
@@ -175,14 +204,14 @@ pub fn run(
                             )
                         };
                         tracing::warn!("{msg}");
-                        h.fault = Some((CameraFault::Open, msg, now));
+                        h.record(CameraFault::Open, msg, now);
                     } else if old != size {
                         let msg = format!(
                             "resolution changed from {}×{} to {}×{} at frame {}",
                             old.0, old.1, size.0, size.1, frame.seq
                         );
                         tracing::warn!("camera: {msg}");
-                        h.fault = Some((CameraFault::ResolutionChanged, msg, now));
+                        h.record(CameraFault::ResolutionChanged, msg, now);
                     }
                     h.size = Some(size);
                     h.last_frame = Some(clock.now());
@@ -192,14 +221,14 @@ pub fn run(
             Err(CameraError::Timeout { .. }) => {}
             Err(e @ CameraError::BadFrame { .. }) => {
                 tracing::warn!("{e}; dropped");
-                lock().fault = Some((CameraFault::Corrupt, e.to_string(), clock.now()));
+                lock().record(CameraFault::Corrupt, e.to_string(), clock.now());
             }
             Err(e @ CameraError::Closed { .. }) => {
                 tracing::warn!("{e}; reopening");
                 source = None;
                 let mut h = lock();
                 h.open = false;
-                h.fault = Some((CameraFault::Open, e.to_string(), clock.now()));
+                h.record(CameraFault::Open, e.to_string(), clock.now());
                 drop(h);
                 sleep_unless_stopped(backoff, &stop);
             }

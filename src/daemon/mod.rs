@@ -24,6 +24,7 @@
 
 pub mod capture;
 mod heartbeat;
+pub mod metrics;
 pub mod notify;
 pub mod priority;
 pub mod publish;
@@ -92,6 +93,10 @@ pub struct RunOptions {
     pub bound: Option<std::sync::mpsc::Sender<SocketAddr>>,
     /// Where time comes from (the system clock when `None`; tests: a manual clock).
     pub clock: Option<Arc<dyn Clock>>,
+    /// Overrides `[web] listen` (`--web`).
+    pub web: Option<SocketAddr>,
+    /// Told the bound web address once it listens (tests bind port 0).
+    pub web_bound: Option<std::sync::mpsc::Sender<SocketAddr>>,
 }
 
 /// The robot's frame: the config's camera pose, or else the hand-eye calibration the PLC saved
@@ -219,6 +224,37 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         let _ = tx.send(bound);
     }
 
+    let web_listen = opts.web.or(config.web.listen);
+    let web = web_listen.map(|_| Arc::new(crate::web::WebShared::default()));
+    let web_thread = match (web_listen, &web) {
+        (Some(addr), Some(shared)) => {
+            let listener = std::net::TcpListener::bind(addr)
+                .and_then(|l| l.set_nonblocking(true).map(|()| l))
+                .map_err(|e| DaemonError::Runtime(format!("web: cannot listen on {addr}: {e}")))?;
+            let bound = listener
+                .local_addr()
+                .map_err(|e| DaemonError::Runtime(format!("web: {e}")))?;
+            tracing::info!("web: the operator's page on http://{bound}/ (metrics on /metrics)");
+            if let Some(tx) = opts.web_bound.take() {
+                let _ = tx.send(bound);
+            }
+            let sources = crate::web::Sources {
+                shared: shared.clone(),
+                snapshot: snapshot.clone(),
+                health: health.clone(),
+                plc: plc.clone(),
+                clock: clock.clone(),
+                write_allow: Arc::new(config.modbus.server.write_allow.clone()),
+            };
+            let (max, stop) = (config.web.max_clients, stop_token.clone());
+            Some(spawn("web", move || {
+                priority::lower_this_thread(priority::WEB_NICE);
+                serve_web(listener, max, sources, stop)
+            })?)
+        }
+        _ => None,
+    };
+
     let capture_thread = {
         let (slot, health, stop, clock) =
             (slot.clone(), health.clone(), stop.clone(), clock.clone());
@@ -261,6 +297,8 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             reregister_pending: false,
             last_frame: None,
             snapshots: config.snapshots,
+            web,
+            web_command: None,
         };
         let stop = stop.clone();
         spawn("pipeline", move || {
@@ -293,11 +331,13 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     });
     stop.store(true, Ordering::Relaxed);
     slot.close();
-    join_all([
+    let mut threads = vec![
         ("pipeline", worker_thread),
         ("capture", capture_thread),
         ("heartbeat", heartbeat_thread),
-    ])?;
+    ];
+    threads.extend(web_thread.map(|t| ("web", t)));
+    join_all(threads)?;
     runtime.shutdown_timeout(Duration::from_millis(300));
     match served {
         Ok(Ok(())) => {
@@ -341,6 +381,35 @@ fn with_reference(
     Ok((pipeline, fault))
 }
 
+/// The web server's thread: its own single-threaded runtime (the Modbus server's real-time
+/// thread never runs a web request), until `stop`.
+fn serve_web(
+    listener: std::net::TcpListener,
+    max_clients: usize,
+    sources: crate::web::Sources,
+    stop: CancellationToken,
+) {
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::error!("web: no runtime: {e}; the page is off");
+            return;
+        }
+    };
+    let served = runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::from_std(listener)?;
+        let bounded = crate::web::Bounded::new(listener, max_clients);
+        crate::web::serve(bounded, sources, async move { stop.cancelled().await }).await
+    });
+    if let Err(e) = served {
+        tracing::error!("web: the server stopped: {e}; the page is off");
+    }
+    runtime.shutdown_timeout(Duration::from_millis(200));
+}
+
 /// A named thread.
 fn spawn<T: Send + 'static>(
     name: &str,
@@ -354,7 +423,7 @@ fn spawn<T: Send + 'static>(
 
 /// Joins the threads at shutdown. The capture thread may sit in a blocking read of a stalled
 /// camera: every thread gets a moment, then is left (the process exits and takes it along).
-fn join_all(threads: [(&str, std::thread::JoinHandle<()>); 3]) -> Result<(), DaemonError> {
+fn join_all(threads: Vec<(&str, std::thread::JoinHandle<()>)>) -> Result<(), DaemonError> {
     let deadline = Instant::now() + Duration::from_millis(1200);
     for (name, t) in threads {
         while !t.is_finished() && Instant::now() < deadline {

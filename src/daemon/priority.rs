@@ -15,6 +15,9 @@ pub const PIPELINE_NICE: i32 = 10;
 /// Nice increment of the capture thread (above the pipeline: a frame is cheap to take and the
 /// slot must hold the newest one).
 pub const CAPTURE_NICE: i32 = 5;
+/// Nice increment of the web server's thread (below the pipeline: a viewer must never slow
+/// it; the page's pictures are encoded on this thread).
+pub const WEB_NICE: i32 = 15;
 
 /// Raises the calling thread's nice value by `increment` (Linux: nice is per thread). A
 /// failure is logged and ignored: the daemon runs, only with equal priorities.

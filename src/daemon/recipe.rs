@@ -56,6 +56,7 @@ impl Worker {
         self.reregister_pending = true;
         self.last_enroll_try = None;
         self.trigger = Default::default();
+        self.show_reference();
         tracing::info!("recipe {n} ({}) in use", self.recipes[to].name);
         let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
         s.recipe = to as u16;

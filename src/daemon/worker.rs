@@ -75,10 +75,15 @@ pub(super) struct Worker {
     pub(super) last_frame: Option<RgbdFrame>,
     /// `[state] snapshots`: most kept (command 14).
     pub(super) snapshots: usize,
+    /// The web page's share (`[web]`; `None`: no web server, nothing recorded).
+    pub(super) web: Option<Arc<crate::web::WebShared>>,
+    /// The command being executed came from the web page, with this id.
+    pub(super) web_command: Option<u64>,
 }
 
 impl Worker {
     pub(super) fn run(&mut self, stop: &AtomicBool) {
+        self.show_reference();
         self.work(stop);
         self.notifier.stopping();
     }
@@ -95,6 +100,7 @@ impl Worker {
             let (request, command) = self.next_request(&frame);
             if request.is_none() && self.in_trigger_mode() {
                 self.trigger_turn(&frame);
+                self.offer_view(&frame, None, None);
                 self.last_frame = Some(frame);
                 continue;
             }
@@ -109,6 +115,11 @@ impl Worker {
             } else if let (Some(Request::Enroll { .. }), Some(Ok(()))) = (request, &step.request) {
                 self.reference_fault = None;
             }
+            if let (Some(Request::Enroll { .. } | Request::Forget), Some(Ok(()))) =
+                (request, &step.request)
+            {
+                self.show_reference();
+            }
             self.publish_step(&frame, &step);
             self.last_frame = Some(frame);
         }
@@ -116,7 +127,13 @@ impl Worker {
 
     /// The PLC's pending command, or the config's click while waiting for enrollment.
     fn next_request(&mut self, frame: &RgbdFrame) -> (Option<Request>, Option<Command>) {
-        let cmd = self.plc.with_commands(|c| c.take_pending());
+        let mut cmd = self.plc.with_commands(|c| c.take_pending());
+        if cmd.is_none()
+            && let Some((id, c)) = self.web.as_ref().and_then(|w| w.take_command())
+        {
+            self.web_command = Some(id);
+            cmd = Some(c);
+        }
         if let Some(cmd) = cmd {
             tracing::info!("modbus command {cmd:?}");
             let request = match cmd {
@@ -149,8 +166,7 @@ impl Worker {
                             frame.intrinsics.width,
                             frame.intrinsics.height
                         );
-                        self.plc
-                            .with_commands(|c| c.finish(CommandResult::Rejected));
+                        self.answer(CommandResult::Rejected);
                         self.command_fault = Some((ErrorCode::EnrollmentFailed, self.clock.now()));
                         return (None, None);
                     }
@@ -161,7 +177,7 @@ impl Worker {
                 }
             };
             if request.is_none() {
-                self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+                self.answer(CommandResult::Ok);
                 return (None, None);
             }
             self.set_busy(true);
@@ -314,8 +330,42 @@ impl Worker {
             // The operator wants a new click: the config's is not used again.
             self.enroll_point = None;
         }
-        self.plc.with_commands(|c| c.finish(result));
+        self.answer(result);
         self.set_busy(false);
+    }
+
+    /// Tells whoever sent the command being executed (the PLC or the web page) how it ended.
+    fn answer(&mut self, result: CommandResult) {
+        match (self.web_command.take(), &self.web) {
+            (Some(id), Some(web)) => web.finish_command(id, result),
+            _ => self.plc.with_commands(|c| c.finish(result)),
+        }
+    }
+
+    /// The enrolled reference image for the web page (none: forgotten).
+    pub(super) fn show_reference(&self) {
+        if let Some(web) = &self.web {
+            web.set_reference(self.pipeline.reference());
+        }
+    }
+
+    /// Hands the web page `frame` and its result when a picture was asked for.
+    fn offer_view(
+        &self,
+        frame: &RgbdFrame,
+        pose: Option<crate::geometry::PoseCo>,
+        mask: Option<&crate::imaging::Mask>,
+    ) {
+        if let Some(web) = &self.web
+            && web.wants_view()
+        {
+            web.set_view(crate::web::View {
+                frame: frame.clone(),
+                pose,
+                mask: mask.cloned(),
+                axis_m: self.pipeline.model().diameter_m / 2.0,
+            });
+        }
     }
 
     /// Camera-side status: `(camera ok, error code, fault)`.
@@ -448,8 +498,22 @@ impl Worker {
             *s = publish::snapshot_of(&s, step, &facts);
             self.with_pick(&mut s);
             self.plc.publish(InputImage::encode(&s, self.order));
-            status_line(&s)
+            (status_line(&s), s.latency_ms)
         };
+        let (line, latency_ms) = line;
+        if let Some(web) = &self.web {
+            web.metrics.count_step(step, facts.dropped, latency_ms);
+            web.record(crate::web::Sample {
+                at: facts.now,
+                confidence: step.pose.map(|(_, c)| c as f32),
+                latency_ms,
+            });
+        }
+        self.offer_view(
+            frame,
+            step.pose.map(|(p, _)| p),
+            step.mask.as_ref().or(step.segmenter_mask.as_ref()),
+        );
         self.notifier.frame_processed(&line);
     }
 }

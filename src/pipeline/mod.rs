@@ -346,6 +346,11 @@ impl Pipeline {
         self.phase
     }
 
+    /// The enrolled reference, if any.
+    pub fn reference(&self) -> Option<&Reference> {
+        self.reference.as_ref()
+    }
+
     /// Whether a reference is enrolled (or the oracle stands in for one).
     pub fn enrolled(&self) -> bool {
         self.oracle || self.reference.is_some()

@@ -38,6 +38,36 @@ pub enum State {
     Trigger = 8,
 }
 
+impl State {
+    /// Lower-case name for the web page, the metrics and logs.
+    pub fn label(self) -> &'static str {
+        match self {
+            State::Starting => "starting",
+            State::WaitingForEnrollment => "waiting_for_enrollment",
+            State::Searching => "searching",
+            State::Registering => "registering",
+            State::Tracking => "tracking",
+            State::LostShort => "lost_short",
+            State::LostMemory => "lost_memory",
+            State::Fault => "fault",
+            State::Trigger => "trigger",
+        }
+    }
+
+    /// Every state, in register order.
+    pub const ALL: [State; 9] = [
+        State::Starting,
+        State::WaitingForEnrollment,
+        State::Searching,
+        State::Registering,
+        State::Tracking,
+        State::LostShort,
+        State::LostMemory,
+        State::Fault,
+        State::Trigger,
+    ];
+}
+
 /// Error codes (register 3). Stable numbers: PLC programs switch on them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[repr(u16)]

@@ -13,7 +13,7 @@ use std::future::Future;
 use std::io;
 use std::net::{IpAddr, SocketAddr};
 use std::pin::Pin;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::{Duration, Instant};
@@ -61,6 +61,8 @@ pub struct PlcState {
     commands: Mutex<CommandBlock>,
     /// Requests answered (for the status line and tests).
     pub requests: AtomicU64,
+    /// Clients connected now (`/metrics`).
+    pub clients: AtomicUsize,
 }
 
 impl PlcState {
@@ -70,6 +72,7 @@ impl PlcState {
             image: Mutex::new(Arc::new(image)),
             commands: Mutex::new(CommandBlock::default()),
             requests: AtomicU64::new(0),
+            clients: AtomicUsize::new(0),
         }
     }
 
@@ -181,12 +184,15 @@ struct Guarded {
     idle_timeout: Duration,
     activity: Arc<Mutex<Instant>>,
     seen: Instant,
+    /// Counts this connection in `clients` while it lives.
+    state: Arc<PlcState>,
 }
 
 impl Drop for Guarded {
     fn drop(&mut self) {
         // Marks the table entry dead, whatever ended the connection.
         self.token.cancel();
+        self.state.clients.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
@@ -307,7 +313,9 @@ pub async fn serve(
                 idle_timeout: settings.idle_timeout,
                 activity,
                 seen: now,
+                state: state.clone(),
             };
+            state.clients.fetch_add(1, Ordering::Relaxed);
             std::future::ready(Ok(Some((service, transport))))
         }
     };
