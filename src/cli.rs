@@ -87,6 +87,13 @@ enum Command {
         /// CSV; the report is `eval::instances`'s).
         #[arg(long, value_name = "N")]
         instances: Option<usize>,
+        /// Writes every frame with the poses drawn into DIR (PNG per image id: the estimate
+        /// green, the ground truth magenta, the click a white cross).
+        #[arg(long, value_name = "DIR")]
+        overlay: Option<PathBuf>,
+        /// Writes a plot (SVG) of ADD-S, confidence and events over the frames.
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
     },
     /// The daemon: camera → pipeline → Modbus TCP, until SIGTERM or SIGINT.
     Run {
@@ -199,7 +206,10 @@ fn daemon_failure(e: superpose::daemon::DaemonError) -> Failure {
 }
 
 fn eval_failure(e: eval::EvalError) -> Failure {
-    Failure::Input(e.into())
+    match e {
+        eval::EvalError::Output(_) => Failure::Runtime(e.into()),
+        e => Failure::Input(e.into()),
+    }
 }
 
 /// `superpose calibrate`: the pooled calibration, as JSON, and a table on stderr.
@@ -379,6 +389,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             no_verify,
             realtime,
             instances,
+            overlay,
+            plot,
         } => {
             let config = match &config {
                 Some(p) => Some(superpose::config::load(p).map_err(|e| Failure::Input(e.into()))?),
@@ -412,6 +424,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 fps,
                 config,
                 realtime,
+                overlay,
+                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
             };
             if let Some(max) = instances {
                 let rep = eval::instances::run(&opts, max).map_err(eval_failure)?;
@@ -455,6 +469,9 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 bop::write_results(p, &rows).map_err(|e| Failure::Runtime(e.into()))?;
             }
             write_report(report.as_deref(), &rep)?;
+            if let Some(p) = &plot {
+                eval::plot::write(&rep, p).map_err(eval_failure)?;
+            }
             eprintln!(
                 "eval: {} frames, {} with gt, {} with pose; ADD-S {:.2} %, ADD {:.2} %, sym-ADD {:.2} %, {} losses, {} symmetry jumps, track p50 {:.1} ms, register p50 {:.1} ms",
                 rep.frames,

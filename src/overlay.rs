@@ -138,6 +138,47 @@ pub fn pose(
     axes(img, k, pose, axis_m, 2);
 }
 
+/// A magnified copy of the region around `bbox` (`x, y, w, h`; grown by half its size, at
+/// least 48 px square) in the image's top-right corner, framed in white, so that a small part
+/// can be judged; at most 6× and half the image's height.
+pub fn inset(img: &mut RgbImage, bbox: [u32; 4]) {
+    let (iw, ih) = img.dimensions();
+    let side = (bbox[2].max(bbox[3]) * 3 / 2).max(48).min(iw.min(ih));
+    let cx = bbox[0] + bbox[2] / 2;
+    let cy = bbox[1] + bbox[3] / 2;
+    let x0 = cx.saturating_sub(side / 2).min(iw - side);
+    let y0 = cy.saturating_sub(side / 2).min(ih - side);
+    let zoom = ((ih / 2) / side).min(6);
+    if zoom < 2 || side * zoom + 6 > iw {
+        return;
+    }
+    let region = image::imageops::crop_imm(img, x0, y0, side, side).to_image();
+    let out = side * zoom;
+    let (ox, oy) = (iw - out - 4, 4);
+    for y in 0..out + 4 {
+        for x in 0..out + 4 {
+            let (px, py) = (ox + x - 2, oy + y - 2);
+            let inside = (2..out + 2).contains(&x) && (2..out + 2).contains(&y);
+            let c = if inside {
+                *region.get_pixel((x - 2) / zoom, (y - 2) / zoom)
+            } else {
+                Rgb([255, 255, 255])
+            };
+            img.put_pixel(px, py, c);
+        }
+    }
+}
+
+/// The box of the pixels of `masks` together (`x, y, w, h`), if any.
+pub fn union_box<'a>(masks: impl IntoIterator<Item = &'a Mask>) -> Option<[u32; 4]> {
+    let boxes: Vec<[u32; 4]> = masks.into_iter().filter_map(Mask::bbox).collect();
+    let x0 = boxes.iter().map(|b| b[0]).min()?;
+    let y0 = boxes.iter().map(|b| b[1]).min()?;
+    let x1 = boxes.iter().map(|b| b[0] + b[2]).max()?;
+    let y1 = boxes.iter().map(|b| b[1] + b[3]).max()?;
+    Some([x0, y0, x1 - x0, y1 - y0])
+}
+
 /// Depth in false colour: near red through yellow, green, cyan to far blue over the 2nd to
 /// 98th percentile of the valid depths; no measurement black.
 pub fn depth_colour(depth: &DepthImage) -> RgbImage {
@@ -218,6 +259,18 @@ mod tests {
         assert_eq!(img.get_pixel(70, 50).0, AXES[0]);
         assert_eq!(img.get_pixel(50, 70).0, AXES[1]);
         assert_eq!(img.get_pixel(80, 50).0, [0, 0, 0]);
+    }
+
+    #[test]
+    fn an_inset_magnifies_the_region_in_the_top_right_corner() {
+        let mut img = RgbImage::new(640, 480);
+        img.put_pixel(100, 100, Rgb([9, 9, 9]));
+        inset(&mut img, [90, 90, 20, 20]);
+        // 48 px around (100, 100) from (76, 76), 5× (240 / 48), at x 640 - 240 - 4 = 396.
+        assert_eq!(img.get_pixel(394, 2).0, [255, 255, 255], "frame");
+        let (x, y) = (396 + (100 - 76) * 5, 4 + (100 - 76) * 5);
+        assert_eq!(img.get_pixel(x + 2, y + 2).0, [9, 9, 9]);
+        assert_eq!(img.get_pixel(x - 2, y - 2).0, [0, 0, 0]);
     }
 
     #[test]

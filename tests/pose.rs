@@ -469,3 +469,94 @@ fn verification_takes_the_table_at_a_standing_part_for_its_support() {
         "{e:?}"
     );
 }
+
+/// `superpose eval --overlay DIR --plot FILE`: one PNG per frame, the size of the frame, with
+/// the estimate's green and the ground truth's magenta drawn on the part; an SVG with one
+/// truth mark per published pose; an overlay folder that cannot be made is a one-line error
+/// naming `--overlay` (exit 1).
+#[test]
+fn eval_draws_every_frame_and_plots_the_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(22, 0.001, 0.007, 0.004);
+    let mut sim = Simulation::new(
+        spur_gear(&p).unwrap(),
+        Scenario::Slow,
+        8,
+        43,
+        CameraPreset::D435,
+        Some(p),
+    );
+    hw_sim::writer::write_dataset(&mut sim, tmp.path(), 43, &p.symmetries()).unwrap();
+    let (overlay, plot, report) = (
+        tmp.path().join("overlay"),
+        tmp.path().join("plot.svg"),
+        tmp.path().join("report.json"),
+    );
+    let eval = |overlay: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_superpose"))
+            .args(["eval", "--dataset", tmp.path().to_str().unwrap()])
+            .arg("--overlay")
+            .arg(overlay)
+            .arg("--plot")
+            .arg(&plot)
+            .arg("--report")
+            .arg(&report)
+            .output()
+            .unwrap()
+    };
+    let out = eval(&overlay);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let scene = superpose::bop::Scene::open(&tmp.path().join("test/000001")).unwrap();
+    let colour =
+        |c: &image::Rgb<u8>, want: [u8; 3]| c.0.iter().zip(want).all(|(&a, b)| a.abs_diff(b) < 8);
+    for im in scene.image_ids() {
+        let png = superpose::imaging::read_rgb(&overlay.join(format!("{im:06}.png"))).unwrap();
+        let frame = scene.read_frame(im).unwrap();
+        assert_eq!(png.dimensions(), frame.color.dimensions());
+        let green = png
+            .pixels()
+            .filter(|c| colour(c, superpose::overlay::ESTIMATE))
+            .count();
+        let magenta = png
+            .pixels()
+            .filter(|c| colour(c, superpose::overlay::GROUND_TRUTH))
+            .count();
+        assert!(
+            magenta > 20,
+            "frame {im}: the ground truth drawn ({magenta} px)"
+        );
+        let posed = r["per_frame"][im as usize]["score"].is_number();
+        assert_eq!(
+            green > 50,
+            posed,
+            "frame {im}: {green} green px, pose {posed}"
+        );
+    }
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+    let marks = svg.matches(r##"r="2" fill="#"##).count();
+    assert_eq!(
+        marks as u64,
+        r["frames_with_pose"].as_u64().unwrap(),
+        "{svg}"
+    );
+    // A file where the overlay folder should be.
+    let blocked = tmp.path().join("blocked");
+    std::fs::write(&blocked, "x").unwrap();
+    let out = eval(&blocked.join("sub"));
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let errors: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("superpose:"))
+        .collect();
+    assert!(
+        errors.len() == 1 && errors[0].contains("--overlay"),
+        "{err}"
+    );
+}

@@ -15,6 +15,7 @@ pub mod calibration;
 pub mod instances;
 pub mod matching;
 pub mod metrics;
+pub mod plot;
 pub mod realtime;
 mod tally;
 
@@ -89,6 +90,11 @@ pub struct EvalOptions {
     /// Play the frames at their recorded rate against the pipeline's cost (`--realtime`):
     /// frames that arrive while it is busy are dropped, and the PLC's reads are scored.
     pub realtime: Option<realtime::CostModel>,
+    /// Writes each frame with the poses drawn as `DIR/<im_id>.png` (`--overlay`): the
+    /// estimate in green, the ground truth in magenta.
+    pub overlay: Option<PathBuf>,
+    /// Shows progress on stderr (a terminal).
+    pub progress: bool,
 }
 
 impl EvalOptions {
@@ -108,6 +114,8 @@ impl EvalOptions {
             fps: 30.0,
             config: None,
             realtime: None,
+            overlay: None,
+            progress: false,
         }
     }
 }
@@ -136,6 +144,9 @@ pub enum EvalError {
     /// Not available yet.
     #[error("{0}")]
     Unsupported(String),
+    /// An output (`--overlay`, `--plot`) cannot be written.
+    #[error("{0}")]
+    Output(String),
 }
 
 /// Percentiles of a latency, milliseconds.
@@ -268,6 +279,52 @@ pub struct FrameRecord {
     pub loss_reason: Option<String>,
 }
 
+/// Frame `im` with the published pose (green outline, tint and axes) or, without one, the
+/// segmenter's mask (yellow), the ground truth over it (magenta outline, thin axes), the click
+/// (a white cross) and a magnified inset of the part, as `dir/<im>.png`.
+fn write_overlay(
+    dir: &std::path::Path,
+    im: u32,
+    frame: &crate::frame::RgbdFrame,
+    step: &crate::pipeline::Step,
+    gt: Option<&PoseCo>,
+    model: &PoseModel,
+    click: Option<(f64, f64)>,
+) -> Result<(), EvalError> {
+    use crate::overlay;
+    let k = &frame.intrinsics;
+    let mut img = frame.color.clone();
+    let axis_m = model.diameter_m / 2.0;
+    let gt_silhouette = gt.map(|gt| overlay::silhouette(model.mesh_at(k, gt), k, gt));
+    match (&step.pose, &step.mask, &step.segmenter_mask) {
+        (Some((pose, _)), Some(mask), _) => {
+            overlay::pose(&mut img, k, mask, pose, overlay::ESTIMATE, axis_m)
+        }
+        (Some((pose, _)), None, _) => overlay::axes(&mut img, k, pose, axis_m, 2),
+        (None, _, Some(mask)) | (None, Some(mask), None) => {
+            overlay::tint(&mut img, mask, overlay::MASK, 0.35);
+        }
+        (None, None, None) => {}
+    }
+    // The ground truth over the estimate, thin: both stay visible where they agree.
+    if let (Some(gt), Some(silhouette)) = (gt, &gt_silhouette) {
+        overlay::outline(&mut img, silhouette, overlay::GROUND_TRUTH, 1);
+        overlay::axes(&mut img, k, gt, axis_m, 1);
+    }
+    if let Some((x, y)) = click {
+        overlay::cross(&mut img, x, y, 8.0, [255, 255, 255]);
+    }
+    let drawn = [gt_silhouette.as_ref(), step.mask.as_ref()];
+    if let Some(b) = overlay::union_box(drawn.into_iter().flatten()) {
+        overlay::inset(&mut img, b);
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| EvalError::Output(format!("--overlay {}: {e}", dir.display())))?;
+    crate::imaging::write_rgb(&img, &dir.join(format!("{im:06}.png")))
+        .map_err(|e| EvalError::Output(format!("--overlay: {e}")))?;
+    Ok(())
+}
+
 /// The part: the config's mesh, else the dataset's model with its symmetry.
 fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
     let models_dir = opts.dataset.join("models");
@@ -388,7 +445,28 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             rt.processed(n, &step, e2e_ms, truth.pose);
             rt.read(n, truth.visible());
         }
+        if let Some(dir) = &opts.overlay {
+            let click = match request {
+                Some(Request::Enroll { x, y }) => Some((x, y)),
+                _ => None,
+            };
+            write_overlay(
+                dir,
+                im,
+                &frame,
+                &step,
+                truth.pose.as_ref(),
+                pipeline.model(),
+                click,
+            )?;
+        }
         tally.frame(n, row, &step, e2e_ms, &truth);
+        if opts.progress && (n % 10 == 9 || n + 1 == replay.len()) {
+            eprint!("\reval: frame {}/{}", n + 1, replay.len());
+            if n + 1 == replay.len() {
+                eprintln!();
+            }
+        }
     }
     let (mut report, rows) = tally.report(replay.len(), pipeline.backends());
     report.realtime = realtime.map(|rt| rt.report(replay.len()));
