@@ -17,10 +17,14 @@ import time
 import urllib.parse
 
 
-def frames_processed(conn):
+def counters(url):
+    u = urllib.parse.urlparse(url)
+    conn = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
     conn.request("GET", "/metrics")
     text = conn.getresponse().read().decode()
-    return float(re.search(r"^superpose_frames_processed_total (\S+)$", text, re.M).group(1))
+    conn.close()
+    get = lambda name: float(re.search(rf"^{name} (\S+)$", text, re.M).group(1))
+    return get("superpose_frames_processed_total"), get("superpose_frames_dropped_total")
 
 
 def viewer(url, stop, counts, i):
@@ -51,8 +55,6 @@ def main():
     ap.add_argument("--window", type=float, default=20.0)
     ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args()
-    u = urllib.parse.urlparse(a.url)
-    metrics = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
     rates = {0: [], a.viewers: []}
     for r in range(a.rounds):
         for v in (0, a.viewers):
@@ -62,16 +64,17 @@ def main():
             for t in threads:
                 t.start()
             time.sleep(1.0)  # the viewers' first requests
-            f0, t0 = frames_processed(metrics), time.monotonic()
+            (f0, d0), t0 = counters(a.url), time.monotonic()
             time.sleep(a.window)
-            f1, t1 = frames_processed(metrics), time.monotonic()
+            (f1, d1), t1 = counters(a.url), time.monotonic()
             stop.set()
             for t in threads:
                 t.join()
             rate = (f1 - f0) / (t1 - t0)
             rates[v].append(rate)
             pictures = sum(counts) / (t1 - t0 + 1.0)
-            print(f"round {r + 1}: {v} viewers: pipeline {rate:.1f} frames/s; pictures served {pictures:.1f}/s")
+            print(f"round {r + 1}: {v} viewers: pipeline {rate:.1f} frames/s, "
+                  f"{(d1 - d0) / (t1 - t0):.1f} dropped/s; pictures served {pictures:.1f}/s")
     m0, mv = statistics.median(rates[0]), statistics.median(rates[a.viewers])
     print(f"median pipeline rate: 0 viewers {m0:.1f} frames/s, {a.viewers} viewers {mv:.1f} frames/s; ratio {mv / m0:.3f}")
 

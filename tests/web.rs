@@ -50,11 +50,9 @@ fn still_gear(root: &Path) -> (PathBuf, PathBuf, (u32, u32)) {
     (ds, mesh, click)
 }
 
-#[test]
-fn an_operator_enrolls_the_part_from_the_page_in_a_real_browser() {
-    let root = tempfile::tempdir().unwrap();
-    let (ds, mesh, click) = still_gear(root.path());
-    let cfg = root.path().join("superpose.toml");
+/// The daemon's config over `still_gear`'s files, with `[web]` on (and `extra` appended).
+fn config(root: &Path, ds: &Path, mesh: &Path, extra: &str) -> superpose::config::Config {
+    let cfg = root.join("superpose.toml");
     std::fs::write(
         &cfg,
         format!(
@@ -80,14 +78,28 @@ listen = "127.0.0.1:0"
 
 [state]
 dir = "{state}"
+{extra}
 "#,
             ds = ds.display(),
             mesh = mesh.display(),
-            state = root.path().join("state").display()
+            state = root.join("state").display()
         ),
     )
     .unwrap();
-    let config = superpose::config::load(&cfg).unwrap();
+    superpose::config::load(&cfg).unwrap()
+}
+
+type Daemon = std::thread::JoinHandle<Result<(), superpose::daemon::DaemonError>>;
+
+/// Runs the daemon in this process: its Modbus and web addresses, the stop token, the thread.
+fn start(
+    config: superpose::config::Config,
+) -> (
+    SocketAddr,
+    SocketAddr,
+    tokio_util::sync::CancellationToken,
+    Daemon,
+) {
     let stop = tokio_util::sync::CancellationToken::new();
     let (modbus_tx, modbus_rx) = std::sync::mpsc::channel();
     let (web_tx, web_rx) = std::sync::mpsc::channel();
@@ -100,6 +112,14 @@ dir = "{state}"
     let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
     let modbus: SocketAddr = modbus_rx.recv_timeout(HANG).unwrap();
     let web: SocketAddr = web_rx.recv_timeout(HANG).unwrap();
+    (modbus, web, stop, daemon)
+}
+
+#[test]
+fn an_operator_enrolls_the_part_from_the_page_in_a_real_browser() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, mesh, click) = still_gear(root.path());
+    let (modbus, web, stop, daemon) = start(config(root.path(), &ds, &mesh, ""));
 
     let screenshot = std::env::var_os("SUPERPOSE_SCREENSHOT")
         .map(PathBuf::from)
@@ -135,6 +155,80 @@ dir = "{state}"
         assert!(d.status_bits & (1 << 2) != 0, "enrolled: {d:?}");
     });
     assert!(root.path().join("state/reference.json").is_file());
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+}
+
+/// Frames processed so far (registers 35–36).
+async fn frames_processed(ctx: &mut tokio_modbus::client::Context) -> u32 {
+    let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
+    let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
+    Decoded::from_registers(&r, &m, WordOrder::Big)
+        .unwrap()
+        .frames_processed
+}
+
+/// Clients that connect and say nothing, and one that asks for pictures and never reads
+/// them, hold every web connection: the pipeline goes on processing frames and the PLC's
+/// reads are answered; once they go, the page answers again.
+#[test]
+fn hostile_web_clients_slow_neither_the_pipeline_nor_the_plc() {
+    use std::io::Write;
+    let root = tempfile::tempdir().unwrap();
+    let (ds, mesh, click) = still_gear(root.path());
+    let extra = format!("\n[enroll]\npoint = [{}, {}]\n", click.0, click.1);
+    let config = config(root.path(), &ds, &mesh, &extra);
+    let max_clients = config.web.max_clients;
+    let (modbus, web, stop, daemon) = start(config);
+    let mut silent: Vec<std::net::TcpStream> = (0..max_clients + 4)
+        .map(|_| std::net::TcpStream::connect(web).unwrap())
+        .collect();
+    let mut greedy = std::net::TcpStream::connect(web).unwrap();
+    for _ in 0..200 {
+        // Requests it never reads the answers to; the server's writes block on it.
+        if greedy
+            .write_all(b"GET /frame.jpg HTTP/1.1\r\nHost: x\r\n\r\n")
+            .is_err()
+        {
+            break;
+        }
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let mut ctx = tcp::connect(modbus).await.unwrap();
+        let before = frames_processed(&mut ctx).await;
+        let t0 = std::time::Instant::now();
+        while frames_processed(&mut ctx).await < before + 30 {
+            assert!(
+                t0.elapsed() < HANG,
+                "the pipeline stopped behind the web clients"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    silent.clear();
+    drop(greedy);
+    let t0 = std::time::Instant::now();
+    loop {
+        let answered = std::net::TcpStream::connect(web).and_then(|mut s| {
+            use std::io::Read;
+            s.set_read_timeout(Some(Duration::from_secs(5)))?;
+            s.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")?;
+            let mut text = String::new();
+            s.read_to_string(&mut text)?;
+            Ok(text)
+        });
+        if let Ok(text) = answered
+            && text.starts_with("HTTP/1.1 200")
+        {
+            break;
+        }
+        assert!(t0.elapsed() < HANG, "the page never answered again");
+        std::thread::sleep(Duration::from_millis(100));
+    }
     stop.cancel();
     daemon.join().unwrap().unwrap();
 }

@@ -389,8 +389,10 @@ fn serve_web(
     sources: crate::web::Sources,
     stop: CancellationToken,
 ) {
+    // Pictures are encoded on at most two blocking threads (they inherit this thread's nice).
     let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
+        .max_blocking_threads(2)
         .build()
     {
         Ok(r) => r,

@@ -48,6 +48,9 @@ const PAGE: &str = include_str!("page.html");
 /// How long the history the page plots reaches back.
 pub const HISTORY: Duration = Duration::from_secs(300);
 
+/// The shortest time between two encoded pictures (the page asks for 5 a second).
+const PICTURE_EVERY: Duration = Duration::from_millis(150);
+
 /// A heartbeat older than this (daemon clock) makes `/healthz` fail.
 const HEALTH_STALE: Duration = Duration::from_secs(3);
 
@@ -63,11 +66,11 @@ pub struct View {
     pub axis_m: f64,
 }
 
-/// A view's pictures: the colour image with the overlay and the depth in false colour (JPEG).
-#[derive(Clone)]
-struct Pictures {
-    colour: Arc<Vec<u8>>,
-    depth: Arc<Vec<u8>>,
+/// A view's picture (JPEG), its frame's sequence number and when it was encoded.
+struct Encoded {
+    seq: u64,
+    at: std::time::Instant,
+    jpeg: Arc<Vec<u8>>,
 }
 
 /// A command from the page and how it ended.
@@ -88,8 +91,10 @@ pub struct WebShared {
     reference: Mutex<Option<Arc<image::RgbImage>>>,
     history: Mutex<History>,
     inbox: Mutex<Inbox>,
-    /// Encoded pictures of the latest view, and its frame's sequence number.
-    pictures: Mutex<Option<(u64, Pictures)>>,
+    /// The colour picture of a recent view (with the overlay).
+    colour: Mutex<Option<Encoded>>,
+    /// The depth picture of a recent view.
+    depth: Mutex<Option<Encoded>>,
     /// The daemon's counters (`/metrics`).
     pub metrics: Metrics,
     /// Heartbeat value last seen by `/healthz` and when it changed (daemon clock).
@@ -108,7 +113,8 @@ impl Default for WebShared {
             reference: Mutex::new(None),
             history: Mutex::new(History::new(HISTORY)),
             inbox: Mutex::new(Inbox::default()),
-            pictures: Mutex::new(None),
+            colour: Mutex::new(None),
+            depth: Mutex::new(None),
             metrics: Metrics::default(),
             heartbeat_seen: Mutex::new(None),
         }
@@ -169,21 +175,29 @@ impl WebShared {
         Some(id)
     }
 
-    /// The colour and depth pictures of the latest view, encoded once per frame.
-    fn pictures(&self) -> Option<Pictures> {
+    /// The latest view's picture in `cache`, made by `encode` once per frame. Several
+    /// viewers share the encoding: a picture younger than [`PICTURE_EVERY`] is served again,
+    /// so the web server encodes at most 1 / [`PICTURE_EVERY`] of each kind a second however
+    /// many viewers ask.
+    fn picture(
+        &self,
+        cache: &Mutex<Option<Encoded>>,
+        encode: fn(&View) -> Vec<u8>,
+    ) -> Option<Arc<Vec<u8>>> {
         self.wanted.store(true, Ordering::Relaxed);
         let view = lock(&self.view).clone()?;
-        if let Some((seq, p)) = lock(&self.pictures).as_ref()
-            && *seq == view.frame.seq
+        if let Some(e) = lock(cache).as_ref()
+            && (e.seq == view.frame.seq || e.at.elapsed() < PICTURE_EVERY)
         {
-            return Some(p.clone());
+            return Some(e.jpeg.clone());
         }
-        let p = Pictures {
-            colour: Arc::new(colour_jpeg(&view)),
-            depth: Arc::new(depth_jpeg(&view)),
-        };
-        *lock(&self.pictures) = Some((view.frame.seq, p.clone()));
-        Some(p)
+        let jpeg = Arc::new(encode(&view));
+        *lock(cache) = Some(Encoded {
+            seq: view.frame.seq,
+            at: std::time::Instant::now(),
+            jpeg: jpeg.clone(),
+        });
+        Some(jpeg)
     }
 }
 
@@ -304,8 +318,8 @@ fn not_yet(what: &str) -> Response {
 async fn frame_jpg(AxumState(s): Ctx) -> Response {
     counted(&s);
     let shared = s.shared.clone();
-    match tokio::task::spawn_blocking(move || shared.pictures()).await {
-        Ok(Some(p)) => picture(p.colour, "image/jpeg"),
+    match tokio::task::spawn_blocking(move || shared.picture(&shared.colour, colour_jpeg)).await {
+        Ok(Some(p)) => picture(p, "image/jpeg"),
         _ => not_yet("image"),
     }
 }
@@ -313,8 +327,8 @@ async fn frame_jpg(AxumState(s): Ctx) -> Response {
 async fn depth_jpg(AxumState(s): Ctx) -> Response {
     counted(&s);
     let shared = s.shared.clone();
-    match tokio::task::spawn_blocking(move || shared.pictures()).await {
-        Ok(Some(p)) => picture(p.depth, "image/jpeg"),
+    match tokio::task::spawn_blocking(move || shared.picture(&shared.depth, depth_jpeg)).await {
+        Ok(Some(p)) => picture(p, "image/jpeg"),
         _ => not_yet("depth image"),
     }
 }
