@@ -12,8 +12,9 @@ fi
 
 # Debian packages: systemd for `systemd-analyze` (the unit test), libclang-dev for the v4l
 # crate's bindings (V4L2 capture), chromium and chromium-driver for the web page's browser
-# test (tests/web.rs). Listed here so one place installs them.
-DEB_PACKAGES=(systemd libclang-dev chromium chromium-driver)
+# test (tests/web.rs), mosquitto and mosquitto-clients for the MQTT test (tests/mqtt.rs) and
+# the fleet example. Listed here so one place installs them.
+DEB_PACKAGES=(systemd libclang-dev chromium chromium-driver mosquitto mosquitto-clients)
 missing=()
 for p in "${DEB_PACKAGES[@]}"; do
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -22,7 +22,8 @@
 //!   register map and server.
 //! - [`robot`]: the robot cell — poses in the robot's base frame, rotation conventions.
 //! - At the top: [`assemble`] (the composition root), [`daemon`] (`superpose run`), [`web`]
-//!   (its operator page and metrics) and [`eval`]; [`overlay`] draws poses for both.
+//!   (its operator page and metrics), [`mqtt`] (results to a broker) and [`eval`];
+//!   [`overlay`] draws poses for the page and eval.
 //!
 //! ```
 //! use superpose::geometry::{Intrinsics, PoseCo};
@@ -48,6 +49,7 @@ pub mod geometry;
 pub mod imaging;
 pub mod matching;
 pub mod mesh;
+pub mod mqtt;
 pub mod onnx;
 pub mod overlay;
 pub mod pipeline;

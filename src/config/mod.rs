@@ -10,6 +10,7 @@
 mod camera;
 mod check;
 mod modbus;
+mod mqtt;
 mod object;
 mod pipeline;
 pub mod raw;
@@ -23,6 +24,7 @@ use thiserror::Error;
 
 pub use camera::{CameraConfig, CameraSource};
 pub use modbus::ModbusConfig;
+pub use mqtt::MqttConfig;
 pub use object::{EnrollConfig, ObjectConfig};
 pub use pipeline::{MatcherChoice, PipelineConfig, PoseChoice, SegmenterChoice};
 pub use trigger::{Mode, TriggerConfig};
@@ -70,6 +72,8 @@ pub struct Config {
     pub trigger: TriggerConfig,
     /// `[web]`: the operator's page and the metrics.
     pub web: WebConfig,
+    /// `[mqtt]`: results and state changes to a broker (none without the section).
+    pub mqtt: Option<MqttConfig>,
 }
 
 /// One part (a recipe): its CAD, its click or reference image, its grasps, and where its
@@ -119,6 +123,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
     let pipeline = pipeline::check(&ck, &raw.pipeline)?;
     let modbus = modbus::check(&ck, &raw.modbus)?;
     let web = web::check(&ck, &raw.web)?;
+    let mqtt = mqtt::check(&ck, &raw.mqtt)?;
     let robot = raw
         .robot
         .as_ref()
@@ -194,6 +199,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         robot,
         trigger,
         web,
+        mqtt,
     })
 }
 

@@ -27,6 +27,8 @@ pub struct RawConfig {
     /// `[web]`.
     #[serde(default)]
     pub web: RawWeb,
+    /// `[mqtt]`, if results go to a broker.
+    pub mqtt: Option<RawMqtt>,
     /// `[robot]`, if the poses are wanted in a robot's frame.
     pub robot: Option<RawRobot>,
     /// `[[pick]]`: grasps on the part (needs `[robot]`).
@@ -293,6 +295,24 @@ pub struct RawWeb {
     pub listen: Option<String>,
     /// Most HTTP connections at once.
     pub max_clients: Option<usize>,
+}
+
+/// `[mqtt]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMqtt {
+    /// `HOST[:PORT]` (1883 by default).
+    pub broker: String,
+    /// First topic levels.
+    pub topic_prefix: Option<String>,
+    /// The cell's name.
+    pub cell_id: Option<String>,
+    /// 0 or 1.
+    pub qos: Option<u8>,
+    /// Messages kept while the broker is away.
+    pub queue: Option<usize>,
+    /// Keep-alive, seconds.
+    pub keep_alive_s: Option<f64>,
 }
 
 /// `[state]`.

@@ -123,8 +123,14 @@ impl Metrics {
     }
 
     /// The Prometheus text exposition of the counters, `s` (the latest result), the camera's
-    /// fault counts and the Modbus server's.
-    pub fn render(&self, s: &Snapshot, camera: &CameraHealth, plc: &PlcState) -> String {
+    /// fault counts, the Modbus server's and the MQTT client's.
+    pub fn render(
+        &self,
+        s: &Snapshot,
+        camera: &CameraHealth,
+        plc: &PlcState,
+        mqtt: Option<&crate::mqtt::MqttCounters>,
+    ) -> String {
         let mut out = String::with_capacity(8 * 1024);
         let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
         let mut counter = |name: &str, help: &str, v: u64| {
@@ -178,6 +184,23 @@ impl Metrics {
             "HTTP requests answered by the web server.",
             get(&self.web_requests),
         );
+        if let Some(m) = mqtt {
+            counter(
+                "superpose_mqtt_queued_total",
+                "MQTT messages handed to the client.",
+                get(&m.queued),
+            );
+            counter(
+                "superpose_mqtt_dropped_total",
+                "MQTT messages dropped: the queue was full (the broker away).",
+                get(&m.dropped),
+            );
+            counter(
+                "superpose_mqtt_connects_total",
+                "Connections to the MQTT broker (the first and each reconnect).",
+                get(&m.connects),
+            );
+        }
         let _ = writeln!(
             out,
             "# HELP superpose_camera_faults_total Camera faults since start (a failed reopen counts each retry).\n# TYPE superpose_camera_faults_total counter"
@@ -206,6 +229,13 @@ impl Metrics {
             "Modbus clients connected.",
             plc.clients.load(Ordering::Relaxed) as f64,
         );
+        if let Some(m) = mqtt {
+            gauge(
+                "superpose_mqtt_connected",
+                "1 while connected to the MQTT broker.",
+                f64::from(u8::from(m.connected.load(Ordering::Relaxed))),
+            );
+        }
         gauge(
             "superpose_pose_valid",
             "1 while the pose registers hold a verified pose of the current frame.",

@@ -224,6 +224,23 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         let _ = tx.send(bound);
     }
 
+    let (mqtt, mqtt_thread) = match &config.mqtt {
+        Some(m) => {
+            let (publisher, thread) = crate::mqtt::start(m, stop.clone())
+                .map_err(|e| DaemonError::Runtime(format!("mqtt thread: {e}")))?;
+            tracing::info!(
+                "mqtt: publishing to {}:{} as {}/{} (qos {}, queue {})",
+                m.host,
+                m.port,
+                m.topic_prefix,
+                m.cell_id,
+                m.qos,
+                m.queue
+            );
+            (Some(publisher), Some(thread))
+        }
+        None => (None, None),
+    };
     let web_listen = opts.web.or(config.web.listen);
     let web = web_listen.map(|_| Arc::new(crate::web::WebShared::default()));
     let web_thread = match (web_listen, &web) {
@@ -245,6 +262,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
                 plc: plc.clone(),
                 clock: clock.clone(),
                 write_allow: Arc::new(config.modbus.server.write_allow.clone()),
+                mqtt: mqtt.as_ref().map(|m| m.counters.clone()),
             };
             let (max, stop) = (config.web.max_clients, stop_token.clone());
             Some(spawn("web", move || {
@@ -299,6 +317,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             snapshots: config.snapshots,
             web,
             web_command: None,
+            mqtt,
         };
         let stop = stop.clone();
         spawn("pipeline", move || {
@@ -337,6 +356,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         ("heartbeat", heartbeat_thread),
     ];
     threads.extend(web_thread.map(|t| ("web", t)));
+    threads.extend(mqtt_thread.map(|t| ("mqtt", t)));
     join_all(threads)?;
     runtime.shutdown_timeout(Duration::from_millis(300));
     match served {

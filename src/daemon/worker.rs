@@ -79,6 +79,8 @@ pub(super) struct Worker {
     pub(super) web: Option<Arc<crate::web::WebShared>>,
     /// The command being executed came from the web page, with this id.
     pub(super) web_command: Option<u64>,
+    /// `[mqtt]`: results and state changes to the broker.
+    pub(super) mqtt: Option<crate::mqtt::Publisher>,
 }
 
 impl Worker {
@@ -427,6 +429,9 @@ impl Worker {
             if let Some(next) = publish::idle_snapshot(&s, camera_ok, code, any_frame_yet) {
                 *s = next;
                 self.plc.publish(InputImage::encode(&s, self.order));
+                if let Some(m) = &mut self.mqtt {
+                    m.publish(&s);
+                }
             }
             if text.is_empty() {
                 status_line(&s)
@@ -498,6 +503,9 @@ impl Worker {
             *s = publish::snapshot_of(&s, step, &facts);
             self.with_pick(&mut s);
             self.plc.publish(InputImage::encode(&s, self.order));
+            if let Some(m) = &mut self.mqtt {
+                m.publish(&s);
+            }
             (status_line(&s), s.latency_ms)
         };
         let (line, latency_ms) = line;

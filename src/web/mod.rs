@@ -250,6 +250,8 @@ pub struct Sources {
     pub clock: Arc<dyn Clock>,
     /// Who may send commands (`[modbus] write_allow`).
     pub write_allow: Arc<Vec<IpAddr>>,
+    /// The MQTT client's counters, with `[mqtt]`.
+    pub mqtt: Option<Arc<crate::mqtt::MqttCounters>>,
 }
 
 /// Serves the page on `listener` until `shutdown` completes.
@@ -503,7 +505,10 @@ async fn metrics(AxumState(s): Ctx) -> Response {
     counted(&s);
     let snap = *lock(&s.snapshot);
     let health = lock(&s.health).clone();
-    let text = s.shared.metrics.render(&snap, &health, &s.plc);
+    let text = s
+        .shared
+        .metrics
+        .render(&snap, &health, &s.plc, s.mqtt.as_deref());
     (
         [(
             header::CONTENT_TYPE,

@@ -1,0 +1,340 @@
+//! MQTT with real components: Debian's `mosquitto` broker started here on a free port, and
+//! its `mosquitto_sub` as the line's subscriber. The daemon (in process, on an hw_sim scene
+//! replayed at the pipeline's pace) starts with no broker at all and tracks; the broker comes
+//! up and the results arrive, every one in order, none lost, with the schema; the queued
+//! backlog respects `[mqtt] queue`; the broker is killed and tracking goes on; it comes back,
+//! the daemon reconnects, says `online` again, and at its stop `offline`.
+//!
+//! No outcome depends on the machine's speed: every wait is for a condition, with a hang
+//! guard; the reconnect time is printed, not asserted.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use hw_sim::gear::{GearParams, spur_gear};
+use hw_sim::{CameraPreset, Scenario, Simulation};
+use superpose::bop::Scene;
+use superpose::plc::registers::{Decoded, WordOrder};
+use tokio_modbus::prelude::*;
+
+const HANG: Duration = Duration::from_secs(300);
+/// The daemon's `[mqtt] queue` here: small, so the bound shows.
+const QUEUE: usize = 20;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A process killed when the test ends, however it ends.
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Debian's broker on `port` (localhost, anonymous, nothing kept on disk).
+fn broker(dir: &Path, port: u16) -> Killed {
+    let conf = dir.join("mosquitto.conf");
+    std::fs::write(
+        &conf,
+        format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+    )
+    .unwrap();
+    let child = Command::new("/usr/sbin/mosquitto")
+        .arg("-c")
+        .arg(&conf)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("mosquitto (scripts/setup.sh installs Debian's mosquitto)");
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed() < HANG, "mosquitto did not listen on {port}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Killed(child)
+}
+
+/// One message as `mosquitto_sub -v` prints it, and when it arrived.
+#[derive(Clone, Debug)]
+struct Message {
+    topic: String,
+    payload: String,
+    at: Instant,
+}
+
+/// `mosquitto_sub` on every topic under `prefix` (QoS 1); its messages as they arrive.
+fn subscriber(port: u16, prefix: &str) -> (Killed, Arc<Mutex<Vec<Message>>>) {
+    let mut child = Command::new("mosquitto_sub")
+        .args(["-h", "127.0.0.1", "-p", &port.to_string()])
+        .args(["-t", &format!("{prefix}/#"), "-v", "-q", "1"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("mosquitto_sub (scripts/setup.sh installs Debian's mosquitto-clients)");
+    let out = child.stdout.take().unwrap();
+    let messages = Arc::new(Mutex::new(Vec::new()));
+    let m = messages.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let (topic, payload) = line.split_once(' ').unwrap_or((&line, ""));
+            m.lock().unwrap().push(Message {
+                topic: topic.into(),
+                payload: payload.into(),
+                at: Instant::now(),
+            });
+        }
+    });
+    (Killed(child), messages)
+}
+
+fn results(messages: &Mutex<Vec<Message>>) -> Vec<(serde_json::Value, Instant)> {
+    messages
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|m| m.topic.ends_with("/result"))
+        .map(|m| (serde_json::from_str(&m.payload).unwrap(), m.at))
+        .collect()
+}
+
+fn wait_until(what: &str, f: impl Fn() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < HANG, "hung waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The result sequence and frames processed over Modbus.
+fn modbus_counts(rt: &tokio::runtime::Runtime, addr: SocketAddr) -> (u32, u32) {
+    rt.block_on(async {
+        let mut ctx = tcp::connect(addr).await.unwrap();
+        let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
+        let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
+        let d = Decoded::from_registers(&r, &m, WordOrder::Big).unwrap();
+        (d.result_seq, d.frames_processed)
+    })
+}
+
+/// A 20-tooth gear standing still: its dataset, mesh and the operator's click.
+fn still_gear(root: &Path) -> (PathBuf, PathBuf, (u32, u32)) {
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let mut sim = Simulation::new(gear, Scenario::Static, 10, 5, CameraPreset::D435, Some(p));
+    let ds = root.join("ds");
+    let (dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 5, &p.symmetries()).unwrap();
+    let s = Scene::open(&dir).unwrap();
+    let im = s.image_ids()[0];
+    let (gi, _) = s.gt_of(im, 1).unwrap();
+    let click = s
+        .read_mask_visib(im, gi)
+        .unwrap()
+        .most_interior_point()
+        .unwrap();
+    (ds, mesh, click)
+}
+
+#[test]
+fn results_reach_a_real_broker_in_order_and_a_dead_broker_never_disturbs_tracking() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, mesh, click) = still_gear(root.path());
+    let port = free_port();
+    let cfg = root.path().join("superpose.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            r#"
+[camera]
+source = "sim"
+dataset = "{ds}"
+scene = 1
+realtime = false
+loop = true
+
+[object]
+mesh = "{mesh}"
+units = "mm"
+symmetry = "auto"
+
+[enroll]
+point = [{x}, {y}]
+
+[modbus]
+listen = "127.0.0.1:0"
+
+[mqtt]
+broker = "127.0.0.1:{port}"
+topic_prefix = "line"
+cell_id = "cell-a"
+qos = 1
+queue = {QUEUE}
+
+[state]
+dir = "{state}"
+"#,
+            ds = ds.display(),
+            mesh = mesh.display(),
+            x = click.0,
+            y = click.1,
+            state = root.path().join("state").display()
+        ),
+    )
+    .unwrap();
+    let config = superpose::config::load(&cfg).unwrap();
+    let stop = tokio_util::sync::CancellationToken::new();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = superpose::daemon::RunOptions {
+        stop: Some(stop.clone()),
+        bound: Some(tx),
+        ..Default::default()
+    };
+    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
+    let modbus = rx.recv_timeout(HANG).unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+
+    // No broker: the daemon tracks all the same.
+    wait_until("60 poses without a broker", || {
+        modbus_counts(&rt, modbus).0 >= 60
+    });
+
+    // The broker comes up: the daemon connects; the backlog is at most the queue.
+    let broker_dir = root.path().join("broker");
+    std::fs::create_dir_all(&broker_dir).unwrap();
+    let (mut sub, mut messages) = {
+        let b = broker(&broker_dir, port);
+        let (s, m) = subscriber(port, "line");
+        ((b, s), m)
+    };
+    let up = Instant::now();
+    let seq_at_up = modbus_counts(&rt, modbus).0 as u64;
+    wait_until("a result published after the broker came up", || {
+        results(&messages)
+            .iter()
+            .any(|(r, _)| r["seq"].as_u64().unwrap() > seq_at_up)
+    });
+    let first_live = results(&messages)
+        .into_iter()
+        .find(|(r, _)| r["seq"].as_u64().unwrap() > seq_at_up)
+        .unwrap();
+    println!(
+        "broker up → first live result {:.2} s",
+        first_live.1.duration_since(up).as_secs_f64()
+    );
+    let backlog = results(&messages)
+        .iter()
+        .filter(|(r, _)| r["seq"].as_u64().unwrap() <= seq_at_up)
+        .count();
+    assert!(backlog <= QUEUE, "{backlog} queued results > queue {QUEUE}");
+    // 200 results in order, none lost, each with the schema.
+    let start = first_live.0["seq"].as_u64().unwrap();
+    wait_until("200 results", || {
+        results(&messages)
+            .iter()
+            .filter(|(r, _)| r["seq"].as_u64().unwrap() >= start)
+            .count()
+            >= 200
+    });
+    let live: Vec<serde_json::Value> = results(&messages)
+        .into_iter()
+        .map(|(r, _)| r)
+        .filter(|r| r["seq"].as_u64().unwrap() >= start)
+        .collect();
+    for (i, r) in live.iter().enumerate() {
+        assert_eq!(
+            r["seq"].as_u64().unwrap(),
+            start + i as u64,
+            "in order, no gap"
+        );
+        assert_eq!(r["schema"], superpose::mqtt::schema::RESULT);
+        assert_eq!(r["cell"], "cell-a");
+        assert_eq!(r["state"], "tracking");
+        let z = r["pose_camera"]["z_mm"].as_f64().unwrap();
+        assert!((100.0..2000.0).contains(&z), "{r}");
+        let q = &r["pose_camera"];
+        let norm: f64 = ["qw", "qx", "qy", "qz"]
+            .iter()
+            .map(|k| q[k].as_f64().unwrap().powi(2))
+            .sum();
+        assert!((norm - 1.0).abs() < 1e-6, "{r}");
+        assert!(r["confidence"].as_f64().unwrap() > 0.0);
+        assert!(r["pose_base"].is_null());
+    }
+    {
+        let m = messages.lock().unwrap();
+        let status: Vec<&str> = m
+            .iter()
+            .filter(|m| m.topic == "line/cell-a/status")
+            .map(|m| m.payload.as_str())
+            .collect();
+        assert_eq!(status.first(), Some(&"online"), "{status:?}");
+        let state = m
+            .iter()
+            .find(|m| m.topic == "line/cell-a/state")
+            .expect("the state, retained or sent on connection");
+        let s: serde_json::Value = serde_json::from_str(&state.payload).unwrap();
+        assert_eq!(s["schema"], superpose::mqtt::schema::STATE);
+        assert!(s["enrolled"].as_bool().unwrap(), "{s}");
+    }
+
+    // The broker dies: tracking goes on.
+    drop(sub);
+    let (seq, frames) = modbus_counts(&rt, modbus);
+    wait_until("60 more poses with the broker dead", || {
+        let (s, f) = modbus_counts(&rt, modbus);
+        s >= seq + 60 && f >= frames + 60
+    });
+
+    // It comes back: the daemon reconnects and says online again; at its stop, offline.
+    (sub, messages) = {
+        let b = broker(&broker_dir, port);
+        let (s, m) = subscriber(port, "line");
+        ((b, s), m)
+    };
+    let back = Instant::now();
+    let seq_back = modbus_counts(&rt, modbus).0 as u64;
+    wait_until("results after the broker's restart", || {
+        results(&messages)
+            .iter()
+            .any(|(r, _)| r["seq"].as_u64().unwrap() > seq_back)
+    });
+    println!(
+        "broker restart → first live result {:.2} s",
+        back.elapsed().as_secs_f64()
+    );
+    wait_until("online after the restart", || {
+        messages
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|m| m.topic == "line/cell-a/status" && m.payload == "online")
+    });
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
+    wait_until("offline at the daemon's stop", || {
+        messages
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|m| m.topic == "line/cell-a/status" && m.payload == "offline")
+    });
+    drop(sub);
+}
