@@ -18,6 +18,9 @@ pub const CAPTURE_NICE: i32 = 5;
 /// Nice increment of the web server's thread (below the pipeline: a viewer must never slow
 /// it; the page's pictures are encoded on this thread).
 pub const WEB_NICE: i32 = 15;
+/// Nice increment of the MQTT connection thread (below the pipeline: its queue is bounded and
+/// a late message is better than a slower pipeline).
+pub const MQTT_NICE: i32 = 15;
 
 /// Raises the calling thread's nice value by `increment` (Linux: nice is per thread). A
 /// failure is logged and ignored: the daemon runs, only with equal priorities.

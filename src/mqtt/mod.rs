@@ -167,6 +167,7 @@ pub fn start(
     let thread = std::thread::Builder::new()
         .name("mqtt".into())
         .spawn(move || {
+            crate::daemon::priority::lower_this_thread(crate::daemon::priority::MQTT_NICE);
             drive(
                 connection, client, qos, &topics, &broker, &counters, &outbox, &stop,
             )
