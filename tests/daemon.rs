@@ -150,13 +150,6 @@ async fn read(ctx: &mut tokio_modbus::client::Context) -> Decoded {
     Decoded::from_registers(&r, &m, WordOrder::Big).unwrap()
 }
 
-/// The Python of the venv `scripts/setup.sh` makes (pymodbus from PyPI).
-fn python() -> PathBuf {
-    std::env::var_os("SUPERPOSE_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"))
-}
-
 /// Kills the daemon when a failed assertion unwinds the test.
 struct KillOnDrop(Option<std::process::Child>);
 
@@ -293,7 +286,7 @@ fn daemon_on_the_simulated_camera_serves_true_poses_and_stops_on_sigterm() {
 
     // A real external client: the integrators' pymodbus example decodes the same map.
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/pymodbus_client.py");
-    let py = python();
+    let py = common::python();
     let out = Process::new(&py)
         .args([script, "--port", &port.to_string()])
         .output()

@@ -1,5 +1,7 @@
 //! The Modbus TCP server with a real client (tokio-modbus) and with raw malformed traffic.
 
+mod common;
+
 mod inputs;
 
 use std::io::{Read, Write};
@@ -271,15 +273,6 @@ fn simulated_plc_checks_the_contract() {
     assert!(log.contains("heartbeat advancing"), "{log}");
 }
 
-/// The Python of the venv `scripts/setup.sh` makes (pymodbus from PyPI).
-fn python() -> std::path::PathBuf {
-    std::env::var_os("SUPERPOSE_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| {
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
-        })
-}
-
 #[test]
 fn pymodbus_reads_and_writes_like_a_plc() {
     let (addr, state) = start(ServerSettings::default());
@@ -298,7 +291,7 @@ s = c.write_register(203, 5, slave=1)
 print(json.dumps({"status": r[1], "state": r[2], "seq": (r[4] << 16) | r[5], "x_mm": x_mm, "x_um": x_um,
                   "bad_exception": bad.exception_code if bad.isError() else None, "write_ok": not w.isError() and not s.isError()}))
 "#;
-    let py = python();
+    let py = common::python();
     let out = Process::new(&py)
         .args(["-c", script, &addr.port().to_string()])
         .output()

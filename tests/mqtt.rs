@@ -12,15 +12,11 @@ mod common;
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use hw_sim::gear::{GearParams, spur_gear};
-use hw_sim::{CameraPreset, Scenario, Simulation};
-use superpose::bop::Scene;
-use superpose::plc::registers::{Decoded, WordOrder};
 use tokio_modbus::prelude::*;
 
 const HANG: Duration = Duration::from_secs(300);
@@ -123,37 +119,15 @@ fn wait_until(what: &str, f: impl Fn() -> bool) {
 fn modbus_counts(rt: &tokio::runtime::Runtime, addr: SocketAddr) -> (u32, u32) {
     rt.block_on(async {
         let mut ctx = tcp::connect(addr).await.unwrap();
-        let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
-        let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
-        let d = Decoded::from_registers(&r, &m, WordOrder::Big).unwrap();
+        let d = common::read_registers(&mut ctx).await;
         (d.result_seq, d.frames_processed)
     })
-}
-
-/// A 20-tooth gear standing still: its dataset, mesh and the operator's click.
-fn still_gear(root: &Path) -> (PathBuf, PathBuf, (u32, u32)) {
-    let p = GearParams::new(20, 0.001, 0.008, 0.005);
-    let gear = spur_gear(&p).unwrap();
-    let mesh = root.join("gear.obj");
-    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
-    let mut sim = Simulation::new(gear, Scenario::Static, 10, 5, CameraPreset::D435, Some(p));
-    let ds = root.join("ds");
-    let (dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 5, &p.symmetries()).unwrap();
-    let s = Scene::open(&dir).unwrap();
-    let im = s.image_ids()[0];
-    let (gi, _) = s.gt_of(im, 1).unwrap();
-    let click = s
-        .read_mask_visib(im, gi)
-        .unwrap()
-        .most_interior_point()
-        .unwrap();
-    (ds, mesh, click)
 }
 
 #[test]
 fn results_reach_a_real_broker_in_order_and_a_dead_broker_never_disturbs_tracking() {
     let root = tempfile::tempdir().unwrap();
-    let (ds, mesh, click) = still_gear(root.path());
+    let (ds, mesh, click) = common::still_gear(root.path(), 5);
     let port = free_port();
     let cfg = root.path().join("superpose.toml");
     std::fs::write(

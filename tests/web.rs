@@ -15,40 +15,9 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use hw_sim::gear::{GearParams, spur_gear};
-use hw_sim::{CameraPreset, Scenario, Simulation};
-use superpose::bop::Scene;
-use superpose::plc::registers::{Decoded, WordOrder};
 use tokio_modbus::prelude::*;
 
 const HANG: Duration = Duration::from_secs(300);
-
-fn python() -> PathBuf {
-    std::env::var_os("SUPERPOSE_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"))
-}
-
-/// A 20-tooth gear standing still, its dataset and the operator's click (the most interior
-/// pixel of its visible mask).
-fn still_gear(root: &Path) -> (PathBuf, PathBuf, (u32, u32)) {
-    let p = GearParams::new(20, 0.001, 0.008, 0.005);
-    let gear = spur_gear(&p).unwrap();
-    let mesh = root.join("gear.obj");
-    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
-    let mut sim = Simulation::new(gear, Scenario::Static, 10, 4, CameraPreset::D435, Some(p));
-    let ds = root.join("ds");
-    let (dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 4, &p.symmetries()).unwrap();
-    let s = Scene::open(&dir).unwrap();
-    let im = s.image_ids()[0];
-    let (gi, _) = s.gt_of(im, 1).unwrap();
-    let click = s
-        .read_mask_visib(im, gi)
-        .unwrap()
-        .most_interior_point()
-        .unwrap();
-    (ds, mesh, click)
-}
 
 /// The daemon's config over `still_gear`'s files, with `[web]` on (and `extra` appended).
 fn config(root: &Path, ds: &Path, mesh: &Path, extra: &str) -> superpose::config::Config {
@@ -118,13 +87,13 @@ fn start(
 #[test]
 fn an_operator_enrolls_the_part_from_the_page_in_a_real_browser() {
     let root = tempfile::tempdir().unwrap();
-    let (ds, mesh, click) = still_gear(root.path());
+    let (ds, mesh, click) = common::still_gear(root.path(), 4);
     let (modbus, web, stop, daemon) = start(config(root.path(), &ds, &mesh, ""));
 
     let screenshot = std::env::var_os("SUPERPOSE_SCREENSHOT")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.path().join("page.png"));
-    let out = std::process::Command::new(python())
+    let out = std::process::Command::new(common::python())
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/browser/web_page.py"))
         .args(["--url", &format!("http://{web}")])
         .args(["--click", &format!("{},{}", click.0, click.1)])
@@ -148,24 +117,13 @@ fn an_operator_enrolls_the_part_from_the_page_in_a_real_browser() {
         .unwrap();
     rt.block_on(async {
         let mut ctx = tcp::connect(modbus).await.unwrap();
-        let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
-        let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
-        let d = Decoded::from_registers(&r, &m, WordOrder::Big).unwrap();
+        let d = common::read_registers(&mut ctx).await;
         assert_eq!(d.state, 4, "tracking: {d:?}");
         assert!(d.status_bits & (1 << 2) != 0, "enrolled: {d:?}");
     });
     assert!(root.path().join("state/reference.json").is_file());
     stop.cancel();
     daemon.join().unwrap().unwrap();
-}
-
-/// Frames processed so far (registers 35–36).
-async fn frames_processed(ctx: &mut tokio_modbus::client::Context) -> u32 {
-    let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
-    let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
-    Decoded::from_registers(&r, &m, WordOrder::Big)
-        .unwrap()
-        .frames_processed
 }
 
 /// Clients that connect and say nothing, and one that asks for pictures and never reads
@@ -175,7 +133,7 @@ async fn frames_processed(ctx: &mut tokio_modbus::client::Context) -> u32 {
 fn hostile_web_clients_slow_neither_the_pipeline_nor_the_plc() {
     use std::io::Write;
     let root = tempfile::tempdir().unwrap();
-    let (ds, mesh, click) = still_gear(root.path());
+    let (ds, mesh, click) = common::still_gear(root.path(), 4);
     let extra = format!("\n[enroll]\npoint = [{}, {}]\n", click.0, click.1);
     let config = config(root.path(), &ds, &mesh, &extra);
     let max_clients = config.web.max_clients;
@@ -199,9 +157,9 @@ fn hostile_web_clients_slow_neither_the_pipeline_nor_the_plc() {
         .unwrap();
     rt.block_on(async {
         let mut ctx = tcp::connect(modbus).await.unwrap();
-        let before = frames_processed(&mut ctx).await;
+        let before = common::read_registers(&mut ctx).await.frames_processed;
         let t0 = std::time::Instant::now();
-        while frames_processed(&mut ctx).await < before + 30 {
+        while common::read_registers(&mut ctx).await.frames_processed < before + 30 {
             assert!(
                 t0.elapsed() < HANG,
                 "the pipeline stopped behind the web clients"

@@ -65,20 +65,11 @@ return n;
 """
 
 
-def post_from(url, path, source_ip):
+def request_from(method, url, path, source_ip):
+    """`method path` from the address `source_ip`: (status, body)."""
     u = urllib.parse.urlparse(url)
     conn = http.client.HTTPConnection(u.hostname, u.port, timeout=10, source_address=(source_ip, 0))
-    conn.request("POST", path)
-    r = conn.getresponse()
-    body = r.read().decode()
-    conn.close()
-    return r.status, body
-
-
-def get_from(url, path, source_ip):
-    u = urllib.parse.urlparse(url)
-    conn = http.client.HTTPConnection(u.hostname, u.port, timeout=10, source_address=(source_ip, 0))
-    conn.request("GET", path)
+    conn.request(method, path)
     r = conn.getresponse()
     body = r.read().decode()
     conn.close()
@@ -168,10 +159,10 @@ def main():
     finally:
         d.quit()
     # Outside the write allow-list (127.0.0.2 is loopback too): read-only.
-    code, body = post_from(a.url, "/api/forget", "127.0.0.2")
+    code, body = request_from("POST", a.url, "/api/forget", "127.0.0.2")
     if code != 403:
         fail(f"POST /api/forget from 127.0.0.2 answered {code} {body!r}, not 403")
-    code, body = get_from(a.url, "/api/status", "127.0.0.2")
+    code, body = request_from("GET", a.url, "/api/status", "127.0.0.2")
     status = json.loads(body)
     if code != 200 or status["may_write"] is not False or status["state"] != "tracking":
         fail(f"GET /api/status from 127.0.0.2: {code} {body[:200]}")

@@ -76,3 +76,58 @@ pub fn classical_pipeline(part: &superpose::mesh::Mesh) -> superpose::pipeline::
     let (estimator, segmenter, matcher) = superpose::assemble::stages(None).unwrap();
     superpose::pipeline::Pipeline::new(model, estimator, segmenter, matcher, Default::default())
 }
+
+/// The Python of the venv `scripts/setup.sh` makes (pymodbus, selenium, prometheus-client).
+pub fn python() -> PathBuf {
+    std::env::var_os("SUPERPOSE_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")
+        })
+}
+
+/// A 20-tooth gear (module 1 mm) standing still in a 10-frame hw_sim scene under `root`: the
+/// dataset, the mesh, and the operator's click (the most interior pixel of its first visible
+/// mask).
+pub fn still_gear(root: &std::path::Path, seed: u64) -> (PathBuf, PathBuf, (u32, u32)) {
+    use hw_sim::gear::{GearParams, spur_gear};
+    use hw_sim::{CameraPreset, Scenario, Simulation};
+    let p = GearParams::new(20, 0.001, 0.008, 0.005);
+    let gear = spur_gear(&p).unwrap();
+    let mesh = root.join("gear.obj");
+    hw_sim::gear::write_obj(&gear, &p, &mesh, [0.75, 0.55, 0.2]).unwrap();
+    let mut sim = Simulation::new(
+        gear,
+        Scenario::Static,
+        10,
+        seed,
+        CameraPreset::D435,
+        Some(p),
+    );
+    let ds = root.join("ds");
+    let (dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, seed, &p.symmetries()).unwrap();
+    let s = superpose::bop::Scene::open(&dir).unwrap();
+    let im = s.image_ids()[0];
+    let (gi, _) = s.gt_of(im, 1).unwrap();
+    let click = s
+        .read_mask_visib(im, gi)
+        .unwrap()
+        .most_interior_point()
+        .unwrap();
+    (ds, mesh, click)
+}
+
+/// The result block's registers 0–38 and 100–115 over Modbus, decoded.
+pub async fn read_registers(
+    ctx: &mut tokio_modbus::client::Context,
+) -> superpose::plc::registers::Decoded {
+    use tokio_modbus::prelude::Reader;
+    let r = ctx.read_holding_registers(0, 39).await.unwrap().unwrap();
+    let m = ctx.read_input_registers(100, 16).await.unwrap().unwrap();
+    superpose::plc::registers::Decoded::from_registers(
+        &r,
+        &m,
+        superpose::plc::registers::WordOrder::Big,
+    )
+    .unwrap()
+}
