@@ -124,12 +124,17 @@ fn modbus_counts(rt: &tokio::runtime::Runtime, addr: SocketAddr) -> (u32, u32) {
     })
 }
 
-#[test]
-fn results_reach_a_real_broker_in_order_and_a_dead_broker_never_disturbs_tracking() {
-    let root = tempfile::tempdir().unwrap();
-    let (ds, mesh, click) = common::still_gear(root.path(), 5);
-    let port = free_port();
-    let cfg = root.path().join("superpose.toml");
+/// The daemon's config over the still gear: the click, Modbus on a free port, `[mqtt]` to
+/// `port` (prefix `line`, cell `cell-a`, QoS 1, `QUEUE`), and `extra` appended.
+fn config(
+    root: &Path,
+    ds: &Path,
+    mesh: &Path,
+    click: (u32, u32),
+    port: u16,
+    extra: &str,
+) -> superpose::config::Config {
+    let cfg = root.join("superpose.toml");
     std::fs::write(
         &cfg,
         format!(
@@ -161,16 +166,25 @@ queue = {QUEUE}
 
 [state]
 dir = "{state}"
+{extra}
 "#,
             ds = ds.display(),
             mesh = mesh.display(),
             x = click.0,
             y = click.1,
-            state = root.path().join("state").display()
+            state = root.join("state").display()
         ),
     )
     .unwrap();
-    let config = superpose::config::load(&cfg).unwrap();
+    superpose::config::load(&cfg).unwrap()
+}
+
+#[test]
+fn results_reach_a_real_broker_in_order_and_a_dead_broker_never_disturbs_tracking() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, mesh, click) = common::still_gear(root.path(), 5);
+    let port = free_port();
+    let config = config(root.path(), &ds, &mesh, click, port, "");
     let stop = tokio_util::sync::CancellationToken::new();
     let (tx, rx) = std::sync::mpsc::channel();
     let opts = superpose::daemon::RunOptions {
@@ -311,4 +325,74 @@ dir = "{state}"
             .any(|m| m.topic == "line/cell-a/status" && m.payload == "offline")
     });
     drop(sub);
+}
+
+/// Trigger mode: the PLC's trigger (command 9) puts the part into the pose registers, and
+/// that result reaches the broker with the registers' sequence and the trigger state.
+#[test]
+fn a_triggers_part_is_a_result_on_the_broker() {
+    let root = tempfile::tempdir().unwrap();
+    let (ds, mesh, click) = common::still_gear(root.path(), 6);
+    let port = free_port();
+    let broker_dir = root.path().join("broker");
+    std::fs::create_dir_all(&broker_dir).unwrap();
+    let _broker = broker(&broker_dir, port);
+    let (_sub, messages) = subscriber(port, "line");
+    let config = config(
+        root.path(),
+        &ds,
+        &mesh,
+        click,
+        port,
+        "\n[trigger]\nmode = \"trigger\"\n",
+    );
+    let stop = tokio_util::sync::CancellationToken::new();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = superpose::daemon::RunOptions {
+        stop: Some(stop.clone()),
+        bound: Some(tx),
+        ..Default::default()
+    };
+    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
+    let modbus = rx.recv_timeout(HANG).unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let seq = rt.block_on(async {
+        let mut ctx = tcp::connect(modbus).await.unwrap();
+        let t0 = Instant::now();
+        while ctx.read_input_registers(180, 1).await.unwrap().unwrap()[0] & 1 == 0 {
+            assert!(t0.elapsed() < HANG, "trigger never ready");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        ctx.write_multiple_registers(200, &[9, 0, 0, 1, 77])
+            .await
+            .unwrap()
+            .unwrap();
+        loop {
+            let t = ctx.read_input_registers(180, 7).await.unwrap().unwrap();
+            if t[0] & 0b100 != 0 && t[1] == 77 {
+                assert_eq!(t[2], 1, "a part found: {t:?}");
+                break;
+            }
+            assert!(t0.elapsed() < HANG, "trigger never done: {t:?}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        common::read_registers(&mut ctx).await.result_seq as u64
+    });
+    wait_until("the trigger's result on the broker", || {
+        results(&messages)
+            .iter()
+            .any(|(r, _)| r["seq"].as_u64() == Some(seq))
+    });
+    let (r, _) = results(&messages)
+        .into_iter()
+        .find(|(r, _)| r["seq"].as_u64() == Some(seq))
+        .unwrap();
+    assert_eq!(r["state"], "trigger", "{r}");
+    let z = r["pose_camera"]["z_mm"].as_f64().unwrap();
+    assert!((100.0..2000.0).contains(&z), "{r}");
+    stop.cancel();
+    daemon.join().unwrap().unwrap();
 }

@@ -51,6 +51,12 @@ impl TriggerRun {
         Some((frame, *id, &self.found))
     }
 
+    /// The frame of the part the pose registers hold, and its pose (the web page's view).
+    pub(super) fn shown_view(&self) -> Option<(&RgbdFrame, crate::geometry::PoseCo)> {
+        let (frame, _) = self.image.as_ref()?;
+        Some((frame, self.found.get(self.shown?)?.pose))
+    }
+
     fn shown(&self) -> Option<Shown> {
         let f = &self.found[self.shown?];
         Some(Shown {
@@ -214,6 +220,9 @@ impl Worker {
             *s = publish::trigger_snapshot(&s, shown.as_ref(), fresh, &facts);
             self.with_pick(&mut s);
             self.plc.publish(InputImage::encode(&s, self.order));
+            if let Some(m) = &mut self.mqtt {
+                m.publish(&s);
+            }
             super::worker::status_line(&s)
         };
         self.notifier.frame_processed(&line);

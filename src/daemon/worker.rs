@@ -102,7 +102,11 @@ impl Worker {
             let (request, command) = self.next_request(&frame);
             if request.is_none() && self.in_trigger_mode() {
                 self.trigger_turn(&frame);
-                self.offer_view(&frame, None, None);
+                // The part in the registers is drawn on the trigger's frame, its pose's own.
+                match self.trigger.shown_view() {
+                    Some((image, pose)) => self.offer_view(image, Some(pose), None),
+                    None => self.offer_view(&frame, None, None),
+                }
                 self.last_frame = Some(frame);
                 continue;
             }
