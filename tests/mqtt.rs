@@ -185,15 +185,12 @@ fn results_reach_a_real_broker_in_order_and_a_dead_broker_never_disturbs_trackin
     let (ds, mesh, click) = common::still_gear(root.path(), 5);
     let port = free_port();
     let config = config(root.path(), &ds, &mesh, click, port, "");
-    let stop = tokio_util::sync::CancellationToken::new();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let opts = superpose::daemon::RunOptions {
-        stop: Some(stop.clone()),
-        bound: Some(tx),
-        ..Default::default()
-    };
-    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
-    let modbus = rx.recv_timeout(HANG).unwrap();
+    let common::Daemon {
+        modbus,
+        stop,
+        thread: daemon,
+        ..
+    } = common::start_daemon(config, HANG);
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -346,15 +343,12 @@ fn a_triggers_part_is_a_result_on_the_broker() {
         port,
         "\n[trigger]\nmode = \"trigger\"\n",
     );
-    let stop = tokio_util::sync::CancellationToken::new();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let opts = superpose::daemon::RunOptions {
-        stop: Some(stop.clone()),
-        bound: Some(tx),
-        ..Default::default()
-    };
-    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
-    let modbus = rx.recv_timeout(HANG).unwrap();
+    let common::Daemon {
+        modbus,
+        stop,
+        thread: daemon,
+        ..
+    } = common::start_daemon(config, HANG);
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

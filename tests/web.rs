@@ -58,8 +58,6 @@ dir = "{state}"
     superpose::config::load(&cfg).unwrap()
 }
 
-type Daemon = std::thread::JoinHandle<Result<(), superpose::daemon::DaemonError>>;
-
 /// Runs the daemon in this process: its Modbus and web addresses, the stop token, the thread.
 fn start(
     config: superpose::config::Config,
@@ -67,21 +65,15 @@ fn start(
     SocketAddr,
     SocketAddr,
     tokio_util::sync::CancellationToken,
-    Daemon,
+    std::thread::JoinHandle<Result<(), superpose::daemon::DaemonError>>,
 ) {
-    let stop = tokio_util::sync::CancellationToken::new();
-    let (modbus_tx, modbus_rx) = std::sync::mpsc::channel();
-    let (web_tx, web_rx) = std::sync::mpsc::channel();
-    let opts = superpose::daemon::RunOptions {
-        stop: Some(stop.clone()),
-        bound: Some(modbus_tx),
-        web_bound: Some(web_tx),
-        ..Default::default()
-    };
-    let daemon = std::thread::spawn(move || superpose::daemon::run(&config, opts));
-    let modbus: SocketAddr = modbus_rx.recv_timeout(HANG).unwrap();
-    let web: SocketAddr = web_rx.recv_timeout(HANG).unwrap();
-    (modbus, web, stop, daemon)
+    let d = common::start_daemon(config, HANG);
+    (
+        d.modbus,
+        d.web.expect("[web] listen is set"),
+        d.stop,
+        d.thread,
+    )
 }
 
 #[test]

@@ -219,10 +219,7 @@ impl Worker {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             *s = publish::trigger_snapshot(&s, shown.as_ref(), fresh, &facts);
             self.with_pick(&mut s);
-            self.plc.publish(InputImage::encode(&s, self.order));
-            if let Some(m) = &mut self.mqtt {
-                m.publish(&s);
-            }
+            super::worker::publish_everywhere(&self.plc, self.order, &mut self.mqtt, &s);
             super::worker::status_line(&s)
         };
         self.notifier.frame_processed(&line);

@@ -432,10 +432,7 @@ impl Worker {
             let any_frame_yet = self.last_frame_at.is_some();
             if let Some(next) = publish::idle_snapshot(&s, camera_ok, code, any_frame_yet) {
                 *s = next;
-                self.plc.publish(InputImage::encode(&s, self.order));
-                if let Some(m) = &mut self.mqtt {
-                    m.publish(&s);
-                }
+                publish_everywhere(&self.plc, self.order, &mut self.mqtt, &s);
             }
             if text.is_empty() {
                 status_line(&s)
@@ -506,10 +503,7 @@ impl Worker {
             let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());
             *s = publish::snapshot_of(&s, step, &facts);
             self.with_pick(&mut s);
-            self.plc.publish(InputImage::encode(&s, self.order));
-            if let Some(m) = &mut self.mqtt {
-                m.publish(&s);
-            }
+            publish_everywhere(&self.plc, self.order, &mut self.mqtt, &s);
             (status_line(&s), s.latency_ms)
         };
         let (line, latency_ms) = line;
@@ -527,6 +521,20 @@ impl Worker {
             step.mask.as_ref().or(step.segmenter_mask.as_ref()),
         );
         self.notifier.frame_processed(&line);
+    }
+}
+
+/// Publishes a changed result to the PLC's register image and, with `[mqtt]`, to the broker
+/// (every path that changes what a result says goes through here).
+pub(super) fn publish_everywhere(
+    plc: &PlcState,
+    order: WordOrder,
+    mqtt: &mut Option<crate::mqtt::Publisher>,
+    s: &Snapshot,
+) {
+    plc.publish(InputImage::encode(s, order));
+    if let Some(m) = mqtt {
+        m.publish(s);
     }
 }
 

@@ -131,3 +131,38 @@ pub async fn read_registers(
     )
     .unwrap()
 }
+
+/// A daemon running in this process.
+pub struct Daemon {
+    /// Its Modbus address.
+    pub modbus: std::net::SocketAddr,
+    /// Its web address, with `[web] listen`.
+    pub web: Option<std::net::SocketAddr>,
+    /// Cancelling stops it.
+    pub stop: tokio_util::sync::CancellationToken,
+    /// Its thread (`run`'s result).
+    pub thread: std::thread::JoinHandle<Result<(), superpose::daemon::DaemonError>>,
+}
+
+/// Runs the daemon on `config` in this process and waits (up to `hang`) until it listens.
+pub fn start_daemon(config: superpose::config::Config, hang: std::time::Duration) -> Daemon {
+    let stop = tokio_util::sync::CancellationToken::new();
+    let (modbus_tx, modbus_rx) = std::sync::mpsc::channel();
+    let (web_tx, web_rx) = std::sync::mpsc::channel();
+    let with_web = config.web.listen.is_some();
+    let opts = superpose::daemon::RunOptions {
+        stop: Some(stop.clone()),
+        bound: Some(modbus_tx),
+        web_bound: Some(web_tx),
+        ..Default::default()
+    };
+    let thread = std::thread::spawn(move || superpose::daemon::run(&config, opts));
+    let modbus = modbus_rx.recv_timeout(hang).unwrap();
+    let web = with_web.then(|| web_rx.recv_timeout(hang).unwrap());
+    Daemon {
+        modbus,
+        web,
+        stop,
+        thread,
+    }
+}
