@@ -27,10 +27,10 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # Real external clients for the tests, from PyPI, in a venv inside the repository (ignored by
-# git): pymodbus (a Modbus client), selenium (drives Chromium through chromium-driver) and
-# prometheus-client (its parser reads /metrics). Tests find it at .venv/bin/python (or
-# $SUPERPOSE_PYTHON).
-PY_PACKAGES=(pymodbus==3.8.6 selenium==4.40.0 prometheus-client==0.26.0)
+# git): pymodbus (a Modbus client), selenium (drives Chromium through chromium-driver),
+# prometheus-client (its parser reads /metrics) and asyncua (an OPC UA client). Tests find it
+# at .venv/bin/python (or $SUPERPOSE_PYTHON).
+PY_PACKAGES=(pymodbus==3.8.6 selenium==4.40.0 prometheus-client==0.26.0 asyncua==2.1.0)
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 if ! "$here/.venv/bin/python" - "${PY_PACKAGES[@]}" 2>/dev/null <<'PY'
 import sys

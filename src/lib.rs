@@ -51,6 +51,7 @@ pub mod matching;
 pub mod mesh;
 pub mod mqtt;
 pub mod onnx;
+pub mod opcua;
 pub mod overlay;
 pub mod pipeline;
 pub mod plc;

@@ -487,3 +487,51 @@ fn calibration_files_give_the_sensors() {
         assert!(e.contains(key) && !e.contains('\n'), "{to}: {e}");
     }
 }
+
+#[test]
+fn opcua_users_and_defaults_are_checked() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let users = dir.path().join("opcua-users");
+    std::fs::write(&users, "# the MES\nmes:correct horse\n").unwrap();
+    let with = |extra: &str| {
+        format!(
+            "{}\n[opcua]\nlisten = \"0.0.0.0:4840\"\n{extra}",
+            valid(dir.path())
+        )
+    };
+    let cfg = dir.path().join("superpose.toml");
+    let load = |text: String| {
+        std::fs::write(&cfg, text).unwrap();
+        config::load(&cfg)
+    };
+
+    // Readable by others: refused, naming the file, the key and the fix.
+    std::fs::set_permissions(&users, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let e = load(with("users_file = \"opcua-users\"\n")).expect_err("world-readable");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("users_file") && msg.contains("chmod 600"),
+        "{msg}"
+    );
+    assert!(!msg.contains('\n'), "one line: {msg}");
+
+    std::fs::set_permissions(&users, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let c = load(with("users_file = \"opcua-users\"\n")).unwrap();
+    let o = c.opcua.expect("[opcua]");
+    assert_eq!(
+        o.users,
+        vec![("mes".to_string(), "correct horse".to_string())]
+    );
+    assert!(!o.allow_none && !o.trust_client_certs, "secure by default");
+    assert_eq!(
+        o.host, "localhost",
+        "0.0.0.0 is no host name for the endpoint URLs"
+    );
+    assert_eq!(o.pki_dir, c.state_dir.join("opcua-pki"));
+
+    let e = load(with("allow_none = \"yes\"\n")).expect_err("not a boolean");
+    assert!(e.to_string().contains("expected a boolean"), "{e}");
+    let e = load(with("application_name = \"cell a\"\n")).expect_err("a space");
+    assert!(e.to_string().contains("application_name"), "{e}");
+}

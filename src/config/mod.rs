@@ -12,6 +12,7 @@ mod check;
 mod modbus;
 mod mqtt;
 mod object;
+mod opcua;
 mod pipeline;
 pub mod raw;
 mod robot;
@@ -26,6 +27,7 @@ pub use camera::{CameraConfig, CameraSource};
 pub use modbus::ModbusConfig;
 pub use mqtt::MqttConfig;
 pub use object::{EnrollConfig, ObjectConfig};
+pub use opcua::OpcuaConfig;
 pub use pipeline::{MatcherChoice, PipelineConfig, PoseChoice, SegmenterChoice};
 pub use trigger::{Mode, TriggerConfig};
 pub use web::WebConfig;
@@ -74,6 +76,8 @@ pub struct Config {
     pub web: WebConfig,
     /// `[mqtt]`: results and state changes to a broker (none without the section).
     pub mqtt: Option<MqttConfig>,
+    /// `[opcua]`: the OPC UA server (none without the section).
+    pub opcua: Option<OpcuaConfig>,
 }
 
 /// One part (a recipe): its CAD, its click or reference image, its grasps, and where its
@@ -188,6 +192,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
             parts
         }
     };
+    let opcua = opcua::check(&ck, &raw.opcua, &state_dir)?;
     Ok(Config {
         file: path.to_path_buf(),
         camera,
@@ -200,6 +205,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Config, ConfigError> {
         trigger,
         web,
         mqtt,
+        opcua,
     })
 }
 

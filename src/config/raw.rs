@@ -29,6 +29,8 @@ pub struct RawConfig {
     pub web: RawWeb,
     /// `[mqtt]`, if results go to a broker.
     pub mqtt: Option<RawMqtt>,
+    /// `[opcua]`, if an OPC UA server runs.
+    pub opcua: Option<RawOpcua>,
     /// `[robot]`, if the poses are wanted in a robot's frame.
     pub robot: Option<RawRobot>,
     /// `[[pick]]`: grasps on the part (needs `[robot]`).
@@ -295,6 +297,28 @@ pub struct RawWeb {
     pub listen: Option<String>,
     /// Most HTTP connections at once.
     pub max_clients: Option<usize>,
+}
+
+/// `[opcua]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawOpcua {
+    /// `ADDR:PORT`.
+    pub listen: String,
+    /// The host name in the endpoint URLs.
+    pub host: Option<String>,
+    /// The application name.
+    pub application_name: Option<String>,
+    /// `NAME:PASSWORD` lines: who may call methods.
+    pub users_file: Option<PathBuf>,
+    /// Also the `None` security policy.
+    pub allow_none: Option<bool>,
+    /// Accept any client certificate.
+    pub trust_client_certs: Option<bool>,
+    /// The certificate store.
+    pub pki_dir: Option<PathBuf>,
+    /// Most sessions at once.
+    pub max_sessions: Option<usize>,
 }
 
 /// `[mqtt]`.

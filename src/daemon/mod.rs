@@ -24,6 +24,7 @@
 
 pub mod capture;
 mod heartbeat;
+pub mod inbox;
 pub mod metrics;
 pub mod notify;
 pub mod priority;
@@ -97,6 +98,8 @@ pub struct RunOptions {
     pub web: Option<SocketAddr>,
     /// Told the bound web address once it listens (tests bind port 0).
     pub web_bound: Option<std::sync::mpsc::Sender<SocketAddr>>,
+    /// Told the bound OPC UA address once it serves (tests bind port 0).
+    pub opcua_bound: Option<std::sync::mpsc::Sender<SocketAddr>>,
 }
 
 /// The robot's frame: the config's camera pose, or else the hand-eye calibration the PLC saved
@@ -241,8 +244,11 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
         }
         None => (None, None),
     };
+    let metrics = Arc::new(metrics::Metrics::default());
+    let mut inboxes = Vec::new();
     let web_listen = opts.web.or(config.web.listen);
     let web = web_listen.map(|_| Arc::new(crate::web::WebShared::default()));
+    inboxes.extend(web.as_ref().map(|w| w.commands.clone()));
     let web_thread = match (web_listen, &web) {
         (Some(addr), Some(shared)) => {
             let listener = std::net::TcpListener::bind(addr)
@@ -262,6 +268,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
                 plc: plc.clone(),
                 clock: clock.clone(),
                 write_allow: Arc::new(config.modbus.server.write_allow.clone()),
+                metrics: metrics.clone(),
                 mqtt: mqtt.as_ref().map(|m| m.counters.clone()),
             };
             let (max, stop) = (config.web.max_clients, stop_token.clone());
@@ -271,6 +278,27 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             })?)
         }
         _ => None,
+    };
+    let opcua_thread = match &config.opcua {
+        Some(o) => {
+            let commands = Arc::new(inbox::Inbox::default());
+            inboxes.push(commands.clone());
+            let sources = crate::opcua::Sources {
+                snapshot: snapshot.clone(),
+                health: health.clone(),
+                metrics: metrics.clone(),
+                commands,
+                cell: o.application_name.clone(),
+                recipes: Arc::new(config.parts.iter().map(|p| p.name.clone()).collect()),
+            };
+            Some(start_opcua(
+                o,
+                sources,
+                stop_token.clone(),
+                opts.opcua_bound.take(),
+            )?)
+        }
+        None => None,
     };
 
     let capture_thread = {
@@ -316,7 +344,9 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
             last_frame: None,
             snapshots: config.snapshots,
             web,
-            web_command: None,
+            inboxes,
+            command_from: None,
+            metrics,
             mqtt,
         };
         let stop = stop.clone();
@@ -357,6 +387,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     ];
     threads.extend(web_thread.map(|t| ("web", t)));
     threads.extend(mqtt_thread.map(|t| ("mqtt", t)));
+    threads.extend(opcua_thread.map(|t| ("opcua", t)));
     join_all(threads)?;
     runtime.shutdown_timeout(Duration::from_millis(300));
     match served {
@@ -430,6 +461,55 @@ fn serve_web(
         tracing::error!("web: the server stopped: {e}; the page is off");
     }
     runtime.shutdown_timeout(Duration::from_millis(200));
+}
+
+/// Binds `[opcua] listen` and starts the OPC UA server on its own thread (below the
+/// pipeline's priority); returns once the address space is built, or with why not.
+fn start_opcua(
+    config: &crate::config::OpcuaConfig,
+    sources: crate::opcua::Sources,
+    stop: CancellationToken,
+    bound_tx: Option<std::sync::mpsc::Sender<SocketAddr>>,
+) -> Result<std::thread::JoinHandle<()>, DaemonError> {
+    let listen = config.listen;
+    let listener = std::net::TcpListener::bind(listen)
+        .and_then(|l| l.set_nonblocking(true).map(|()| l))
+        .map_err(|e| DaemonError::Runtime(format!("opcua: cannot listen on {listen}: {e}")))?;
+    let bound = listener
+        .local_addr()
+        .map_err(|e| DaemonError::Runtime(format!("opcua: {e}")))?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let settings = config.clone();
+    let thread = spawn("opcua", move || {
+        priority::lower_this_thread(priority::OPCUA_NICE);
+        crate::opcua::run(&settings, listener, sources, stop, tx)
+    })?;
+    match rx.recv() {
+        Ok(Ok(url)) => {
+            tracing::info!(
+                "opcua: serving {url} (listening on {bound}): Basic256Sha256 and Aes128-Sha256-RsaOaep{}; client certificates {}; {} user(s) may call methods, anonymous reads",
+                if config.allow_none {
+                    ", and None (allow_none)"
+                } else {
+                    ""
+                },
+                if config.trust_client_certs {
+                    "all trusted (trust_client_certs)".to_string()
+                } else {
+                    format!("from {}", config.pki_dir.join("trusted").display())
+                },
+                config.users.len()
+            );
+            if let Some(tx) = bound_tx {
+                let _ = tx.send(bound);
+            }
+            Ok(thread)
+        }
+        Ok(Err(e)) => Err(DaemonError::Runtime(format!("opcua: {e}"))),
+        Err(_) => Err(DaemonError::Runtime(
+            "opcua: the server thread ended".into(),
+        )),
+    }
 }
 
 /// A named thread.

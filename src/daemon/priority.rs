@@ -21,6 +21,8 @@ pub const WEB_NICE: i32 = 15;
 /// Nice increment of the MQTT connection thread (below the pipeline: its queue is bounded and
 /// a late message is better than a slower pipeline).
 pub const MQTT_NICE: i32 = 15;
+/// Nice increment of the OPC UA server's thread (below the pipeline, like the page).
+pub const OPCUA_NICE: i32 = 15;
 
 /// Raises the calling thread's nice value by `increment` (Linux: nice is per thread). A
 /// failure is logged and ignored: the daemon runs, only with equal priorities.

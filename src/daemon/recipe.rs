@@ -29,7 +29,7 @@ impl Worker {
         let k = n as usize;
         if k == 0 || k > self.recipes.len() {
             tracing::warn!(
-                "modbus command: recipe {n} in 201: the config has {} (1-{}); rejected",
+                "command: recipe {n} in 201: the config has {} (1-{}); rejected",
                 self.recipes.len(),
                 self.recipes.len()
             );
@@ -55,6 +55,7 @@ impl Worker {
         self.recipe = to;
         self.reregister_pending = true;
         self.last_enroll_try = None;
+        self.abandon_trigger();
         self.trigger = Default::default();
         self.show_reference();
         tracing::info!("recipe {n} ({}) in use", self.recipes[to].name);

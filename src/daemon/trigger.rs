@@ -42,6 +42,8 @@ pub(super) struct TriggerRun {
     flange: Option<PoseBf>,
     /// The last trigger's frame and id (for a snapshot, command 14).
     image: Option<(RgbdFrame, u16)>,
+    /// Who sent the pending trigger, when not the PLC (answered when it has run).
+    from: Option<(usize, u64)>,
 }
 
 impl TriggerRun {
@@ -81,9 +83,10 @@ impl Worker {
         match cmd {
             Command::Mode(mode) => {
                 if mode != self.mode {
-                    tracing::info!("modbus command: {mode:?} mode");
+                    tracing::info!("command: {mode:?} mode");
                 }
                 self.mode = mode;
+                self.abandon_trigger();
                 self.trigger = TriggerRun::default();
                 // Tracking resumes from a fresh registration.
                 self.reregister_pending |= mode == Mode::Continuous;
@@ -94,14 +97,11 @@ impl Worker {
                         ..TriggerStatus::default()
                     }
                 });
-                self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+                self.answer(CommandResult::Ok);
             }
             Command::Trigger { .. } | Command::Next if self.mode != Mode::Trigger => {
-                tracing::warn!(
-                    "modbus command {cmd:?}: not in trigger mode (command 11); rejected"
-                );
-                self.plc
-                    .with_commands(|c| c.finish(CommandResult::Rejected));
+                tracing::warn!("command {cmd:?}: not in trigger mode (command 11); rejected");
+                self.answer(CommandResult::Rejected);
             }
             Command::Trigger { id, flange } => {
                 // A camera on the arm: the flange's pose the PLC wrote with the trigger is
@@ -117,16 +117,17 @@ impl Worker {
                         Ok(f) => Some(f),
                         Err(e) => {
                             tracing::warn!("trigger {id}: {e}; rejected");
-                            self.plc
-                                .with_commands(|c| c.finish(CommandResult::Rejected));
+                            self.answer(CommandResult::Rejected);
                             return;
                         }
                     },
                 };
                 // The last trigger's parts are stale from now on.
+                self.abandon_trigger();
                 self.trigger = TriggerRun {
                     pending: Some((id, seq, self.clock.now())),
                     flange,
+                    from: self.command_from.take(),
                     ..TriggerRun::default()
                 };
                 self.update_trigger(|t| {
@@ -151,7 +152,7 @@ impl Worker {
                     t.pickability = pickability;
                 });
                 self.trigger_fresh = shown.is_some();
-                self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+                self.answer(CommandResult::Ok);
             }
             _ => unreachable!("next_request hands over commands 9-12 only"),
         }
@@ -172,6 +173,7 @@ impl Worker {
                     .find_instances(frame, self.max_instances, self.prefer.as_ref());
             let time_ms = t0.elapsed().as_secs_f64() * 1e3;
             self.alive.end_step();
+            self.command_from = self.trigger.from.take();
             tracing::info!(
                 "trigger {id}: frame {}: {} parts ({} regions, {} refused) in {time_ms:.0} ms",
                 frame.seq,
@@ -186,6 +188,7 @@ impl Worker {
                 frame: (frame.seq, frame.stamp),
                 flange: self.trigger.flange,
                 image: Some((frame.clone(), id)),
+                from: None,
             };
             let (found, first) = (self.trigger.found.len(), self.trigger.found.first());
             let pickability = first.map_or(0.0, |f| f.pickability);
@@ -209,7 +212,7 @@ impl Worker {
                 }
             });
             self.trigger_fresh = found > 0;
-            self.plc.with_commands(|c| c.finish(CommandResult::Ok));
+            self.answer(CommandResult::Ok);
             self.set_busy(false);
         }
         let facts = self.frame_facts(frame);
@@ -235,6 +238,7 @@ impl Worker {
             return;
         }
         tracing::warn!("trigger {id}: no frame from the camera; failed");
+        self.command_from = self.trigger.from.take();
         self.trigger = TriggerRun::default();
         self.update_trigger(|t| {
             *t = TriggerStatus {
@@ -246,8 +250,16 @@ impl Worker {
                 ..TriggerStatus::default()
             }
         });
-        self.plc.with_commands(|c| c.finish(CommandResult::Failed));
+        self.answer(CommandResult::Failed);
         self.set_busy(false);
+    }
+
+    /// A pending trigger replaced before it ran (a new trigger, a mode change, a recipe
+    /// switch) fails for its sender, so that no sender waits for ever.
+    pub(super) fn abandon_trigger(&mut self) {
+        if let Some((k, id)) = self.trigger.from.take() {
+            self.inboxes[k].finish(id, CommandResult::Failed);
+        }
     }
 
     fn update_trigger(&self, f: impl FnOnce(&mut TriggerStatus)) {

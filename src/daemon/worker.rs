@@ -77,8 +77,13 @@ pub(super) struct Worker {
     pub(super) snapshots: usize,
     /// The web page's share (`[web]`; `None`: no web server, nothing recorded).
     pub(super) web: Option<Arc<crate::web::WebShared>>,
-    /// The command being executed came from the web page, with this id.
-    pub(super) web_command: Option<u64>,
+    /// Command sources besides the PLC (the page, OPC UA clients), taken in this order
+    /// after the PLC's.
+    pub(super) inboxes: Vec<Arc<super::inbox::Inbox>>,
+    /// The command being executed came from `inboxes[k]`, with this id (`None`: the PLC's).
+    pub(super) command_from: Option<(usize, u64)>,
+    /// The daemon's counters (`/metrics`, OPC UA).
+    pub(super) metrics: Arc<super::metrics::Metrics>,
     /// `[mqtt]`: results and state changes to the broker.
     pub(super) mqtt: Option<crate::mqtt::Publisher>,
 }
@@ -134,18 +139,22 @@ impl Worker {
     /// The PLC's pending command, or the config's click while waiting for enrollment.
     fn next_request(&mut self, frame: &RgbdFrame) -> (Option<Request>, Option<Command>) {
         let mut cmd = self.plc.with_commands(|c| c.take_pending());
-        if cmd.is_none()
-            && let Some((id, c)) = self.web.as_ref().and_then(|w| w.take_command())
-        {
-            self.web_command = Some(id);
-            cmd = Some(c);
+        self.command_from = None;
+        if cmd.is_none() {
+            for (k, inbox) in self.inboxes.iter().enumerate() {
+                if let Some((id, c)) = inbox.take() {
+                    self.command_from = Some((k, id));
+                    cmd = Some(c);
+                    break;
+                }
+            }
         }
         if let Some(cmd) = cmd {
-            tracing::info!("modbus command {cmd:?}");
+            tracing::info!("command {cmd:?}");
             let request = match cmd {
                 Command::HandEye(cmd) => {
                     let result = self.handeye_command(cmd);
-                    self.plc.with_commands(|c| c.finish(result));
+                    self.answer(result);
                     return (None, None);
                 }
                 Command::Trigger { .. } | Command::Next | Command::Mode(_) => {
@@ -154,12 +163,12 @@ impl Worker {
                 }
                 Command::Recipe { n } => {
                     let result = self.switch_recipe(n);
-                    self.plc.with_commands(|c| c.finish(result));
+                    self.answer(result);
                     return (None, None);
                 }
                 Command::Snapshot => {
                     let result = self.save_snapshot(frame);
-                    self.plc.with_commands(|c| c.finish(result));
+                    self.answer(result);
                     return (None, None);
                 }
                 Command::Reregister => Some(Request::Reregister),
@@ -168,7 +177,7 @@ impl Worker {
                 Command::Enroll { x, y } => {
                     if !frame.intrinsics.contains(x as f64, y as f64) {
                         tracing::warn!(
-                            "modbus command: enroll point ({x}, {y}) is outside the {}×{} image; rejected",
+                            "command: enroll point ({x}, {y}) is outside the {}×{} image; rejected",
                             frame.intrinsics.width,
                             frame.intrinsics.height
                         );
@@ -340,11 +349,12 @@ impl Worker {
         self.set_busy(false);
     }
 
-    /// Tells whoever sent the command being executed (the PLC or the web page) how it ended.
-    fn answer(&mut self, result: CommandResult) {
-        match (self.web_command.take(), &self.web) {
-            (Some(id), Some(web)) => web.finish_command(id, result),
-            _ => self.plc.with_commands(|c| c.finish(result)),
+    /// Tells whoever sent the command being executed (the PLC, the page, an OPC UA client)
+    /// how it ended.
+    pub(super) fn answer(&mut self, result: CommandResult) {
+        match self.command_from.take() {
+            Some((k, id)) => self.inboxes[k].finish(id, result),
+            None => self.plc.with_commands(|c| c.finish(result)),
         }
     }
 
@@ -507,8 +517,8 @@ impl Worker {
             (status_line(&s), s.latency_ms)
         };
         let (line, latency_ms) = line;
+        self.metrics.count_step(step, facts.dropped, latency_ms);
         if let Some(web) = &self.web {
-            web.metrics.count_step(step, facts.dropped, latency_ms);
             web.record(crate::web::Sample {
                 at: facts.now,
                 confidence: step.pose.map(|(_, c)| c as f32),

@@ -101,6 +101,27 @@ pub enum ErrorCode {
     Internal = 40,
 }
 
+impl ErrorCode {
+    /// Lower-case name (OPC UA's `Faults/Error`, logs).
+    pub fn label(self) -> &'static str {
+        match self {
+            ErrorCode::None => "none",
+            ErrorCode::CameraOpen => "camera_open",
+            ErrorCode::CameraStale => "camera_stale",
+            ErrorCode::CameraCorruptFrame => "camera_corrupt_frame",
+            ErrorCode::CameraResolutionChanged => "camera_resolution_changed",
+            ErrorCode::MeshLoad => "mesh_load",
+            ErrorCode::ModelLoad => "model_load",
+            ErrorCode::NotEnrolled => "not_enrolled",
+            ErrorCode::EnrollmentFailed => "enrollment_failed",
+            ErrorCode::ReferenceCorrupt => "reference_corrupt",
+            ErrorCode::SnapshotFailed => "snapshot_failed",
+            ErrorCode::RegistrationFailed => "registration_failed",
+            ErrorCode::Internal => "internal",
+        }
+    }
+}
+
 /// Status bits (register 1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Status {

@@ -33,11 +33,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Clock;
 use crate::daemon::capture::CameraHealth;
+use crate::daemon::inbox::Inbox;
 use crate::daemon::metrics::Metrics;
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
-use crate::plc::registers::{Command, CommandResult, Snapshot};
+use crate::plc::registers::{Command, Snapshot};
 use crate::plc::server::PlcState;
 pub use history::{History, Sample, Second};
 pub use listener::{Bounded, Peer};
@@ -73,15 +74,6 @@ struct Encoded {
     jpeg: Arc<Vec<u8>>,
 }
 
-/// A command from the page and how it ended.
-#[derive(Debug, Default)]
-struct Inbox {
-    pending: Option<(u64, Command)>,
-    next_id: u64,
-    /// The last finished command: id and result.
-    done: Option<(u64, CommandResult)>,
-}
-
 /// What the worker and the web server share.
 pub struct WebShared {
     view: Mutex<Option<Arc<View>>>,
@@ -90,13 +82,12 @@ pub struct WebShared {
     /// The enrolled reference image (the part on white), if any.
     reference: Mutex<Option<Arc<image::RgbImage>>>,
     history: Mutex<History>,
-    inbox: Mutex<Inbox>,
+    /// The page's commands (taken by the worker).
+    pub commands: Arc<Inbox>,
     /// The colour picture of a recent view (with the overlay).
     colour: Mutex<Option<Encoded>>,
     /// The depth picture of a recent view.
     depth: Mutex<Option<Encoded>>,
-    /// The daemon's counters (`/metrics`).
-    pub metrics: Metrics,
     /// Heartbeat value last seen by `/healthz` and when it changed (daemon clock).
     heartbeat_seen: Mutex<Option<(u16, Duration)>>,
 }
@@ -112,10 +103,9 @@ impl Default for WebShared {
             wanted: AtomicBool::new(true),
             reference: Mutex::new(None),
             history: Mutex::new(History::new(HISTORY)),
-            inbox: Mutex::new(Inbox::default()),
+            commands: Arc::default(),
             colour: Mutex::new(None),
             depth: Mutex::new(None),
-            metrics: Metrics::default(),
             heartbeat_seen: Mutex::new(None),
         }
     }
@@ -151,28 +141,6 @@ impl WebShared {
     /// One processed frame for the plots.
     pub fn record(&self, sample: Sample) {
         lock(&self.history).push(sample);
-    }
-
-    /// The page's pending command, taken by the worker.
-    pub fn take_command(&self) -> Option<(u64, Command)> {
-        lock(&self.inbox).pending.take()
-    }
-
-    /// How the page's command `id` ended.
-    pub fn finish_command(&self, id: u64, result: CommandResult) {
-        lock(&self.inbox).done = Some((id, result));
-    }
-
-    /// Queues a command from the page: its id, or `None` while another is pending.
-    fn submit(&self, cmd: Command) -> Option<u64> {
-        let mut inbox = lock(&self.inbox);
-        if inbox.pending.is_some() {
-            return None;
-        }
-        inbox.next_id += 1;
-        let id = inbox.next_id;
-        inbox.pending = Some((id, cmd));
-        Some(id)
     }
 
     /// The latest view's picture in `cache`, made by `encode` once per frame. Several
@@ -250,6 +218,8 @@ pub struct Sources {
     pub clock: Arc<dyn Clock>,
     /// Who may send commands (`[modbus] write_allow`).
     pub write_allow: Arc<Vec<IpAddr>>,
+    /// The daemon's counters (`/metrics`).
+    pub metrics: Arc<Metrics>,
     /// The MQTT client's counters, with `[mqtt]`.
     pub mqtt: Option<Arc<crate::mqtt::MqttCounters>>,
 }
@@ -280,10 +250,7 @@ pub async fn serve(
 type Ctx = AxumState<Sources>;
 
 fn counted(s: &Sources) {
-    s.shared
-        .metrics
-        .web_requests
-        .fetch_add(1, Ordering::Relaxed);
+    s.metrics.web_requests.fetch_add(1, Ordering::Relaxed);
 }
 
 async fn page(AxumState(s): Ctx) -> Response {
@@ -386,32 +353,13 @@ struct CommandJson {
     result: &'static str,
 }
 
-fn result_name(r: CommandResult) -> &'static str {
-    match r {
-        CommandResult::Ok => "ok",
-        CommandResult::Busy => "pending",
-        CommandResult::Rejected => "rejected",
-        CommandResult::Failed => "failed",
-    }
-}
-
 async fn status(AxumState(s): Ctx, ConnectInfo(peer): ConnectInfo<Peer>) -> Response {
     counted(&s);
     let snap = *lock(&s.snapshot);
-    let command = {
-        let inbox = lock(&s.shared.inbox);
-        match (&inbox.pending, inbox.done) {
-            (Some((id, _)), _) => Some(CommandJson {
-                id: *id,
-                result: "pending",
-            }),
-            (None, Some((id, r))) => Some(CommandJson {
-                id,
-                result: result_name(r),
-            }),
-            (None, None) => None,
-        }
-    };
+    let command = s.shared.commands.last().map(|last| CommandJson {
+        id: last.id(),
+        result: last.label(),
+    });
     let history: Vec<Second> = lock(&s.shared.history).seconds().collect();
     let body = StatusJson {
         state: snap.state.label(),
@@ -453,7 +401,7 @@ fn command(s: &Sources, peer: SocketAddr, cmd: Command) -> Response {
         )
             .into_response();
     }
-    match s.shared.submit(cmd) {
+    match s.shared.commands.submit(cmd) {
         Some(id) => {
             tracing::info!(peer = %peer, "web command {id}: {cmd:?}");
             (
@@ -505,10 +453,7 @@ async fn metrics(AxumState(s): Ctx) -> Response {
     counted(&s);
     let snap = *lock(&s.snapshot);
     let health = lock(&s.health).clone();
-    let text = s
-        .shared
-        .metrics
-        .render(&snap, &health, &s.plc, s.mqtt.as_deref());
+    let text = s.metrics.render(&snap, &health, &s.plc, s.mqtt.as_deref());
     (
         [(
             header::CONTENT_TYPE,

@@ -138,6 +138,8 @@ pub struct Daemon {
     pub modbus: std::net::SocketAddr,
     /// Its web address, with `[web] listen`.
     pub web: Option<std::net::SocketAddr>,
+    /// Its OPC UA address, with `[opcua]`.
+    pub opcua: Option<std::net::SocketAddr>,
     /// Cancelling stops it.
     pub stop: tokio_util::sync::CancellationToken,
     /// Its thread (`run`'s result).
@@ -149,19 +151,24 @@ pub fn start_daemon(config: superpose::config::Config, hang: std::time::Duration
     let stop = tokio_util::sync::CancellationToken::new();
     let (modbus_tx, modbus_rx) = std::sync::mpsc::channel();
     let (web_tx, web_rx) = std::sync::mpsc::channel();
+    let (opcua_tx, opcua_rx) = std::sync::mpsc::channel();
     let with_web = config.web.listen.is_some();
+    let with_opcua = config.opcua.is_some();
     let opts = superpose::daemon::RunOptions {
         stop: Some(stop.clone()),
         bound: Some(modbus_tx),
         web_bound: Some(web_tx),
+        opcua_bound: Some(opcua_tx),
         ..Default::default()
     };
     let thread = std::thread::spawn(move || superpose::daemon::run(&config, opts));
     let modbus = modbus_rx.recv_timeout(hang).unwrap();
     let web = with_web.then(|| web_rx.recv_timeout(hang).unwrap());
+    let opcua = with_opcua.then(|| opcua_rx.recv_timeout(hang).unwrap());
     Daemon {
         modbus,
         web,
+        opcua,
         stop,
         thread,
     }
