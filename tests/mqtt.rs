@@ -108,11 +108,7 @@ fn results(messages: &Mutex<Vec<Message>>) -> Vec<(serde_json::Value, Instant)> 
 }
 
 fn wait_until(what: &str, f: impl Fn() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < HANG, "hung waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    common::wait_until(what, HANG, f)
 }
 
 /// The result sequence and frames processed over Modbus.
@@ -124,8 +120,8 @@ fn modbus_counts(rt: &tokio::runtime::Runtime, addr: SocketAddr) -> (u32, u32) {
     })
 }
 
-/// The daemon's config over the still gear: the click, Modbus on a free port, `[mqtt]` to
-/// `port` (prefix `line`, cell `cell-a`, QoS 1, `QUEUE`), and `extra` appended.
+/// The daemon's config over the still gear: the click, `[mqtt]` to `port` (prefix `line`,
+/// cell `cell-a`, QoS 1, `QUEUE`), and `extra` sections added.
 fn config(
     root: &Path,
     ds: &Path,
@@ -134,49 +130,10 @@ fn config(
     port: u16,
     extra: &str,
 ) -> superpose::config::Config {
-    let cfg = root.join("superpose.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            r#"
-[camera]
-source = "sim"
-dataset = "{ds}"
-scene = 1
-realtime = false
-loop = true
-
-[object]
-mesh = "{mesh}"
-units = "mm"
-symmetry = "auto"
-
-[enroll]
-point = [{x}, {y}]
-
-[modbus]
-listen = "127.0.0.1:0"
-
-[mqtt]
-broker = "127.0.0.1:{port}"
-topic_prefix = "line"
-cell_id = "cell-a"
-qos = 1
-queue = {QUEUE}
-
-[state]
-dir = "{state}"
-{extra}
-"#,
-            ds = ds.display(),
-            mesh = mesh.display(),
-            x = click.0,
-            y = click.1,
-            state = root.join("state").display()
-        ),
-    )
-    .unwrap();
-    superpose::config::load(&cfg).unwrap()
+    let mqtt = format!(
+        "[mqtt]\nbroker = \"127.0.0.1:{port}\"\ntopic_prefix = \"line\"\ncell_id = \"cell-a\"\nqos = 1\nqueue = {QUEUE}\n\n{extra}"
+    );
+    common::still_gear_config(root, ds, mesh, Some(click), &mqtt)
 }
 
 #[test]

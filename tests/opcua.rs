@@ -14,7 +14,7 @@ mod common;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use tokio_modbus::prelude::*;
 
@@ -31,54 +31,17 @@ fn config(root: &Path, ds: &Path, mesh: &Path, click: (u32, u32)) -> superpose::
     )
     .unwrap();
     std::fs::set_permissions(&users, std::fs::Permissions::from_mode(0o600)).unwrap();
-    let cfg = root.join("superpose.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            r#"
-[camera]
-source = "sim"
-dataset = "{ds}"
-scene = 1
-realtime = false
-loop = true
-
-[object]
-mesh = "{mesh}"
-units = "mm"
-symmetry = "auto"
-
-[enroll]
-point = [{x}, {y}]
-
-[modbus]
-listen = "127.0.0.1:0"
-
-[opcua]
-listen = "127.0.0.1:0"
-users_file = "opcua-users"
-application_name = "cell-a"
-
-[state]
-dir = "{state}"
-"#,
-            ds = ds.display(),
-            mesh = mesh.display(),
-            x = click.0,
-            y = click.1,
-            state = root.join("state").display(),
-        ),
+    common::still_gear_config(
+        root,
+        ds,
+        mesh,
+        Some(click),
+        "[opcua]\nlisten = \"127.0.0.1:0\"\nusers_file = \"opcua-users\"\napplication_name = \"cell-a\"\n",
     )
-    .unwrap();
-    superpose::config::load(&cfg).unwrap()
 }
 
 fn wait_until(what: &str, f: impl Fn() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < HANG, "hung waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    common::wait_until(what, HANG, f)
 }
 
 /// (pose valid, frames processed) over Modbus.

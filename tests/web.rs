@@ -19,43 +19,14 @@ use tokio_modbus::prelude::*;
 
 const HANG: Duration = Duration::from_secs(300);
 
-/// The daemon's config over `still_gear`'s files, with `[web]` on (and `extra` appended).
-fn config(root: &Path, ds: &Path, mesh: &Path, extra: &str) -> superpose::config::Config {
-    let cfg = root.join("superpose.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            r#"
-[camera]
-source = "sim"
-dataset = "{ds}"
-scene = 1
-realtime = false
-loop = true
-
-[object]
-mesh = "{mesh}"
-units = "mm"
-symmetry = "auto"
-
-[modbus]
-listen = "127.0.0.1:0"
-write_allow = ["127.0.0.1"]
-
-[web]
-listen = "127.0.0.1:0"
-
-[state]
-dir = "{state}"
-{extra}
-"#,
-            ds = ds.display(),
-            mesh = mesh.display(),
-            state = root.join("state").display()
-        ),
-    )
-    .unwrap();
-    superpose::config::load(&cfg).unwrap()
+/// The daemon's config over `still_gear`'s files, with `[web]` on and the click if given.
+fn config(
+    root: &Path,
+    ds: &Path,
+    mesh: &Path,
+    click: Option<(u32, u32)>,
+) -> superpose::config::Config {
+    common::still_gear_config(root, ds, mesh, click, "[web]\nlisten = \"127.0.0.1:0\"\n")
 }
 
 /// Runs the daemon in this process: its Modbus and web addresses, the stop token, the thread.
@@ -80,7 +51,7 @@ fn start(
 fn an_operator_enrolls_the_part_from_the_page_in_a_real_browser() {
     let root = tempfile::tempdir().unwrap();
     let (ds, mesh, click) = common::still_gear(root.path(), 4);
-    let (modbus, web, stop, daemon) = start(config(root.path(), &ds, &mesh, ""));
+    let (modbus, web, stop, daemon) = start(config(root.path(), &ds, &mesh, None));
 
     let screenshot = std::env::var_os("SUPERPOSE_SCREENSHOT")
         .map(PathBuf::from)
@@ -126,8 +97,7 @@ fn hostile_web_clients_slow_neither_the_pipeline_nor_the_plc() {
     use std::io::Write;
     let root = tempfile::tempdir().unwrap();
     let (ds, mesh, click) = common::still_gear(root.path(), 4);
-    let extra = format!("\n[enroll]\npoint = [{}, {}]\n", click.0, click.1);
-    let config = config(root.path(), &ds, &mesh, &extra);
+    let config = config(root.path(), &ds, &mesh, Some(click));
     let max_clients = config.web.max_clients;
     let (modbus, web, stop, daemon) = start(config);
     let mut silent: Vec<std::net::TcpStream> = (0..max_clients + 4)

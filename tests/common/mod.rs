@@ -117,6 +117,65 @@ pub fn still_gear(root: &std::path::Path, seed: u64) -> (PathBuf, PathBuf, (u32,
     (ds, mesh, click)
 }
 
+/// The daemon's config over [`still_gear`]'s files: the scene replayed at the pipeline's
+/// pace and looped, the click (without one the daemon waits for a command), Modbus on a free
+/// port taking commands from 127.0.0.1, the state folder under `root`, and `sections` (whole
+/// TOML sections) added.
+pub fn still_gear_config(
+    root: &std::path::Path,
+    ds: &std::path::Path,
+    mesh: &std::path::Path,
+    click: Option<(u32, u32)>,
+    sections: &str,
+) -> superpose::config::Config {
+    let enroll = click.map_or(String::new(), |(x, y)| {
+        format!("[enroll]\npoint = [{x}, {y}]\n")
+    });
+    let cfg = root.join("superpose.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            r#"
+[camera]
+source = "sim"
+dataset = "{ds}"
+scene = 1
+realtime = false
+loop = true
+
+[object]
+mesh = "{mesh}"
+units = "mm"
+symmetry = "auto"
+
+{enroll}
+[modbus]
+listen = "127.0.0.1:0"
+write_allow = ["127.0.0.1"]
+
+[state]
+dir = "{state}"
+
+{sections}
+"#,
+            ds = ds.display(),
+            mesh = mesh.display(),
+            state = root.join("state").display()
+        ),
+    )
+    .unwrap();
+    superpose::config::load(&cfg).unwrap()
+}
+
+/// Waits until `f` holds, failing the test after `hang` (a hung daemon, not a slow machine).
+pub fn wait_until(what: &str, hang: std::time::Duration, f: impl Fn() -> bool) {
+    let t0 = std::time::Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < hang, "hung waiting for {what}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// The result block's registers 0–38 and 100–115 over Modbus, decoded.
 pub async fn read_registers(
     ctx: &mut tokio_modbus::client::Context,
