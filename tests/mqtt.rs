@@ -43,10 +43,30 @@ impl Drop for Killed {
 
 /// Debian's broker on `port` (localhost, anonymous, nothing kept on disk).
 fn broker(dir: &Path, port: u16) -> Killed {
+    broker_with(dir, port, None)
+}
+
+/// Debian's broker on `port`: anonymous, or only for the one `account` (user, password) in
+/// a password file made by `mosquitto_passwd`.
+fn broker_with(dir: &Path, port: u16, account: Option<(&str, &str)>) -> Killed {
     let conf = dir.join("mosquitto.conf");
+    let access = match account {
+        None => "allow_anonymous true\n".to_string(),
+        Some((user, password)) => {
+            let file = dir.join("passwd");
+            let made = Command::new("mosquitto_passwd")
+                .args(["-b", "-c"])
+                .arg(&file)
+                .args([user, password])
+                .status()
+                .expect("mosquitto_passwd (Debian's mosquitto)");
+            assert!(made.success());
+            format!("allow_anonymous false\npassword_file {}\n", file.display())
+        }
+    };
     std::fs::write(
         &conf,
-        format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+        format!("listener {port} 127.0.0.1\n{access}persistence false\n"),
     )
     .unwrap();
     let child = Command::new("/usr/sbin/mosquitto")
@@ -74,7 +94,20 @@ struct Message {
 
 /// `mosquitto_sub` on every topic under `prefix` (QoS 1); its messages as they arrive.
 fn subscriber(port: u16, prefix: &str) -> (Killed, Arc<Mutex<Vec<Message>>>) {
-    let mut child = Command::new("mosquitto_sub")
+    subscriber_with(port, prefix, None)
+}
+
+/// [`subscriber`] with an account.
+fn subscriber_with(
+    port: u16,
+    prefix: &str,
+    account: Option<(&str, &str)>,
+) -> (Killed, Arc<Mutex<Vec<Message>>>) {
+    let mut cmd = Command::new("mosquitto_sub");
+    if let Some((user, password)) = account {
+        cmd.args(["-u", user, "-P", password]);
+    }
+    let mut child = cmd
         .args(["-h", "127.0.0.1", "-p", &port.to_string()])
         .args(["-t", &format!("{prefix}/#"), "-v", "-q", "1"])
         .stdout(Stdio::piped())
@@ -346,4 +379,54 @@ fn a_triggers_part_is_a_result_on_the_broker() {
     assert!((100.0..2000.0).contains(&z), "{r}");
     stop.cancel();
     daemon.join().unwrap().unwrap();
+}
+
+#[test]
+fn a_broker_with_accounts_takes_the_cells_and_a_wrong_password_never_disturbs_tracking() {
+    use std::os::unix::fs::PermissionsExt;
+    const ACCOUNT: (&str, &str) = ("cell-a", "s3cret-pass");
+    let root = tempfile::tempdir().unwrap();
+    let (ds, mesh, click) = common::still_gear(root.path(), 7);
+    let port = free_port();
+    let broker_dir = root.path().join("broker");
+    std::fs::create_dir_all(&broker_dir).unwrap();
+    let _broker = broker_with(&broker_dir, port, Some(ACCOUNT));
+    let (_sub, messages) = subscriber_with(port, "line", Some(ACCOUNT));
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let password_file = root.path().join("mqtt-password");
+    let account = "username = \"cell-a\"\npassword_file = \"mqtt-password\"\n";
+    for (password, accepted) in [("wrong-pass", false), (ACCOUNT.1, true)] {
+        std::fs::write(&password_file, format!("{password}\n")).unwrap();
+        std::fs::set_permissions(&password_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let config = config(root.path(), &ds, &mesh, click, port, account);
+        assert_eq!(
+            config.mqtt.as_ref().unwrap().credentials,
+            Some(("cell-a".to_string(), password.to_string()))
+        );
+        let common::Daemon {
+            modbus,
+            stop,
+            thread: daemon,
+            ..
+        } = common::start_daemon(config, HANG);
+        if accepted {
+            wait_until("a result through the account", || {
+                !results(&messages).is_empty()
+            });
+        } else {
+            // Refused by the broker: tracking goes on, nothing is published.
+            wait_until("60 poses with the broker refusing", || {
+                modbus_counts(&rt, modbus).0 >= 60
+            });
+            assert!(
+                results(&messages).is_empty(),
+                "published with a wrong password"
+            );
+        }
+        stop.cancel();
+        daemon.join().unwrap().unwrap();
+    }
 }

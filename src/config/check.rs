@@ -79,6 +79,23 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// The text of a file that holds a secret (passwords), relative paths resolved; refused
+    /// when others than its owner may read it (as ssh refuses such a key).
+    pub(super) fn secret(&self, section: &str, key: &str, p: &Path) -> Result<String, ConfigError> {
+        use std::os::unix::fs::PermissionsExt;
+        let path = self.resolve(p);
+        let shown = path.display();
+        let fail = |reason: String| self.err(section, key, reason);
+        let meta = std::fs::metadata(&path).map_err(|e| fail(format!("{shown}: {e}")))?;
+        let mode = meta.permissions().mode() & 0o777;
+        if mode & 0o077 != 0 {
+            return Err(fail(format!(
+                "{shown} holds passwords and is readable by others (mode {mode:03o}): chmod 600 it"
+            )));
+        }
+        std::fs::read_to_string(&path).map_err(|e| fail(format!("{shown}: {e}")))
+    }
+
     /// A finite number within `lo..=hi`.
     pub(super) fn in_range(
         &self,

@@ -23,6 +23,8 @@ pub struct MqttConfig {
     pub queue: usize,
     /// MQTT keep-alive.
     pub keep_alive: Duration,
+    /// The broker account: user name and password (from `password_file`, its first line).
+    pub credentials: Option<(String, String)>,
 }
 
 /// Default of `queue`: 10 s of results at 30 fps.
@@ -77,6 +79,35 @@ pub(super) fn check(ck: &Checker, m: &Option<RawMqtt>) -> Result<Option<MqttConf
         1.0,
         3600.0,
     )?;
+    let credentials = match (&m.username, &m.password_file) {
+        (None, None) => None,
+        (None, Some(_)) => {
+            return Err(ck.err(S, "password_file", "needs username (the broker account)"));
+        }
+        (Some(u), _) if u.is_empty() || u.contains(char::is_whitespace) => {
+            return Err(ck.err(S, "username", format!("{u:?} is not a user name")));
+        }
+        (Some(u), None) => Some((u.clone(), String::new())),
+        (Some(u), Some(f)) => {
+            let text = ck.secret(S, "password_file", f)?;
+            let password = text
+                .lines()
+                .next()
+                .unwrap_or_default()
+                .trim_end_matches('\r');
+            if password.is_empty() {
+                return Err(ck.err(
+                    S,
+                    "password_file",
+                    format!(
+                        "{}: the first line (the password) is empty",
+                        ck.resolve(f).display()
+                    ),
+                ));
+            }
+            Some((u.clone(), password.to_string()))
+        }
+    };
     Ok(Some(MqttConfig {
         host,
         port,
@@ -85,5 +116,6 @@ pub(super) fn check(ck: &Checker, m: &Option<RawMqtt>) -> Result<Option<MqttConf
         qos,
         queue,
         keep_alive: Duration::from_secs_f64(keep_alive),
+        credentials,
     }))
 }

@@ -72,8 +72,8 @@ pub(super) fn check(
     }
     let users = match &o.users_file {
         Some(f) => {
-            let path = ck.resolve(f);
-            read_users(&path).map_err(|reason| ck.err(S, "users_file", reason))?
+            let text = ck.secret(S, "users_file", f)?;
+            parse_users(&ck.resolve(f), &text).map_err(|reason| ck.err(S, "users_file", reason))?
         }
         None => Vec::new(),
     };
@@ -99,21 +99,9 @@ pub(super) fn check(
     }))
 }
 
-/// `NAME:PASSWORD` per line (`#` comments, blank lines); the file must not be readable by
-/// others than its owner (as ssh wants of a key).
-fn read_users(path: &Path) -> Result<Vec<(String, String)>, String> {
+/// `NAME:PASSWORD` per line (`#` comments, blank lines) of the file `path`.
+fn parse_users(path: &Path, text: &str) -> Result<Vec<(String, String)>, String> {
     let shown = path.display();
-    let meta = std::fs::metadata(path).map_err(|e| format!("{shown}: {e}"))?;
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let mode = meta.permissions().mode() & 0o777;
-        if mode & 0o077 != 0 {
-            return Err(format!(
-                "{shown} holds passwords and is readable by others (mode {mode:03o}): chmod 600 it"
-            ));
-        }
-    }
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{shown}: {e}"))?;
     let mut users: Vec<(String, String)> = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim_end_matches('\r');
@@ -152,46 +140,28 @@ fn read_users(path: &Path) -> Result<Vec<(String, String)>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::os::unix::fs::PermissionsExt;
 
-    fn users_file(text: &str, mode: u32) -> (tempfile::TempDir, PathBuf) {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let path = dir.path().join("users");
-        std::fs::write(&path, text).expect("write");
-        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).expect("chmod");
-        (dir, path)
+    fn users(text: &str) -> Result<Vec<(String, String)>, String> {
+        parse_users(Path::new("/etc/superpose/users"), text)
     }
 
     #[test]
     fn users_are_read_and_bad_lines_are_named() {
-        let (_d, p) = users_file(
-            "# the MES\nmes:correct horse\n\nscada:battery-staple\n",
-            0o600,
-        );
         assert_eq!(
-            read_users(&p).expect("good file"),
+            users("# the MES\nmes:correct horse\n\nscada:battery-staple\n").expect("good file"),
             vec![
                 ("mes".to_string(), "correct horse".to_string()),
                 ("scada".to_string(), "battery-staple".to_string())
             ]
         );
-        let (_d, p) = users_file("mes correct horse\n", 0o600);
-        let e = read_users(&p).expect_err("no colon");
-        assert!(e.ends_with("users:1: expected NAME:PASSWORD"), "{e}");
-        let (_d, p) = users_file("mes:short\n", 0o600);
+        let e = users("mes correct horse\n").expect_err("no colon");
+        assert_eq!(e, "/etc/superpose/users:1: expected NAME:PASSWORD");
         assert!(
-            read_users(&p)
+            users("mes:short\n")
                 .expect_err("short")
                 .contains("shorter than 8")
         );
-        let (_d, p) = users_file("mes:long enough\nmes:long enough\n", 0o600);
-        assert!(read_users(&p).expect_err("twice").contains("users:2"));
-    }
-
-    #[test]
-    fn a_users_file_others_can_read_is_refused() {
-        let (_d, p) = users_file("mes:correct horse\n", 0o644);
-        let e = read_users(&p).expect_err("world-readable");
-        assert!(e.contains("mode 644") && e.contains("chmod 600"), "{e}");
+        let e = users("mes:long enough\nmes:long enough\n").expect_err("twice");
+        assert!(e.contains("users:2"), "{e}");
     }
 }

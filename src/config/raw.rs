@@ -337,6 +337,10 @@ pub struct RawMqtt {
     pub queue: Option<usize>,
     /// Keep-alive, seconds.
     pub keep_alive_s: Option<f64>,
+    /// The broker account's user name.
+    pub username: Option<String>,
+    /// A file holding its password (chmod 600).
+    pub password_file: Option<PathBuf>,
 }
 
 /// `[state]`.

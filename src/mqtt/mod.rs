@@ -148,6 +148,9 @@ pub fn start(
             QoS::AtLeastOnce,
             true,
         ));
+    if let Some((user, password)) = &config.credentials {
+        options.set_credentials(user.as_str(), password.as_str());
+    }
     let (client, connection) = Client::new(options, CHANNEL);
     let counters = Arc::new(MqttCounters::default());
     let outbox = Arc::new(Mutex::new(Outbox {
@@ -259,6 +262,12 @@ fn drive(
 fn describe(e: &ConnectionError) -> String {
     match e {
         ConnectionError::Io(io) => format!("cannot connect: {io}"),
+        ConnectionError::ConnectionRefused(
+            code @ (rumqttc::ConnectReturnCode::BadUserNamePassword
+            | rumqttc::ConnectReturnCode::NotAuthorized),
+        ) => format!(
+            "the broker refused the account ({code:?}): check [mqtt] username and password_file"
+        ),
         other => other.to_string(),
     }
 }
