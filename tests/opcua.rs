@@ -182,6 +182,19 @@ fn an_opcua_client_browses_reads_and_commands_within_the_security_defaults() {
         "one part, no recipe 7: {r}"
     );
     assert_eq!(r["enroll_bad_argument"], "BadInvalidArgument", "{r}");
+    // A trigger over OPC UA: answered once it ran, the part found (outcome 1).
+    assert_eq!(r["trigger_mode"], "ok", "{r}");
+    let t = &r["trigger"];
+    assert_eq!(t["result"], "ok", "{r}");
+    assert_eq!(
+        (t["Done"].as_bool(), t["Id"].as_u64()),
+        (Some(true), Some(5)),
+        "{r}"
+    );
+    assert_eq!(t["Outcome"], 1, "{r}");
+    assert!(t["Found"].as_u64().unwrap() >= 1, "{r}");
+    assert_eq!(t["state"], "trigger", "{r}");
+    assert_eq!(r["continuous_mode"], "ok", "{r}");
     assert_eq!(r["valid_after"], true, "{r}");
     println!(
         "opcua: re-register answered in {} s",

@@ -452,7 +452,7 @@ fn methods() -> Vec<MethodSpec> {
 }
 
 /// The objects under the appliance's: name and parent.
-const OBJECTS: [(&str, &str); 8] = [
+const OBJECTS: [(&str, &str); 9] = [
     ("Identification", "Superpose"),
     ("VisionStateMachine", "Superpose"),
     ("RecipeManagement", "Superpose"),
@@ -461,17 +461,14 @@ const OBJECTS: [(&str, &str); 8] = [
     ("Faults", "Superpose"),
     ("Statistics", "Superpose"),
     ("Trigger", "Superpose"),
+    ("Commands", "Superpose"),
 ];
 
 /// A node id of the namespace: the object's path, `.`-separated (`Superpose.Faults.Error`).
 fn path_of(name: &str) -> String {
     let mut path = vec![name];
     let mut at = name;
-    while let Some((_, parent)) = OBJECTS
-        .iter()
-        .chain(std::iter::once(&("Commands", "Superpose")))
-        .find(|(n, _)| *n == at)
-    {
+    while let Some((_, parent)) = OBJECTS.iter().find(|(n, _)| *n == at) {
         path.push(parent);
         at = parent;
     }
@@ -489,11 +486,8 @@ pub(super) fn build(manager: &Arc<SimpleNodeManager>, ns: u16, sources: &Sources
     ObjectBuilder::new(&root, qn("Superpose"), "Superpose")
         .organized_by(ObjectId::ObjectsFolder)
         .insert(&mut *sp);
-    for (name, parent) in OBJECTS
-        .iter()
-        .chain(std::iter::once(&("Commands", "Superpose")))
-    {
-        ObjectBuilder::new(&id(&path_of(name)), qn(name), *name)
+    for (name, parent) in OBJECTS {
+        ObjectBuilder::new(&id(&path_of(name)), qn(name), name)
             .component_of(id(&path_of(parent)))
             .insert(&mut *sp);
     }
@@ -586,7 +580,7 @@ mod tests {
 
     #[test]
     fn every_variable_and_method_has_a_known_parent() {
-        let known = |p: &str| OBJECTS.iter().any(|(n, _)| *n == p) || p == "Commands";
+        let known = |p: &str| OBJECTS.iter().any(|(n, _)| *n == p);
         for (parent, name, _, _) in variables() {
             assert!(known(parent), "{name}: parent {parent}");
         }

@@ -212,6 +212,18 @@ async def main() -> None:
             report["enroll_bad_argument"] = "accepted"
         except ua.UaStatusCodeError as e:
             report["enroll_bad_argument"] = type(e).__name__
+        # Trigger mode: a trigger is answered when it has run on a frame after it.
+        cid = await cmds.call_method(f"{ns}:SetTriggerMode", True)
+        report["trigger_mode"] = await wait_command(root, ns, cid)
+        cid = await cmds.call_method(f"{ns}:Trigger", ua.Variant(5, ua.VariantType.UInt16))
+        report["trigger"] = {"result": await wait_command(root, ns, cid)}
+        for name in ["Done", "Id", "Outcome", "Found"]:
+            report["trigger"][name] = await (await child(root, ns, f"Trigger/{name}")).read_value()
+        report["trigger"]["state"] = await (
+            await child(root, ns, "VisionStateMachine/PipelineState")
+        ).read_value()
+        cid = await cmds.call_method(f"{ns}:SetTriggerMode", False)
+        report["continuous_mode"] = await wait_command(root, ns, cid)
         # Tracking again after the re-registration: a valid pose.
         valid = await child(root, ns, "ResultManagement/LatestResult/IsValid")
         end = time.monotonic() + 20
