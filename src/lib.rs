@@ -22,7 +22,8 @@
 //!   register map and server.
 //! - [`robot`]: the robot cell — poses in the robot's base frame, rotation conventions.
 //! - At the top: [`assemble`] (the composition root), [`daemon`] (`superpose run`), [`web`]
-//!   (its operator page and metrics), [`mqtt`] (results to a broker) and [`eval`];
+//!   (its operator page and metrics), [`mqtt`] (results to a broker), [`opcua`] (the OPC UA
+//!   server for a line's MES) and [`eval`];
 //!   [`overlay`] draws poses for the page and eval.
 //!
 //! ```
