@@ -15,12 +15,11 @@ use crate::geometry::PoseCo;
 /// reference's manifest). The one home of this conversion.
 pub fn pose_to_bop(pose: &PoseCo) -> ([f64; 9], [f64; 3]) {
     let r = pose.rotation_matrix();
-    let t = pose.translation() * 1000.0;
     let mut rows = [0.0; 9];
     for (k, v) in rows.iter_mut().enumerate() {
         *v = r[(k / 3, k % 3)];
     }
-    (rows, [t.x, t.y, t.z])
+    (rows, pose.position_mm())
 }
 
 /// The pose (metres) of a BOP row-major rotation and a translation in millimetres; the

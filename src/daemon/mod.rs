@@ -251,12 +251,7 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     inboxes.extend(web.as_ref().map(|w| w.commands.clone()));
     let web_thread = match (web_listen, &web) {
         (Some(addr), Some(shared)) => {
-            let listener = std::net::TcpListener::bind(addr)
-                .and_then(|l| l.set_nonblocking(true).map(|()| l))
-                .map_err(|e| DaemonError::Runtime(format!("web: cannot listen on {addr}: {e}")))?;
-            let bound = listener
-                .local_addr()
-                .map_err(|e| DaemonError::Runtime(format!("web: {e}")))?;
+            let (listener, bound) = bind("web", addr)?;
             tracing::info!("web: the operator's page on http://{bound}/ (metrics on /metrics)");
             if let Some(tx) = opts.web_bound.take() {
                 let _ = tx.send(bound);
@@ -471,13 +466,7 @@ fn start_opcua(
     stop: CancellationToken,
     bound_tx: Option<std::sync::mpsc::Sender<SocketAddr>>,
 ) -> Result<std::thread::JoinHandle<()>, DaemonError> {
-    let listen = config.listen;
-    let listener = std::net::TcpListener::bind(listen)
-        .and_then(|l| l.set_nonblocking(true).map(|()| l))
-        .map_err(|e| DaemonError::Runtime(format!("opcua: cannot listen on {listen}: {e}")))?;
-    let bound = listener
-        .local_addr()
-        .map_err(|e| DaemonError::Runtime(format!("opcua: {e}")))?;
+    let (listener, bound) = bind("opcua", config.listen)?;
     let (tx, rx) = std::sync::mpsc::channel();
     let settings = config.clone();
     let thread = spawn("opcua", move || {
@@ -510,6 +499,18 @@ fn start_opcua(
             "opcua: the server thread ended".into(),
         )),
     }
+}
+
+/// A non-blocking listener on `addr` for a server's own runtime, and the address it got
+/// (port 0: a free one); `what` names the server in the error.
+fn bind(what: &str, addr: SocketAddr) -> Result<(std::net::TcpListener, SocketAddr), DaemonError> {
+    let listener = std::net::TcpListener::bind(addr)
+        .and_then(|l| l.set_nonblocking(true).map(|()| l))
+        .map_err(|e| DaemonError::Runtime(format!("{what}: cannot listen on {addr}: {e}")))?;
+    let bound = listener
+        .local_addr()
+        .map_err(|e| DaemonError::Runtime(format!("{what}: {e}")))?;
+    Ok((listener, bound))
 }
 
 /// A named thread.

@@ -55,8 +55,7 @@ impl Worker {
         self.recipe = to;
         self.reregister_pending = true;
         self.last_enroll_try = None;
-        self.abandon_trigger();
-        self.trigger = Default::default();
+        self.replace_trigger(Default::default());
         self.show_reference();
         tracing::info!("recipe {n} ({}) in use", self.recipes[to].name);
         let mut s = self.snapshot.lock().unwrap_or_else(|p| p.into_inner());

@@ -86,8 +86,7 @@ impl Worker {
                     tracing::info!("command: {mode:?} mode");
                 }
                 self.mode = mode;
-                self.abandon_trigger();
-                self.trigger = TriggerRun::default();
+                self.replace_trigger(TriggerRun::default());
                 // Tracking resumes from a fresh registration.
                 self.reregister_pending |= mode == Mode::Continuous;
                 self.update_trigger(|t| {
@@ -123,13 +122,13 @@ impl Worker {
                     },
                 };
                 // The last trigger's parts are stale from now on.
-                self.abandon_trigger();
-                self.trigger = TriggerRun {
+                let from = self.command_from.take();
+                self.replace_trigger(TriggerRun {
                     pending: Some((id, seq, self.clock.now())),
                     flange,
-                    from: self.command_from.take(),
+                    from,
                     ..TriggerRun::default()
-                };
+                });
                 self.update_trigger(|t| {
                     t.ready = false;
                     t.busy = true;
@@ -181,15 +180,16 @@ impl Worker {
                 result.regions,
                 result.refused
             );
-            self.trigger = TriggerRun {
+            let flange = self.trigger.flange;
+            self.replace_trigger(TriggerRun {
                 pending: None,
                 shown: (!result.found.is_empty()).then_some(0),
                 found: result.found,
                 frame: (frame.seq, frame.stamp),
-                flange: self.trigger.flange,
+                flange,
                 image: Some((frame.clone(), id)),
                 from: None,
-            };
+            });
             let (found, first) = (self.trigger.found.len(), self.trigger.found.first());
             let pickability = first.map_or(0.0, |f| f.pickability);
             self.update_trigger(|t| {
@@ -239,7 +239,7 @@ impl Worker {
         }
         tracing::warn!("trigger {id}: no frame from the camera; failed");
         self.command_from = self.trigger.from.take();
-        self.trigger = TriggerRun::default();
+        self.replace_trigger(TriggerRun::default());
         self.update_trigger(|t| {
             *t = TriggerStatus {
                 mode: true,
@@ -254,10 +254,12 @@ impl Worker {
         self.set_busy(false);
     }
 
-    /// A pending trigger replaced before it ran (a new trigger, a mode change, a recipe
-    /// switch) fails for its sender, so that no sender waits for ever.
-    pub(super) fn abandon_trigger(&mut self) {
-        if let Some((k, id)) = self.trigger.from.take() {
+    /// Puts `run` in place of the trigger run. A pending trigger replaced before it ran (a
+    /// new trigger, a mode change, a recipe switch) fails for its sender, so that no sender
+    /// waits for ever; one that ran or timed out has been answered and its sender taken.
+    pub(super) fn replace_trigger(&mut self, run: TriggerRun) {
+        let old = std::mem::replace(&mut self.trigger, run);
+        if let Some((k, id)) = old.from {
             self.inboxes[k].finish(id, CommandResult::Failed);
         }
     }

@@ -166,6 +166,18 @@ impl<A: Frame, B: Frame> Pose<A, B> {
         self.iso.translation.vector
     }
 
+    /// The translation in millimetres, as the PLC, the broker and OPC UA are given it.
+    pub fn position_mm(&self) -> [f64; 3] {
+        let t = self.translation() * 1000.0;
+        [t.x, t.y, t.z]
+    }
+
+    /// The rotation as a unit quaternion `[w, x, y, z]`.
+    pub fn quaternion_wxyz(&self) -> [f64; 4] {
+        let q = self.rotation();
+        [q.w, q.i, q.j, q.k]
+    }
+
     /// The inverse transform, from `A` to `B`.
     pub fn inverse(&self) -> Pose<B, A> {
         Pose::from_isometry(self.iso.inverse())

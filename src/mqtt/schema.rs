@@ -33,16 +33,16 @@ pub struct PoseJson {
 fn pose_json<A: crate::geometry::pose::Frame, B: crate::geometry::pose::Frame>(
     p: &crate::geometry::Pose<A, B>,
 ) -> PoseJson {
-    let t = p.translation() * 1000.0;
-    let q = p.rotation();
+    let [x_mm, y_mm, z_mm] = p.position_mm();
+    let [qw, qx, qy, qz] = p.quaternion_wxyz();
     PoseJson {
-        x_mm: t.x,
-        y_mm: t.y,
-        z_mm: t.z,
-        qw: q.w,
-        qx: q.i,
-        qy: q.j,
-        qz: q.k,
+        x_mm,
+        y_mm,
+        z_mm,
+        qw,
+        qx,
+        qy,
+        qz,
     }
 }
 

@@ -31,7 +31,6 @@ use opcua::types::{
 
 use super::Sources;
 use crate::config::Mode;
-use crate::geometry::pose::{Frame, Pose};
 use crate::plc::registers::{Command, Snapshot, State};
 
 /// A variable's value from the sources.
@@ -62,16 +61,6 @@ fn vdma_state(s: &Snapshot) -> &'static str {
         | State::LostMemory
         | State::Trigger => "Operational",
     }
-}
-
-fn position_mm<A: Frame, B: Frame>(p: &Pose<A, B>) -> Vec<f64> {
-    let t = p.translation() * 1000.0;
-    vec![t.x, t.y, t.z]
-}
-
-fn quaternion<A: Frame, B: Frame>(p: &Pose<A, B>) -> Vec<f64> {
-    let q = p.rotation();
-    vec![q.w, q.i, q.j, q.k]
 }
 
 /// A pose variable: the last good pose, `Good` while the valid bit is set, `Uncertain
@@ -223,7 +212,7 @@ fn variables() -> Vec<(&'static str, &'static str, Variant, Getter)> {
             vec3(),
             g(|s| {
                 let s = snap(s);
-                pose_value(&s, s.pose.as_ref().map(position_mm))
+                pose_value(&s, s.pose.map(|p| p.position_mm().to_vec()))
             }),
         ),
         (
@@ -232,7 +221,7 @@ fn variables() -> Vec<(&'static str, &'static str, Variant, Getter)> {
             vec4(),
             g(|s| {
                 let s = snap(s);
-                pose_value(&s, s.pose.as_ref().map(quaternion))
+                pose_value(&s, s.pose.map(|p| p.quaternion_wxyz().to_vec()))
             }),
         ),
         (
@@ -254,7 +243,7 @@ fn variables() -> Vec<(&'static str, &'static str, Variant, Getter)> {
             vec3(),
             g(|s| {
                 let s = snap(s);
-                pose_value(&s, base_pose(&s).as_ref().map(position_mm))
+                pose_value(&s, base_pose(&s).map(|p| p.position_mm().to_vec()))
             }),
         ),
         (
@@ -263,7 +252,7 @@ fn variables() -> Vec<(&'static str, &'static str, Variant, Getter)> {
             vec4(),
             g(|s| {
                 let s = snap(s);
-                pose_value(&s, base_pose(&s).as_ref().map(quaternion))
+                pose_value(&s, base_pose(&s).map(|p| p.quaternion_wxyz().to_vec()))
             }),
         ),
         (

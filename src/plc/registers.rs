@@ -311,12 +311,10 @@ fn units_i32(v: f64, per_unit: f64) -> i32 {
 /// The pose in register units: x, y, z (mm), quaternion w, x, y, z, and rx, ry, rz (degrees,
 /// Z-Y-X intrinsic: `R = Rz(rz) · Ry(ry) · Rx(rx)`).
 pub fn pose_fields(pose: &PoseCo) -> ([f64; 3], [f64; 4], [f64; 3]) {
-    let t = pose.translation() * 1000.0;
-    let q = pose.rotation();
-    let (roll, pitch, yaw) = so3::euler_zyx(&q);
+    let (roll, pitch, yaw) = so3::euler_zyx(&pose.rotation());
     (
-        [t.x, t.y, t.z],
-        [q.w, q.i, q.j, q.k],
+        pose.position_mm(),
+        pose.quaternion_wxyz(),
         [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
     )
 }
