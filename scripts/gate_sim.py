@@ -4,13 +4,13 @@
 refuse and which wrong or off ones it would let through, by scenario. A first-order picture
 for choosing thresholds (a refusal also changes what the pipeline does next, which only a
 real run shows). Usage: scripts/gate_sim.py [--register k=v,..] [--track k=v,..] REPORT.json...
-(keys: min_rim, max_free, min_cov, min_iou, max_ratio, max_spill, max_spill_standing, max_front)"""
+(keys: min_rim, max_free, min_cov, min_iou, max_ratio, max_spill, max_spill_standing, max_seamless, max_front)"""
 import json
 import sys
 from collections import Counter
 
-REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_ratio=1.15, max_spill=0.6, max_spill_standing=0.45, max_front=0.3)
-TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_ratio=float("inf"), max_spill=0.72, max_spill_standing=0.45, max_front=1.0)
+REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_ratio=1.15, max_spill=0.6, max_spill_standing=0.45, max_seamless=0.15, max_front=0.3)
+TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_ratio=float("inf"), max_spill=0.72, max_spill_standing=0.45, max_seamless=1.0, max_front=1.0)
 
 
 def refusal(e, t, segmented=True):
@@ -36,6 +36,9 @@ def refusal(e, t, segmented=True):
     standing = e.get("standing", e["ring_on_support"] > 0)
     if spill > (min(t["max_spill"], t["max_spill_standing"]) if standing else t["max_spill"]):
         return "spill"
+    # Evidence from before the colour edges: no seamless count.
+    if e.get("ring_seamless", 0) / max(1, e["ring"]) > t["max_seamless"]:
+        return "seamless"
     return None
 
 

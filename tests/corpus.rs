@@ -108,12 +108,12 @@ fn reference_in_clutter(p: GearParams, seed: u64) -> eval::Report {
 /// The 80-tooth 4 mm gear of the corpus (41 mm) in clutter, on a seed nobody tuned on (305):
 /// the reference's search registers the touching 9 % larger look-alike, 24–26 mm off. With
 /// `max_spill` 0.72 for registrations: 5 wrong poses here (registrations spilling 0.61–0.66);
-/// with 0.6 (right registrations spill at most 0.57 on five corpora): 1 wrong left, a
-/// registration spilling 0.53 with mask IoU 0.74 (`out/corpus_o1`, the same case in click
-/// mode) — inside the right registrations' range of both. Opt-in until a check separates it:
-/// `cargo test --release --test corpus -- --ignored`.
+/// with 0.6: 1 wrong, a registration spilling 0.53 with mask IoU 0.74, inside the right
+/// registrations' range of both (depth cannot tell the look-alike's face from the thin gear's
+/// table). The colour can: 21.5 % of its ring spills with no colour edge at the outline, right
+/// registrations at most 11 % (`max_seamless` 0.15). Measured: 15 of 45 frames with a pose,
+/// ADD-S 0.333, 0 wrong.
 #[test]
-#[ignore = "issue 12: one wrong pose left (a registration on the larger look-alike, spill 0.53, IoU 0.74)"]
 fn a_thin_gears_larger_look_alike_is_not_registered() {
     let r = reference_in_clutter(GearParams::new(80, 0.0005, 0.004, 0.006), 305);
     assert_eq!(r.wrong_pose_frames, 0);

@@ -1,9 +1,11 @@
 //! The evidence a pose has in a frame, over the pose's expected silhouette: what the measured
 //! depth says about each rendered pixel (confirmed, seen through = free space violated, in
 //! front = an occluder or a pose sunk behind a surface, or no measurement), the same on the
-//! silhouette's rim (where a pose on a smaller look-alike overhangs), and the agreement of the
-//! pose's visible silhouette with the segmenter's mask (a larger look-alike's mask overflows
-//! it). The pipeline verifies every pose with it before publishing (`pipeline/verify.rs`,
+//! silhouette's rim (where a pose on a smaller look-alike overhangs), the ring just outside it
+//! (where a larger look-alike's surface goes on) and whether the colour image has an edge at
+//! the outline there (depth alone cannot tell a thin part's table from a look-alike's face),
+//! and the agreement of the pose's visible silhouette with the segmenter's mask (a larger
+//! look-alike's mask overflows it). The pipeline verifies every pose with it before publishing (`pipeline/verify.rs`,
 //! with the `verify_register` and `verify_track` thresholds of `pipeline::Settings`).
 
 use serde::Serialize;
@@ -32,6 +34,10 @@ const DEEP_SHARE: usize = 20;
 /// 4 mm up (a thin gear) is told from the table; noisy depth widens the band until the check
 /// gives up (an 80-tooth gear in `noise` lost 40–75 points of ADD-S with a 2.4 mm floor).
 const TABLE_BAND_M: f32 = 0.001;
+
+/// The least colour difference across the outline for a colour edge: the sum of the three
+/// channels' differences between the mean colours of two pixels on either side (8-bit).
+const EDGE_CONTRAST: i32 = 36;
 
 /// Counts over the rendered silhouette of a pose.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -67,6 +73,16 @@ pub struct Evidence {
     /// pixels on that plane were taken out of the spill: what spills is the part's own
     /// surface going on (judged by [`Thresholds::max_spill_standing`]).
     pub standing: bool,
+    /// Rim pixels with nothing measured in front of them (not occluded).
+    pub rim_open: usize,
+    /// Of those, the ones where the colour image has an edge across the outline (within a
+    /// pixel of it): a pose whose outline lies inside a larger look-alike's face, which depth
+    /// alone cannot tell from a thin part's table, has hardly any.
+    pub rim_edge: usize,
+    /// Ring pixels in `ring_spill` next to no rim pixel on a colour edge: the part goes on
+    /// there in depth and in colour, as a pose on a larger look-alike's face does. A thin
+    /// part's true pose spills where its side wall meets the table, across a colour edge.
+    pub ring_seamless: usize,
     /// IoU of the visible silhouette (rendered, minus the pixels in front) with the mask.
     pub mask_iou: Option<f64>,
     /// The mask's area over the visible silhouette's.
@@ -97,6 +113,16 @@ impl Evidence {
     /// Of the rim pixels with an opinion, the fraction confirmed.
     pub fn rim_agreement(&self) -> f64 {
         self.rim_support as f64 / (self.rim_support + self.rim_behind).max(1) as f64
+    }
+
+    /// Of the ring pixels, the fraction where the part goes on in depth and in colour.
+    pub fn seamless_spill(&self) -> f64 {
+        self.ring_seamless as f64 / self.ring.max(1) as f64
+    }
+
+    /// Of the rim pixels not occluded, the fraction on a colour edge.
+    pub fn edge_agreement(&self) -> f64 {
+        self.rim_edge as f64 / self.rim_open.max(1) as f64
     }
 }
 
@@ -137,6 +163,8 @@ pub fn evidence_in(
     // the tolerance): where a thin part's face could be the table under it.
     let mut deep = Vec::new();
     let at = |i: i64, j: i64| (j * w.side + i) as usize;
+    // The rim pixels on a colour edge.
+    let mut edged = vec![false; w.depth.len()];
     // The outline's two sides: a pixel with a 4-neighbour across it. (The layer next in
     // would be spared a real sensor's flying pixels at depth edges, but a look-alike 8 %
     // smaller than the part overhangs by only 1–2 pixels at 0.45 m: on the corpus its rim
@@ -173,6 +201,13 @@ pub fn evidence_in(
                 }
                 Some(_) => e.front += 1,
                 None => {}
+            }
+            if rim && !in_front {
+                e.rim_open += 1;
+                if colour_edge(&frame.color, w, i, j) {
+                    e.rim_edge += 1;
+                    edged[at(i, j)] = true;
+                }
             }
             if !in_front {
                 visible += 1;
@@ -221,7 +256,10 @@ pub fn evidence_in(
             if let Some(zo) = frame.depth.get(x as u32, y as u32) {
                 e.ring += 1;
                 if (zo - zr).abs() <= spill_tol {
-                    spilled.push((x, y, zo));
+                    let seamless = [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
+                        .into_iter()
+                        .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)]);
+                    spilled.push((x, y, zo, seamless));
                 }
             }
         }
@@ -232,11 +270,14 @@ pub fn evidence_in(
         standing_on(frame, w, spill_tol)
     };
     e.standing = support.is_some();
-    for (x, y, zo) in spilled {
+    for (x, y, zo, seamless) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();
         match support {
             Some((plane, band)) if plane.distance(&q).abs() <= band => e.ring_on_support += 1,
-            _ => e.ring_spill += 1,
+            _ => {
+                e.ring_spill += 1;
+                e.ring_seamless += usize::from(seamless);
+            }
         }
     }
     if let Some(m) = mask {
@@ -245,6 +286,48 @@ pub fn evidence_in(
         e.mask_ratio = Some(area as f64 / visible.max(1) as f64);
     }
     e
+}
+
+/// Whether the colour image has an edge across the outline at the rim pixel `(i, j)` of `w`:
+/// along a 4-neighbour direction that leaves the silhouette, the mean colour of two pixels
+/// differs from the next two's by [`EDGE_CONTRAST`] (the sum over the channels), split at the
+/// rendered outline or a pixel inside it. Means of two damp the colour noise and take an edge
+/// a pixel off either way at half its contrast (a sensor's depth-to-colour registration moves
+/// the pose by a pixel or two). An edge two or more pixels outside does not count: that is
+/// where a 9 % larger look-alike's outline lies around a pose on its face.
+fn colour_edge(color: &image::RgbImage, w: &Window, i: i64, j: i64) -> bool {
+    let (width, height) = (color.width() as i64, color.height() as i64);
+    let on_part = |a: i64, b: i64| w.depth_at(w.x0 + a, w.y0 + b) > 0.0;
+    let pixel = |a: i64, b: i64| {
+        let (x, y) = (w.x0 + a, w.y0 + b);
+        (x >= 0 && y >= 0 && x < width && y < height).then(|| color.get_pixel(x as u32, y as u32).0)
+    };
+    [(-1, 0), (1, 0), (0, -1), (0, 1)]
+        .into_iter()
+        .filter(|&(di, dj)| !on_part(i + di, j + dj))
+        .any(|(di, dj)| {
+            // The profile from 2 pixels inside to 2 outside; the rim pixel at index 2.
+            let mut profile = [[0i32; 3]; 5];
+            for (n, p) in profile.iter_mut().enumerate() {
+                let k = n as i64 - 2;
+                match pixel(i + di * k, j + dj * k) {
+                    Some(c) => *p = c.map(i32::from),
+                    None => return false,
+                }
+            }
+            // A split between indices s and s + 1: s = 2 is the rendered outline.
+            (1..=2).any(|s| {
+                let contrast: i32 = (0..3)
+                    .map(|ch| {
+                        (profile[s - 1][ch] + profile[s][ch]
+                            - profile[s + 1][ch]
+                            - profile[s + 2][ch])
+                            .abs()
+                    })
+                    .sum();
+                contrast >= 2 * EDGE_CONTRAST
+            })
+        })
 }
 
 /// The support plane around the window `w` (the table, a bin's floor), with its band.
@@ -315,6 +398,14 @@ pub struct Thresholds {
     /// look-alike that spilled 0.61 (then tracked at 0.59–0.66: 41 wrong poses, under
     /// `max_spill`'s 0.72, which a thin gear's true pose needs where no plane is found).
     pub max_spill_standing: f64,
+    /// Most fraction of the ring where the part goes on in depth *and* in colour
+    /// ([`Evidence::seamless_spill`]): what depth alone cannot tell — a thin part's true pose
+    /// spills onto the table across a colour edge, a pose on a larger look-alike's face onto
+    /// the same face. Right registrations on `out/corpus_t4` and `out/corpus_o1` (4 279, blurred
+    /// fast scenes included) at most 0.114, on real YCB-V depth 0.00–0.04; the 80-tooth gear's
+    /// registration on its 9 % larger look-alike (`out/corpus_o1`, clutter seed 305: spill 0.53,
+    /// mask IoU 0.74, inside the right ones' range of both) 0.215.
+    pub max_seamless: f64,
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
     /// pose sunk behind the surfaces the camera sees. A registration must see its part.
     pub max_front: f64,
@@ -338,6 +429,7 @@ impl Thresholds {
         max_mask_ratio: 1.15,
         max_spill: 0.6,
         max_spill_standing: 0.45,
+        max_seamless: 0.15,
         max_front: 0.3,
         min_confidence: 0.7,
     };
@@ -353,6 +445,7 @@ impl Thresholds {
         max_mask_ratio: f64::INFINITY,
         max_spill: 0.72,
         max_spill_standing: 0.45,
+        max_seamless: 1.0,
         max_front: 1.0,
         min_confidence: 0.0,
     };
@@ -378,6 +471,11 @@ pub enum Refusal {
     },
     /// The measured surface goes on beyond the silhouette.
     Spill {
+        /// The fraction of the ring where it does.
+        fraction: f64,
+    },
+    /// The measured surface goes on beyond the silhouette in depth and in colour.
+    Seamless {
         /// The fraction of the ring where it does.
         fraction: f64,
     },
@@ -424,6 +522,11 @@ impl std::fmt::Display for Refusal {
                 "the surface goes on beyond {:.0} % of the outline",
                 fraction * 100.0
             ),
+            Refusal::Seamless { fraction } => write!(
+                f,
+                "the part's surface and colour go on beyond {:.0} % of the outline",
+                fraction * 100.0
+            ),
             Refusal::Confidence { confidence } => {
                 write!(
                     f,
@@ -459,6 +562,7 @@ impl Thresholds {
         max_mask_ratio: f64::INFINITY,
         max_spill: 1.0,
         max_spill_standing: 1.0,
+        max_seamless: 1.0,
         max_front: 1.0,
         min_confidence: 0.0,
     };
@@ -508,6 +612,11 @@ impl Thresholds {
                 fraction: e.spill(),
             });
         }
+        if e.seamless_spill() > self.max_seamless {
+            return Err(Refusal::Seamless {
+                fraction: e.seamless_spill(),
+            });
+        }
         let c = confidence(score, e);
         if c < self.min_confidence {
             return Err(Refusal::Confidence { confidence: c });
@@ -541,9 +650,94 @@ mod tests {
             ring_on_support: if standing { 40 } else { 0 },
             on_table: 0,
             standing,
+            rim_open: 145,
+            rim_edge: 130,
+            ring_seamless: 0,
             mask_iou: Some(0.85),
             mask_ratio: Some(1.02),
         }
+    }
+
+    /// A disc of radius 10 px rendered at 0.5 m in a 40 px window, against a frame where the
+    /// measured surface (at the same depth: a thin part's table is within the spill's
+    /// tolerance at worst) is `part_px` in radius and coloured grey inside `grey_px`, brown
+    /// outside.
+    fn disc_evidence(part_px: f64, grey_px: f64) -> Evidence {
+        use crate::geometry::Intrinsics;
+        use crate::mesh::primitives::cylinder;
+        use crate::mesh::symmetry::SymmetrySpec;
+        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
+        let (x0, y0, side) = (40i64, 20i64, 40i64);
+        let (cx, cy) = (60.0, 40.0);
+        let r = |x: i64, y: i64| ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
+        let w = Window {
+            x0,
+            y0,
+            side,
+            depth: (0..side * side)
+                .map(|n| {
+                    let within = r(x0 + n % side, y0 + n / side) <= 10.0;
+                    if within { 0.5 } else { 0.0 }
+                })
+                .collect(),
+        };
+        let mut depth = crate::imaging::DepthImage::new(160, 120);
+        let mut color = image::RgbImage::new(160, 120);
+        for y in 0..120 {
+            for x in 0..160 {
+                let d = r(x, y);
+                depth.data[(y * 160 + x) as usize] = if d <= part_px { 0.5 } else { 0.5005 };
+                let c = if d <= grey_px {
+                    [160, 162, 170]
+                } else {
+                    [120, 80, 50]
+                };
+                color.put_pixel(x as u32, y as u32, image::Rgb(c));
+            }
+        }
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color,
+            depth,
+            intrinsics: k,
+        };
+        let model = PoseModel::new(
+            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
+            &SymmetrySpec::None,
+        );
+        evidence_in(&w, &model, &frame, None)
+    }
+
+    /// Depth cannot tell a thin part on its table from a pose on a larger look-alike's face:
+    /// both spill all around. The colour can: the part's outline lies on a colour edge (also a
+    /// pixel off, as a sensor's registration leaves it), the look-alike's face goes on.
+    #[test]
+    fn the_colour_tells_a_larger_look_alike_from_the_table() {
+        let table = disc_evidence(10.0, 10.0);
+        let off_by_one = disc_evidence(10.0, 11.0);
+        let look_alike = disc_evidence(13.0, 13.0);
+        for e in [&table, &off_by_one, &look_alike] {
+            assert!(e.spill() > 0.9, "spill {}", e.spill());
+        }
+        assert!(table.edge_agreement() > 0.95, "{table:?}");
+        assert!(off_by_one.edge_agreement() > 0.95, "{off_by_one:?}");
+        assert_eq!(table.seamless_spill(), 0.0);
+        assert_eq!(off_by_one.seamless_spill(), 0.0);
+        assert!(look_alike.edge_agreement() < 0.05, "{look_alike:?}");
+        assert!(look_alike.seamless_spill() > 0.9, "{look_alike:?}");
+        let t = Thresholds {
+            max_spill: 1.0,
+            ..Thresholds::REGISTER
+        };
+        assert!(matches!(
+            t.check(&look_alike, false, 1.0),
+            Err(Refusal::Seamless { .. })
+        ));
+        assert!(!matches!(
+            t.check(&table, false, 1.0),
+            Err(Refusal::Seamless { .. })
+        ));
     }
 
     /// A thin part's true pose spills onto the table it lies on (no plane is found that it
