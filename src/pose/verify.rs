@@ -73,6 +73,11 @@ pub struct Evidence {
     /// pixels on that plane were taken out of the spill: what spills is the part's own
     /// surface going on (judged by [`Thresholds::max_spill_standing`]).
     pub standing: bool,
+    /// Rim pixels the camera sees through, but a pixel next to them confirms the surface and
+    /// the colour's edge lies exactly on the outline there: the depth's edge is a pixel off
+    /// (a registered camera's depth has its own, coarser pixels). No opinion: in neither
+    /// `rim_support` nor `rim_behind` (nor `behind`).
+    pub rim_excused: usize,
     /// Rim pixels with nothing measured in front of them (not occluded).
     pub rim_open: usize,
     /// Of those, the ones where the colour image has an edge across the outline (within a
@@ -159,6 +164,22 @@ pub fn evidence_in(
     };
     let mut e = Evidence::default();
     let (mut visible, mut inter) = (0usize, 0usize);
+    // A rim pixel the camera sees through whose neighbour confirms the surface, with the
+    // colour's edge exactly on the outline: the depth's edge is a pixel off (a registered
+    // camera's depth has its own, coarser pixels), not the pose.
+    let edge_a_pixel_off = |i: i64, j: i64, x: i64, y: i64, zr: f32| {
+        let behind = frame
+            .depth
+            .get(x as u32, y as u32)
+            .is_some_and(|zo| zo > zr + tol);
+        behind
+            && (-1..=1)
+                .flat_map(|b| (-1..=1).map(move |a| (x + a, y + b)))
+                .filter(|&(a, b)| inside(a, b))
+                .filter_map(|(a, b)| frame.depth.get(a as u32, b as u32))
+                .any(|zo| (zo - zr).abs() <= tol)
+            && colour_edge_on_outline(&frame.color, w, i, j)
+    };
     // Confirmed pixels whose measurement lies well behind the rendered surface (but within
     // the tolerance): where a thin part's face could be the table under it.
     let mut deep = Vec::new();
@@ -195,6 +216,7 @@ pub fn evidence_in(
                         deep.push((x, y, zo, zr, rim));
                     }
                 }
+                Some(_) if rim && edge_a_pixel_off(i, j, x, y, zr) => e.rim_excused += 1,
                 Some(zo) if zo > zr => {
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
@@ -288,46 +310,60 @@ pub fn evidence_in(
     e
 }
 
-/// Whether the colour image has an edge across the outline at the rim pixel `(i, j)` of `w`:
-/// along a 4-neighbour direction that leaves the silhouette, the mean colour of two pixels
-/// differs from the next two's by [`EDGE_CONTRAST`] (the sum over the channels), split at the
-/// rendered outline or a pixel inside it. Means of two damp the colour noise and take an edge
-/// a pixel off either way at half its contrast (a sensor's depth-to-colour registration moves
-/// the pose by a pixel or two). An edge two or more pixels outside does not count: that is
-/// where a 9 % larger look-alike's outline lies around a pose on its face.
-fn colour_edge(color: &image::RgbImage, w: &Window, i: i64, j: i64) -> bool {
+/// The colour profiles across the outline at the rim pixel `(i, j)` of `w`: along each
+/// 4-neighbour direction that leaves the silhouette, the five pixels from 2 inside to 2
+/// outside (the rim pixel at index 2), where all five are in the image.
+fn profiles<'a>(
+    color: &'a image::RgbImage,
+    w: &'a Window,
+    i: i64,
+    j: i64,
+) -> impl Iterator<Item = [[i32; 3]; 5]> + 'a {
     let (width, height) = (color.width() as i64, color.height() as i64);
-    let on_part = |a: i64, b: i64| w.depth_at(w.x0 + a, w.y0 + b) > 0.0;
-    let pixel = |a: i64, b: i64| {
+    let pixel = move |a: i64, b: i64| {
         let (x, y) = (w.x0 + a, w.y0 + b);
         (x >= 0 && y >= 0 && x < width && y < height).then(|| color.get_pixel(x as u32, y as u32).0)
     };
     [(-1, 0), (1, 0), (0, -1), (0, 1)]
         .into_iter()
-        .filter(|&(di, dj)| !on_part(i + di, j + dj))
-        .any(|(di, dj)| {
-            // The profile from 2 pixels inside to 2 outside; the rim pixel at index 2.
+        .filter(move |&(di, dj)| w.depth_at(w.x0 + i + di, w.y0 + j + dj) <= 0.0)
+        .filter_map(move |(di, dj)| {
             let mut profile = [[0i32; 3]; 5];
             for (n, p) in profile.iter_mut().enumerate() {
                 let k = n as i64 - 2;
-                match pixel(i + di * k, j + dj * k) {
-                    Some(c) => *p = c.map(i32::from),
-                    None => return false,
-                }
+                *p = pixel(i + di * k, j + dj * k)?.map(i32::from);
             }
-            // A split between indices s and s + 1: s = 2 is the rendered outline.
-            (1..=2).any(|s| {
-                let contrast: i32 = (0..3)
-                    .map(|ch| {
-                        (profile[s - 1][ch] + profile[s][ch]
-                            - profile[s + 1][ch]
-                            - profile[s + 2][ch])
-                            .abs()
-                    })
-                    .sum();
-                contrast >= 2 * EDGE_CONTRAST
-            })
+            Some(profile)
         })
+}
+
+/// The sum over the channels of `a − b`'s magnitude.
+fn contrast(a: [i32; 3], b: [i32; 3]) -> i32 {
+    (0..3).map(|ch| (a[ch] - b[ch]).abs()).sum()
+}
+
+/// Whether the colour image has an edge across the outline at the rim pixel `(i, j)` of `w`:
+/// the mean colour of two pixels differs from the next two's by [`EDGE_CONTRAST`], split at
+/// the rendered outline or a pixel inside it. Means of two damp the colour noise and take an
+/// edge a pixel off either way at half its contrast (a sensor's depth-to-colour registration
+/// moves the pose by a pixel or two). An edge two or more pixels outside does not count: that
+/// is where a 9 % larger look-alike's outline lies around a pose on its face.
+fn colour_edge(color: &image::RgbImage, w: &Window, i: i64, j: i64) -> bool {
+    let sum = |a: [i32; 3], b: [i32; 3]| std::array::from_fn(|ch| a[ch] + b[ch]);
+    profiles(color, w, i, j).any(|p| {
+        (1..=2).any(|s| contrast(sum(p[s - 1], p[s]), sum(p[s + 1], p[s + 2])) >= 2 * EDGE_CONTRAST)
+    })
+}
+
+/// Whether the colour image's edge lies exactly on the outline at the rim pixel `(i, j)`:
+/// the step from the rim pixel to the one outside it is at least [`EDGE_CONTRAST`] and larger
+/// than the steps a pixel in and a pixel out. A pose on a smaller look-alike overhangs its
+/// edge by a pixel or more, so the step lies inside.
+fn colour_edge_on_outline(color: &image::RgbImage, w: &Window, i: i64, j: i64) -> bool {
+    profiles(color, w, i, j).any(|p| {
+        let step = contrast(p[2], p[3]);
+        step >= EDGE_CONTRAST && step > contrast(p[1], p[2]) && step >= contrast(p[3], p[4])
+    })
 }
 
 /// The support plane around the window `w` (the table, a bin's floor), with its band.
@@ -652,6 +688,7 @@ mod tests {
             standing,
             rim_open: 145,
             rim_edge: 130,
+            rim_excused: 0,
             ring_seamless: 0,
             mask_iou: Some(0.85),
             mask_ratio: Some(1.02),
@@ -663,6 +700,11 @@ mod tests {
     /// tolerance at worst) is `part_px` in radius and coloured grey inside `grey_px`, brown
     /// outside.
     fn disc_evidence(part_px: f64, grey_px: f64) -> Evidence {
+        disc_evidence_on(part_px, grey_px, 0.5005)
+    }
+
+    /// The same with the background at `behind_m`.
+    fn disc_evidence_on(part_px: f64, grey_px: f64, behind_m: f32) -> Evidence {
         use crate::geometry::Intrinsics;
         use crate::mesh::primitives::cylinder;
         use crate::mesh::symmetry::SymmetrySpec;
@@ -686,7 +728,7 @@ mod tests {
         for y in 0..120 {
             for x in 0..160 {
                 let d = r(x, y);
-                depth.data[(y * 160 + x) as usize] = if d <= part_px { 0.5 } else { 0.5005 };
+                depth.data[(y * 160 + x) as usize] = if d <= part_px { 0.5 } else { behind_m };
                 let c = if d <= grey_px {
                     [160, 162, 170]
                 } else {
@@ -738,6 +780,20 @@ mod tests {
             t.check(&table, false, 1.0),
             Err(Refusal::Seamless { .. })
         ));
+    }
+
+    /// A registered camera's depth edge a pixel short of the colour's: the rim pixels it sees
+    /// through are excused where the colour's edge lies exactly on the outline. A pose on a
+    /// part a pixel smaller (a 5–10 % smaller look-alike at the working distance) overhangs
+    /// both edges, and nothing is excused.
+    #[test]
+    fn a_depth_edge_a_pixel_off_is_excused_only_where_the_colour_edge_is_on_the_outline() {
+        let short_depth = disc_evidence_on(9.0, 10.0, 0.6);
+        assert_eq!(short_depth.rim_excused, short_depth.rim, "{short_depth:?}");
+        assert_eq!(short_depth.rim_behind, 0, "{short_depth:?}");
+        let smaller = disc_evidence_on(9.0, 9.0, 0.6);
+        assert_eq!(smaller.rim_excused, 0, "{smaller:?}");
+        assert_eq!(smaller.rim_behind, smaller.rim, "{smaller:?}");
     }
 
     /// A thin part's true pose spills onto the table it lies on (no plane is found that it
