@@ -5,8 +5,9 @@
 //! (where a larger look-alike's surface goes on) and whether the colour image has an edge at
 //! the outline there (depth alone cannot tell a thin part's table from a look-alike's face),
 //! and the agreement of the pose's visible silhouette with the segmenter's mask (a larger
-//! look-alike's mask overflows it). The pipeline verifies every pose with it before publishing (`pipeline/verify.rs`,
-//! with the `verify_register` and `verify_track` thresholds of `pipeline::Settings`).
+//! look-alike's mask overflows it). The pipeline verifies every pose with it before
+//! publishing (`pipeline/verify.rs`, with the `verify_register` and `verify_track` thresholds
+//! of `pipeline::Settings`).
 
 use serde::Serialize;
 
