@@ -40,6 +40,14 @@ const TABLE_BAND_M: f32 = 0.001;
 /// channels' differences between the mean colours of two pixels on either side (8-bit).
 const EDGE_CONTRAST: i32 = 36;
 
+/// The four neighbours' offsets.
+const FOUR_NEIGHBOURS: [(i64, i64); 4] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
+
+/// The 3 × 3 pixels around `(x, y)`, itself included.
+fn around(x: i64, y: i64) -> impl Iterator<Item = (i64, i64)> {
+    (-1..=1).flat_map(move |b| (-1..=1).map(move |a| (x + a, y + b)))
+}
+
 /// Counts over the rendered silhouette of a pose.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Evidence {
@@ -169,16 +177,10 @@ pub fn evidence_in(
     // colour's edge exactly on the outline: the depth's edge is a pixel off (a registered
     // camera's depth has its own, coarser pixels), not the pose.
     let edge_a_pixel_off = |i: i64, j: i64, x: i64, y: i64, zr: f32| {
-        let behind = frame
-            .depth
-            .get(x as u32, y as u32)
-            .is_some_and(|zo| zo > zr + tol);
-        behind
-            && (-1..=1)
-                .flat_map(|b| (-1..=1).map(move |a| (x + a, y + b)))
-                .filter(|&(a, b)| inside(a, b))
-                .filter_map(|(a, b)| frame.depth.get(a as u32, b as u32))
-                .any(|zo| (zo - zr).abs() <= tol)
+        around(x, y)
+            .filter(|&(a, b)| inside(a, b))
+            .filter_map(|(a, b)| frame.depth.get(a as u32, b as u32))
+            .any(|zo| (zo - zr).abs() <= tol)
             && colour_edge_on_outline(&frame.color, w, i, j)
     };
     // Confirmed pixels whose measurement lies well behind the rendered surface (but within
@@ -193,9 +195,9 @@ pub fn evidence_in(
     // agreement is 0.55 here and 0.83 one layer in, a true pose's ≥ 0.8 in both.)
     let across = |i: i64, j: i64| {
         let on = on_part(i, j);
-        [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
+        FOUR_NEIGHBOURS
             .into_iter()
-            .any(|(a, b)| on_part(a, b) != on)
+            .any(|(a, b)| on_part(i + a, j + b) != on)
     };
     for j in 0..w.side {
         for i in 0..w.side {
@@ -217,7 +219,9 @@ pub fn evidence_in(
                         deep.push((x, y, zo, zr, rim));
                     }
                 }
-                Some(_) if rim && edge_a_pixel_off(i, j, x, y, zr) => e.rim_excused += 1,
+                Some(zo) if zo > zr && rim && edge_a_pixel_off(i, j, x, y, zr) => {
+                    e.rim_excused += 1
+                }
                 Some(zo) if zo > zr => {
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
@@ -268,8 +272,7 @@ pub fn evidence_in(
             if on_part(i, j) || !across(i, j) || !inside(x, y) {
                 continue;
             }
-            let Some(zr) = (-1..=1)
-                .flat_map(|b| (-1..=1).map(move |a| (i + a, j + b)))
+            let Some(zr) = around(i, j)
                 .filter(|&(a, b)| on_part(a, b))
                 .map(|(a, b)| w.depth[at(a, b)])
                 .reduce(f32::min)
@@ -279,8 +282,9 @@ pub fn evidence_in(
             if let Some(zo) = frame.depth.get(x as u32, y as u32) {
                 e.ring += 1;
                 if (zo - zr).abs() <= spill_tol {
-                    let seamless = [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)]
+                    let seamless = FOUR_NEIGHBOURS
                         .into_iter()
+                        .map(|(a, b)| (i + a, j + b))
                         .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)]);
                     spilled.push((x, y, zo, seamless));
                 }
@@ -325,7 +329,7 @@ fn profiles<'a>(
         let (x, y) = (w.x0 + a, w.y0 + b);
         (x >= 0 && y >= 0 && x < width && y < height).then(|| color.get_pixel(x as u32, y as u32).0)
     };
-    [(-1, 0), (1, 0), (0, -1), (0, 1)]
+    FOUR_NEIGHBOURS
         .into_iter()
         .filter(move |&(di, dj)| w.depth_at(w.x0 + i + di, w.y0 + j + dj) <= 0.0)
         .filter_map(move |(di, dj)| {
