@@ -189,3 +189,38 @@ fn realtime_replay_drops_what_a_busy_pipeline_misses_and_scores_every_read() {
     assert_eq!(rt.wrong_pose_reads, 0);
     assert!(rt.adds_accuracy > 0.5, "{:.3}", rt.adds_accuracy);
 }
+
+/// The 28-tooth gear of the corpus in clutter (seed 139): the click's segment grows through
+/// the contact into the touching look-alikes (same height, same colour), 23 % larger than the
+/// part's silhouette, so the right registration was refused ("the segment is 23 % larger")
+/// and nothing was published in any frame. The registration is tried again on the segment
+/// cut to the part's reach at the first pose; measured: every frame right, 0 wrong.
+#[test]
+fn a_touching_neighbour_grown_into_the_clicks_segment_is_cut_off() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(28, 0.0015, 0.010, 0.0);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 139);
+    let r = run(tmp.path(), "clutter", InitMode::Click, None);
+    eprintln!(
+        "click: {} of {} frames with a pose, ADD-S {:.3}, wrong {}",
+        r.frames_with_pose, r.frames, r.adds_accuracy, r.wrong_pose_frames
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.95, "ADD-S {:.3}", r.adds_accuracy);
+}
+
+/// The 24-tooth hub gear (held out of the corpus's tuning) in clutter on a held-out seed
+/// (505): the reference's search segments the 32-tooth gear of the same family beside it,
+/// and its segment cut to the part's reach is a disc of that gear's face, which a pose of
+/// the part explains (rim 0.80, spill 0.23, mask ratio 1.08): 2 wrong poses, 74 mm off,
+/// until a pose on a cut segment must have its outline on colour edges (0.34 there, right
+/// ones 0.85-1.0). Measured: 0 wrong.
+#[test]
+fn a_cut_segment_of_a_larger_gears_face_is_not_the_part() {
+    let p = GearParams {
+        hub: Some((0.016, 0.005)),
+        ..GearParams::new(24, 0.0015, 0.008, 0.008)
+    };
+    let r = reference_in_clutter(p, 505);
+    assert_eq!(r.wrong_pose_frames, 0);
+}

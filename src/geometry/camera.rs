@@ -81,6 +81,12 @@ impl Intrinsics {
         Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
     }
 
+    /// How far the viewing ray through `(u, v)` passes from the camera-frame point `p`, metres.
+    pub fn ray_distance(&self, u: f64, v: f64, p: &Point3<f64>) -> f64 {
+        let d = self.ray(u, v).normalize();
+        (p.coords - d * d.dot(&p.coords)).norm()
+    }
+
     /// Whether image coordinates fall on a pixel of the image.
     pub fn contains(&self, u: f64, v: f64) -> bool {
         u >= -0.5 && v >= -0.5 && u < self.width as f64 - 0.5 && v < self.height as f64 - 0.5
@@ -122,6 +128,17 @@ impl Intrinsics {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn a_ray_through_a_points_image_passes_through_it() {
+        let k = Intrinsics::new(600.0, 610.0, 319.5, 239.5, 640, 480);
+        let p = Point3::new(0.05, -0.02, 0.7);
+        let uv = k.project(&p).unwrap();
+        assert!(k.ray_distance(uv.x, uv.y, &p) < 1e-12);
+        // 6 px to the side at 0.7 m: 6 × 0.7 / 600 = 7 mm off (to first order).
+        let d = k.ray_distance(uv.x + 6.0, uv.y, &p);
+        assert!((d - 0.007).abs() < 2e-4, "{d}");
+    }
 
     #[test]
     fn project_back_project_round_trip() {

@@ -545,19 +545,18 @@ impl Pipeline {
             y,
             reason: e.to_string(),
         })?;
-        let t0 = Instant::now();
-        let cands = self.estimator.register(frame, &seg.mask, &self.model);
-        add(&mut step.timings.register, t0);
-        let cands = cands.map_err(|e| RequestError::NoPose {
-            x,
-            y,
-            reason: e.to_string(),
-        })?;
+        let judged =
+            self.register_judged(frame, seg.mask, step)
+                .map_err(|e| RequestError::NoPose {
+                    x,
+                    y,
+                    reason: e.to_string(),
+                })?;
         let pose = self
             .model
             .symmetry
-            .canonicalize(&cands[0].pose, &UnitQuaternion::identity());
-        let reference = Reference::from_frame(&frame.color, &seg.mask, pose, frame.intrinsics);
+            .canonicalize(&judged.cands[0].pose, &UnitQuaternion::identity());
+        let reference = Reference::from_frame(&frame.color, &judged.mask, pose, frame.intrinsics);
         if let Some(s) = &self.store {
             // Not stored (read-only or full state directory, no permission): the enrollment
             // failed and nothing changes — the previous reference stays, in memory and on
@@ -566,12 +565,14 @@ impl Pipeline {
                 .map_err(|error| RequestError::NotStored { x, y, error })?;
         }
         self.set_reference(reference);
-        self.accept(&cands, seg.mask, step);
+        // The verification (in `process`) reads this evidence.
+        step.evidence = Some(judged.evidence);
+        self.accept(&judged.cands, judged.mask, step);
         step.event = Event::Enrolled;
         tracing::info!(
             "frame {}: enrolled at ({x:.0}, {y:.0}), score {:.2}",
             frame.seq,
-            cands[0].score
+            step.pose.map_or(0.0, |(_, s)| s)
         );
         Ok(())
     }

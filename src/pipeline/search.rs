@@ -79,21 +79,18 @@ impl Pipeline {
                 }
                 step.mask = Some(seg.mask.clone());
                 registered += 1;
-                let t0 = Instant::now();
-                let result = self.estimator.register(frame, &seg.mask, &self.model);
-                add(&mut step.timings.register, t0);
                 attempted = true;
-                let Ok(c) = result else { continue };
+                let Ok(judged) = self.register_judged(frame, seg.mask, step) else {
+                    continue;
+                };
                 // A look-alike registers too: only a candidate with the evidence is taken,
                 // else the next one is tried.
-                let (e, verdict) =
-                    self.judge_pose(frame, Some(&seg.mask), &c[0].pose, c[0].score, false, None);
-                if let Err(r) = verdict {
+                if let Err(r) = judged.verdict {
                     tracing::debug!("frame {}: candidate refused: {r}", frame.seq);
                     continue;
                 }
-                self.accept(&c, seg.mask, step);
-                step.evidence = Some(e);
+                self.accept(&judged.cands, judged.mask, step);
+                step.evidence = Some(judged.evidence);
                 break;
             }
         }

@@ -1,13 +1,58 @@
 //! The gate every pose passes before it is published, whatever found it (registration,
 //! tracking, search, rescue): its evidence in this frame (`pose::verify`) against the
 //! registration's or the tracking's thresholds; a refused pose is a loss
-//! (`LossReason::Unverified`) and is kept in the step as `refused`.
+//! (`LossReason::Unverified`) and is kept in the step as `refused`. A registration from a
+//! segment is judged here too, and tried once more on the segment cut to the part's reach
+//! when a neighbour grown into the segment is what refused it.
 
-use super::{Event, LossReason, Pipeline, Step};
+use std::time::Instant;
+
+use super::{Event, LossReason, Pipeline, Step, add};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::pose::verify::{self, Evidence, Refusal};
+use crate::pose::{Candidate, NoPose};
+
+/// The least fraction of a refused registration's segment that must lie beyond the part's
+/// reach for the registration to be tried again on the rest.
+const MIN_CUT: f64 = 0.03;
+
+/// Slack around the part's bounding sphere, pixels: the segmenter adds a rim of a pixel where
+/// the sensor drops depth at the part's edge.
+const REACH_MARGIN_PX: f64 = 2.0;
+
+/// The least fraction of the outline on a colour edge ([`Evidence::edge_agreement`]) of a
+/// pose verified against a segment cut to its reach. The cut follows the pose, so the
+/// segment no longer tells where the part ends; the colour must. On the clutter corpora
+/// (seeds 105-139 and 505-539, click and reference, 20 parts) the right registrations on a
+/// cut segment have 0.85-1.0, the one wrong (a 24-tooth gear's pose on a touching 32-tooth
+/// gear's face, spill 0.23, rim 0.80) 0.34.
+const MIN_CUT_EDGE_AGREEMENT: f64 = 0.6;
+
+/// `verdict` on a pose judged against a cut segment, with the colour's say on its outline.
+fn cut_outline(e: &Evidence, verdict: Result<(), Refusal>) -> Result<(), Refusal> {
+    verdict.and_then(|()| {
+        let agreement = e.edge_agreement();
+        if agreement >= MIN_CUT_EDGE_AGREEMENT {
+            Ok(())
+        } else {
+            Err(Refusal::CutOutline { agreement })
+        }
+    })
+}
+
+/// A registration from a segment, and the verdict on its best candidate.
+pub(super) struct Judged {
+    /// The candidates, best first.
+    pub cands: Vec<Candidate>,
+    /// The segment it was registered on (cut to the part's reach, when it was retried).
+    pub mask: Mask,
+    /// The best candidate's evidence.
+    pub evidence: Evidence,
+    /// The registration thresholds' verdict.
+    pub verdict: Result<(), Refusal>,
+}
 
 impl Pipeline {
     /// Verifies the step's pose: publishes it with its confidence, or refuses it.
@@ -16,7 +61,22 @@ impl Pipeline {
         // Lent out of the step for the call (no copy of a frame-sized mask per frame).
         let mask = step.segmenter_mask.take();
         let tracked = step.event == Event::Tracked;
-        let (e, verdict) = self.judge_pose(frame, mask.as_ref(), &p, s, tracked, step.evidence);
+        let (mut e, mut verdict) =
+            self.judge_pose(frame, mask.as_ref(), &p, s, tracked, step.evidence);
+        // A registration that did not pass through `register_judged` (the rescue's, a
+        // re-registration on the tracking mask) is judged against its segment cut to the
+        // part's reach too.
+        let mut mask = mask;
+        if verdict.is_err()
+            && !tracked
+            && let Some(cut) = mask.as_ref().and_then(|m| self.beyond_reach(frame, m, &p))
+        {
+            let (e2, v2) = self.judge_pose(frame, Some(&cut), &p, s, false, None);
+            if cut_outline(&e2, v2).is_ok() {
+                (e, verdict) = (e2, v2);
+                mask = Some(cut);
+            }
+        }
         step.segmenter_mask = mask;
         step.evidence = Some(e);
         match verdict {
@@ -26,6 +86,97 @@ impl Pipeline {
                 step.refused = Some((p, r));
             }
         }
+    }
+
+    /// Registers the part on the segment `mask` and judges the best candidate with the
+    /// registration's thresholds. The segmenter grows a region up to 0.65 diameters from its
+    /// prompt, so a touching neighbour of the part's height and colour can grow into it; the
+    /// right pose then fails on a segment no pose of the part explains (it overflows the
+    /// silhouette). A refused pose whose segment lies at least `MIN_CUT` beyond the part's
+    /// reach at that pose (the viewing rays that miss its bounding sphere) is registered once
+    /// more on the segment cut to that reach and judged against the cut segment with every
+    /// check. The cut takes only where the first pose is, not its outline, from the segment.
+    pub(super) fn register_judged(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: Mask,
+        step: &mut Step,
+    ) -> Result<Judged, NoPose> {
+        let first = self.register_on(frame, mask, step)?;
+        if first.verdict.is_ok() {
+            return Ok(first);
+        }
+        let Some(cut) = self.beyond_reach(frame, &first.mask, &first.cands[0].pose) else {
+            return Ok(first);
+        };
+        match self.register_on(frame, cut, step) {
+            Ok(mut second) => {
+                second.verdict = cut_outline(&second.evidence, second.verdict);
+                let c = second.cands[0].pose.transform_point(&self.model.center);
+                tracing::debug!(
+                    "frame {}: segment cut to the part's reach at ({:.0}, {:.0}): {} -> {}",
+                    frame.seq,
+                    frame.intrinsics.fx * c.x / c.z + frame.intrinsics.cx,
+                    frame.intrinsics.fy * c.y / c.z + frame.intrinsics.cy,
+                    first
+                        .verdict
+                        .map_or_else(|r| r.to_string(), |_| "verified".into()),
+                    second
+                        .verdict
+                        .map_or_else(|r| r.to_string(), |_| "verified".into()),
+                );
+                Ok(second)
+            }
+            Err(_) => Ok(first),
+        }
+    }
+
+    /// One registration on `mask`, judged (the registration's thresholds).
+    fn register_on(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: Mask,
+        step: &mut Step,
+    ) -> Result<Judged, NoPose> {
+        let t0 = Instant::now();
+        let cands = self.estimator.register(frame, &mask, &self.model);
+        add(&mut step.timings.register, t0);
+        let cands = cands?;
+        let best = cands[0];
+        let (evidence, verdict) =
+            self.judge_pose(frame, Some(&mask), &best.pose, best.score, false, None);
+        Ok(Judged {
+            cands,
+            mask,
+            evidence,
+            verdict,
+        })
+    }
+
+    /// `mask` cut to the part's reach at `pose` — the pixels whose viewing ray passes within
+    /// the part's bounding sphere there, with `REACH_MARGIN_PX` of slack: all that any pose of
+    /// the part there can cover — when at least `MIN_CUT` of the mask lies beyond.
+    fn beyond_reach(&self, frame: &RgbdFrame, mask: &Mask, pose: &PoseCo) -> Option<Mask> {
+        let k = &frame.intrinsics;
+        let c = pose.transform_point(&self.model.center);
+        if c.z <= self.model.radius_m {
+            return None;
+        }
+        let reach = self.model.radius_m + REACH_MARGIN_PX * c.z / k.fx.min(k.fy);
+        let [x0, y0, w, h] = mask.bbox()?;
+        let mut cut = Mask::new(mask.width, mask.height);
+        for y in y0..y0 + h {
+            for x in x0..x0 + w {
+                let i = (y * mask.width + x) as usize;
+                cut.data[i] = mask.data[i] && k.ray_distance(x as f64, y as f64, &c) <= reach;
+            }
+        }
+        let (kept, all) = (cut.count(), mask.count());
+        tracing::debug!(
+            "frame {}: {kept} of {all} segment pixels within the part's reach",
+            frame.seq
+        );
+        ((kept as f64) <= (1.0 - MIN_CUT) * all as f64).then_some(cut)
     }
 
     /// The evidence for `pose` (scored `score`) in `frame` against `mask` — `evidence` when it

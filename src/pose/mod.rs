@@ -118,6 +118,8 @@ pub struct PoseModel {
     pub diameter_m: f64,
     /// Bounding-box centre, model frame.
     pub center: Point3<f64>,
+    /// Radius of the sphere about `center` that holds the whole part, metres.
+    pub radius_m: f64,
     /// Symmetries.
     pub symmetry: SymmetryGroup,
     /// Coarser copies of `mesh` for rendering, finest first (see [`PoseModel::mesh_at`]).
@@ -202,6 +204,11 @@ impl PoseModel {
         );
         let normals = samples.iter().map(|s| s.normal).collect();
         let center = mesh.bbox_center();
+        let radius_m = mesh
+            .positions
+            .iter()
+            .map(|p| (p.cast::<f64>() - center).norm())
+            .fold(0.0, f64::max);
         let group = match symmetry {
             SymmetrySpec::None => SymmetryGroup::none(),
             SymmetrySpec::Auto => symmetry::detect(&mesh),
@@ -217,6 +224,7 @@ impl PoseModel {
             points,
             normals,
             center,
+            radius_m,
             symmetry: group,
             mesh,
         }

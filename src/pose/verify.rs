@@ -542,6 +542,12 @@ pub enum Refusal {
         /// The mask's area over the silhouette's.
         ratio: f64,
     },
+    /// The segment was cut to the part's reach and too little of the outline lies on a
+    /// colour edge to stand in for the segment's own outline there.
+    CutOutline {
+        /// The fraction of the open rim on a colour edge ([`Evidence::edge_agreement`]).
+        agreement: f64,
+    },
 }
 
 impl std::fmt::Display for Refusal {
@@ -584,6 +590,11 @@ impl std::fmt::Display for Refusal {
                 f,
                 "the segment is {:.0} % larger than the silhouette",
                 (ratio - 1.0) * 100.0
+            ),
+            Refusal::CutOutline { agreement } => write!(
+                f,
+                "the segment was cut to the part's reach and only {:.0} % of the outline lies on a colour edge",
+                agreement * 100.0
             ),
             Refusal::Mask { iou } => write!(
                 f,
