@@ -112,12 +112,15 @@ impl Pipeline {
         match self.register_on(frame, cut, step) {
             Ok(mut second) => {
                 second.verdict = cut_outline(&second.evidence, second.verdict);
-                let c = second.cands[0].pose.transform_point(&self.model.center);
+                let at = frame
+                    .intrinsics
+                    .project(&second.cands[0].pose.transform_point(&self.model.center))
+                    .map_or((f64::NAN, f64::NAN), |uv| (uv.x, uv.y));
                 tracing::debug!(
                     "frame {}: segment cut to the part's reach at ({:.0}, {:.0}): {} -> {}",
                     frame.seq,
-                    frame.intrinsics.fx * c.x / c.z + frame.intrinsics.cx,
-                    frame.intrinsics.fy * c.y / c.z + frame.intrinsics.cy,
+                    at.0,
+                    at.1,
                     first
                         .verdict
                         .map_or_else(|r| r.to_string(), |_| "verified".into()),
