@@ -330,6 +330,15 @@ impl Mesh {
         nalgebra::center(&lo, &hi)
     }
 
+    /// Radius of the sphere about the bounding-box centre that holds every vertex, metres.
+    pub fn radius(&self) -> f64 {
+        let c = self.bbox_center();
+        self.positions
+            .iter()
+            .map(|p| (p.cast::<f64>() - c).norm())
+            .fold(0.0, f64::max)
+    }
+
     /// Largest side of the bounding box.
     pub fn extent(&self) -> f64 {
         let (lo, hi) = self.bbox();

@@ -572,7 +572,7 @@ impl Pipeline {
         tracing::info!(
             "frame {}: enrolled at ({x:.0}, {y:.0}), score {:.2}",
             frame.seq,
-            step.pose.map_or(0.0, |(_, s)| s)
+            judged.cands[0].score
         );
         Ok(())
     }

@@ -204,11 +204,7 @@ impl PoseModel {
         );
         let normals = samples.iter().map(|s| s.normal).collect();
         let center = mesh.bbox_center();
-        let radius_m = mesh
-            .positions
-            .iter()
-            .map(|p| (p.cast::<f64>() - center).norm())
-            .fold(0.0, f64::max);
+        let radius_m = mesh.radius();
         let group = match symmetry {
             SymmetrySpec::None => SymmetryGroup::none(),
             SymmetrySpec::Auto => symmetry::detect(&mesh),
