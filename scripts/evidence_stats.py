@@ -10,7 +10,7 @@ FEATURES = {
     "free_space": lambda f, e: e["behind"] / max(1, e["support"] + e["behind"]),
     "rim_agreement": lambda f, e: e["rim_support"] / max(1, e["rim_support"] + e["rim_behind"]),
     "spill": lambda f, e: e.get("ring_spill", 0) / max(1, e.get("ring", 0)),
-    "seamless": lambda f, e: e["ring_seamless"] / max(1, e["ring"]) if "ring_seamless" in e else None,
+    "seamless": lambda f, e: e["ring_seamless"] / max(1, e.get("seam", e["ring"])) if "ring_seamless" in e else None,
     "edge_agreement": lambda f, e: e["rim_edge"] / max(1, e["rim_open"]) if "rim_open" in e else None,
     "front": lambda f, e: e["front"] / max(1, e["rendered"]),
     "mask_iou": lambda f, e: e["mask_iou"],

@@ -36,8 +36,9 @@ def refusal(e, t, segmented=True):
     standing = e.get("standing", e["ring_on_support"] > 0)
     if spill > (min(t["max_spill"], t["max_spill_standing"]) if standing else t["max_spill"]):
         return "spill"
-    # Evidence from before the colour edges: no seamless count.
-    if e.get("ring_seamless", 0) / max(1, e["ring"]) > t["max_seamless"]:
+    # Evidence from before the colour edges: no seamless count; from before the outline slack:
+    # the seam layer is the ring.
+    if e.get("ring_seamless", 0) / max(1, e.get("seam", e["ring"])) > t["max_seamless"]:
         return "seamless"
     return None
 

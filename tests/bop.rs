@@ -9,6 +9,7 @@ use superpose::bop::{
     self, CameraEntry, ContinuousSymmetry, GtEntry, GtInfo, ModelInfo, ResultRow, Scene,
     SceneWriter, scene::GtInstance,
 };
+use superpose::frame::RgbdFrame;
 use superpose::geometry::{Intrinsics, PoseCo};
 use superpose::imaging::{DepthImage, Mask};
 use superpose::mesh::{self, Units};
@@ -48,20 +49,31 @@ fn scene_round_trip_is_exact() {
                 mask_visib: &mask,
             }]
         };
-        writer.write_frame(im, &color, &depth, &k, &gts).unwrap();
-        expected.push((color, depth, pose, im != 2, info));
+        // Frame 1's depth registered on the host, its outlines 0.8 colour pixels uncertain.
+        let depth_edge_px = if im == 1 { 0.8 } else { 0.0 };
+        let frame = RgbdFrame {
+            seq: im as u64,
+            stamp: std::time::Duration::ZERO,
+            color: color.clone(),
+            depth: depth.clone(),
+            intrinsics: k,
+            depth_edge_px,
+        };
+        writer.write_frame(im, &frame, &gts).unwrap();
+        expected.push((frame, pose, im != 2, info));
     }
     let dir = writer.finish().unwrap();
     assert!(dir.ends_with("test/000003"));
     let scene = Scene::open(&dir).unwrap();
     assert_eq!(scene.scene_id, 3);
     assert_eq!(scene.image_ids(), vec![0, 1, 2, 3]);
-    for (im, (color, depth, pose, has_gt, info)) in expected.iter().enumerate() {
+    for (im, (frame, pose, has_gt, info)) in expected.iter().enumerate() {
         let im = im as u32;
         let f = scene.read_frame(im).unwrap();
-        assert_eq!(&f.color, color);
+        assert_eq!(f.color, frame.color);
         assert_eq!(f.intrinsics, k);
-        for (a, b) in f.depth.data.iter().zip(&depth.data) {
+        assert_eq!(f.depth_edge_px, frame.depth_edge_px);
+        for (a, b) in f.depth.data.iter().zip(&frame.depth.data) {
             assert!((a - b).abs() <= 0.00005, "depth quantised to 0.1 mm");
         }
         match scene.gt_of(im, 1) {
@@ -184,4 +196,36 @@ fn corrupt_json_errors_name_the_file() {
     let scene = Scene::open(&dir).unwrap();
     let err = scene.read_frame(0).unwrap_err().to_string();
     assert!(err.contains("000000.png"), "{err}");
+}
+
+#[test]
+fn a_depth_edge_out_of_range_names_the_file_and_image() {
+    let tmp = tempfile::tempdir().unwrap();
+    let k = Intrinsics::new(100.0, 100.0, 16.0, 12.0, 32, 24);
+    let mut writer = SceneWriter::create(tmp.path(), "test", 1, 0.1).unwrap();
+    let frame = RgbdFrame {
+        seq: 0,
+        stamp: std::time::Duration::ZERO,
+        color: image::RgbImage::new(32, 24),
+        depth: DepthImage::new(32, 24),
+        intrinsics: k,
+        depth_edge_px: 0.8,
+    };
+    writer.write_frame(0, &frame, &[]).unwrap();
+    let dir = writer.finish().unwrap();
+    let path = dir.join("scene_camera.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("\"depth_edge_px\": 0.8"), "{text}");
+    std::fs::write(&path, text.replace("0.8", "-3.0")).unwrap();
+    let err = Scene::open(&dir)
+        .unwrap()
+        .read_frame(0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("scene_camera.json")
+            && err.contains("image 0")
+            && err.contains("depth_edge_px"),
+        "{err}"
+    );
 }

@@ -111,6 +111,14 @@ fn realsense_and_kinect_streams_register_to_the_colour_view() {
                 100.0 * edge_bad
             );
             assert_eq!(f.intrinsics, rig.color.intrinsics);
+            // The frame says how far its depth's outlines may be off: half a depth pixel's
+            // footprint in the colour view (D435 385 → 616 px focal: 0.8).
+            let slack = 0.5 * (rig.color.intrinsics.fx / rig.depth.intrinsics.fx).max(1.0);
+            assert!(
+                (f.depth_edge_px as f64 - slack).abs() < 0.01,
+                "{name}: {}",
+                f.depth_edge_px
+            );
             assert!(median_mm < 1.5, "{name}: median {median_mm} mm");
             assert!(coverage > 0.85, "{name}: {coverage} covered");
             assert!(
@@ -143,6 +151,7 @@ fn realsense_and_kinect_streams_register_to_the_colour_view() {
         let (cw, ch) = (rig.color.intrinsics.width, rig.color.intrinsics.height);
         if (cw, ch) == (rig.depth.intrinsics.width, rig.depth.intrinsics.height) {
             let raw = registered(None);
+            assert_eq!(raw[0].depth_edge_px, 0.0);
             let (median_mm, _, edge_bad) = compare(&raw[0].depth, &truth[0]);
             println!(
                 "{name} unregistered: median |Δz| {median_mm:.2} mm, {:.1} % of edge pixels wrong",
@@ -248,45 +257,54 @@ fn record_writes_what_the_camera_sees_as_a_bop_scene() {
     assert_eq!(s.image_ids(), vec![0]);
 }
 
-/// `superpose eval` on scenes written through the cameras' streams (`hw-sim render --streams`):
-/// a slowly moving gear, clicked once, tracked as well as on the aligned render (ADD-S
-/// accuracy within one point), no wrong pose. (On `fast`, with the gear in the air and its
-/// depth shadow wide, the registered outline weakens the rim evidence and most registrations
-/// are refused: 0 wrong, but 8–18 % accuracy against 90 % aligned — see issue 16's note.)
+/// `superpose eval` on scenes written through the cameras' streams (`hw-sim render --streams`),
+/// clicked once: a slowly moving gear is tracked as well as on the aligned render (ADD-S
+/// accuracy within one point), a fast one (in the air, a wide depth shadow at its outline,
+/// re-registered most frames) within a few points — the registered depth's outline read with
+/// its slack (`RgbdFrame::depth_edge_px`; without it 5 % and 3 % against 95 % on the 22 mm
+/// gear of issue 16's note) — and no wrong pose anywhere.
 #[test]
 fn eval_through_the_streams_matches_the_aligned_render() {
     use superpose::eval::{EvalOptions, InitMode};
     let tmp = tempfile::tempdir().unwrap();
     let p = GearParams::new(20, 0.002, 0.008, 0.008);
     let gear = spur_gear(&p).unwrap();
-    let mut accuracy = Vec::new();
-    for streams in ["aligned", "realsense", "kinect"] {
-        let mut sim = Simulation::new(
-            gear.clone(),
-            Scenario::Slow,
-            20,
-            3,
-            CameraPreset::D435,
-            Some(p),
-        );
-        let rig = match streams {
-            "realsense" => Some(Rig::realsense(sim.intrinsics)),
-            "kinect" => Some(Rig::kinect(sim.intrinsics)),
-            _ => None,
-        };
-        let ds = tmp.path().join(streams);
-        hw_sim::writer::write_dataset_through(&mut sim, &ds, 3, &p.symmetries(), rig.as_ref())
-            .unwrap();
-        let opts = EvalOptions::new(ds, InitMode::Click);
-        let (report, _) = superpose::eval::run(&opts).unwrap();
-        println!(
-            "{streams}: ADD-S accuracy {:.3}, {} of {} frames posed, {} wrong",
-            report.adds_accuracy, report.frames_with_pose, report.frames, report.wrong_pose_frames
-        );
-        assert_eq!(report.wrong_pose_frames, 0, "{streams}");
-        accuracy.push(report.adds_accuracy);
-    }
-    for a in &accuracy[1..] {
-        assert!((a - accuracy[0]).abs() <= 0.01, "{accuracy:?}");
+    for (scenario, frames, within) in [(Scenario::Slow, 20, 0.01), (Scenario::Fast, 60, FAST_GAP)] {
+        let mut accuracy = Vec::new();
+        for streams in ["aligned", "realsense", "kinect"] {
+            let mut sim = Simulation::new(
+                gear.clone(),
+                scenario,
+                frames,
+                3,
+                CameraPreset::D435,
+                Some(p),
+            );
+            let rig = match streams {
+                "realsense" => Some(Rig::realsense(sim.intrinsics)),
+                "kinect" => Some(Rig::kinect(sim.intrinsics)),
+                _ => None,
+            };
+            let ds = tmp.path().join(format!("{scenario}_{streams}"));
+            hw_sim::writer::write_dataset_through(&mut sim, &ds, 3, &p.symmetries(), rig.as_ref())
+                .unwrap();
+            let opts = EvalOptions::new(ds, InitMode::Click);
+            let (report, _) = superpose::eval::run(&opts).unwrap();
+            println!(
+                "{scenario} {streams}: ADD-S accuracy {:.3}, {} of {} frames posed, {} wrong",
+                report.adds_accuracy,
+                report.frames_with_pose,
+                report.frames,
+                report.wrong_pose_frames
+            );
+            assert_eq!(report.wrong_pose_frames, 0, "{scenario} {streams}");
+            accuracy.push(report.adds_accuracy);
+        }
+        for a in &accuracy[1..] {
+            assert!(accuracy[0] - a <= within, "{scenario}: {accuracy:?}");
+        }
     }
 }
+
+/// How far below the aligned render a fast scene's accuracy through the streams may be.
+const FAST_GAP: f64 = 0.07;

@@ -41,6 +41,7 @@ fn gear_frame_of(
         color: f.color,
         depth: f.depth,
         intrinsics: f.intrinsics,
+        depth_edge_px: 0.0,
     };
     let mut group =
         SymmetryGroup::discrete(teeth, nalgebra::Vector3::z(), nalgebra::Point3::origin());

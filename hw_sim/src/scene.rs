@@ -113,6 +113,7 @@ impl SimFrame {
             color: self.color.clone(),
             depth: self.depth.clone(),
             intrinsics: self.intrinsics,
+            depth_edge_px: 0.0,
         }
     }
 

@@ -8,6 +8,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use superpose::camera::register::{Registration, Sensor};
 use superpose::camera::v4l2::{DepthEncoding, StreamFormat, decode_color, decode_depth};
+use superpose::frame::RgbdFrame;
 use superpose::geometry::{Distortion, Intrinsics};
 use superpose::imaging::DepthImage;
 
@@ -124,12 +125,15 @@ impl Rig {
         sim: &mut Simulation,
         frame: &SimFrame,
         registration: &Registration,
-    ) -> Result<(image::RgbImage, DepthImage), String> {
+    ) -> Result<RgbdFrame, String> {
         let (c, d) = self.buffers_of(sim, frame);
         let (cf, df) = self.formats();
-        let color = registration.color(decode_color(&cf, &c)?);
-        let depth = registration.depth(&decode_depth(&df, &d, &self.encoding)?);
-        Ok((color, depth))
+        Ok(RgbdFrame {
+            color: registration.color(decode_color(&cf, &c)?),
+            depth: registration.depth(&decode_depth(&df, &d, &self.encoding)?),
+            depth_edge_px: registration.edge_px(),
+            ..frame.rgbd()
+        })
     }
 
     /// The registration superpose prepares for this camera's calibration.

@@ -99,17 +99,13 @@ pub fn write_dataset_through(
             let in_image = part.mask.count().max(1) as f64;
             max_occlusion = max_occlusion.max(1.0 - part.mask_visib.count() as f64 / in_image);
         }
-        match &camera {
-            Some((rig, reg)) => {
-                let (color, depth) = rig
-                    .through(sim, &frame, reg)
-                    .map_err(|e| BopError::io(out, std::io::Error::other(e)))?;
-                writer.write_frame(i, &color, &depth, &frame.intrinsics, &instances)?;
-            }
-            None => {
-                writer.write_frame(i, &frame.color, &frame.depth, &frame.intrinsics, &instances)?
-            }
-        }
+        let delivered = match &camera {
+            Some((rig, reg)) => rig
+                .through(sim, &frame, reg)
+                .map_err(|e| BopError::io(out, std::io::Error::other(e)))?,
+            None => frame.rgbd(),
+        };
+        writer.write_frame(i, &delivered, &instances)?;
     }
     let dir = writer.finish()?;
     let (v, w) = sim.motion().peak_speeds();

@@ -34,6 +34,11 @@ pub struct CameraEntry {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[serde(rename = "cam_t_w2c")]
     pub cam_t_w2c: Option<[f64; 3]>,
+    /// superpose's own key: how far the depth's outlines may lie from the colour's, colour
+    /// pixels ([`RgbdFrame::depth_edge_px`]: depth registered to colour on the host);
+    /// absent for depth measured or rendered in the colour view.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_edge_px: Option<f64>,
 }
 
 /// One ground-truth object instance of `scene_gt.json`.
@@ -298,12 +303,23 @@ impl Scene {
                 format!("image {im_id}: cam_K is not a valid camera matrix"),
             ));
         }
+        let depth_edge_px = match cam.depth_edge_px {
+            None => 0.0,
+            Some(e) if e.is_finite() && (0.0..=16.0).contains(&e) => e as f32,
+            Some(e) => {
+                return Err(BopError::format(
+                    &self.dir.join("scene_camera.json"),
+                    format!("image {im_id}: depth_edge_px {e} is not within 0-16 pixels"),
+                ));
+            }
+        };
         Ok(RgbdFrame {
             seq: im_id as u64,
             stamp: Duration::from_secs_f64(im_id as f64 / ASSUMED_FPS),
             color,
             depth,
             intrinsics,
+            depth_edge_px,
         })
     }
 
@@ -386,14 +402,12 @@ impl SceneWriter {
     pub fn write_frame(
         &mut self,
         im_id: u32,
-        color: &image::RgbImage,
-        depth: &DepthImage,
-        intrinsics: &Intrinsics,
+        frame: &RgbdFrame,
         instances: &[GtInstance<'_>],
     ) -> Result<(), BopError> {
         let name = format!("{im_id:06}.png");
-        imaging::write_rgb(color, &self.dir.join("rgb").join(&name))?;
-        depth.write_png(
+        imaging::write_rgb(&frame.color, &self.dir.join("rgb").join(&name))?;
+        frame.depth.write_png(
             &self.dir.join("depth").join(&name),
             self.depth_scale_mm / 1000.0,
         )?;
@@ -406,10 +420,12 @@ impl SceneWriter {
         self.cameras.insert(
             im_id,
             CameraEntry {
-                cam_k: intrinsics.to_k(),
+                cam_k: frame.intrinsics.to_k(),
                 depth_scale: self.depth_scale_mm,
                 cam_r_w2c: None,
                 cam_t_w2c: None,
+                depth_edge_px: (frame.depth_edge_px > 0.0)
+                    .then(|| (frame.depth_edge_px as f64 * 1000.0).round() / 1000.0),
             },
         );
         self.gt

@@ -63,8 +63,7 @@ pub fn record(
             }
         };
         timeouts = 0;
-        let result =
-            writer.write_frame(written, &frame.color, &frame.depth, &frame.intrinsics, &[]);
+        let result = writer.write_frame(written, &frame, &[]);
         if let Err(e) = result {
             stopped = Some(format!("cannot write frame {written}: {e}"));
             break;

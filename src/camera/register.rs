@@ -112,6 +112,14 @@ impl Registration {
         self.color
     }
 
+    /// How far the registered depth's outlines may lie from the colour's, colour pixels: half
+    /// a depth pixel's footprint (a colour pixel takes the depth of the depth pixel whose
+    /// square covers its centre, so an outline moves by up to half a square), at least half a
+    /// colour pixel (the footprint's edges rounded to colour pixels).
+    pub fn edge_px(&self) -> f32 {
+        0.5 * self.scale.0.max(self.scale.1).max(1.0)
+    }
+
     /// The depth sensor's image size this registration was prepared for.
     pub fn depth_size(&self) -> (u32, u32) {
         self.depth_size
@@ -405,8 +413,24 @@ mod tests {
         assert!(holes > 20 && holes < 3 * 27, "{holes} holes");
     }
 
-    /// A distorting colour lens: the colour image is undistorted with the same map the depth
-    /// is registered through, so a point lands on the same pixel in both.
+    /// A D435's depth (fx 385) in its colour view (fx 616): a depth pixel covers 1.6 colour
+    /// pixels, so an outline may be 0.8 off; depth as fine as the colour, half a pixel.
+    #[test]
+    fn the_outline_slack_is_half_a_depth_pixels_footprint() {
+        let reg = Registration::new(
+            sensor(385.0, 64, 48),
+            sensor(616.0, 64, 48),
+            Isometry3::identity(),
+        );
+        assert!((reg.edge_px() - 0.8).abs() < 1e-6, "{}", reg.edge_px());
+        let fine = Registration::new(
+            sensor(800.0, 64, 48),
+            sensor(616.0, 64, 48),
+            Isometry3::identity(),
+        );
+        assert_eq!(fine.edge_px(), 0.5);
+    }
+
     #[test]
     fn ceil_rounds_up_to_the_next_integer() {
         for (x, c) in [
@@ -424,6 +448,8 @@ mod tests {
         }
     }
 
+    /// A distorting colour lens: the colour image is undistorted with the same map the depth
+    /// is registered through, so a point lands on the same pixel in both.
     #[test]
     fn a_distorted_colour_image_is_undistorted_into_the_pinhole_view() {
         let (w, h) = (64, 48);

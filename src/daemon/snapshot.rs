@@ -135,9 +135,7 @@ pub fn save(
 
 fn write(dir: &Path, frame: &RgbdFrame, record: &Record) -> Result<(), SnapshotError> {
     let mut scene = SceneWriter::create(dir, "test", 1, 0.1).map_err(|e| fail(dir, e))?;
-    scene
-        .write_frame(0, &frame.color, &frame.depth, &frame.intrinsics, &[])
-        .map_err(|e| fail(dir, e))?;
+    scene.write_frame(0, frame, &[]).map_err(|e| fail(dir, e))?;
     scene.finish().map_err(|e| fail(dir, e))?;
     let rows: Vec<ResultRow> = record
         .parts

@@ -259,6 +259,7 @@ mod tests {
             color: image::RgbImage::from_pixel(32, 32, image::Rgb(rgb)),
             depth: DepthImage::new(32, 32),
             intrinsics: k,
+            depth_edge_px: 0.0,
         }
     }
 

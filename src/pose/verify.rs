@@ -43,9 +43,10 @@ const EDGE_CONTRAST: i32 = 36;
 /// The four neighbours' offsets.
 const FOUR_NEIGHBOURS: [(i64, i64); 4] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
 
-/// The 3 × 3 pixels around `(x, y)`, itself included.
-fn around(x: i64, y: i64) -> impl Iterator<Item = (i64, i64)> {
-    (-1..=1).flat_map(move |b| (-1..=1).map(move |a| (x + a, y + b)))
+/// The pixels within `r` of `(x, y)` in both directions (the (2r + 1)² square), itself
+/// included.
+fn square(x: i64, y: i64, r: i64) -> impl Iterator<Item = (i64, i64)> {
+    (-r..=r).flat_map(move |b| (-r..=r).map(move |a| (x + a, y + b)))
 }
 
 /// Counts over the rendered silhouette of a pose.
@@ -65,7 +66,8 @@ pub struct Evidence {
     pub rim_support: usize,
     /// Rim pixels the camera sees through.
     pub rim_behind: usize,
-    /// Pixels just outside the outline (a 4-neighbour of a rim pixel) with a measurement.
+    /// Pixels just outside the outline (a 4-neighbour of a rim pixel; beyond the outline
+    /// slack of depth registered on the host) with a measurement.
     pub ring: usize,
     /// Ring pixels whose measurement continues the rendered surface next to them: the object
     /// extends beyond the pose's silhouette (a larger look-alike, or a pose too far).
@@ -82,10 +84,11 @@ pub struct Evidence {
     /// pixels on that plane were taken out of the spill: what spills is the part's own
     /// surface going on (judged by [`Thresholds::max_spill_standing`]).
     pub standing: bool,
-    /// Rim pixels the camera sees through, but a pixel next to them confirms the surface and
-    /// the colour's edge lies exactly on the outline there: the depth's edge is a pixel off
-    /// (a registered camera's depth has its own, coarser pixels). No opinion: in neither
-    /// `rim_support` nor `rim_behind` (nor `behind`).
+    /// Rim pixels the camera sees through, but a measurement near them confirms the surface:
+    /// within the frame's outline slack ([`RgbdFrame::depth_edge_px`], depth registered on
+    /// the host), or, for depth in the colour view, next to them with the colour's edge
+    /// exactly on the outline there. The depth's edge is off, not the pose. No opinion: in
+    /// neither `rim_support` nor `rim_behind` (nor `behind`).
     pub rim_excused: usize,
     /// Rim pixels with nothing measured in front of them (not occluded).
     pub rim_open: usize,
@@ -93,9 +96,13 @@ pub struct Evidence {
     /// pixel of it): a pose whose outline lies inside a larger look-alike's face, which depth
     /// alone cannot tell from a thin part's table, has hardly any.
     pub rim_edge: usize,
-    /// Ring pixels in `ring_spill` next to no rim pixel on a colour edge: the part goes on
-    /// there in depth and in colour, as a pose on a larger look-alike's face does. A thin
-    /// part's true pose spills where its side wall meets the table, across a colour edge.
+    /// Pixels of the seam layer with a measurement: the ring, or, for depth registered on the
+    /// host, the layer just beyond its outline slack ([`RgbdFrame::depth_edge_px`]).
+    pub seam: usize,
+    /// Seam pixels where the surface goes on (not on the support) next to no rim pixel on a
+    /// colour edge: the part goes on there in depth and in colour, as a pose on a larger
+    /// look-alike's face does. A thin part's true pose spills where its side wall meets the
+    /// table, across a colour edge.
     pub ring_seamless: usize,
     /// IoU of the visible silhouette (rendered, minus the pixels in front) with the mask.
     pub mask_iou: Option<f64>,
@@ -129,9 +136,9 @@ impl Evidence {
         self.rim_support as f64 / (self.rim_support + self.rim_behind).max(1) as f64
     }
 
-    /// Of the ring pixels, the fraction where the part goes on in depth and in colour.
+    /// Of the seam pixels, the fraction where the part goes on in depth and in colour.
     pub fn seamless_spill(&self) -> f64 {
-        self.ring_seamless as f64 / self.ring.max(1) as f64
+        self.ring_seamless as f64 / self.seam.max(1) as f64
     }
 
     /// Of the rim pixels not occluded, the fraction on a colour edge.
@@ -173,15 +180,26 @@ pub fn evidence_in(
     };
     let mut e = Evidence::default();
     let (mut visible, mut inter) = (0usize, 0usize);
-    // A rim pixel the camera sees through whose neighbour confirms the surface, with the
-    // colour's edge exactly on the outline: the depth's edge is a pixel off (a registered
-    // camera's depth has its own, coarser pixels), not the pose.
-    let edge_a_pixel_off = |i: i64, j: i64, x: i64, y: i64, zr: f32| {
-        around(x, y)
+    // Whether a measurement within `reach` pixels of `(x, y)` confirms the surface at `zr`.
+    let confirmed_near = |x: i64, y: i64, zr: f32, reach: i64| {
+        square(x, y, reach)
             .filter(|&(a, b)| inside(a, b))
             .filter_map(|(a, b)| frame.depth.get(a as u32, b as u32))
             .any(|zo| (zo - zr).abs() <= tol)
-            && colour_edge_on_outline(&frame.color, w, i, j)
+    };
+    // How far the depth's outline may lie from the colour's, whole pixels: 0 for depth in
+    // the colour view, 1 for a D435's or a Kinect's depth registered on the host.
+    let edge_slack = frame.depth_edge_px.max(0.0).ceil() as i64;
+    // A rim pixel the camera sees through is no evidence against the pose where the depth's
+    // outline may lie that far inside the colour's and a measurement that near confirms the
+    // surface; in depth of the colour view itself, only where the colour's edge lies exactly
+    // on the outline and a neighbour confirms the surface (the depth's edge a pixel off).
+    let edge_off = |i: i64, j: i64, x: i64, y: i64, zr: f32| {
+        if edge_slack > 0 {
+            confirmed_near(x, y, zr, edge_slack)
+        } else {
+            confirmed_near(x, y, zr, 1) && colour_edge_on_outline(&frame.color, w, i, j)
+        }
     };
     // Confirmed pixels whose measurement lies well behind the rendered surface (but within
     // the tolerance): where a thin part's face could be the table under it.
@@ -219,9 +237,7 @@ pub fn evidence_in(
                         deep.push((x, y, zo, zr, rim));
                     }
                 }
-                Some(zo) if zo > zr && rim && edge_a_pixel_off(i, j, x, y, zr) => {
-                    e.rim_excused += 1
-                }
+                Some(zo) if zo > zr && rim && edge_off(i, j, x, y, zr) => e.rim_excused += 1,
                 Some(zo) if zo > zr => {
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
@@ -264,30 +280,55 @@ pub fn evidence_in(
             }
         }
     }
-    // The ring outside the outline, against the nearest rendered depth (3 × 3).
+    // The ring outside the outline, against the nearest rendered depth (3 × 3). Whether the
+    // part goes on there in colour too is read on the same ring; where the depth's outline may
+    // lie `edge_slack` pixels off the colour's, on the layer just beyond that band instead (a
+    // registered depth's outline grows onto whatever is next to the part by up to that much,
+    // so next to a true pose the ring itself continues the surface; a look-alike's face goes
+    // on beyond it).
+    let nearest_rendered = |i: i64, j: i64, r: i64| {
+        square(i, j, r)
+            .filter(|&(a, b)| on_part(a, b))
+            .map(|(a, b)| w.depth[at(a, b)])
+            .reduce(f32::min)
+    };
+    let beyond_slack =
+        |i: i64, j: i64| edge_slack > 0 && !square(i, j, edge_slack).any(|(a, b)| on_part(a, b));
+    // Spilling pixels: (x, y, measured depth, in the ring, seamless on the seam layer).
     let mut spilled = Vec::new();
     for j in 0..w.side {
         for i in 0..w.side {
             let (x, y) = (w.x0 + i, w.y0 + j);
-            if on_part(i, j) || !across(i, j) || !inside(x, y) {
+            if on_part(i, j) || !inside(x, y) {
                 continue;
             }
-            let Some(zr) = around(i, j)
-                .filter(|&(a, b)| on_part(a, b))
-                .map(|(a, b)| w.depth[at(a, b)])
-                .reduce(f32::min)
-            else {
+            let ring = across(i, j);
+            let seam = if edge_slack == 0 {
+                ring
+            } else {
+                beyond_slack(i, j)
+            };
+            let (Some(zo), true) = (frame.depth.get(x as u32, y as u32), ring || seam) else {
                 continue;
             };
-            if let Some(zo) = frame.depth.get(x as u32, y as u32) {
-                e.ring += 1;
-                if (zo - zr).abs() <= spill_tol {
-                    let seamless = FOUR_NEIGHBOURS
-                        .into_iter()
-                        .map(|(a, b)| (i + a, j + b))
-                        .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)]);
-                    spilled.push((x, y, zo, seamless));
-                }
+            let reach = if ring { 1 } else { edge_slack + 1 };
+            let Some(zr) = nearest_rendered(i, j, reach) else {
+                continue;
+            };
+            e.ring += usize::from(ring);
+            e.seam += usize::from(seam);
+            if (zo - zr).abs() <= spill_tol {
+                let seamless = seam
+                    && if edge_slack == 0 {
+                        FOUR_NEIGHBOURS
+                            .into_iter()
+                            .map(|(a, b)| (i + a, j + b))
+                            .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)])
+                    } else {
+                        square(i, j, edge_slack + 1)
+                            .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)])
+                    };
+                spilled.push((x, y, zo, ring, seamless));
             }
         }
     }
@@ -297,12 +338,14 @@ pub fn evidence_in(
         standing_on(frame, w, spill_tol)
     };
     e.standing = support.is_some();
-    for (x, y, zo, seamless) in spilled {
+    for (x, y, zo, ring, seamless) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();
         match support {
-            Some((plane, band)) if plane.distance(&q).abs() <= band => e.ring_on_support += 1,
+            Some((plane, band)) if plane.distance(&q).abs() <= band => {
+                e.ring_on_support += usize::from(ring)
+            }
             _ => {
-                e.ring_spill += 1;
+                e.ring_spill += usize::from(ring);
                 e.ring_seamless += usize::from(seamless);
             }
         }
@@ -705,6 +748,7 @@ mod tests {
             rim_open: 145,
             rim_edge: 130,
             rim_excused: 0,
+            seam: 150,
             ring_seamless: 0,
             mask_iou: Some(0.85),
             mask_ratio: Some(1.02),
@@ -721,6 +765,16 @@ mod tests {
 
     /// The same with the background at `behind_m`.
     fn disc_evidence_on(part_px: f64, grey_px: f64, behind_m: f32) -> Evidence {
+        disc_evidence_registered(part_px, grey_px, behind_m, 0.0)
+    }
+
+    /// The same with the depth's outline `depth_edge_px` uncertain (registered on the host).
+    fn disc_evidence_registered(
+        part_px: f64,
+        grey_px: f64,
+        behind_m: f32,
+        depth_edge_px: f32,
+    ) -> Evidence {
         use crate::geometry::Intrinsics;
         use crate::mesh::primitives::cylinder;
         use crate::mesh::symmetry::SymmetrySpec;
@@ -759,6 +813,7 @@ mod tests {
             color,
             depth,
             intrinsics: k,
+            depth_edge_px,
         };
         let model = PoseModel::new(
             std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
@@ -810,6 +865,32 @@ mod tests {
         let smaller = disc_evidence_on(9.0, 9.0, 0.6);
         assert_eq!(smaller.rim_excused, 0, "{smaller:?}");
         assert_eq!(smaller.rim_behind, smaller.rim, "{smaller:?}");
+    }
+
+    /// Depth registered on the host (a D435's: 0.8 colour pixels of slack): its outline a
+    /// pixel inside the colour's is no evidence against the pose even where the colour has no
+    /// sharp edge (a fast part's motion blur), and its outline a pixel outside spills (the
+    /// spill's bound still holds) but is not taken for a look-alike's face going on, edge or
+    /// no edge; two pixels either way (a look-alike 10–20 % smaller or larger at the working
+    /// distance) still count. Depth in the colour view itself has no such slack.
+    #[test]
+    fn a_registered_depths_outline_is_read_with_its_slack() {
+        let blurred = 40.0;
+        let short = disc_evidence_registered(9.0, blurred, 0.6, 0.8);
+        assert_eq!(short.rim_excused, short.rim, "{short:?}");
+        let aligned = disc_evidence_registered(9.0, blurred, 0.6, 0.0);
+        assert_eq!(aligned.rim_behind, aligned.rim, "{aligned:?}");
+        let smaller = disc_evidence_registered(8.0, blurred, 0.6, 0.8);
+        assert!(smaller.rim_agreement() < 0.1, "{smaller:?}");
+        let wide = disc_evidence_registered(11.0, blurred, 0.6, 0.8);
+        assert!(wide.spill() > 0.9, "{wide:?}");
+        assert_eq!(wide.seamless_spill(), 0.0, "{wide:?}");
+        assert!(wide.seam > 50, "{wide:?}");
+        let wide_aligned = disc_evidence_registered(11.0, blurred, 0.6, 0.0);
+        assert!(wide_aligned.seamless_spill() > 0.9, "{wide_aligned:?}");
+        let larger = disc_evidence_registered(13.0, 13.0, 0.6, 0.8);
+        assert!(larger.spill() > 0.9, "{larger:?}");
+        assert!(larger.seamless_spill() > 0.9, "{larger:?}");
     }
 
     /// A thin part's true pose spills onto the table it lies on (no plane is found that it

@@ -358,7 +358,15 @@ fn good_scene(dataset: &Path) {
         mask: &mask,
         mask_visib: &mask,
     };
-    w.write_frame(0, &color, &depth, &k, &[inst]).unwrap();
+    let frame = superpose::frame::RgbdFrame {
+        seq: 0,
+        stamp: std::time::Duration::ZERO,
+        color,
+        depth,
+        intrinsics: k,
+        depth_edge_px: 0.0,
+    };
+    w.write_frame(0, &frame, &[inst]).unwrap();
     let dir = w.finish().unwrap();
     for name in ["scene_camera.json", "scene_gt.json", "scene_gt_info.json"] {
         let p = dir.join(name);

@@ -235,9 +235,9 @@ where
                 let (_, depth) = self.pending_depth.take().expect("read above");
                 // Registered only once paired: a frame dropped for its time stamp costs no
                 // registration.
-                let (color, depth) = match &self.registration {
-                    Some(r) => (r.color(color), r.depth(&depth)),
-                    None => (color, depth),
+                let (color, depth, depth_edge_px) = match &self.registration {
+                    Some(r) => (r.color(color), r.depth(&depth), r.edge_px()),
+                    None => (color, depth, 0.0),
                 };
                 let seq = self.seq;
                 self.seq += 1;
@@ -247,6 +247,7 @@ where
                     color,
                     depth,
                     intrinsics: self.intrinsics,
+                    depth_edge_px,
                 });
             }
             // Drop the older one.
