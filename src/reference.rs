@@ -60,29 +60,36 @@ impl Reference {
     }
 
     /// A fingerprint of the reference (its mask, its image and their sizes, hashed a word at
-    /// a time): matchers key what they prepared from a reference on it, so a new enrollment is
-    /// never matched with the old one's features. It is taken on every search, so it reads
-    /// 64 mask pixels or 8 image bytes per step (FNV-1a byte by byte was 3 ms, a fifth of an
-    /// ORB search).
+    /// a time in four independent lanes): matchers key what they prepared from a reference on
+    /// it, so a new enrollment is never matched with the old one's features. It is taken on
+    /// every search, so it reads eight mask pixels or eight image bytes per word and lets the
+    /// lanes' multiplications overlap: 0.07 ms at 640×480 (one chain with the mask packed to
+    /// bits 0.5 ms, a twentieth of an ORB search; FNV-1a byte by byte 3 ms).
     pub fn fingerprint(&self) -> u64 {
-        let mask = self.mask.data.chunks(64).map(|bits| {
-            bits.iter()
-                .enumerate()
-                .fold(0u64, |w, (i, &b)| w | (u64::from(b) << i))
-        });
-        let image = self.image.as_raw().chunks(8).map(|bytes| {
-            let mut word = [0u8; 8];
-            word[..bytes.len()].copy_from_slice(bytes);
-            u64::from_le_bytes(word)
-        });
-        let sizes = [self.mask.width, self.mask.height, self.image.width()].map(u64::from);
-        sizes
-            .into_iter()
-            .chain(mask)
-            .chain(image)
-            .fold(FNV_OFFSET, |h, w| {
-                (h ^ w).wrapping_mul(FNV_PRIME).rotate_left(23)
-            })
+        let mut lanes = [0, 1, 2, 3].map(|k| FNV_OFFSET ^ k);
+        let sizes = [self.mask.width, self.mask.height, self.image.width(), 0].map(u64::from);
+        mix_words(&mut lanes, sizes);
+        let mut pixels = self.mask.data.chunks_exact(32);
+        for block in &mut pixels {
+            mix(&mut lanes, &std::array::from_fn(|i| block[i] as u8));
+        }
+        let rest = pixels.remainder();
+        mix(
+            &mut lanes,
+            &std::array::from_fn(|i| rest.get(i).map_or(2, |&b| b as u8)),
+        );
+        let mut bytes = self.image.as_raw().chunks_exact(32);
+        for block in &mut bytes {
+            mix(&mut lanes, block.try_into().expect("32 bytes"));
+        }
+        let rest = bytes.remainder();
+        mix(
+            &mut lanes,
+            &std::array::from_fn(|i| rest.get(i).copied().unwrap_or(0)),
+        );
+        lanes.into_iter().fold(FNV_OFFSET, |h, l| {
+            (h ^ l).wrapping_mul(FNV_PRIME).rotate_left(23)
+        })
     }
 
     /// A user-made segmented image on white (`[enroll] reference`): the part is every pixel
@@ -121,6 +128,22 @@ pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
     bytes
         .iter()
         .fold(FNV_OFFSET, |h, &b| (h ^ b as u64).wrapping_mul(FNV_PRIME))
+}
+
+/// 32 bytes into the fingerprint's four lanes, a little-endian word each.
+fn mix(lanes: &mut [u64; 4], bytes: &[u8; 32]) {
+    mix_words(
+        lanes,
+        std::array::from_fn(|k| u64::from_le_bytes(std::array::from_fn(|i| bytes[8 * k + i]))),
+    );
+}
+
+/// A word into each of the fingerprint's lanes (FNV-1a's step on words, rotated so that the
+/// high bits feed back).
+fn mix_words(lanes: &mut [u64; 4], words: [u64; 4]) {
+    for (h, w) in lanes.iter_mut().zip(words) {
+        *h = (*h ^ w).wrapping_mul(FNV_PRIME).rotate_left(23);
+    }
 }
 
 /// FNV-1a's 64-bit offset basis and prime (also the fingerprint's mixing constants).

@@ -91,15 +91,16 @@ struct Gray {
 }
 
 impl Gray {
+    #[inline(always)]
     fn from_rgb(img: &image::RgbImage) -> Gray {
+        let mut v = vec![0i16; img.as_raw().len() / 3];
+        for (g, p) in v.iter_mut().zip(img.as_raw().chunks_exact(3)) {
+            *g = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32) >> 8) as i16;
+        }
         Gray {
             w: img.width() as i32,
             h: img.height() as i32,
-            v: img
-                .as_raw()
-                .chunks_exact(3)
-                .map(|p| ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32) >> 8) as i16)
-                .collect(),
+            v,
         }
     }
 
@@ -107,6 +108,7 @@ impl Gray {
     /// comes from, so bilinear does not alias), in fixed point: weights in 1/256, the result
     /// rounded to the nearest level. The two rows are blended first (the products are exact
     /// integers, so the order of the two passes does not change the result).
+    #[inline(always)]
     fn resized(&self, w: i32, h: i32) -> Gray {
         let (sx, sy) = (self.w as f64 / w as f64, self.h as f64 / h as f64);
         let tap = |i: i32, scale: f64, n: i32| {
@@ -118,29 +120,39 @@ impl Gray {
                 round((f - i0 as f64) * 256.0),
             )
         };
-        let columns: Vec<(usize, usize, i32)> = (0..w).map(|x| tap(x, sx, self.w)).collect();
+        // Each column's left tap and the right one's weight; the right tap is the next pixel
+        // (the row is padded by a copy of its last pixel for the clamped edge).
+        let (lefts, weights): (Vec<usize>, Vec<i32>) = (0..w)
+            .map(|x| {
+                let (x0, x1, wx) = tap(x, sx, self.w);
+                (x0, if x1 == x0 { 0 } else { wx })
+            })
+            .unzip();
         let stride = self.w as usize;
         // 255·256 fits 16 bits: the row blend runs on u16 lanes (SSE2 has no 32-bit multiply).
-        let mut blend = vec![0u16; stride];
-        let mut v = Vec::with_capacity((w * h) as usize);
-        for y in 0..h {
-            let (y0, y1, wy) = tap(y, sy, self.h);
+        let mut blend = vec![0u16; stride + 1];
+        let mut v = vec![0i16; (w * h) as usize];
+        for (y, out) in v.chunks_exact_mut(w as usize).enumerate() {
+            let (y0, y1, wy) = tap(y as i32, sy, self.h);
             let top = &self.v[y0 * stride..(y0 + 1) * stride];
             let bottom = &self.v[y1 * stride..(y1 + 1) * stride];
             let (wt, wb) = ((256 - wy) as u16, wy as u16);
             for ((b, &t), &u) in blend.iter_mut().zip(top).zip(bottom) {
                 *b = t as u16 * wt + u as u16 * wb;
             }
-            v.extend(columns.iter().map(|&(x0, x1, wx)| {
-                let sum = blend[x0] as i32 * (256 - wx) + blend[x1] as i32 * wx;
-                ((sum + (1 << 15)) >> 16) as i16
-            }));
+            blend[stride] = blend[stride - 1];
+            for ((o, &x0), &wx) in out.iter_mut().zip(&lefts).zip(&weights) {
+                let pair = &blend[x0..x0 + 2];
+                let sum = pair[0] as i32 * (256 - wx) + pair[1] as i32 * wx;
+                *o = ((sum + (1 << 15)) >> 16) as i16;
+            }
         }
         Gray { w, h, v }
     }
 
     /// 5×5 box blur (what BRIEF compares), the window cut at the border: running sums of
     /// five rows per column, then of five columns along the row.
+    #[inline(always)]
     fn smoothed(&self) -> Gray {
         let (w, h) = (self.w as usize, self.h as usize);
         // Five rows of 0..=255 and five such columns fit 16 bits.
@@ -181,12 +193,13 @@ impl Gray {
             for x in (0..2).chain(w - 2..w) {
                 out[x] = window(x);
             }
-            // The interior: the window slides by one column.
-            let mut sum: u16 = columns[..5].iter().sum();
-            out[2] = divide_small(sum as i32, rows * 5);
-            for ((o, &add), &sub) in out[3..w - 2].iter_mut().zip(&columns[5..]).zip(&columns) {
-                sum = sum + add - sub;
-                *o = divide_small(sum as i32, rows * 5);
+            // The interior: five neighbouring column sums each, divided by the reciprocal's
+            // product on 16-bit lanes (no chain from one pixel to the next, so it runs a
+            // register of pixels at a time).
+            let r = reciprocal_u16(rows * 5) as u32;
+            for (o, c) in out[2..w - 2].iter_mut().zip(columns.windows(5)) {
+                let sum = c[0] + c[1] + c[2] + c[3] + c[4];
+                *o = ((sum as u32 * r) >> RECIPROCAL_SHIFT) as i16;
             }
         }
         Gray {
@@ -202,17 +215,27 @@ impl Gray {
 /// sum/2¹⁸ < 1/n, which cannot carry floor(sum/n) to the next integer. An integer division
 /// per pixel was half of the smoothing's time.
 fn divide_small(sum: i32, n: i32) -> i16 {
-    const SHIFT: u32 = 18;
-    const RECIPROCALS: [u32; 26] = {
-        let mut r = [0u32; 26];
-        let mut n = 1;
-        while n < 26 {
-            r[n] = (1u32 << SHIFT).div_ceil(n as u32);
-            n += 1;
-        }
-        r
-    };
-    ((sum as u32 * RECIPROCALS[n as usize]) >> SHIFT) as i16
+    ((sum as u32 * RECIPROCALS[n as usize]) >> RECIPROCAL_SHIFT) as i16
+}
+
+const RECIPROCAL_SHIFT: u32 = 18;
+
+/// ⌈2¹⁸/n⌉ for n = 1..=25.
+const RECIPROCALS: [u32; 26] = {
+    let mut r = [0u32; 26];
+    let mut n = 1;
+    while n < 26 {
+        r[n] = (1u32 << RECIPROCAL_SHIFT).div_ceil(n as u32);
+        n += 1;
+    }
+    r
+};
+
+/// [`RECIPROCALS`]`[n]` as 16 bits, which it fits for n ≥ 5 (a box of five rows or more), so
+/// that the product with a 16-bit sum is a 16 × 16-bit multiplication.
+fn reciprocal_u16(n: i32) -> u16 {
+    assert!((5..=25).contains(&n), "a box of {n} pixels");
+    RECIPROCALS[n as usize] as u16
 }
 
 /// `x.round()` (half away from zero) for |x| < 2³¹, without the libm call that baseline x86-64
@@ -233,15 +256,38 @@ fn has_arc_of_nine(bits: u32) -> bool {
     run != 0
 }
 
+/// The indices of the bytes of `flags` (each 0 or 1) that are 1, read eight at a time: most
+/// are 0 (FAST's quick rejection passes about one pixel in thirty).
+fn set_indices(flags: &[u8]) -> impl Iterator<Item = usize> + '_ {
+    flags.chunks(8).enumerate().flat_map(|(k, chunk)| {
+        let mut word = match <[u8; 8]>::try_from(chunk) {
+            Ok(bytes) => u64::from_le_bytes(bytes),
+            Err(_) => chunk
+                .iter()
+                .rev()
+                .fold(0, |word, &f| (word << 8) | f as u64),
+        };
+        std::iter::from_fn(move || {
+            (word != 0).then(|| {
+                let at = word.trailing_zeros() as usize / 8;
+                word &= word - 1;
+                8 * k + at
+            })
+        })
+    })
+}
+
 /// FAST-9 corners with a score (sum of the ring's contrast), 3×3 non-maximum suppression;
 /// only where `allowed` (one flag per pixel) holds, when given.
-fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>) -> Vec<(i32, i32, i32)> {
+#[inline(always)]
+/// `score` is scratch of at least the image's size, all 0, and left so (zeroing a fresh one
+/// per pyramid level cost a twentieth of the features' time).
+fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>, score: &mut [i32]) -> Vec<(i32, i32, i32)> {
     let margin = (PATCH + 3) as usize;
     let (w, h) = (g.w as usize, g.h as usize);
     let ring: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
-    let mut score = vec![0i32; g.v.len()];
     let mut scored = Vec::new();
-    let mut candidate = vec![false; w];
+    let mut candidate = vec![0u8; w];
     for y in margin..h - margin {
         let row = &g.v[y * w..(y + 1) * w];
         let (up, down) = (
@@ -258,31 +304,37 @@ fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>) -> Vec<(i32, i32, i32)> {
             let two = |f: &dyn Fn(i16) -> bool| {
                 (f(n) & f(e)) | (f(e) & f(s)) | (f(s) & f(w)) | (f(w) & f(n))
             };
-            *flag = two(&|v| v > hi) | two(&|v| v < lo);
+            *flag = u8::from(two(&|v| v > hi) | two(&|v| v < lo));
         }
-        for x in span.filter(|&x| candidate[x]) {
+        for x in set_indices(&candidate[span]).map(|x| x + margin) {
             let i = y * w + x;
             if allowed.is_some_and(|a| !a[i]) {
                 continue;
             }
             let c = g.v[i];
             let (hi, lo) = (c + t, c - t);
-            let (mut bright, mut dark, mut contrast) = (0u32, 0u32, 0i32);
-            for (k, &o) in ring.iter().enumerate() {
-                let v = g.v[(i as isize + o) as usize];
+            let values: [i16; 16] = std::array::from_fn(|k| g.v[(i as isize + ring[k]) as usize]);
+            let (mut bright, mut dark) = (0u32, 0u32);
+            for (k, &v) in values.iter().enumerate() {
                 bright |= u32::from(v > hi) << k;
                 dark |= u32::from(v < lo) << k;
-                contrast += (v - c).abs() as i32 - t as i32;
             }
-            if (has_arc_of_nine(bright) || has_arc_of_nine(dark)) && contrast > 0 {
+            if !(has_arc_of_nine(bright) || has_arc_of_nine(dark)) {
+                continue;
+            }
+            let contrast: i32 = values
+                .iter()
+                .map(|&v| (v - c).abs() as i32 - t as i32)
+                .sum();
+            if contrast > 0 {
                 score[i] = contrast;
                 scored.push(i);
             }
         }
     }
-    scored
-        .into_iter()
-        .filter(|&i| {
+    let corners = scored
+        .iter()
+        .filter(|&&i| {
             let s = score[i];
             [
                 i - w - 1,
@@ -297,8 +349,12 @@ fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>) -> Vec<(i32, i32, i32)> {
             .iter()
             .all(|&j| score[j] <= s)
         })
-        .map(|i| ((i % w) as i32, (i / w) as i32, score[i]))
-        .collect()
+        .map(|&i| ((i % w) as i32, (i / w) as i32, score[i]))
+        .collect();
+    for i in scored {
+        score[i] = 0;
+    }
+    corners
 }
 
 /// Half-widths of the circular patch's rows: row `dy` spans |dx| ≤ `REACH[dy + PATCH]`
@@ -318,18 +374,22 @@ const REACH: [i32; 2 * PATCH as usize + 1] = {
 };
 
 /// The intensity-centroid orientation of the patch at (x, y), at least `PATCH` from the border.
+#[inline(always)]
 fn orientation(g: &Gray, x: i32, y: i32) -> f64 {
     let (mut m10, mut m01) = (0i64, 0i64);
     for (dy, &reach) in (-PATCH..=PATCH).zip(&REACH) {
-        let row = ((y + dy) * g.w + x) as usize;
-        let (mut sum, mut moment) = (0i64, 0i64);
-        for dx in -reach..=reach {
-            let v = g.v[(row as isize + dx as isize) as usize] as i64;
-            sum += v;
-            moment += dx as i64 * v;
+        let centre = ((y + dy) * g.w + x) as usize;
+        let span = &g.v[centre - reach as usize..=centre + reach as usize];
+        // The moment about the span's left end, moved to its centre afterwards (a slice and
+        // its index, which run several pixels at a time; an inclusive range of offsets does
+        // not).
+        let (mut sum, mut moment) = (0i32, 0i32);
+        for (k, &v) in span.iter().enumerate() {
+            sum += v as i32;
+            moment += k as i32 * v as i32;
         }
-        m10 += moment;
-        m01 += dy as i64 * sum;
+        m10 += moment as i64 - reach as i64 * sum as i64;
+        m01 += dy as i64 * sum as i64;
     }
     (m01 as f64).atan2(m10 as f64)
 }
@@ -377,7 +437,33 @@ fn angle_bin(angle: f64) -> usize {
 
 /// Features of `img` (only where `mask` holds, when given), over the pyramid.
 pub fn features(img: &image::RgbImage, mask: Option<&Mask>, params: &OrbParams) -> Vec<Feature> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        #[allow(unsafe_code)]
+        return unsafe { features_avx2(img, mask, params) };
+    }
+    features_portable(img, mask, params)
+}
+
+/// [`features_portable`] compiled for AVX2: the pixel passes run on twice SSE2's lanes. The
+/// same integer arithmetic (and no fused multiply-add), so the same features.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn features_avx2(img: &image::RgbImage, mask: Option<&Mask>, params: &OrbParams) -> Vec<Feature> {
+    features_portable(img, mask, params)
+}
+
+/// The features on the baseline instruction set; inlined, with the passes it calls, into
+/// [`features_avx2`] too.
+#[inline(always)]
+fn features_portable(
+    img: &image::RgbImage,
+    mask: Option<&Mask>,
+    params: &OrbParams,
+) -> Vec<Feature> {
     let base = Gray::from_rgb(img);
+    let mut score = vec![0; base.v.len()];
     let patterns = rotated_patterns();
     let mut all = Vec::new();
     for level in 0..params.levels {
@@ -412,21 +498,33 @@ pub fn features(img: &image::RgbImage, mask: Option<&Mask>, params: &OrbParams) 
             }
             allowed
         });
-        let mut corners = fast(g, params.fast_threshold, allowed.as_deref());
-        corners.sort_by_key(|c| std::cmp::Reverse(c.2));
+        let mut corners = fast(g, params.fast_threshold, allowed.as_deref(), &mut score);
         // Fewer keypoints at the coarser levels (their area is smaller).
-        let quota = ((params.max_keypoints as f64) / scale.powi(2) / 2.5).ceil() as usize;
-        for &(x, y, _) in corners.iter().take(quota.max(20)) {
+        let quota = (((params.max_keypoints as f64) / scale.powi(2) / 2.5).ceil() as usize).max(20);
+        // The strongest `quota`, strongest first, ties in row order: a stable sort of them
+        // all by strength would give the same, but sorts the thousands left out too.
+        let strongest = |c: &(i32, i32, i32)| (std::cmp::Reverse(c.2), c.1, c.0);
+        if corners.len() > quota {
+            corners.select_nth_unstable_by_key(quota, strongest);
+            corners.truncate(quota);
+        }
+        corners.sort_unstable_by_key(strongest);
+        for &(x, y, _) in &corners {
             let angle = orientation(g, x, y);
             let centre = (y * g.w + x) as isize;
             let at = |(dx, dy): (i8, i8)| {
                 smooth.v[(centre + dy as isize * g.w as isize + dx as isize) as usize]
             };
+            // A word of 64 tests at a time, each test a bit without a branch.
             let mut bits = [0u64; 4];
-            for (i, &[a, b]) in patterns[angle_bin(angle)].iter().enumerate() {
-                if at(a) < at(b) {
-                    bits[i / 64] |= 1 << (i % 64);
-                }
+            for (word, pairs) in bits
+                .iter_mut()
+                .zip(patterns[angle_bin(angle)].chunks_exact(64))
+            {
+                *word = pairs
+                    .iter()
+                    .enumerate()
+                    .fold(0, |w, (k, &[a, b])| w | u64::from(at(a) < at(b)) << k);
             }
             all.push(Feature {
                 at: Point2::new(x as f64 * scale, y as f64 * scale),
@@ -603,6 +701,19 @@ mod tests {
             let x = i as f64 / 16.0 + [0.0, 1e-9, -1e-9][i.rem_euclid(3) as usize];
             assert_eq!(round(x), x.round() as i32, "{x}");
         }
+    }
+
+    #[test]
+    fn the_set_flags_are_found_a_word_at_a_time() {
+        let mut flags = vec![0u8; 21];
+        for i in [0, 7, 8, 9, 15, 16, 20] {
+            flags[i] = 1;
+        }
+        assert_eq!(
+            set_indices(&flags).collect::<Vec<_>>(),
+            vec![0, 7, 8, 9, 15, 16, 20]
+        );
+        assert_eq!(set_indices(&[0; 5]).count(), 0);
     }
 
     #[test]
