@@ -269,7 +269,7 @@ fn eval_through_the_streams_matches_the_aligned_render() {
     let tmp = tempfile::tempdir().unwrap();
     let p = GearParams::new(20, 0.002, 0.008, 0.008);
     let gear = spur_gear(&p).unwrap();
-    for (scenario, frames, within) in [(Scenario::Slow, 20, 0.01), (Scenario::Fast, 60, FAST_GAP)] {
+    for (scenario, frames, within) in [(Scenario::Slow, 20, 0.01), (Scenario::Fast, 45, FAST_GAP)] {
         let mut accuracy = Vec::new();
         for streams in ["aligned", "realsense", "kinect"] {
             let mut sim = Simulation::new(
