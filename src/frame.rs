@@ -23,6 +23,6 @@ pub struct RgbdFrame {
     /// How far the depth image's outlines may lie from the colour image's, in colour pixels:
     /// 0 for depth measured or rendered in the colour view itself, half a depth pixel's
     /// footprint for depth registered to colour on the host (a D435's 640×480 depth in its
-    /// 640×480 colour view: 0.8). The verification reads a pose's rim with this tolerance.
+    /// 640×480 colour view: 0.8). The verification reads a pose's outline with this tolerance.
     pub depth_edge_px: f32,
 }

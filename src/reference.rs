@@ -69,27 +69,9 @@ impl Reference {
         let mut lanes = [0, 1, 2, 3].map(|k| FNV_OFFSET ^ k);
         let sizes = [self.mask.width, self.mask.height, self.image.width(), 0].map(u64::from);
         mix_words(&mut lanes, sizes);
-        let mut pixels = self.mask.data.chunks_exact(32);
-        for block in &mut pixels {
-            mix(&mut lanes, &std::array::from_fn(|i| block[i] as u8));
-        }
-        let rest = pixels.remainder();
-        mix(
-            &mut lanes,
-            &std::array::from_fn(|i| rest.get(i).map_or(2, |&b| b as u8)),
-        );
-        let mut bytes = self.image.as_raw().chunks_exact(32);
-        for block in &mut bytes {
-            mix(&mut lanes, block.try_into().expect("32 bytes"));
-        }
-        let rest = bytes.remainder();
-        mix(
-            &mut lanes,
-            &std::array::from_fn(|i| rest.get(i).copied().unwrap_or(0)),
-        );
-        lanes.into_iter().fold(FNV_OFFSET, |h, l| {
-            (h ^ l).wrapping_mul(FNV_PRIME).rotate_left(23)
-        })
+        mix_blocks(&mut lanes, &self.mask.data, |b| b as u8, 2);
+        mix_blocks(&mut lanes, self.image.as_raw(), |b| b, 0);
+        lanes.into_iter().fold(FNV_OFFSET, step)
     }
 
     /// A user-made segmented image on white (`[enroll] reference`): the part is every pixel
@@ -130,6 +112,21 @@ pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
         .fold(FNV_OFFSET, |h, &b| (h ^ b as u64).wrapping_mul(FNV_PRIME))
 }
 
+/// `items` as bytes (`byte` of each) into the fingerprint's four lanes, 32 bytes at a time (a
+/// little-endian word each), the last block padded with `pad`.
+#[inline(always)]
+fn mix_blocks<T: Copy>(lanes: &mut [u64; 4], items: &[T], byte: impl Fn(T) -> u8, pad: u8) {
+    let mut blocks = items.chunks_exact(32);
+    for block in &mut blocks {
+        mix(lanes, &std::array::from_fn(|i| byte(block[i])));
+    }
+    let rest = blocks.remainder();
+    mix(
+        lanes,
+        &std::array::from_fn(|i| rest.get(i).map_or(pad, |&b| byte(b))),
+    );
+}
+
 /// 32 bytes into the fingerprint's four lanes, a little-endian word each.
 fn mix(lanes: &mut [u64; 4], bytes: &[u8; 32]) {
     mix_words(
@@ -138,12 +135,16 @@ fn mix(lanes: &mut [u64; 4], bytes: &[u8; 32]) {
     );
 }
 
-/// A word into each of the fingerprint's lanes (FNV-1a's step on words, rotated so that the
-/// high bits feed back).
+/// A word into each of the fingerprint's lanes.
 fn mix_words(lanes: &mut [u64; 4], words: [u64; 4]) {
     for (h, w) in lanes.iter_mut().zip(words) {
-        *h = (*h ^ w).wrapping_mul(FNV_PRIME).rotate_left(23);
+        *h = step(*h, w);
     }
+}
+
+/// The fingerprint's step: FNV-1a's on a word, rotated so that the high bits feed back.
+fn step(h: u64, w: u64) -> u64 {
+    (h ^ w).wrapping_mul(FNV_PRIME).rotate_left(23)
 }
 
 /// FNV-1a's 64-bit offset basis and prime (also the fingerprint's mixing constants).

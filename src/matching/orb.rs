@@ -280,10 +280,10 @@ fn set_indices(flags: &[u8]) -> impl Iterator<Item = usize> + '_ {
 }
 
 /// FAST-9 corners with a score (sum of the ring's contrast), 3×3 non-maximum suppression;
-/// only where `allowed` (one flag per pixel) holds, when given.
+/// only where `allowed` (one flag per pixel) holds, when given. `score` is scratch of at least
+/// the image's size, all 0, and left so (zeroing a fresh one per pyramid level cost a
+/// twentieth of the features' time).
 #[inline(always)]
-/// `score` is scratch of at least the image's size, all 0, and left so (zeroing a fresh one
-/// per pyramid level cost a twentieth of the features' time).
 fn fast(g: &Gray, t: i16, allowed: Option<&[bool]>, score: &mut [i32]) -> Vec<(i32, i32, i32)> {
     let margin = (PATCH + 3) as usize;
     let (w, h) = (g.w as usize, g.h as usize);

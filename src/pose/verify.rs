@@ -66,8 +66,7 @@ pub struct Evidence {
     pub rim_support: usize,
     /// Rim pixels the camera sees through.
     pub rim_behind: usize,
-    /// Pixels just outside the outline (a 4-neighbour of a rim pixel; beyond the outline
-    /// slack of depth registered on the host) with a measurement.
+    /// Pixels just outside the outline (a 4-neighbour of a rim pixel) with a measurement.
     pub ring: usize,
     /// Ring pixels whose measurement continues the rendered surface next to them: the object
     /// extends beyond the pose's silhouette (a larger look-alike, or a pose too far).
@@ -318,15 +317,16 @@ pub fn evidence_in(
             e.ring += usize::from(ring);
             e.seam += usize::from(seam);
             if (zo - zr).abs() <= spill_tol {
+                // No rim pixel on a colour edge next to it (within the slack's reach).
+                let unedged = |(a, b): (i64, i64)| !on_part(a, b) || !edged[at(a, b)];
                 let seamless = seam
                     && if edge_slack == 0 {
                         FOUR_NEIGHBOURS
                             .into_iter()
                             .map(|(a, b)| (i + a, j + b))
-                            .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)])
+                            .all(unedged)
                     } else {
-                        square(i, j, edge_slack + 1)
-                            .all(|(a, b)| !on_part(a, b) || !edged[at(a, b)])
+                        square(i, j, edge_slack + 1).all(unedged)
                     };
                 spilled.push((x, y, zo, ring, seamless));
             }
