@@ -1,12 +1,21 @@
 //! Renderer benches (one thread): a 640×480 depth + mask of the small real gear (~20 k
-//! triangles), and the 252 FoundationPose-style 160×160 crops (RGB + XYZ) of registration.
+//! triangles), the 252 FoundationPose-style 160×160 crops (RGB + XYZ) of registration, and
+//! the networks' whole inputs for them (rendered and observed crops).
 
 mod common;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use std::sync::Arc;
+use std::time::Duration;
+
 use nalgebra::{UnitQuaternion, Vector3};
+use superpose::frame::RgbdFrame;
 use superpose::geometry::{Intrinsics, PoseCo, so3};
+use superpose::imaging::DepthImage;
+use superpose::mesh::symmetry::SymmetrySpec;
 use superpose::mesh::{self, primitives::icosphere_points};
+use superpose::pose::PoseModel;
+use superpose::pose::foundationpose::crop_inputs;
 use superpose::render::{
     CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject, render_crops,
 };
@@ -148,9 +157,35 @@ fn bench_batch(c: &mut Criterion) {
     );
 }
 
+/// The FoundationPose networks' inputs for the 252 hypotheses (rendered RGB + XYZ and the
+/// frame's crops, NHWC), as the refiner gets them: the part's level of detail for the crop's
+/// pixel, on one thread and on the machine's cores (issue 13's goal: ≤ 100 ms on two).
+fn bench_network_inputs(c: &mut Criterion) {
+    let gear = gear();
+    let k = Intrinsics::new(615.0, 615.0, 320.0, 240.0, 640, 480);
+    let poses = hypotheses(&gear);
+    let model = PoseModel::new(Arc::new(gear), &SymmetrySpec::None);
+    let mut depth = DepthImage::new(k.width, k.height);
+    depth.data.fill(0.46);
+    let frame = RgbdFrame {
+        seq: 0,
+        stamp: Duration::ZERO,
+        color: image::RgbImage::from_pixel(k.width, k.height, image::Rgb([120, 110, 90])),
+        depth,
+        intrinsics: k,
+        depth_edge_px: 0.0,
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for t in [1, threads] {
+        c.bench_function(&format!("foundationpose_inputs_252_{t}_threads"), |b| {
+            b.iter(|| crop_inputs(&frame, &model, &poses, 1.2, t))
+        });
+    }
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = bench, bench_batch
+    targets = bench, bench_batch, bench_network_inputs
 }
 criterion_main!(benches);

@@ -152,6 +152,9 @@ pub struct Mesh {
     pub triangle_material: Vec<u32>,
     /// Cache of [`Mesh::diameter`]: change `positions` only before the first call.
     diameter: OnceLock<f64>,
+    /// Cache of [`Mesh::is_closed`]: change `positions` or `triangles` only before the first
+    /// call.
+    closed: OnceLock<bool>,
 }
 
 /// A point on the surface with the normal of its triangle.
@@ -204,6 +207,39 @@ pub fn load(path: &Path, units: Units) -> Result<Mesh, MeshError> {
 }
 
 impl Mesh {
+    /// Whether the surface is closed and oriented outwards: with the vertices at one position
+    /// taken as one, every edge is used exactly twice, once in each direction, and the
+    /// enclosed volume is positive (counter-clockwise seen from outside). The back faces of
+    /// such a mesh are hidden from any viewpoint outside it, so a render may skip them; a
+    /// CAD file with a hole, a flipped triangle or inside-out is not.
+    pub fn is_closed(&self) -> bool {
+        *self.closed.get_or_init(|| {
+            let mut ids = std::collections::HashMap::new();
+            let weld: Vec<u32> = self
+                .positions
+                .iter()
+                .map(|p| {
+                    let next = ids.len() as u32;
+                    *ids.entry(p.coords.map(f32::to_bits)).or_insert(next)
+                })
+                .collect();
+            let mut edges = std::collections::HashMap::with_capacity(3 * self.triangles.len());
+            let mut volume = 0.0;
+            for t in &self.triangles {
+                let v = t.map(|i| weld[i as usize]);
+                for k in 0..3 {
+                    *edges.entry((v[k], v[(k + 1) % 3])).or_insert(0u32) += 1;
+                }
+                let [a, b, c] = t.map(|i| self.positions[i as usize].coords.cast::<f64>());
+                volume += a.dot(&b.cross(&c));
+            }
+            volume > 0.0
+                && edges
+                    .iter()
+                    .all(|(&(a, b), &n)| a != b && n == 1 && edges.get(&(b, a)) == Some(&1))
+        })
+    }
+
     /// A mesh from positions (metres) and triangles, without normals, colours or materials.
     pub fn from_triangles(
         name: &str,
@@ -563,6 +599,40 @@ mod tests {
             }
         }
         best
+    }
+
+    /// A closed, outward mesh is closed however its vertices are split (here every triangle
+    /// with its own three, as an OBJ's seams have them); a hole, a flipped triangle or the
+    /// whole mesh inside-out is not.
+    #[test]
+    fn a_closed_outward_surface_is_told_from_a_holed_flipped_or_inside_out_one() {
+        let sphere = primitives::icosphere(2, 0.01);
+        let split = Mesh::from_triangles(
+            "split",
+            sphere
+                .triangles
+                .iter()
+                .flat_map(|t| t.map(|i| sphere.positions[i as usize]))
+                .collect(),
+            (0..sphere.triangles.len() as u32)
+                .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+                .collect(),
+        );
+        for closed in [primitives::cuboid([0.02, 0.03, 0.01]), sphere, split] {
+            assert!(closed.is_closed(), "{}", closed.name);
+            let mut holed = closed.clone();
+            holed.triangles.pop();
+            holed.closed = OnceLock::new();
+            assert!(!holed.is_closed(), "{}", closed.name);
+            let mut flipped = closed.clone();
+            flipped.triangles[0].swap(1, 2);
+            flipped.closed = OnceLock::new();
+            assert!(!flipped.is_closed(), "{}", closed.name);
+            let mut inside_out = closed.clone();
+            inside_out.triangles.iter_mut().for_each(|t| t.swap(1, 2));
+            inside_out.closed = OnceLock::new();
+            assert!(!inside_out.is_closed(), "{}", closed.name);
+        }
     }
 
     #[test]

@@ -26,7 +26,7 @@ use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
-use crate::render::{CropWindow, RenderOptions, Renderer, SceneObject};
+use crate::render::{CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject};
 
 /// Crop side, pixels.
 pub const CROP: u32 = 160;
@@ -49,6 +49,129 @@ pub struct FoundationPoseEstimator {
     pub max_batch: usize,
     /// Least confidence for a registration.
     pub accept_score: f64,
+    /// Threads that render the crops (default: the machine's cores).
+    pub threads: usize,
+}
+
+/// The networks' inputs for `poses`: the rendered and the observed crops, NHWC
+/// `[poses.len(), 160, 160, 6]` each (see the module's doc), built on `threads` threads (each
+/// renders its share of the poses with its own [`Renderer`] into one reused output). A pose
+/// whose centre is behind the camera gets zero crops.
+pub fn crop_inputs(
+    frame: &RgbdFrame,
+    model: &PoseModel,
+    poses: &[PoseCo],
+    ratio: f64,
+    threads: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    let len = (CROP * CROP) as usize * 6;
+    let (mut rendered, mut observed) =
+        (vec![0f32; poses.len() * len], vec![0f32; poses.len() * len]);
+    let per_thread = poses
+        .len()
+        .div_ceil(threads.clamp(1, poses.len().max(1)))
+        .max(1);
+    let share = |poses: &[PoseCo], rendered: &mut [f32], observed: &mut [f32]| {
+        let mut renderer = Renderer::new();
+        let mut out = None;
+        let pairs = rendered.chunks_mut(len).zip(observed.chunks_mut(len));
+        for (pose, (r, o)) in poses.iter().zip(pairs) {
+            crop_pair(&mut renderer, &mut out, frame, model, pose, ratio, r, o);
+        }
+    };
+    std::thread::scope(|scope| {
+        let shares = poses
+            .chunks(per_thread)
+            .zip(rendered.chunks_mut(per_thread * len))
+            .zip(observed.chunks_mut(per_thread * len));
+        let mut shares = shares.peekable();
+        while let Some(((p, r), o)) = shares.next() {
+            if shares.peek().is_none() {
+                // The last share on this thread.
+                share(p, r, o);
+            } else {
+                scope.spawn(move || share(p, r, o));
+            }
+        }
+    });
+    (rendered, observed)
+}
+
+/// The rendered and observed crop of one pose into `rendered` and `observed` (160 × 160 × 6
+/// each, zeroed), rendering into `out` (allocated on first use, then reused).
+#[allow(clippy::too_many_arguments)]
+fn crop_pair(
+    renderer: &mut Renderer,
+    out: &mut Option<RenderOutput>,
+    frame: &RgbdFrame,
+    model: &PoseModel,
+    pose: &PoseCo,
+    ratio: f64,
+    rendered: &mut [f32],
+    observed: &mut [f32],
+) {
+    let k = &frame.intrinsics;
+    let half_d = (model.diameter_m / 2.0) as f32;
+    let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio) else {
+        return;
+    };
+    let c = pose.transform_point(&model.center).cast::<f32>();
+    let kc = win.intrinsics(k, CROP);
+    // A crop pixel at the part's nearest depth, for the level of detail.
+    let zc = c.z as f64;
+    let pixel_m = model.diameter_m * ratio / CROP as f64 * (zc - half_d as f64) / zc;
+    let mesh = model.mesh_for_pixel(pixel_m);
+    let objects = [SceneObject {
+        mesh,
+        pose: *pose,
+        id: 1,
+    }];
+    let options = RenderOptions {
+        color: true,
+        xyz: true,
+        cull_back_faces: mesh.is_closed(),
+        ..RenderOptions::default()
+    };
+    let out = match out {
+        Some(out) => {
+            renderer.render_into(&kc, &objects, &options, out);
+            out
+        }
+        None => out.insert(renderer.render(&kc, &objects, &options)),
+    };
+    let put = |dst: &mut [f32], rgb: [f32; 3], xyz: [f32; 3]| {
+        dst[..3].copy_from_slice(&rgb);
+        let v = [
+            (xyz[0] - c.x) / half_d,
+            (xyz[1] - c.y) / half_d,
+            (xyz[2] - c.z) / half_d,
+        ];
+        if xyz[2] >= 0.001 && v.iter().all(|a| a.abs() < 2.0) {
+            dst[3..].copy_from_slice(&v);
+        }
+    };
+    for i in 0..(CROP * CROP) as usize {
+        if out.object_id[i] == 1 {
+            put(&mut rendered[6 * i..6 * i + 6], out.color[i], out.xyz[i]);
+        }
+        let (u, v) = ((i as u32 % CROP) as f64, (i as u32 / CROP) as f64);
+        let sx = win.x0 + (u + 0.5) * win.size / CROP as f64;
+        let sy = win.y0 + (v + 0.5) * win.size / CROP as f64;
+        if sx < 0.0 || sy < 0.0 || sx >= k.width as f64 || sy >= k.height as f64 {
+            continue;
+        }
+        let (px, py) = (sx as u32, sy as u32);
+        let rgb = frame.color.get_pixel(px, py).0.map(|v| v as f32 / 255.0);
+        let xyz = match frame.depth.get(px, py) {
+            Some(z) => k
+                .back_project(sx - 0.5, sy - 0.5, z as f64)
+                .cast::<f32>()
+                .coords
+                .into(),
+            None => [0.0; 3],
+        };
+        put(&mut observed[6 * i..6 * i + 6], rgb, xyz);
+    }
 }
 
 fn specs(names: (&'static str, &'static str)) -> [TensorSpec; 2] {
@@ -123,10 +246,11 @@ impl FoundationPoseEstimator {
             track_iterations: 2,
             max_batch: 64,
             accept_score: 0.3,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         })
     }
 
-    /// The rendered and observed crops of `poses`, NHWC, and the poses' centres (camera).
+    /// The rendered and observed crops of `poses`, NHWC.
     fn crops(
         &mut self,
         frame: &RgbdFrame,
@@ -134,72 +258,7 @@ impl FoundationPoseEstimator {
         poses: &[PoseCo],
         ratio: f64,
     ) -> (Vec<f32>, Vec<f32>) {
-        let k = &frame.intrinsics;
-        let n = (CROP * CROP) as usize;
-        let half_d = (model.diameter_m / 2.0) as f32;
-        let (mut rendered, mut observed) = (
-            vec![0f32; poses.len() * n * 6],
-            vec![0f32; poses.len() * n * 6],
-        );
-        for (h, pose) in poses.iter().enumerate() {
-            let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio)
-            else {
-                continue;
-            };
-            let c = pose.transform_point(&model.center).cast::<f32>();
-            let kc = win.intrinsics(k, CROP);
-            // A crop pixel at the part's nearest depth, for the level of detail.
-            let zc = c.z as f64;
-            let pixel_m = model.diameter_m * ratio / CROP as f64 * (zc - half_d as f64) / zc;
-            let out = self.renderer.render(
-                &kc,
-                &[SceneObject {
-                    mesh: model.mesh_for_pixel(pixel_m),
-                    pose: *pose,
-                    id: 1,
-                }],
-                &RenderOptions::all(),
-            );
-            let put = |dst: &mut [f32], rgb: [f32; 3], xyz: [f32; 3]| {
-                dst[..3].copy_from_slice(&rgb);
-                let v = [
-                    (xyz[0] - c.x) / half_d,
-                    (xyz[1] - c.y) / half_d,
-                    (xyz[2] - c.z) / half_d,
-                ];
-                if xyz[2] >= 0.001 && v.iter().all(|a| a.abs() < 2.0) {
-                    dst[3..].copy_from_slice(&v);
-                }
-            };
-            let base = h * n * 6;
-            for i in 0..n {
-                if out.object_id[i] == 1 {
-                    put(
-                        &mut rendered[base + 6 * i..base + 6 * i + 6],
-                        out.color[i],
-                        out.xyz[i],
-                    );
-                }
-                let (u, v) = ((i as u32 % CROP) as f64, (i as u32 / CROP) as f64);
-                let sx = win.x0 + (u + 0.5) * win.size / CROP as f64;
-                let sy = win.y0 + (v + 0.5) * win.size / CROP as f64;
-                if sx < 0.0 || sy < 0.0 || sx >= k.width as f64 || sy >= k.height as f64 {
-                    continue;
-                }
-                let (px, py) = (sx as u32, sy as u32);
-                let rgb = frame.color.get_pixel(px, py).0.map(|v| v as f32 / 255.0);
-                let xyz = match frame.depth.get(px, py) {
-                    Some(z) => k
-                        .back_project(sx - 0.5, sy - 0.5, z as f64)
-                        .cast::<f32>()
-                        .coords
-                        .into(),
-                    None => [0.0; 3],
-                };
-                put(&mut observed[base + 6 * i..base + 6 * i + 6], rgb, xyz);
-            }
-        }
-        (rendered, observed)
+        crop_inputs(frame, model, poses, ratio, self.threads)
     }
 
     /// The update of one refiner output: Δt (× d/2) on the centre, R ← exp(tanh(ω)·0.3491)ᵀ R
@@ -355,5 +414,65 @@ impl PoseEstimator for FoundationPoseEstimator {
             quality: s.score,
             inlier_fraction: s.score,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    use super::*;
+    use crate::geometry::Intrinsics;
+    use crate::imaging::DepthImage;
+    use crate::mesh::{primitives, symmetry::SymmetrySpec};
+
+    /// The inputs are the same on any number of threads, in the order of the poses; the
+    /// rendered crop shows the part where it is (a pose behind the camera gets none).
+    #[test]
+    fn the_network_inputs_do_not_depend_on_the_threads() {
+        let model = PoseModel::new(
+            Arc::new(primitives::cuboid([0.03, 0.02, 0.01])),
+            &SymmetrySpec::None,
+        );
+        let k = Intrinsics::new(600.0, 600.0, 160.0, 120.0, 320, 240);
+        let mut depth = DepthImage::new(k.width, k.height);
+        depth.data.fill(0.4);
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: Duration::ZERO,
+            color: image::RgbImage::from_fn(k.width, k.height, |x, y| {
+                image::Rgb([x as u8, y as u8, 7])
+            }),
+            depth,
+            intrinsics: k,
+            depth_edge_px: 0.0,
+        };
+        let mut poses: Vec<PoseCo> = (0..7)
+            .map(|n| {
+                let r = UnitQuaternion::from_euler_angles(0.3 * n as f64, 0.2, 0.1 * n as f64);
+                PoseCo::from_parts(r, Vector3::new(0.01 * n as f64 - 0.03, 0.0, 0.35))
+            })
+            .collect();
+        poses.push(PoseCo::from_parts(
+            UnitQuaternion::identity(),
+            Vector3::new(0.0, 0.0, -0.3),
+        ));
+        let one = crop_inputs(&frame, &model, &poses, 1.2, 1);
+        for threads in [2, 3, 16] {
+            assert!(
+                crop_inputs(&frame, &model, &poses, 1.2, threads) == one,
+                "{threads} threads"
+            );
+        }
+        let len = (CROP * CROP) as usize * 6;
+        let shown = |crop: &[f32]| crop.chunks(6).filter(|p| p[3..] != [0.0; 3]).count();
+        for crop in one.0.chunks(len).take(7) {
+            assert!(shown(crop) > 1000, "{}", shown(crop));
+        }
+        assert_eq!(shown(&one.0[7 * len..]), 0);
+        assert!(one.1[7 * len..].iter().all(|&v| v == 0.0));
     }
 }
