@@ -7,6 +7,7 @@ use std::path::Path;
 use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
+use superpose::eval::calibration::Truth;
 use superpose::eval::realtime::CostModel;
 use superpose::eval::{self, EvalOptions, InitMode};
 
@@ -118,6 +119,18 @@ fn a_thin_gears_larger_look_alike_is_not_registered() {
     let r = reference_in_clutter(GearParams::new(80, 0.0005, 0.004, 0.006), 305);
     assert_eq!(r.wrong_pose_frames, 0);
     assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
+    // The search's candidates are in the report, the look-alike among the refused ones; a
+    // candidate that passed is the frame's registration and its last.
+    let candidates = || r.per_frame.iter().flat_map(|f| &f.search_candidates);
+    let refused_wrong = candidates()
+        .filter(|c| c.refusal.is_some() && c.truth == Truth::Wrong)
+        .count();
+    assert!(refused_wrong > 0, "{} candidates", candidates().count());
+    for f in &r.per_frame {
+        if let Some(n) = f.search_candidates.iter().position(|c| c.refusal.is_none()) {
+            assert_eq!((f.event, n + 1), ("registered", f.search_candidates.len()));
+        }
+    }
 }
 
 #[test]

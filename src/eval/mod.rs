@@ -277,6 +277,23 @@ pub struct FrameRecord {
     /// Why tracking was lost in this frame.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loss_reason: Option<String>,
+    /// The candidates the search registered in this frame (a look-alike, the part itself
+    /// refused, …), in the order tried: whether each was right, why it was refused, its
+    /// evidence.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub search_candidates: Vec<CandidateRecord>,
+}
+
+/// One candidate of the search in a frame's record.
+#[derive(Clone, Debug, Serialize)]
+pub struct CandidateRecord {
+    /// Right, off or wrong against the ground truth.
+    pub truth: Truth,
+    /// Why the verification refused it; absent for the one published.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refusal: Option<String>,
+    /// Its evidence.
+    pub evidence: crate::pose::verify::Evidence,
 }
 
 /// Frame `im` with the published pose (green outline, tint and axes) or, without one, the

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::Point3;
 
 use super::calibration::{self, Truth};
-use super::{FrameRecord, InitMode, Percentiles, Report, metrics};
+use super::{CandidateRecord, FrameRecord, InitMode, Percentiles, Report, metrics};
 use crate::bop::ResultRow;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -168,6 +168,15 @@ impl Tally {
             refused_truth,
             evidence: step.evidence,
             loss_reason: step.loss_reason.as_ref().map(|r| r.to_string()),
+            search_candidates: step
+                .candidates
+                .iter()
+                .map(|c| CandidateRecord {
+                    truth: truth_of(&c.pose),
+                    refusal: c.verdict.err().map(|r| r.to_string()),
+                    evidence: c.evidence,
+                })
+                .collect(),
         };
         self.refused_right += usize::from(refused_truth == Some(Truth::Right));
         self.refused_wrong += usize::from(refused_truth == Some(Truth::Wrong));

@@ -218,6 +218,20 @@ pub struct Step {
     pub evidence: Option<Evidence>,
     /// A pose found in this frame but not published, and why (`pose::verify`).
     pub refused: Option<(PoseCo, Refusal)>,
+    /// The candidates the search registered in this frame, in the order tried (the one
+    /// published, if any, last), each with its evidence and the verification's verdict.
+    pub candidates: Vec<SearchCandidate>,
+}
+
+/// A candidate of the search (a prompt's segment, registered and verified).
+#[derive(Clone, Debug)]
+pub struct SearchCandidate {
+    /// Its best registration.
+    pub pose: PoseCo,
+    /// That registration's evidence.
+    pub evidence: Evidence,
+    /// The registration thresholds' verdict (`Ok`: it was published).
+    pub verdict: Result<(), Refusal>,
 }
 
 impl Step {
@@ -237,6 +251,7 @@ impl Step {
             verdict: None,
             evidence: None,
             refused: None,
+            candidates: Vec::new(),
         }
     }
 }

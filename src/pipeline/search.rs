@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use super::{Phase, Pipeline, Step, add};
+use super::{Phase, Pipeline, SearchCandidate, Step, add};
 use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::matching;
@@ -83,6 +83,11 @@ impl Pipeline {
                 let Ok(judged) = self.register_judged(frame, seg.mask, step) else {
                     continue;
                 };
+                step.candidates.push(SearchCandidate {
+                    pose: judged.cands[0].pose,
+                    evidence: judged.evidence,
+                    verdict: judged.verdict,
+                });
                 // A look-alike registers too: only a candidate with the evidence is taken,
                 // else the next one is tried.
                 if let Err(r) = judged.verdict {
