@@ -619,18 +619,16 @@ mod tests {
                 .collect(),
         );
         for closed in [primitives::cuboid([0.02, 0.03, 0.01]), sphere, split] {
-            assert!(closed.is_closed(), "{}", closed.name);
+            // The variants are cloned before `closed` caches its answer.
             let mut holed = closed.clone();
             holed.triangles.pop();
-            holed.closed = OnceLock::new();
-            assert!(!holed.is_closed(), "{}", closed.name);
             let mut flipped = closed.clone();
             flipped.triangles[0].swap(1, 2);
-            flipped.closed = OnceLock::new();
-            assert!(!flipped.is_closed(), "{}", closed.name);
             let mut inside_out = closed.clone();
             inside_out.triangles.iter_mut().for_each(|t| t.swap(1, 2));
-            inside_out.closed = OnceLock::new();
+            assert!(closed.is_closed(), "{}", closed.name);
+            assert!(!holed.is_closed(), "{}", closed.name);
+            assert!(!flipped.is_closed(), "{}", closed.name);
             assert!(!inside_out.is_closed(), "{}", closed.name);
         }
     }

@@ -250,17 +250,6 @@ impl FoundationPoseEstimator {
         })
     }
 
-    /// The rendered and observed crops of `poses`, NHWC.
-    fn crops(
-        &mut self,
-        frame: &RgbdFrame,
-        model: &PoseModel,
-        poses: &[PoseCo],
-        ratio: f64,
-    ) -> (Vec<f32>, Vec<f32>) {
-        crop_inputs(frame, model, poses, ratio, self.threads)
-    }
-
     /// The update of one refiner output: Δt (× d/2) on the centre, R ← exp(tanh(ω)·0.3491)ᵀ R
     /// about the centre.
     pub fn apply_update(model: &PoseModel, pose: &PoseCo, dt: [f32; 3], drot: [f32; 3]) -> PoseCo {
@@ -283,7 +272,7 @@ impl FoundationPoseEstimator {
         for _ in 0..iterations {
             let mut next = Vec::with_capacity(poses.len());
             for batch in poses.chunks(self.max_batch.max(1)) {
-                let (r, o) = self.crops(frame, model, batch, 1.2);
+                let (r, o) = crop_inputs(frame, model, batch, 1.2, self.threads);
                 let b = batch.len();
                 let file = self.refiner_file.clone();
                 let shape = vec![b, CROP as usize, CROP as usize, 6];
@@ -324,7 +313,7 @@ impl FoundationPoseEstimator {
         model: &PoseModel,
         poses: &[PoseCo],
     ) -> Result<Vec<f32>, OnnxError> {
-        let (r, o) = self.crops(frame, model, poses, 1.1);
+        let (r, o) = crop_inputs(frame, model, poses, 1.1, self.threads);
         let file = self.scorer_file.clone();
         let shape = vec![poses.len(), CROP as usize, CROP as usize, 6];
         let t1 = Tensor::from_array((shape.clone(), r)).map_err(|e| OnnxError::run(&file, e))?;
