@@ -174,6 +174,7 @@ fn bench_network_inputs(c: &mut Criterion) {
         depth,
         intrinsics: k,
         depth_edge_px: 0.0,
+        depth_sigma_per_m2: 0.0,
     };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     for t in [1, threads] {

@@ -25,4 +25,10 @@ pub struct RgbdFrame {
     /// footprint for depth registered to colour on the host (a D435's 640×480 depth in its
     /// 640×480 colour view: 0.8). The verification reads a pose's outline with this tolerance.
     pub depth_edge_px: f32,
+    /// The depth's noise as σ in metres at 1 m, growing with the square of the depth (a
+    /// triangulating sensor's disparity noise and steps): a Kinect's 10-bit disparity about
+    /// 0.0018, `hw-sim render`'s sensor what its model adds. 0 where not declared. A
+    /// measurement confirms a rendered surface within 3 σ at its depth, at least
+    /// ([`crate::pose::score::DepthTolerance`]).
+    pub depth_sigma_per_m2: f32,
 }

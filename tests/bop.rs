@@ -49,8 +49,10 @@ fn scene_round_trip_is_exact() {
                 mask_visib: &mask,
             }]
         };
-        // Frame 1's depth registered on the host, its outlines 0.8 colour pixels uncertain.
+        // Frame 1's depth registered on the host, its outlines 0.8 colour pixels uncertain,
+        // its noise a Kinect's.
         let depth_edge_px = if im == 1 { 0.8 } else { 0.0 };
+        let depth_sigma_per_m2 = if im == 1 { 0.0022 } else { 0.0 };
         let frame = RgbdFrame {
             seq: im as u64,
             stamp: std::time::Duration::ZERO,
@@ -58,6 +60,7 @@ fn scene_round_trip_is_exact() {
             depth: depth.clone(),
             intrinsics: k,
             depth_edge_px,
+            depth_sigma_per_m2,
         };
         writer.write_frame(im, &frame, &gts).unwrap();
         expected.push((frame, pose, im != 2, info));
@@ -73,6 +76,7 @@ fn scene_round_trip_is_exact() {
         assert_eq!(f.color, frame.color);
         assert_eq!(f.intrinsics, k);
         assert_eq!(f.depth_edge_px, frame.depth_edge_px);
+        assert_eq!(f.depth_sigma_per_m2, frame.depth_sigma_per_m2);
         for (a, b) in f.depth.data.iter().zip(&frame.depth.data) {
             assert!((a - b).abs() <= 0.00005, "depth quantised to 0.1 mm");
         }
@@ -199,7 +203,7 @@ fn corrupt_json_errors_name_the_file() {
 }
 
 #[test]
-fn a_depth_edge_out_of_range_names_the_file_and_image() {
+fn a_depth_edge_or_noise_out_of_range_names_the_file_image_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let k = Intrinsics::new(100.0, 100.0, 16.0, 12.0, 32, 24);
     let mut writer = SceneWriter::create(tmp.path(), "test", 1, 0.1).unwrap();
@@ -210,22 +214,27 @@ fn a_depth_edge_out_of_range_names_the_file_and_image() {
         depth: DepthImage::new(32, 24),
         intrinsics: k,
         depth_edge_px: 0.8,
+        depth_sigma_per_m2: 0.0022,
     };
     writer.write_frame(0, &frame, &[]).unwrap();
     let dir = writer.finish().unwrap();
     let path = dir.join("scene_camera.json");
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.contains("\"depth_edge_px\": 0.8"), "{text}");
-    std::fs::write(&path, text.replace("0.8", "-3.0")).unwrap();
-    let err = Scene::open(&dir)
-        .unwrap()
-        .read_frame(0)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("scene_camera.json")
-            && err.contains("image 0")
-            && err.contains("depth_edge_px"),
-        "{err}"
-    );
+    assert!(text.contains("\"depth_sigma_per_m2\": 0.0022"), "{text}");
+    for (good, bad, key) in [
+        ("0.8", "-3.0", "depth_edge_px"),
+        ("0.0022", "0.5", "depth_sigma_per_m2"),
+    ] {
+        std::fs::write(&path, text.replace(good, bad)).unwrap();
+        let err = Scene::open(&dir)
+            .unwrap()
+            .read_frame(0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("scene_camera.json") && err.contains("image 0") && err.contains(key),
+            "{err}"
+        );
+    }
 }

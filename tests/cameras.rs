@@ -119,6 +119,17 @@ fn realsense_and_kinect_streams_register_to_the_colour_view() {
                 "{name}: {}",
                 f.depth_edge_px
             );
+            // And the noise its depth's steps bring: a Kinect's 10-bit disparity, |a| / √12
+            // (1.8 mm at 1 m); none for a RealSense's millimetres.
+            let steps = match name {
+                "kinect" => 0.0061422 / 12f32.sqrt(),
+                _ => 0.0,
+            };
+            assert!(
+                (f.depth_sigma_per_m2 - steps).abs() < 1e-6,
+                "{name}: {}",
+                f.depth_sigma_per_m2
+            );
             assert!(median_mm < 1.5, "{name}: median {median_mm} mm");
             assert!(coverage > 0.85, "{name}: {coverage} covered");
             assert!(

@@ -137,7 +137,13 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 20] = [
+    let cases: [(&str, &str, &str, usize); 21] = [
+        (
+            "height = 480",
+            "height = 480\ndepth_sigma_per_m2 = 0.002",
+            "camera.depth_sigma_per_m2",
+            7,
+        ),
         (
             "convention = \"fanuc_wpr\"",
             "convention = \"fanuc_wpr\"\nmount = \"wrist\"",
@@ -370,6 +376,20 @@ fn camera_examples_register_depth_on_the_host() {
     assert_eq!(v.depth_encoding, DepthEncoding::Depth { scale_m: 0.001 });
     let (depth, pose) = v.depth_sensor.expect("registered on the host");
     assert_eq!(depth.intrinsics.fx, 385.4);
+    assert_eq!(v.declared.depth_sigma_per_m2, Some(0.004));
+    assert_eq!(v.declared.depth_edge_px, None);
+    for (to, key) in [
+        ("depth_sigma_per_m2 = 0.4", "camera.depth_sigma_per_m2"),
+        (
+            "depth_sigma_per_m2 = 0.004\ndepth_edge_px = -1",
+            "camera.depth_edge_px",
+        ),
+    ] {
+        let bad = text.replacen("depth_sigma_per_m2 = 0.004", to, 1);
+        let e = config::parse(&file, &bad).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(key) && !msg.contains('\n'), "{to}: {msg}");
+    }
     assert!((pose.translation.vector.x + 0.0147).abs() < 1e-12);
     let (file, text) = example("kinect.toml");
     let c = config::parse(&file, &text).unwrap();

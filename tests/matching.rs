@@ -20,6 +20,7 @@ fn frame_of(color: image::RgbImage) -> RgbdFrame {
         depth: DepthImage::new(w, h),
         intrinsics: Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h),
         depth_edge_px: 0.0,
+        depth_sigma_per_m2: 0.0,
     }
 }
 

@@ -48,6 +48,7 @@ fn frame(w: u32, h: u32, seq: u64) -> RgbdFrame {
         depth: DepthImage::new(w, h),
         intrinsics: Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h),
         depth_edge_px: 0.0,
+        depth_sigma_per_m2: 0.0,
     }
 }
 
@@ -448,6 +449,7 @@ fn foundationpose_update_formula_and_registration_with_fixture_models() {
         depth: out.depth.clone(),
         intrinsics: k,
         depth_edge_px: 0.0,
+        depth_sigma_per_m2: 0.0,
     };
     let mask = out.mask(1);
     // The update: output1 = (0.1, 0, 0) × d/2 on the centre, output2 = (0, 0, 0.5) →

@@ -42,6 +42,7 @@ fn gear_frame_of(
         depth: f.depth,
         intrinsics: f.intrinsics,
         depth_edge_px: 0.0,
+        depth_sigma_per_m2: 0.0,
     };
     let mut group =
         SymmetryGroup::discrete(teeth, nalgebra::Vector3::z(), nalgebra::Point3::origin());

@@ -102,6 +102,8 @@ pub struct SimFrame {
     pub intrinsics: Intrinsics,
     /// Ground truth of every visible object (the part first when visible).
     pub instances: Vec<SimInstance>,
+    /// The sensor model's depth noise growing with z² ([`SensorParams::sigma_per_m2`]).
+    pub depth_sigma_per_m2: f32,
 }
 
 impl SimFrame {
@@ -114,6 +116,7 @@ impl SimFrame {
             depth: self.depth.clone(),
             intrinsics: self.intrinsics,
             depth_edge_px: 0.0,
+            depth_sigma_per_m2: self.depth_sigma_per_m2,
         }
     }
 
@@ -451,6 +454,7 @@ impl Simulation {
             depth,
             intrinsics: self.intrinsics,
             instances,
+            depth_sigma_per_m2: self.sensor.sigma_per_m2() as f32,
         }
     }
 

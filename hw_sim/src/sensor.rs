@@ -118,6 +118,18 @@ impl SensorParams {
     pub fn sigma_at(&self, z: f64) -> f64 {
         self.sigma0_m + self.sigma_z2 * z * z
     }
+
+    /// The part of the depth's noise that grows with z², as σ in metres at 1 m: the Gaussian
+    /// noise's and the disparity steps' (uniform, a step of z² · step / (baseline · focal)),
+    /// what a frame declares ([`superpose::frame::RgbdFrame::depth_sigma_per_m2`]).
+    pub fn sigma_per_m2(&self) -> f64 {
+        let steps = if self.baseline_focal_m_px > 0.0 {
+            self.disparity_step_px / self.baseline_focal_m_px / 12f64.sqrt()
+        } else {
+            0.0
+        };
+        self.sigma_z2.hypot(steps)
+    }
 }
 
 /// Applies the depth model to a clean render (needs its normals and colour).
@@ -245,40 +257,55 @@ mod tests {
     use superpose::mesh::primitives::grid;
     use superpose::render::{RenderOptions, Renderer, SceneObject};
 
-    #[test]
-    fn depth_noise_grows_with_z_squared() {
+    /// The RMS depth error `p` gives a wall facing the camera at `z` metres.
+    fn wall_rms(p: &SensorParams, z: f64) -> f64 {
         let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
         let plane = grid(10.0, 10.0, 1, 1);
+        let pose = PoseCo::from_parts(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, z));
+        let clean = Renderer::new().render(
+            &k,
+            &[SceneObject {
+                mesh: &plane,
+                pose,
+                id: 1,
+            }],
+            &RenderOptions::all(),
+        );
+        let noisy = degrade_depth(&clean, p, &mut Rng::new(1));
+        let vals: Vec<f64> = noisy
+            .data
+            .iter()
+            .filter(|&&d| d > 0.0)
+            .map(|&d| d as f64 - z)
+            .collect();
+        (vals.iter().map(|v| v * v).sum::<f64>() / vals.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn depth_noise_grows_with_z_squared() {
         let p = SensorParams {
             edge_dropout: 0.0,
             ..SensorParams::realistic()
         };
-        let mut spread = Vec::new();
-        for z in [0.5, 1.0, 2.0] {
-            let pose = PoseCo::from_parts(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, z));
-            let clean = Renderer::new().render(
-                &k,
-                &[SceneObject {
-                    mesh: &plane,
-                    pose,
-                    id: 1,
-                }],
-                &RenderOptions::all(),
-            );
-            let noisy = degrade_depth(&clean, &p, &mut Rng::new(1));
-            let vals: Vec<f64> = noisy
-                .data
-                .iter()
-                .filter(|&&d| d > 0.0)
-                .map(|&d| d as f64 - z)
-                .collect();
-            let rms = (vals.iter().map(|v| v * v).sum::<f64>() / vals.len() as f64).sqrt();
-            spread.push(rms);
-        }
+        let spread: Vec<f64> = [0.5, 1.0, 2.0].iter().map(|&z| wall_rms(&p, z)).collect();
         assert!(
             spread[1] > 2.0 * spread[0] && spread[2] > 2.5 * spread[1],
             "{spread:?}"
         );
         assert!(spread[0] < 0.002, "{spread:?}");
+    }
+
+    /// What a frame declares of the noise (its z² part) is what the model puts in, far off.
+    #[test]
+    fn the_declared_noise_is_the_models_far_off() {
+        for p in [SensorParams::realistic(), SensorParams::harsh()] {
+            let p = SensorParams {
+                edge_dropout: 0.0,
+                holes_per_frame: 0.0,
+                ..p
+            };
+            let (rms, declared) = (wall_rms(&p, 2.0), p.sigma_per_m2() * 4.0);
+            assert!((declared / rms - 1.0).abs() < 0.15, "{rms} vs {declared}");
+        }
     }
 }

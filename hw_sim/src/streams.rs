@@ -132,6 +132,8 @@ impl Rig {
             color: registration.color(decode_color(&cf, &c)?),
             depth: registration.depth(&decode_depth(&df, &d, &self.encoding)?),
             depth_edge_px: registration.edge_px(),
+            // The depth sensor's own noise, then the stream's steps.
+            depth_sigma_per_m2: frame.depth_sigma_per_m2.hypot(self.encoding.sigma_per_m2()),
             ..frame.rgbd()
         })
     }

@@ -39,6 +39,10 @@ pub struct CameraEntry {
     /// absent for depth measured or rendered in the colour view.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth_edge_px: Option<f64>,
+    /// superpose's own key: the depth's noise, σ in metres at 1 m growing with z²
+    /// ([`RgbdFrame::depth_sigma_per_m2`]); absent where not declared.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_sigma_per_m2: Option<f64>,
 }
 
 /// One ground-truth object instance of `scene_gt.json`.
@@ -313,6 +317,16 @@ impl Scene {
                 ));
             }
         };
+        let depth_sigma_per_m2 = match cam.depth_sigma_per_m2 {
+            None => 0.0,
+            Some(s) if s.is_finite() && (0.0..=0.05).contains(&s) => s as f32,
+            Some(s) => {
+                return Err(BopError::format(
+                    &self.dir.join("scene_camera.json"),
+                    format!("image {im_id}: depth_sigma_per_m2 {s} is not within 0-0.05 m"),
+                ));
+            }
+        };
         Ok(RgbdFrame {
             seq: im_id as u64,
             stamp: Duration::from_secs_f64(im_id as f64 / ASSUMED_FPS),
@@ -320,6 +334,7 @@ impl Scene {
             depth,
             intrinsics,
             depth_edge_px,
+            depth_sigma_per_m2,
         })
     }
 
@@ -426,6 +441,8 @@ impl SceneWriter {
                 cam_t_w2c: None,
                 depth_edge_px: (frame.depth_edge_px > 0.0)
                     .then(|| (frame.depth_edge_px as f64 * 1000.0).round() / 1000.0),
+                depth_sigma_per_m2: (frame.depth_sigma_per_m2 > 0.0)
+                    .then(|| (frame.depth_sigma_per_m2 as f64 * 1e6).round() / 1e6),
             },
         );
         self.gt

@@ -7,7 +7,7 @@ use super::ConfigError;
 use super::check::Checker;
 use super::raw::{RawCamera, RawDepthSensor};
 use crate::camera::register::Sensor;
-use crate::camera::v4l2::{COLOR_FORMATS, DEPTH_FORMATS, DepthEncoding, Settings};
+use crate::camera::v4l2::{COLOR_FORMATS, DEPTH_FORMATS, Declared, DepthEncoding, Settings};
 use crate::geometry::{Distortion, Intrinsics};
 
 /// Where frames come from.
@@ -62,6 +62,18 @@ pub(super) fn check(ck: &Checker, c: &RawCamera) -> Result<CameraConfig, ConfigE
     let source = match c.source.as_str() {
         "v4l2" => v4l2(ck, c, size, intrinsics, color_lens)?,
         "bop" | "sim" => {
+            for (key, there) in [
+                ("depth_edge_px", c.depth_edge_px.is_some()),
+                ("depth_sigma_per_m2", c.depth_sigma_per_m2.is_some()),
+            ] {
+                if there {
+                    return Err(ck.err(
+                        S,
+                        key,
+                        "is for a v4l2 camera: a BOP scene declares its own in scene_camera.json",
+                    ));
+                }
+            }
             let dataset = c
                 .dataset
                 .as_ref()
@@ -268,6 +280,14 @@ fn v4l2(
             Some(depth_sensor(ck, d)?)
         }
     };
+    let optional = |key: &str, v: Option<f64>, max: f64| match v {
+        Some(v) => ck.in_range(S, key, v, 0.0, max).map(|v| Some(v as f32)),
+        None => Ok(None),
+    };
+    let declared = Declared {
+        depth_edge_px: optional("depth_edge_px", c.depth_edge_px, 16.0)?,
+        depth_sigma_per_m2: optional("depth_sigma_per_m2", c.depth_sigma_per_m2, 0.05)?,
+    };
     let (w, h) = size.unwrap_or((640, 480));
     Ok(CameraSource::V4l2(Box::new(Settings {
         device,
@@ -281,6 +301,7 @@ fn v4l2(
         },
         size,
         depth_sensor,
+        declared,
     })))
 }
 

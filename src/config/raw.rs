@@ -141,6 +141,12 @@ pub struct RawCamera {
     pub intrinsics: Option<[f64; 4]>,
     /// Metres per Z16 unit (0.001 for millimetres).
     pub depth_scale_m: Option<f64>,
+    /// How far the depth's outlines may lie from the colour's, colour pixels (V4L2; default
+    /// from the registration, 0 for depth the camera registers itself).
+    pub depth_edge_px: Option<f64>,
+    /// The depth's noise, σ in metres at 1 m growing with z² (V4L2; default: what the
+    /// encoding's steps bring, 0 for Z16 millimetres).
+    pub depth_sigma_per_m2: Option<f64>,
     /// No frame for this long: the camera is stale (ms).
     pub stale_ms: Option<u64>,
     /// BOP dataset folder (`bop` and `sim` sources).

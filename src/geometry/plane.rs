@@ -37,6 +37,12 @@ impl Plane {
     }
 }
 
+/// The widest support-plane band the segmenters try, per squared metre of depth (see
+/// [`support`]): 4 mm at 1 m, 19 mm at 2.2 m — about 2.5 σ of a Kinect's depth noise there —
+/// and under the 2 mm base band nearer than 0.7 m, where a thin part's height above the table
+/// would vanish in a wider band.
+pub const SEGMENTER_WIDEST_PER_M2: f32 = 0.004;
+
 /// The plane with the most points within `tolerance_m`, by `iterations` RANSAC trials drawn
 /// from `rng`; with its inlier count. `None` for fewer than 3 points.
 pub fn ransac(
@@ -73,6 +79,12 @@ pub fn ransac(
 /// depth within 2.5 × `radius_px` of it (pixels), with its band's half-width: at least
 /// `base_tolerance_m`, wider for noisy depth (2.5 robust σ of the points near the plane). The
 /// normal points towards the camera, so a positive distance is in front of the support.
+///
+/// Where no plane holds a good share of the surroundings within `base_tolerance_m`, the fit is
+/// tried again with the tolerance doubled, while it stays within `widest_per_m2` × the square
+/// of the median depth there: a triangulating sensor's noise grows with z² (a Kinect's σ is
+/// 1.4 mm at 1 m, 7 mm at 2.2 m, where its 11-bit disparity steps lie 15 mm apart), which scatters a
+/// far table over more than the base band. `widest_per_m2` 0 keeps the base tolerance.
 /// `None` where no plane holds a good share of the surroundings.
 pub fn support(
     k: &Intrinsics,
@@ -80,6 +92,7 @@ pub fn support(
     center: (f64, f64),
     radius_px: f64,
     base_tolerance_m: f32,
+    widest_per_m2: f32,
 ) -> Option<(Plane, f32)> {
     let mut pts = Vec::new();
     let r = (radius_px * 2.5).max(20.0);
@@ -96,46 +109,71 @@ pub fn support(
             }
         }
     }
-    let base = base_tolerance_m;
+    let widest = if widest_per_m2 > 0.0 && !pts.is_empty() {
+        let mut zs: Vec<f32> = pts.iter().map(|p| p.z).collect();
+        let mid = zs.len() / 2;
+        widest_per_m2 * zs.select_nth_unstable_by(mid, f32::total_cmp).1.powi(2)
+    } else {
+        0.0
+    };
     let mut rng = Rng::new(pts.len() as u64);
     let mut candidates = pts;
     // The support is the plane with the parts in front of it: a plane through the tops of
     // several parts has the floor behind it, so look again behind it (twice at most).
     for _ in 0..3 {
-        let (plane, inliers) = ransac(&candidates, base, 80, &mut rng)?;
-        // A support plane holds a good share of the surroundings.
-        if inliers * 5 <= candidates.len() {
-            return None;
-        }
-        // Noise grows with z²: widen the band to 2.5 robust σ of the points near the plane.
-        let mut res: Vec<f32> = candidates
-            .iter()
-            .map(|p| plane.distance(p).abs())
-            .filter(|d| *d <= 2.0 * base)
-            .collect();
-        let mid = res.len() / 2;
-        let mad = *res.select_nth_unstable_by(mid, f32::total_cmp).1;
-        let tol = (2.5 * 1.4826 * mad).max(base);
-        // Towards the camera (the origin, at distance -offset).
-        let plane = if plane.offset >= 0.0 {
-            Plane {
-                normal: -plane.normal,
-                offset: -plane.offset,
+        let mut base = base_tolerance_m;
+        let behind = loop {
+            let (plane, inliers) = ransac(&candidates, base, 80, &mut rng)?;
+            // A support plane holds a good share of the surroundings.
+            let holds = inliers * 5 > candidates.len();
+            let mut behind = Vec::new();
+            if holds {
+                let (plane, tol) = facing_camera(&candidates, plane, base);
+                behind = candidates
+                    .iter()
+                    .filter(|p| plane.distance(p) < -tol)
+                    .copied()
+                    .collect();
+                if behind.len() * 7 < candidates.len() {
+                    return Some((plane, tol));
+                }
             }
-        } else {
-            plane
+            // Too few points in the band, or too many behind it: noisier depth than the
+            // band, or a plane through one of its quantisation steps.
+            if 2.0 * base <= widest {
+                base *= 2.0;
+            } else if holds {
+                break behind;
+            } else {
+                return None;
+            }
         };
-        let behind: Vec<Point3<f32>> = candidates
-            .iter()
-            .filter(|p| plane.distance(p) < -tol)
-            .copied()
-            .collect();
-        if behind.len() * 7 < candidates.len() {
-            return Some((plane, tol));
-        }
         candidates = behind;
     }
     None
+}
+
+/// `plane` turned towards the camera, with its band: at least `base`, wider for noisy depth.
+fn facing_camera(points: &[Point3<f32>], plane: Plane, base: f32) -> (Plane, f32) {
+    // Noise grows with z²: widen the band to 2.5 robust σ of the points near the plane.
+    let mut res: Vec<f32> = points
+        .iter()
+        .map(|p| plane.distance(p).abs())
+        .filter(|d| *d <= 2.0 * base)
+        .collect();
+    let mid = res.len() / 2;
+    let mad = *res.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let tol = (2.5 * 1.4826 * mad).max(base);
+    // Towards the camera (the origin, at distance -offset).
+    let plane = if plane.offset >= 0.0 {
+        Plane {
+            normal: -plane.normal,
+            offset: -plane.offset,
+        }
+    } else {
+        plane
+    };
+    (plane, tol)
 }
 
 #[cfg(test)]
@@ -164,5 +202,67 @@ mod tests {
         let (plane, inliers) = ransac(&pts, 0.002, 100, &mut Rng::new(3)).unwrap();
         assert!(inliers >= 690, "{inliers}");
         assert!(plane.normal.z.abs() > 0.999 && (plane.offset.abs() - 0.5).abs() < 0.002);
+    }
+
+    /// A table seen from `distance` metres at 35° (as `hw-sim render` places it), through a
+    /// coarse Kinect-like sensor: disparity in 1/2 px steps of a 75 mm × 580 px stereo pair
+    /// (56 mm apart at 2.2 m), noise σ 1.2 mm per m², and a 60 mm box standing at the centre.
+    fn kinect_table(distance: f64, rng: &mut Rng) -> (Intrinsics, DepthImage, Plane) {
+        let k = Intrinsics::new(580.0, 580.0, 319.5, 239.5, 640, 480);
+        let tilt = 35f64.to_radians();
+        let normal = Vector3::new(0.0, -tilt.cos(), -tilt.sin());
+        let centre = Vector3::new(0.0, 0.0, distance);
+        let table = Plane {
+            normal: normal.cast(),
+            offset: normal.dot(&centre) as f32,
+        };
+        let bf = 0.075 * 580.0;
+        let mut depth = DepthImage::new(k.width, k.height);
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let ray = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
+                let mut z = normal.dot(&centre) / normal.dot(&ray);
+                let (du, dv) = (u as f64 - k.cx, v as f64 - k.cy);
+                if du.abs() < 25.0 && dv.abs() < 25.0 {
+                    // The box's top, 60 mm towards the camera along the table's normal.
+                    z = (normal.dot(&centre) + 0.06) / normal.dot(&ray);
+                }
+                z += rng.normal() * 0.0012 * z * z;
+                let disparity = (bf / z * 2.0).round() / 2.0;
+                depth.data[(v * k.width + u) as usize] = (bf / disparity) as f32;
+            }
+        }
+        (k, depth, table)
+    }
+
+    #[test]
+    fn a_far_quantised_table_is_found_with_a_band_its_noise_needs() {
+        let (k, depth, table) = kinect_table(2.2, &mut Rng::new(5));
+        let centre = (319.5, 239.5);
+        assert_eq!(support(&k, &depth, centre, 40.0, 0.002, 0.0), None);
+        let (plane, band) = support(&k, &depth, centre, 40.0, 0.002, SEGMENTER_WIDEST_PER_M2)
+            .expect("the table, in a wider band");
+        assert!(plane.normal.dot(&table.normal).abs() > 0.999, "{plane:?}");
+        // Wider than the base band's widest try (4 mm: the RANSAC at 2 mm found nothing), and
+        // the box's top, 60 mm above the table, stays off it.
+        assert!(band > 0.004, "{band}");
+        let top = k.back_project(319.5, 239.5, depth.get(320, 240).unwrap() as f64);
+        assert!(plane.distance(&top.cast()) > band, "{band}");
+    }
+
+    #[test]
+    fn a_near_table_is_found_in_the_base_band_as_before() {
+        let (k, depth, _) = kinect_table(0.45, &mut Rng::new(5));
+        let fixed = support(&k, &depth, (319.5, 239.5), 40.0, 0.002, 0.0);
+        assert!(fixed.is_some());
+        let widening = support(
+            &k,
+            &depth,
+            (319.5, 239.5),
+            40.0,
+            0.002,
+            SEGMENTER_WIDEST_PER_M2,
+        );
+        assert_eq!(widening, fixed);
     }
 }

@@ -260,6 +260,7 @@ mod tests {
             depth: DepthImage::new(32, 32),
             intrinsics: k,
             depth_edge_px: 0.0,
+            depth_sigma_per_m2: 0.0,
         }
     }
 

@@ -438,6 +438,7 @@ mod tests {
             depth,
             intrinsics: k,
             depth_edge_px: 0.0,
+            depth_sigma_per_m2: 0.0,
         };
         let mut poses: Vec<PoseCo> = (0..7)
             .map(|n| {

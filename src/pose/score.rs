@@ -36,6 +36,38 @@ pub fn depth_tolerance(diameter_m: f64) -> f64 {
     0.004 + 0.05 * diameter_m
 }
 
+/// How far a measurement may lie from the rendered surface and still confirm it, in a frame:
+/// the part's [`depth_tolerance`], and at least 3 σ of the frame's declared depth noise at
+/// that depth ([`RgbdFrame::depth_sigma_per_m2`]: a Kinect's 10-bit disparity steps lie 30 mm
+/// apart at 2.2 m, where a 19 cm bottle's tolerance is 14 mm). Without declared noise, the
+/// part's alone.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthTolerance {
+    part_m: f32,
+    three_sigma_per_m2: f32,
+}
+
+impl DepthTolerance {
+    /// For a part of `diameter_m` in `frame`.
+    pub fn new(diameter_m: f64, frame: &RgbdFrame) -> DepthTolerance {
+        DepthTolerance {
+            part_m: depth_tolerance(diameter_m) as f32,
+            three_sigma_per_m2: 3.0 * frame.depth_sigma_per_m2.max(0.0),
+        }
+    }
+
+    /// The part's own tolerance, metres.
+    pub fn part(&self) -> f32 {
+        self.part_m
+    }
+
+    /// The tolerance at depth `z`, metres.
+    #[inline]
+    pub fn at(&self, z: f32) -> f32 {
+        self.part_m.max(self.three_sigma_per_m2 * z * z)
+    }
+}
+
 /// The model rendered at `pose` in a square window around it, at native resolution: window
 /// pixel (i, j) is frame pixel (x0 + i, y0 + j); depth 0 where the part is not.
 pub struct Window {
@@ -137,7 +169,7 @@ pub fn score(
     };
     let (x0, y0, side) = (w.x0, w.y0, w.side);
     let out = w.depth;
-    let tol = depth_tolerance(model.diameter_m) as f32;
+    let tol = DepthTolerance::new(model.diameter_m, frame);
     let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
     for j in 0..side {
         for i in 0..side {
@@ -151,7 +183,7 @@ pub fn score(
                 inter += 1;
             }
             if let Some(zo) = frame.depth.get(x as u32, y as u32) {
-                if (zo - zr).abs() <= tol {
+                if (zo - zr).abs() <= tol.at(zr) {
                     support += 1;
                 } else if zo > zr {
                     violate += 1;
@@ -178,5 +210,37 @@ pub fn score(
         iou,
         depth_agreement,
         rendered_pixels: rendered,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Intrinsics;
+
+    #[test]
+    fn declared_noise_widens_the_tolerance_only_where_it_exceeds_the_parts() {
+        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
+        let frame = |sigma: f32| RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color: image::RgbImage::new(160, 120),
+            depth: crate::imaging::DepthImage::new(160, 120),
+            intrinsics: k,
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: sigma,
+        };
+        let part = depth_tolerance(0.19) as f32;
+        let (quiet, kinect) = (
+            DepthTolerance::new(0.19, &frame(0.0)),
+            DepthTolerance::new(0.19, &frame(0.0022)),
+        );
+        for z in [0.3, 0.45, 1.0, 2.2, 4.0] {
+            assert_eq!(quiet.at(z), part);
+        }
+        // 3 σ = 6.6 mm · z²: under the bottle's 13.5 mm up to 1.4 m, 32 mm at 2.2 m.
+        assert_eq!(kinect.at(0.45), part);
+        assert_eq!(kinect.at(1.0), part);
+        assert!((kinect.at(2.2) - 3.0 * 0.0022 * 2.2 * 2.2).abs() < 1e-6);
     }
 }

@@ -14,7 +14,7 @@ use serde::Serialize;
 use nalgebra::Point3;
 
 use super::PoseModel;
-use super::score::{WINDOW_RATIO, Window, depth_tolerance, render_window};
+use super::score::{DepthTolerance, WINDOW_RATIO, Window, render_window};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::geometry::plane::{self, Plane};
@@ -169,10 +169,10 @@ pub fn evidence_in(
     mask: Option<&Mask>,
 ) -> Evidence {
     let k = &frame.intrinsics;
-    let tol = depth_tolerance(model.diameter_m) as f32;
+    let tol = DepthTolerance::new(model.diameter_m, frame);
     // The surface "goes on" only when it continues the rendered one closely: a thin part's
     // own support plane lies within `tol` of its top face, but not within this.
-    let spill_tol = SPILL_TOLERANCE * tol;
+    let spill_tol = |zr: f32| SPILL_TOLERANCE * tol.at(zr);
     let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < k.width as i64 && y < k.height as i64;
     let on_part = |i: i64, j: i64| {
         i >= 0 && j >= 0 && i < w.side && j < w.side && w.depth[(j * w.side + i) as usize] > 0.0
@@ -184,7 +184,7 @@ pub fn evidence_in(
         square(x, y, reach)
             .filter(|&(a, b)| inside(a, b))
             .filter_map(|(a, b)| frame.depth.get(a as u32, b as u32))
-            .any(|zo| (zo - zr).abs() <= tol)
+            .any(|zo| (zo - zr).abs() <= tol.at(zr))
     };
     // How far the depth's outline may lie from the colour's, whole pixels: 0 for depth in
     // the colour view, 1 for a D435's or a Kinect's depth registered on the host.
@@ -227,12 +227,12 @@ pub fn evidence_in(
             let rim = across(i, j);
             e.rim += usize::from(rim);
             let measured = frame.depth.get(x as u32, y as u32);
-            let in_front = measured.is_some_and(|zo| zo < zr - tol);
+            let in_front = measured.is_some_and(|zo| zo < zr - tol.at(zr));
             match measured {
-                Some(zo) if (zo - zr).abs() <= tol => {
+                Some(zo) if (zo - zr).abs() <= tol.at(zr) => {
                     e.support += 1;
                     e.rim_support += usize::from(rim);
-                    if zo - zr > spill_tol {
+                    if zo - zr > spill_tol(zr) {
                         deep.push((x, y, zo, zr, rim));
                     }
                 }
@@ -316,7 +316,7 @@ pub fn evidence_in(
             };
             e.ring += usize::from(ring);
             e.seam += usize::from(seam);
-            if (zo - zr).abs() <= spill_tol {
+            if (zo - zr).abs() <= spill_tol(zr) {
                 // No rim pixel on a colour edge next to it (within the slack's reach).
                 let unedged = |(a, b): (i64, i64)| !on_part(a, b) || !edged[at(a, b)];
                 let seamless = seam
@@ -335,7 +335,7 @@ pub fn evidence_in(
     let support = if spilled.is_empty() {
         None
     } else {
-        standing_on(frame, w, spill_tol)
+        standing_on(frame, w, SPILL_TOLERANCE * tol.part())
     };
     e.standing = support.is_some();
     for (x, y, zo, ring, seamless) in spilled {
@@ -418,7 +418,7 @@ fn colour_edge_on_outline(color: &image::RgbImage, w: &Window, i: i64, j: i64) -
 fn support_plane(frame: &RgbdFrame, w: &Window, band_m: f32) -> Option<(Plane, f32)> {
     let half = w.side as f64 / 2.0;
     let centre = (w.x0 as f64 + half, w.y0 as f64 + half);
-    plane::support(&frame.intrinsics, &frame.depth, centre, half, band_m)
+    plane::support(&frame.intrinsics, &frame.depth, centre, half, band_m, 0.0)
 }
 
 /// The plane the posed part stands on, with its band, when the part clearly stands out of
@@ -755,6 +755,22 @@ mod tests {
         }
     }
 
+    /// A disc of radius 10 px about frame pixel (60, 40) rendered at `z` in a 40 px window.
+    fn disc_window(z: f32) -> Window {
+        let (x0, y0, side) = (40i64, 20i64, 40i64);
+        Window {
+            x0,
+            y0,
+            side,
+            depth: (0..side * side)
+                .map(|n| {
+                    let (x, y) = (x0 + n % side - 60, y0 + n / side - 40);
+                    if x * x + y * y <= 100 { z } else { 0.0 }
+                })
+                .collect(),
+        }
+    }
+
     /// A disc of radius 10 px rendered at 0.5 m in a 40 px window, against a frame where the
     /// measured surface (at the same depth: a thin part's table is within the spill's
     /// tolerance at worst) is `part_px` in radius and coloured grey inside `grey_px`, brown
@@ -779,20 +795,9 @@ mod tests {
         use crate::mesh::primitives::cylinder;
         use crate::mesh::symmetry::SymmetrySpec;
         let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
-        let (x0, y0, side) = (40i64, 20i64, 40i64);
         let (cx, cy) = (60.0, 40.0);
         let r = |x: i64, y: i64| ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
-        let w = Window {
-            x0,
-            y0,
-            side,
-            depth: (0..side * side)
-                .map(|n| {
-                    let within = r(x0 + n % side, y0 + n / side) <= 10.0;
-                    if within { 0.5 } else { 0.0 }
-                })
-                .collect(),
-        };
+        let w = disc_window(0.5);
         let mut depth = crate::imaging::DepthImage::new(160, 120);
         let mut color = image::RgbImage::new(160, 120);
         for y in 0..120 {
@@ -814,12 +819,59 @@ mod tests {
             depth,
             intrinsics: k,
             depth_edge_px,
+            depth_sigma_per_m2: 0.0,
         };
         let model = PoseModel::new(
             std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
             &SymmetrySpec::None,
         );
         evidence_in(&w, &model, &frame, None)
+    }
+
+    /// A 17 mm disc at 2.2 m whose measurement steps 12 mm about its face (a Kinect's
+    /// disparity steps there lie 30 mm apart): a third of it lies beyond the part's own 4.9 mm
+    /// tolerance behind the face; within the frame's declared noise, none does.
+    #[test]
+    fn far_depth_is_read_within_the_noise_the_frame_declares() {
+        use crate::geometry::Intrinsics;
+        use crate::mesh::primitives::cylinder;
+        use crate::mesh::symmetry::SymmetrySpec;
+        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
+        let within = |x: i64, y: i64| (x - 60).pow(2) + (y - 40).pow(2) <= 100;
+        let w = disc_window(2.2);
+        let mut depth = crate::imaging::DepthImage::new(160, 120);
+        for y in 0..120i64 {
+            for x in 0..160i64 {
+                depth.data[(y * 160 + x) as usize] = if within(x, y) {
+                    2.2 + 0.012 * (x % 3 - 1) as f32
+                } else {
+                    3.0
+                };
+            }
+        }
+        let model = PoseModel::new(
+            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
+            &SymmetrySpec::None,
+        );
+        let evidence = |sigma: f32| {
+            let frame = RgbdFrame {
+                seq: 0,
+                stamp: std::time::Duration::ZERO,
+                color: image::RgbImage::new(160, 120),
+                depth: depth.clone(),
+                intrinsics: k,
+                depth_edge_px: 0.0,
+                depth_sigma_per_m2: sigma,
+            };
+            evidence_in(&w, &model, &frame, None)
+        };
+        let undeclared = evidence(0.0);
+        assert!(undeclared.free_space() > 0.25, "{undeclared:?}");
+        let kinect = evidence(0.0022);
+        assert!(
+            kinect.free_space() == 0.0 && kinect.coverage() > 0.99,
+            "{kinect:?}"
+        );
     }
 
     /// Depth cannot tell a thin part on its table from a pose on a larger look-alike's face:

@@ -2,7 +2,9 @@
 //!
 //! 1. Support plane: RANSAC over the valid depth within reach of the prompts; pixels within
 //!    its tolerance (at least 2 mm, wider for noisy depth: 2.5 robust σ of the inliers) are
-//!    background.
+//!    background. Where far depth is too noisy or too coarsely quantised for a 2 mm RANSAC
+//!    band, the band is doubled while it stays under 4 mm per m² of depth
+//!    ([`plane::SEGMENTER_WIDEST_PER_M2`]; from 0.7 m on).
 //! 2. Region growing from the positive prompts over 4-neighbours with valid depth, off the
 //!    plane, depth-continuous (a jump larger than 1.5 % of the depth + 1.5 mm stops it), inside
 //!    a disc of 0.65 × the part's projected diameter around the prompts (the CAD model says how
@@ -30,6 +32,9 @@ use crate::imaging::Mask;
 pub struct DepthSegmenterParams {
     /// Points closer than this to the support plane are background, metres.
     pub plane_tolerance_m: f32,
+    /// The widest plane band tried where the table's depth is too noisy for
+    /// `plane_tolerance_m`, per squared metre of depth ([`plane::support`]).
+    pub plane_widest_per_m2: f32,
     /// Relative depth jump that stops growth.
     pub jump_rel: f32,
     /// Absolute part of the depth jump, metres.
@@ -44,6 +49,7 @@ impl Default for DepthSegmenterParams {
     fn default() -> Self {
         DepthSegmenterParams {
             plane_tolerance_m: 0.002,
+            plane_widest_per_m2: plane::SEGMENTER_WIDEST_PER_M2,
             jump_rel: 0.015,
             jump_abs_m: 0.0015,
             radius_diameters: 0.65,
@@ -77,6 +83,7 @@ impl DepthSegmenter {
             center,
             radius_px,
             self.params.plane_tolerance_m,
+            self.params.plane_widest_per_m2,
         )
     }
 

@@ -63,6 +63,7 @@ pub fn split(frame: &RgbdFrame, diameter_m: f64, thickness_m: f64) -> Split {
         center,
         w.max(h) as f64 / 5.0,
         PLANE_TOLERANCE_M,
+        plane::SEGMENTER_WIDEST_PER_M2,
     ) else {
         return Split::default();
     };

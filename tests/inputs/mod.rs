@@ -365,6 +365,7 @@ fn good_scene(dataset: &Path) {
         depth,
         intrinsics: k,
         depth_edge_px: 0.0,
+        depth_sigma_per_m2: 0.0,
     };
     w.write_frame(0, &frame, &[inst]).unwrap();
     let dir = w.finish().unwrap();

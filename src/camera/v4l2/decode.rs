@@ -231,6 +231,16 @@ impl DepthEncoding {
         invalid: 1023,
     };
 
+    /// The depth noise the encoding's steps alone bring, growing with z², as σ in metres at
+    /// 1 m ([`crate::frame::RgbdFrame::depth_sigma_per_m2`]): a Kinect's disparity steps are
+    /// |a| · z² apart, σ = |a| z² / √12 (10-bit: 1.8 mm at 1 m); 0 for depth in fixed units.
+    pub fn sigma_per_m2(&self) -> f32 {
+        match *self {
+            DepthEncoding::Depth { .. } => 0.0,
+            DepthEncoding::KinectDisparity { a, .. } => (a.abs() / 12f64.sqrt()) as f32,
+        }
+    }
+
     fn metres(&self, raw: u16) -> f32 {
         match *self {
             DepthEncoding::Depth { scale_m } => (raw as f64 * scale_m) as f32,

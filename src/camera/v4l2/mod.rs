@@ -47,6 +47,7 @@ pub struct V4l2Source<C, D> {
     depth_format: StreamFormat,
     depth_encoding: DepthEncoding,
     registration: Option<Registration>,
+    declared: Declared,
     intrinsics: Intrinsics,
     max_skew: Duration,
     clock: Arc<dyn Clock>,
@@ -140,6 +141,7 @@ where
             depth_format,
             depth_encoding,
             registration,
+            declared: Declared::default(),
             intrinsics,
             max_skew: Duration::from_secs_f64(0.5 / fps.max(1.0)),
             clock,
@@ -148,6 +150,12 @@ where
             pending_color: None,
             pending_depth: None,
         })
+    }
+
+    /// The frames declare `declared` of their depth where it is given, instead of the
+    /// defaults.
+    pub fn declaring(self, declared: Declared) -> Self {
+        V4l2Source { declared, ..self }
     }
 
     fn io_error(&self, what: &str, e: io::Error) -> CameraError {
@@ -247,7 +255,11 @@ where
                     color,
                     depth,
                     intrinsics: self.intrinsics,
-                    depth_edge_px,
+                    depth_edge_px: self.declared.depth_edge_px.unwrap_or(depth_edge_px),
+                    depth_sigma_per_m2: self
+                        .declared
+                        .depth_sigma_per_m2
+                        .unwrap_or(self.depth_encoding.sigma_per_m2()),
                 });
             }
             // Drop the older one.
@@ -336,6 +348,19 @@ pub struct Settings {
     /// The depth sensor and its pose in the colour sensor's frame, when depth is registered
     /// on the host (`None`: the camera registers it, at the colour size).
     pub depth_sensor: Option<(Sensor, nalgebra::Isometry3<f64>)>,
+    /// What the frames declare of their depth, where the integrator knows better than the
+    /// defaults (the registration's outline slack, the encoding's steps).
+    pub declared: Declared,
+}
+
+/// What a V4L2 camera's frames declare of their depth ([`RgbdFrame::depth_edge_px`],
+/// [`RgbdFrame::depth_sigma_per_m2`]); `None`: the default.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Declared {
+    /// Outline slack, colour pixels (default: the registration's, 0 without one).
+    pub depth_edge_px: Option<f32>,
+    /// Depth noise, σ in metres at 1 m growing with z² (default: the encoding's steps).
+    pub depth_sigma_per_m2: Option<f32>,
 }
 
 fn fourcc_of(name: &str) -> [u8; 4] {
@@ -374,18 +399,21 @@ pub fn open(
     let registration = settings
         .depth_sensor
         .map(|(d, pose)| Registration::new(d, settings.color, pose));
-    Ok(Box::new(V4l2Source::new(
-        name,
-        color,
-        cf,
-        depth,
-        df,
-        settings.depth_encoding,
-        registration,
-        settings.color.intrinsics,
-        fps,
-        clock,
-    )?))
+    Ok(Box::new(
+        V4l2Source::new(
+            name,
+            color,
+            cf,
+            depth,
+            df,
+            settings.depth_encoding,
+            registration,
+            settings.color.intrinsics,
+            fps,
+            clock,
+        )?
+        .declaring(settings.declared),
+    ))
 }
 
 /// A capture stream that hands out prepared buffers with their time stamps, as a V4L2 driver
