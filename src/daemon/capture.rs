@@ -37,11 +37,16 @@ pub enum CameraFault {
 pub struct CameraHealth {
     /// Whether a source is open.
     pub open: bool,
-    /// When the last good frame arrived (daemon clock), or when a consumer-paced source was
-    /// last let read on: the time it waited for the pipeline is not the camera's delay.
+    /// When the last good frame arrived (daemon clock), or when the pipeline took a
+    /// consumer-paced source's frame: the time it waited for the pipeline is not the camera's
+    /// delay.
     pub last_frame: Option<Duration>,
     /// A consumer-paced source is waiting for the pipeline to take its frame (never stale).
     pub waiting_for_consumer: bool,
+    /// When the pipeline last took a frame from the slot (daemon clock), recorded by it before
+    /// it publishes that frame's result: a capture thread that notices late (a loaded machine)
+    /// still counts staleness from then, not from when it noticed.
+    pub taken: Option<Duration>,
     /// The last fault, its message and when it happened (daemon clock). A camera that comes
     /// back is a fault too (`Open`, "reopened"), held like the others, and a new size of a
     /// reopened camera is told in that message rather than as a resolution change that would
@@ -174,8 +179,8 @@ pub fn run(
             if !empty {
                 continue;
             }
-            if h.last_frame.is_some() {
-                h.last_frame = Some(clock.now());
+            if let Some(put) = h.last_frame {
+                h.last_frame = Some(h.taken.map_or_else(|| clock.now(), |t| t.max(put)));
             }
         }
         match s.next_frame() {

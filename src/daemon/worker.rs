@@ -104,6 +104,7 @@ impl Worker {
                 self.publish_idle();
                 continue;
             };
+            self.health.lock().unwrap_or_else(|p| p.into_inner()).taken = Some(self.clock.now());
             let (request, command) = self.next_request(&frame);
             if request.is_none() && self.in_trigger_mode() {
                 self.trigger_turn(&frame);
