@@ -287,6 +287,13 @@ impl Footprints {
             // footprint's read of the same pixel: three times slower.)
             if nx <= 2 && ny <= 2 && x0 >= 0 && x0 < w - 1 && y0 >= 0 && y0 < h - 1 {
                 let i = y0 as usize * stride + x0 as usize;
+                // One pixel (most of a Kinect's, colour and depth alike in size): one write,
+                // not four read-after-writes of the same pixel in a chain.
+                if nx == 1 && ny == 1 {
+                    let d = &mut zbuf[i];
+                    *d = if qz < *d { qz } else { *d };
+                    continue;
+                }
                 let (right, down) = ((nx - 1) as usize, (ny - 1) as usize * stride);
                 for k in [i, i + right, i + down, i + down + right] {
                     let d = &mut zbuf[k];
