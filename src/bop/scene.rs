@@ -307,26 +307,17 @@ impl Scene {
                 format!("image {im_id}: cam_K is not a valid camera matrix"),
             ));
         }
-        let depth_edge_px = match cam.depth_edge_px {
-            None => 0.0,
-            Some(e) if e.is_finite() && (0.0..=16.0).contains(&e) => e as f32,
-            Some(e) => {
-                return Err(BopError::format(
-                    &self.dir.join("scene_camera.json"),
-                    format!("image {im_id}: depth_edge_px {e} is not within 0-16 pixels"),
-                ));
-            }
+        // superpose's own keys, 0 when absent.
+        let declared = |key: &str, v: Option<f64>, max: f64, unit: &str| match v {
+            None => Ok(0.0),
+            Some(v) if v.is_finite() && (0.0..=max).contains(&v) => Ok(v as f32),
+            Some(v) => Err(BopError::format(
+                &self.dir.join("scene_camera.json"),
+                format!("image {im_id}: {key} {v} is not within 0-{max} {unit}"),
+            )),
         };
-        let depth_sigma_per_m2 = match cam.depth_sigma_per_m2 {
-            None => 0.0,
-            Some(s) if s.is_finite() && (0.0..=0.05).contains(&s) => s as f32,
-            Some(s) => {
-                return Err(BopError::format(
-                    &self.dir.join("scene_camera.json"),
-                    format!("image {im_id}: depth_sigma_per_m2 {s} is not within 0-0.05 m"),
-                ));
-            }
-        };
+        let depth_edge_px = declared("depth_edge_px", cam.depth_edge_px, 16.0, "pixels")?;
+        let depth_sigma_per_m2 = declared("depth_sigma_per_m2", cam.depth_sigma_per_m2, 0.05, "m")?;
         Ok(RgbdFrame {
             seq: im_id as u64,
             stamp: Duration::from_secs_f64(im_id as f64 / ASSUMED_FPS),
