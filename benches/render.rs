@@ -15,7 +15,7 @@ use superpose::imaging::DepthImage;
 use superpose::mesh::symmetry::SymmetrySpec;
 use superpose::mesh::{self, primitives::icosphere_points};
 use superpose::pose::PoseModel;
-use superpose::pose::foundationpose::crop_inputs;
+use superpose::pose::foundationpose::CropInputs;
 use superpose::render::{
     CropWindow, RenderOptions, RenderOutput, Renderer, SceneObject, render_crops,
 };
@@ -158,8 +158,8 @@ fn bench_batch(c: &mut Criterion) {
 }
 
 /// The FoundationPose networks' inputs for the 252 hypotheses (rendered RGB + XYZ and the
-/// frame's crops, NHWC), as the refiner gets them: the part's level of detail for the crop's
-/// pixel, on one thread and on the machine's cores (issue 13's goal: ≤ 100 ms on two).
+/// frame's crops, NHWC), as the refiner gets them: the part's level of detail for what the
+/// crops resolve, on one thread and on the machine's cores (issue 13's goal: ≤ 100 ms on two).
 fn bench_network_inputs(c: &mut Criterion) {
     let gear = gear();
     let k = Intrinsics::new(615.0, 615.0, 320.0, 240.0, 640, 480);
@@ -177,9 +177,11 @@ fn bench_network_inputs(c: &mut Criterion) {
         depth_sigma_per_m2: 0.0,
     };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // As the estimator builds them: into the buffers of the previous batch.
+    let mut inputs = CropInputs::default();
     for t in [1, threads] {
         c.bench_function(&format!("foundationpose_inputs_252_{t}_threads"), |b| {
-            b.iter(|| crop_inputs(&frame, &model, &poses, 1.2, t))
+            b.iter(|| inputs.build(&frame, &model, &poses, 1.2, t))
         });
     }
 }

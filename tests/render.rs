@@ -358,3 +358,49 @@ fn clustered_level_of_detail_renders_within_a_pixel() {
         dz[dz.len() / 2]
     );
 }
+
+/// A renderer keeps scratch state between renders (its depth-test buffer is cleared only where
+/// the last render drew): renders in any order, of any size, give what a fresh renderer gives.
+#[test]
+fn a_reused_renderer_renders_what_a_fresh_one_does() {
+    let k = d435();
+    let small = Intrinsics::new(300.0, 300.0, 80.0, 60.0, 160, 120);
+    let cube = cuboid([0.1, 0.1, 0.1]);
+    let sphere = icosphere(3, 0.03);
+    let at = |x: f64, z: f64, rot: f64| {
+        PoseCo::from_parts(
+            UnitQuaternion::from_euler_angles(rot, 0.4, 0.1),
+            Vector3::new(x, 0.02, z),
+        )
+    };
+    // Each scene behind the last one's pixels, then elsewhere, smaller, and empty.
+    let scenes = [
+        (k, vec![(&cube, at(0.0, 0.4, 0.3))]),
+        (k, vec![(&cube, at(0.01, 0.8, 0.9))]),
+        (k, vec![(&sphere, at(0.15, 0.9, 0.0))]),
+        (small, vec![(&cube, at(-0.02, 0.6, 0.7))]),
+        (
+            small,
+            vec![(&sphere, at(-0.01, 0.9, 0.0)), (&cube, at(0.1, 0.9, 1.1))],
+        ),
+        (k, vec![]),
+    ];
+    let mut reused = Renderer::new();
+    for (i, (k, objects)) in scenes.iter().enumerate() {
+        let objects: Vec<SceneObject> = objects
+            .iter()
+            .enumerate()
+            .map(|(n, (mesh, pose))| SceneObject {
+                mesh,
+                pose: *pose,
+                id: n as u16 + 1,
+            })
+            .collect();
+        let a = reused.render(k, &objects, &RenderOptions::all());
+        let b = Renderer::new().render(k, &objects, &RenderOptions::all());
+        assert!(a.depth.data == b.depth.data, "scene {i}: depth");
+        assert!(a.object_id == b.object_id, "scene {i}: ids");
+        assert!(a.triangle == b.triangle && a.color == b.color, "scene {i}");
+        assert_eq!(a.count(1) > 0, !objects.is_empty(), "scene {i}");
+    }
+}

@@ -19,7 +19,7 @@ use std::path::Path;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use ort::session::Session;
-use ort::value::{Tensor, TensorElementType as T};
+use ort::value::{TensorElementType as T, TensorRef};
 
 use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, observe, score};
 use crate::frame::RgbdFrame;
@@ -41,6 +41,8 @@ pub struct FoundationPoseEstimator {
     names: (&'static str, &'static str),
     scorer_names: (&'static str, &'static str),
     renderer: Renderer,
+    /// The networks' inputs of the last batch (buffers kept between batches).
+    crops: CropInputs,
     /// Refinement iterations at registration.
     pub register_iterations: u32,
     /// Refinement iterations per tracked frame.
@@ -53,52 +55,75 @@ pub struct FoundationPoseEstimator {
     pub threads: usize,
 }
 
-/// The networks' inputs for `poses`: the rendered and the observed crops, NHWC
-/// `[poses.len(), 160, 160, 6]` each (see the module's doc), built on `threads` threads (each
-/// renders its share of the poses with its own [`Renderer`] into one reused output). A pose
-/// whose centre is behind the camera gets zero crops.
-pub fn crop_inputs(
-    frame: &RgbdFrame,
-    model: &PoseModel,
-    poses: &[PoseCo],
-    ratio: f64,
-    threads: usize,
-) -> (Vec<f32>, Vec<f32>) {
-    let len = (CROP * CROP) as usize * 6;
-    let (mut rendered, mut observed) =
-        (vec![0f32; poses.len() * len], vec![0f32; poses.len() * len]);
-    let per_thread = poses
-        .len()
-        .div_ceil(threads.clamp(1, poses.len().max(1)))
-        .max(1);
-    let share = |poses: &[PoseCo], rendered: &mut [f32], observed: &mut [f32]| {
-        let mut renderer = Renderer::new();
-        let mut out = None;
-        let pairs = rendered.chunks_mut(len).zip(observed.chunks_mut(len));
-        for (pose, (r, o)) in poses.iter().zip(pairs) {
-            crop_pair(&mut renderer, &mut out, frame, model, pose, ratio, r, o);
-        }
-    };
-    std::thread::scope(|scope| {
-        let shares = poses
-            .chunks(per_thread)
-            .zip(rendered.chunks_mut(per_thread * len))
-            .zip(observed.chunks_mut(per_thread * len));
-        let mut shares = shares.peekable();
-        while let Some(((p, r), o)) = shares.next() {
-            if shares.peek().is_none() {
-                // The last share on this thread.
-                share(p, r, o);
-            } else {
-                scope.spawn(move || share(p, r, o));
+/// The networks' inputs for a batch of poses: the rendered and the observed crops, NHWC
+/// `[poses.len(), 160, 160, 6]` each (see the module's doc). The estimator keeps one and
+/// rebuilds it for every batch: 252 hypotheses are 2 × 155 MB, which a fresh allocation pays
+/// for again in page faults (about as long as rendering them), so the buffers are kept and
+/// every value is overwritten.
+#[derive(Debug, Default)]
+pub struct CropInputs {
+    /// The rendered crops (RGB + XYZ of the part under each pose).
+    pub rendered: Vec<f32>,
+    /// The frame's crops cut around each pose's window.
+    pub observed: Vec<f32>,
+}
+
+impl CropInputs {
+    /// Builds the inputs for `poses` on `threads` threads (each renders its share of the poses
+    /// with its own [`Renderer`] into one reused output). A pose behind the camera gets zeros.
+    pub fn build(
+        &mut self,
+        frame: &RgbdFrame,
+        model: &PoseModel,
+        poses: &[PoseCo],
+        ratio: f64,
+        threads: usize,
+    ) {
+        let len = (CROP * CROP) as usize * 6;
+        // Kept values are overwritten: `resize` writes only the ones it adds.
+        self.rendered.resize(poses.len() * len, 0.0);
+        self.observed.resize(poses.len() * len, 0.0);
+        let per_thread = poses
+            .len()
+            .div_ceil(threads.clamp(1, poses.len().max(1)))
+            .max(1);
+        let share = |poses: &[PoseCo], rendered: &mut [f32], observed: &mut [f32]| {
+            let mut renderer = Renderer::new();
+            let mut out = None;
+            let pairs = rendered.chunks_mut(len).zip(observed.chunks_mut(len));
+            for (pose, (r, o)) in poses.iter().zip(pairs) {
+                crop_pair(&mut renderer, &mut out, frame, model, pose, ratio, r, o);
             }
-        }
-    });
-    (rendered, observed)
+        };
+        std::thread::scope(|scope| {
+            let shares = poses
+                .chunks(per_thread)
+                .zip(self.rendered.chunks_mut(per_thread * len))
+                .zip(self.observed.chunks_mut(per_thread * len));
+            let mut shares = shares.peekable();
+            while let Some(((p, r), o)) = shares.next() {
+                if shares.peek().is_none() {
+                    // The last share on this thread.
+                    share(p, r, o);
+                } else {
+                    scope.spawn(move || share(p, r, o));
+                }
+            }
+        });
+    }
+
+    /// Both as tensors of `n` poses, views of the buffers.
+    fn tensors(&self, n: usize) -> Result<(TensorRef<'_, f32>, TensorRef<'_, f32>), ort::Error> {
+        let shape = [n, CROP as usize, CROP as usize, 6];
+        Ok((
+            TensorRef::from_array_view((shape, &self.rendered[..]))?,
+            TensorRef::from_array_view((shape, &self.observed[..]))?,
+        ))
+    }
 }
 
 /// The rendered and observed crop of one pose into `rendered` and `observed` (160 × 160 × 6
-/// each, zeroed), rendering into `out` (allocated on first use, then reused).
+/// each, every value written), rendering into `out` (allocated on first use, then reused).
 #[allow(clippy::too_many_arguments)]
 fn crop_pair(
     renderer: &mut Renderer,
@@ -113,14 +138,20 @@ fn crop_pair(
     let k = &frame.intrinsics;
     let half_d = (model.diameter_m / 2.0) as f32;
     let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio) else {
+        rendered.fill(0.0);
+        observed.fill(0.0);
         return;
     };
     let c = pose.transform_point(&model.center).cast::<f32>();
     let kc = win.intrinsics(k, CROP);
-    // A crop pixel at the part's nearest depth, for the level of detail.
+    // The level of detail for what the crops resolve at the part's nearest depth: a crop
+    // pixel, or the frame's where the window is smaller than 160 source pixels (the observed
+    // crop, cut nearest, then shows no finer detail than the frame's pixels).
     let zc = c.z as f64;
-    let pixel_m = model.diameter_m * ratio / CROP as f64 * (zc - half_d as f64) / zc;
-    let mesh = model.mesh_for_pixel(pixel_m);
+    let near = zc - half_d as f64;
+    let crop_pixel_m = model.diameter_m * ratio / CROP as f64 * near / zc;
+    let frame_pixel_m = near / k.fx.max(k.fy);
+    let mesh = model.mesh_for_pixel(crop_pixel_m.max(frame_pixel_m));
     let objects = [SceneObject {
         mesh,
         pose: *pose,
@@ -139,38 +170,54 @@ fn crop_pair(
         }
         None => out.insert(renderer.render(&kc, &objects, &options)),
     };
+    let inv_half_d = 1.0 / half_d;
     let put = |dst: &mut [f32], rgb: [f32; 3], xyz: [f32; 3]| {
         dst[..3].copy_from_slice(&rgb);
         let v = [
-            (xyz[0] - c.x) / half_d,
-            (xyz[1] - c.y) / half_d,
-            (xyz[2] - c.z) / half_d,
+            (xyz[0] - c.x) * inv_half_d,
+            (xyz[1] - c.y) * inv_half_d,
+            (xyz[2] - c.z) * inv_half_d,
         ];
-        if xyz[2] >= 0.001 && v.iter().all(|a| a.abs() < 2.0) {
-            dst[3..].copy_from_slice(&v);
-        }
+        let kept = xyz[2] >= 0.001 && v.iter().all(|a| a.abs() < 2.0);
+        dst[3..].copy_from_slice(if kept { &v } else { &[0.0; 3] });
     };
-    for i in 0..(CROP * CROP) as usize {
+    for (i, dst) in rendered.chunks_exact_mut(6).enumerate() {
         if out.object_id[i] == 1 {
-            put(&mut rendered[6 * i..6 * i + 6], out.color[i], out.xyz[i]);
+            put(dst, out.color[i], out.xyz[i]);
+        } else {
+            dst.fill(0.0);
         }
-        let (u, v) = ((i as u32 % CROP) as f64, (i as u32 / CROP) as f64);
-        let sx = win.x0 + (u + 0.5) * win.size / CROP as f64;
-        let sy = win.y0 + (v + 0.5) * win.size / CROP as f64;
-        if sx < 0.0 || sy < 0.0 || sx >= k.width as f64 || sy >= k.height as f64 {
+    }
+    // The frame's pixel under each crop column and row (nearest), with its ray's slope.
+    let sample = |i: u32, origin: f64, size: u32, c: f64, f: f64| {
+        let s = origin + (i as f64 + 0.5) * win.size / CROP as f64;
+        (s >= 0.0 && s < size as f64).then(|| (s as usize, (s - 0.5 - c) / f))
+    };
+    let cols: [Option<(usize, f64)>; CROP as usize] =
+        std::array::from_fn(|u| sample(u as u32, win.x0, k.width, k.cx, k.fx));
+    let w = k.width as usize;
+    let (color, depth) = (frame.color.as_raw(), &frame.depth.data);
+    for (v, row) in observed.chunks_exact_mut(6 * CROP as usize).enumerate() {
+        let Some((py, slope_y)) = sample(v as u32, win.y0, k.height, k.cy, k.fy) else {
+            row.fill(0.0);
             continue;
-        }
-        let (px, py) = (sx as u32, sy as u32);
-        let rgb = frame.color.get_pixel(px, py).0.map(|v| v as f32 / 255.0);
-        let xyz = match frame.depth.get(px, py) {
-            Some(z) => k
-                .back_project(sx - 0.5, sy - 0.5, z as f64)
-                .cast::<f32>()
-                .coords
-                .into(),
-            None => [0.0; 3],
         };
-        put(&mut observed[6 * i..6 * i + 6], rgb, xyz);
+        for (dst, col) in row.chunks_exact_mut(6).zip(&cols) {
+            let Some((px, slope_x)) = *col else {
+                dst.fill(0.0);
+                continue;
+            };
+            let i = py * w + px;
+            let rgb = [0, 1, 2].map(|ch| color[3 * i + ch] as f32 / 255.0);
+            let z = depth[i];
+            let xyz = if z.is_finite() && z > 0.0 {
+                let z = z as f64;
+                [(slope_x * z) as f32, (slope_y * z) as f32, z as f32]
+            } else {
+                [0.0; 3]
+            };
+            put(dst, rgb, xyz);
+        }
     }
 }
 
@@ -242,6 +289,7 @@ impl FoundationPoseEstimator {
             names,
             scorer_names,
             renderer: Renderer::new(),
+            crops: CropInputs::default(),
             register_iterations: 5,
             track_iterations: 2,
             max_batch: 64,
@@ -272,13 +320,13 @@ impl FoundationPoseEstimator {
         for _ in 0..iterations {
             let mut next = Vec::with_capacity(poses.len());
             for batch in poses.chunks(self.max_batch.max(1)) {
-                let (r, o) = crop_inputs(frame, model, batch, 1.2, self.threads);
+                self.crops.build(frame, model, batch, 1.2, self.threads);
                 let b = batch.len();
                 let file = self.refiner_file.clone();
-                let shape = vec![b, CROP as usize, CROP as usize, 6];
-                let t1 =
-                    Tensor::from_array((shape.clone(), r)).map_err(|e| OnnxError::run(&file, e))?;
-                let t2 = Tensor::from_array((shape, o)).map_err(|e| OnnxError::run(&file, e))?;
+                let (t1, t2) = self
+                    .crops
+                    .tensors(b)
+                    .map_err(|e| OnnxError::run(&file, e))?;
                 let out = self
                     .refiner
                     .run(ort::inputs![self.names.0 => t1, self.names.1 => t2])
@@ -313,11 +361,12 @@ impl FoundationPoseEstimator {
         model: &PoseModel,
         poses: &[PoseCo],
     ) -> Result<Vec<f32>, OnnxError> {
-        let (r, o) = crop_inputs(frame, model, poses, 1.1, self.threads);
+        self.crops.build(frame, model, poses, 1.1, self.threads);
         let file = self.scorer_file.clone();
-        let shape = vec![poses.len(), CROP as usize, CROP as usize, 6];
-        let t1 = Tensor::from_array((shape.clone(), r)).map_err(|e| OnnxError::run(&file, e))?;
-        let t2 = Tensor::from_array((shape, o)).map_err(|e| OnnxError::run(&file, e))?;
+        let (t1, t2) = self
+            .crops
+            .tensors(poses.len())
+            .map_err(|e| OnnxError::run(&file, e))?;
         let out = self
             .scorer
             .run(ort::inputs![self.scorer_names.0 => t1, self.scorer_names.1 => t2])
@@ -450,19 +499,30 @@ mod tests {
             UnitQuaternion::identity(),
             Vector3::new(0.0, 0.0, -0.3),
         ));
-        let one = crop_inputs(&frame, &model, &poses, 1.2, 1);
+        let mut one = CropInputs::default();
+        one.build(&frame, &model, &poses, 1.2, 1);
+        // Rebuilt in buffers that held more poses, and other values, first.
+        let mut again = CropInputs::default();
         for threads in [2, 3, 16] {
+            again.build(
+                &frame,
+                &model,
+                &[poses.clone(), poses.clone()].concat(),
+                1.1,
+                1,
+            );
+            again.build(&frame, &model, &poses, 1.2, threads);
             assert!(
-                crop_inputs(&frame, &model, &poses, 1.2, threads) == one,
+                again.rendered == one.rendered && again.observed == one.observed,
                 "{threads} threads"
             );
         }
         let len = (CROP * CROP) as usize * 6;
         let shown = |crop: &[f32]| crop.chunks(6).filter(|p| p[3..] != [0.0; 3]).count();
-        for crop in one.0.chunks(len).take(7) {
+        for crop in one.rendered.chunks(len).take(7) {
             assert!(shown(crop) > 1000, "{}", shown(crop));
         }
-        assert_eq!(shown(&one.0[7 * len..]), 0);
-        assert!(one.1[7 * len..].iter().all(|&v| v == 0.0));
+        assert_eq!(shown(&one.rendered[7 * len..]), 0);
+        assert!(one.observed[7 * len..].iter().all(|&v| v == 0.0));
     }
 }

@@ -135,11 +135,16 @@ pub struct Level {
 }
 
 /// Levels of detail are built at cells of the diameter over these: 1/1024 (a part 2000 px
-/// across) to 1/32 (a part 64 px across).
-const LEVEL_DIVISORS: [f64; 6] = [1024.0, 512.0, 256.0, 128.0, 64.0, 32.0];
+/// across) to 1/32 (a part 64 px across), in steps of √2 (a render's level is then at most
+/// √2 finer than its pixel needs, where steps of 2 left crops of FoundationPose's 160 px on
+/// a level 1.7 × finer: 47 % more triangles on the small gear).
+const LEVEL_DIVISORS: [f64; 11] = [
+    1024.0, 724.0, 512.0, 362.0, 256.0, 181.0, 128.0, 90.5, 64.0, 45.3, 32.0,
+];
 
-/// A level is kept only if it has at most this fraction of the triangles of the previous one.
-const LEVEL_REDUCTION: f64 = 0.75;
+/// A level is kept only if it has at most this fraction of the triangles of the previous one
+/// (a flat-faced CAD stops shrinking once its cells pass its facets).
+const LEVEL_REDUCTION: f64 = 0.9;
 
 /// The levels of detail of `mesh` (diameter `d`), finest first.
 fn levels_of(mesh: &Mesh, d: f64) -> Vec<Level> {

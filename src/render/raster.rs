@@ -20,7 +20,7 @@ use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::DepthImage;
 use crate::mesh::Mesh;
 
-use super::triangle::{GUARD_PX, SUBPIXEL, Target, ceil_i, clip_and_draw, floor_i};
+use super::triangle::{DrawnBox, GUARD_PX, Target, clip_and_draw};
 
 /// One mesh placed in the scene.
 #[derive(Clone, Copy, Debug)]
@@ -150,6 +150,15 @@ pub struct Renderer {
     screen: Vec<[f64; 3]>,
     /// Per pixel: index + 1 of the object in the scene slice (0 = background).
     slot: Vec<u16>,
+    /// Per pixel: `1/z` of the nearest surface so far (0 = nothing), the depth test's
+    /// buffer (comparing `1/z` saves a division per tested pixel). All zeros between renders
+    /// (each render clears the box it drew in), so a small part in a large image costs its box.
+    inv_depth: Vec<f64>,
+    /// Whether `inv_depth` is all zeros (false from a render's start to its end, so a render
+    /// that never finished is cleared in full by the next).
+    inv_depth_clear: bool,
+    /// Camera-frame vertex normals of each object (empty where its mesh has none).
+    cam_normals: Vec<Vec<Vector3<f64>>>,
 }
 
 impl Renderer {
@@ -182,10 +191,16 @@ impl Renderer {
         out.intrinsics = *k;
         out.depth.width = k.width;
         out.depth.height = k.height;
-        reset(&mut out.depth.data, n, f32::INFINITY);
         reset(&mut out.object_id, n, 0);
         reset(&mut out.triangle, n, u32::MAX);
         reset(&mut self.slot, n, 0);
+        reset(&mut out.depth.data, n, 0.0);
+        if !self.inv_depth_clear || self.inv_depth.len() != n {
+            reset(&mut self.inv_depth, n, 0.0);
+        }
+        self.inv_depth_clear = false;
+        // The pixels drawn in: columns x0..=x1, rows y0..=y1 (empty while x0 > x1).
+        let mut drawn = DrawnBox::EMPTY;
         self.cam_vertices.resize_with(objects.len(), Vec::new);
 
         for (slot, obj) in objects.iter().enumerate() {
@@ -212,17 +227,14 @@ impl Renderer {
             }));
             let mut target = Target {
                 k,
-                depth: &mut out.depth.data,
+                inv_depth: &mut self.inv_depth,
                 object_id: &mut out.object_id,
                 triangle: &mut out.triangle,
                 slot: &mut self.slot,
                 id: obj.id,
                 slot_id: slot as u16 + 1,
+                drawn: DrawnBox::EMPTY,
             };
-            let (w, h) = (k.width as i64, k.height as i64);
-            // Snapping moves a vertex by less than a sub-pixel: widen the quick-reject box by one
-            // so it never rejects a triangle the exact test would draw.
-            let slack = 1.0 / SUBPIXEL;
             for (t, tri) in obj.mesh.triangles.iter().enumerate() {
                 let [a, b, c] = tri.map(|i| i as usize);
                 let (sa, sb, sc) = (self.screen[a], self.screen[b], self.screen[c]);
@@ -240,26 +252,27 @@ impl Renderer {
                 if options.cull_back_faces && area >= 0.0 {
                     continue;
                 }
-                let min_x = ceil_i(sa[0].min(sb[0]).min(sc[0]) - slack).max(0);
-                let max_x = floor_i(sa[0].max(sb[0]).max(sc[0]) + slack).min(w - 1);
-                let min_y = ceil_i(sa[1].min(sb[1]).min(sc[1]) - slack).max(0);
-                let max_y = floor_i(sa[1].max(sb[1]).max(sc[1]) + slack).min(h - 1);
-                if min_x > max_x || min_y > max_y {
-                    continue;
-                }
                 target.triangle([sa, sb, sc], t as u32);
             }
+            drawn = drawn.union(&target.drawn);
         }
-        for z in &mut out.depth.data {
-            if !z.is_finite() {
-                *z = 0.0;
+        let w = k.width as usize;
+        for y in drawn.y0..=drawn.y1 {
+            let row = y as usize * w;
+            for i in row + drawn.x0 as usize..=row + drawn.x1 as usize {
+                let inv_z = std::mem::take(&mut self.inv_depth[i]);
+                if inv_z > 0.0 {
+                    let z = (1.0 / inv_z) as f32;
+                    out.depth.data[i] = if z.is_finite() { z } else { 0.0 };
+                }
             }
         }
+        self.inv_depth_clear = true;
         self.shade(k, objects, options, out);
     }
 
     fn shade(
-        &self,
+        &mut self,
         k: &Intrinsics,
         objects: &[SceneObject<'_>],
         options: &RenderOptions,
@@ -275,10 +288,22 @@ impl Renderer {
         if !(want_n || want_c || want_x) {
             return;
         }
-        let rotations: Vec<_> = objects.iter().map(|o| o.pose.rotation()).collect();
-        for y in 0..k.height {
-            for x in 0..k.width {
-                let i = (y * k.width + x) as usize;
+        // Vertex normals turned into the camera once per vertex, not once per pixel.
+        self.cam_normals.resize_with(objects.len(), Vec::new);
+        for (normals, obj) in self.cam_normals.iter_mut().zip(objects) {
+            normals.clear();
+            if let (true, Some(ns)) = (want_n || want_c, &obj.mesh.normals) {
+                let r = obj.pose.rotation_matrix();
+                normals.extend(ns.iter().map(|n| r * n.cast::<f64>()));
+            }
+        }
+        // The viewing rays' slopes by column and row (`Intrinsics::ray`'s arithmetic).
+        let slope_x: Vec<f64> = (0..k.width).map(|x| (x as f64 - k.cx) / k.fx).collect();
+        let slope_y: Vec<f64> = (0..k.height).map(|y| (y as f64 - k.cy) / k.fy).collect();
+        for (y, &ry) in slope_y.iter().enumerate() {
+            let row = y * k.width as usize;
+            for (x, &rx) in slope_x.iter().enumerate() {
+                let i = row + x;
                 let slot = self.slot[i];
                 if slot == 0 {
                     continue;
@@ -286,7 +311,7 @@ impl Renderer {
                 let o = slot as usize - 1;
                 let obj = &objects[o];
                 let t = out.triangle[i] as usize;
-                let ray = k.ray(x as f64, y as f64);
+                let ray = Vector3::new(rx, ry, 1.0);
                 if want_x {
                     let p = ray * out.depth.data[i] as f64;
                     out.xyz[i] = [p.x as f32, p.y as f32, p.z as f32];
@@ -298,32 +323,29 @@ impl Renderer {
                 let verts = &self.cam_vertices[o];
                 let (pa, pb, pc) = (verts[tri[0]], verts[tri[1]], verts[tri[2]]);
                 let bary = ray_barycentric(&ray, &pa, &pb, &pc);
-                let face = (pb - pa).cross(&(pc - pa));
-                let mut normal = match &obj.mesh.normals {
-                    Some(ns) => {
-                        let m = ns[tri[0]] * bary[0] as f32
-                            + ns[tri[1]] * bary[1] as f32
-                            + ns[tri[2]] * bary[2] as f32;
-                        let cam = rotations[o] * m.cast::<f64>();
-                        if cam.norm_squared() > 1e-12 {
-                            cam
-                        } else {
-                            face
-                        }
-                    }
-                    None => face,
-                }
-                .try_normalize(0.0)
-                .unwrap_or_else(|| -ray.normalize());
-                if normal.dot(&ray) > 0.0 {
-                    normal = -normal;
-                }
+                let ns = &self.cam_normals[o];
+                let smooth = (!ns.is_empty())
+                    .then(|| ns[tri[0]] * bary[0] + ns[tri[1]] * bary[1] + ns[tri[2]] * bary[2])
+                    .filter(|n| n.norm_squared() > 1e-12);
+                let n = smooth.unwrap_or_else(|| (pb - pa).cross(&(pc - pa)));
+                let (n2, dot) = (n.norm_squared(), n.dot(&ray));
                 if want_n {
+                    // The unit normal, facing the camera (the ray's reverse where none).
+                    let normal = if n2 > 0.0 {
+                        n * (if dot > 0.0 { -1.0 } else { 1.0 } / n2.sqrt())
+                    } else {
+                        -ray.normalize()
+                    };
                     out.normals[i] = [normal.x as f32, normal.y as f32, normal.z as f32];
                 }
                 if want_c {
                     let base = albedo(obj.mesh, t, &tri, &bary);
-                    let lambert = (-normal.dot(&ray.normalize())).max(0.0) as f32;
+                    // The cosine between that normal and the viewing ray.
+                    let lambert = if n2 > 0.0 {
+                        (dot.abs() / (n2 * ray.norm_squared()).sqrt()) as f32
+                    } else {
+                        1.0
+                    };
                     let shade = options.ambient + options.diffuse * lambert;
                     out.color[i] = base.map(|c| c * shade);
                 }
@@ -352,8 +374,9 @@ fn ray_barycentric(
         return [1.0 / 3.0; 3];
     }
     let s = -a.coords; // ray origin is the camera centre
-    let u = s.dot(&p) / det;
-    let v = ray.dot(&s.cross(&e1)) / det;
+    let inv_det = 1.0 / det;
+    let u = s.dot(&p) * inv_det;
+    let v = ray.dot(&s.cross(&e1)) * inv_det;
     let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
     let (u, v) = if u + v > 1.0 {
         (u / (u + v), v / (u + v))
