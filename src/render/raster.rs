@@ -20,7 +20,7 @@ use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::DepthImage;
 use crate::mesh::Mesh;
 
-use super::triangle::{DrawnBox, GUARD_PX, Target, clip_and_draw};
+use super::triangle::{DrawnBox, GUARD_PX, SUBPIXEL, Target, ceil_i, clip_and_draw, floor_i};
 
 /// One mesh placed in the scene.
 #[derive(Clone, Copy, Debug)]
@@ -235,6 +235,7 @@ impl Renderer {
                 slot_id: slot as u16 + 1,
                 drawn: DrawnBox::EMPTY,
             };
+            let (w, h) = (k.width as i64, k.height as i64);
             for (t, tri) in obj.mesh.triangles.iter().enumerate() {
                 let [a, b, c] = tri.map(|i| i as usize);
                 let (sa, sb, sc) = (self.screen[a], self.screen[b], self.screen[c]);
@@ -250,6 +251,16 @@ impl Renderer {
                 // With y pointing down, a triangle facing the camera has negative screen area.
                 let area = (sb[0] - sa[0]) * (sc[1] - sa[1]) - (sb[1] - sa[1]) * (sc[0] - sa[0]);
                 if options.cull_back_faces && area >= 0.0 {
+                    continue;
+                }
+                // Snapping moves a vertex by less than a sub-pixel: the quick-reject box is
+                // widened by one so it never rejects a triangle the exact test would draw.
+                let slack = 1.0 / SUBPIXEL;
+                let min_x = ceil_i(sa[0].min(sb[0]).min(sc[0]) - slack).max(0);
+                let max_x = floor_i(sa[0].max(sb[0]).max(sc[0]) + slack).min(w - 1);
+                let min_y = ceil_i(sa[1].min(sb[1]).min(sc[1]) - slack).max(0);
+                let max_y = floor_i(sa[1].max(sb[1]).max(sc[1]) + slack).min(h - 1);
+                if min_x > max_x || min_y > max_y {
                     continue;
                 }
                 target.triangle([sa, sb, sc], t as u32);
