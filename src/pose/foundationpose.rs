@@ -188,17 +188,21 @@ fn crop_pair(
             dst.fill(0.0);
         }
     }
-    // The frame's pixel under each crop column and row (nearest), with its ray's slope.
-    let sample = |i: u32, origin: f64, size: u32, c: f64, f: f64| {
+    // The frame's pixel under a crop column or row (nearest), and its image coordinate.
+    let sample = |i: u32, origin: f64, size: u32| {
         let s = origin + (i as f64 + 0.5) * win.size / CROP as f64;
-        (s >= 0.0 && s < size as f64).then(|| (s as usize, (s - 0.5 - c) / f))
+        (s >= 0.0 && s < size as f64).then_some((s as usize, s - 0.5))
     };
-    let cols: [Option<(usize, f64)>; CROP as usize] =
-        std::array::from_fn(|u| sample(u as u32, win.x0, k.width, k.cx, k.fx));
+    // Per column, that pixel and its ray's slope.
+    let cols: [Option<(usize, f64)>; CROP as usize] = std::array::from_fn(|u| {
+        sample(u as u32, win.x0, k.width).map(|(px, x)| (px, k.ray(x, 0.0).x))
+    });
     let w = k.width as usize;
     let (color, depth) = (frame.color.as_raw(), &frame.depth.data);
     for (v, row) in observed.chunks_exact_mut(6 * CROP as usize).enumerate() {
-        let Some((py, slope_y)) = sample(v as u32, win.y0, k.height, k.cy, k.fy) else {
+        let Some((py, slope_y)) =
+            sample(v as u32, win.y0, k.height).map(|(py, y)| (py, k.ray(0.0, y).y))
+        else {
             row.fill(0.0);
             continue;
         };

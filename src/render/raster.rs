@@ -233,9 +233,12 @@ impl Renderer {
                 slot: &mut self.slot,
                 id: obj.id,
                 slot_id: slot as u16 + 1,
-                drawn: DrawnBox::EMPTY,
+                drawn: &mut drawn,
             };
             let (w, h) = (k.width as i64, k.height as i64);
+            // Snapping moves a vertex by less than a sub-pixel: widen the quick-reject box by one
+            // so it never rejects a triangle the exact test would draw.
+            let slack = 1.0 / SUBPIXEL;
             for (t, tri) in obj.mesh.triangles.iter().enumerate() {
                 let [a, b, c] = tri.map(|i| i as usize);
                 let (sa, sb, sc) = (self.screen[a], self.screen[b], self.screen[c]);
@@ -253,9 +256,6 @@ impl Renderer {
                 if options.cull_back_faces && area >= 0.0 {
                     continue;
                 }
-                // Snapping moves a vertex by less than a sub-pixel: the quick-reject box is
-                // widened by one so it never rejects a triangle the exact test would draw.
-                let slack = 1.0 / SUBPIXEL;
                 let min_x = ceil_i(sa[0].min(sb[0]).min(sc[0]) - slack).max(0);
                 let max_x = floor_i(sa[0].max(sb[0]).max(sc[0]) + slack).min(w - 1);
                 let min_y = ceil_i(sa[1].min(sb[1]).min(sc[1]) - slack).max(0);
@@ -265,7 +265,6 @@ impl Renderer {
                 }
                 target.triangle([sa, sb, sc], t as u32);
             }
-            drawn = drawn.union(&target.drawn);
         }
         let w = k.width as usize;
         for y in drawn.y0..=drawn.y1 {
@@ -303,14 +302,14 @@ impl Renderer {
         self.cam_normals.resize_with(objects.len(), Vec::new);
         for (normals, obj) in self.cam_normals.iter_mut().zip(objects) {
             normals.clear();
-            if let (true, Some(ns)) = (want_n || want_c, &obj.mesh.normals) {
+            if let Some(ns) = obj.mesh.normals.as_ref().filter(|_| want_n || want_c) {
                 let r = obj.pose.rotation_matrix();
                 normals.extend(ns.iter().map(|n| r * n.cast::<f64>()));
             }
         }
-        // The viewing rays' slopes by column and row (`Intrinsics::ray`'s arithmetic).
-        let slope_x: Vec<f64> = (0..k.width).map(|x| (x as f64 - k.cx) / k.fx).collect();
-        let slope_y: Vec<f64> = (0..k.height).map(|y| (y as f64 - k.cy) / k.fy).collect();
+        // The viewing rays' slopes by column and row.
+        let slope_x: Vec<f64> = (0..k.width).map(|x| k.ray(x as f64, 0.0).x).collect();
+        let slope_y: Vec<f64> = (0..k.height).map(|y| k.ray(0.0, y as f64).y).collect();
         for (y, &ry) in slope_y.iter().enumerate() {
             let row = y * k.width as usize;
             for (x, &rx) in slope_x.iter().enumerate() {

@@ -11,9 +11,6 @@ pub(super) const SUBPIXEL: f64 = 256.0;
 /// Screen coordinates beyond ±this many pixels are clipped away before snapping, which keeps
 /// the fixed-point edge products inside i64.
 pub(super) const GUARD_PX: f64 = (1 << 20) as f64;
-/// Lines of a triangle's box at least this many pixels long have their covered span bounded
-/// first; shorter ones are tested pixel by pixel.
-const SOLVED_SPAN_PX: i64 = 4;
 
 /// The buffers pass 1 writes for one object.
 pub(super) struct Target<'a> {
@@ -25,8 +22,8 @@ pub(super) struct Target<'a> {
     pub(super) slot: &'a mut [u16],
     pub(super) id: u16,
     pub(super) slot_id: u16,
-    /// The pixels whose depth was tested.
-    pub(super) drawn: DrawnBox,
+    /// The pixels whose depth was tested, grown by every triangle.
+    pub(super) drawn: &'a mut DrawnBox,
 }
 
 /// A box of pixels, inclusive; empty while `x0 > x1`.
@@ -86,7 +83,7 @@ impl Target<'_> {
         if x0 > x1 || y0 > y1 {
             return;
         }
-        self.drawn = self.drawn.union(&DrawnBox { x0, x1, y0, y1 });
+        *self.drawn = self.drawn.union(&DrawnBox { x0, x1, y0, y1 });
         // Edge e_i is opposite vertex i: e0 = (p1 → p2), e1 = (p2 → p0), e2 = (p0 → p1).
         let edges = [(p[1], p[2]), (p[2], p[0]), (p[0], p[1])];
         let bias = edges.map(|(a, b)| {
@@ -102,80 +99,53 @@ impl Target<'_> {
         }
         let plane = InvDepthPlane::new(&v);
         let area = area.abs() as f64;
-        let mut draw = |x: i64, y: i64, e: [i64; 3]| {
-            let inv_z = match &plane {
-                Some(pl) => pl.at(x as f64, y as f64),
-                None => {
-                    let l = [0, 1, 2].map(|i| (e[i] - bias[i]) as f64 / area);
-                    l[0] * v[0][2] + l[1] * v[1][2] + l[2] * v[2][2]
-                }
-            };
-            let i = (y * w + x) as usize;
-            if inv_z > self.inv_depth[i] {
-                self.inv_depth[i] = inv_z;
-                self.object_id[i] = self.id;
-                self.triangle[i] = tri;
-                self.slot[i] = self.slot_id;
-            }
-        };
-        // Walk the shorter side of the box and bound each line's covered span along the longer
-        // one, so a long thin triangle costs its lines and covered pixels, not its box. The
-        // bound of edge i on line n lies where its function crosses 0: at b0 + n·db pixels
-        // from the line's start (a lower bound where the function grows along the line, an
-        // upper one where it falls). It is widened by far more than its rounding error
-        // (< 1e-9 pixel here), so it never drops a pixel, and every pixel is still tested
-        // exactly in integers. A small box's lines are tested whole.
+        // Walk the shorter side of the box and solve each line's span along the longer one,
+        // so a long thin triangle costs its covered pixels plus its short side, not its box.
+        // Spans come from a float solve; it is widened by far more than its rounding error
+        // (< 1e-11 pixel here), so it never drops a pixel, and every pixel is still tested
+        // exactly in integers.
         let by_rows = (y1 - y0) <= (x1 - x0);
         let (outer, inner, outer_step, inner_step) = if by_rows {
             ((y0, y1), (x0, x1), step_y, step_x)
         } else {
             ((x0, x1), (y0, y1), step_x, step_y)
         };
-        let solve = inner.1 - inner.0 >= SOLVED_SPAN_PX;
-        let length = (inner.1 - inner.0) as f64;
-        let (mut b0, mut db) = ([0.0; 3], [0.0; 3]);
-        if solve {
+        let inv_step = inner_step.map(|a| if a != 0 { 1.0 / a as f64 } else { 0.0 });
+        let mut line = row;
+        for o in outer.0..=outer.1 {
+            let (mut lo, mut hi) = inner;
             for i in 0..3 {
-                if inner_step[i] != 0 {
-                    let inv = 1.0 / inner_step[i] as f64;
-                    b0[i] = -(row[i] as f64) * inv;
-                    db[i] = -(outer_step[i] as f64) * inv;
+                let (e, a) = (line[i], inner_step[i]);
+                if a > 0 {
+                    if e < 0 {
+                        lo = lo.max(inner.0 + ceil_i(-e as f64 * inv_step[i] - 1e-6));
+                    }
+                } else if a < 0 {
+                    hi = hi.min(inner.0 + floor_i(e as f64 * -inv_step[i] + 1e-6));
+                } else if e < 0 {
+                    hi = lo - 1;
                 }
             }
-        }
-        let mut line = row;
-        for (n, o) in (outer.0..=outer.1).enumerate() {
-            let (lo, hi) = if solve {
-                let (mut lo, mut hi) = (0.0f64, length);
-                for i in 0..3 {
-                    let a = inner_step[i];
-                    let b = b0[i] + n as f64 * db[i];
-                    if a > 0 {
-                        lo = lo.max(b - 1e-6);
-                    } else if a < 0 {
-                        hi = hi.min(b + 1e-6);
-                    } else if line[i] < 0 {
-                        hi = -1.0;
-                    }
-                }
-                if hi < lo {
-                    for i in 0..3 {
-                        line[i] += outer_step[i];
-                    }
+            for q in lo..=hi {
+                let d = q - inner.0;
+                let e = [0, 1, 2].map(|i| line[i] + inner_step[i] * d);
+                if (e[0] | e[1] | e[2]) < 0 {
                     continue;
                 }
-                // Both in [0, length]: truncation is the floor.
-                let first = lo as i64;
-                (first + i64::from((first as f64) < lo), hi as i64)
-            } else {
-                (0, inner.1 - inner.0)
-            };
-            for d in lo..=hi {
-                let e = [0, 1, 2].map(|i| line[i] + inner_step[i] * d);
-                if (e[0] | e[1] | e[2]) >= 0 {
-                    let q = inner.0 + d;
-                    let (x, y) = if by_rows { (q, o) } else { (o, q) };
-                    draw(x, y, e);
+                let (x, y) = if by_rows { (q, o) } else { (o, q) };
+                let inv_z = match &plane {
+                    Some(pl) => pl.at(x as f64, y as f64),
+                    None => {
+                        let l = [0, 1, 2].map(|i| (e[i] - bias[i]) as f64 / area);
+                        l[0] * v[0][2] + l[1] * v[1][2] + l[2] * v[2][2]
+                    }
+                };
+                let i = (y * w + x) as usize;
+                if inv_z > self.inv_depth[i] {
+                    self.inv_depth[i] = inv_z;
+                    self.object_id[i] = self.id;
+                    self.triangle[i] = tri;
+                    self.slot[i] = self.slot_id;
                 }
             }
             for i in 0..3 {
