@@ -4,7 +4,7 @@
 use nalgebra::{Point3, Vector3};
 
 use super::Intrinsics;
-use crate::imaging::DepthImage;
+use crate::imaging::{DepthImage, median};
 use crate::rng::Rng;
 
 /// The plane `normal · p = offset` (unit normal).
@@ -110,9 +110,7 @@ pub fn support(
         }
     }
     let widest = if widest_per_m2 > 0.0 && !pts.is_empty() {
-        let mut zs: Vec<f32> = pts.iter().map(|p| p.z).collect();
-        let mid = zs.len() / 2;
-        widest_per_m2 * zs.select_nth_unstable_by(mid, f32::total_cmp).1.powi(2)
+        widest_per_m2 * (median(pts.iter().map(|p| p.z).collect()) as f32).powi(2)
     } else {
         0.0
     };
@@ -156,13 +154,13 @@ pub fn support(
 /// `plane` turned towards the camera, with its band: at least `base`, wider for noisy depth.
 fn facing_camera(points: &[Point3<f32>], plane: Plane, base: f32) -> (Plane, f32) {
     // Noise grows with z²: widen the band to 2.5 robust σ of the points near the plane.
-    let mut res: Vec<f32> = points
-        .iter()
-        .map(|p| plane.distance(p).abs())
-        .filter(|d| *d <= 2.0 * base)
-        .collect();
-    let mid = res.len() / 2;
-    let mad = *res.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let mad = median(
+        points
+            .iter()
+            .map(|p| plane.distance(p).abs())
+            .filter(|d| *d <= 2.0 * base)
+            .collect(),
+    ) as f32;
     let tol = (2.5 * 1.4826 * mad).max(base);
     // Towards the camera (the origin, at distance -offset).
     let plane = if plane.offset >= 0.0 {
