@@ -64,7 +64,7 @@ MESHES = {
 }
 SUPERPOSE = BIN / "superpose"
 NO_VERIFY = False
-STREAMS = []  # --streams: hw-sim render's extra arguments
+STREAMS = []  # --streams, --camera: hw-sim render's extra arguments
 HELD_OUT = {"g24hub", "g60", "g15m3", "peg_round", "banana", "g40cad", "g30cad"}
 SCENARIOS = ["static", "slow", "fast", "noise", "occlusion", "clutter", "out_of_view", "long_absence"]
 LONG = {"fast", "noise"}
@@ -234,11 +234,14 @@ def main():
     ap.add_argument("--no-verify", action="store_true", help="publish every pose found, with its evidence (measures the verification)")
     ap.add_argument("--seed-base", type=int, default=100, help="first seed (another gives scenes nobody tuned on)")
     ap.add_argument("--streams", choices=["realsense", "kinect"], help="render through that camera's streams, registered by superpose")
+    ap.add_argument("--camera", help="hw-sim render's camera preset (d435 by default; d415-1080p for 1920×1080)")
     ap.add_argument("--bin", help="folder with the superpose binary to evaluate (default: this tree's target/release); hw-sim is always this tree's")
     a = ap.parse_args()
     global SUPERPOSE, NO_VERIFY, STREAMS
     NO_VERIFY = a.no_verify
     STREAMS = ["--streams", a.streams] if a.streams else []
+    if a.camera:
+        STREAMS += ["--camera", a.camera]
     if a.bin:
         SUPERPOSE = Path(a.bin) / "superpose"
     out = Path(a.out)

@@ -279,6 +279,91 @@ impl Mask {
     }
 }
 
+/// A level of a crop pyramid: the box of a source image from `(x0, y0)` taken every `step`
+/// pixels. View pixel `(i, j)` is source pixel `(x0 + i·step + step/2, y0 + j·step + step/2)`
+/// (a sample, never a mix: depth stays a measurement) and stands for the source's
+/// `step × step` block from `(x0 + i·step, y0 + j·step)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Decimation {
+    /// Left edge of the box, source pixels.
+    pub x0: u32,
+    /// Top edge of the box, source pixels.
+    pub y0: u32,
+    /// Source pixels per view pixel, along each axis.
+    pub step: u32,
+    /// View width, pixels.
+    pub width: u32,
+    /// View height, pixels.
+    pub height: u32,
+}
+
+impl Decimation {
+    /// The box `[x0, x1) × [y0, y1)` every `step` pixels (whole blocks only; `step` ≥ 1).
+    pub fn new(x0: u32, y0: u32, x1: u32, y1: u32, step: u32) -> Decimation {
+        let step = step.max(1);
+        Decimation {
+            x0,
+            y0,
+            step,
+            width: x1.saturating_sub(x0) / step,
+            height: y1.saturating_sub(y0) / step,
+        }
+    }
+
+    /// The source pixel that view pixel `(i, j)` samples.
+    pub fn source(&self, i: u32, j: u32) -> (u32, u32) {
+        let o = self.step / 2;
+        (self.x0 + i * self.step + o, self.y0 + j * self.step + o)
+    }
+
+    /// Row-major source indices of the view's pixels in a source `source_width` wide.
+    pub fn indices(&self, source_width: u32) -> impl Iterator<Item = usize> + '_ {
+        (0..self.height).flat_map(move |j| {
+            (0..self.width).map(move |i| {
+                let (x, y) = self.source(i, j);
+                y as usize * source_width as usize + x as usize
+            })
+        })
+    }
+
+    /// The view of `data` (row-major, `source_width` wide).
+    pub fn sample<T: Copy>(&self, data: &[T], source_width: u32) -> Vec<T> {
+        self.indices(source_width).map(|i| data[i]).collect()
+    }
+}
+
+impl Mask {
+    /// The mask seen through `view` (its sampled pixels).
+    pub fn decimated(&self, view: &Decimation) -> Mask {
+        Mask {
+            width: view.width,
+            height: view.height,
+            data: view.sample(&self.data, self.width),
+        }
+    }
+
+    /// This mask of `view`'s pixels back in its `width × height` source: a pixel inside makes
+    /// its whole block inside.
+    pub fn undecimated(&self, view: &Decimation, width: u32, height: u32) -> Mask {
+        let mut out = Mask::new(width, height);
+        let s = view.step as usize;
+        for (j, row) in self
+            .data
+            .chunks_exact(self.width.max(1) as usize)
+            .enumerate()
+        {
+            let y = view.y0 as usize + j * s;
+            for (i, _) in row.iter().enumerate().filter(|(_, b)| **b) {
+                let x = view.x0 as usize + i * s;
+                for yy in y..y + s {
+                    out.data[yy * width as usize + x..][..s].fill(true);
+                }
+            }
+        }
+        out
+    }
+}
+
 /// Opens any image the `image` crate decodes (PNG, JPEG), naming the file on failure.
 pub fn open(path: &Path) -> Result<image::DynamicImage, ImageError> {
     image::ImageReader::open(path)
@@ -509,5 +594,28 @@ mod tests {
         m.data[5 * 10 + 6] = true;
         assert_eq!(m.bbox(), Some([2, 3, 5, 3]));
         assert_eq!(Mask::new(3, 3).bbox(), None);
+    }
+
+    #[test]
+    fn a_decimated_mask_samples_block_centres_and_lifts_back_to_whole_blocks() {
+        // A 3-step view of the box [2, 14) × [1, 10) of a 16 × 12 mask: 4 × 3 pixels.
+        let view = Decimation::new(2, 1, 14, 10, 3);
+        assert_eq!((view.width, view.height), (4, 3));
+        assert_eq!(view.source(0, 0), (3, 2));
+        assert_eq!(view.source(3, 2), (12, 8));
+        let mut m = Mask::new(16, 12);
+        m.data[2 * 16 + 3] = true; // view (0, 0)
+        m.data[5 * 16 + 9] = true; // view (2, 1)
+        m.data[5 * 16 + 10] = true; // not a sampled pixel
+        let v = m.decimated(&view);
+        assert_eq!(v.count(), 2);
+        assert!(v.get(0, 0) && v.get(2, 1));
+        let up = v.undecimated(&view, 16, 12);
+        assert_eq!(up.count(), 18);
+        assert_eq!(up.bbox(), Some([2, 1, 9, 6]));
+        assert!(up.get(2, 1) && up.get(4, 3) && up.get(8, 4) && up.get(10, 6));
+        assert!(!up.get(5, 1) && !up.get(11, 6));
+        // What the view sees of the lifted mask is the view's mask again.
+        assert_eq!(up.decimated(&view), v);
     }
 }

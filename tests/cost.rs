@@ -113,3 +113,68 @@ fn the_nearest_sample_grid_finds_what_the_tree_finds_on_icp_queries() {
     }
     assert!(answered > 5_000, "{answered}");
 }
+
+/// Issue 13's crop pyramid: on a 1920×1080 camera the 42 mm gear is ~115 pixels across, more
+/// than twice what tracking needs, so it is tracked in a view every second pixel around its
+/// predicted pose. The poses stay right, and every mask leaves the pipeline in the camera's
+/// pixels.
+#[test]
+fn a_large_part_is_tracked_at_the_resolution_it_needs_and_stays_right() {
+    use superpose::matching::ReferenceMatcher;
+    use superpose::pipeline::{Event, Pipeline, Request, Settings};
+    use superpose::pose::GeometricEstimator;
+    use superpose::segment::DepthSegmenter;
+
+    let mesh = cad_gear();
+    let frames = 16;
+    let mut sim = Simulation::new(
+        mesh.clone(),
+        Scenario::Slow,
+        frames,
+        5,
+        CameraPreset::D415Hd,
+        None,
+    );
+    let model = PoseModel::new(Arc::new(mesh), &SymmetrySpec::None);
+    let d = model.diameter_m;
+    let points = model.points.clone();
+    let mut pipeline = Pipeline::new(
+        model,
+        Box::new(GeometricEstimator::default()),
+        Box::new(DepthSegmenter::default()),
+        Box::new(ReferenceMatcher::new(3)),
+        Settings::default(),
+    );
+    let mut decimated = 0;
+    for i in 0..frames {
+        let f = sim.frame(i);
+        let part = f.instances.iter().find(|p| p.obj_id == 1).unwrap().clone();
+        let request = (i == 0).then(|| {
+            let (x, y) = part.mask_visib.most_interior_point().unwrap();
+            Request::Enroll {
+                x: x as f64,
+                y: y as f64,
+            }
+        });
+        let step = pipeline.process(&f.rgbd(), request, None);
+        let (pose, _) = step
+            .pose
+            .unwrap_or_else(|| panic!("frame {i}: no pose: {step:?}"));
+        let err = superpose::eval::metrics::adds(&points, &pose, &part.pose);
+        eprintln!(
+            "frame {i}: {} at 1/{}, ADD-S {:.2} mm",
+            step.event.name(),
+            step.decimation,
+            err * 1e3
+        );
+        assert!(err < 0.03 * d, "frame {i}: ADD-S {:.2} mm", err * 1e3);
+        let mask = step.mask.as_ref().expect("the pose's mask");
+        assert_eq!((mask.width, mask.height), (1920, 1080), "frame {i}");
+        if step.decimation > 1 {
+            assert_eq!(step.event, Event::Tracked);
+            decimated += 1;
+        }
+    }
+    // Every tracked frame but the first after the enrollment (no velocity yet).
+    assert!(decimated >= frames - 2, "{decimated} frames in a view");
+}

@@ -282,6 +282,14 @@ pub struct FrameRecord {
     /// evidence.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub search_candidates: Vec<CandidateRecord>,
+    /// Camera pixels per pixel the pose was tracked and verified at, where more than one (a
+    /// large part tracked in a coarser view, `pipeline/view.rs`).
+    #[serde(skip_serializing_if = "is_one")]
+    pub decimation: u32,
+}
+
+fn is_one(n: &u32) -> bool {
+    *n == 1
 }
 
 /// One candidate of the search in a frame's record.

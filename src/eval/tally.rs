@@ -177,6 +177,7 @@ impl Tally {
                     evidence: c.evidence,
                 })
                 .collect(),
+            decimation: step.decimation,
         };
         self.refused_right += usize::from(refused_truth == Some(Truth::Right));
         self.refused_wrong += usize::from(refused_truth == Some(Truth::Wrong));

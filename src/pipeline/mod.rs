@@ -28,13 +28,14 @@ mod search;
 pub mod supervisor;
 mod track;
 mod verify;
+mod view;
 
 use std::time::{Duration, Instant};
 
 use nalgebra::UnitQuaternion;
 
 use crate::frame::RgbdFrame;
-use crate::geometry::PoseCo;
+use crate::geometry::{Intrinsics, PoseCo};
 use crate::imaging::Mask;
 use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
@@ -221,6 +222,9 @@ pub struct Step {
     /// The candidates the search registered in this frame, in the order tried (the one
     /// published, if any, last), each with its evidence and the verification's verdict.
     pub candidates: Vec<SearchCandidate>,
+    /// Camera pixels per pixel the frame's pose was found and verified at: 1 for the whole
+    /// frame, more when a large part was tracked in a coarser view (`view.rs`).
+    pub decimation: u32,
 }
 
 /// A candidate of the search (a prompt's segment, registered and verified).
@@ -252,6 +256,7 @@ impl Step {
             evidence: None,
             refused: None,
             candidates: Vec::new(),
+            decimation: 1,
         }
     }
 }
@@ -263,9 +268,9 @@ pub struct Pipeline {
     segmenter: Box<dyn Segmenter>,
     matcher: Box<dyn Matcher>,
     renderer: Renderer,
-    /// The part rendered at the last pose verified in this frame, which the pose's mask
-    /// reuses (cleared every frame).
-    window: Option<(PoseCo, Window)>,
+    /// The part rendered at the last pose verified in this frame (and the intrinsics of the
+    /// frame or view it was rendered for), which the pose's mask reuses (cleared every frame).
+    window: Option<(PoseCo, Intrinsics, Window)>,
     motion: ConstantVelocity,
     supervisor: Supervisor,
     store: Option<ReferenceStore>,
@@ -417,8 +422,15 @@ impl Pipeline {
         if let Some(r) = request {
             step.request = Some(self.execute(r, frame, &mut step));
         }
+        // The frame the step's pose and masks are in: a tracked part much larger in the image
+        // than tracking needs is tracked in a coarser view around it (`view.rs`).
+        let mut view = None;
         if self.phase == Phase::Tracking && step.event == Event::None {
-            self.track(frame, &mut step);
+            view = self.tracking_view(frame);
+            let (work, decimation) = view
+                .as_ref()
+                .map_or((frame, 1), |v| (&v.frame, v.grid.step));
+            self.track(work, decimation, &mut step);
         }
         if step.pose.is_none()
             && step.event != Event::Enrolled
@@ -427,8 +439,13 @@ impl Pipeline {
                 Phase::Searching | Phase::LostShort | Phase::LostMemory
             )
         {
+            // The search looks at the whole frame.
+            if let Some(v) = view.take() {
+                self.lift_masks(&v, frame, &mut step);
+            }
             self.search(frame, oracle, &mut step);
         }
+        let work = view.as_ref().map_or(frame, |v| &v.frame);
         if let Some(since) = self.lost_since
             && self.phase == Phase::LostShort
             && frame.stamp.saturating_sub(since) > self.supervisor.settings.memory
@@ -442,18 +459,22 @@ impl Pipeline {
         }
         step.segmenter_mask = step.mask.clone();
         // Every pose, whatever found it, is verified before it is published.
-        self.verify(frame, &mut step);
+        self.verify(work, &mut step);
         // The mask of the pose: the model's silhouette where nothing is in front of it. It
         // is the pipeline's mask output and seeds the segmenter in the next frame; the
         // segmenter's own mask (independent of the pose) is what the tests above judged.
         if !self.oracle
             && let Some((p, _)) = step.pose
         {
-            let m = self.pose_mask(frame, &p);
+            let m = self.pose_mask(work, &p);
             if m.count() > 0 {
                 self.prev_mask = Some(m.clone());
                 step.mask = Some(m);
             }
+        }
+        if let Some(v) = &view {
+            self.lift_masks(v, frame, &mut step);
+            step.decimation = v.grid.step;
         }
         // Canonical and temporally consistent among symmetric equivalents.
         if let Some((p, s)) = step.pose {
@@ -496,7 +517,8 @@ impl Pipeline {
         pose: &PoseCo,
         f: impl FnOnce(&Window, &PoseModel) -> R,
     ) -> Option<R> {
-        let cached = matches!(&self.window, Some((p, _)) if p.isometry() == pose.isometry());
+        let cached = matches!(&self.window, Some((p, k, _))
+            if p.isometry() == pose.isometry() && *k == frame.intrinsics);
         if !cached {
             self.window = render_window(
                 &mut self.renderer,
@@ -505,9 +527,9 @@ impl Pipeline {
                 pose,
                 WINDOW_RATIO,
             )
-            .map(|w| (*pose, w));
+            .map(|w| (*pose, frame.intrinsics, w));
         }
-        self.window.as_ref().map(|(_, w)| f(w, &self.model))
+        self.window.as_ref().map(|(_, _, w)| f(w, &self.model))
     }
 
     fn execute(

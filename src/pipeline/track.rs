@@ -16,8 +16,9 @@ use crate::pose::{NoPose, Tracked};
 
 impl Pipeline {
     /// One tracking step: the pose predicted from the last frames, refined in this one, then
-    /// the supervisor's checks on it in the order they run.
-    pub(super) fn track(&mut self, frame: &RgbdFrame, step: &mut Step) {
+    /// the supervisor's checks on it in the order they run. `frame` may be a view taken every
+    /// `decimation` pixels of the camera's (`view.rs`).
+    pub(super) fn track(&mut self, frame: &RgbdFrame, decimation: u32, step: &mut Step) {
         let d = self.model.diameter_m;
         let Some(predicted) = self
             .motion
@@ -53,9 +54,11 @@ impl Pipeline {
             self.publish_tracked(&tracked, step);
             return;
         };
-        // The mask's area, normalised to the enrollment depth, for the area memory.
+        // The mask's area in the camera's pixels, normalised to the enrollment depth, for
+        // the area memory.
         let z = tracked.pose.transform_point(&self.model.center).z;
-        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2));
+        let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2))
+            * (decimation * decimation) as f64;
         let centroid = centroid_check(
             &mask,
             &tracked.pose,
