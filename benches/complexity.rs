@@ -1,8 +1,9 @@
 //! Cost against the CAD's complexity (issue 13): the same 42 mm, 40-tooth gear with a keyway (no
 //! exact symmetry, so every one of the 252 hypotheses is tried) tessellated from ~11 k to ~272 k
 //! triangles, at 640×480 on a hw_sim D435 `slow` scene. For each: registration from the
-//! ground-truth mask, one tracking step, the score's render window, and one whole tracked frame
-//! through the pipeline from a click enrollment. One thread. Read the growth from the smallest
+//! ground-truth mask, one tracking step, the score's render window, one whole tracked frame
+//! through the pipeline from a click enrollment, and one re-acquisition from the stored
+//! reference (a search's whole frame after a re-register command). One thread. Read the growth from the smallest
 //! mesh to the largest, in the same run.
 //!
 //! The image-size axis: the ~52 k-triangle gear also at 1920×1080 (a D415's colour stream).
@@ -18,6 +19,7 @@ use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::mesh::symmetry::SymmetrySpec;
+use superpose::pipeline::Request;
 use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel, score};
 use superpose::render::Renderer;
 
@@ -74,6 +76,15 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 flip = !flip;
                 pipeline.process(if flip { &f1 } else { &f2 }, None, None)
+            })
+        });
+        // Re-acquisition from the stored reference: the whole frame of a search (the matcher's
+        // prompts, their segments, registration and verification) after a re-register command.
+        group.bench_function(BenchmarkId::new("reacquire", &label), |b| {
+            b.iter(|| {
+                let step = pipeline.process(&f1, Some(Request::Reregister), None);
+                assert!(step.pose.is_some(), "the part is found again");
+                step
             })
         });
     }

@@ -116,8 +116,9 @@ fn the_nearest_sample_grid_finds_what_the_tree_finds_on_icp_queries() {
 
 /// Issue 13's crop pyramid: on a 1920×1080 camera the 42 mm gear is ~115 pixels across, more
 /// than twice what tracking needs, so it is tracked in a view every second pixel around its
-/// predicted pose. The poses stay right, and every mask leaves the pipeline in the camera's
-/// pixels.
+/// predicted pose, and a search (here after a re-register command) looks at the whole frame
+/// every second pixel. The poses stay right, and every mask leaves the pipeline in the
+/// camera's pixels.
 #[test]
 fn a_large_part_is_tracked_at_the_resolution_it_needs_and_stays_right() {
     use superpose::matching::ReferenceMatcher;
@@ -149,13 +150,16 @@ fn a_large_part_is_tracked_at_the_resolution_it_needs_and_stays_right() {
     for i in 0..frames {
         let f = sim.frame(i);
         let part = f.instances.iter().find(|p| p.obj_id == 1).unwrap().clone();
-        let request = (i == 0).then(|| {
-            let (x, y) = part.mask_visib.most_interior_point().unwrap();
-            Request::Enroll {
+        let (x, y) = part.mask_visib.most_interior_point().unwrap();
+        let request = match i {
+            0 => Some(Request::Enroll {
                 x: x as f64,
                 y: y as f64,
-            }
-        });
+            }),
+            // The search from the stored reference, on the whole frame at the part's level.
+            8 => Some(Request::Reregister),
+            _ => None,
+        };
         let step = pipeline.process(&f.rgbd(), request, None);
         let (pose, _) = step
             .pose
@@ -170,11 +174,14 @@ fn a_large_part_is_tracked_at_the_resolution_it_needs_and_stays_right() {
         assert!(err < 0.03 * d, "frame {i}: ADD-S {:.2} mm", err * 1e3);
         let mask = step.mask.as_ref().expect("the pose's mask");
         assert_eq!((mask.width, mask.height), (1920, 1080), "frame {i}");
-        if step.decimation > 1 {
+        if i == 8 {
+            assert_eq!((step.event, step.decimation), (Event::Registered, 2));
+        } else if step.decimation > 1 {
             assert_eq!(step.event, Event::Tracked);
             decimated += 1;
         }
     }
-    // Every tracked frame but the first after the enrollment (no velocity yet).
-    assert!(decimated >= frames - 2, "{decimated} frames in a view");
+    // Every tracked frame but the first after the enrollment and after the search (no
+    // velocity yet).
+    assert!(decimated >= frames - 4, "{decimated} frames in a view");
 }

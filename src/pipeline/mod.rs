@@ -439,11 +439,13 @@ impl Pipeline {
                 Phase::Searching | Phase::LostShort | Phase::LostMemory
             )
         {
-            // The search looks at the whole frame.
+            // The search looks at the whole frame, at the level of the part's enrolled size.
             if let Some(v) = view.take() {
                 self.lift_masks(&v, frame, &mut step);
             }
-            self.search(frame, oracle, &mut step);
+            view = self.search_view(frame);
+            let work = view.as_ref().map_or(frame, |v| &v.frame);
+            self.search(work, oracle, &mut step);
         }
         let work = view.as_ref().map_or(frame, |v| &v.frame);
         if let Some(since) = self.lost_since

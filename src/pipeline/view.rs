@@ -91,6 +91,30 @@ impl Pipeline {
         })
     }
 
+    /// The view a search works on: the whole frame every `step` pixels, where the part was
+    /// at least twice [`VIEW_PART_PX`] across when its reference was enrolled (a part searched
+    /// for is expected about where it was seen; the matcher's features and the blobs are
+    /// sized from the view's own intrinsics). `None` without an enrolled pose (a user-made
+    /// reference image), with the oracle, or for a part under twice that size.
+    pub(super) fn search_view(&self, frame: &RgbdFrame) -> Option<View> {
+        let reference = self.reference.as_ref()?;
+        let z = self.reference_depth?;
+        if self.oracle || z <= 0.0 || reference.intrinsics.is_none() {
+            return None;
+        }
+        let k = &frame.intrinsics;
+        let part_px = k.fx.max(k.fy) * self.model.diameter_m / z;
+        let step = (part_px / VIEW_PART_PX).floor();
+        if step < 2.0 {
+            return None;
+        }
+        let grid = Decimation::new(0, 0, k.width, k.height, step as u32);
+        Some(View {
+            frame: frame.decimated(&grid),
+            grid,
+        })
+    }
+
     /// The step's masks and the next frame's seed back in the camera's pixels.
     pub(super) fn lift_masks(&mut self, view: &View, frame: &RgbdFrame, step: &mut Step) {
         view.lift(&mut step.mask, frame);

@@ -281,17 +281,28 @@ impl DepthSegmenter {
         for pixels in components(k.width, k.height, all, |i| off[i], continuous) {
             let n = pixels.len();
             let zsum: f64 = pixels.iter().map(|&i| depth_at(i) as f64).sum();
-            let mut blob = Mask::new(k.width, k.height);
-            for &i in &pixels {
-                blob.data[i] = true;
-            }
             let z = zsum / n as f64;
             let expected = std::f64::consts::PI * (k.fx * diameter_m / z / 2.0).powi(2);
-            if (n as f64) >= 0.15 * expected
-                && (n as f64) <= 1.6 * expected
-                && let Some((x, y)) = blob.most_interior_point()
-            {
-                found.push((x as f64, y as f64));
+            if (n as f64) < 0.15 * expected || (n as f64) > 1.6 * expected {
+                continue;
+            }
+            // The blob's most interior point, found over its own box: outside the box every
+            // pixel is outside the blob, as the image border is, so the chamfer distances and
+            // the point are those of the whole image (noisy depth makes thousands of specks,
+            // and a frame-sized mask each cost seconds at 1920×1080).
+            let xy = |i: usize| ((i % w as usize) as u32, (i / w as usize) as u32);
+            let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+            for &i in &pixels {
+                let (x, y) = xy(i);
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            }
+            let mut blob = Mask::new(x1 - x0 + 1, y1 - y0 + 1);
+            for &i in &pixels {
+                let (x, y) = xy(i);
+                blob.data[((y - y0) * blob.width + x - x0) as usize] = true;
+            }
+            if let Some((x, y)) = blob.most_interior_point() {
+                found.push(((x + x0) as f64, (y + y0) as f64));
             }
         }
         let dist = |p: &(f64, f64)| (p.0 - center.0).powi(2) + (p.1 - center.1).powi(2);
