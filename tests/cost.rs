@@ -1,7 +1,11 @@
 //! What keeps the per-frame cost independent of the CAD (issue 13) does not change the answers:
 //! the level of detail a render picks stays within half a pixel and scores as the full mesh
 //! does, and the nearest-sample grid finds what the k-d tree finds on a real part's ICP queries.
-//! (The costs themselves are in `cargo bench --bench complexity`.)
+//! A part larger in the image than tracking needs is tracked and searched for at a coarser
+//! level of the image and stays right. (The costs themselves are in `cargo bench --bench
+//! complexity`.)
+
+mod common;
 
 use std::sync::Arc;
 
@@ -121,10 +125,7 @@ fn the_nearest_sample_grid_finds_what_the_tree_finds_on_icp_queries() {
 /// camera's pixels.
 #[test]
 fn a_large_part_is_tracked_at_the_resolution_it_needs_and_stays_right() {
-    use superpose::matching::ReferenceMatcher;
-    use superpose::pipeline::{Event, Pipeline, Request, Settings};
-    use superpose::pose::GeometricEstimator;
-    use superpose::segment::DepthSegmenter;
+    use superpose::pipeline::{Event, Request};
 
     let mesh = cad_gear();
     let frames = 16;
@@ -136,16 +137,9 @@ fn a_large_part_is_tracked_at_the_resolution_it_needs_and_stays_right() {
         CameraPreset::D415Hd,
         None,
     );
-    let model = PoseModel::new(Arc::new(mesh), &SymmetrySpec::None);
-    let d = model.diameter_m;
-    let points = model.points.clone();
-    let mut pipeline = Pipeline::new(
-        model,
-        Box::new(GeometricEstimator::default()),
-        Box::new(DepthSegmenter::default()),
-        Box::new(ReferenceMatcher::new(3)),
-        Settings::default(),
-    );
+    let mut pipeline = common::classical_pipeline(&mesh);
+    let d = pipeline.model().diameter_m;
+    let points = pipeline.model().points.clone();
     let mut decimated = 0;
     for i in 0..frames {
         let f = sim.frame(i);
