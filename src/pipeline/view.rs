@@ -5,8 +5,9 @@
 //! not the sensor's. Every stage of the tracked frame (the segmenter, the estimator's step,
 //! the supervisor's tests, the verification, the pose's mask) works on the view as if it
 //! were the camera's frame: its intrinsics say where its pixels look. The masks are lifted
-//! back into the camera's pixels before anything leaves the frame; a search (after a loss)
-//! always works on the whole frame.
+//! back into the camera's pixels before anything leaves the frame. A search (after a loss, a
+//! re-register command, at start from a stored reference) looks at the whole frame, at the
+//! level the part needed when it was enrolled; the click enrollment at full resolution.
 
 use super::{Phase, Pipeline, Step};
 use crate::frame::RgbdFrame;
@@ -16,7 +17,7 @@ use crate::imaging::{Decimation, Mask};
 /// across (`hw-sim render` puts them at 12 diameters from a D435), which is where the
 /// segmenter and the verification were tuned; a part is decimated only by whole steps that
 /// keep it at least this wide, so nothing changes for parts under twice this size.
-pub(super) const VIEW_PART_PX: f64 = 48.0;
+const VIEW_PART_PX: f64 = 48.0;
 
 /// Half-side of the view around the predicted centre, in the part's diameters: the
 /// segmenter grows at most 0.65 diameters from its seeds, ICP reaches a quarter diameter
