@@ -50,11 +50,7 @@ impl RgbdFrame {
             view.width,
             view.height,
         );
-        let raw = self.color.as_raw();
-        let rgb: Vec<u8> = view
-            .indices(self.color.width())
-            .flat_map(|i| [raw[3 * i], raw[3 * i + 1], raw[3 * i + 2]])
-            .collect();
+        let rgb = view.sample(self.color.as_raw(), self.color.width(), 3);
         let color = image::RgbImage::from_raw(view.width, view.height, rgb)
             .expect("the view's colour matches its size");
         RgbdFrame {
@@ -64,7 +60,7 @@ impl RgbdFrame {
             depth: DepthImage {
                 width: view.width,
                 height: view.height,
-                data: view.sample(&self.depth.data, self.depth.width),
+                data: view.sample(&self.depth.data, self.depth.width, 1),
             },
             intrinsics,
             depth_edge_px: self.depth_edge_px / view.step as f32,

@@ -316,19 +316,19 @@ impl Decimation {
         (self.x0 + i * self.step + o, self.y0 + j * self.step + o)
     }
 
-    /// Row-major source indices of the view's pixels in a source `source_width` wide.
-    pub fn indices(&self, source_width: u32) -> impl Iterator<Item = usize> + '_ {
-        (0..self.height).flat_map(move |j| {
-            (0..self.width).map(move |i| {
-                let (x, y) = self.source(i, j);
-                y as usize * source_width as usize + x as usize
-            })
-        })
-    }
-
-    /// The view of `data` (row-major, `source_width` wide).
-    pub fn sample<T: Copy>(&self, data: &[T], source_width: u32) -> Vec<T> {
-        self.indices(source_width).map(|i| data[i]).collect()
+    /// The view of `data`: row-major, `source_width` pixels of `channels` values each.
+    pub fn sample<T: Copy>(&self, data: &[T], source_width: u32, channels: usize) -> Vec<T> {
+        let (s, o) = (self.step as usize, (self.step / 2) as usize);
+        let mut out = Vec::with_capacity(self.width as usize * self.height as usize * channels);
+        for j in 0..self.height as usize {
+            let first =
+                (self.y0 as usize + j * s + o) * source_width as usize + self.x0 as usize + o;
+            let row = data[first * channels..].chunks_exact(channels);
+            for px in row.step_by(s).take(self.width as usize) {
+                out.extend_from_slice(px);
+            }
+        }
+        out
     }
 }
 
@@ -338,7 +338,7 @@ impl Mask {
         Mask {
             width: view.width,
             height: view.height,
-            data: view.sample(&self.data, self.width),
+            data: view.sample(&self.data, self.width, 1),
         }
     }
 

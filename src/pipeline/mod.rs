@@ -443,7 +443,11 @@ impl Pipeline {
             if let Some(v) = view.take() {
                 self.lift_masks(&v, frame, &mut step);
             }
-            view = self.search_view(frame);
+            // (Built only when the search will look: a rationed one may skip this frame.)
+            view = self
+                .search_runs()
+                .then(|| self.search_view(frame))
+                .flatten();
             let work = view.as_ref().map_or(frame, |v| &v.frame);
             self.search(work, oracle, &mut step);
         }

@@ -29,12 +29,27 @@ impl Pipeline {
         }
     }
 
+    /// Whether the search is rationed in this phase (while lost, `search_duty`).
+    fn rationed(&self) -> bool {
+        matches!(self.phase, Phase::LostShort | Phase::LostMemory)
+    }
+
+    /// The rationed search's credit once this frame's share is added.
+    fn credit_now(&self) -> f64 {
+        (self.search_credit + self.supervisor.settings.search_duty).min(1.0)
+    }
+
+    /// Whether a search in this frame would look for the part (not rationed, or its credit
+    /// reaches a whole attempt).
+    pub(super) fn search_runs(&self) -> bool {
+        !self.rationed() || self.credit_now() >= 1.0 - 1e-9
+    }
+
     /// Looks for the part and registers it; the pose, when one is found, is in `step`.
     pub(super) fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
-        let rationed = matches!(self.phase, Phase::LostShort | Phase::LostMemory);
+        let rationed = self.rationed();
         if rationed {
-            self.search_credit =
-                (self.search_credit + self.supervisor.settings.search_duty).min(1.0);
+            self.search_credit = self.credit_now();
             if self.search_credit < 1.0 - 1e-9 {
                 return;
             }
