@@ -1264,13 +1264,7 @@ fn bin_in_trigger_mode(
     };
     handed_camera_config(root, &mesh, &mut make(), 0);
     let cfg = root.join("sim.toml");
-    // Staleness is judged on the wall clock: a replayed frame decoded slowly on a loaded
-    // machine must not clear the valid bit while the PLC pages (these tests are not about it).
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("stale_ms = 500", "stale_ms = 60000")
-        + "\n[trigger]\nmode = \"trigger\"\n"
-        + extra;
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n" + extra;
     std::fs::write(&cfg, text).unwrap();
     (gear, make, superpose::config::load(&cfg).unwrap())
 }
@@ -1434,11 +1428,7 @@ fn hw_sim_plc_runs_pick_cycles_against_the_daemon() {
     let ds = root.path().join("ds");
     let (scene_dir, _) = hw_sim::writer::write_dataset(&mut sim, &ds, 2, &p.symmetries()).unwrap();
     let cfg = config(root.path(), &ds, &mesh, click_of(&scene_dir));
-    // As above: the paging must not depend on how fast a loaded machine decodes the replay.
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("stale_ms = 500", "stale_ms = 60000")
-        + "\n[trigger]\nmode = \"trigger\"\n";
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[trigger]\nmode = \"trigger\"\n";
     std::fs::write(&cfg, text).unwrap();
     let config = superpose::config::load(&cfg).unwrap();
     let (addr, stop, daemon) = start_in_process(config, None, None);

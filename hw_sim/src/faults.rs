@@ -131,6 +131,10 @@ impl<S: RgbdSource> RgbdSource for FaultySource<S> {
         self.inner.paced_by_consumer()
     }
 
+    fn read_is_host_work(&self) -> bool {
+        self.inner.read_is_host_work()
+    }
+
     fn next_frame(&mut self) -> Result<RgbdFrame, CameraError> {
         let name = || "hw_sim faulty camera".to_string();
         if let Some(until) = self.stop_until {

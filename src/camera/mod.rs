@@ -59,6 +59,15 @@ pub trait RgbdSource: Send {
     fn paced_by_consumer(&self) -> bool {
         false
     }
+    /// Whether reading a frame is the host's own work, never a wait for a camera: a recorded
+    /// scene decoded from disk as fast as it is consumed. The time the daemon's capture thread
+    /// spends in [`RgbdSource::next_frame`] is then not the camera's delay, so a loaded machine
+    /// that decodes slowly never shows a stale camera. Only for sources paced by their
+    /// consumer; a stepped simulator is not one (its wait is a stalled camera, as a test
+    /// means it).
+    fn read_is_host_work(&self) -> bool {
+        false
+    }
 }
 
 /// Opens (or reopens) a camera: the daemon's capture thread calls it at start and after the

@@ -124,4 +124,8 @@ impl RgbdSource for ReplaySource {
     fn paced_by_consumer(&self) -> bool {
         !self.realtime
     }
+
+    fn read_is_host_work(&self) -> bool {
+        !self.realtime
+    }
 }

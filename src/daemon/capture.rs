@@ -9,7 +9,9 @@
 //!
 //! Times are the daemon's [`Clock`] (a manual one in tests), so what the registers say about
 //! the camera never depends on how fast the machine is. A source that is paced by its consumer
-//! ([`RgbdSource::paced_by_consumer`]) is read only once the worker has taken the last frame.
+//! ([`RgbdSource::paced_by_consumer`]) is read only once the worker has taken the last frame,
+//! and neither that wait nor a replay's decoding ([`RgbdSource::read_is_host_work`]) counts
+//! towards staleness: both are the host's time, and a loaded machine is not a stale camera.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -41,8 +43,10 @@ pub struct CameraHealth {
     /// consumer-paced source's frame: the time it waited for the pipeline is not the camera's
     /// delay.
     pub last_frame: Option<Duration>,
-    /// A consumer-paced source is waiting for the pipeline to take its frame (never stale).
-    pub waiting_for_consumer: bool,
+    /// The camera is not what is being waited for (never stale): a consumer-paced source
+    /// waits for the pipeline to take its frame, or a replay is decoding its next one
+    /// ([`RgbdSource::read_is_host_work`]) — both the host's time, not the camera's.
+    pub waiting_on_host: bool,
     /// When the pipeline last took a frame from the slot (daemon clock), recorded by it before
     /// it publishes that frame's result: a capture thread that notices late (a loaded machine)
     /// still counts staleness from then, not from when it noticed.
@@ -62,6 +66,15 @@ pub struct CameraHealth {
 }
 
 impl CameraHealth {
+    /// Whether the camera is stale at `now` (daemon clock): no frame for longer than `limit`
+    /// while the camera, not the host, is what is being waited for.
+    pub fn stale(&self, now: Duration, limit: Duration) -> bool {
+        !self.waiting_on_host
+            && self
+                .last_frame
+                .is_none_or(|t| now.saturating_sub(t) > limit)
+    }
+
     /// Records a fault of `kind` at `at` (daemon clock) and counts it.
     pub fn record(&mut self, kind: CameraFault, msg: String, at: Duration) {
         self.faults[kind as usize] += 1;
@@ -172,10 +185,10 @@ pub fn run(
         if s.paced_by_consumer() && !slot.wait_empty(Duration::ZERO) {
             // The pipeline has not taken the last frame yet: wait for it; the time waited is
             // the pipeline's, not the camera's, so staleness counts from when it took it.
-            lock().waiting_for_consumer = true;
+            lock().waiting_on_host = true;
             let empty = slot.wait_empty(Duration::from_millis(100));
             let mut h = lock();
-            h.waiting_for_consumer = !empty;
+            h.waiting_on_host = !empty;
             if !empty {
                 continue;
             }
@@ -183,7 +196,20 @@ pub fn run(
                 h.last_frame = Some(h.taken.map_or_else(|| clock.now(), |t| t.max(put)));
             }
         }
-        match s.next_frame() {
+        let host_work = s.paced_by_consumer() && s.read_is_host_work();
+        if host_work {
+            lock().waiting_on_host = true;
+        }
+        let read = s.next_frame();
+        if host_work {
+            // The decoding was the host's time: staleness counts from its end.
+            let mut h = lock();
+            h.waiting_on_host = false;
+            if h.last_frame.is_some() {
+                h.last_frame = Some(clock.now());
+            }
+        }
+        match read {
             Ok(frame) => {
                 if let Err(reason) = validate(&frame) {
                     tracing::warn!("camera: frame {}: {reason}; dropped", frame.seq);
@@ -238,5 +264,108 @@ pub fn run(
                 sleep_unless_stopped(backoff, &stop);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::ManualClock;
+    use crate::geometry::Intrinsics;
+    use crate::imaging::DepthImage;
+    use std::sync::mpsc;
+
+    /// A consumer-paced source whose every read takes 2 s of the clock and then waits for the
+    /// test: a replay decoding on a loaded machine (`host`), or a stepped camera that stalls.
+    struct SlowRead {
+        clock: Arc<ManualClock>,
+        host: bool,
+        inside: mpsc::Sender<()>,
+        release: mpsc::Receiver<()>,
+        seq: u64,
+    }
+
+    impl RgbdSource for SlowRead {
+        fn describe(&self) -> String {
+            "slow read".into()
+        }
+
+        fn next_frame(&mut self) -> Result<RgbdFrame, CameraError> {
+            self.clock.advance(Duration::from_secs(2));
+            let _ = self.inside.send(());
+            let _ = self.release.recv();
+            self.seq += 1;
+            Ok(RgbdFrame {
+                seq: self.seq,
+                stamp: self.clock.now(),
+                color: image::RgbImage::new(4, 4),
+                depth: DepthImage::new(4, 4),
+                intrinsics: Intrinsics::new(4.0, 4.0, 2.0, 2.0, 4, 4),
+                depth_edge_px: 0.0,
+                depth_sigma_per_m2: 0.0,
+            })
+        }
+
+        fn paced_by_consumer(&self) -> bool {
+            true
+        }
+
+        fn read_is_host_work(&self) -> bool {
+            self.host
+        }
+    }
+
+    /// Whether the camera looks stale (limit 0.5 s) while the source is inside its second
+    /// read, 2 s of the clock after the pipeline took the first frame.
+    fn stale_during_second_read(host: bool) -> bool {
+        let clock = Arc::new(ManualClock::new());
+        let (inside_tx, inside) = mpsc::channel();
+        let (release, release_rx) = mpsc::channel();
+        let mut source = Some(SlowRead {
+            clock: clock.clone(),
+            host,
+            inside: inside_tx,
+            release: release_rx,
+            seq: 0,
+        });
+        let factory: SourceFactory = Box::new(move || match source.take() {
+            Some(s) => Ok(Box::new(s) as Box<dyn RgbdSource>),
+            None => Err(CameraError::Closed {
+                source_name: "slow read".into(),
+                reason: "opened once".into(),
+            }),
+        });
+        let slot = Arc::new(LatestSlot::new());
+        let health = Arc::new(Mutex::new(CameraHealth::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (slot, health, stop) = (slot.clone(), health.clone(), stop.clone());
+            let clock: Arc<dyn Clock> = clock.clone();
+            std::thread::spawn(move || run(factory, slot, health, stop, clock))
+        };
+        inside.recv().unwrap();
+        release.send(()).unwrap();
+        let first = slot.take(Duration::from_secs(30)).expect("the first frame");
+        assert_eq!(first.seq, 1);
+        health.lock().unwrap().taken = Some(clock.now());
+        // The capture thread is now blocked in the second read, 2 s of the clock on.
+        inside.recv().unwrap();
+        let stale = health
+            .lock()
+            .unwrap()
+            .stale(clock.now(), Duration::from_millis(500));
+        stop.store(true, Ordering::Relaxed);
+        release.send(()).unwrap();
+        thread.join().unwrap();
+        stale
+    }
+
+    #[test]
+    fn a_replay_decoding_slowly_is_not_a_stale_camera_but_a_stalled_camera_is() {
+        assert!(
+            !stale_during_second_read(true),
+            "a slow decode made it stale"
+        );
+        assert!(stale_during_second_read(false), "a 2 s stall was not stale");
     }
 }

@@ -390,7 +390,7 @@ impl Worker {
         let now = self.clock.now();
         let since = |t: Duration| now.saturating_sub(t);
         let h = self.health.lock().unwrap_or_else(|p| p.into_inner());
-        let stale = !h.waiting_for_consumer && h.last_frame.is_none_or(|t| since(t) > self.stale);
+        let stale = h.stale(now, self.stale);
         let recent = h
             .fault
             .as_ref()
