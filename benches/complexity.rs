@@ -1,7 +1,8 @@
 //! Cost against the CAD's complexity (issue 13): the same 42 mm, 40-tooth gear with a keyway (no
 //! exact symmetry, so every one of the 252 hypotheses is tried) tessellated from ~11 k to ~272 k
 //! triangles, at 640×480 on a hw_sim D435 `slow` scene. For each: registration from the
-//! ground-truth mask, one tracking step, the score's render window, one whole tracked frame
+//! ground-truth mask (and the first one after load, `register_cold`, and the index's warming,
+//! `warm`), one tracking step, the score's render window, one whole tracked frame
 //! through the pipeline from a click enrollment, and one re-acquisition from the stored
 //! reference (a search's whole frame after a re-register command). One thread. Read the growth from the smallest
 //! mesh to the largest, in the same run.
@@ -55,6 +56,24 @@ fn bench(c: &mut Criterion) {
         let mesh = Arc::new(mesh);
         let model = PoseModel::new(mesh.clone(), &SymmetrySpec::None);
         let mut est = GeometricEstimator::default();
+        // The first registration after the part is loaded, its nearest-point index still
+        // empty (what `PoseModel::warm` saves the daemon's and eval's first frames), and the
+        // warming itself.
+        group.bench_function(BenchmarkId::new("register_cold", &label), |b| {
+            b.iter_batched(
+                || PoseModel::new(mesh.clone(), &SymmetrySpec::None),
+                |cold| est.register(&f0, &p0.mask_visib, &cold).unwrap(),
+                criterion::BatchSize::PerIteration,
+            )
+        });
+        group.bench_function(BenchmarkId::new("warm", &label), |b| {
+            b.iter_batched(
+                || PoseModel::new(mesh.clone(), &SymmetrySpec::None),
+                |cold| cold.warm(),
+                criterion::BatchSize::PerIteration,
+            )
+        });
+        model.warm();
         group.bench_function(BenchmarkId::new("register", &label), |b| {
             b.iter(|| est.register(&f0, &p0.mask_visib, &model).unwrap())
         });

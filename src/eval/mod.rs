@@ -286,6 +286,29 @@ pub struct FrameRecord {
     /// large part tracked in a coarser view, `pipeline/view.rs`).
     #[serde(skip_serializing_if = "is_one")]
     pub decimation: u32,
+    /// The frame end to end, ms, and its stages' shares (matcher, segmenter, registration,
+    /// tracking step; a stage that did not run is absent). Measured: for finding where a
+    /// frame's time went, never for a comparison across machines.
+    pub ms: FrameMs,
+}
+
+/// A frame's measured time, ms ([`FrameRecord::ms`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameMs {
+    /// End to end.
+    pub e2e: f64,
+    /// Matcher.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matching: Option<f64>,
+    /// Segmenter.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub segment: Option<f64>,
+    /// Registration, all attempts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub register: Option<f64>,
+    /// Tracking step.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track: Option<f64>,
 }
 
 fn is_one(n: &u32) -> bool {
@@ -377,6 +400,9 @@ fn load_model(opts: &EvalOptions) -> Result<PoseModel, EvalError> {
 /// The run's scene and a pipeline over its part with the configured stages and settings.
 fn scene_and_pipeline(opts: &EvalOptions) -> Result<(Scene, Pipeline), EvalError> {
     let model = load_model(opts)?;
+    // Prepared as the daemon prepares it before its first frame: the latencies measured are
+    // those of a part that is loaded, not of its first queries.
+    model.warm();
     let scene = Scene::open(&Scene::path(&opts.dataset, &opts.split, opts.scene_id))?;
     let (estimator, segmenter, matcher) = crate::assemble::stages(opts.config.as_ref())?;
     let pipeline = Pipeline::new(model, estimator, segmenter, matcher, opts.settings.clone());

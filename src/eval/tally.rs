@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::Point3;
 
 use super::calibration::{self, Truth};
-use super::{CandidateRecord, FrameRecord, InitMode, Percentiles, Report, metrics};
+use super::{CandidateRecord, FrameMs, FrameRecord, InitMode, Percentiles, Report, metrics};
 use crate::bop::ResultRow;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -178,6 +178,13 @@ impl Tally {
                 })
                 .collect(),
             decimation: step.decimation,
+            ms: FrameMs {
+                e2e: e2e_ms,
+                matching: step.timings.matching,
+                segment: step.timings.segment,
+                register: step.timings.register,
+                track: step.timings.track,
+            },
         };
         self.refused_right += usize::from(refused_truth == Some(Truth::Right));
         self.refused_wrong += usize::from(refused_truth == Some(Truth::Wrong));

@@ -102,6 +102,21 @@ impl NearestGrid {
         found.iter().map(|&(p, d2)| (p as u32, d2.sqrt())).collect()
     }
 
+    /// Makes every cell's list now (what the first queries in each cell would do), so that no
+    /// later query pays for one: the answers are the same either way.
+    pub fn warm(&self) {
+        for k in 0..self.dims[2] {
+            for j in 0..self.dims[1] {
+                for i in 0..self.dims[0] {
+                    let cell = (k * self.dims[1] + j) * self.dims[0] + i;
+                    let c = self.origin
+                        + Vector3::new(i as f32 + 0.5, j as f32 + 0.5, k as f32 + 0.5) * self.cell;
+                    self.cells[cell].get_or_init(|| self.candidates(&c));
+                }
+            }
+        }
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.points.len()
@@ -182,6 +197,11 @@ mod tests {
             })
             .collect();
         let grid = NearestGrid::new(&pts, 0.0015, 0.01, 1 << 20);
+        // The same index filled before any query: every cell listed, the same answers.
+        let warm = NearestGrid::new(&pts, 0.0015, 0.01, 1 << 20);
+        warm.warm();
+        let (cells, visited, _) = warm.size();
+        assert_eq!(visited, cells);
         let tree = KdTree::new(&pts);
         for n in 0..4000 {
             let q = Point3::new(
@@ -196,6 +216,11 @@ mod tests {
                 got.map(|g| g.1),
                 want.map(|w| w.1),
                 "query {q:?} gate {gate}"
+            );
+            assert_eq!(
+                warm.nearest_within(&q, gate * gate),
+                got,
+                "warm: query {q:?}"
             );
         }
     }

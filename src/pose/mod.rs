@@ -112,8 +112,9 @@ pub struct PoseModel {
     /// Unit normals of the samples.
     pub normals: Vec<Vector3<f32>>,
     /// Nearest-sample index over `points` (exact; constant time for searches within
-    /// [`ICP_REACH`] diameters).
-    pub nearest: NearestGrid,
+    /// [`ICP_REACH`] diameters). Shared, so that [`PoseModel::warm_in_background`] can fill
+    /// it while the model is in use.
+    pub nearest: Arc<NearestGrid>,
     /// Diameter, metres.
     pub diameter_m: f64,
     /// Bounding-box centre, model frame.
@@ -201,12 +202,12 @@ impl PoseModel {
         let diameter_m = mesh.diameter();
         // Cells about 1.5 sample spacings wide: a handful of candidates each near the surface.
         let spacing = (mesh.surface_area() / SURFACE_SAMPLES as f64).sqrt();
-        let nearest = NearestGrid::new(
+        let nearest = Arc::new(NearestGrid::new(
             &points,
             (1.5 * spacing) as f32,
             (ICP_REACH * diameter_m) as f32,
             GRID_CELLS,
-        );
+        ));
         let normals = samples.iter().map(|s| s.normal).collect();
         let center = mesh.bbox_center();
         let radius_m = mesh.radius();
@@ -228,6 +229,28 @@ impl PoseModel {
             radius_m,
             symmetry: group,
             mesh,
+        }
+    }
+
+    /// Fills the nearest-point index now (every cell of [`NearestGrid`]), so that no
+    /// registration pays for the cells it visits first: on the mustard bottle the first
+    /// registration after load took 355 ms, the next ones 57–61 ms (252 hypotheses). The
+    /// answers are the same; only the time moves here. What the daemon does before its first
+    /// frame, and `eval` before it starts timing.
+    pub fn warm(&self) {
+        self.nearest.warm();
+    }
+
+    /// [`PoseModel::warm`] on a thread of its own, while the model is already used (a query
+    /// in a cell not filled yet fills it itself, or waits for the warming thread to finish
+    /// that cell).
+    pub fn warm_in_background(&self) {
+        let nearest = self.nearest.clone();
+        let spawned = std::thread::Builder::new()
+            .name("nearest-warm".into())
+            .spawn(move || nearest.warm());
+        if let Err(e) = spawned {
+            tracing::warn!("cannot start the thread that prepares the part's index: {e}");
         }
     }
 
