@@ -2,7 +2,7 @@
 //! exact symmetry, so every one of the 252 hypotheses is tried) tessellated from ~11 k to ~272 k
 //! triangles, at 640×480 on a hw_sim D435 `slow` scene. For each: registration from the
 //! ground-truth mask (and the first one after load, `register_cold`, and the index's warming,
-//! `warm`), one tracking step, the score's render window, one whole tracked frame
+//! `warm`; and on every core, `register_all_cores`), one tracking step, the score's render window, one whole tracked frame
 //! through the pipeline from a click enrollment, and one re-acquisition from the stored
 //! reference (a search's whole frame after a re-register command). One thread. Read the growth from the smallest
 //! mesh to the largest, in the same run.
@@ -55,7 +55,7 @@ fn bench(c: &mut Criterion) {
         let (f2, _) = common::with_part(sim.frame(2));
         let mesh = Arc::new(mesh);
         let model = PoseModel::new(mesh.clone(), &SymmetrySpec::None);
-        let mut est = GeometricEstimator::default();
+        let mut est = common::one_thread_estimator();
         // The first registration after the part is loaded, its nearest-point index still
         // empty (what `PoseModel::warm` saves the daemon's and eval's first frames), and the
         // warming itself.
@@ -76,6 +76,11 @@ fn bench(c: &mut Criterion) {
         model.warm();
         group.bench_function(BenchmarkId::new("register", &label), |b| {
             b.iter(|| est.register(&f0, &p0.mask_visib, &model).unwrap())
+        });
+        // The same on every core, as the daemon registers (the ranking is the same).
+        let mut all_cores = GeometricEstimator::default();
+        group.bench_function(BenchmarkId::new("register_all_cores", &label), |b| {
+            b.iter(|| all_cores.register(&f0, &p0.mask_visib, &model).unwrap())
         });
         let start = est.register(&f0, &p0.mask_visib, &model).unwrap()[0].pose;
         group.bench_function(BenchmarkId::new("track_step", &label), |b| {

@@ -12,7 +12,7 @@ use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::matching::{Matcher, ReferenceMatcher};
 use superpose::mesh::symmetry::SymmetrySpec;
-use superpose::pose::{GeometricEstimator, PoseEstimator, PoseModel};
+use superpose::pose::{PoseEstimator, PoseModel};
 use superpose::segment::{DepthSegmenter, Segmenter};
 use superpose::state::Reference;
 
@@ -29,7 +29,7 @@ fn bench(c: &mut Criterion) {
     let (f0, p0) = common::with_part(sim.frame(0));
     let (f1, _) = common::with_part(sim.frame(1));
     let model = PoseModel::new(Arc::new(gear), &SymmetrySpec::Auto);
-    let mut est = GeometricEstimator::default();
+    let mut est = common::one_thread_estimator();
     c.bench_function("register_small_gear_640x480", |b| {
         b.iter(|| est.register(&f0, &p0.mask_visib, &model).unwrap())
     });

@@ -11,7 +11,8 @@
 //! - [`frame`]: [`frame::RgbdFrame`], registered colour + depth, what every stage works on.
 //! - [`bop`]: BOP scenes and BOP19 results, the dataset format of the field (and the one
 //!   conversion of poses to its row-major rotation and millimetres).
-//! - [`imaging`]: masks, depth images, colour sampling; [`rng`], [`atomic`] (atomic writes).
+//! - [`imaging`]: masks, depth images, colour sampling; [`rng`], [`atomic`] (atomic writes),
+//!   [`parallel`] (a list's work on a few threads, in its order).
 //! - [`camera`]: the [`camera::RgbdSource`] trait every camera (V4L2, replay, simulator) implements.
 //! - [`reference`]: the enrolled part's segmented image; [`onnx`]: ONNX Runtime for the learned
 //!   stages.
@@ -54,6 +55,7 @@ pub mod mqtt;
 pub mod onnx;
 pub mod opcua;
 pub mod overlay;
+pub mod parallel;
 pub mod pipeline;
 pub mod plc;
 pub mod pose;

@@ -39,13 +39,23 @@ pub fn with_part(f: SimFrame) -> (RgbdFrame, SimInstance) {
     (f.rgbd(), part)
 }
 
+/// The classical estimator on one thread (the benches' numbers are one thread's; the
+/// daemon ranks a registration's hypotheses on every core).
+#[allow(dead_code)] // not every bench registers
+pub fn one_thread_estimator() -> GeometricEstimator {
+    GeometricEstimator::new(superpose::pose::geometric::GeometricParams {
+        threads: 1,
+        ..Default::default()
+    })
+}
+
 /// The classical pipeline over `model`, enrolled by a click at the most interior point of the
 /// part's `mask` in `frame` (the benches' tracked frames follow from there).
 #[allow(dead_code)] // not every bench tracks
 pub fn enrolled_pipeline(model: PoseModel, frame: &RgbdFrame, mask: &Mask) -> Pipeline {
     let mut pipeline = Pipeline::new(
         model,
-        Box::new(GeometricEstimator::default()),
+        Box::new(one_thread_estimator()),
         Box::new(DepthSegmenter::default()),
         Box::new(ReferenceMatcher::new(3)),
         Settings::default(),

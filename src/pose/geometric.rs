@@ -47,6 +47,9 @@ pub struct GeometricParams {
     pub track_radius: f64,
     /// First ICP gate when tracking, in diameters.
     pub track_gate: f64,
+    /// Threads that rank the hypotheses (the ranking is the same on any number; default
+    /// every core: a registration is the frame that holds the pipeline up).
+    pub threads: usize,
 }
 
 impl Default for GeometricParams {
@@ -63,6 +66,7 @@ impl Default for GeometricParams {
             accept_score: 0.3,
             track_radius: 0.75,
             track_gate: 0.2,
+            threads: crate::parallel::cores(),
         }
     }
 }
@@ -153,15 +157,17 @@ impl PoseEstimator for GeometricEstimator {
         let coarse = subsample(&obs.points, self.params.coarse_points);
         let fine = subsample(&obs.points, self.params.fine_points);
         let coarse_icp = IcpParams::for_diameter(d, self.params.coarse_iterations);
-        let mut ranked: Vec<(f64, PoseCo)> = self
-            .rotations(model)
-            .into_iter()
-            .map(|r| {
-                let init = PoseCo::from_parts(r, center.coords - r * model.center.coords);
+        let rotations = self.rotations(model);
+        let mut ranked: Vec<(f64, PoseCo)> = crate::parallel::map(
+            &rotations,
+            self.params.threads,
+            || (),
+            |_, r| {
+                let init = PoseCo::from_parts(*r, center.coords - r * model.center.coords);
                 let out = icp::align(model, &coarse, &init, &coarse_icp);
                 (out.inlier_fraction - out.rmse_m / d, out.pose)
-            })
-            .collect();
+            },
+        );
         ranked.sort_by(|a, b| b.0.total_cmp(&a.0));
         let fine_icp = IcpParams {
             start_gate_m: 0.1 * d,

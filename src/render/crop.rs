@@ -72,27 +72,5 @@ pub fn render_crops(
         };
         Some((window, renderer.render(&kc, &[object], options)))
     };
-    let threads = threads.clamp(1, poses.len().max(1));
-    if threads == 1 {
-        let mut r = Renderer::new();
-        return poses.iter().map(|p| render_one(&mut r, p)).collect();
-    }
-    let chunk = poses.len().div_ceil(threads);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = poses
-            .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || {
-                    let mut r = Renderer::new();
-                    part.iter()
-                        .map(|p| render_one(&mut r, p))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("a render thread panicked"))
-            .collect()
-    })
+    crate::parallel::map(poses, threads, Renderer::new, render_one)
 }
