@@ -192,18 +192,18 @@ impl Registration {
         let Some(map) = &self.color_map else {
             return raw;
         };
-        let w = self.color.width as usize;
+        let row = 3 * self.color.width as usize;
         let src = raw.as_raw();
-        let mut out = Vec::with_capacity(map.len() * 3);
-        for tap in map {
+        let mut out = vec![0u8; map.len() * 3];
+        for (px, tap) in out.chunks_exact_mut(3).zip(map) {
             let (wx, wy) = (tap.wx as u32, tap.wy as u32);
-            let at = |k: usize| -> [u32; 3] { std::array::from_fn(|ch| src[3 * k + ch] as u32) };
-            let i = tap.index as usize;
-            let (a, b, c, d) = (at(i), at(i + 1), at(i + w), at(i + w + 1));
+            // The 2 × 2 neighbourhood as two rows of two RGB pixels.
+            let i = 3 * tap.index as usize;
+            let (top, bottom) = (&src[i..i + 6], &src[i + row..i + row + 6]);
             for ch in 0..3 {
-                let top = a[ch] * (256 - wx) + b[ch] * wx;
-                let bottom = c[ch] * (256 - wx) + d[ch] * wx;
-                out.push(((top * (256 - wy) + bottom * wy + (1 << 15)) >> 16) as u8);
+                let t = top[ch] as u32 * (256 - wx) + top[ch + 3] as u32 * wx;
+                let b = bottom[ch] as u32 * (256 - wx) + bottom[ch + 3] as u32 * wx;
+                px[ch] = ((t * (256 - wy) + b * wy + (1 << 15)) >> 16) as u8;
             }
         }
         image::RgbImage::from_raw(self.color.width, self.color.height, out)
