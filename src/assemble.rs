@@ -130,9 +130,6 @@ pub fn pipeline_of(config: &Config, part: &PartConfig) -> Result<Pipeline, Assem
     let part = &part.object;
     let mesh = mesh::load(&part.mesh, part.units)?;
     let model = PoseModel::new(Arc::new(mesh), &part.symmetry);
-    // Ready before the operator's click or the PLC's first trigger, without holding up the
-    // start or a recipe switch.
-    model.warm_in_background();
     tracing::info!(
         "part {}: diameter {:.1} mm, symmetry {}",
         part.mesh.display(),

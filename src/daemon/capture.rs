@@ -40,8 +40,8 @@ pub struct CameraHealth {
     /// Whether a source is open.
     pub open: bool,
     /// When the last good frame arrived (daemon clock), or when the pipeline took a
-    /// consumer-paced source's frame: the time it waited for the pipeline is not the camera's
-    /// delay.
+    /// consumer-paced source's frame, or when a replay finished reading its next one: the time
+    /// spent waiting for the pipeline or decoding is not the camera's delay.
     pub last_frame: Option<Duration>,
     /// The camera is not what is being waited for (never stale): a consumer-paced source
     /// waits for the pipeline to take its frame, or a replay is decoding its next one
