@@ -1,11 +1,12 @@
 //! Cost against the CAD's complexity (issue 13): the same 42 mm, 40-tooth gear with a keyway (no
 //! exact symmetry, so every one of the 252 hypotheses is tried) tessellated from ~11 k to ~272 k
 //! triangles, at 640×480 on a hw_sim D435 `slow` scene. For each: registration from the
-//! ground-truth mask (and the first one after load, `register_cold`, and the index's warming,
-//! `warm`; and on every core, `register_all_cores`), one tracking step, the score's render window, one whole tracked frame
-//! through the pipeline from a click enrollment, and one re-acquisition from the stored
-//! reference (a search's whole frame after a re-register command). One thread. Read the growth from the smallest
-//! mesh to the largest, in the same run.
+//! ground-truth mask (and the first one after load, `register_cold`; the index's warming,
+//! `warm`; on every core, `register_all_cores`), one tracking step, the score's render window,
+//! one whole tracked frame through the pipeline from a click enrollment, and one
+//! re-acquisition from the stored reference (a search's whole frame after a re-register
+//! command). One thread unless the row says otherwise. Read the growth from the smallest mesh
+//! to the largest, in the same run.
 //!
 //! The image-size axis: the ~52 k-triangle gear also at 1920×1080 (a D415's colour stream).
 //! `SUPERPOSE_BENCH_DETAILS=1,3,8,hd` picks the tessellations at 640×480 and `hd` the

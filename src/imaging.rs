@@ -318,13 +318,12 @@ impl Decimation {
 
     /// The view of `data`: row-major, `source_width` pixels of `channels` values each.
     pub fn sample<T: Copy>(&self, data: &[T], source_width: u32, channels: usize) -> Vec<T> {
-        let (s, o) = (self.step as usize, (self.step / 2) as usize);
         let mut out = Vec::with_capacity(self.width as usize * self.height as usize * channels);
-        for j in 0..self.height as usize {
-            let first =
-                (self.y0 as usize + j * s + o) * source_width as usize + self.x0 as usize + o;
+        for j in 0..self.height {
+            let (x, y) = self.source(0, j);
+            let first = y as usize * source_width as usize + x as usize;
             let row = data[first * channels..].chunks_exact(channels);
-            for px in row.step_by(s).take(self.width as usize) {
+            for px in row.step_by(self.step as usize).take(self.width as usize) {
                 out.extend_from_slice(px);
             }
         }

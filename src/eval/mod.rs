@@ -297,18 +297,9 @@ pub struct FrameRecord {
 pub struct FrameMs {
     /// End to end.
     pub e2e: f64,
-    /// Matcher.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub matching: Option<f64>,
-    /// Segmenter.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub segment: Option<f64>,
-    /// Registration, all attempts.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub register: Option<f64>,
-    /// Tracking step.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub track: Option<f64>,
+    /// The stages' (the pipeline's own record of them).
+    #[serde(flatten)]
+    pub stages: crate::pipeline::Timings,
 }
 
 fn is_one(n: &u32) -> bool {

@@ -180,10 +180,7 @@ impl Tally {
             decimation: step.decimation,
             ms: FrameMs {
                 e2e: e2e_ms,
-                matching: step.timings.matching,
-                segment: step.timings.segment,
-                register: step.timings.register,
-                track: step.timings.track,
+                stages: step.timings,
             },
         };
         self.refused_right += usize::from(refused_truth == Some(Truth::Right));

@@ -118,15 +118,19 @@ impl Event {
 }
 
 /// Stage latencies of one frame, milliseconds (absent: the stage did not run).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct Timings {
     /// Matcher (search prompts).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub matching: Option<f64>,
     /// Segmenter (all masks of the frame).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub segment: Option<f64>,
     /// Registration (all attempts of the frame).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub register: Option<f64>,
     /// Tracking step.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub track: Option<f64>,
 }
 

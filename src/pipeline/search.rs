@@ -29,6 +29,9 @@ impl Pipeline {
         }
     }
 
+    /// The credit at which a rationed search makes an attempt (a whole one, up to rounding).
+    const WHOLE_ATTEMPT: f64 = 1.0 - 1e-9;
+
     /// Whether the search is rationed in this phase (while lost, `search_duty`).
     fn rationed(&self) -> bool {
         matches!(self.phase, Phase::LostShort | Phase::LostMemory)
@@ -42,7 +45,7 @@ impl Pipeline {
     /// Whether a search in this frame would look for the part (not rationed, or its credit
     /// reaches a whole attempt).
     pub(super) fn search_runs(&self) -> bool {
-        !self.rationed() || self.credit_now() >= 1.0 - 1e-9
+        !self.rationed() || self.credit_now() >= Self::WHOLE_ATTEMPT
     }
 
     /// Looks for the part and registers it; the pose, when one is found, is in `step`.
@@ -50,7 +53,7 @@ impl Pipeline {
         let rationed = self.rationed();
         if rationed {
             self.search_credit = self.credit_now();
-            if self.search_credit < 1.0 - 1e-9 {
+            if self.search_credit < Self::WHOLE_ATTEMPT {
                 return;
             }
         }

@@ -298,7 +298,7 @@ impl FoundationPoseEstimator {
             track_iterations: 2,
             max_batch: 64,
             accept_score: 0.3,
-            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            threads: crate::parallel::cores(),
         })
     }
 
