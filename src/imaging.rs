@@ -146,6 +146,21 @@ impl Mask {
         self.data.iter().filter(|&&b| b).count()
     }
 
+    /// Intersection over union with `other`, a mask of the same size (1 when both are
+    /// empty).
+    pub fn iou(&self, other: &Mask) -> f64 {
+        let (mut inter, mut union) = (0usize, 0usize);
+        for (x, y) in self.data.iter().zip(&other.data) {
+            inter += (*x && *y) as usize;
+            union += (*x || *y) as usize;
+        }
+        if union == 0 {
+            1.0
+        } else {
+            inter as f64 / union as f64
+        }
+    }
+
     /// Whether pixel `(x, y)` is inside (false outside the image).
     pub fn get(&self, x: u32, y: u32) -> bool {
         x < self.width && y < self.height && self.data[(y * self.width + x) as usize]

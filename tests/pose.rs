@@ -348,7 +348,7 @@ fn real_lmo_frame_can_registers_onto_a_hand_drawn_mask() {
         }],
         &superpose::render::RenderOptions::depth_only(),
     );
-    let iou = metrics::iou(&out.mask(1), &mask);
+    let iou = out.mask(1).iou(&mask);
     eprintln!("LM-O can: silhouette IoU {iou:.3}, score {:.3}", best.score);
     assert!(
         iou >= 0.8,

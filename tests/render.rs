@@ -341,7 +341,7 @@ fn clustered_level_of_detail_renders_within_a_pixel() {
         }],
         &RenderOptions::depth_only(),
     );
-    let iou = superpose::eval::metrics::iou(&a.mask(1), &b.mask(1));
+    let iou = a.mask(1).iou(&b.mask(1));
     assert!(iou > 0.97, "silhouette IoU {iou}");
     let mut dz: Vec<f32> = a
         .depth

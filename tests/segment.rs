@@ -4,7 +4,6 @@
 use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
-use superpose::eval::metrics;
 use superpose::frame::RgbdFrame;
 use superpose::segment::{DepthSegmenter, NoMask, Prompt, Segmenter};
 
@@ -35,7 +34,7 @@ fn mean_iou(scenario: Scenario, teeth: u32, seed: u64, frames: u32) -> f64 {
         let mask = out
             .map(|s| s.mask)
             .unwrap_or_else(|_| superpose::imaging::Mask::new(640, 480));
-        ious.push(metrics::iou(&mask, &gt.mask_visib));
+        ious.push(mask.iou(&gt.mask_visib));
         if std::env::var_os("SEG_DEBUG").is_some() {
             eprintln!(
                 "{scenario} {i}: iou {:.3} pixels {} gt {}",

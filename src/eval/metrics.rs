@@ -1,10 +1,10 @@
 //! Pose and mask metrics, as the seed paper and BOP define them (DESIGN.md section 7). The one
-//! home of ADD, ADD-S, ADD over symmetries, AUC and IoU.
+//! home of ADD, ADD-S, ADD over symmetries and AUC; a mask's IoU is [`Mask::iou`](crate::imaging::Mask::iou), which the
+//! pipeline uses too.
 
 use nalgebra::Point3;
 
 use crate::geometry::{KdTree, PoseCo};
-use crate::imaging::Mask;
 use crate::mesh::symmetry::SymmetryGroup;
 
 /// ADD: mean distance between model points under the two poses, metres.
@@ -64,23 +64,10 @@ pub fn auc(errors: &[f64], max: f64) -> f64 {
         / steps as f64
 }
 
-/// Intersection over union of two masks of the same size (1 when both are empty).
-pub fn iou(a: &Mask, b: &Mask) -> f64 {
-    let (mut inter, mut union) = (0usize, 0usize);
-    for (x, y) in a.data.iter().zip(&b.data) {
-        inter += (*x && *y) as usize;
-        union += (*x || *y) as usize;
-    }
-    if union == 0 {
-        1.0
-    } else {
-        inter as f64 / union as f64
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::imaging::Mask;
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn square() -> Vec<Point3<f32>> {
@@ -127,6 +114,6 @@ mod tests {
         let mut b = Mask::new(4, 1);
         a.data = vec![true, true, false, false];
         b.data = vec![false, true, true, false];
-        assert!((iou(&a, &b) - 1.0 / 3.0).abs() < 1e-12);
+        assert!((a.iou(&b) - 1.0 / 3.0).abs() < 1e-12);
     }
 }

@@ -215,10 +215,10 @@ impl Tally {
             }
         } else if let Some(g) = truth.mask {
             if let Some(m) = &step.mask {
-                self.ious.push(metrics::iou(m, g));
+                self.ious.push(m.iou(g));
             }
             if let Some(m) = &step.segmenter_mask {
-                self.seg_ious.push(metrics::iou(m, g));
+                self.seg_ious.push(m.iou(g));
             }
         }
     }

@@ -14,6 +14,19 @@ use crate::imaging::Mask;
 use crate::pose::{Candidate, Tracked};
 use crate::segment::Prompt;
 
+/// A fresh segmentation this close to the tracking mask (IoU) is taken as the same mask.
+const SAME_MASK_IOU: f64 = 0.9;
+
+/// Which of the rescue's guards a registration is judged by.
+#[derive(Clone, Copy)]
+enum Judged {
+    /// The tracking mask's: its centre stays near the track (and, when the fresh segmentation
+    /// agreed with that mask, the fresh mask's guards may pass it instead).
+    Tracking { also_fresh: bool },
+    /// A fresh segmentation's.
+    Fresh,
+}
+
 impl Pipeline {
     /// A fresh segmentation from a click at `pose`'s projected centre, as a search would
     /// segment the part there (`None`: the centre is out of view or nothing was segmented).
@@ -58,9 +71,17 @@ impl Pipeline {
             } else {
                 self.fresh_segment(frame, &tracked.pose, step)
             };
-            for (m, is_fresh) in
-                std::iter::once((mask.clone(), false)).chain(fresh.map(|f| (f, true)))
-            {
+            // Two masks that agree register alike: the fresh one is not registered again, and
+            // the tracking mask's registration is judged as either (a registration is the
+            // frame's costliest step, and a rescue that holds up the camera's frames loses
+            // the fast part it is there for).
+            let (fresh, both) = match fresh {
+                Some(f) if f.iou(mask) >= SAME_MASK_IOU => (None, true),
+                f => (f, false),
+            };
+            let tries = std::iter::once((mask.clone(), Judged::Tracking { also_fresh: both }))
+                .chain(fresh.map(|f| (f, Judged::Fresh)));
+            for (m, judged) in tries {
                 let t0 = Instant::now();
                 let result = self.estimator.register(frame, &m, &self.model);
                 add(&mut step.timings.register, t0);
@@ -83,22 +104,25 @@ impl Pipeline {
                 // centre stays within half a diameter of the track (an occluder's pixels in
                 // the mask pull it onto the occluder's depth, diameters away).
                 let centre = |p: &PoseCo| p.transform_point(&self.model.center);
-                if !is_fresh && (centre(&cands[0].pose) - centre(&tracked.pose)).norm() > 0.5 * d {
-                    continue;
-                }
+                let as_tracking =
+                    (centre(&cands[0].pose) - centre(&tracked.pose)).norm() <= 0.5 * d;
                 // The fresh mask corrects where the part is and a lagging turn (a fast part's
                 // 10–30°), not a flip: a turn of more than FRESH_TURN from the track (an
                 // occluder's cut read as the hub on the other side) is not taken from it.
                 // It must also clearly beat the track (by FRESH_MARGIN): a marginal gain is
                 // as likely an occluder's cut as a correction.
-                if is_fresh {
+                let as_fresh = || {
                     let r = tracked.pose.rotation();
                     let c = self.model.symmetry.canonicalize(&cands[0].pose, &r);
-                    if (r.inverse() * c.rotation()).angle() > FRESH_TURN
-                        || cands[0].score < tracked.quality + FRESH_MARGIN
-                    {
-                        continue;
-                    }
+                    (r.inverse() * c.rotation()).angle() <= FRESH_TURN
+                        && cands[0].score >= tracked.quality + FRESH_MARGIN
+                };
+                let passes = match judged {
+                    Judged::Tracking { also_fresh } => as_tracking || (also_fresh && as_fresh()),
+                    Judged::Fresh => as_fresh(),
+                };
+                if !passes {
+                    continue;
                 }
                 if cands[0].score > best.as_ref().map_or(tracked.quality, |b| b.0[0].score) {
                     best = Some((cands, m));
