@@ -8,7 +8,7 @@ mod common;
 use superpose::frame::RgbdFrame;
 use superpose::geometry::{Intrinsics, PoseCo};
 use superpose::imaging::{DepthImage, Mask};
-use superpose::matching::ReferenceMatcher;
+use superpose::matching::{Matcher, ReferenceMatcher};
 use superpose::state::Reference;
 
 fn frame_of(color: image::RgbImage) -> RgbdFrame {
@@ -206,4 +206,42 @@ fn a_reference_image_that_is_not_the_part_never_gives_a_pose() {
     other.save(&bad).unwrap();
     let (_, errors) = run_from_image(&bad, 12);
     assert!(errors.iter().all(Option::is_none), "{errors:?}");
+}
+
+#[test]
+fn a_reference_prepared_in_the_background_matches_as_one_prepared_by_the_search() {
+    let rgb = image::open(common::shared_data().join("lmo_can_example_sam6d/rgb.png"))
+        .unwrap()
+        .to_rgb8();
+    let (w, h) = rgb.dimensions();
+    let k = Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h);
+    let boxed = |x0: u32, y0: u32, x1: u32, y1: u32| {
+        let mut mask = Mask::new(w, h);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                mask.data[(y * w + x) as usize] = true;
+            }
+        }
+        Reference::from_frame(&rgb, &mask, PoseCo::identity(), k)
+    };
+    let (a, b) = (
+        boxed(w / 2 - 170, h / 2 - 110, w / 2 - 30, h / 2 - 10),
+        boxed(w / 2 + 20, h / 2 - 60, w / 2 + 160, h / 2 + 60),
+    );
+    let (turned_img, _) = turned(&rgb, 30f64.to_radians(), 0.8);
+    let frame = frame_of(turned_img);
+    let (mut early, mut late) = (ReferenceMatcher::new(0), ReferenceMatcher::new(0));
+    // The first reference, then a second one set while the first's features may still be
+    // in the making: each search uses its own reference's.
+    for reference in [&a, &b] {
+        early.prepare_reference(&std::sync::Arc::new(reference.clone()));
+        let (e, l) = (
+            early.feature_prompts(reference, &frame),
+            late.feature_prompts(reference, &frame),
+        );
+        assert!(!l.is_empty(), "the reference is found in the turned frame");
+        let at =
+            |p: &[superpose::segment::Prompt]| p.iter().map(|q| q.positive[0]).collect::<Vec<_>>();
+        assert_eq!(at(&e), at(&l));
+    }
 }

@@ -14,6 +14,8 @@
 pub mod lightglue;
 pub mod orb;
 
+use std::sync::{Arc, OnceLock};
+
 use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::reference::Reference;
@@ -33,6 +35,14 @@ pub trait Matcher: Send {
         diameter_m: f64,
         hint: Option<(f64, f64)>,
     ) -> Vec<Prompt>;
+
+    /// Starts preparing what the matcher takes from `reference` (its features) on a thread
+    /// of its own, so that neither the enrollment nor the first search after it (or after a
+    /// start) waits for it; the pipeline calls it when its reference is set. A matcher
+    /// prepares on first use as well (the default does nothing until then).
+    fn prepare_reference(&mut self, reference: &Arc<Reference>) {
+        let _ = reference;
+    }
 
     /// The reference match alone, without the depth-blob fallback: prompts, or empty when the
     /// part is not found; `None` for a matcher without an appearance stage. What
@@ -91,8 +101,10 @@ impl Matcher for BlobMatcher {
 pub struct ReferenceMatcher {
     blob: BlobMatcher,
     params: orb::OrbParams,
-    /// Features of the reference, with a key of the reference they belong to.
-    prepared: Option<(u64, Vec<orb::Feature>, (f64, f64))>,
+    /// What the matcher takes from the reference, with the key of the reference it belongs
+    /// to; made by whoever needs it first (the thread [`Matcher::prepare_reference`] starts,
+    /// or the search, which waits for that thread if it is at work).
+    prepared: Option<(u64, Arc<OnceLock<Prepared>>)>,
     rng: crate::rng::Rng,
 }
 
@@ -109,16 +121,10 @@ impl ReferenceMatcher {
 
     /// Prompts from the feature match alone; empty when the part is not found.
     pub fn feature_prompts(&mut self, reference: &Reference, frame: &RgbdFrame) -> Vec<Prompt> {
-        let key = reference.fingerprint();
-        if self.prepared.as_ref().is_none_or(|p| p.0 != key) {
-            let f = orb::features(&reference.image, Some(&reference.mask), &self.params);
-            let centre = reference
-                .mask
-                .most_interior_point()
-                .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64));
-            self.prepared = Some((key, f, centre));
-        }
-        let (_, reference_features, centre) = self.prepared.as_ref().expect("prepared above");
+        let cell = self.prepare(reference);
+        let prepared =
+            cell.get_or_init(|| Prepared::of(&reference.image, &reference.mask, &self.params));
+        let (reference_features, centre) = (&prepared.features, prepared.centre);
         if reference_features.len() < self.params.min_inliers {
             return Vec::new();
         }
@@ -138,7 +144,37 @@ impl ReferenceMatcher {
         }
         let points: Vec<nalgebra::Point2<f64>> =
             inliers.iter().map(|m| frame_features[m.1].at).collect();
-        prompts_from(&sim, *centre, &points, frame)
+        prompts_from(&sim, centre, &points, frame)
+    }
+
+    /// The slot of `reference`'s features (a new one for a new reference).
+    fn prepare(&mut self, reference: &Reference) -> Arc<OnceLock<Prepared>> {
+        let key = reference.fingerprint();
+        if let Some((k, cell)) = &self.prepared
+            && *k == key
+        {
+            return cell.clone();
+        }
+        let cell = Arc::new(OnceLock::new());
+        self.prepared = Some((key, cell.clone()));
+        cell
+    }
+}
+
+/// The reference's features and its most interior point (the first prompt's source).
+struct Prepared {
+    features: Vec<orb::Feature>,
+    centre: (f64, f64),
+}
+
+impl Prepared {
+    fn of(image: &image::RgbImage, mask: &Mask, params: &orb::OrbParams) -> Prepared {
+        Prepared {
+            features: orb::features(image, Some(mask), params),
+            centre: mask
+                .most_interior_point()
+                .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64)),
+        }
     }
 }
 
@@ -199,6 +235,22 @@ impl Matcher for ReferenceMatcher {
             None => Vec::new(),
         };
         then_blobs(first, self.blob.locate(reference, frame, diameter_m, hint))
+    }
+
+    fn prepare_reference(&mut self, reference: &Arc<Reference>) {
+        let cell = self.prepare(reference);
+        if cell.get().is_none() {
+            let (reference, params) = (reference.clone(), self.params.clone());
+            let spawned = std::thread::Builder::new()
+                .name("reference-features".into())
+                .spawn(move || {
+                    cell.get_or_init(|| Prepared::of(&reference.image, &reference.mask, &params));
+                });
+            if let Err(e) = spawned {
+                // The first search makes them.
+                tracing::warn!("cannot start the thread that prepares the reference: {e}");
+            }
+        }
     }
 
     fn appearance(

@@ -30,6 +30,7 @@ mod track;
 mod verify;
 mod view;
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use nalgebra::UnitQuaternion;
@@ -278,7 +279,7 @@ pub struct Pipeline {
     motion: ConstantVelocity,
     supervisor: Supervisor,
     store: Option<ReferenceStore>,
-    reference: Option<Reference>,
+    reference: Option<Arc<Reference>>,
     /// Depth of the part's centre when the reference was taken (area normalisation).
     reference_depth: Option<f64>,
     oracle: bool,
@@ -357,6 +358,8 @@ impl Pipeline {
             .pose
             .map(|p| p.transform_point(&self.model.center).z);
         self.supervisor.memory.initial_area = Some(reference.mask.count() as f64);
+        let reference = Arc::new(reference);
+        self.matcher.prepare_reference(&reference);
         self.reference = Some(reference);
     }
 
@@ -372,7 +375,7 @@ impl Pipeline {
 
     /// The enrolled reference, if any.
     pub fn reference(&self) -> Option<&Reference> {
-        self.reference.as_ref()
+        self.reference.as_deref()
     }
 
     /// Whether a reference is enrolled (or the oracle stands in for one).

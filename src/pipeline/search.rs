@@ -79,7 +79,9 @@ impl Pipeline {
                 })
                 .map(|uv| (uv.x, uv.y));
             let t0 = Instant::now();
-            let prompts = self.matcher.locate(self.reference.as_ref(), frame, d, hint);
+            let prompts = self
+                .matcher
+                .locate(self.reference.as_deref(), frame, d, hint);
             add(&mut step.timings.matching, t0);
             // Candidates of another colour are skipped before they cost a registration; up to
             // `max_candidates` of the part's colour are registered (look-alikes among them).

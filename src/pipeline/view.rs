@@ -98,7 +98,7 @@ impl Pipeline {
     /// sized from the view's own intrinsics). `None` without an enrolled pose (a user-made
     /// reference image), with the oracle, or for a part under twice that size.
     pub(super) fn search_view(&self, frame: &RgbdFrame) -> Option<View> {
-        let reference = self.reference.as_ref()?;
+        let reference = self.reference.as_deref()?;
         let z = self.reference_depth?;
         if self.oracle || z <= 0.0 || reference.intrinsics.is_none() {
             return None;
