@@ -47,8 +47,9 @@ pub struct GeometricParams {
     pub track_radius: f64,
     /// First ICP gate when tracking, in diameters.
     pub track_gate: f64,
-    /// Threads that rank the hypotheses (the ranking is the same on any number; default
-    /// every core: a registration is the frame that holds the pipeline up).
+    /// Threads that rank the hypotheses and refine the best of them (the results are the
+    /// same on any number; default every core: a registration is the frame that holds the
+    /// pipeline up).
     pub threads: usize,
 }
 
@@ -173,18 +174,22 @@ impl PoseEstimator for GeometricEstimator {
             start_gate_m: 0.1 * d,
             ..IcpParams::for_diameter(d, self.params.register_iterations)
         };
-        let mut candidates: Vec<Candidate> = ranked
-            .iter()
-            .take(self.params.refine_top)
-            .map(|(_, pose)| {
+        // The best few refined and scored, on every core too (each thread with a renderer of
+        // its own: a score renders only the pose's window).
+        let best = &ranked[..ranked.len().min(self.params.refine_top)];
+        let mut candidates: Vec<Candidate> = crate::parallel::map(
+            best,
+            self.params.threads,
+            Renderer::new,
+            |renderer, (_, pose)| {
                 let out = icp::align(model, &fine, pose, &fine_icp);
-                let s = score::score(&mut self.renderer, model, frame, Some(mask), &out.pose);
+                let s = score::score(renderer, model, frame, Some(mask), &out.pose);
                 Candidate {
                     pose: out.pose,
                     score: s.score,
                 }
-            })
-            .collect();
+            },
+        );
         candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
         self.last_tracked = candidates.first().map(|c| c.pose);
         match candidates.first() {
