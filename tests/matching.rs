@@ -55,6 +55,19 @@ fn turned(
     (out, map)
 }
 
+/// The region `(x0, y0, x1, y1)` (exclusive ends) of `rgb` on white as the reference.
+fn box_reference(rgb: &image::RgbImage, (x0, y0, x1, y1): (u32, u32, u32, u32)) -> Reference {
+    let (w, h) = rgb.dimensions();
+    let mut mask = Mask::new(w, h);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            mask.data[(y * w + x) as usize] = true;
+        }
+    }
+    let k = Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h);
+    Reference::from_frame(rgb, &mask, PoseCo::identity(), k)
+}
+
 #[test]
 fn orb_finds_the_reference_turned_and_scaled_and_not_where_it_is_absent() {
     let rgb = image::open(common::shared_data().join("lmo_can_example_sam6d/rgb.png"))
@@ -63,14 +76,7 @@ fn orb_finds_the_reference_turned_and_scaled_and_not_where_it_is_absent() {
     let (w, h) = rgb.dimensions();
     // The reference: a textured region (a box off the image centre, so turning moves it) on white.
     let (x0, y0, x1, y1) = (w / 2 - 170, h / 2 - 110, w / 2 - 30, h / 2 - 10);
-    let mut mask = Mask::new(w, h);
-    for y in y0..y1 {
-        for x in x0..x1 {
-            mask.data[(y * w + x) as usize] = true;
-        }
-    }
-    let k = Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h);
-    let reference = Reference::from_frame(&rgb, &mask, PoseCo::identity(), k);
+    let reference = box_reference(&rgb, (x0, y0, x1, y1));
     let mut m = ReferenceMatcher::new(0);
     let mut found = 0;
     let cases = [
@@ -214,19 +220,9 @@ fn a_reference_prepared_in_the_background_matches_as_one_prepared_by_the_search(
         .unwrap()
         .to_rgb8();
     let (w, h) = rgb.dimensions();
-    let k = Intrinsics::new(500.0, 500.0, w as f64 / 2.0, h as f64 / 2.0, w, h);
-    let boxed = |x0: u32, y0: u32, x1: u32, y1: u32| {
-        let mut mask = Mask::new(w, h);
-        for y in y0..y1 {
-            for x in x0..x1 {
-                mask.data[(y * w + x) as usize] = true;
-            }
-        }
-        Reference::from_frame(&rgb, &mask, PoseCo::identity(), k)
-    };
     let (a, b) = (
-        boxed(w / 2 - 170, h / 2 - 110, w / 2 - 30, h / 2 - 10),
-        boxed(w / 2 + 20, h / 2 - 60, w / 2 + 160, h / 2 + 60),
+        box_reference(&rgb, (w / 2 - 170, h / 2 - 110, w / 2 - 30, h / 2 - 10)),
+        box_reference(&rgb, (w / 2 + 20, h / 2 - 60, w / 2 + 160, h / 2 + 60)),
     );
     let (turned_img, _) = turned(&rgb, 30f64.to_radians(), 0.8);
     let frame = frame_of(turned_img);
