@@ -159,10 +159,11 @@ pub fn run(config: &Config, mut opts: RunOptions) -> Result<(), DaemonError> {
     }
     // The first is in use: the worker holds its pipeline, click, grasps and fault.
     let first = &mut recipes[0];
-    let pipeline = first.pipeline.take().expect("built above");
-    // Its part's index filled before the operator's click or the PLC's first trigger, without
-    // holding up the start (a parked recipe's is filled when it is switched to: 10-30 MB each).
-    pipeline.model().warm_in_background();
+    let mut pipeline = first.pipeline.take().expect("built above");
+    // Its part's index and its reference's features made before the operator's click or the
+    // PLC's first trigger, without holding up the start (a parked recipe's when it is
+    // switched to: its index is 10-30 MB).
+    pipeline.prepare_in_background();
     let (reference_fault, enroll_point, pick) = (
         first.reference_fault.take(),
         first.enroll_point,

@@ -45,8 +45,9 @@ impl Worker {
         let from = self.recipe;
         let parked = &mut self.recipes[from];
         parked.pipeline = Some(std::mem::replace(&mut self.pipeline, pipeline));
-        // Its part's index, if this is its first use, without holding up the next frame.
-        self.pipeline.model().warm_in_background();
+        // Its part's index and reference's features, if this is their first use, without
+        // holding up the next frame.
+        self.pipeline.prepare_in_background();
         parked.enroll_point = self.enroll_point;
         parked.pick = self.pick.take();
         parked.reference_fault = self.reference_fault.take();

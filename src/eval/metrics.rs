@@ -1,6 +1,6 @@
 //! Pose and mask metrics, as the seed paper and BOP define them (DESIGN.md section 7). The one
-//! home of ADD, ADD-S, ADD over symmetries and AUC; a mask's IoU is [`Mask::iou`](crate::imaging::Mask::iou), which the
-//! pipeline uses too.
+//! home of ADD, ADD-S, ADD over symmetries and AUC; a mask's IoU is
+//! [`Mask::iou`](crate::imaging::Mask::iou), which the pipeline uses too.
 
 use nalgebra::Point3;
 

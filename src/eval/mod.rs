@@ -416,6 +416,8 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             })?;
             let reference = ReferenceStore::new(dir).load()?;
             pipeline = pipeline.with_reference(reference);
+            // As the daemon starts with a stored reference (the index is already filled).
+            pipeline.prepare_in_background();
         }
         InitMode::Click => {}
     }

@@ -38,8 +38,9 @@ pub trait Matcher: Send {
 
     /// Starts preparing what the matcher takes from `reference` (its features) on a thread
     /// of its own, so that neither the enrollment nor the first search after it (or after a
-    /// start) waits for it; the pipeline calls it when its reference is set. A matcher
-    /// prepares on first use as well (the default does nothing until then).
+    /// start) waits for it; the pipeline calls it for an enrolled reference and for a stored
+    /// one put to use (`Pipeline::prepare_in_background`). A matcher prepares on first use as
+    /// well (the default does nothing until then).
     fn prepare_reference(&mut self, reference: &Arc<Reference>) {
         let _ = reference;
     }
@@ -122,8 +123,7 @@ impl ReferenceMatcher {
     /// Prompts from the feature match alone; empty when the part is not found.
     pub fn feature_prompts(&mut self, reference: &Reference, frame: &RgbdFrame) -> Vec<Prompt> {
         let cell = self.prepare(reference);
-        let prepared =
-            cell.get_or_init(|| Prepared::of(&reference.image, &reference.mask, &self.params));
+        let prepared = cell.get_or_init(|| Prepared::of(reference, &self.params));
         let (reference_features, centre) = (&prepared.features, prepared.centre);
         if reference_features.len() < self.params.min_inliers {
             return Vec::new();
@@ -168,10 +168,11 @@ struct Prepared {
 }
 
 impl Prepared {
-    fn of(image: &image::RgbImage, mask: &Mask, params: &orb::OrbParams) -> Prepared {
+    fn of(reference: &Reference, params: &orb::OrbParams) -> Prepared {
         Prepared {
-            features: orb::features(image, Some(mask), params),
-            centre: mask
+            features: orb::features(&reference.image, Some(&reference.mask), params),
+            centre: reference
+                .mask
                 .most_interior_point()
                 .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64)),
         }
@@ -244,7 +245,7 @@ impl Matcher for ReferenceMatcher {
             let spawned = std::thread::Builder::new()
                 .name("reference-features".into())
                 .spawn(move || {
-                    cell.get_or_init(|| Prepared::of(&reference.image, &reference.mask, &params));
+                    cell.get_or_init(|| Prepared::of(&reference, &params));
                 });
             if let Err(e) = spawned {
                 // The first search makes them.

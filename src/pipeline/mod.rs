@@ -358,9 +358,24 @@ impl Pipeline {
             .pose
             .map(|p| p.transform_point(&self.model.center).z);
         self.supervisor.memory.initial_area = Some(reference.mask.count() as f64);
-        let reference = Arc::new(reference);
-        self.matcher.prepare_reference(&reference);
-        self.reference = Some(reference);
+        self.reference = Some(Arc::new(reference));
+    }
+
+    /// Starts, on threads of their own, what the part and its reference need before they are
+    /// used: the part's nearest-point index and the matcher's features of the reference (so
+    /// that neither the first registration nor the first search waits for them). The daemon
+    /// calls it for the recipe in use, at start and on a switch (a parked recipe prepares
+    /// nothing); an enrollment prepares its new reference itself.
+    pub fn prepare_in_background(&mut self) {
+        self.model.warm_in_background();
+        self.prepare_reference();
+    }
+
+    /// The matcher's features of the reference, on a thread of their own.
+    fn prepare_reference(&mut self) {
+        if let Some(r) = &self.reference {
+            self.matcher.prepare_reference(r);
+        }
     }
 
     /// The part.
@@ -615,6 +630,7 @@ impl Pipeline {
                 .map_err(|error| RequestError::NotStored { x, y, error })?;
         }
         self.set_reference(reference);
+        self.prepare_reference();
         // The verification (in `process`) reads this evidence.
         step.evidence = Some(judged.evidence);
         self.accept(&judged.cands, judged.mask, step);
