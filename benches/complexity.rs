@@ -89,7 +89,16 @@ fn bench(c: &mut Criterion) {
         });
         let mut renderer = Renderer::new();
         group.bench_function(BenchmarkId::new("score", &label), |b| {
-            b.iter(|| score::score(&mut renderer, &model, &f1, None, &start))
+            b.iter(|| {
+                score::score(
+                    &mut renderer,
+                    &model,
+                    &f1,
+                    None,
+                    &start,
+                    score::Silhouette::Visible,
+                )
+            })
         });
         let mut pipeline = common::enrolled_pipeline(
             PoseModel::new(mesh.clone(), &SymmetrySpec::None),

@@ -2,6 +2,8 @@
 //! each rendered by hw_sim and evaluated as `superpose eval` does, must publish no wrong pose
 //! (ADD-S > 0.2 d, or a pose of nothing) and still find the part. The whole corpus is a bench.
 
+mod common;
+
 use std::path::Path;
 
 use hw_sim::gear::{GearParams, spur_gear};
@@ -146,15 +148,40 @@ fn a_fast_part_and_an_occluded_one_publish_no_wrong_pose() {
             r.adds_accuracy, r.wrong_pose_frames, r.false_pose_frames, r.refused_right_frames
         );
         assert_eq!(r.wrong_pose_frames, 0, "{name}");
-        // Measured: fast 0.933, occlusion 0.711 (frames with ≥ 10 % visible; the part is
-        // refused while the occluder covers most of it).
-        let least = if name == "fast" { 0.9 } else { 0.6 };
+        // Measured: fast 0.933, occlusion 0.711 before the tracking followed what is seen of
+        // an occluded part (its segment seeded where nothing is in front, its quality over the
+        // visible silhouette, the centroid test expecting what the occluder hides): the part
+        // was lost at half covered and refused until uncovered. Now fast 0.967, occlusion
+        // 1.000 (frames with ≥ 10 % visible).
+        let least = if name == "fast" { 0.9 } else { 0.95 };
         assert!(
             r.adds_accuracy > least,
             "{name}: ADD-S {:.3}",
             r.adds_accuracy
         );
     }
+}
+
+/// The YCB mustard bottle 2.3 m from the camera on a bad day's depth (`noise`: σ 22 mm there),
+/// the corpus's scene of seed 103. Refused in 49 of its first 60 frames ("the surface goes on
+/// beyond 56–66 % of the outline"): the table at the bottle's foot, scattered beyond the support
+/// plane's fitted band, was taken for the bottle going on, and the noise beyond the occluder
+/// tolerance made seeds of the tracking segment "in front" of the part. Both now follow the
+/// frame's declared noise. Measured: ADD-S 0.183 before, 0.367 now; 0 wrong in both.
+#[test]
+fn a_far_part_on_noisy_depth_is_tracked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = common::shared_data().join("ycb_mustard_mesh_isaac_ros/textured_simple.obj");
+    let bottle = superpose::mesh::load(&path, superpose::mesh::Units::Auto).unwrap();
+    let mut sim = Simulation::new(bottle, Scenario::Noise, 60, 103, CameraPreset::D435, None);
+    hw_sim::writer::write_dataset(&mut sim, &tmp.path().join("noise"), 103, &[]).unwrap();
+    let r = run(tmp.path(), "noise", InitMode::Click, None);
+    eprintln!(
+        "noise: ADD-S {:.3}, wrong {}, refused right {}",
+        r.adds_accuracy, r.wrong_pose_frames, r.refused_right_frames
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
 }
 
 #[test]

@@ -74,8 +74,22 @@ fn the_level_of_detail_follows_the_pixel_and_scores_as_the_full_mesh() {
     );
     let mut r = Renderer::new();
     for pose in [truth, off] {
-        let a = score::score(&mut r, &model, &frame, None, &pose);
-        let b = score::score(&mut r, &only_full, &frame, None, &pose);
+        let a = score::score(
+            &mut r,
+            &model,
+            &frame,
+            None,
+            &pose,
+            score::Silhouette::Visible,
+        );
+        let b = score::score(
+            &mut r,
+            &only_full,
+            &frame,
+            None,
+            &pose,
+            score::Silhouette::Visible,
+        );
         eprintln!("score level {:.4} full {:.4}", a.score, b.score);
         assert!((a.score - b.score).abs() < 0.02, "{a:?} vs {b:?}");
         let px = a.rendered_pixels as f64 / b.rendered_pixels as f64;

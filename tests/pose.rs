@@ -448,7 +448,14 @@ fn verification_takes_the_table_at_a_standing_part_for_its_support() {
         e.ring_on_support > e.ring / 4,
         "the table at the brick's foot is its support: {e:?}"
     );
-    let score = superpose::pose::score::score(&mut renderer, &model, &frame, Some(&mask), &truth);
+    let score = superpose::pose::score::score(
+        &mut renderer,
+        &model,
+        &frame,
+        Some(&mask),
+        &truth,
+        superpose::pose::score::Silhouette::Whole,
+    );
     assert_eq!(
         Thresholds::REGISTER.check(&e, true, score.score),
         Ok(()),
@@ -561,4 +568,69 @@ fn eval_draws_every_frame_and_plots_the_run() {
         errors.len() == 1 && errors[0].contains("--overlay"),
         "{err}"
     );
+}
+
+/// A tracked part half behind an occluder: its quality is that of what is seen of it. The
+/// 20-tooth gear's left half is covered by something 5 cm in front, and the mask is the right
+/// half (what a tracking segment follows). Over the whole silhouette the IoU halves the score,
+/// which the supervisor reads as a loss (quality 0.35) at a third visible; over the visible
+/// silhouette the score stays the unoccluded one. A pose sunk behind the part sees only
+/// surfaces in front of it and still scores nothing.
+#[test]
+fn an_occluded_parts_quality_is_that_of_what_is_seen_of_it() {
+    use superpose::pose::score::{Silhouette, score};
+    let (model, mut frame, mask, truth) = gear_frame(20, 7);
+    let mut renderer = superpose::render::Renderer::new();
+    let clear = score(
+        &mut renderer,
+        &model,
+        &frame,
+        Some(&mask),
+        &truth,
+        Silhouette::Visible,
+    );
+    let [x0, y0, w, h] = mask.bbox().unwrap();
+    let mut seen = mask.clone();
+    for y in y0.saturating_sub(5)..y0 + h + 5 {
+        for x in x0.saturating_sub(5)..x0 + w / 2 {
+            if let Some(z) = frame.depth.get(x, y) {
+                frame.depth.data[(y * frame.depth.width + x) as usize] = z - 0.05;
+            }
+            seen.data[(y * mask.width + x) as usize] = false;
+        }
+    }
+    let whole = score(
+        &mut renderer,
+        &model,
+        &frame,
+        Some(&seen),
+        &truth,
+        Silhouette::Whole,
+    );
+    let visible = score(
+        &mut renderer,
+        &model,
+        &frame,
+        Some(&seen),
+        &truth,
+        Silhouette::Visible,
+    );
+    println!("clear {clear:?}\nwhole {whole:?}\nvisible {visible:?}");
+    assert!(clear.score > 0.8, "{clear:?}");
+    assert!(whole.iou < 0.6, "{whole:?}");
+    assert!((visible.score - clear.score).abs() < 0.05, "{visible:?}");
+    assert_eq!(visible.depth_agreement, whole.depth_agreement);
+    let sunk = superpose::geometry::PoseCo::from_parts(
+        truth.rotation(),
+        truth.translation() + nalgebra::Vector3::new(0.0, 0.0, 0.5 * model.diameter_m),
+    );
+    let s = score(
+        &mut renderer,
+        &model,
+        &frame,
+        Some(&seen),
+        &sunk,
+        Silhouette::Visible,
+    );
+    assert!(s.score < 0.1, "sunk {s:?}");
 }

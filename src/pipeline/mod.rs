@@ -525,16 +525,25 @@ impl Pipeline {
     /// Pixels where the model at `pose` is visible in `frame`: its rendered silhouette minus
     /// the pixels where the observed depth lies clearly in front (an occluder).
     fn pose_mask(&mut self, frame: &RgbdFrame, pose: &PoseCo) -> Mask {
-        let tol = (0.1 * self.model.diameter_m).max(0.003) as f32;
         let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
-        let depth = &frame.depth.data;
-        self.with_window(frame, pose, |win, _| {
-            win.silhouette(w, h, |i, zr| {
-                let z = depth[i];
-                !(z > 0.0 && z < zr - tol)
-            })
+        self.with_window(frame, pose, |win, model| {
+            visible_silhouette(win, model, frame)
         })
         .unwrap_or_else(|| Mask::new(w, h))
+    }
+
+    /// How far what lies in front of the part at `pose` moves the centroid of its silhouette
+    /// in `frame`, pixels: the centroid of the visible silhouette less the whole one's (zero
+    /// when nothing is in front, or nothing of the part is visible).
+    fn occlusion_shift(&mut self, frame: &RgbdFrame, pose: &PoseCo) -> (f64, f64) {
+        let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
+        self.with_window(frame, pose, |win, model| {
+            let whole = win.centroid(w, h, |_, _| true)?;
+            let seen = win.centroid(w, h, visible_at(model, frame, 0.0))?;
+            Some((seen.0 - whole.0, seen.1 - whole.1))
+        })
+        .flatten()
+        .unwrap_or((0.0, 0.0))
     }
 
     /// `f` of the part rendered at `pose` in `frame` (the verification's window, rendered
@@ -676,4 +685,29 @@ impl Pipeline {
         // The motion history stays: a registration in this same frame continues the track
         // (fast parts), and `accept` drops it after a gap.
     }
+}
+
+/// Whether the part rendered at depth `zr` in the frame pixel `i` is visible there: nothing
+/// measured clearly in front of it (an occluder: more than a tenth of the part's diameter, at
+/// least 3 mm and 3 σ of the frame's declared depth noise, nearer; and `slack_m` more, for a
+/// pose that may be that far off).
+fn visible_at<'a>(
+    model: &PoseModel,
+    frame: &'a RgbdFrame,
+    slack_m: f64,
+) -> impl Fn(usize, f32) -> bool + 'a {
+    let least = (0.1 * model.diameter_m).max(0.003) as f32;
+    let three_sigma_per_m2 = 3.0 * frame.depth_sigma_per_m2.max(0.0);
+    let depth = &frame.depth.data;
+    move |i, zr| {
+        let tol = least.max(three_sigma_per_m2 * zr * zr) + slack_m as f32;
+        let z = depth[i];
+        !(z > 0.0 && z < zr - tol)
+    }
+}
+
+/// The pixels of `win` (the part rendered in `frame`) where it is visible ([`visible_at`]).
+fn visible_silhouette(win: &Window, model: &PoseModel, frame: &RgbdFrame) -> Mask {
+    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
+    win.silhouette(w, h, visible_at(model, frame, 0.0))
 }

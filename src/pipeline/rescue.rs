@@ -1,8 +1,8 @@
 //! The quality-drop rescue: a tracked pose whose quality falls below `quality_drop` of the
 //! track's usual quality may be sliding into a wrong fit (a tilt, a hub on the wrong side)
 //! that still scores above the loss threshold; registrations from the tracking mask and from a
-//! fresh segmentation compete with it, under the guards that keep an occluder's pixels from
-//! winning.
+//! fresh segmentation compete with it, each verified as a registration first, under the guards
+//! that keep an occluder's pixels from winning.
 
 use std::time::Instant;
 
@@ -11,6 +11,7 @@ use super::{FRESH_MARGIN, FRESH_TURN, Pipeline, Step, add};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
+use crate::pose::verify::Evidence;
 use crate::pose::{Candidate, Tracked};
 use crate::segment::Prompt;
 
@@ -19,7 +20,7 @@ const SAME_MASK_IOU: f64 = 0.9;
 
 /// Which of the rescue's guards a registration is judged by.
 #[derive(Clone, Copy)]
-enum Judged {
+enum Guards {
     /// The tracking mask's: its centre stays near the track (and, when the fresh segmentation
     /// agreed with that mask, the fresh mask's guards may pass it instead).
     Tracking { also_fresh: bool },
@@ -65,7 +66,7 @@ impl Pipeline {
         // too, as a search would segment it.
         let usual = self.usual_quality.unwrap_or(tracked.quality);
         if tracked.quality < self.supervisor.settings.quality_drop * usual {
-            let mut best: Option<(Vec<Candidate>, Mask)> = None;
+            let mut best: Option<(Vec<Candidate>, Mask, Evidence)> = None;
             let fresh = if self.oracle {
                 None
             } else {
@@ -79,13 +80,20 @@ impl Pipeline {
                 Some(f) if f.iou(mask) >= SAME_MASK_IOU => (None, true),
                 f => (f, false),
             };
-            let tries = std::iter::once((mask.clone(), Judged::Tracking { also_fresh: both }))
-                .chain(fresh.map(|f| (f, Judged::Fresh)));
-            for (m, judged) in tries {
-                let t0 = Instant::now();
-                let result = self.estimator.register(frame, &m, &self.model);
-                add(&mut step.timings.register, t0);
-                let Ok(cands) = result else { continue };
+            let tries = std::iter::once((mask.clone(), Guards::Tracking { also_fresh: both }))
+                .chain(fresh.map(|f| (f, Guards::Fresh)));
+            for (m, guards) in tries {
+                // Verified as any registration before it competes: one that would be refused
+                // (a part half behind an occluder registers well but is not a registration's
+                // to publish) leaves the track to its own, looser verification instead of
+                // ending it.
+                let Ok(judged) = self.register_judged(frame, m, step) else {
+                    continue;
+                };
+                if judged.verdict.is_err() {
+                    continue;
+                }
+                let (cands, m, evidence) = (judged.cands, judged.mask, judged.evidence);
                 // A registration whose centre is off its own mask (Lorentzian test) explains
                 // something else (an occluder taken into the mask).
                 let off = centroid_check(
@@ -94,8 +102,8 @@ impl Pipeline {
                     &self.model.center,
                     &frame.intrinsics,
                     d,
-                    self.supervisor.settings.tau,
-                    self.supervisor.settings.sigma_m,
+                    &self.supervisor.settings,
+                    (0.0, 0.0),
                 );
                 if off.is_some_and(|c| c.lost()) {
                     continue;
@@ -117,24 +125,26 @@ impl Pipeline {
                     (r.inverse() * c.rotation()).angle() <= FRESH_TURN
                         && cands[0].score >= tracked.quality + FRESH_MARGIN
                 };
-                let passes = match judged {
-                    Judged::Tracking { also_fresh } => as_tracking || (also_fresh && as_fresh()),
-                    Judged::Fresh => as_fresh(),
+                let passes = match guards {
+                    Guards::Tracking { also_fresh } => as_tracking || (also_fresh && as_fresh()),
+                    Guards::Fresh => as_fresh(),
                 };
                 if !passes {
                     continue;
                 }
                 if cands[0].score > best.as_ref().map_or(tracked.quality, |b| b.0[0].score) {
-                    best = Some((cands, m));
+                    best = Some((cands, m, evidence));
                 }
             }
-            if let Some((cands, m)) = best {
+            if let Some((cands, m, evidence)) = best {
                 tracing::debug!(
                     "frame {}: quality {:.2} against the usual {usual:.2}: re-registered ({:.2})",
                     frame.seq,
                     tracked.quality,
                     cands[0].score
                 );
+                // The verification (in `process`) reads this evidence.
+                step.evidence = Some(evidence);
                 self.accept(&cands, m, step);
                 return true;
             }

@@ -236,26 +236,32 @@ impl CentroidCheck {
     }
 }
 
-/// The centroid test for `pose` (whose part centre, model frame, is `center`) against `mask`.
-/// `None` when the mask is empty or the centre is behind the camera.
+/// The centroid test for `pose` (whose part centre, model frame, is `center`) against `mask`,
+/// with `settings`' τ and σ. The mask's centroid is expected `shift_px` off the projected
+/// centre: where something in front hides part of the silhouette, what it hides moves the
+/// centroid of what is seen ([`Pipeline`](super::Pipeline) passes that shift while tracking;
+/// (0, 0) is the paper's test). `None` when the mask is empty or the centre is behind the
+/// camera.
 pub fn centroid_check(
     mask: &Mask,
     pose: &PoseCo,
     center: &nalgebra::Point3<f64>,
     k: &Intrinsics,
     diameter_m: f64,
-    tau: f64,
-    sigma_m: f64,
+    settings: &Settings,
+    shift_px: (f64, f64),
 ) -> Option<CentroidCheck> {
     let (mx, my) = centroid(mask)?;
     let c = pose.transform_point(center);
     let uv = k.project(&c)?;
-    let px = ((uv.x - mx).powi(2) + (uv.y - my).powi(2)).sqrt();
+    let (ex, ey) = (uv.x + shift_px.0, uv.y + shift_px.1);
+    let px = ((ex - mx).powi(2) + (ey - my).powi(2)).sqrt();
     let offset_m = px * c.z / (0.5 * (k.fx + k.fy));
+    let sigma_m = settings.sigma_m;
     Some(CentroidCheck {
         offset_m,
         distance: lorentzian(offset_m, sigma_m),
-        threshold: lorentzian(tau * diameter_m, sigma_m),
+        threshold: lorentzian(settings.tau * diameter_m, sigma_m),
     })
 }
 
@@ -325,12 +331,20 @@ mod tests {
             }
         }
         let pose = PoseCo::from_parts(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, 0.5));
-        let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.05, 0.2, 0.01).unwrap();
+        // τ 0.2, σ 10 mm.
+        let s = Settings::default();
+        let check = |d: f64, shift: (f64, f64)| {
+            centroid_check(&mask, &pose, &Point3::origin(), &k, d, &s, shift).unwrap()
+        };
+        let c = check(0.05, (0.0, 0.0));
         // 10 px at 0.5 m with f = 500 px: 10 mm; τ·d = 10 mm: right at the threshold.
         assert!((c.offset_m - 0.01).abs() < 1e-9, "{}", c.offset_m);
-        let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.04, 0.2, 0.01).unwrap();
-        assert!(c.lost());
-        let c = centroid_check(&mask, &pose, &Point3::origin(), &k, 0.06, 0.2, 0.01).unwrap();
+        assert!(check(0.04, (0.0, 0.0)).lost());
+        assert!(!check(0.06, (0.0, 0.0)).lost());
+        // An occluder that hides the left of the silhouette moves the expected centroid
+        // right: 8 px of it, and the mask lies 2 px (2 mm) off.
+        let c = check(0.04, (8.0, 0.0));
+        assert!((c.offset_m - 0.002).abs() < 1e-9, "{}", c.offset_m);
         assert!(!c.lost());
     }
 

@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use super::supervisor::centroid_check;
-use super::{Event, LossReason, Phase, Pipeline, Step, Verdict, add};
+use super::{Event, LossReason, Phase, Pipeline, Step, Verdict, add, visible_at};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -59,14 +59,17 @@ impl Pipeline {
         let z = tracked.pose.transform_point(&self.model.center).z;
         let scale = self.reference_depth.map_or(1.0, |z0| (z / z0).powi(2))
             * (decimation * decimation) as f64;
+        // Where an occluder hides part of the silhouette, the mask (what is seen of the
+        // part) has its centroid off the pose's centre by as much as the hidden part moves it.
+        let shift = self.occlusion_shift(frame, &tracked.pose);
         let centroid = centroid_check(
             &mask,
             &tracked.pose,
             &self.model.center,
             &frame.intrinsics,
             d,
-            self.supervisor.settings.tau,
-            self.supervisor.settings.sigma_m,
+            &self.supervisor.settings,
+            shift,
         );
         let verdict =
             self.supervisor
@@ -124,11 +127,23 @@ impl Pipeline {
         } else {
             let t0 = Instant::now();
             let k = &frame.intrinsics;
+            // The predicted pose's silhouette where nothing is in front of it: seeded on an
+            // occluder's pixels, the segment would grow over the occluder. The prediction is
+            // uncertain by about as far as it moved the part from the last pose (a fast part's
+            // surface lies nearer than the predicted one where the prediction lags), so what
+            // is in front must be that much farther in front.
+            let c = &self.model.center;
+            let moved = self.last_published.map_or(0.0, |last| {
+                (predicted.transform_point(c) - last.transform_point(c)).norm()
+            });
             let projected =
                 render_window(&mut self.renderer, &self.model, k, predicted, WINDOW_RATIO)
                     .map_or_else(
                         || Mask::new(k.width, k.height),
-                        |w| w.silhouette(k.width, k.height, |_, _| true),
+                        |w| {
+                            let visible = visible_at(&self.model, frame, moved);
+                            w.silhouette(k.width, k.height, visible)
+                        },
                     );
             let m = self
                 .prev_mask

@@ -21,6 +21,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use ort::session::Session;
 use ort::value::{TensorElementType as T, TensorRef};
 
+use super::score::Silhouette;
 use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, observe, score};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
@@ -419,8 +420,15 @@ impl PoseEstimator for FoundationPoseEstimator {
             .take(3)
             .map(|&i| Candidate {
                 pose: refined[i],
-                score: score::score(&mut self.renderer, model, frame, Some(mask), &refined[i])
-                    .score,
+                score: score::score(
+                    &mut self.renderer,
+                    model,
+                    frame,
+                    Some(mask),
+                    &refined[i],
+                    Silhouette::Whole,
+                )
+                .score,
             })
             .collect();
         // The scorer's order decides; the confidence is the render-and-compare score.
@@ -450,7 +458,14 @@ impl PoseEstimator for FoundationPoseEstimator {
                 tracing::warn!("foundationpose: {e}");
                 NoPose::ModelFailed(e.to_string())
             })?[0];
-        let s = score::score(&mut self.renderer, model, frame, mask, &pose);
+        let s = score::score(
+            &mut self.renderer,
+            model,
+            frame,
+            mask,
+            &pose,
+            Silhouette::Visible,
+        );
         Ok(Tracked {
             pose,
             quality: s.score,

@@ -15,6 +15,7 @@ use nalgebra::{Point3, UnitQuaternion};
 
 use super::icp::{self, IcpParams};
 use super::observe::{self, Observation};
+use super::score::Silhouette;
 use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, score};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
@@ -183,7 +184,14 @@ impl PoseEstimator for GeometricEstimator {
             Renderer::new,
             |renderer, (_, pose)| {
                 let out = icp::align(model, &fine, pose, &fine_icp);
-                let s = score::score(renderer, model, frame, Some(mask), &out.pose);
+                let s = score::score(
+                    renderer,
+                    model,
+                    frame,
+                    Some(mask),
+                    &out.pose,
+                    Silhouette::Whole,
+                );
                 Candidate {
                     pose: out.pose,
                     score: s.score,
@@ -242,7 +250,14 @@ impl PoseEstimator for GeometricEstimator {
             ..IcpParams::for_diameter(d, self.params.track_iterations)
         };
         let out = icp::align(model, &fine, &init, &params);
-        let s = score::score(&mut self.renderer, model, frame, mask, &out.pose);
+        let s = score::score(
+            &mut self.renderer,
+            model,
+            frame,
+            mask,
+            &out.pose,
+            Silhouette::Visible,
+        );
         self.last_tracked = Some(out.pose);
         Ok(Tracked {
             pose: out.pose,

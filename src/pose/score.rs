@@ -7,7 +7,9 @@
 //! sees through to something farther: free space), and is ignored when the measurement lies
 //! in front (an occluder). `depth_agreement = support / (support + violations)`.
 //! With a mask, the silhouette IoU of the rendered part and the mask also counts:
-//! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. A score is 0 when
+//! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. The IoU is over the
+//! whole rendered silhouette for a registration, over its pixels with nothing measured in
+//! front for tracking ([`Silhouette`]). A score is 0 when
 //! fewer than 20 pixels give evidence. Correct poses score about 0.8–1 on clean data; a pose
 //! off by a tenth of the diameter drops below 0.5.
 
@@ -92,23 +94,50 @@ impl Window {
         }
     }
 
+    /// The part's pixels inside a `width × height` frame, as (x, y, frame pixel index,
+    /// rendered depth).
+    fn pixels(&self, width: u32, height: u32) -> impl Iterator<Item = (i64, i64, usize, f32)> {
+        let (x_lo, y_lo) = (self.x0.max(0), self.y0.max(0));
+        let x_hi = (self.x0 + self.side).min(width as i64);
+        let y_hi = (self.y0 + self.side).min(height as i64);
+        (y_lo..y_hi)
+            .flat_map(move |y| (x_lo..x_hi).map(move |x| (x, y)))
+            .filter_map(move |(x, y)| {
+                let z = self.depth_at(x, y);
+                (z > 0.0).then(|| (x, y, (y * width as i64 + x) as usize, z))
+            })
+    }
+
     /// The part's silhouette as a frame-sized mask (`width × height`), without the pixels
     /// where `keep` says no (given the frame pixel index and the rendered depth).
     pub fn silhouette(&self, width: u32, height: u32, keep: impl Fn(usize, f32) -> bool) -> Mask {
         let mut m = Mask::new(width, height);
-        let (x_lo, y_lo) = (self.x0.max(0), self.y0.max(0));
-        let x_hi = (self.x0 + self.side).min(width as i64);
-        let y_hi = (self.y0 + self.side).min(height as i64);
-        for y in y_lo..y_hi {
-            for x in x_lo..x_hi {
-                let z = self.depth_at(x, y);
-                let i = (y * width as i64 + x) as usize;
-                if z > 0.0 && keep(i, z) {
-                    m.data[i] = true;
-                }
+        for (_, _, i, z) in self.pixels(width, height) {
+            if keep(i, z) {
+                m.data[i] = true;
             }
         }
         m
+    }
+
+    /// The centroid (frame pixels) of the silhouette [`Window::silhouette`] gives, without
+    /// making it; `None` when it is empty.
+    pub fn centroid(
+        &self,
+        width: u32,
+        height: u32,
+        keep: impl Fn(usize, f32) -> bool,
+    ) -> Option<(f64, f64)> {
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+        for (x, y, _, _) in self
+            .pixels(width, height)
+            .filter(|&(_, _, i, z)| keep(i, z))
+        {
+            sx += x as f64;
+            sy += y as f64;
+            n += 1;
+        }
+        (n > 0).then(|| (sx / n as f64, sy / n as f64))
     }
 }
 
@@ -155,13 +184,26 @@ pub fn render_window(
     })
 }
 
-/// Scores `pose` against `frame` (and `mask`, when there is one).
+/// What a score's silhouette IoU is taken over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Silhouette {
+    /// The whole rendered silhouette: a registration must see its part, so what lies hidden
+    /// behind something in front counts against it.
+    Whole,
+    /// The rendered pixels without a measurement clearly in front of them: a tracked part
+    /// passing behind an occluder keeps the quality of what is seen of it (the mask, which
+    /// follows the visible part, is compared with the visible silhouette).
+    Visible,
+}
+
+/// Scores `pose` against `frame` (and `mask`, when there is one), the IoU over `silhouette`.
 pub fn score(
     renderer: &mut Renderer,
     model: &PoseModel,
     frame: &RgbdFrame,
     mask: Option<&Mask>,
     pose: &PoseCo,
+    silhouette: Silhouette,
 ) -> Score {
     let k = &frame.intrinsics;
     let Some(w) = render_window(renderer, model, k, pose, WINDOW_RATIO) else {
@@ -171,6 +213,8 @@ pub fn score(
     let out = w.depth;
     let tol = DepthTolerance::new(model.diameter_m, frame);
     let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
+    // Rendered pixels left out of the IoU (hidden, for `Silhouette::Visible`).
+    let mut hidden = 0usize;
     for j in 0..side {
         for i in 0..side {
             let zr = out[(j * side + i) as usize];
@@ -179,10 +223,16 @@ pub fn score(
                 continue;
             }
             rendered += 1;
+            let measured = frame.depth.get(x as u32, y as u32);
+            if silhouette == Silhouette::Visible && measured.is_some_and(|zo| zo < zr - tol.at(zr))
+            {
+                hidden += 1;
+                continue;
+            }
             if mask.is_some_and(|m| m.get(x as u32, y as u32)) {
                 inter += 1;
             }
-            if let Some(zo) = frame.depth.get(x as u32, y as u32) {
+            if let Some(zo) = measured {
                 if (zo - zr).abs() <= tol.at(zr) {
                     support += 1;
                 } else if zo > zr {
@@ -200,7 +250,7 @@ pub fn score(
     let depth_agreement = support as f64 / (support + violate) as f64;
     let iou = match mask {
         Some(m) => {
-            let union = rendered + m.count() - inter;
+            let union = rendered - hidden + m.count() - inter;
             inter as f64 / union.max(1) as f64
         }
         None => 1.0,

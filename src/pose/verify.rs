@@ -36,6 +36,10 @@ const DEEP_SHARE: usize = 20;
 /// gives up (an 80-tooth gear in `noise` lost 40–75 points of ADD-S with a 2.4 mm floor).
 const TABLE_BAND_M: f32 = 0.001;
 
+/// How many σ of the frame's declared depth noise a measurement may lie off the support plane
+/// and still be on it (the plane's own band is 2.5 robust σ of the points near it).
+const NOISE_BAND_SIGMAS: f32 = 2.5;
+
 /// The least colour difference across the outline for a colour edge: the sum of the three
 /// channels' differences between the mean colours of two pixels on either side (8-bit).
 const EDGE_CONTRAST: i32 = 36;
@@ -338,10 +342,13 @@ pub fn evidence_in(
         standing_on(frame, w, SPILL_TOLERANCE * tol.part())
     };
     e.standing = support.is_some();
+    // A measured pixel lies on the plane within the plane's band or within its own noise (far,
+    // noisy depth scatters the table at a standing part's foot beyond the fit's band).
+    let noise_band = |z: f32| NOISE_BAND_SIGMAS * frame.depth_sigma_per_m2.max(0.0) * z * z;
     for (x, y, zo, ring, seamless) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();
         match support {
-            Some((plane, band)) if plane.distance(&q).abs() <= band => {
+            Some((plane, band)) if plane.distance(&q).abs() <= band.max(noise_band(zo)) => {
                 e.ring_on_support += usize::from(ring)
             }
             _ => {
