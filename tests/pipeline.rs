@@ -238,3 +238,59 @@ fn a_part_moved_while_tracked_is_never_published_where_it_was() {
         "the move is noticed (a re-registration or a loss): {verdicts:?}"
     );
 }
+
+/// A part lost a moment ago is most likely one that moved faster than the track: for
+/// `search_burst` after the loss every frame is searched, then the duty cycle rations the
+/// search. On a fast scene, the rationed search left 3 frames of 4 unsearched right after
+/// each loss (on the corpus's fast scenes: 68–77 % ADD-S for the 21–41 mm gears, 83–88 % with
+/// the burst).
+#[test]
+fn a_part_just_lost_is_searched_in_every_frame_then_at_the_duty_cycle() {
+    let (part, params) = gear();
+    let burst = Duration::from_millis(200);
+    // Frames lost and not searched: within the burst after a loss, and later.
+    let unsearched = |search_burst: Duration| {
+        let mut sim = Simulation::new(
+            part.clone(),
+            Scenario::Fast,
+            60,
+            102,
+            CameraPreset::D435,
+            Some(params),
+        );
+        let settings = Settings {
+            search_burst,
+            ..Settings::default()
+        };
+        let mut p = pipeline(&part, settings);
+        let (mut early, mut late, mut lost_at) = (0, 0, None);
+        for (frame, step) in run(&mut sim, &mut p, &part) {
+            if step.lost {
+                // (A pose refused by the verification is lost after the frame's search.)
+                lost_at = Some(frame.stamp);
+                continue;
+            }
+            if step.pose.is_some() {
+                lost_at = None;
+            }
+            let Some(t) = lost_at.filter(|_| step.pose.is_none()) else {
+                continue;
+            };
+            if step.timings.matching.is_none() {
+                if frame.stamp - t < burst {
+                    early += 1;
+                } else {
+                    late += 1;
+                }
+            }
+        }
+        (early, late)
+    };
+    let rationed = unsearched(Duration::ZERO);
+    let bursting = unsearched(burst);
+    eprintln!(
+        "unsearched (within {burst:?} of a loss, later): rationed {rationed:?}, with the burst {bursting:?}"
+    );
+    assert!(rationed.0 > 0, "{rationed:?}");
+    assert_eq!(bursting.0, 0, "{bursting:?}");
+}

@@ -197,6 +197,13 @@ fn supervisor(ck: &Checker, p: &RawPipeline) -> Result<Settings, ConfigError> {
             0.01,
             1.0,
         )?,
+        search_burst: Duration::from_secs_f64(ck.in_range(
+            S,
+            "search_burst_s",
+            p.search_burst_s.unwrap_or(d.search_burst.as_secs_f64()),
+            0.0,
+            3600.0,
+        )?),
         loss_quality: ck.in_range(
             S,
             "loss_quality",

@@ -269,6 +269,8 @@ pub struct RawPipeline {
     pub memory_s: Option<f64>,
     /// Fraction of frames spent searching while lost (0..1].
     pub search_duty: Option<f64>,
+    /// How long after a loss every frame is searched (then `search_duty`), seconds.
+    pub search_burst_s: Option<f64>,
     /// Tracking quality below which the part counts as lost (0..1).
     pub loss_quality: Option<f64>,
     /// Least confidence of a registered pose for it to be published (0..1).

@@ -8,10 +8,11 @@
 //! iterations). Every tracked frame passes three tests ([`supervisor`]): the tracking quality,
 //! the Lorentzian centroid distance between the mask and the pose (over the threshold: the part
 //! is re-registered with the current mask at once), and the area memory. A failed test makes the
-//! part lost: no pose is published, and the search runs from that very frame on, at the duty
-//! cycle `search_duty` (registration attempts per frame), so a part that comes back is found
-//! within a few frames however long it was away. After `memory_s` lost (or when the area memory
-//! fires) the state is "lost, memory re-search" and the search uses the stored reference.
+//! part lost: no pose is published, and the search runs from that very frame on, in every
+//! frame for `search_burst`, then at the duty cycle `search_duty` (registration attempts per
+//! frame), so a part that comes back is found within a few frames however long it was away.
+//! After `memory_s` lost (or when the area memory fires) the state is "lost, memory re-search"
+//! and the search uses the stored reference.
 //!
 //! Published poses are canonical among the part's symmetric equivalents and temporally
 //! consistent: the equivalent closest to the last published rotation (at first registration,
@@ -467,7 +468,7 @@ impl Pipeline {
             }
             // (Built only when the search will look: a rationed one may skip this frame.)
             view = self
-                .search_runs()
+                .search_runs(frame.stamp)
                 .then(|| self.search_view(frame))
                 .flatten();
             let work = view.as_ref().map_or(frame, |v| &v.frame);

@@ -1,8 +1,9 @@
 //! The search: the stored reference matched against the frame gives prompts, each is
 //! segmented and registered (the oracle's ground-truth mask instead, with `--init gt-mask`);
-//! while lost it runs on a duty cycle (`search_duty`) from the first lost frame.
+//! while lost it runs on a duty cycle (`search_duty`) once the first `search_burst` after the
+//! loss is over.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use super::{Phase, Pipeline, SearchCandidate, Step, add};
 use crate::frame::RgbdFrame;
@@ -32,9 +33,14 @@ impl Pipeline {
     /// The credit at which a rationed search makes an attempt (a whole one, up to rounding).
     const WHOLE_ATTEMPT: f64 = 1.0 - 1e-9;
 
-    /// Whether the search is rationed in this phase (while lost, `search_duty`).
-    fn rationed(&self) -> bool {
+    /// Whether the search is rationed at `now` (while lost, `search_duty`, once the first
+    /// `search_burst` after the loss is over: a part lost a moment ago is most likely a part
+    /// that moved faster than the track, and still near).
+    fn rationed(&self, now: Duration) -> bool {
         matches!(self.phase, Phase::LostShort | Phase::LostMemory)
+            && self.lost_since.is_none_or(|since| {
+                now.saturating_sub(since) >= self.supervisor.settings.search_burst
+            })
     }
 
     /// The rationed search's credit once this frame's share is added.
@@ -44,13 +50,13 @@ impl Pipeline {
 
     /// Whether a search in this frame would look for the part (not rationed, or its credit
     /// reaches a whole attempt).
-    pub(super) fn search_runs(&self) -> bool {
-        !self.rationed() || self.credit_now() >= Self::WHOLE_ATTEMPT
+    pub(super) fn search_runs(&self, now: Duration) -> bool {
+        !self.rationed(now) || self.credit_now() >= Self::WHOLE_ATTEMPT
     }
 
     /// Looks for the part and registers it; the pose, when one is found, is in `step`.
     pub(super) fn search(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
-        let rationed = self.rationed();
+        let rationed = self.rationed(frame.stamp);
         if rationed {
             self.search_credit = self.credit_now();
             if self.search_credit < Self::WHOLE_ATTEMPT {

@@ -33,6 +33,8 @@ pub struct Settings {
     pub memory: Duration,
     /// Registration attempts per frame while lost (0..1].
     pub search_duty: f64,
+    /// How long after a loss every frame is searched before the duty cycle rations it.
+    pub search_burst: Duration,
     /// Tracking quality below which the part counts as lost.
     pub loss_quality: f64,
     /// Least colour agreement with the reference for a searched mask to be registered.
@@ -61,6 +63,7 @@ impl Default for Settings {
             alpha: 0.6,
             memory: Duration::from_secs(10),
             search_duty: 0.25,
+            search_burst: Duration::from_millis(200),
             loss_quality: 0.35,
             min_colour_agreement: 0.5,
             max_candidates: 3,
