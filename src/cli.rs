@@ -367,6 +367,14 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 "symmetry    {} (what `symmetry = \"auto\"` would use)",
                 superpose::mesh::symmetry::detect(&m).description
             );
+            let model = superpose::pose::PoseModel::new(
+                std::sync::Arc::new(m.clone()),
+                &superpose::mesh::symmetry::SymmetrySpec::None,
+            );
+            println!(
+                "silhouette  at least {:.0} % of the diameter's disc (42 views; the search's least blob)",
+                100.0 * model.least_area_fraction
+            );
             println!(
                 "appearance  normals: {}, vertex colours: {}, texture: {}",
                 m.normals.is_some(),

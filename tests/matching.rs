@@ -241,3 +241,61 @@ fn a_reference_prepared_in_the_background_matches_as_one_prepared_by_the_search(
         assert_eq!(at(&e), at(&l));
     }
 }
+
+/// The 12 mm IndustReal peg, 51 mm long, tumbling at 1.3 m/s (the corpus's `fast`, seed 702),
+/// frame 37: seen nearly end-on it covers 12 % of its diameter's disc, under the 15 % a depth
+/// blob needed, and the lost part was not searched for in six frames running. Its least
+/// silhouette over 42 views is 5–6 % of the disc (a thick gear's 40 %): fitted to the part,
+/// the blob matcher prompts on it.
+#[test]
+fn the_depth_blobs_take_a_part_as_small_as_its_least_silhouette() {
+    use hw_sim::scenario::Scenario;
+    use hw_sim::scene::{CameraPreset, Simulation};
+    use superpose::matching::BlobMatcher;
+    use superpose::mesh::symmetry::SymmetrySpec;
+    use superpose::pose::PoseModel;
+    let data = common::shared_data();
+    let load =
+        |f: &str| superpose::mesh::load(&data.join(f), superpose::mesh::Units::Auto).unwrap();
+    let peg = load("pegs_industreal_isaacgymenvs/industreal_round_peg_12mm.obj");
+    let gear = load("gear_industreal_isaacgymenvs/industreal_gear_small.obj");
+    let least = |m: &superpose::mesh::Mesh| {
+        PoseModel::new(std::sync::Arc::new(m.clone()), &SymmetrySpec::None).least_area_fraction
+    };
+    let (peg_least, gear_least) = (least(&peg), least(&gear));
+    println!("least silhouette: peg {peg_least:.3}, gear {gear_least:.3}");
+    assert!((0.04..0.08).contains(&peg_least), "{peg_least}");
+    assert!(gear_least > 0.3, "{gear_least}");
+    let mut sim = Simulation::new(
+        peg.clone(),
+        Scenario::Fast,
+        120,
+        702,
+        CameraPreset::D435,
+        None,
+    );
+    let f = sim.frame(37);
+    let mask = &f
+        .instances
+        .iter()
+        .find(|i| i.obj_id == 1)
+        .unwrap()
+        .mask_visib;
+    let frame = f.rgbd();
+    let d = peg.diameter();
+    let on_part = |prompts: &[superpose::segment::Prompt]| {
+        prompts
+            .iter()
+            .any(|p| mask.get(p.positive[0].0 as u32, p.positive[0].1 as u32))
+    };
+    let mut blobs = BlobMatcher::new(3);
+    assert!(
+        !on_part(&blobs.locate(None, &frame, d, None)),
+        "a blob at 15 %"
+    );
+    blobs.fit_part(peg_least);
+    assert!(
+        on_part(&blobs.locate(None, &frame, d, None)),
+        "no blob on the peg"
+    );
+}

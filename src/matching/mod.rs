@@ -5,9 +5,9 @@
 //! The classical matcher is [`ReferenceMatcher`]: first [`orb`] (FAST + rotated BRIEF over a
 //! pyramid, ratio test, RANSAC similarity) between the stored reference and the frame, whose
 //! mapped reference centre is the first prompt; then [`BlobMatcher`]: blobs of valid depth off
-//! the support plane whose area fits the part at their depth, nearest the last known position
-//! first, prompted at their most interior point — what finds a part with too little texture
-//! for features. The pipeline segments each prompt, refuses masks whose colour does not agree
+//! the support plane whose area fits the part at their depth (down to its least silhouette,
+//! [`Matcher::fit_part`]), nearest the last known position first, prompted at their most
+//! interior point — what finds a part with too little texture for features. The pipeline segments each prompt, refuses masks whose colour does not agree
 //! with the reference ([`colour_agreement`]), and registers the first that explains the
 //! observation. [`lightglue`] (ONNX) implements the same trait.
 
@@ -45,6 +45,14 @@ pub trait Matcher: Send {
         let _ = reference;
     }
 
+    /// The part's least silhouette, as a share of its diameter's disc
+    /// ([`PoseModel::least_area_fraction`](crate::pose::PoseModel::least_area_fraction)): how
+    /// small a depth blob may be and still be the part (a peg seen end-on). Until told, a blob
+    /// covers at least [`LEAST_BLOB`] of the disc.
+    fn fit_part(&mut self, least_area_fraction: f64) {
+        let _ = least_area_fraction;
+    }
+
     /// The reference match alone, without the depth-blob fallback: prompts, or empty when the
     /// part is not found; `None` for a matcher without an appearance stage. What
     /// `superpose eval --match-only` scores.
@@ -59,12 +67,28 @@ pub trait Matcher: Send {
     }
 }
 
+/// The least share of a part's diameter's disc its depth blob covers, for a part of unknown
+/// shape (a gear seen edge-on covers 0.1–0.3 of it).
+pub const LEAST_BLOB: f64 = 0.15;
+
+/// Of the part's least silhouette, the share its blob keeps at the least: the sensor drops
+/// depth at its outline and on dark or shiny patches (the IndustReal peg end-on, 1.3 m/s:
+/// 84–93 % of its visible mask has depth).
+const BLOB_DEPTH_SHARE: f64 = 0.7;
+
 /// Part-sized depth blobs (see the module documentation).
-#[derive(Default)]
 pub struct BlobMatcher {
     segmenter: DepthSegmenter,
     /// Most prompts returned per frame.
     pub max_candidates: usize,
+    /// The least share of the part's diameter's disc a blob covers ([`Matcher::fit_part`]).
+    least_blob: f64,
+}
+
+impl Default for BlobMatcher {
+    fn default() -> Self {
+        BlobMatcher::new(0)
+    }
 }
 
 impl BlobMatcher {
@@ -73,6 +97,7 @@ impl BlobMatcher {
         BlobMatcher {
             segmenter: DepthSegmenter::default(),
             max_candidates,
+            least_blob: LEAST_BLOB,
         }
     }
 }
@@ -90,11 +115,16 @@ impl Matcher for BlobMatcher {
         hint: Option<(f64, f64)>,
     ) -> Vec<Prompt> {
         self.segmenter
-            .candidates(frame, diameter_m, hint)
+            .candidates(frame, diameter_m, self.least_blob, hint)
             .into_iter()
             .take(self.max_candidates.max(1))
             .map(|(x, y)| Prompt::click(x, y))
             .collect()
+    }
+
+    fn fit_part(&mut self, least_area_fraction: f64) {
+        // Never stricter than for a part of unknown shape; never below the segmenter's 3 %.
+        self.least_blob = (BLOB_DEPTH_SHARE * least_area_fraction).clamp(0.03, LEAST_BLOB);
     }
 }
 
@@ -236,6 +266,10 @@ impl Matcher for ReferenceMatcher {
             None => Vec::new(),
         };
         then_blobs(first, self.blob.locate(reference, frame, diameter_m, hint))
+    }
+
+    fn fit_part(&mut self, least_area_fraction: f64) {
+        self.blob.fit_part(least_area_fraction);
     }
 
     fn prepare_reference(&mut self, reference: &Arc<Reference>) {

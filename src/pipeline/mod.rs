@@ -309,6 +309,8 @@ impl Pipeline {
         // tracks `fast` better than the undamped model (see the pose issue's notes).
         motion.gain = 0.5;
         motion.rotation_gain = 0.5;
+        let mut matcher = matcher;
+        matcher.fit_part(model.least_area_fraction);
         Pipeline {
             model,
             estimator,

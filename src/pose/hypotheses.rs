@@ -7,6 +7,14 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::mesh::primitives::icosphere_points;
 use crate::mesh::symmetry::SymmetryGroup;
 
+/// The object-to-camera rotation under which the camera sees the part from the model-frame
+/// direction `v` (`v` turned to −z, towards the camera).
+pub fn looking_from(v: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(v, &-Vector3::z()).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    })
+}
+
 /// Object-to-camera rotations: for each viewpoint `v` (a unit direction in the model frame
 /// from which the camera looks at the part) the rotation that turns `v` towards the camera,
 /// followed by `in_plane` turns about the optical axis. Two hypotheses closer than half the
@@ -20,10 +28,7 @@ pub fn rotations(
     let step = std::f64::consts::TAU / in_plane.max(1) as f64;
     let mut out: Vec<UnitQuaternion<f64>> = Vec::new();
     for v in &views {
-        // The camera sees the part from direction v: v must map to −z (towards the camera).
-        let look = UnitQuaternion::rotation_between(v, &-Vector3::z()).unwrap_or_else(|| {
-            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-        });
+        let look = looking_from(v);
         for k in 0..in_plane.max(1) {
             let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), step * k as f64) * look;
             let duplicate = out.iter().any(|q| {

@@ -125,6 +125,33 @@ pub struct PoseModel {
     pub symmetry: SymmetryGroup,
     /// Coarser copies of `mesh` for rendering, finest first (see [`PoseModel::mesh_at`]).
     pub levels: Vec<Level>,
+    /// The least share of its diameter's disc the part's silhouette covers, over the 42
+    /// icosphere views (seen from 10 diameters): a gear seen edge-on, a peg end-on (the 12 mm
+    /// IndustReal peg: 0.06). How small a blob the search may take for the part.
+    pub least_area_fraction: f64,
+}
+
+/// [`PoseModel::least_area_fraction`] of `model`: its silhouette rendered from the 42
+/// icosphere views, 80 pixels across at 10 diameters, over its diameter's disc there.
+fn least_area_fraction(model: &PoseModel) -> f64 {
+    const SIDE: u32 = 160;
+    let d = model.diameter_m;
+    let f = 800.0;
+    let half = SIDE as f64 / 2.0;
+    let k = crate::geometry::Intrinsics::new(f, f, half, half, SIDE, SIDE);
+    let disc = std::f64::consts::PI * (0.5 * f / 10.0).powi(2);
+    let mut renderer = crate::render::Renderer::new();
+    let (views, _) = crate::mesh::primitives::icosphere_points(1);
+    views
+        .iter()
+        .filter_map(|v| {
+            let look = hypotheses::looking_from(v);
+            let t = Vector3::new(0.0, 0.0, 10.0 * d) - look * model.center.coords;
+            let pose = PoseCo::from_parts(look, t);
+            let w = score::render_window(&mut renderer, model, &k, &pose, score::WINDOW_RATIO)?;
+            Some(w.depth.iter().filter(|&&z| z > 0.0).count() as f64 / disc)
+        })
+        .fold(1.0, f64::min)
 }
 
 /// A level of detail: the mesh with its vertices clustered on a grid of `cell_m`.
@@ -219,7 +246,7 @@ impl PoseModel {
             }
             SymmetrySpec::Continuous { axis } => SymmetryGroup::continuous(*axis, center),
         };
-        PoseModel {
+        let mut model = PoseModel {
             levels: levels_of(&mesh, diameter_m),
             nearest,
             diameter_m,
@@ -229,7 +256,10 @@ impl PoseModel {
             radius_m,
             symmetry: group,
             mesh,
-        }
+            least_area_fraction: 0.0,
+        };
+        model.least_area_fraction = least_area_fraction(&model);
+        model
     }
 
     /// Fills the nearest-point index now (every cell of [`NearestGrid`]), so that no

@@ -243,13 +243,14 @@ impl DepthSegmenter {
 
 impl DepthSegmenter {
     /// Where a part of `diameter_m` could be: one prompt per blob of valid depth off the
-    /// support plane whose area fits the part at its depth (15 %–160 % of its diameter's
+    /// support plane whose area fits the part at its depth (`least` to 160 % of its diameter's
     /// disc), at the blob's most interior point, nearest to `hint` first. The search a lost
     /// tracker runs when it has no reference image to match.
     pub fn candidates(
         &self,
         frame: &RgbdFrame,
         diameter_m: f64,
+        least: f64,
         hint: Option<(f64, f64)>,
     ) -> Vec<(f64, f64)> {
         let k = &frame.intrinsics;
@@ -283,7 +284,7 @@ impl DepthSegmenter {
             let zsum: f64 = pixels.iter().map(|&i| depth_at(i) as f64).sum();
             let z = zsum / n as f64;
             let expected = std::f64::consts::PI * (k.fx * diameter_m / z / 2.0).powi(2);
-            if (n as f64) < 0.15 * expected || (n as f64) > 1.6 * expected {
+            if (n as f64) < least * expected || (n as f64) > 1.6 * expected {
                 continue;
             }
             // The blob's most interior point, found over its own box: outside the box every

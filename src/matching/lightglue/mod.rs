@@ -547,6 +547,10 @@ impl Matcher for LightGlueMatcher {
         then_blobs(first, blobs)
     }
 
+    fn fit_part(&mut self, least_area_fraction: f64) {
+        self.blob.fit_part(least_area_fraction);
+    }
+
     fn appearance(
         &mut self,
         reference: &Reference,
