@@ -34,6 +34,12 @@ pub struct RgbdFrame {
 }
 
 impl RgbdFrame {
+    /// The declared depth noise σ at depth `z`, metres (it grows with z²: σ =
+    /// `depth_sigma_per_m2` · z²); 0 where the frame declares none.
+    pub fn depth_sigma_at(&self, z: f32) -> f32 {
+        self.depth_sigma_per_m2.max(0.0) * z * z
+    }
+
     /// The frame seen through `view` (a level of a crop pyramid, [`Decimation`]): colour and
     /// depth sampled at the same pixels, intrinsics to match, the outline slack in the view's
     /// pixels. Nothing is mixed: each view pixel is one measured pixel of this frame.

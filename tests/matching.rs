@@ -68,11 +68,16 @@ fn box_reference(rgb: &image::RgbImage, (x0, y0, x1, y1): (u32, u32, u32, u32)) 
     Reference::from_frame(rgb, &mask, PoseCo::identity(), k)
 }
 
+/// The real LM-O frame's colour image (a textured scene).
+fn lmo_rgb() -> image::RgbImage {
+    image::open(common::shared_data().join("lmo_can_example_sam6d/rgb.png"))
+        .unwrap()
+        .to_rgb8()
+}
+
 #[test]
 fn orb_finds_the_reference_turned_and_scaled_and_not_where_it_is_absent() {
-    let rgb = image::open(common::shared_data().join("lmo_can_example_sam6d/rgb.png"))
-        .unwrap()
-        .to_rgb8();
+    let rgb = lmo_rgb();
     let (w, h) = rgb.dimensions();
     // The reference: a textured region (a box off the image centre, so turning moves it) on white.
     let (x0, y0, x1, y1) = (w / 2 - 170, h / 2 - 110, w / 2 - 30, h / 2 - 10);
@@ -216,9 +221,7 @@ fn a_reference_image_that_is_not_the_part_never_gives_a_pose() {
 
 #[test]
 fn a_reference_prepared_in_the_background_matches_as_one_prepared_by_the_search() {
-    let rgb = image::open(common::shared_data().join("lmo_can_example_sam6d/rgb.png"))
-        .unwrap()
-        .to_rgb8();
+    let rgb = lmo_rgb();
     let (w, h) = rgb.dimensions();
     let (a, b) = (
         box_reference(&rgb, (w / 2 - 170, h / 2 - 110, w / 2 - 30, h / 2 - 10)),

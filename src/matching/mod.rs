@@ -7,9 +7,9 @@
 //! mapped reference centre is the first prompt; then [`BlobMatcher`]: blobs of valid depth off
 //! the support plane whose area fits the part at their depth (down to its least silhouette,
 //! [`Matcher::fit_part`]), nearest the last known position first, prompted at their most
-//! interior point — what finds a part with too little texture for features. The pipeline segments each prompt, refuses masks whose colour does not agree
-//! with the reference ([`colour_agreement`]), and registers the first that explains the
-//! observation. [`lightglue`] (ONNX) implements the same trait.
+//! interior point — what finds a part with too little texture for features. The pipeline
+//! segments each prompt, refuses masks whose colour does not agree with the reference
+//! ([`colour_agreement`]), and registers the first that explains the observation. [`lightglue`] (ONNX) implements the same trait.
 
 pub mod lightglue;
 pub mod orb;

@@ -301,7 +301,7 @@ impl Pipeline {
         model: PoseModel,
         estimator: Box<dyn PoseEstimator>,
         segmenter: Box<dyn Segmenter>,
-        matcher: Box<dyn Matcher>,
+        mut matcher: Box<dyn Matcher>,
         settings: Settings,
     ) -> Self {
         let mut motion = ConstantVelocity::new();
@@ -309,7 +309,6 @@ impl Pipeline {
         // tracks `fast` better than the undamped model (see the pose issue's notes).
         motion.gain = 0.5;
         motion.rotation_gain = 0.5;
-        let mut matcher = matcher;
         matcher.fit_part(model.least_area_fraction);
         Pipeline {
             model,
@@ -700,10 +699,9 @@ fn visible_at<'a>(
     slack_m: f64,
 ) -> impl Fn(usize, f32) -> bool + 'a {
     let least = (0.1 * model.diameter_m).max(0.003) as f32;
-    let three_sigma_per_m2 = 3.0 * frame.depth_sigma_per_m2.max(0.0);
     let depth = &frame.depth.data;
     move |i, zr| {
-        let tol = least.max(three_sigma_per_m2 * zr * zr) + slack_m as f32;
+        let tol = least.max(3.0 * frame.depth_sigma_at(zr)) + slack_m as f32;
         let z = depth[i];
         !(z > 0.0 && z < zr - tol)
     }

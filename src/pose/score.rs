@@ -9,9 +9,9 @@
 //! With a mask, the silhouette IoU of the rendered part and the mask also counts:
 //! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. The IoU is over the
 //! whole rendered silhouette for a registration, over its pixels with nothing measured in
-//! front for tracking ([`Silhouette`]). A score is 0 when
-//! fewer than 20 pixels give evidence. Correct poses score about 0.8–1 on clean data; a pose
-//! off by a tenth of the diameter drops below 0.5.
+//! front for tracking ([`Silhouette`]). A score is 0 when fewer than 20 pixels give evidence.
+//! Correct poses score about 0.8–1 on clean data; a pose off by a tenth of the diameter drops
+//! below 0.5.
 
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;

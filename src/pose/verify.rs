@@ -344,7 +344,7 @@ pub fn evidence_in(
     e.standing = support.is_some();
     // A measured pixel lies on the plane within the plane's band or within its own noise (far,
     // noisy depth scatters the table at a standing part's foot beyond the fit's band).
-    let noise_band = |z: f32| NOISE_BAND_SIGMAS * frame.depth_sigma_per_m2.max(0.0) * z * z;
+    let noise_band = |z: f32| NOISE_BAND_SIGMAS * frame.depth_sigma_at(z);
     for (x, y, zo, ring, seamless) in spilled {
         let q: Point3<f32> = k.back_project(x as f64, y as f64, zo as f64).cast();
         match support {
