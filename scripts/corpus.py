@@ -64,6 +64,8 @@ MESHES = {
 }
 SUPERPOSE = BIN / "superpose"
 NO_VERIFY = False
+TAG = ""  # --tag: reports named report_<init>_<tag>.json, so another build reuses the renders
+ACCEPT = None  # --accept-confidence: the registration's threshold (measuring where it must lie)
 STREAMS = []  # --streams, --camera: hw-sim render's extra arguments
 HELD_OUT = {"g24hub", "g60", "g15m3", "peg_round", "banana", "g40cad", "g30cad"}
 SCENARIOS = ["static", "slow", "fast", "noise", "occlusion", "clutter", "out_of_view", "long_absence"]
@@ -130,7 +132,7 @@ def enrolled_state(name, out, data):
 def one(job):
     name, scenario, seed, init, frames, out, data = job
     dir = out / "runs" / f"{name}_{scenario}_{seed}"
-    report = dir / f"report_{init}.json"
+    report = dir / f"report_{init}{TAG}.json"
     if not report.exists():
         mesh, extra = part_mesh(name, out, data)
         log = dir.parent / f"{dir.name}.log"
@@ -141,6 +143,8 @@ def one(job):
             cmd += ["--state", enrolled_state(name, out, data)]
         if NO_VERIFY:
             cmd += ["--no-verify"]
+        if ACCEPT is not None:
+            cmd += ["--accept-confidence", str(ACCEPT)]
         run(cmd, log)
     r = json.load(open(report))
     return summarise(r, name, scenario, seed, init, report)
@@ -199,7 +203,7 @@ def calibration(rows, out, tag):
     reports = [r["report"] for r in rows]
     if not reports:
         return None
-    path = out / f"calibration_{tag}.json"
+    path = out / f"calibration_{tag}{TAG}.json"
     subprocess.run([SUPERPOSE, "calibrate", *reports, "--out", path],
                    stderr=subprocess.DEVNULL, check=True)
     return json.load(open(path))
@@ -232,13 +236,17 @@ def main():
     ap.add_argument("--inits", default=",".join(INITS))
     ap.add_argument("--out", default=str(ROOT / "out" / "corpus"))
     ap.add_argument("--no-verify", action="store_true", help="publish every pose found, with its evidence (measures the verification)")
+    ap.add_argument("--tag", help="name the reports report_<init>_<tag>.json: another build (--bin) evaluated on the same renders, without copying them")
+    ap.add_argument("--accept-confidence", type=float, help="the registration's acceptance threshold (to measure where it must lie: every candidate's confidence is in the reports)")
     ap.add_argument("--seed-base", type=int, default=100, help="first seed (another gives scenes nobody tuned on)")
     ap.add_argument("--streams", choices=["realsense", "kinect"], help="render through that camera's streams, registered by superpose")
     ap.add_argument("--camera", help="hw-sim render's camera preset (d435 by default; d415-1080p for 1920×1080)")
     ap.add_argument("--bin", help="folder with the superpose binary to evaluate (default: this tree's target/release); hw-sim is always this tree's")
     a = ap.parse_args()
-    global SUPERPOSE, NO_VERIFY, STREAMS
+    global SUPERPOSE, NO_VERIFY, STREAMS, ACCEPT, TAG
+    TAG = f"_{a.tag}" if a.tag else ""
     NO_VERIFY = a.no_verify
+    ACCEPT = a.accept_confidence
     STREAMS = ["--streams", a.streams] if a.streams else []
     if a.camera:
         STREAMS += ["--camera", a.camera]
@@ -285,7 +293,7 @@ def main():
     held = [r for r in rows if r["held_out"]]
     cal = {"tuned": calibration(tuned, out, "tuned"), "held_out": calibration(held, out, "held_out")}
     summary = {"runs": rows, "failed": failed, "calibration": cal, "held_out_parts": sorted(HELD_OUT)}
-    json.dump(summary, open(out / "summary.json", "w"), indent=1)
+    json.dump(summary, open(out / f"summary{TAG}.json", "w"), indent=1)
     md = ["# Corpus summary", "",
           f"{len(rows)} runs ({len(failed)} failed); held-out parts: {', '.join(sorted(HELD_OUT))}.", "",
           f"Wrong poses (ADD-S > 0.2 d or of nothing): **{sum(r['wrong_pose_frames'] for r in rows)}** in all runs.", ""]
@@ -301,8 +309,8 @@ def main():
         md += [f"| {r['part']} | {r['scenario']} | {r['seed']} | {r['init']} | {r['wrong_pose_frames']} | {pct(r['adds'])} |" for r in bad]
     if failed:
         md += ["", "## Failed runs", ""] + [f"- {f}" for f in failed]
-    (out / "summary.md").write_text("\n".join(md) + "\n")
-    print(f"corpus: {out / 'summary.md'}", file=sys.stderr)
+    (out / f"summary{TAG}.md").write_text("\n".join(md) + "\n")
+    print(f"corpus: {out / f'summary{TAG}.md'}", file=sys.stderr)
     return 1 if failed else 0
 
 

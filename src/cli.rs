@@ -82,6 +82,11 @@ enum Command {
         /// measuring what the verification would refuse, on a corpus.
         #[arg(long)]
         no_verify: bool,
+        /// The registration's acceptance threshold instead of the config's (or the default
+        /// 0.6): on a corpus, every candidate that passes the other checks above it is
+        /// published, which measures where the threshold must lie.
+        #[arg(long, value_name = "C")]
+        accept_confidence: Option<f64>,
         /// Every frame a trigger for up to N instances of the part (a bin): each found pose
         /// scored against every ground-truth instance of the object (no tracking, no results
         /// CSV; the report is `eval::instances`'s).
@@ -395,6 +400,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             report,
             match_only,
             no_verify,
+            accept_confidence,
             realtime,
             instances,
             overlay,
@@ -425,6 +431,14 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     if no_verify {
                         s.verify_register = superpose::pose::verify::Thresholds::NONE;
                         s.verify_track = superpose::pose::verify::Thresholds::NONE;
+                    }
+                    if let Some(c) = accept_confidence {
+                        if !(0.0..=1.0).contains(&c) {
+                            return Err(Failure::Input(anyhow::anyhow!(
+                                "--accept-confidence {c}: must lie in 0..1"
+                            )));
+                        }
+                        s.verify_register.min_confidence = c;
                     }
                     s
                 },

@@ -258,10 +258,13 @@ fn a_part_just_lost_is_searched_in_every_frame_then_at_the_duty_cycle() {
             CameraPreset::D435,
             Some(params),
         );
-        let settings = Settings {
+        // Registrations held to a confidence of 0.7 (fast scenes' right ones score 0.6–0.7),
+        // so that losses last long enough to be rationed.
+        let mut settings = Settings {
             search_burst,
             ..Settings::default()
         };
+        settings.verify_register.min_confidence = 0.7;
         let mut p = pipeline(&part, settings);
         let (mut early, mut late, mut lost_at) = (0, 0, None);
         for (frame, step) in run(&mut sim, &mut p, &part) {

@@ -634,3 +634,100 @@ fn an_occluded_parts_quality_is_that_of_what_is_seen_of_it() {
     );
     assert!(s.score < 0.1, "sunk {s:?}");
 }
+
+/// The click on real YCB-Video depth (Kinect-style holes and noise, depth registered to
+/// colour by the sensor): what the pipeline publishes from a click on each of the seven
+/// instances is right, at the default acceptance threshold and at 0.35; at 0.35 the three
+/// whose segment registers are published (their right poses score 0.38–0.61: the rims lose
+/// 1–2 px to the depth-to-colour registration).
+#[test]
+fn the_click_on_real_ycbv_depth_publishes_only_right_poses() {
+    use superpose::eval::{EvalOptions, InitMode};
+    let data = common::shared_data().join("ycbv_real_bop");
+    for accept in [None, Some(0.35)] {
+        let mut published = Vec::new();
+        for (scene, obj) in [(1, 8), (1, 14), (1, 21), (2, 1), (2, 3), (2, 9), (2, 11)] {
+            let mut opts = EvalOptions::new(data.clone(), InitMode::Click);
+            (opts.scene_id, opts.obj_id) = (scene, obj);
+            if let Some(c) = accept {
+                opts.settings.verify_register.min_confidence = c;
+            }
+            let (report, _) = superpose::eval::run(&opts).unwrap();
+            let frame = &report.per_frame[0];
+            println!(
+                "accept {accept:?} scene {scene} obj {obj}: {} ADD-S {:?} mm confidence {:?} {:?}",
+                frame.event, frame.adds_mm, frame.score, frame.loss_reason
+            );
+            assert_eq!(report.wrong_pose_frames, 0, "scene {scene} obj {obj}");
+            if let Some(adds) = frame.adds_mm {
+                assert!(
+                    adds < 0.1 * report.diameter_mm,
+                    "scene {scene} obj {obj}: published {adds:.1} mm off"
+                );
+                published.push((scene, obj));
+            }
+        }
+        if accept.is_some() {
+            assert_eq!(published, [(1, 8), (1, 21), (2, 9)]);
+        }
+    }
+}
+
+/// The IndustReal round peg (12 mm × 51 mm, a smooth mesh) seen from the side, 120 noisy
+/// points as the registration's coarse stage takes them: rotation about the peg's axis is
+/// unconstrained, and a hypothesis started off the part has few matches at first. No start
+/// throws the pose away (before each step was bounded by the gate, the coarse ICP sent the
+/// round peg's hypotheses metres off in the corpus's fast scenes, and none registered).
+#[test]
+fn icp_never_throws_a_peg_seen_from_the_side_away() {
+    use nalgebra::{Point3, UnitQuaternion, Vector3};
+    use superpose::mesh::symmetry::SymmetrySpec;
+    use superpose::mesh::{self, Units};
+    use superpose::pose::icp::{IcpParams, align};
+    let path =
+        common::shared_data().join("pegs_industreal_isaacgymenvs/industreal_round_peg_12mm.obj");
+    let peg = mesh::load(&path, Units::Metres).unwrap();
+    let model = PoseModel::new(Arc::new(peg), &SymmetrySpec::None);
+    let d = model.diameter_m;
+    let truth = superpose::geometry::PoseCo::from_parts(
+        UnitQuaternion::from_euler_angles(1.4, 0.2, 0.5),
+        Vector3::new(0.02, -0.01, 0.55),
+    );
+    let rot = truth.rotation().cast::<f32>();
+    let iso = truth.isometry().cast::<f32>();
+    let mut rng = superpose::rng::Rng::new(7);
+    let visible: Vec<Point3<f32>> = model
+        .points
+        .iter()
+        .zip(&model.normals)
+        .filter(|(p, n)| (rot * *n).dot(&(iso * *p).coords) < 0.0)
+        .map(|(p, _)| iso * p + Vector3::new(0.0, 0.0, (rng.normal() * 0.001) as f32))
+        .collect();
+    let step = visible.len().div_ceil(120);
+    let observed: Vec<Point3<f32>> = visible.iter().step_by(step).copied().collect();
+    let centre = truth.transform_point(&model.center);
+    let mut worst = 0.0f64;
+    for k in 0..60 {
+        let r = UnitQuaternion::from_euler_angles(
+            rng.range(-3.1, 3.1),
+            rng.range(-1.5, 1.5),
+            rng.range(-3.1, 3.1),
+        );
+        let start = centre.coords
+            + Vector3::new(
+                rng.range(-0.2, 0.2),
+                rng.range(-0.2, 0.2),
+                rng.range(-0.2, 0.2),
+            ) * d;
+        let init = superpose::geometry::PoseCo::from_parts(r, start - r * model.center.coords);
+        let out = align(&model, &observed, &init, &IcpParams::for_diameter(d, 5));
+        let off = (out.pose.transform_point(&model.center) - centre).norm();
+        worst = worst.max(off);
+        // Bounded steps: 0.91 d at worst (a local fit); unbounded: 14.8 m.
+        assert!(off < 1.5 * d, "start {k}: the centre ends {off:.3} m off");
+    }
+    println!(
+        "{} points; worst centre offset {worst:.4} m (d {d:.3} m)",
+        observed.len()
+    );
+}

@@ -314,6 +314,9 @@ pub struct CandidateRecord {
     /// Why the verification refused it; absent for the one published.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub refusal: Option<String>,
+    /// The confidence it would be published with ([`crate::pose::verify::confidence`]),
+    /// whatever the verdict: the acceptance threshold is chosen on these.
+    pub confidence: f64,
     /// Its evidence.
     pub evidence: crate::pose::verify::Evidence,
 }
@@ -428,7 +431,7 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         model.points.clone(),
         model.diameter_m,
         model.symmetry.clone(),
-        crate::pose::geometric::GeometricParams::default().accept_score,
+        opts.settings.verify_register.min_confidence,
     );
     let mut clicked = false;
     // The frames come as the daemon gets a recording: from the replay camera, paced by this

@@ -174,6 +174,7 @@ impl Tally {
                 .map(|c| CandidateRecord {
                     truth: truth_of(&c.pose),
                     refusal: c.verdict.err().map(|r| r.to_string()),
+                    confidence: crate::pose::verify::confidence(c.score, &c.evidence),
                     evidence: c.evidence,
                 })
                 .collect(),

@@ -238,6 +238,8 @@ pub struct Step {
 pub struct SearchCandidate {
     /// Its best registration.
     pub pose: PoseCo,
+    /// That registration's render-and-compare score.
+    pub score: f64,
     /// That registration's evidence.
     pub evidence: Evidence,
     /// The registration thresholds' verdict (`Ok`: it was published).

@@ -89,6 +89,7 @@ impl Pipeline {
                 .matcher
                 .locate(self.reference.as_deref(), frame, d, hint);
             add(&mut step.timings.matching, t0);
+            tracing::debug!("frame {}: {} prompts", frame.seq, prompts.len());
             // Candidates of another colour are skipped before they cost a registration; up to
             // `max_candidates` of the part's colour are registered (look-alikes among them).
             let mut registered = 0;
@@ -99,18 +100,32 @@ impl Pipeline {
                 let t0 = Instant::now();
                 let seg = self.segmenter.segment(frame, prompt, d);
                 add(&mut step.timings.segment, t0);
-                let Ok(seg) = seg else { continue };
+                let seg = match seg {
+                    Ok(seg) => seg,
+                    Err(e) => {
+                        tracing::debug!(
+                            "frame {}: prompt {prompt:?} not segmented: {e}",
+                            frame.seq
+                        );
+                        continue;
+                    }
+                };
                 if self.other_colour(frame, &seg.mask) {
                     continue;
                 }
                 step.mask = Some(seg.mask.clone());
                 registered += 1;
                 attempted = true;
-                let Ok(judged) = self.register_judged(frame, seg.mask, step) else {
-                    continue;
+                let judged = match self.register_judged(frame, seg.mask, step) {
+                    Ok(judged) => judged,
+                    Err(e) => {
+                        tracing::debug!("frame {}: candidate not registered: {e}", frame.seq);
+                        continue;
+                    }
                 };
                 step.candidates.push(SearchCandidate {
                     pose: judged.cands[0].pose,
+                    score: judged.cands[0].score,
                     evidence: judged.evidence,
                     verdict: judged.verdict,
                 });

@@ -12,6 +12,9 @@ use super::PoseModel;
 use crate::geometry::PoseCo;
 use crate::geometry::so3;
 
+/// The most one Gauss–Newton step may move the part, in correspondence gates.
+const MAX_STEP_GATES: f64 = 2.0;
+
 /// ICP settings.
 #[derive(Clone, Copy, Debug)]
 pub struct IcpParams {
@@ -72,8 +75,22 @@ pub fn align(
         };
         // x moves the observed points (model frame): q' = exp(ω) q + τ. The pose absorbs the
         // inverse of that motion.
-        let omega = Vector3::new(x[0], x[1], x[2]);
-        let tau = Vector3::new(x[3], x[4], x[5]);
+        let (mut omega, mut tau) = (
+            Vector3::new(x[0], x[1], x[2]),
+            Vector3::new(x[3], x[4], x[5]),
+        );
+        // No step moves the part further than twice the gate its matches came from: beyond
+        // it the linearisation says nothing, and where few matches leave a direction
+        // unconstrained (a cylinder seen end-on) an unbounded step throws the pose metres
+        // away (the round peg's registrations in the corpus's fast scenes: 78 → 93 % ADD-S).
+        // One gate is tighter than the fine alignment needs on real depth (a YCB-V can's
+        // registration stops short and is refused).
+        let reach =
+            (omega.cross(&model.center.coords) + tau).norm() + omega.norm() * model.radius_m;
+        if reach > MAX_STEP_GATES * gate {
+            omega *= MAX_STEP_GATES * gate / reach;
+            tau *= MAX_STEP_GATES * gate / reach;
+        }
         let delta = PoseCo::from_parts(so3::exp(&omega), tau);
         pose = PoseCo::from_isometry(pose.isometry() * delta.isometry().inverse());
         let moved = tau.norm() + omega.norm() * model.diameter_m * 0.5;

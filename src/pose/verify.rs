@@ -500,12 +500,19 @@ pub struct Thresholds {
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
     /// pose sunk behind the surfaces the camera sees. A registration must see its part.
     pub max_front: f64,
-    /// Least published confidence ([`confidence`]). For a registration: 0.7. The checks above
-    /// do not stop every look-alike: in the corpus's clutter a 40-tooth gear's search
-    /// registered a touching look-alike at 0.585 that passed them all (mask ratio 0.78, IoU
-    /// 0.78, spill 0.28; `out/corpus_v7` with 0.5: 70 wrong poses, all that one). It costs
-    /// right poses: 57 in the final corpus (0.45–0.69), and on real YCB-V depth right poses
-    /// score 0.52–0.64 (their rims lose 1–2 px to the sensor's depth-to-colour registration).
+    /// Least published confidence ([`confidence`]). For a registration: 0.6, chosen on every
+    /// search candidate's confidence and truth (`superpose eval --accept-confidence 0.3`, the
+    /// reports' `search_candidates`; `scripts/corpus.sh --accept-confidence`) over 520 corpus
+    /// runs (20 parts; clutter with touching look-alikes, fast, noise, occlusion, out of view,
+    /// long absence; seeds 700–1224): of 3 761 right candidates that pass the checks above, 5 %
+    /// score under 0.69 (fast scenes' motion blur, thin gears' noisy segments), the least
+    /// 0.39; of ~3 000 wrong ones two pass them — a 40-tooth gear's pose on a touching
+    /// look-alike at 0.52 (its segment covers 57 % of the silhouette) and an 80-tooth gear's
+    /// at 0.83 (which no threshold stops). Earlier, before the seamless-spill check, a 40-tooth
+    /// gear's look-alike passed at 0.585 (mask ratio 0.78, IoU 0.78, spill 0.28; the
+    /// threshold was 0.7 since). On real YCB-V depth right poses score 0.38–0.61 (their rims
+    /// lose 1–2 px to the sensor's depth-to-colour registration): a cell whose own eval runs
+    /// show it can set `[pipeline] accept_confidence` lower.
     pub min_confidence: f64,
 }
 
@@ -522,7 +529,7 @@ impl Thresholds {
         max_spill_standing: 0.45,
         max_seamless: 0.15,
         max_front: 0.3,
-        min_confidence: 0.7,
+        min_confidence: 0.6,
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
