@@ -264,3 +264,46 @@ fn a_cut_segment_of_a_larger_gears_face_is_not_the_part() {
     let r = reference_in_clutter(p, 505);
     assert_eq!(r.wrong_pose_frames, 0);
 }
+
+/// A click that enrolls nothing is repeated a second of recorded time later, as the daemon
+/// repeats its `[enroll] point`: the first 20 frames of a static scene have no depth (a
+/// sensor warming up; the click at frame 0 finds "no valid depth"), and the click at frame
+/// 30 enrolls the part. Before, the eval clicked once: a part too hidden at its first
+/// visible frame (the corpus's mustard bottle, occlusion seed 804, 33 % visible) was never
+/// enrolled, though the scene uncovers it.
+#[test]
+fn a_click_that_enrolls_nothing_is_repeated_a_second_later() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(28, 0.0015, 0.010, 0.0);
+    scene(tmp.path(), "static", p, Scenario::Static, 40, 7);
+    let depth = tmp.path().join("static/test/000001/depth");
+    for im in 0..20 {
+        let path = depth.join(format!("{im:06}.png"));
+        let (w, h) = image::image_dimensions(&path).unwrap();
+        image::ImageBuffer::<image::Luma<u16>, _>::new(w, h)
+            .save(&path)
+            .unwrap();
+    }
+    let r = run(tmp.path(), "static", InitMode::Click, None);
+    let first = r.per_frame.iter().position(|f| f.adds_mm.is_some());
+    eprintln!(
+        "first pose at frame {first:?}, {} of {} frames with a pose, ADD-S {:.3}",
+        r.frames_with_pose, r.frames, r.adds_accuracy
+    );
+    assert_eq!(first, Some(30), "enrolled by the second click");
+    assert_eq!(r.frames_with_pose, 10);
+    assert_eq!(r.wrong_pose_frames, 0);
+}
+
+/// The 28-tooth gear of the look-alike corpus between its two touching look-alikes (8 %
+/// smaller and 9 % larger, same colour), seed 1122: the three make one depth blob, three
+/// parts' discs large, which the search's blobs left out as too large for the part; its
+/// prompts went to the other gears of the scene and every candidate was refused (0 of 90
+/// frames with a pose on the corpus). A blob of touching parts now gives a prompt at each of
+/// their centres; measured on the corpus's 90 frames: 90 right, 0 wrong.
+#[test]
+fn the_search_finds_a_gear_between_its_touching_look_alikes() {
+    let r = reference_in_clutter(GearParams::new(28, 0.0015, 0.010, 0.0), 1122);
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.9, "ADD-S {:.3}", r.adds_accuracy);
+}

@@ -454,7 +454,7 @@ fn verification_takes_the_table_at_a_standing_part_for_its_support() {
         &frame,
         Some(&mask),
         &truth,
-        superpose::pose::score::Silhouette::Whole,
+        superpose::pose::score::Silhouette::Occluded,
     );
     assert_eq!(
         Thresholds::REGISTER.check(&e, true, score.score),
@@ -570,15 +570,20 @@ fn eval_draws_every_frame_and_plots_the_run() {
     );
 }
 
-/// A tracked part half behind an occluder: its quality is that of what is seen of it. The
-/// 20-tooth gear's left half is covered by something 5 cm in front, and the mask is the right
-/// half (what a tracking segment follows). Over the whole silhouette the IoU halves the score,
-/// which the supervisor reads as a loss (quality 0.35) at a third visible; over the visible
-/// silhouette the score stays the unoccluded one. A pose sunk behind the part sees only
-/// surfaces in front of it and still scores nothing.
+/// A part half behind an occluder: its score is that of what is seen of it. The 20-tooth
+/// gear's left half is covered by something 5 cm in front, and the mask is the right half
+/// (what a tracking segment follows, and what the segmenter gives a registration). Over the
+/// whole silhouette the IoU would halve the score — the supervisor would read a loss (quality
+/// 0.35) at a third visible, a registration could never pass (its accept score 0.3, its
+/// confidence 0.6); over the visible silhouette (tracking) and over the silhouette without
+/// the occluder seen outside the segment (registration) the score stays the unoccluded one.
+/// When the segment takes in what lies in front (the pose sunk behind the part's own surface,
+/// as a pose behind a look-alike the segment grew onto), the registration's score counts it.
+/// A pose sunk behind the part sees only surfaces in front of it and scores nothing.
 #[test]
-fn an_occluded_parts_quality_is_that_of_what_is_seen_of_it() {
+fn an_occluded_parts_score_is_that_of_what_is_seen_of_it() {
     use superpose::pose::score::{Silhouette, score};
+    use superpose::pose::verify::{Refusal, Thresholds, evidence};
     let (model, mut frame, mask, truth) = gear_frame(20, 7);
     let mut renderer = superpose::render::Renderer::new();
     let clear = score(
@@ -599,40 +604,38 @@ fn an_occluded_parts_quality_is_that_of_what_is_seen_of_it() {
             seen.data[(y * mask.width + x) as usize] = false;
         }
     }
-    let whole = score(
-        &mut renderer,
-        &model,
-        &frame,
-        Some(&seen),
-        &truth,
-        Silhouette::Whole,
-    );
-    let visible = score(
-        &mut renderer,
-        &model,
-        &frame,
-        Some(&seen),
-        &truth,
-        Silhouette::Visible,
-    );
-    println!("clear {clear:?}\nwhole {whole:?}\nvisible {visible:?}");
+    let mut scored = |mask: &Mask, pose: &superpose::geometry::PoseCo, silhouette| {
+        score(&mut renderer, &model, &frame, Some(mask), pose, silhouette)
+    };
+    let visible = scored(&seen, &truth, Silhouette::Visible);
+    let occluded = scored(&seen, &truth, Silhouette::Occluded);
+    println!("clear {clear:?}\nvisible {visible:?}\noccluded {occluded:?}");
     assert!(clear.score > 0.8, "{clear:?}");
-    assert!(whole.iou < 0.6, "{whole:?}");
-    assert!((visible.score - clear.score).abs() < 0.05, "{visible:?}");
-    assert_eq!(visible.depth_agreement, whole.depth_agreement);
+    for s in [visible, occluded] {
+        assert!((s.score - clear.score).abs() < 0.05, "{s:?}");
+    }
+    assert_eq!(visible.depth_agreement, occluded.depth_agreement);
     let sunk = superpose::geometry::PoseCo::from_parts(
         truth.rotation(),
         truth.translation() + nalgebra::Vector3::new(0.0, 0.0, 0.5 * model.diameter_m),
     );
-    let s = score(
-        &mut renderer,
-        &model,
-        &frame,
-        Some(&seen),
-        &sunk,
-        Silhouette::Visible,
+    for silhouette in [Silhouette::Visible, Silhouette::Occluded] {
+        let s = scored(&seen, &sunk, silhouette);
+        assert!(s.score < 0.1, "sunk {silhouette:?} {s:?}");
+    }
+    // The registration is published on the segment that leaves the occluder out; on one that
+    // takes it in, nothing explains what lies in front of the pose.
+    let mut verdict = |mask: &Mask| {
+        let e = evidence(&mut renderer, &model, &frame, Some(mask), &truth);
+        println!("{e:?}");
+        Thresholds::REGISTER.check(&e, true, occluded.score)
+    };
+    assert_eq!(verdict(&seen), Ok(()));
+    assert!(
+        matches!(verdict(&mask), Err(Refusal::UnexplainedFront { fraction }) if fraction > 0.3),
+        "{:?}",
+        verdict(&mask)
     );
-    assert!(s.score < 0.1, "sunk {s:?}");
 }
 
 /// The click on real YCB-Video depth (Kinect-style holes and noise, depth registered to

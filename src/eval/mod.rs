@@ -8,7 +8,10 @@
 //! searches (first visible frame, after a loss), tracking without masks; the report says
 //! `"segmenter": "oracle"`.
 //! `--init click`: one click at the most interior point of the ground-truth visible mask at the
-//! first visible frame (enrollment, stored under `--state` when given), then no oracle.
+//! first visible frame (enrollment, stored under `--state` when given), then no oracle. A click
+//! that enrolls nothing (the part too hidden to register) is repeated a second of recorded
+//! time later, on the part where it is then, until one enrolls — as the daemon retries its
+//! `[enroll] point` every second and an operator clicks again.
 //! `--init reference`: no click; the reference enrolled before (`--state DIR`) starts the search.
 
 pub mod calibration;
@@ -433,7 +436,9 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
         model.symmetry.clone(),
         opts.settings.verify_register.min_confidence,
     );
-    let mut clicked = false;
+    // The frame of the last click, and how many frames a second of recorded time holds.
+    let mut clicked: Option<usize> = None;
+    let retry_frames = opts.fps.round().max(1.0) as usize;
     // The frames come as the daemon gets a recording: from the replay camera, paced by this
     // loop, stamped on the recorded timeline.
     let clock: Arc<dyn crate::camera::Clock> = Arc::new(crate::camera::ManualClock::new());
@@ -463,10 +468,12 @@ pub fn run(opts: &EvalOptions) -> Result<(Report, Vec<ResultRow>), EvalError> {
             rt.read(n, truth.visible());
             continue;
         }
-        // The operator's one click, at the most interior point of the first visible mask.
+        // The operator's click, at the most interior point of the first visible mask; again
+        // a second later while nothing is enrolled.
+        let click_due = !pipeline.enrolled() && clicked.is_none_or(|c| n >= c + retry_frames);
         let request = match (&gt_mask, opts.init) {
-            (Some(m), InitMode::Click) if truth.visible() && !clicked => {
-                clicked = true;
+            (Some(m), InitMode::Click) if truth.visible() && click_due => {
+                clicked = Some(n);
                 m.most_interior_point().map(|(x, y)| Request::Enroll {
                     x: x as f64,
                     y: y as f64,

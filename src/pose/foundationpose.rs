@@ -426,7 +426,7 @@ impl PoseEstimator for FoundationPoseEstimator {
                     frame,
                     Some(mask),
                     &refined[i],
-                    Silhouette::Whole,
+                    Silhouette::Occluded,
                 )
                 .score,
             })

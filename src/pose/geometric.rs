@@ -190,7 +190,7 @@ impl PoseEstimator for GeometricEstimator {
                     frame,
                     Some(mask),
                     &out.pose,
-                    Silhouette::Whole,
+                    Silhouette::Occluded,
                 );
                 Candidate {
                     pose: out.pose,

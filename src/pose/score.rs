@@ -7,9 +7,11 @@
 //! sees through to something farther: free space), and is ignored when the measurement lies
 //! in front (an occluder). `depth_agreement = support / (support + violations)`.
 //! With a mask, the silhouette IoU of the rendered part and the mask also counts:
-//! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. The IoU is over the
-//! whole rendered silhouette for a registration, over its pixels with nothing measured in
-//! front for tracking ([`Silhouette`]). A score is 0 when fewer than 20 pixels give evidence.
+//! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. The IoU leaves out
+//! the rendered pixels hidden behind an occluder ([`Silhouette`]): for a registration those
+//! with a measurement in front outside the segment (an occluder the segmenter left out), for
+//! tracking all with a measurement in front. A score is 0 when fewer than 20 pixels give
+//! evidence.
 //! Correct poses score about 0.8–1 on clean data; a pose off by a tenth of the diameter drops
 //! below 0.5.
 
@@ -187,9 +189,12 @@ pub fn render_window(
 /// What a score's silhouette IoU is taken over.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Silhouette {
-    /// The whole rendered silhouette: a registration must see its part, so what lies hidden
-    /// behind something in front counts against it.
-    Whole,
+    /// The rendered pixels without an occluder seen in front of them — a measurement clearly
+    /// in front, outside the segment: a registration of a part partly hidden behind something
+    /// the segmenter left out is judged on what is seen of it, while a pose sunk behind the
+    /// part's own surface (the segment's pixels in front of it) still counts them against it.
+    /// Without a mask, the same as [`Silhouette::Visible`].
+    Occluded,
     /// The rendered pixels without a measurement clearly in front of them: a tracked part
     /// passing behind an occluder keeps the quality of what is seen of it (the mask, which
     /// follows the visible part, is compared with the visible silhouette).
@@ -213,7 +218,7 @@ pub fn score(
     let out = w.depth;
     let tol = DepthTolerance::new(model.diameter_m, frame);
     let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
-    // Rendered pixels left out of the IoU (hidden, for `Silhouette::Visible`).
+    // Rendered pixels left out of the IoU (hidden behind what the silhouette leaves out).
     let mut hidden = 0usize;
     for j in 0..side {
         for i in 0..side {
@@ -224,8 +229,14 @@ pub fn score(
             }
             rendered += 1;
             let measured = frame.depth.get(x as u32, y as u32);
-            if silhouette == Silhouette::Visible && measured.is_some_and(|zo| zo < zr - tol.at(zr))
-            {
+            let in_front = measured.is_some_and(|zo| zo < zr - tol.at(zr));
+            let left_out = match silhouette {
+                Silhouette::Visible => in_front,
+                Silhouette::Occluded => {
+                    in_front && !mask.is_some_and(|m| m.get(x as u32, y as u32))
+                }
+            };
+            if left_out {
                 hidden += 1;
                 continue;
             }

@@ -64,6 +64,10 @@ pub struct Evidence {
     pub behind: usize,
     /// Measured depth lies in front: an occluder, or the pose is sunk behind a surface.
     pub front: usize,
+    /// Of those, the pixels inside the segmenter's mask: the segment says the part is there,
+    /// yet something lies in front of the pose — no occluder explains them (a pose sunk
+    /// behind the part's own surface, or behind a look-alike the segment took in).
+    pub front_in_mask: usize,
     /// Silhouette pixels on its rim (a rendered pixel with a 4-neighbour that is not).
     pub rim: usize,
     /// Rim pixels the measurement confirms.
@@ -127,6 +131,12 @@ impl Evidence {
     /// The fraction of the rendered part with a measurement in front of it.
     pub fn front_fraction(&self) -> f64 {
         self.front as f64 / self.rendered.max(1) as f64
+    }
+
+    /// The fraction of the rendered part with a measurement in front of it inside the
+    /// segmenter's mask: what no occluder explains.
+    pub fn unexplained_front(&self) -> f64 {
+        self.front_in_mask as f64 / self.rendered.max(1) as f64
     }
 
     /// Of the ring pixels, the fraction where the surface goes on.
@@ -245,7 +255,10 @@ pub fn evidence_in(
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
                 }
-                Some(_) => e.front += 1,
+                Some(_) => {
+                    e.front += 1;
+                    e.front_in_mask += usize::from(mask.is_some_and(|m| m.get(x as u32, y as u32)));
+                }
                 None => {}
             }
             if rim && !in_front {
@@ -498,8 +511,18 @@ pub struct Thresholds {
     /// mask IoU 0.74, inside the right ones' range of both) 0.215.
     pub max_seamless: f64,
     /// Most fraction of the rendered part with a measurement in front of it: an occluder, or a
-    /// pose sunk behind the surfaces the camera sees. A registration must see its part.
+    /// pose sunk behind the surfaces the camera sees. A registration must see 30 % of its part
+    /// (0.7; it was 0.3, when a registration's score took its IoU over the whole silhouette:
+    /// on the occlusion corpora, seeds 704 and 804/821, ADD-S over the frames ≥ 30 % visible
+    /// went from 89.0 and 85.2 % to 97.4 and 97.8 %, no pose published off by more than 0.1 d).
     pub max_front: f64,
+    /// Most fraction of the rendered part with a measurement in front of it *inside the
+    /// segment* ([`Evidence::unexplained_front`]): an occluder is seen as one — the segmenter
+    /// leaves it out — so what lies in front within the segment is the part's own surface (or a
+    /// look-alike's the segment took in) and the pose is sunk behind it. Right search
+    /// candidates on the occlusion and clutter corpora (seeds 704–705, 804–822): at most
+    /// 0.022; wrong ones median 0.025, 90 % ≤ 0.10.
+    pub max_unexplained_front: f64,
     /// Least published confidence ([`confidence`]). For a registration: 0.6, chosen on every
     /// search candidate's confidence and truth (`superpose eval --accept-confidence 0.3`, the
     /// reports' `search_candidates`; `scripts/corpus.sh --accept-confidence`) over 520 corpus
@@ -528,7 +551,8 @@ impl Thresholds {
         max_spill: 0.6,
         max_spill_standing: 0.45,
         max_seamless: 0.15,
-        max_front: 0.3,
+        max_front: 0.7,
+        max_unexplained_front: 0.05,
         min_confidence: 0.6,
     };
 
@@ -545,6 +569,7 @@ impl Thresholds {
         max_spill_standing: 0.45,
         max_seamless: 1.0,
         max_front: 1.0,
+        max_unexplained_front: 1.0,
         min_confidence: 0.0,
     };
 }
@@ -584,6 +609,11 @@ pub enum Refusal {
     },
     /// Too much of the part has a measurement in front of it.
     Front {
+        /// The fraction.
+        fraction: f64,
+    },
+    /// Too much of the part lies behind what its own segment shows.
+    UnexplainedFront {
         /// The fraction.
         fraction: f64,
     },
@@ -642,6 +672,11 @@ impl std::fmt::Display for Refusal {
                 "{:.0} % of the part lies behind what the camera sees",
                 fraction * 100.0
             ),
+            Refusal::UnexplainedFront { fraction } => write!(
+                f,
+                "{:.0} % of the part lies behind its own segment",
+                fraction * 100.0
+            ),
             Refusal::NoSegment => write!(f, "no segment of the part to confirm the pose"),
             Refusal::Overflow { ratio } => write!(
                 f,
@@ -673,6 +708,7 @@ impl Thresholds {
         max_spill_standing: 1.0,
         max_seamless: 1.0,
         max_front: 1.0,
+        max_unexplained_front: 1.0,
         min_confidence: 0.0,
     };
 
@@ -693,6 +729,11 @@ impl Thresholds {
         if e.front_fraction() > self.max_front {
             return Err(Refusal::Front {
                 fraction: e.front_fraction(),
+            });
+        }
+        if e.unexplained_front() > self.max_unexplained_front {
+            return Err(Refusal::UnexplainedFront {
+                fraction: e.unexplained_front(),
             });
         }
         if e.free_space() > self.max_free_space {
@@ -751,6 +792,7 @@ mod tests {
             support: 950,
             behind: 10,
             front: 20,
+            front_in_mask: 0,
             rim: 150,
             rim_support: 140,
             rim_behind: 5,

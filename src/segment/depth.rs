@@ -241,11 +241,50 @@ impl DepthSegmenter {
     }
 }
 
+/// The most parts' discs a blob of touching parts may cover for the search to prompt inside
+/// it (the clutter corpus's gear with its two touching look-alikes: about 3).
+pub const MERGED_PARTS: f64 = 4.0;
+
+/// Prompts in a blob of touching parts: the deepest interior point (chamfer distance), then
+/// each next deepest farther than 1.5 times that depth from every one taken and at least half
+/// as deep — the centres of touching discs of about one size lie two depths apart, and the
+/// neck where they touch is shallow. At most one per [`MERGED_PARTS`].
+fn merged_prompts(blob: &Mask) -> Vec<(u32, u32)> {
+    let d = blob.chamfer_distance();
+    let w = blob.width as usize;
+    let mut order: Vec<usize> = (0..d.len()).filter(|&i| d[i] > 0).collect();
+    order.sort_by(|&a, &b| d[b].cmp(&d[a]).then(a.cmp(&b)));
+    let Some(&deepest) = order.first() else {
+        return Vec::new();
+    };
+    // Chamfer 3-4 units: 3 per pixel.
+    let depth_px = d[deepest] as f64 / 3.0;
+    let apart = 1.5 * depth_px;
+    let mut taken: Vec<(u32, u32)> = Vec::new();
+    for i in order {
+        if (d[i] as f64) < 0.5 * d[deepest] as f64 || taken.len() >= MERGED_PARTS as usize {
+            break;
+        }
+        let (x, y) = ((i % w) as u32, (i / w) as u32);
+        let far = taken.iter().all(|&(tx, ty)| {
+            let (dx, dy) = (tx as f64 - x as f64, ty as f64 - y as f64);
+            dx.hypot(dy) > apart
+        });
+        if far {
+            taken.push((x, y));
+        }
+    }
+    taken
+}
+
 impl DepthSegmenter {
     /// Where a part of `diameter_m` could be: one prompt per blob of valid depth off the
     /// support plane whose area fits the part at its depth (`least` to 160 % of its diameter's
-    /// disc), at the blob's most interior point, nearest to `hint` first. The search a lost
-    /// tracker runs when it has no reference image to match.
+    /// disc), at the blob's most interior point, nearest to `hint` first; a blob of up to
+    /// [`MERGED_PARTS`] parts' discs (parts touching at the same height, which depth does not
+    /// part: a gear between its look-alikes) gives a prompt at each interior point that is
+    /// deepest within its neighbourhood ([`merged_prompts`]). The search a lost tracker runs
+    /// when it has no reference image to match, and the one after the reference's match.
     pub fn candidates(
         &self,
         frame: &RgbdFrame,
@@ -284,7 +323,7 @@ impl DepthSegmenter {
             let zsum: f64 = pixels.iter().map(|&i| depth_at(i) as f64).sum();
             let z = zsum / n as f64;
             let expected = std::f64::consts::PI * (k.fx * diameter_m / z / 2.0).powi(2);
-            if (n as f64) < least * expected || (n as f64) > 1.6 * expected {
+            if (n as f64) < least * expected || (n as f64) > MERGED_PARTS * expected {
                 continue;
             }
             // The blob's most interior point, found over its own box: outside the box every
@@ -302,9 +341,16 @@ impl DepthSegmenter {
                 let (x, y) = xy(i);
                 blob.data[((y - y0) * blob.width + x - x0) as usize] = true;
             }
-            if let Some((x, y)) = blob.most_interior_point() {
-                found.push(((x + x0) as f64, (y + y0) as f64));
-            }
+            let points = if (n as f64) > 1.6 * expected {
+                merged_prompts(&blob)
+            } else {
+                blob.most_interior_point().into_iter().collect()
+            };
+            found.extend(
+                points
+                    .into_iter()
+                    .map(|(x, y)| ((x + x0) as f64, (y + y0) as f64)),
+            );
         }
         let dist = |p: &(f64, f64)| (p.0 - center.0).powi(2) + (p.1 - center.1).powi(2);
         found.sort_by(|a, b| dist(a).total_cmp(&dist(b)));
@@ -475,4 +521,42 @@ fn clean(mask: &Mask, frame: &RgbdFrame) -> Mask {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A mask with discs of radius `r` about `centres`.
+    fn discs(centres: &[(f64, f64)], r: f64) -> Mask {
+        let mut m = Mask::new(200, 100);
+        for y in 0..100u32 {
+            for x in 0..200u32 {
+                let inside = centres
+                    .iter()
+                    .any(|&(cx, cy)| (x as f64 - cx).hypot(y as f64 - cy) <= r);
+                m.data[(y * 200 + x) as usize] = inside;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn touching_parts_get_a_prompt_at_each_centre() {
+        let near = |p: &[(u32, u32)], c: (f64, f64)| {
+            p.iter()
+                .any(|&(x, y)| (x as f64 - c.0).hypot(y as f64 - c.1) <= 3.0)
+        };
+        for centres in [
+            vec![(50.0, 50.0)],
+            vec![(50.0, 50.0), (90.0, 50.0)],
+            vec![(50.0, 50.0), (90.0, 50.0), (130.0, 52.0)],
+        ] {
+            let prompts = merged_prompts(&discs(&centres, 20.0));
+            assert_eq!(prompts.len(), centres.len(), "{prompts:?}");
+            for &c in &centres {
+                assert!(near(&prompts, c), "{c:?}: {prompts:?}");
+            }
+        }
+    }
 }
