@@ -458,26 +458,18 @@ impl Pipeline {
                 .map_or((frame, 1), |v| (&v.frame, v.grid.step));
             self.track(work, decimation, &mut step);
         }
-        if step.pose.is_none()
-            && step.event != Event::Enrolled
-            && matches!(
-                self.phase,
-                Phase::Searching | Phase::LostShort | Phase::LostMemory
-            )
-        {
-            // The search looks at the whole frame, at the level of the part's enrolled size.
-            if let Some(v) = view.take() {
-                self.lift_masks(&v, frame, &mut step);
-            }
-            // (Built only when the search will look: a rationed one may skip this frame.)
-            view = self
-                .search_runs(frame.stamp)
-                .then(|| self.search_view(frame))
-                .flatten();
-            let work = view.as_ref().map_or(frame, |v| &v.frame);
-            self.search(work, oracle, &mut step);
+        let searching = |p: &Pipeline, step: &Step| {
+            step.pose.is_none()
+                && step.event != Event::Enrolled
+                && matches!(
+                    p.phase,
+                    Phase::Searching | Phase::LostShort | Phase::LostMemory
+                )
+        };
+        let searched = searching(self, &step);
+        if searched {
+            self.search_frame(frame, oracle, &mut step, &mut view);
         }
-        let work = view.as_ref().map_or(frame, |v| &v.frame);
         if let Some(since) = self.lost_since
             && self.phase == Phase::LostShort
             && frame.stamp.saturating_sub(since) > self.supervisor.settings.memory
@@ -491,7 +483,15 @@ impl Pipeline {
         }
         step.segmenter_mask = step.mask.clone();
         // Every pose, whatever found it, is verified before it is published.
-        self.verify(work, &mut step);
+        self.verify(view.as_ref().map_or(frame, |v| &v.frame), &mut step);
+        // A tracked pose the verification refused is a loss as a failed tracking step is, and
+        // the search repairs it in the same frame, as it does theirs.
+        if !searched && step.lost && searching(self, &step) {
+            self.search_frame(frame, oracle, &mut step, &mut view);
+            step.segmenter_mask = step.mask.clone();
+            self.verify(view.as_ref().map_or(frame, |v| &v.frame), &mut step);
+        }
+        let work = view.as_ref().map_or(frame, |v| &v.frame);
         // The mask of the pose: the model's silhouette where nothing is in front of it. It
         // is the pipeline's mask output and seeds the segmenter in the next frame; the
         // segmenter's own mask (independent of the pose) is what the tests above judged.
@@ -524,6 +524,28 @@ impl Pipeline {
         step.frames_since_seen = self.frames_since_seen;
         step.phase = self.phase;
         step
+    }
+
+    /// The search over the whole frame, at the level of the part's enrolled size: `view`
+    /// becomes the search's view (the tracking's, if any, gives its masks back to the frame
+    /// first).
+    fn search_frame(
+        &mut self,
+        frame: &RgbdFrame,
+        oracle: Option<&Mask>,
+        step: &mut Step,
+        view: &mut Option<view::View>,
+    ) {
+        if let Some(v) = view.take() {
+            self.lift_masks(&v, frame, step);
+        }
+        // (Built only when the search will look: a rationed one may skip this frame.)
+        *view = self
+            .search_runs(frame.stamp)
+            .then(|| self.search_view(frame))
+            .flatten();
+        let work = view.as_ref().map_or(frame, |v| &v.frame);
+        self.search(work, oracle, step);
     }
 
     /// Pixels where the model at `pose` is visible in `frame`: its rendered silhouette minus
