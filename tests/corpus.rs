@@ -115,7 +115,10 @@ fn reference_in_clutter(p: GearParams, seed: u64) -> eval::Report {
 /// registrations' range of both (depth cannot tell the look-alike's face from the thin gear's
 /// table). The colour can: 21.5 % of its ring spills with no colour edge at the outline, right
 /// registrations at most 11 % (`max_seamless` 0.15). Measured: 15 of 45 frames with a pose,
-/// ADD-S 0.333, 0 wrong.
+/// ADD-S 0.333, 0 wrong. Once registrations of occluded parts were allowed (up to 70 % of the
+/// part behind something), the search registered a 9 % larger gear half behind the bin's
+/// wall (6 wrong poses): the ring behind the wall counted as not spilling (0.41 spill); the
+/// ring has no say where something lies in front. Now 26 of 45, ADD-S 0.578, 0 wrong.
 #[test]
 fn a_thin_gears_larger_look_alike_is_not_registered() {
     let r = reference_in_clutter(GearParams::new(80, 0.0005, 0.004, 0.006), 305);

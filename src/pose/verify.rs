@@ -74,7 +74,8 @@ pub struct Evidence {
     pub rim_support: usize,
     /// Rim pixels the camera sees through.
     pub rim_behind: usize,
-    /// Pixels just outside the outline (a 4-neighbour of a rim pixel) with a measurement.
+    /// Pixels just outside the outline (a 4-neighbour of a rim pixel) with a measurement not
+    /// clearly in front of the part (an occluder there has no say on where the part ends).
     pub ring: usize,
     /// Ring pixels whose measurement continues the rendered surface next to them: the object
     /// extends beyond the pose's silhouette (a larger look-alike, or a pose too far).
@@ -331,6 +332,13 @@ pub fn evidence_in(
             let Some(zr) = nearest_rendered(i, j, reach) else {
                 continue;
             };
+            // Something in front of the part there (an occluder, a bin's wall) says nothing
+            // of whether the part's surface goes on behind it: as an occluded rim pixel, no
+            // opinion. (Counted, it made a pose on a larger look-alike half behind a wall
+            // spill 0.41 where its open ring spills 0.8.)
+            if zo < zr - tol.at(zr) {
+                continue;
+            }
             e.ring += usize::from(ring);
             e.seam += usize::from(seam);
             if (zo - zr).abs() <= spill_tol(zr) {
