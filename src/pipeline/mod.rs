@@ -483,13 +483,13 @@ impl Pipeline {
         }
         step.segmenter_mask = step.mask.clone();
         // Every pose, whatever found it, is verified before it is published.
-        self.verify(view.as_ref().map_or(frame, |v| &v.frame), &mut step);
+        self.verify(view.as_ref().map_or(frame, |v| &v.frame), oracle, &mut step);
         // A tracked pose the verification refused is a loss as a failed tracking step is, and
         // the search repairs it in the same frame, as it does theirs.
         if !searched && step.lost && searching(self, &step) {
             self.search_frame(frame, oracle, &mut step, &mut view);
             step.segmenter_mask = step.mask.clone();
-            self.verify(view.as_ref().map_or(frame, |v| &v.frame), &mut step);
+            self.verify(view.as_ref().map_or(frame, |v| &v.frame), oracle, &mut step);
         }
         let work = view.as_ref().map_or(frame, |v| &v.frame);
         // The mask of the pose: the model's silhouette where nothing is in front of it. It
