@@ -227,7 +227,7 @@ impl DepthSegmenter {
         let n = region.mask.count();
         // A part seen from any side covers between a few percent and about all of its
         // diameter's disc.
-        if (n as f64) < 0.03 * region.expected_px || (n as f64) > 1.6 * region.expected_px {
+        if (n as f64) < 0.03 * region.expected_px || (n as f64) > ONE_PART * region.expected_px {
             return Err(NoMask::WrongSize {
                 pixels: n,
                 expected: region.expected_px as usize,
@@ -240,6 +240,10 @@ impl DepthSegmenter {
         })
     }
 }
+
+/// The most of its diameter's disc one part's region covers (with the segmenter's rim of a
+/// pixel and depth noise); a larger region holds more than the part.
+const ONE_PART: f64 = 1.6;
 
 /// The most parts' discs a blob of touching parts may cover for the search to prompt inside
 /// it (the clutter corpus's gear with its two touching look-alikes: about 3).
@@ -341,7 +345,7 @@ impl DepthSegmenter {
                 let (x, y) = xy(i);
                 blob.data[((y - y0) * blob.width + x - x0) as usize] = true;
             }
-            let points = if (n as f64) > 1.6 * expected {
+            let points = if (n as f64) > ONE_PART * expected {
                 merged_prompts(&blob)
             } else {
                 blob.most_interior_point().into_iter().collect()
