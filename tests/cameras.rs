@@ -297,8 +297,15 @@ fn eval_through_the_streams_matches_the_aligned_render() {
                 _ => None,
             };
             let ds = tmp.path().join(format!("{scenario}_{streams}"));
-            hw_sim::writer::write_dataset_through(&mut sim, &ds, 3, &p.symmetries(), rig.as_ref())
-                .unwrap();
+            hw_sim::writer::write_dataset_through(
+                &mut sim,
+                &ds,
+                3,
+                &p.symmetries(),
+                None,
+                rig.as_ref(),
+            )
+            .unwrap();
             let opts = EvalOptions::new(ds, InitMode::Click);
             let (report, _) = superpose::eval::run(&opts).unwrap();
             println!(

@@ -9,6 +9,7 @@ use hw_sim::gear::{self, GearParams};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use nalgebra::{Matrix4, Rotation3, Translation3, Vector3};
+use superpose::bop::scene::ContinuousSymmetry;
 use superpose::mesh::{self, Units};
 
 #[derive(Parser)]
@@ -84,6 +85,10 @@ enum Command {
         /// (for meshes not written by `hw-sim gear`, which records its own).
         #[arg(long)]
         symmetry_teeth: Option<u32>,
+        /// Declare a continuous symmetry about the model's z axis through its bounding-box
+        /// centre (a round peg, a plain cylinder).
+        #[arg(long, conflicts_with = "symmetry_teeth")]
+        symmetry_continuous: bool,
         /// Write each frame as a real camera's V4L2 streams deliver it and superpose registers
         /// it (realsense: YUYV + Z16, depth sensor 14.7 mm beside; kinect: Bayer + Y10B
         /// disparity, both lenses distorting) instead of the aligned render.
@@ -203,6 +208,7 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             camera,
             symmetry_teeth,
+            symmetry_continuous,
             streams,
             out,
         } => {
@@ -216,6 +222,10 @@ fn run(cli: Cli) -> Result<()> {
                 (Some(p), None) => p.symmetries(),
                 (None, None) => Vec::new(),
             };
+            let continuous = symmetry_continuous.then(|| ContinuousSymmetry {
+                axis: [0.0, 0.0, 1.0],
+                offset: (part.bbox_center().coords * 1000.0).into(),
+            });
             let mut sim = Simulation::new(part, scenario, frames, seed, camera, family);
             let rig = match streams.as_deref() {
                 None => None,
@@ -228,6 +238,7 @@ fn run(cli: Cli) -> Result<()> {
                 &out,
                 seed,
                 &symmetries,
+                continuous,
                 rig.as_ref(),
             )?;
             println!(

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Matrix4;
 use serde::Serialize;
-use superpose::bop::{self, BopError, GtEntry, ModelInfo, SceneWriter, scene::GtInstance};
+use superpose::bop::scene::{ContinuousSymmetry, GtInstance};
+use superpose::bop::{self, BopError, GtEntry, ModelInfo, SceneWriter};
 
 use crate::scene::Simulation;
 
@@ -40,16 +41,18 @@ pub fn write_dataset(
     seed: u64,
     symmetries: &[Matrix4<f64>],
 ) -> Result<(PathBuf, RunSummary), BopError> {
-    write_dataset_through(sim, out, seed, symmetries, None)
+    write_dataset_through(sim, out, seed, symmetries, None, None)
 }
 
 /// [`write_dataset`], each frame's images as `camera` delivers them and superpose registers
-/// them (`None`: the aligned render); the ground truth is the colour sensor's.
+/// them (`None`: the aligned render); the ground truth is the colour sensor's. `continuous`:
+/// the part's continuous symmetry, declared instead of the discrete ones (a round peg).
 pub fn write_dataset_through(
     sim: &mut Simulation,
     out: &Path,
     seed: u64,
     symmetries: &[Matrix4<f64>],
+    continuous: Option<ContinuousSymmetry>,
     camera: Option<&crate::streams::Rig>,
 ) -> Result<(PathBuf, RunSummary), BopError> {
     let camera = camera.map(|c| (c, c.registration()));
@@ -73,6 +76,7 @@ pub fn write_dataset_through(
                     v
                 })
                 .collect();
+            info.symmetries_continuous.extend(continuous.clone());
         }
         infos.insert(id, info);
     }

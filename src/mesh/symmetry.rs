@@ -138,19 +138,35 @@ impl SymmetryGroup {
 }
 
 impl SymmetryGroup {
+    /// The rotation from `a` to `b` in the model frame (`b = a · rel`) split into a swing
+    /// and a twist about the symmetry axis, `rel = swing · twist`; `None` when the group has
+    /// no axis.
+    pub fn swing_twist(
+        &self,
+        rel: &UnitQuaternion<f64>,
+    ) -> Option<(UnitQuaternion<f64>, UnitQuaternion<f64>)> {
+        let axis = self.axis?;
+        let q = rel.quaternion();
+        let along = q.imag().dot(&axis);
+        let twist = if along.abs() < 1e-12 && q.w.abs() < 1e-12 {
+            // A half turn about an axis across the symmetry axis: no twist in it.
+            UnitQuaternion::identity()
+        } else {
+            UnitQuaternion::from_axis_angle(
+                &nalgebra::Unit::new_normalize(axis),
+                2.0 * along.atan2(q.w),
+            )
+        };
+        Some((rel * twist.inverse(), twist))
+    }
+
     /// The part of the rotation from `a` to `b` that turns about the symmetry axis (swing–twist
     /// decomposition in the model frame), radians in [0, π]; the whole rotation angle when the
     /// group has no axis.
     pub fn twist_between(&self, a: &PoseCo, b: &PoseCo) -> f64 {
         let rel = a.rotation().inverse() * b.rotation();
-        match self.axis {
-            Some(axis) => {
-                let q = rel.quaternion();
-                let along = q.imag().dot(&axis);
-                (2.0 * along.atan2(q.w))
-                    .abs()
-                    .min(std::f64::consts::TAU - (2.0 * along.atan2(q.w)).abs())
-            }
+        match self.swing_twist(&rel) {
+            Some((_, twist)) => twist.angle(),
             None => rel.angle(),
         }
     }
@@ -292,6 +308,10 @@ mod tests {
         let tilt = UnitQuaternion::from_scaled_axis(Vector3::x() * 0.1);
         let b = PoseCo::from_parts(a.rotation() * turn * tilt, Vector3::zeros());
         assert!((g.twist_between(&a, &b) - 0.2).abs() < 0.01);
+        let (swing, twist) = g.swing_twist(&(turn * tilt)).unwrap();
+        assert!((twist.angle() - 0.2).abs() < 0.01 && (swing.angle() - 0.1).abs() < 0.01);
+        assert!((swing * twist).angle_to(&(turn * tilt)) < 1e-12);
+        assert!(g.swing_twist(&tilt).unwrap().1.angle() < 1e-12);
     }
 
     #[test]
