@@ -346,3 +346,69 @@ fn a_tracked_pose_the_verification_refuses_is_re_registered_in_the_same_frame() 
     }
     assert!(r.adds_accuracy > 0.95, "ADD-S {:.3}", r.adds_accuracy);
 }
+
+/// Clicks whose own segment the verification refuses, on the corpus's clutter scenes (seed
+/// 822, the first 12 frames). The 40-tooth gear's click segment is refused ("sees through
+/// 10 %"); the search's depth prompt beside the click gives a segment that verifies, and
+/// that registration enrolls in the click's frame (its segment, 80 % on the part: a thin
+/// gear's segment takes in the table at its rim). The hubbed 36-tooth gear's click
+/// segment takes in a touching look-alike (16 % larger than the silhouette) and nothing
+/// near the click verifies: nothing is enrolled, the search looks with the refused segment
+/// in memory, and its first verified pose (in the same frame) enrolls that pose's visible
+/// silhouette — the stored reference holds none of the neighbour (before, the refused
+/// click's segment was stored and searched with for good).
+#[test]
+fn a_refused_click_enrolls_only_a_verified_pose_of_the_part() {
+    use superpose::bop::scene::Scene;
+    use superpose::state::ReferenceStore;
+    let tmp = tempfile::tempdir().unwrap();
+    let thin = GearParams::new(40, 0.0005, 0.004, 0.003);
+    let mut hub = GearParams::new(36, 0.001, 0.008, 0.006);
+    hub.hub = Some((0.014, 0.008));
+    for (name, p, enrolled_by) in [("thin", thin, "enrolled"), ("hub", hub, "registered")] {
+        scene(tmp.path(), name, p, Scenario::Clutter, 12, 822);
+        let state = tmp.path().join(format!("{name}_state"));
+        let r = run(tmp.path(), name, InitMode::Click, Some(&state));
+        eprintln!(
+            "{name}: {:?}, {} of {} frames posed, wrong {}",
+            r.per_frame[0].event, r.frames_with_pose, r.frames, r.wrong_pose_frames
+        );
+        assert_eq!(r.wrong_pose_frames, 0, "{name}");
+        assert_eq!(r.per_frame[0].event, enrolled_by, "{name}");
+        assert_eq!(r.frames_with_pose, 12, "{name}");
+        let reference = ReferenceStore::new(&state).load().unwrap();
+        let scene = Scene::open(&tmp.path().join(name).join("test/000001")).unwrap();
+        let (index, _) = scene.gt_of(0, 1).unwrap();
+        let part = scene.read_mask_visib(0, index).unwrap();
+        let inside = reference.mask.iou(&part) * (reference.mask.count() + part.count()) as f64
+            / (1.0 + reference.mask.iou(&part));
+        let share = inside / reference.mask.count() as f64;
+        eprintln!("{name}: {:.3} of the reference's mask on the part", share);
+        if name == "hub" {
+            assert!(
+                share > 0.97,
+                "{name}: {share:.3} of the reference on the part"
+            );
+        }
+    }
+}
+
+/// gt-mask mode is the upper bound of a perfect segmenter, in tracking as in registration:
+/// the oracle's mask of each frame is the tracking mask. The 40-tooth gear (20 mm, 4 mm
+/// thick) among clutter, seed 805: tracked without a mask, the track slid off the thin gear
+/// and was refused and re-registered again and again (26 of 45 frames with a pose, 19
+/// losses); on the oracle's masks every frame is tracked.
+#[test]
+fn gt_mask_mode_tracks_on_the_oracles_mask() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(40, 0.0005, 0.004, 0.003);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 45, 805);
+    let r = run(tmp.path(), "clutter", InitMode::GtMask, None);
+    eprintln!(
+        "{} of {} frames with a pose, {} losses, ADD-S {:.3}",
+        r.frames_with_pose, r.frames, r.loss_events, r.adds_accuracy
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert_eq!(r.frames_with_pose, 45);
+    assert_eq!(r.loss_events, 0);
+}

@@ -297,3 +297,55 @@ fn a_part_just_lost_is_searched_in_every_frame_then_at_the_duty_cycle() {
     assert!(rationed.0 > 0, "{rationed:?}");
     assert_eq!(bursting.0, 0, "{bursting:?}");
 }
+
+/// A click whose pose the verification refuses enrolls nothing: the operator clicked a gear
+/// 10 % larger than the configured part (a look-alike on the line). The part's model
+/// registers on its segment, but no pose of it explains the larger gear: the request fails
+/// (error code 21 for the PLC), nothing is written to the state directory, no pose is
+/// published and the pipeline still awaits a click (its search, with the refused segment in
+/// memory, verifies nothing). The same click on the part itself enrolls.
+#[test]
+fn a_click_on_a_look_alike_enrolls_nothing_and_stores_nothing() {
+    use superpose::pipeline::RequestError;
+    use superpose::state::ReferenceStore;
+    let (part, _) = gear();
+    let larger_params = GearParams::new(22, 0.001, 0.008, 0.005);
+    let larger = spur_gear(&larger_params).unwrap();
+    let mut sim = Simulation::new(
+        larger,
+        Scenario::Static,
+        1,
+        31,
+        CameraPreset::D435,
+        Some(larger_params),
+    );
+    let frame = sim.frame(0);
+    let state = tempfile::tempdir().unwrap();
+    let mut p = pipeline(&part, Settings::default()).with_store(ReferenceStore::new(state.path()));
+    let step = p.process(&frame.rgbd(), Some(click(&frame)), None);
+    let Some(Err(e)) = &step.request else {
+        panic!("the click on the look-alike enrolled: {:?}", step.request)
+    };
+    assert!(
+        matches!(e, RequestError::NotVerified { .. }) && e.is_enrollment(),
+        "{e}"
+    );
+    assert!(e.to_string().contains("not verified"), "{e}");
+    assert!(step.pose.is_none() && step.refused.is_some(), "{step:?}");
+    assert!(!p.enrolled() && p.awaits_click());
+    assert_eq!(std::fs::read_dir(state.path()).unwrap().count(), 0);
+
+    let (part, params) = gear();
+    let mut sim = Simulation::new(
+        part.clone(),
+        Scenario::Static,
+        1,
+        31,
+        CameraPreset::D435,
+        Some(params),
+    );
+    let frame = sim.frame(0);
+    let step = p.process(&frame.rgbd(), Some(click(&frame)), None);
+    assert_eq!(step.event, Event::Enrolled, "{:?}", step.request);
+    assert!(p.enrolled() && std::fs::read_dir(state.path()).unwrap().count() > 0);
+}

@@ -207,7 +207,7 @@ impl Worker {
         {
             return (Some(Request::Reregister), None);
         }
-        if self.pipeline.phase() == Phase::WaitingForEnrollment
+        if self.pipeline.awaits_click()
             && let Some((x, y)) = self.enroll_point
             && self
                 .last_enroll_try

@@ -43,7 +43,7 @@ use crate::matching::Matcher;
 use crate::pose::motion::ConstantVelocity;
 use crate::pose::score::{WINDOW_RATIO, Window, render_window};
 use crate::pose::verify::{Evidence, Refusal};
-use crate::pose::{Candidate, PoseEstimator, PoseModel};
+use crate::pose::{Candidate, NoPose, PoseEstimator, PoseModel};
 use crate::render::Renderer;
 use crate::segment::{Prompt, Segmenter};
 use crate::state::{Reference, ReferenceStore};
@@ -167,6 +167,18 @@ pub enum RequestError {
         /// The estimator's words.
         reason: String,
     },
+    /// The click's registration did not pass the verification: nothing is enrolled or stored
+    /// (the segment may hold a touching neighbour's pixels, and the pose is not known to be
+    /// right); until a click is verified the search looks for the part with the segment.
+    #[error("enroll at ({x:.0}, {y:.0}): the pose is not verified: {refusal}")]
+    NotVerified {
+        /// The click, pixels.
+        x: f64,
+        /// The click, pixels.
+        y: f64,
+        /// Why the verification refused the click's pose.
+        refusal: Refusal,
+    },
     /// The reference could not be stored (read-only or full state directory, no permission).
     #[error("enroll at ({x:.0}, {y:.0}): reference not stored: {error}")]
     NotStored {
@@ -189,6 +201,7 @@ impl RequestError {
             self,
             RequestError::NotOnPart { .. }
                 | RequestError::NoPose { .. }
+                | RequestError::NotVerified { .. }
                 | RequestError::NotStored { .. }
         )
     }
@@ -283,6 +296,9 @@ pub struct Pipeline {
     supervisor: Supervisor,
     store: Option<ReferenceStore>,
     reference: Option<Arc<Reference>>,
+    /// The reference is a refused click's segment, held in memory for the search until a
+    /// pose is verified (`enroll`): nothing is enrolled or stored yet.
+    provisional: bool,
     /// Depth of the part's centre when the reference was taken (area normalisation).
     reference_depth: Option<f64>,
     oracle: bool,
@@ -323,6 +339,7 @@ impl Pipeline {
             supervisor: Supervisor::new(settings),
             store: None,
             reference: None,
+            provisional: false,
             reference_depth: None,
             oracle: false,
             phase: Phase::WaitingForEnrollment,
@@ -399,7 +416,13 @@ impl Pipeline {
 
     /// Whether a reference is enrolled (or the oracle stands in for one).
     pub fn enrolled(&self) -> bool {
-        self.oracle || self.reference.is_some()
+        self.oracle || (self.reference.is_some() && !self.provisional)
+    }
+
+    /// Whether a click is awaited: nothing is enrolled, or only a refused click's segment
+    /// is being searched with (`enroll`), so a repeated click may do better.
+    pub fn awaits_click(&self) -> bool {
+        self.phase == Phase::WaitingForEnrollment || self.provisional
     }
 
     /// Names of the stages' backends: (segmenter, matcher, pose).
@@ -456,7 +479,7 @@ impl Pipeline {
             let (work, decimation) = view
                 .as_ref()
                 .map_or((frame, 1), |v| (&v.frame, v.grid.step));
-            self.track(work, decimation, &mut step);
+            self.track(work, decimation, oracle, &mut step);
         }
         let searching = |p: &Pipeline, step: &Step| {
             step.pose.is_none()
@@ -507,6 +530,9 @@ impl Pipeline {
         if let Some(v) = &view {
             self.lift_masks(v, frame, &mut step);
             step.decimation = v.grid.step;
+        }
+        if self.provisional && step.event == Event::Registered {
+            self.complete_enrollment(frame, &mut step);
         }
         // Canonical and temporally consistent among symmetric equivalents.
         if let Some((p, s)) = step.pose {
@@ -614,6 +640,7 @@ impl Pipeline {
             }
             Request::Forget => {
                 self.reference = None;
+                self.provisional = false;
                 self.reference_depth = None;
                 self.supervisor.memory.initial_area = None;
                 if !self.oracle {
@@ -645,17 +672,41 @@ impl Pipeline {
             y,
             reason: e.to_string(),
         })?;
-        let judged =
-            self.register_judged(frame, seg.mask, step)
-                .map_err(|e| RequestError::NoPose {
-                    x,
-                    y,
-                    reason: e.to_string(),
-                })?;
+        let judged = self
+            .register_click(frame, x, y, seg.mask, step)
+            .map_err(|e| RequestError::NoPose {
+                x,
+                y,
+                reason: e.to_string(),
+            })?;
         let pose = self
             .model
             .symmetry
             .canonicalize(&judged.cands[0].pose, &UnitQuaternion::identity());
+        if let Err(refusal) = judged.verdict {
+            // The reference is what the search will look for for months: an image of a
+            // refused pose's segment (merged with a touching look-alike, or half the table)
+            // is neither stored nor enrolled. Where nothing is enrolled yet, the search
+            // looks for the part with it in memory, and the first pose it verifies enrolls
+            // that pose's visible silhouette (`complete_enrollment`); a verified reference
+            // already enrolled stays as it is.
+            step.evidence = Some(judged.evidence);
+            step.refused = Some((pose, refusal));
+            if self.reference.is_none() || self.provisional {
+                self.set_reference(Reference::from_frame(
+                    &frame.color,
+                    &judged.mask,
+                    pose,
+                    frame.intrinsics,
+                ));
+                self.prepare_reference();
+                self.provisional = true;
+                self.phase = Phase::Searching;
+                self.search_credit = 1.0;
+                self.motion.reset();
+            }
+            return Err(RequestError::NotVerified { x, y, refusal });
+        }
         let reference = Reference::from_frame(&frame.color, &judged.mask, pose, frame.intrinsics);
         if let Some(s) = &self.store {
             // Not stored (read-only or full state directory, no permission): the enrollment
@@ -665,6 +716,7 @@ impl Pipeline {
                 .map_err(|error| RequestError::NotStored { x, y, error })?;
         }
         self.set_reference(reference);
+        self.provisional = false;
         self.prepare_reference();
         // The verification (in `process`) reads this evidence.
         step.evidence = Some(judged.evidence);
@@ -676,6 +728,75 @@ impl Pipeline {
             judged.cands[0].score
         );
         Ok(())
+    }
+
+    /// A refused click's search verified the step's pose: its visible silhouette (the
+    /// step's mask) in `frame` is enrolled and stored as the reference. Where it cannot be
+    /// stored, nothing is enrolled and the pose is not published, as for a click.
+    fn complete_enrollment(&mut self, frame: &RgbdFrame, step: &mut Step) {
+        let (Some((pose, _)), Some(mask)) = (step.pose, &step.mask) else {
+            return;
+        };
+        let pose = self
+            .model
+            .symmetry
+            .canonicalize(&pose, &UnitQuaternion::identity());
+        let reference = Reference::from_frame(&frame.color, mask, pose, frame.intrinsics);
+        if let Some(s) = &self.store
+            && let Err(e) = s.save(&reference)
+        {
+            tracing::error!("frame {}: enrollment not completed: {e}", frame.seq);
+            step.pose = None;
+            self.phase = Phase::Searching;
+            return;
+        }
+        self.set_reference(reference);
+        self.provisional = false;
+        self.prepare_reference();
+        tracing::info!(
+            "frame {}: enrolled from the search's verified pose after a refused click",
+            frame.seq
+        );
+    }
+
+    /// The click's registration: on the click's segment, or — where the verification refuses
+    /// that one — on the segments the search's depth prompts near the click give, those
+    /// that hold the clicked pixel (the same part, segmented from another seed point as a
+    /// search would segment it; on a noisy table the click's segment took in a strip of it),
+    /// the first verified one taken. `Err` only when nothing registers at all.
+    fn register_click(
+        &mut self,
+        frame: &RgbdFrame,
+        x: f64,
+        y: f64,
+        mask: Mask,
+        step: &mut Step,
+    ) -> Result<verify::Judged, NoPose> {
+        let d = self.model.diameter_m;
+        let first = self.register_judged(frame, mask.clone(), step);
+        if first.as_ref().is_ok_and(|j| j.verdict.is_ok()) {
+            return first;
+        }
+        let (px, py) = (x.max(0.0) as u32, y.max(0.0) as u32);
+        let prompts = self.matcher.locate(None, frame, d, Some((x, y)));
+        for prompt in prompts.iter().take(self.supervisor.settings.max_candidates) {
+            let Ok(seg) = self.segmenter.segment(frame, prompt, d) else {
+                continue;
+            };
+            if !seg.mask.get(px, py) || seg.mask.iou(&mask) >= rescue::SAME_MASK_IOU {
+                continue;
+            }
+            if let Ok(judged) = self.register_judged(frame, seg.mask, step)
+                && judged.verdict.is_ok()
+            {
+                tracing::debug!(
+                    "frame {}: the click's segment refused; a prompt at {prompt:?} verified",
+                    frame.seq
+                );
+                return Ok(judged);
+            }
+        }
+        first
     }
 
     /// A registration was accepted: publish it and track from it.

@@ -16,7 +16,7 @@ use crate::pose::{Candidate, Tracked};
 use crate::segment::Prompt;
 
 /// A fresh segmentation this close to the tracking mask (IoU) is taken as the same mask.
-const SAME_MASK_IOU: f64 = 0.9;
+pub(super) const SAME_MASK_IOU: f64 = 0.9;
 
 /// Which of the rescue's guards a registration is judged by.
 #[derive(Clone, Copy)]

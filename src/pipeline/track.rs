@@ -17,8 +17,15 @@ use crate::pose::{NoPose, Tracked};
 impl Pipeline {
     /// One tracking step: the pose predicted from the last frames, refined in this one, then
     /// the supervisor's checks on it in the order they run. `frame` may be a view taken every
-    /// `decimation` pixels of the camera's (`view.rs`).
-    pub(super) fn track(&mut self, frame: &RgbdFrame, decimation: u32, step: &mut Step) {
+    /// `decimation` pixels of the camera's (`view.rs`). `oracle`: the ground-truth mask of the
+    /// frame in oracle mode, which stands in for the segmenter's tracking mask.
+    pub(super) fn track(
+        &mut self,
+        frame: &RgbdFrame,
+        decimation: u32,
+        oracle: Option<&Mask>,
+        step: &mut Step,
+    ) {
         let d = self.model.diameter_m;
         let Some(predicted) = self
             .motion
@@ -28,7 +35,7 @@ impl Pipeline {
             self.phase = Phase::Searching;
             return;
         };
-        let mask_now = self.tracking_mask(frame, &predicted, step);
+        let mask_now = self.tracking_mask(frame, &predicted, oracle, step);
         let t0 = Instant::now();
         let result = self.refine(frame, &predicted, mask_now.as_ref());
         add(&mut step.timings.track, t0);
@@ -114,16 +121,19 @@ impl Pipeline {
     }
 
     /// The mask of the part in this frame, tracked from the last one with the predicted pose's
-    /// silhouette as a guide (`None` with the oracle, which gives no masks while tracking).
+    /// silhouette as a guide; with the oracle, its ground-truth mask of the frame (`None`
+    /// where the part is not visible), so that oracle mode is the upper bound of what a
+    /// perfect segmenter gives the tracking as well as the registration.
     fn tracking_mask(
         &mut self,
         frame: &RgbdFrame,
         predicted: &PoseCo,
+        oracle: Option<&Mask>,
         step: &mut Step,
     ) -> Option<Mask> {
         let d = self.model.diameter_m;
         if self.oracle {
-            None
+            oracle.filter(|m| m.count() > 0).cloned()
         } else {
             let t0 = Instant::now();
             let k = &frame.intrinsics;
@@ -185,6 +195,11 @@ impl Pipeline {
             // the measured rotation with the predicted one (an α filter on the orientation;
             // the prediction already carries the velocity, so a turning part does not lag).
             // The blend is about the part's centre, so the centre stays where ICP put it.
+            // (A smaller weight, 0.2, for the turn about a symmetric part's axis alone halved
+            // the published turn's jitter, but the track's tilt then ran away: a 12-tooth
+            // gear's axis 0.4° off growing to 12° in nine frames, refused every ~30 frames,
+            // on slow scenes in gt-mask mode. Not kept: the swing–twist split was blended
+            // into the state the next frame's ICP starts from.)
             let c = tracked.pose.transform_point(&self.model.center);
             let rot = predicted.rotation().slerp(
                 &tracked.pose.rotation(),

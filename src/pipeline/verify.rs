@@ -62,8 +62,8 @@ impl Pipeline {
         // Lent out of the step for the call (no copy of a frame-sized mask per frame).
         let mask = step.segmenter_mask.take();
         let tracked = step.event == Event::Tracked;
-        // The oracle gives no masks while tracking; a tracked pose is held to its mask of this
-        // frame (an empty one where the part is not), as the segmenter's holds it in the other
+        // The oracle's mask is the tracking mask where the part is visible; where it is not,
+        // a tracked pose is held to an empty mask, as a lost segment holds it in the other
         // modes. Without one, a thin gear's pose slid onto noisy table beside it, and an
         // occluded bottle's tracked behind its occluder, were published (`--init gt-mask`:
         // 550 wrong frames in 120 runs of the corpus).
