@@ -356,7 +356,7 @@ fn a_tracked_pose_the_verification_refuses_is_re_registered_in_the_same_frame() 
 /// near the click verifies: nothing is enrolled, the search looks with the refused segment
 /// in memory, and its first verified pose (in the same frame) enrolls that pose's visible
 /// silhouette — the stored reference holds none of the neighbour (before, the refused
-/// click's segment was stored and searched with for good).
+/// click's segment was stored and searched with for good). Both frames are the enrollment.
 #[test]
 fn a_refused_click_enrolls_only_a_verified_pose_of_the_part() {
     use superpose::bop::scene::Scene;
@@ -365,7 +365,7 @@ fn a_refused_click_enrolls_only_a_verified_pose_of_the_part() {
     let thin = GearParams::new(40, 0.0005, 0.004, 0.003);
     let mut hub = GearParams::new(36, 0.001, 0.008, 0.006);
     hub.hub = Some((0.014, 0.008));
-    for (name, p, enrolled_by) in [("thin", thin, "enrolled"), ("hub", hub, "registered")] {
+    for (name, p, click_refused) in [("thin", thin, false), ("hub", hub, true)] {
         scene(tmp.path(), name, p, Scenario::Clutter, 12, 822);
         let state = tmp.path().join(format!("{name}_state"));
         let r = run(tmp.path(), name, InitMode::Click, Some(&state));
@@ -374,7 +374,13 @@ fn a_refused_click_enrolls_only_a_verified_pose_of_the_part() {
             r.per_frame[0].event, r.frames_with_pose, r.frames, r.wrong_pose_frames
         );
         assert_eq!(r.wrong_pose_frames, 0, "{name}");
-        assert_eq!(r.per_frame[0].event, enrolled_by, "{name}");
+        assert_eq!(r.per_frame[0].event, "enrolled", "{name}");
+        // The click's own pose is refused only where nothing beside it verified.
+        assert_eq!(
+            r.per_frame[0].refused_truth.is_some(),
+            click_refused,
+            "{name}"
+        );
         assert_eq!(r.frames_with_pose, 12, "{name}");
         let reference = ReferenceStore::new(&state).load().unwrap();
         let scene = Scene::open(&tmp.path().join(name).join("test/000001")).unwrap();

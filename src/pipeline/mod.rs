@@ -740,8 +740,9 @@ impl Pipeline {
         Ok(())
     }
 
-    /// A refused click's search verified the step's pose: its visible silhouette (the
-    /// step's mask) in `frame` is enrolled and stored as the reference. Where it cannot be
+    /// A refused click's search verified the step's registration: its visible silhouette (the
+    /// step's mask) in `frame` is enrolled and stored as the reference, and the step is the
+    /// enrollment. Where it cannot be
     /// stored, nothing is enrolled and the pose is not published, as for a click.
     fn complete_enrollment(&mut self, frame: &RgbdFrame, step: &mut Step) {
         let (Some((pose, _)), Some(mask)) = (step.pose, &step.mask) else {
@@ -763,6 +764,8 @@ impl Pipeline {
         self.set_reference(reference);
         self.provisional = false;
         self.prepare_reference();
+        // The click's enrollment, completed (the metrics and the report count it so).
+        step.event = Event::Enrolled;
         tracing::info!(
             "frame {}: enrolled from the search's verified pose after a refused click",
             frame.seq
