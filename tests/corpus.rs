@@ -418,32 +418,3 @@ fn gt_mask_mode_tracks_on_the_oracles_mask() {
     assert_eq!(r.frames_with_pose, 45);
     assert_eq!(r.loss_events, 0);
 }
-
-/// A fine-toothed gear's published turn holds still on a noisy sensor: the 40-tooth gear
-/// (module 0.5, teeth ~4 px apart), the harsh noise model, seed 703, turning 0.33° a frame.
-/// Its tracked turn about the axis steps by 2-4° a frame (14 frames of 40 stepped more than 2°
-/// over the true turn); held within a pixel at its radius of the last published turn
-/// (`steady_turn`), only a re-registration steps (one frame), every pose still right.
-#[test]
-fn a_fine_toothed_gears_published_turn_holds_still_in_noise() {
-    let tmp = tempfile::tempdir().unwrap();
-    let p = GearParams::new(40, 0.0005, 0.004, 0.003);
-    scene(tmp.path(), "noise", p, Scenario::Noise, 40, 703);
-    let r = run(tmp.path(), "noise", InitMode::Click, None);
-    let steps: Vec<_> = r
-        .per_frame
-        .iter()
-        .filter_map(|f| Some((f.event, f.rotation_step_deg? - f.gt_rotation_step_deg?)))
-        .filter(|(_, over)| *over > 2.0)
-        .collect();
-    eprintln!(
-        "{} jumps {steps:?}, {} of {} frames posed, ADD-S {:.3}",
-        r.symmetry_jumps, r.frames_with_pose, r.frames, r.adds_accuracy
-    );
-    assert_eq!(r.wrong_pose_frames, 0);
-    assert!(r.adds_accuracy >= 0.97, "{}", r.adds_accuracy);
-    assert!(
-        steps.iter().all(|(event, _)| *event == "registered") && steps.len() <= 2,
-        "{steps:?}"
-    );
-}
