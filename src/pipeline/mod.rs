@@ -374,7 +374,10 @@ impl Pipeline {
         self
     }
 
+    /// Puts `reference` to use as the enrolled one (`enroll` marks a refused click's
+    /// provisional after).
     fn set_reference(&mut self, reference: Reference) {
+        self.provisional = false;
         self.reference_depth = reference
             .pose
             .map(|p| p.transform_point(&self.model.center).z);
@@ -506,13 +509,13 @@ impl Pipeline {
         }
         step.segmenter_mask = step.mask.clone();
         // Every pose, whatever found it, is verified before it is published.
-        self.verify(view.as_ref().map_or(frame, |v| &v.frame), oracle, &mut step);
+        self.verify(view.as_ref().map_or(frame, |v| &v.frame), &mut step);
         // A tracked pose the verification refused is a loss as a failed tracking step is, and
         // the search repairs it in the same frame, as it does theirs.
         if !searched && step.lost && searching(self, &step) {
             self.search_frame(frame, oracle, &mut step, &mut view);
             step.segmenter_mask = step.mask.clone();
-            self.verify(view.as_ref().map_or(frame, |v| &v.frame), oracle, &mut step);
+            self.verify(view.as_ref().map_or(frame, |v| &v.frame), &mut step);
         }
         let work = view.as_ref().map_or(frame, |v| &v.frame);
         // The mask of the pose: the model's silhouette where nothing is in front of it. It
@@ -716,7 +719,6 @@ impl Pipeline {
                 .map_err(|error| RequestError::NotStored { x, y, error })?;
         }
         self.set_reference(reference);
-        self.provisional = false;
         self.prepare_reference();
         // The verification (in `process`) reads this evidence.
         step.evidence = Some(judged.evidence);
@@ -752,7 +754,6 @@ impl Pipeline {
             return;
         }
         self.set_reference(reference);
-        self.provisional = false;
         self.prepare_reference();
         // The click's enrollment, completed (the metrics and the report count it so).
         step.event = Event::Enrolled;

@@ -55,26 +55,22 @@ pub(super) struct Judged {
 }
 
 impl Pipeline {
-    /// Verifies the step's pose: publishes it with its confidence, or refuses it. `oracle`:
-    /// the ground-truth mask of the frame in oracle mode (`None` where the part is not).
-    pub(super) fn verify(&mut self, frame: &RgbdFrame, oracle: Option<&Mask>, step: &mut Step) {
+    /// Verifies the step's pose: publishes it with its confidence, or refuses it.
+    pub(super) fn verify(&mut self, frame: &RgbdFrame, step: &mut Step) {
         let Some((p, s)) = step.pose else { return };
         // Lent out of the step for the call (no copy of a frame-sized mask per frame).
         let mask = step.segmenter_mask.take();
         let tracked = step.event == Event::Tracked;
-        // The oracle's mask is the tracking mask where the part is visible; where it is not,
-        // a tracked pose is held to an empty mask, as a lost segment holds it in the other
-        // modes. Without one, a thin gear's pose slid onto noisy table beside it, and an
-        // occluded bottle's tracked behind its occluder, were published (`--init gt-mask`:
-        // 550 wrong frames in 120 runs of the corpus).
-        let oracle_mask = (self.oracle && tracked && mask.is_none()).then(|| {
-            oracle
-                .cloned()
-                .unwrap_or_else(|| Mask::new(frame.intrinsics.width, frame.intrinsics.height))
-        });
+        // The oracle's mask is the tracking mask where the part is visible (`track.rs`); a
+        // tracked pose without one — the part is not visible — is held to an empty mask, as
+        // a lost segment holds it in the other modes. Held to none, a thin gear's pose slid
+        // onto noisy table beside it, and an occluded bottle's tracked behind its occluder,
+        // were published (`--init gt-mask`: 550 wrong frames in 120 runs of the corpus).
+        let nothing = (self.oracle && tracked && mask.is_none())
+            .then(|| Mask::new(frame.intrinsics.width, frame.intrinsics.height));
         let (mut e, mut verdict) = self.judge_pose(
             frame,
-            mask.as_ref().or(oracle_mask.as_ref()),
+            mask.as_ref().or(nothing.as_ref()),
             &p,
             s,
             tracked,
