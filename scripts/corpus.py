@@ -173,6 +173,8 @@ def summarise(r, name, scenario, seed, init, report):
         "held_out": name in HELD_OUT, "report": str(report),
         "frames": r["frames"], "frames_with_gt": r["frames_with_gt"],
         "adds": adds, "wrong_pose_frames": r["wrong_pose_frames"],
+        # Reports from before the key: unknown.
+        "sym_wrong_pose_frames": r.get("sym_wrong_pose_frames"),
         "false_pose_frames": r["false_pose_frames"], "symmetry_jumps": r["symmetry_jumps"],
         "loss_events": r["loss_events"], "max_frames_to_recover": recovery_frames(r),
         "e2e_p50_ms": r["latency_ms"]["end_to_end"]["p50"],
@@ -189,14 +191,15 @@ def table(rows, key):
     groups = {}
     for row in rows:
         groups.setdefault(row[key], []).append(row)
-    lines = [f"| {key} | runs | ADD-S@0.1d (min / median) | wrong poses | false poses | symmetry jumps | max recovery | e2e p50 ms |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [f"| {key} | runs | ADD-S@0.1d (min / median) | wrong poses | sym-ADD > 0.2 d | false poses | symmetry jumps | max recovery | e2e p50 ms |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for k, g in sorted(groups.items()):
         a = [x["adds"] for x in g if x["adds"] is not None]
         rec = [x["max_frames_to_recover"] for x in g if x["max_frames_to_recover"] is not None]
         lat = [x["e2e_p50_ms"] for x in g if x["e2e_p50_ms"] is not None]
         lines.append(f"| {k} | {len(g)} | {pct(min(a)) if a else '-'} / {pct(statistics.median(a)) if a else '-'} | "
-                     f"{sum(x['wrong_pose_frames'] for x in g)} | {sum(x['false_pose_frames'] for x in g)} | "
+                     f"{sum(x['wrong_pose_frames'] for x in g)} | {sum(x['sym_wrong_pose_frames'] or 0 for x in g)} | "
+                     f"{sum(x['false_pose_frames'] for x in g)} | "
                      f"{sum(x['symmetry_jumps'] for x in g)} | {max(rec) if rec else '-'} | "
                      f"{f'{statistics.median(lat):.1f}' if lat else '-'} |")
     return "\n".join(lines)

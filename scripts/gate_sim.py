@@ -4,13 +4,13 @@
 refuse and which wrong or off ones it would let through, by scenario. A first-order picture
 for choosing thresholds (a refusal also changes what the pipeline does next, which only a
 real run shows). Usage: scripts/gate_sim.py [--register k=v,..] [--track k=v,..] REPORT.json...
-(keys: min_rim, max_free, min_cov, min_iou, max_ratio, max_spill, max_spill_standing, max_seamless, max_front)"""
+(keys: min_rim, max_free, min_cov, min_iou, max_ratio, max_spill, max_spill_standing, max_seamless, max_front, max_free_off_edges, min_on_edges)"""
 import json
 import sys
 from collections import Counter
 
-REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_ratio=1.15, max_spill=0.6, max_spill_standing=0.45, max_seamless=0.15, max_front=0.3)
-TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_ratio=float("inf"), max_spill=0.72, max_spill_standing=0.45, max_seamless=1.0, max_front=1.0)
+REGISTER = dict(min_rim=0.7, max_free=0.07, min_cov=0.25, min_iou=0.4, max_ratio=1.15, max_spill=0.6, max_spill_standing=0.45, max_seamless=0.15, max_front=0.3, max_free_off_edges=0.15, min_on_edges=0.5)
+TRACK = dict(min_rim=0.45, max_free=0.25, min_cov=0.25, min_iou=0.45, max_ratio=float("inf"), max_spill=0.72, max_spill_standing=0.45, max_seamless=1.0, max_front=1.0, max_free_off_edges=0.15, min_on_edges=0.5)
 
 
 def refusal(e, t, segmented=True):
@@ -26,6 +26,9 @@ def refusal(e, t, segmented=True):
         return "front"
     if free > t["max_free"]:
         return "free_space"
+    # Evidence from before the colour edges has no open rim count: no say.
+    if "rim_open" in e and free > t["max_free_off_edges"] and e["rim_edge"] / max(1, e["rim_open"]) < t["min_on_edges"]:
+        return "off_edges"
     if e["mask_iou"] is not None and e["mask_iou"] < t["min_iou"]:
         return "mask"
     if e["mask_ratio"] is not None and e["mask_ratio"] > t["max_ratio"]:

@@ -495,13 +495,15 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 eval::plot::write(&rep, p).map_err(eval_failure)?;
             }
             eprintln!(
-                "eval: {} frames, {} with gt, {} with pose; ADD-S {:.2} %, ADD {:.2} %, sym-ADD {:.2} %, {} losses, {} symmetry jumps, track p50 {:.1} ms, register p50 {:.1} ms",
+                "eval: {} frames, {} with gt, {} with pose; ADD-S {:.2} %, ADD {:.2} %, sym-ADD {:.2} %, {} wrong ({} by sym-ADD), {} losses, {} symmetry jumps, track p50 {:.1} ms, register p50 {:.1} ms",
                 rep.frames,
                 rep.frames_with_gt,
                 rep.frames_with_pose,
                 rep.adds_accuracy * 100.0,
                 rep.add_accuracy * 100.0,
                 rep.sym_add_accuracy * 100.0,
+                rep.wrong_pose_frames,
+                rep.sym_wrong_pose_frames,
                 rep.loss_events,
                 rep.symmetry_jumps,
                 rep.latency_ms["track"].p50.unwrap_or(f64::NAN),

@@ -418,3 +418,56 @@ fn gt_mask_mode_tracks_on_the_oracles_mask() {
     assert_eq!(r.frames_with_pose, 45);
     assert_eq!(r.loss_events, 0);
 }
+
+/// A fine-toothed gear's published turn holds still on a noisy sensor: the 40-tooth gear
+/// (module 0.5, teeth ~4 px apart), the harsh noise model, seed 703, turning 0.33° a frame.
+/// Its tracked turn about the axis steps by 2-4° a frame (14 frames of 40 stepped more than 2°
+/// over the true turn); held within a pixel at its radius of the last published turn
+/// (`steady_turn`), only a re-registration steps (one frame), every pose still right.
+#[test]
+fn a_fine_toothed_gears_published_turn_holds_still_in_noise() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(40, 0.0005, 0.004, 0.003);
+    scene(tmp.path(), "noise", p, Scenario::Noise, 40, 703);
+    let r = run(tmp.path(), "noise", InitMode::Click, None);
+    let steps: Vec<_> = r
+        .per_frame
+        .iter()
+        .filter_map(|f| Some((f.event, f.rotation_step_deg? - f.gt_rotation_step_deg?)))
+        .filter(|(_, over)| *over > 2.0)
+        .collect();
+    eprintln!(
+        "{} jumps {steps:?}, {} of {} frames posed, ADD-S {:.3}",
+        r.symmetry_jumps, r.frames_with_pose, r.frames, r.adds_accuracy
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy >= 0.97, "{}", r.adds_accuracy);
+    assert!(
+        steps.iter().all(|(event, _)| *event == "registered") && steps.len() <= 2,
+        "{steps:?}"
+    );
+}
+
+/// ADD-S forgives a flat part's pose shifted in its plane (the face's points find near points
+/// on the shifted face), so the eval counts poses off in ADD against the declared symmetries
+/// too (`sym_wrong_pose_frames`). The 80-tooth gear (module 0.5, 4 mm thick) among touching
+/// look-alikes: without the tracking's off-edges test its track jumped, a frame at a time,
+/// 8–11 mm in its plane (0.2–0.27 d; ADD-S read 1.8–2.6 mm), seen through by a fifth with a
+/// fifth of its outline on colour edges, where the frame before was seen through nowhere with
+/// its outline on edges all round. Such a pose is refused (the rescue's registrations or the
+/// same frame's search take over); none is published. Measured on 60 frames: without the test
+/// 52 posed, 2 wrong and 5 off in sym-ADD; with it 46 posed, none off.
+#[test]
+fn a_flat_gears_track_shifted_in_its_plane_is_not_published() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = GearParams::new(80, 0.0005, 0.004, 0.006);
+    scene(tmp.path(), "clutter", p, Scenario::Clutter, 60, 1190);
+    let r = run(tmp.path(), "clutter", InitMode::Click, None);
+    eprintln!(
+        "{} of {} frames posed, ADD-S {:.3}, wrong {}, sym-ADD wrong {}",
+        r.frames_with_pose, r.frames, r.adds_accuracy, r.wrong_pose_frames, r.sym_wrong_pose_frames
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert_eq!(r.sym_wrong_pose_frames, 0);
+    assert!(r.frames_with_pose >= 40, "{}", r.frames_with_pose);
+}

@@ -215,6 +215,13 @@ pub struct Report {
     /// Published poses with ADD-S > 0.2 d, the part visible or not (a pose of an absent part
     /// counts): the poses a robot would crash on.
     pub wrong_pose_frames: usize,
+    /// Published poses of the visible part with ADD against the declared symmetries above
+    /// 0.2 d: the poses a robot that takes the part's orientation (and a flat part's centre)
+    /// from them would miss. ADD-S forgives a flat part's pose shifted in its plane — the
+    /// face's points find near points on the shifted face: an 80-tooth gear's tracked pose
+    /// 9 mm off (0.22 d) read 2 mm — and a turn about a near-symmetric part's axis; this
+    /// does not.
+    pub sym_wrong_pose_frames: usize,
     /// Poses found but refused by the verification (not published) that were right: what
     /// the verification costs.
     pub refused_right_frames: usize,

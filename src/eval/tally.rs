@@ -49,6 +49,7 @@ pub(super) struct Tally {
     seg_ious: Vec<f64>,
     false_pose: usize,
     wrong_pose: usize,
+    sym_wrong_pose: usize,
     refused_right: usize,
     refused_wrong: usize,
     losses: usize,
@@ -90,6 +91,7 @@ impl Tally {
             seg_ious: Vec::new(),
             false_pose: 0,
             wrong_pose: 0,
+            sym_wrong_pose: 0,
             refused_right: 0,
             refused_wrong: 0,
             losses: 0,
@@ -247,6 +249,7 @@ impl Tally {
         if pose_now.is_some() {
             record.adds_mm = Some(s * 1e3);
             record.sym_add_mm = Some(y * 1e3);
+            self.sym_wrong_pose += usize::from(y > 0.2 * self.d);
         }
         if s < 0.1 * self.d {
             if let Some(w) = self.waiting_since.take() {
@@ -293,6 +296,7 @@ impl Tally {
             segmenter_iou: mean(&self.seg_ious),
             false_pose_frames: self.false_pose,
             wrong_pose_frames: self.wrong_pose,
+            sym_wrong_pose_frames: self.sym_wrong_pose,
             refused_right_frames: self.refused_right,
             refused_wrong_frames: self.refused_wrong,
             loss_events: self.losses,

@@ -309,6 +309,9 @@ pub struct Pipeline {
     search_credit: f64,
     /// Running mean of the tracking quality since the last registration.
     usual_quality: Option<f64>,
+    /// This frame's tracked pose as measured, where the published one holds a symmetric
+    /// part's turn (`track.rs`, `steady_turn`): the motion model follows the measurement.
+    measured: Option<PoseCo>,
     frames_since_seen: u32,
     frame_size: Option<(u32, u32)>,
 }
@@ -348,6 +351,7 @@ impl Pipeline {
             lost_since: None,
             search_credit: 1.0,
             usual_quality: None,
+            measured: None,
             frames_since_seen: 0,
             frame_size: None,
         }
@@ -455,6 +459,7 @@ impl Pipeline {
     ) -> Step {
         let mut step = Step::nothing(self.phase);
         self.window = None;
+        self.measured = None;
         let size = (frame.intrinsics.width, frame.intrinsics.height);
         if self.frame_size.is_some_and(|s| s != size) {
             // A new resolution: masks and predictions of the old one mean nothing here.
@@ -544,7 +549,12 @@ impl Pipeline {
                 .map_or(UnitQuaternion::identity(), |l| l.rotation());
             let p = self.model.symmetry.canonicalize(&p, &reference);
             step.pose = Some((p, s));
-            self.motion.push(p);
+            let measured = self
+                .measured
+                .take()
+                .filter(|_| step.event == Event::Tracked);
+            self.motion
+                .push(measured.map_or(p, |m| self.model.symmetry.canonicalize(&m, &p.rotation())));
             self.last_published = Some(p);
             self.frames_since_seen = 0;
         } else {

@@ -49,12 +49,15 @@ impl Pipeline {
     }
 
     /// Whether a registration replaced the tracked pose (then published in `step`); else the
-    /// track's usual quality is updated with this one.
+    /// track's usual quality is updated with this one. `doomed`: the verification would
+    /// refuse the tracked pose (seen through off the colour's edges), so the rescue runs
+    /// whatever its quality, and any registration that passes its guards beats it.
     pub(super) fn rescue(
         &mut self,
         frame: &RgbdFrame,
         tracked: &Tracked,
         mask: &Mask,
+        doomed: bool,
         step: &mut Step,
     ) -> bool {
         let d = self.model.diameter_m;
@@ -65,7 +68,8 @@ impl Pipeline {
         // part's motion blur), so a fresh segmentation from the tracked pose's centre competes
         // too, as a search would segment it.
         let usual = self.usual_quality.unwrap_or(tracked.quality);
-        if tracked.quality < self.supervisor.settings.quality_drop * usual {
+        if doomed || tracked.quality < self.supervisor.settings.quality_drop * usual {
+            let to_beat = if doomed { 0.0 } else { tracked.quality };
             let mut best: Option<(Vec<Candidate>, Mask, Evidence)> = None;
             let fresh = if self.oracle {
                 None
@@ -132,15 +136,20 @@ impl Pipeline {
                 if !passes {
                     continue;
                 }
-                if cands[0].score > best.as_ref().map_or(tracked.quality, |b| b.0[0].score) {
+                if cands[0].score > best.as_ref().map_or(to_beat, |b| b.0[0].score) {
                     best = Some((cands, m, evidence));
                 }
             }
             if let Some((cands, m, evidence)) = best {
                 tracing::debug!(
-                    "frame {}: quality {:.2} against the usual {usual:.2}: re-registered ({:.2})",
+                    "frame {}: quality {:.2} against the usual {usual:.2}{}: re-registered ({:.2})",
                     frame.seq,
                     tracked.quality,
+                    if doomed {
+                        ", off the colour's edges"
+                    } else {
+                        ""
+                    },
                     cands[0].score
                 );
                 // The verification (in `process`) reads this evidence.

@@ -12,7 +12,12 @@ use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
 use crate::pose::score::{WINDOW_RATIO, render_window};
+use crate::pose::verify::{Evidence, Refusal};
 use crate::pose::{NoPose, Tracked};
+
+/// How far (pixels at the part's radius) a symmetric part's published turn is held from its
+/// measured one (`Pipeline::steady_turn`): about the tracking's own precision.
+const STEADY_TURN_PX: f64 = 1.0;
 
 impl Pipeline {
     /// One tracking step: the pose predicted from the last frames, refined in this one, then
@@ -58,7 +63,15 @@ impl Pipeline {
             if !self.oracle {
                 step.mask = self.fresh_segment(frame, &tracked.pose, step);
             }
-            self.publish_tracked(&tracked, step);
+            let pose = self.steady_turn(frame, &tracked.pose);
+            if let Some(fresh) = step.mask.clone() {
+                let (evidence, off_edges) = self.tracked_evidence(frame, &fresh, &pose, &tracked);
+                if off_edges && self.rescue(frame, &tracked, &fresh, true, step) {
+                    return;
+                }
+                step.evidence = Some(evidence);
+            }
+            self.publish_tracked(&tracked, pose, step);
             return;
         };
         // The mask's area in the camera's pixels, normalised to the enrollment depth, for
@@ -82,12 +95,15 @@ impl Pipeline {
             self.supervisor
                 .judge_mask(mask.count() as f64 * scale, frame.stamp, centroid);
         step.verdict = Some(verdict.clone());
+        let pose = self.steady_turn(frame, &tracked.pose);
+        let (evidence, off_edges) = self.tracked_evidence(frame, &mask, &pose, &tracked);
         match verdict {
             Verdict::Lost(reason) => self.lose(frame, step, reason),
-            _ if self.rescue(frame, &tracked, &mask, step) => {}
+            _ if self.rescue(frame, &tracked, &mask, off_edges, step) => {}
             Verdict::Keep => {
                 self.prev_mask = Some(mask);
-                self.publish_tracked(&tracked, step);
+                step.evidence = Some(evidence);
+                self.publish_tracked(&tracked, pose, step);
             }
             Verdict::Reregister { offset_m } => {
                 tracing::debug!(
@@ -112,12 +128,64 @@ impl Pipeline {
         }
     }
 
-    fn publish_tracked(&mut self, tracked: &Tracked, step: &mut Step) {
-        step.pose = Some((tracked.pose, tracked.quality));
+    /// The evidence of `pose` (the tracked pose to publish) against `mask`, which the
+    /// verification then reads, and whether it would refuse the pose as seen through off the
+    /// colour's edges (a flat gear's track shifted in its plane, a slide onto a touching
+    /// look-alike): then the rescue's registrations try to mend it first, as they do a
+    /// quality drop.
+    fn tracked_evidence(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        pose: &PoseCo,
+        tracked: &Tracked,
+    ) -> (Evidence, bool) {
+        let (evidence, judged) =
+            self.judge_pose(frame, Some(mask), pose, tracked.quality, true, None);
+        (evidence, matches!(judged, Err(Refusal::OffEdges { .. })))
+    }
+
+    /// Publishes `pose`, the tracked pose with its turn held (`steady_turn`).
+    fn publish_tracked(&mut self, tracked: &Tracked, pose: PoseCo, step: &mut Step) {
+        if pose != tracked.pose {
+            self.measured = Some(tracked.pose);
+        }
+        step.pose = Some((pose, tracked.quality));
         step.event = Event::Tracked;
         if step.verdict.is_none() {
             step.verdict = Some(Verdict::Keep);
         }
+    }
+
+    /// A symmetric part's tracked pose with its turn about the axis held at the last
+    /// published pose's as far as the measurement allows: moved toward it by at most
+    /// `STEADY_TURN_PX` at the part's radius. A fine-toothed gear's turn is seen only in
+    /// teeth a few pixels wide, and its measurement steps by degrees from frame to frame on a
+    /// still part; within that pixel the measurement cannot tell the two apart, so the pose
+    /// published stays still. It is what the verification then checks; the motion model
+    /// follows the measurement (`Pipeline::measured`), so nothing of the hold feeds back into
+    /// the next frame's tracking.
+    fn steady_turn(&self, frame: &RgbdFrame, measured: &PoseCo) -> PoseCo {
+        let symmetry = &self.model.symmetry;
+        let Some(last) = self.last_published.filter(|_| symmetry.is_symmetric()) else {
+            return *measured;
+        };
+        let last = symmetry.canonicalize(&last, &measured.rotation());
+        let rel = measured.rotation().inverse() * last.rotation();
+        let Some((_, turn)) = symmetry.swing_twist(&rel) else {
+            return *measured;
+        };
+        let c = measured.transform_point(&self.model.center);
+        let k = &frame.intrinsics;
+        let radius_px = self.model.radius_m * k.fx.min(k.fy) / c.z.max(1e-6);
+        let most = STEADY_TURN_PX / radius_px.max(1.0);
+        let turn = if turn.angle() > most {
+            turn.powf(most / turn.angle())
+        } else {
+            turn
+        };
+        let rot = measured.rotation() * turn;
+        PoseCo::from_parts(rot, c.coords - rot * self.model.center.coords)
     }
 
     /// The mask of the part in this frame, tracked from the last one with the predicted pose's

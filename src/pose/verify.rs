@@ -531,6 +531,23 @@ pub struct Thresholds {
     /// candidates on the occlusion and clutter corpora (seeds 704–705, 804–822): at most
     /// 0.022; wrong ones median 0.025, 90 % ≤ 0.10.
     pub max_unexplained_front: f64,
+    /// Most fraction of the surface the camera may see through ([`Evidence::free_space`])
+    /// while less than `min_outline_on_edges` of the open outline lies on a colour edge
+    /// ([`Evidence::edge_agreement`]): a pose off its part on both counts at once. On the
+    /// final reports of the corpora c_A3, c_H3 and c_S (49 844 tracked poses within 0.1 d in
+    /// ADD-S, click, reference and gt-mask) the rule holds for 130 (0.3 %), nearly all the
+    /// 80-tooth gear's in clutter a frame at a time: seen through by a fifth and a fifth of
+    /// the outline on edges where the frame before read 0 and 95 % — its track shifted 8–11 mm
+    /// in its plane beside a touching look-alike (0.2–0.27 d in ADD against its symmetries;
+    /// ADD-S reads a flat part's in-plane shift as 2 mm). It holds too for both transition
+    /// frames of the one slide onto a look-alike seen (c_S g40 seed 1122, reference, the
+    /// published turn held: 0.23 / 0.28 and 0.25 / 0.44), after which the slid pose looked
+    /// ordinary (0.11 / 0.77) and 32 frames were published 12 mm off. The tracking tries the
+    /// rescue's registrations on such a pose first; a refused one is a loss the same frame's
+    /// search repairs. A registration's `max_free_space` is below it.
+    pub max_free_space_off_edges: f64,
+    /// See `max_free_space_off_edges`.
+    pub min_outline_on_edges: f64,
     /// Least published confidence ([`confidence`]). For a registration: 0.6, chosen on every
     /// search candidate's confidence and truth (`superpose eval --accept-confidence 0.3`, the
     /// reports' `search_candidates`; `scripts/corpus.sh --accept-confidence`) over 520 corpus
@@ -561,6 +578,8 @@ impl Thresholds {
         max_seamless: 0.15,
         max_front: 0.7,
         max_unexplained_front: 0.05,
+        max_free_space_off_edges: 0.15,
+        min_outline_on_edges: 0.5,
         min_confidence: 0.6,
     };
 
@@ -578,6 +597,8 @@ impl Thresholds {
         max_seamless: 1.0,
         max_front: 1.0,
         max_unexplained_front: 1.0,
+        max_free_space_off_edges: 0.15,
+        min_outline_on_edges: 0.5,
         min_confidence: 0.0,
     };
 }
@@ -624,6 +645,13 @@ pub enum Refusal {
     UnexplainedFront {
         /// The fraction.
         fraction: f64,
+    },
+    /// The camera sees through the surface and the outline is off the colour's edges.
+    OffEdges {
+        /// The fraction seen through.
+        free_space: f64,
+        /// The fraction of the open rim on a colour edge ([`Evidence::edge_agreement`]).
+        agreement: f64,
     },
     /// The pipeline segments the part, but had no segment for this pose to agree with.
     NoSegment,
@@ -685,6 +713,15 @@ impl std::fmt::Display for Refusal {
                 "{:.0} % of the part lies behind its own segment",
                 fraction * 100.0
             ),
+            Refusal::OffEdges {
+                free_space,
+                agreement,
+            } => write!(
+                f,
+                "the camera sees through {:.0} % of the surface and only {:.0} % of the outline lies on a colour edge",
+                free_space * 100.0,
+                agreement * 100.0
+            ),
             Refusal::NoSegment => write!(f, "no segment of the part to confirm the pose"),
             Refusal::Overflow { ratio } => write!(
                 f,
@@ -717,6 +754,8 @@ impl Thresholds {
         max_seamless: 1.0,
         max_front: 1.0,
         max_unexplained_front: 1.0,
+        max_free_space_off_edges: 1.0,
+        min_outline_on_edges: 0.0,
         min_confidence: 0.0,
     };
 
@@ -747,6 +786,14 @@ impl Thresholds {
         if e.free_space() > self.max_free_space {
             return Err(Refusal::FreeSpace {
                 fraction: e.free_space(),
+            });
+        }
+        if e.free_space() > self.max_free_space_off_edges
+            && e.edge_agreement() < self.min_outline_on_edges
+        {
+            return Err(Refusal::OffEdges {
+                free_space: e.free_space(),
+                agreement: e.edge_agreement(),
             });
         }
         if let Some(iou) = e.mask_iou.filter(|&i| i < self.min_mask_iou) {
@@ -1043,5 +1090,29 @@ mod tests {
             Thresholds::REGISTER.check(&spilling(0.57, false), true, 0.9),
             Ok(())
         );
+    }
+
+    /// A tracked pose may be seen through by up to `max_free_space` (motion blur), or have
+    /// its outline off the colour's edges (a part without contrast to its table), but not
+    /// both beyond `max_free_space_off_edges` and `min_outline_on_edges`: the first frame of
+    /// the look-alike slide (c_S g40 seed 1122) read 23 % seen through and 28 % on edges.
+    #[test]
+    fn a_tracked_pose_seen_through_off_the_colours_edges_is_refused() {
+        let seen = |behind: usize, rim_edge: usize| Evidence {
+            support: 760,
+            behind,
+            rim_edge,
+            ..spilling(0.3, false)
+        };
+        let t = Thresholds::TRACK;
+        let slide = seen(230, 40);
+        assert!(
+            matches!(t.check(&slide, true, 0.9), Err(Refusal::OffEdges { .. })),
+            "{:?}",
+            t.check(&slide, true, 0.9)
+        );
+        assert_eq!(t.check(&seen(230, 100), true, 0.9), Ok(()));
+        assert_eq!(t.check(&seen(80, 40), true, 0.9), Ok(()));
+        assert_eq!(Thresholds::NONE.check(&slide, true, 0.9), Ok(()));
     }
 }
