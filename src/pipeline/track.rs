@@ -95,10 +95,16 @@ impl Pipeline {
             self.supervisor
                 .judge_mask(mask.count() as f64 * scale, frame.stamp, centroid);
         step.verdict = Some(verdict.clone());
+        if let Verdict::Lost(reason) = verdict {
+            self.lose(frame, step, reason);
+            return;
+        }
+        // The pose a kept track publishes, and its evidence (gathered only for a track the
+        // supervisor did not lose).
         let pose = self.steady_turn(frame, &tracked.pose);
         let (evidence, off_edges) = self.tracked_evidence(frame, &mask, &pose, &tracked);
         match verdict {
-            Verdict::Lost(reason) => self.lose(frame, step, reason),
+            Verdict::Lost(_) => unreachable!("a lost track returned above"),
             _ if self.rescue(frame, &tracked, &mask, off_edges, step) => {}
             Verdict::Keep => {
                 self.prev_mask = Some(mask);
