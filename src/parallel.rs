@@ -50,6 +50,44 @@ where
     results.into_iter().map(|(_, r)| r).collect()
 }
 
+/// `f` over `items` and their `outputs` (one each, paired in order: the item's chunks of
+/// output buffers) on up to `threads` threads, each with its own `state()`. As in [`map`], the
+/// threads take the next pair as they finish one, and what `f` writes depends only on the
+/// pair (and on `state` only as a cache), so the outputs are the same on any number of threads.
+pub fn for_each_out<T, O, S>(
+    items: &[T],
+    outputs: impl Iterator<Item = O> + Send,
+    threads: usize,
+    state: impl Fn() -> S + Sync,
+    f: impl Fn(&mut S, &T, O) + Sync,
+) where
+    T: Sync,
+    O: Send,
+{
+    let threads = threads.clamp(1, items.len().max(1));
+    let pairs = std::sync::Mutex::new(items.iter().zip(outputs));
+    let work = || {
+        let mut s = state();
+        loop {
+            // The lock is held only to take the next pair.
+            let next = pairs.lock().unwrap_or_else(|e| e.into_inner()).next();
+            let Some((item, out)) = next else {
+                return;
+            };
+            f(&mut s, item, out);
+        }
+    };
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (1..threads).map(|_| scope.spawn(work)).collect();
+        work();
+        for h in handles {
+            if let Err(panic) = h.join() {
+                std::panic::resume_unwind(panic);
+            }
+        }
+    });
+}
+
 /// The threads a stage uses by default: every core the process may run on.
 pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -72,5 +110,24 @@ mod tests {
             assert_eq!(map(&items, threads, || 0usize, f), one, "{threads} threads");
         }
         assert!(map(&[] as &[u64], 4, || 0usize, f).is_empty());
+    }
+
+    #[test]
+    fn each_output_gets_its_items_work_on_any_number_of_threads() {
+        let items: Vec<u64> = (0..257).collect();
+        let f = |calls: &mut usize, x: &u64, out: &mut [u64]| {
+            *calls += 1;
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = (0..(x % 7) * 300).fold(*x + j as u64, |a, b| a.wrapping_mul(31) ^ b);
+            }
+        };
+        let mut one = vec![0u64; 3 * items.len()];
+        for_each_out(&items, one.chunks_mut(3), 1, || 0usize, f);
+        for threads in [2, 3, 16, 1000] {
+            let mut again = vec![7u64; 3 * items.len()];
+            for_each_out(&items, again.chunks_mut(3), threads, || 0usize, f);
+            assert_eq!(again, one, "{threads} threads");
+        }
+        for_each_out(&[] as &[u64], one.chunks_mut(3), 4, || 0usize, f);
     }
 }

@@ -404,3 +404,43 @@ fn a_reused_renderer_renders_what_a_fresh_one_does() {
         assert_eq!(a.count(1) > 0, !objects.is_empty(), "scene {i}");
     }
 }
+
+/// `render_visiting` hands each covered pixel, once, the attributes `render_into` stores for
+/// it, with the index of the object seen there; it stores no attribute images.
+#[test]
+fn a_visiting_render_hands_out_what_a_stored_render_stores() {
+    let k = Intrinsics::new(300.0, 300.0, 80.0, 60.0, 160, 120);
+    let (cube, sphere) = (cuboid([0.1, 0.1, 0.1]), icosphere(3, 0.03));
+    let objects = [
+        SceneObject {
+            mesh: &sphere,
+            pose: PoseCo::from_parts(UnitQuaternion::identity(), Vector3::new(-0.01, 0.0, 0.5)),
+            id: 4,
+        },
+        SceneObject {
+            mesh: &cube,
+            pose: PoseCo::from_parts(
+                UnitQuaternion::from_euler_angles(0.3, 0.4, 0.1),
+                Vector3::new(0.06, 0.02, 0.7),
+            ),
+            id: 9,
+        },
+    ];
+    let mut renderer = Renderer::new();
+    let stored = renderer.render(&k, &objects, &RenderOptions::all());
+    let mut out = renderer.render(&k, &[], &RenderOptions::depth_only());
+    let mut seen = vec![false; k.pixel_count()];
+    renderer.render_visiting(&k, &objects, &RenderOptions::all(), &mut out, |i, o, a| {
+        assert!(!seen[i], "pixel {i} visited twice");
+        seen[i] = true;
+        assert_eq!(objects[o].id, stored.object_id[i], "pixel {i}");
+        assert_eq!(a.normal, stored.normals[i], "pixel {i}");
+        assert_eq!(a.color, stored.color[i], "pixel {i}");
+        assert_eq!(a.xyz, stored.xyz[i], "pixel {i}");
+    });
+    let covered: Vec<bool> = stored.object_id.iter().map(|&id| id != 0).collect();
+    assert!(seen == covered);
+    assert!(stored.count(4) > 100 && stored.count(9) > 100);
+    assert!(out.depth.data == stored.depth.data && out.object_id == stored.object_id);
+    assert!(out.color.is_empty() && out.xyz.is_empty() && out.normals.is_empty());
+}

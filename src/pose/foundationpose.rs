@@ -17,7 +17,7 @@
 
 use std::path::Path;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
 use ort::session::Session;
 use ort::value::{TensorElementType as T, TensorRef};
 
@@ -70,8 +70,8 @@ pub struct CropInputs {
 }
 
 impl CropInputs {
-    /// Builds the inputs for `poses` on `threads` threads (each renders its share of the poses
-    /// with its own [`Renderer`] into one reused output). A pose behind the camera gets zeros.
+    /// Builds the inputs for `poses` on `threads` threads (each takes the next pose as it
+    /// finishes one, with its own [`CropScratch`]). A pose behind the camera gets zeros.
     pub fn build(
         &mut self,
         frame: &RgbdFrame,
@@ -84,33 +84,33 @@ impl CropInputs {
         // Kept values are overwritten: `resize` writes only the ones it adds.
         self.rendered.resize(poses.len() * len, 0.0);
         self.observed.resize(poses.len() * len, 0.0);
-        let per_thread = poses
-            .len()
-            .div_ceil(threads.clamp(1, poses.len().max(1)))
-            .max(1);
-        let share = |poses: &[PoseCo], rendered: &mut [f32], observed: &mut [f32]| {
-            let mut renderer = Renderer::new();
-            let mut out = None;
-            let pairs = rendered.chunks_mut(len).zip(observed.chunks_mut(len));
-            for (pose, (r, o)) in poses.iter().zip(pairs) {
-                crop_pair(&mut renderer, &mut out, frame, model, pose, ratio, r, o);
+        let outputs = self
+            .rendered
+            .chunks_mut(len)
+            .zip(self.observed.chunks_mut(len));
+        let one = |scratch: &mut CropScratch, pose: &PoseCo, (r, o): (&mut [f32], &mut [f32])| {
+            let k = &frame.intrinsics;
+            let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio)
+            else {
+                r.fill(0.0);
+                o.fill(0.0);
+                return;
+            };
+            let c = pose.transform_point(&model.center).cast::<f32>();
+            render_crop(scratch, frame, model, pose, &win, &c, ratio, r);
+            if scratch.observed_at != Some((win, c)) {
+                observe_crop(frame, &win, &c, model.diameter_m, &mut scratch.observed);
+                scratch.observed_at = Some((win, c));
             }
+            o.copy_from_slice(&scratch.observed);
         };
-        std::thread::scope(|scope| {
-            let shares = poses
-                .chunks(per_thread)
-                .zip(self.rendered.chunks_mut(per_thread * len))
-                .zip(self.observed.chunks_mut(per_thread * len));
-            let mut shares = shares.peekable();
-            while let Some(((p, r), o)) = shares.next() {
-                if shares.peek().is_none() {
-                    // The last share on this thread.
-                    share(p, r, o);
-                } else {
-                    scope.spawn(move || share(p, r, o));
-                }
-            }
-        });
+        let scratch = || CropScratch {
+            renderer: Renderer::new(),
+            out: None,
+            observed_at: None,
+            observed: vec![0.0; len],
+        };
+        crate::parallel::for_each_out(poses, outputs, threads, scratch, one);
     }
 
     /// Both as tensors of `n` poses, views of the buffers.
@@ -123,31 +123,49 @@ impl CropInputs {
     }
 }
 
-/// The rendered and observed crop of one pose into `rendered` and `observed` (160 × 160 × 6
-/// each, every value written), rendering into `out` (allocated on first use, then reused).
+/// What one thread of [`CropInputs::build`] keeps between its crops.
+struct CropScratch {
+    renderer: Renderer,
+    /// The render's output (allocated on first use, then reused).
+    out: Option<RenderOutput>,
+    /// The window and model centre of the last observed crop cut, which is `observed`: the
+    /// hypotheses of a registration share one translation, so their observed crops are one.
+    observed_at: Option<(CropWindow, Point3<f32>)>,
+    observed: Vec<f32>,
+}
+
+/// `(xyz − c) / (d/2)`, zeroed where z < 0.001 or a coordinate reaches ±2, after the colour:
+/// one pixel of a crop (see the module's doc).
+fn put(dst: &mut [f32], rgb: [f32; 3], xyz: [f32; 3], c: &Point3<f32>, inv_half_d: f32) {
+    dst[..3].copy_from_slice(&rgb);
+    let v = [
+        (xyz[0] - c.x) * inv_half_d,
+        (xyz[1] - c.y) * inv_half_d,
+        (xyz[2] - c.z) * inv_half_d,
+    ];
+    let kept = xyz[2] >= 0.001 && v.iter().all(|a| a.abs() < 2.0);
+    dst[3..].copy_from_slice(if kept { &v } else { &[0.0; 3] });
+}
+
+/// The rendered crop of one pose in window `win` into `rendered` (160 × 160 × 6, every value
+/// written); `c` is the model centre in the camera.
 #[allow(clippy::too_many_arguments)]
-fn crop_pair(
-    renderer: &mut Renderer,
-    out: &mut Option<RenderOutput>,
+fn render_crop(
+    scratch: &mut CropScratch,
     frame: &RgbdFrame,
     model: &PoseModel,
     pose: &PoseCo,
+    win: &CropWindow,
+    c: &Point3<f32>,
     ratio: f64,
     rendered: &mut [f32],
-    observed: &mut [f32],
 ) {
     let k = &frame.intrinsics;
-    let half_d = (model.diameter_m / 2.0) as f32;
-    let Some(win) = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio) else {
-        rendered.fill(0.0);
-        observed.fill(0.0);
-        return;
-    };
-    let c = pose.transform_point(&model.center).cast::<f32>();
     let kc = win.intrinsics(k, CROP);
     // The level of detail for what the crops resolve at the part's nearest depth: a crop
     // pixel, or the frame's where the window is smaller than 160 source pixels (the observed
     // crop, cut nearest, then shows no finer detail than the frame's pixels).
+    let half_d = (model.diameter_m / 2.0) as f32;
     let zc = c.z as f64;
     let near = zc - half_d as f64;
     let crop_pixel_m = model.diameter_m * ratio / CROP as f64 * near / zc;
@@ -164,31 +182,32 @@ fn crop_pair(
         cull_back_faces: mesh.is_closed(),
         ..RenderOptions::default()
     };
-    let out = match out {
-        Some(out) => {
-            renderer.render_into(&kc, &objects, &options, out);
-            out
-        }
-        None => out.insert(renderer.render(&kc, &objects, &options)),
-    };
+    let CropScratch { renderer, out, .. } = scratch;
+    let out = out.get_or_insert_with(|| renderer.render(&kc, &[], &options));
     let inv_half_d = 1.0 / half_d;
-    let put = |dst: &mut [f32], rgb: [f32; 3], xyz: [f32; 3]| {
-        dst[..3].copy_from_slice(&rgb);
-        let v = [
-            (xyz[0] - c.x) * inv_half_d,
-            (xyz[1] - c.y) * inv_half_d,
-            (xyz[2] - c.z) * inv_half_d,
-        ];
-        let kept = xyz[2] >= 0.001 && v.iter().all(|a| a.abs() < 2.0);
-        dst[3..].copy_from_slice(if kept { &v } else { &[0.0; 3] });
-    };
-    for (i, dst) in rendered.chunks_exact_mut(6).enumerate() {
-        if out.object_id[i] == 1 {
-            put(dst, out.color[i], out.xyz[i]);
-        } else {
-            dst.fill(0.0);
-        }
-    }
+    rendered.fill(0.0);
+    renderer.render_visiting(&kc, &objects, &options, out, |i, _, a| {
+        put(
+            &mut rendered[6 * i..6 * i + 6],
+            a.color,
+            a.xyz,
+            c,
+            inv_half_d,
+        );
+    });
+}
+
+/// The frame's crop in window `win` into `observed` (160 × 160 × 6, every value written):
+/// colour and back-projected depth, nearest pixel; `c` is the model centre in the camera.
+fn observe_crop(
+    frame: &RgbdFrame,
+    win: &CropWindow,
+    c: &Point3<f32>,
+    diameter_m: f64,
+    observed: &mut [f32],
+) {
+    let k = &frame.intrinsics;
+    let inv_half_d = 1.0 / (diameter_m / 2.0) as f32;
     // The frame's pixel under a crop column or row (nearest), and its image coordinate.
     let sample = |i: u32, origin: f64, size: u32| {
         let s = origin + (i as f64 + 0.5) * win.size / CROP as f64;
@@ -221,7 +240,7 @@ fn crop_pair(
             } else {
                 [0.0; 3]
             };
-            put(dst, rgb, xyz);
+            put(dst, rgb, xyz, c, inv_half_d);
         }
     }
 }
@@ -518,6 +537,11 @@ mod tests {
             UnitQuaternion::identity(),
             Vector3::new(0.0, 0.0, -0.3),
         ));
+        // Two turns at one translation, as a registration's hypotheses are: one observed crop.
+        for turn in [0.4, 1.1] {
+            let r = UnitQuaternion::from_euler_angles(turn, 0.5, 0.0);
+            poses.push(PoseCo::from_parts(r, Vector3::new(0.01, -0.01, 0.38)));
+        }
         let mut one = CropInputs::default();
         one.build(&frame, &model, &poses, 1.2, 1);
         // Rebuilt in buffers that held more poses, and other values, first.
@@ -537,11 +561,26 @@ mod tests {
             );
         }
         let len = (CROP * CROP) as usize * 6;
+        // Each pose's crops are what it gets alone.
+        for (n, pose) in poses.iter().enumerate() {
+            let mut alone = CropInputs::default();
+            alone.build(&frame, &model, std::slice::from_ref(pose), 1.2, 1);
+            assert!(
+                alone.rendered == one.rendered[n * len..(n + 1) * len],
+                "pose {n}"
+            );
+            assert!(
+                alone.observed == one.observed[n * len..(n + 1) * len],
+                "pose {n}"
+            );
+        }
         let shown = |crop: &[f32]| crop.chunks(6).filter(|p| p[3..] != [0.0; 3]).count();
         for crop in one.rendered.chunks(len).take(7) {
             assert!(shown(crop) > 1000, "{}", shown(crop));
         }
-        assert_eq!(shown(&one.rendered[7 * len..]), 0);
-        assert!(one.observed[7 * len..].iter().all(|&v| v == 0.0));
+        assert_eq!(shown(&one.rendered[7 * len..8 * len]), 0);
+        assert!(one.observed[7 * len..8 * len].iter().all(|&v| v == 0.0));
+        assert!(one.observed[8 * len..9 * len] == one.observed[9 * len..]);
+        assert!(one.rendered[8 * len..9 * len] != one.rendered[9 * len..]);
     }
 }

@@ -13,4 +13,4 @@ mod raster;
 mod triangle;
 
 pub use crop::{CropWindow, render_crops};
-pub use raster::{RenderOptions, RenderOutput, Renderer, SceneObject};
+pub use raster::{Attributes, RenderOptions, RenderOutput, Renderer, SceneObject};

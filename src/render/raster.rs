@@ -187,6 +187,61 @@ impl Renderer {
         options: &RenderOptions,
         out: &mut RenderOutput,
     ) {
+        self.visibility(k, objects, options, out);
+        let n = k.pixel_count();
+        let sized = |wanted: bool| if wanted { n } else { 0 };
+        reset(&mut out.normals, sized(options.normals), [0.0; 3]);
+        reset(&mut out.color, sized(options.color), [0.0; 3]);
+        reset(&mut out.xyz, sized(options.xyz), [0.0; 3]);
+        let RenderOutput {
+            depth,
+            triangle,
+            normals,
+            color,
+            xyz,
+            ..
+        } = out;
+        self.shade(k, objects, options, &depth.data, triangle, |i, _, a| {
+            if options.normals {
+                normals[i] = a.normal;
+            }
+            if options.color {
+                color[i] = a.color;
+            }
+            if options.xyz {
+                xyz[i] = a.xyz;
+            }
+        });
+    }
+
+    /// Renders like [`Renderer::render_into`], but hands each covered pixel's attributes to
+    /// `visit` (pixel index, index of its object in `objects`, the attributes `options` asks
+    /// for) instead of storing them: `out`'s attribute images are left empty. For a caller
+    /// that copies the attributes elsewhere (the FoundationPose crops into the networks'
+    /// tensors), this saves clearing, writing and re-reading three images.
+    pub fn render_visiting(
+        &mut self,
+        k: &Intrinsics,
+        objects: &[SceneObject<'_>],
+        options: &RenderOptions,
+        out: &mut RenderOutput,
+        visit: impl FnMut(usize, usize, &Attributes),
+    ) {
+        self.visibility(k, objects, options, out);
+        out.normals.clear();
+        out.color.clear();
+        out.xyz.clear();
+        self.shade(k, objects, options, &out.depth.data, &out.triangle, visit);
+    }
+
+    /// Pass 1 into `out`: depth, ids and triangles (attribute images untouched).
+    fn visibility(
+        &mut self,
+        k: &Intrinsics,
+        objects: &[SceneObject<'_>],
+        options: &RenderOptions,
+        out: &mut RenderOutput,
+    ) {
         let n = k.pixel_count();
         out.intrinsics = *k;
         out.depth.width = k.width;
@@ -278,23 +333,22 @@ impl Renderer {
             }
         }
         self.inv_depth_clear = true;
-        self.shade(k, objects, options, out);
     }
 
+    /// Pass 2: the attributes `options` asks for at every covered pixel of the last
+    /// [`Renderer::visibility`], handed to `visit` in pixel order.
     fn shade(
         &mut self,
         k: &Intrinsics,
         objects: &[SceneObject<'_>],
         options: &RenderOptions,
-        out: &mut RenderOutput,
+        depth: &[f32],
+        triangle: &[u32],
+        mut visit: impl FnMut(usize, usize, &Attributes),
     ) {
-        let n = k.pixel_count();
         let want_n = options.normals;
         let want_c = options.color;
         let want_x = options.xyz;
-        reset(&mut out.normals, if want_n { n } else { 0 }, [0.0; 3]);
-        reset(&mut out.color, if want_c { n } else { 0 }, [0.0; 3]);
-        reset(&mut out.xyz, if want_x { n } else { 0 }, [0.0; 3]);
         if !(want_n || want_c || want_x) {
             return;
         }
@@ -310,6 +364,7 @@ impl Renderer {
         // The viewing rays' slopes by column and row.
         let slope_x: Vec<f64> = (0..k.width).map(|x| k.ray(x as f64, 0.0).x).collect();
         let slope_y: Vec<f64> = (0..k.height).map(|y| k.ray(0.0, y as f64).y).collect();
+        let mut a = Attributes::default();
         for (y, &ry) in slope_y.iter().enumerate() {
             let row = y * k.width as usize;
             for (x, &rx) in slope_x.iter().enumerate() {
@@ -319,49 +374,72 @@ impl Renderer {
                     continue;
                 }
                 let o = slot as usize - 1;
-                let obj = &objects[o];
-                let t = out.triangle[i] as usize;
                 let ray = Vector3::new(rx, ry, 1.0);
                 if want_x {
-                    let p = ray * out.depth.data[i] as f64;
-                    out.xyz[i] = [p.x as f32, p.y as f32, p.z as f32];
+                    let p = ray * depth[i] as f64;
+                    a.xyz = [p.x as f32, p.y as f32, p.z as f32];
                 }
-                if !(want_n || want_c) {
-                    continue;
+                if want_n || want_c {
+                    self.surface(&objects[o], o, triangle[i] as usize, &ray, options, &mut a);
                 }
-                let tri = obj.mesh.triangles[t].map(|v| v as usize);
-                let verts = &self.cam_vertices[o];
-                let (pa, pb, pc) = (verts[tri[0]], verts[tri[1]], verts[tri[2]]);
-                let bary = ray_barycentric(&ray, &pa, &pb, &pc);
-                let ns = &self.cam_normals[o];
-                let smooth = (!ns.is_empty())
-                    .then(|| ns[tri[0]] * bary[0] + ns[tri[1]] * bary[1] + ns[tri[2]] * bary[2])
-                    .filter(|n| n.norm_squared() > 1e-12);
-                let n = smooth.unwrap_or_else(|| (pb - pa).cross(&(pc - pa)));
-                let (n2, dot) = (n.norm_squared(), n.dot(&ray));
-                if want_n {
-                    // The unit normal, facing the camera (the ray's reverse where none).
-                    let normal = if n2 > 0.0 {
-                        n * (if dot > 0.0 { -1.0 } else { 1.0 } / n2.sqrt())
-                    } else {
-                        -ray.normalize()
-                    };
-                    out.normals[i] = [normal.x as f32, normal.y as f32, normal.z as f32];
-                }
-                if want_c {
-                    let base = albedo(obj.mesh, t, &tri, &bary);
-                    // The cosine between that normal and the viewing ray.
-                    let lambert = if n2 > 0.0 {
-                        (dot.abs() / (n2 * ray.norm_squared()).sqrt()) as f32
-                    } else {
-                        1.0
-                    };
-                    let shade = options.ambient + options.diffuse * lambert;
-                    out.color[i] = base.map(|c| c * shade);
-                }
+                visit(i, o, &a);
             }
         }
     }
+
+    /// The normal and the shaded colour where `ray` meets triangle `t` of object `o`.
+    #[inline(always)]
+    fn surface(
+        &self,
+        obj: &SceneObject<'_>,
+        o: usize,
+        t: usize,
+        ray: &Vector3<f64>,
+        options: &RenderOptions,
+        a: &mut Attributes,
+    ) {
+        let tri = obj.mesh.triangles[t].map(|v| v as usize);
+        let verts = &self.cam_vertices[o];
+        let (pa, pb, pc) = (verts[tri[0]], verts[tri[1]], verts[tri[2]]);
+        let bary = ray_barycentric(ray, &pa, &pb, &pc);
+        let ns = &self.cam_normals[o];
+        let smooth = (!ns.is_empty())
+            .then(|| ns[tri[0]] * bary[0] + ns[tri[1]] * bary[1] + ns[tri[2]] * bary[2])
+            .filter(|n| n.norm_squared() > 1e-12);
+        let n = smooth.unwrap_or_else(|| (pb - pa).cross(&(pc - pa)));
+        let (n2, dot) = (n.norm_squared(), n.dot(ray));
+        if options.normals {
+            // The unit normal, facing the camera (the ray's reverse where none).
+            let normal = if n2 > 0.0 {
+                n * (if dot > 0.0 { -1.0 } else { 1.0 } / n2.sqrt())
+            } else {
+                -ray.normalize()
+            };
+            a.normal = [normal.x as f32, normal.y as f32, normal.z as f32];
+        }
+        if options.color {
+            let base = albedo(obj.mesh, t, &tri, &bary);
+            // The cosine between that normal and the viewing ray.
+            let lambert = if n2 > 0.0 {
+                (dot.abs() / (n2 * ray.norm_squared()).sqrt()) as f32
+            } else {
+                1.0
+            };
+            let shade = options.ambient + options.diffuse * lambert;
+            a.color = base.map(|c| c * shade);
+        }
+    }
+}
+
+/// A covered pixel's attributes (zeros for those not asked for).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Attributes {
+    /// Camera-frame unit normal facing the camera.
+    pub normal: [f32; 3],
+    /// Shaded colour, 0..1 per channel.
+    pub color: [f32; 3],
+    /// Camera-frame point, metres.
+    pub xyz: [f32; 3],
 }
 
 fn reset<T: Copy>(v: &mut Vec<T>, n: usize, value: T) {
