@@ -118,7 +118,7 @@ fn main() -> anyhow::Result<()> {
         })
         .collect();
     std::fs::write(dir.join("init.txt"), rows.join("\n") + "\n")?;
-    reference.image.save(dir.join("reference.png"))?;
+    reference.image().save(dir.join("reference.png"))?;
     f1.color.save(dir.join("frame.png"))?;
     println!(
         "{{\"observed_points\": {}, \"model_points\": {}, \"icp_iterations\": {}, \"icp_ms\": {:.4}, \"icp_inlier_fraction\": {:.3}, \"icp_moved_mm\": {:.3}, \"orb_match_ms\": {:.3}, \"orb_prompts\": {}}}",

@@ -16,7 +16,8 @@ crate's medians; then, here:
 Prints the medians and the ratios (ours / theirs: below 1 is faster).
 
 Usage: scripts/baselines.py [RUNS]   (installs open3d, opencv and numpy from PyPI into
-.venv-baselines on first use)
+.venv-baselines on first use). With SUPERPOSE_BASELINE_BIN=PATH, ours is that build of the
+`baseline_inputs` example (another commit's, for an A/B in one hour) instead of `cargo run`.
 """
 
 import json
@@ -65,9 +66,11 @@ def main():
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 200
     cv2.setNumThreads(1)
     with tempfile.TemporaryDirectory() as tmp:
+        bin = os.environ.get("SUPERPOSE_BASELINE_BIN")
+        ours_cmd = [bin] if bin else [
+            "cargo", "run", "--quiet", "--release", "--example", "baseline_inputs", "--"]
         out = subprocess.run(
-            ["cargo", "run", "--quiet", "--release", "--example", "baseline_inputs", "--", tmp, str(runs)],
-            cwd=ROOT, check=True, capture_output=True, text=True,
+            [*ours_cmd, tmp, str(runs)], cwd=ROOT, check=True, capture_output=True, text=True,
         ).stdout
         ours = json.loads(out.strip().splitlines()[-1])
         model = np.loadtxt(Path(tmp) / "model.xyzn")

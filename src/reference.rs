@@ -21,20 +21,62 @@ pub struct ReferenceImageError {
     pub reason: String,
 }
 
-/// The enrolled part as the pipeline uses it.
+/// The enrolled part as the pipeline uses it. Made whole and never changed (a new enrollment
+/// is a new reference), so its fingerprint is taken once.
 #[derive(Clone, Debug)]
 pub struct Reference {
-    /// The part on pure white, the size of the camera image it was taken from.
-    pub image: image::RgbImage,
-    /// The part's pixels.
-    pub mask: Mask,
-    /// Its pose at enrollment (absent for a user-made segmented image).
-    pub pose: Option<PoseCo>,
-    /// The camera it was taken with (absent for a user-made segmented image).
-    pub intrinsics: Option<Intrinsics>,
+    image: image::RgbImage,
+    mask: Mask,
+    pose: Option<PoseCo>,
+    intrinsics: Option<Intrinsics>,
+    fingerprint: u64,
 }
 
 impl Reference {
+    /// The reference from its parts (`image` and `mask` of one size).
+    pub fn new(
+        image: image::RgbImage,
+        mask: Mask,
+        pose: Option<PoseCo>,
+        intrinsics: Option<Intrinsics>,
+    ) -> Reference {
+        let fingerprint = fingerprint(&image, &mask);
+        Reference {
+            image,
+            mask,
+            pose,
+            intrinsics,
+            fingerprint,
+        }
+    }
+
+    /// The part on pure white, the size of the camera image it was taken from.
+    pub fn image(&self) -> &image::RgbImage {
+        &self.image
+    }
+
+    /// The part's pixels.
+    pub fn mask(&self) -> &Mask {
+        &self.mask
+    }
+
+    /// Its pose at enrollment (absent for a user-made segmented image).
+    pub fn pose(&self) -> Option<PoseCo> {
+        self.pose
+    }
+
+    /// The camera it was taken with (absent for a user-made segmented image).
+    pub fn intrinsics(&self) -> Option<Intrinsics> {
+        self.intrinsics
+    }
+
+    /// A fingerprint of the reference (its mask, its image and their sizes): matchers key
+    /// what they prepared from a reference on it, so a new enrollment is never matched with
+    /// the old one's features.
+    pub fn fingerprint(&self) -> u64 {
+        self.fingerprint
+    }
+
     /// The reference from a frame's colour image and the part's mask: the part on white.
     pub fn from_frame(
         color: &image::RgbImage,
@@ -51,27 +93,7 @@ impl Reference {
                     .expect("three channels");
             }
         }
-        Reference {
-            image,
-            mask: mask.clone(),
-            pose: Some(pose),
-            intrinsics: Some(intrinsics),
-        }
-    }
-
-    /// A fingerprint of the reference (its mask, its image and their sizes, hashed a word at
-    /// a time in four independent lanes): matchers key what they prepared from a reference on
-    /// it, so a new enrollment is never matched with the old one's features. It is taken on
-    /// every search, so it reads eight mask pixels or eight image bytes per word and lets the
-    /// lanes' multiplications overlap: 0.07 ms at 640×480 (one chain with the mask packed to
-    /// bits 0.5 ms, a twentieth of an ORB search; FNV-1a byte by byte 3 ms).
-    pub fn fingerprint(&self) -> u64 {
-        let mut lanes = [0, 1, 2, 3].map(|k| FNV_OFFSET ^ k);
-        let sizes = [self.mask.width, self.mask.height, self.image.width(), 0].map(u64::from);
-        mix_words(&mut lanes, sizes);
-        mix_blocks(&mut lanes, &self.mask.data, |b| b as u8, 2);
-        mix_blocks(&mut lanes, self.image.as_raw(), |b| b, 0);
-        lanes.into_iter().fold(FNV_OFFSET, step)
+        Reference::new(image, mask.clone(), Some(pose), Some(intrinsics))
     }
 
     /// A user-made segmented image on white (`[enroll] reference`): the part is every pixel
@@ -94,16 +116,24 @@ impl Reference {
                 ),
             });
         }
-        Ok(Reference {
-            image,
-            mask,
-            pose: None,
-            intrinsics: None,
-        })
+        Ok(Reference::new(image, mask, None, None))
     }
 }
 
 pub(crate) const WHITE: image::Rgb<u8> = image::Rgb([255, 255, 255]);
+
+/// The fingerprint of a mask and an image (their sizes and contents, hashed a word at a time
+/// in four independent lanes, eight mask pixels or eight image bytes per word, so that the
+/// lanes' multiplications overlap: 0.07 ms at 640×480, where one chain with the mask packed
+/// to bits took 0.5 ms and FNV-1a byte by byte 3 ms). Taken once per reference.
+fn fingerprint(image: &image::RgbImage, mask: &Mask) -> u64 {
+    let mut lanes = [0, 1, 2, 3].map(|k| FNV_OFFSET ^ k);
+    let sizes = [mask.width, mask.height, image.width(), 0].map(u64::from);
+    mix_words(&mut lanes, sizes);
+    mix_blocks(&mut lanes, &mask.data, |b| b as u8, 2);
+    mix_blocks(&mut lanes, image.as_raw(), |b| b, 0);
+    lanes.into_iter().fold(FNV_OFFSET, step)
+}
 
 /// FNV-1a, 64 bit: catches truncated and altered files (not an adversary).
 pub(crate) fn fnv1a64(bytes: &[u8]) -> u64 {
@@ -162,12 +192,16 @@ mod tests {
         mask.data[700..900].iter_mut().for_each(|b| *b = true);
         let color = image::RgbImage::from_pixel(64, 48, image::Rgb([10, 120, 200]));
         let r = Reference::from_frame(&color, &mask, PoseCo::identity(), k);
-        let mut other_mask = r.clone();
-        other_mask.mask.data[901] = true;
-        let mut other_image = r.clone();
-        other_image.image.as_mut()[3 * 64 * 48 - 1] ^= 1;
+        let mut mask_changed = mask.clone();
+        mask_changed.data[901] = true;
+        let other_mask = Reference::new(r.image().clone(), mask_changed, r.pose(), r.intrinsics());
+        let mut image_changed = r.image().clone();
+        image_changed.as_mut()[3 * 64 * 48 - 1] ^= 1;
+        let other_image = Reference::new(image_changed, mask.clone(), r.pose(), r.intrinsics());
         let keys = [&r, &other_mask, &other_image].map(Reference::fingerprint);
         assert_eq!(r.fingerprint(), r.clone().fingerprint());
+        let again = Reference::new(r.image().clone(), mask, None, None);
+        assert_eq!(r.fingerprint(), again.fingerprint());
         assert!(
             keys[0] != keys[1] && keys[0] != keys[2] && keys[1] != keys[2],
             "{keys:?}"

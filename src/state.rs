@@ -223,12 +223,7 @@ impl ReferenceStore {
             }
             _ => None,
         };
-        Ok(Reference {
-            image,
-            mask,
-            pose,
-            intrinsics,
-        })
+        Ok(Reference::new(image, mask, pose, intrinsics))
     }
 
     /// Stores `reference`, replacing the previous one atomically. On any failure (read-only
@@ -266,10 +261,10 @@ impl ReferenceStore {
             out.into_inner()
         };
         let mask_img = image::GrayImage::from_raw(
-            reference.mask.width,
-            reference.mask.height,
+            reference.mask().width,
+            reference.mask().height,
             reference
-                .mask
+                .mask()
                 .data
                 .iter()
                 .map(|&b| if b { 255 } else { 0 })
@@ -277,7 +272,7 @@ impl ReferenceStore {
         )
         .expect("mask size matches");
         let files = [
-            ("image.png", encode(reference.image.clone().into())),
+            ("image.png", encode(reference.image().clone().into())),
             ("mask.png", encode(mask_img.into())),
         ];
         let mut entries = Vec::new();
@@ -302,12 +297,12 @@ impl ReferenceStore {
             format: FORMAT.into(),
             version: VERSION,
             dir: name.to_string(),
-            width: reference.mask.width,
-            height: reference.mask.height,
-            mask_area: reference.mask.count(),
-            cam_k: reference.intrinsics.map(|k| k.to_k()),
-            cam_r: reference.pose.map(|p| crate::bop::pose_to_bop(&p).0),
-            cam_t_mm: reference.pose.map(|p| crate::bop::pose_to_bop(&p).1),
+            width: reference.mask().width,
+            height: reference.mask().height,
+            mask_area: reference.mask().count(),
+            cam_k: reference.intrinsics().map(|k| k.to_k()),
+            cam_r: reference.pose().map(|p| crate::bop::pose_to_bop(&p).0),
+            cam_t_mm: reference.pose().map(|p| crate::bop::pose_to_bop(&p).1),
             image: image_entry,
             mask: mask_entry,
         };
@@ -389,10 +384,10 @@ mod tests {
         let r = sample();
         store.save(&r).unwrap();
         let back = store.load().unwrap();
-        assert_eq!(back.mask, r.mask);
-        assert_eq!(back.image, r.image);
-        assert_eq!(back.image.get_pixel(0, 0), &WHITE);
-        let (p, q) = (back.pose.unwrap(), r.pose.unwrap());
+        assert_eq!(back.mask(), r.mask());
+        assert_eq!(back.image(), r.image());
+        assert_eq!(back.image().get_pixel(0, 0), &WHITE);
+        let (p, q) = (back.pose().unwrap(), r.pose().unwrap());
         assert!((p.translation() - q.translation()).norm() < 1e-9);
         assert!(p.rotation().angle_to(&q.rotation()) < 1e-9);
         // A second save replaces the first and leaves one folder.

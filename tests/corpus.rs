@@ -386,9 +386,9 @@ fn a_refused_click_enrolls_only_a_verified_pose_of_the_part() {
         let scene = Scene::open(&tmp.path().join(name).join("test/000001")).unwrap();
         let (index, _) = scene.gt_of(0, 1).unwrap();
         let part = scene.read_mask_visib(0, index).unwrap();
-        let inside = reference.mask.iou(&part) * (reference.mask.count() + part.count()) as f64
-            / (1.0 + reference.mask.iou(&part));
-        let share = inside / reference.mask.count() as f64;
+        let inside = reference.mask().iou(&part) * (reference.mask().count() + part.count()) as f64
+            / (1.0 + reference.mask().iou(&part));
+        let share = inside / reference.mask().count() as f64;
         eprintln!("{name}: {:.3} of the reference's mask on the part", share);
         if name == "hub" {
             assert!(

@@ -797,7 +797,7 @@ fn enroll_refuses_bad_clicks_and_a_killed_enroll_never_breaks_the_stored_referen
         let r = store
             .load()
             .unwrap_or_else(|e| panic!("killed after {at:?}: the stored reference is broken: {e}"));
-        assert!(r.pose.is_some() && r.mask.count() > 100);
+        assert!(r.pose().is_some() && r.mask().count() > 100);
         seen.insert(std::fs::read(&manifest).unwrap());
     }
     eprintln!(

@@ -425,7 +425,7 @@ fn with_reference(
     if let Some(p) = &part.enroll.reference {
         let r =
             Reference::from_segmented_image(p).map_err(|e| DaemonError::Input(e.to_string()))?;
-        tracing::info!("reference image {} ({} px)", p.display(), r.mask.count());
+        tracing::info!("reference image {} ({} px)", p.display(), r.mask().count());
         pipeline = pipeline.with_reference(r);
     }
     Ok((pipeline, fault))

@@ -200,9 +200,9 @@ struct Prepared {
 impl Prepared {
     fn of(reference: &Reference, params: &orb::OrbParams) -> Prepared {
         Prepared {
-            features: orb::features(&reference.image, Some(&reference.mask), params),
+            features: orb::features(reference.image(), Some(reference.mask()), params),
             centre: reference
-                .mask
+                .mask()
                 .most_interior_point()
                 .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64)),
         }
@@ -327,7 +327,7 @@ fn signature(color: &image::RgbImage, mask: &Mask) -> Option<[f64; BINS * BINS]>
 /// Bhattacharyya coefficient of their chromaticity histograms, 0 (disjoint) .. 1 (same).
 /// `None` when either side has too few coloured pixels to say.
 pub fn colour_agreement(reference: &Reference, frame: &RgbdFrame, mask: &Mask) -> Option<f64> {
-    let a = signature(&reference.image, &reference.mask)?;
+    let a = signature(reference.image(), reference.mask())?;
     let b = signature(&frame.color, mask)?;
     Some(a.iter().zip(&b).map(|(x, y)| (x * y).sqrt()).sum())
 }

@@ -93,9 +93,10 @@ struct Gray {
 }
 
 impl Gray {
+    /// The grey image of `img`, into `v` (a kept buffer: every value is overwritten).
     #[inline(always)]
-    fn from_rgb(img: &image::RgbImage) -> Gray {
-        let mut v = vec![0i16; img.as_raw().len() / 3];
+    fn from_rgb(img: &image::RgbImage, mut v: Vec<i16>) -> Gray {
+        v.resize(img.as_raw().len() / 3, 0);
         for (g, p) in v.iter_mut().zip(img.as_raw().chunks_exact(3)) {
             *g = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32) >> 8) as i16;
         }
@@ -109,9 +110,10 @@ impl Gray {
     /// Bilinear resampling to `w`×`h` (each level is at most 1.25× smaller than the one it
     /// comes from, so bilinear does not alias), in fixed point: weights in 1/256, the result
     /// rounded to the nearest level. The two rows are blended first (the products are exact
-    /// integers, so the order of the two passes does not change the result).
+    /// integers, so the order of the two passes does not change the result). Into `v` (a kept
+    /// buffer: every value is overwritten).
     #[inline(always)]
-    fn resized(&self, w: i32, h: i32) -> Gray {
+    fn resized(&self, w: i32, h: i32, mut v: Vec<i16>) -> Gray {
         let (sx, sy) = (self.w as f64 / w as f64, self.h as f64 / h as f64);
         let tap = |i: i32, scale: f64, n: i32| {
             let f = ((i as f64 + 0.5) * scale - 0.5).max(0.0);
@@ -133,7 +135,7 @@ impl Gray {
         let stride = self.w as usize;
         // 255·256 fits 16 bits: the row blend runs on u16 lanes (SSE2 has no 32-bit multiply).
         let mut blend = vec![0u16; stride + 1];
-        let mut v = vec![0i16; (w * h) as usize];
+        v.resize((w * h) as usize, 0);
         for (y, out) in v.chunks_exact_mut(w as usize).enumerate() {
             let (y0, y1, wy) = tap(y as i32, sy, self.h);
             let top = &self.v[y0 * stride..(y0 + 1) * stride];
@@ -153,9 +155,10 @@ impl Gray {
     }
 
     /// 5×5 box blur (what BRIEF compares), the window cut at the border: running sums of
-    /// five rows per column, then of five columns along the row.
+    /// five rows per column, then of five columns along the row. Into `v` (a kept buffer:
+    /// every value is overwritten).
     #[inline(always)]
-    fn smoothed(&self) -> Gray {
+    fn smoothed(&self, mut v: Vec<i16>) -> Gray {
         let (w, h) = (self.w as usize, self.h as usize);
         // Five rows of 0..=255 and five such columns fit 16 bits.
         let mut columns = vec![0u16; w];
@@ -165,7 +168,7 @@ impl Gray {
                 .zip(row)
                 .for_each(|(c, &v)| *c += v as u16);
         }
-        let mut v = vec![0i16; self.v.len()];
+        v.resize(self.v.len(), 0);
         for y in 0..h {
             if y + 2 < h {
                 let row = &self.v[(y + 2) * w..(y + 3) * w];
@@ -464,8 +467,12 @@ fn features_portable(
     mask: Option<&Mask>,
     params: &OrbParams,
 ) -> Vec<Feature> {
-    let base = Gray::from_rgb(img);
-    let mut score = vec![0; base.v.len()];
+    // The buffers of the last call on this thread (taken, so that a call that panics leaves
+    // fresh ones to the next).
+    let mut kept = SCRATCH.take();
+    let base = Gray::from_rgb(img, std::mem::take(&mut kept.base));
+    kept.score.resize(base.v.len(), 0);
+    let score = &mut kept.score;
     let patterns = rotated_patterns();
     let mut all = Vec::new();
     for level in 0..params.levels {
@@ -477,14 +484,9 @@ fn features_portable(
         if w < 2 * (PATCH + 4) || h < 2 * (PATCH + 4) {
             break;
         }
-        let resized;
-        let g = if level == 0 {
-            &base
-        } else {
-            resized = base.resized(w, h);
-            &resized
-        };
-        let smooth = g.smoothed();
+        let resized = (level > 0).then(|| base.resized(w, h, std::mem::take(&mut kept.resized)));
+        let g = resized.as_ref().unwrap_or(&base);
+        let smooth = g.smoothed(std::mem::take(&mut kept.smooth));
         // The mask at this level: a pixel is allowed where the full-resolution pixel it
         // starts in is on the part.
         let allowed: Option<Vec<bool>> = mask.map(|m| {
@@ -500,7 +502,7 @@ fn features_portable(
             }
             allowed
         });
-        let mut corners = fast(g, params.fast_threshold, allowed.as_deref(), &mut score);
+        let mut corners = fast(g, params.fast_threshold, allowed.as_deref(), score);
         // Fewer keypoints at the coarser levels (their area is smaller).
         let quota = (((params.max_keypoints as f64) / scale.powi(2) / 2.5).ceil() as usize).max(20);
         // The strongest `quota`, strongest first, ties in row order: a stable sort of them
@@ -535,8 +537,30 @@ fn features_portable(
                 bits,
             });
         }
+        kept.smooth = smooth.v;
+        if let Some(resized) = resized {
+            kept.resized = resized.v;
+        }
     }
+    kept.base = base.v;
+    SCRATCH.set(kept);
     all
+}
+
+/// The buffers [`features_portable`] keeps between calls on a thread: the grey image, one
+/// resampled level and one smoothed level (each overwritten in full before it is read), and
+/// FAST's scores (all zeros between calls). Zeroing fresh ones was a twentieth of the
+/// features' time.
+#[derive(Default)]
+struct Scratch {
+    base: Vec<i16>,
+    resized: Vec<i16>,
+    smooth: Vec<i16>,
+    score: Vec<i32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::new(Scratch::default());
 }
 
 fn hamming(a: &[u64; 4], b: &[u64; 4]) -> u32 {
@@ -731,7 +755,8 @@ mod tests {
     fn the_box_blur_is_the_mean_of_the_window_cut_at_the_border() {
         for (w, h) in [(40, 30), (5, 7), (3, 3), (6, 2)] {
             let g = noise(w, h, 7 + w as u64);
-            let smooth = g.smoothed();
+            // Into a buffer that held other values: every one is overwritten.
+            let smooth = g.smoothed(vec![-77; 3000]);
             for y in 0..h {
                 for x in 0..w {
                     let (mut sum, mut n) = (0i32, 0i32);
@@ -754,7 +779,7 @@ mod tests {
     #[test]
     fn the_fixed_point_resampling_is_bilinear_within_one_level() {
         let g = noise(64, 48, 3);
-        let small = g.resized(51, 38);
+        let small = g.resized(51, 38, vec![-77; 5000]);
         let (sx, sy) = (64.0 / 51.0, 48.0 / 38.0);
         let at = |x: i32, y: i32| g.v[(y.min(47) * 64 + x.min(63)) as usize] as f64;
         for y in 0..38 {

@@ -383,9 +383,9 @@ impl Pipeline {
     fn set_reference(&mut self, reference: Reference) {
         self.provisional = false;
         self.reference_depth = reference
-            .pose
+            .pose()
             .map(|p| p.transform_point(&self.model.center).z);
-        self.supervisor.memory.initial_area = Some(reference.mask.count() as f64);
+        self.supervisor.memory.initial_area = Some(reference.mask().count() as f64);
         self.reference = Some(Arc::new(reference));
     }
 

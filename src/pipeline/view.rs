@@ -100,7 +100,7 @@ impl Pipeline {
     pub(super) fn search_view(&self, frame: &RgbdFrame) -> Option<View> {
         let reference = self.reference.as_deref()?;
         let z = self.reference_depth?;
-        if self.oracle || z <= 0.0 || reference.intrinsics.is_none() {
+        if self.oracle || z <= 0.0 || reference.intrinsics().is_none() {
             return None;
         }
         let k = &frame.intrinsics;

@@ -125,15 +125,15 @@ impl WebShared {
     /// The enrolled reference changed (`None`: forgotten): its image, cropped to the part
     /// with a margin of a quarter of its size.
     pub fn set_reference(&self, reference: Option<&crate::reference::Reference>) {
-        let cropped = reference.map(|r| match r.mask.bbox() {
+        let cropped = reference.map(|r| match r.mask().bbox() {
             Some([x, y, w, h]) => {
                 let (mx, my) = (w / 4 + 4, h / 4 + 4);
                 let (x0, y0) = (x.saturating_sub(mx), y.saturating_sub(my));
-                let x1 = (x + w + mx).min(r.image.width());
-                let y1 = (y + h + my).min(r.image.height());
-                image::imageops::crop_imm(&r.image, x0, y0, x1 - x0, y1 - y0).to_image()
+                let x1 = (x + w + mx).min(r.image().width());
+                let y1 = (y + h + my).min(r.image().height());
+                image::imageops::crop_imm(r.image(), x0, y0, x1 - x0, y1 - y0).to_image()
             }
-            None => r.image.clone(),
+            None => r.image().clone(),
         });
         *lock(&self.reference) = cropped.map(Arc::new);
     }

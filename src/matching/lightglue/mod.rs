@@ -377,7 +377,7 @@ impl LightGlueMatcher {
         if self.reference.as_ref().is_some_and(|r| r.key == key) {
             return Ok(());
         }
-        let mask = &reference.mask;
+        let mask = reference.mask();
         let Some([x0, y0, bw, bh]) = mask.bbox() else {
             self.reference = None;
             return Ok(());
@@ -386,7 +386,7 @@ impl LightGlueMatcher {
         let interior = mask
             .most_interior_point()
             .map_or((0.0, 0.0), |(x, y)| (x as f64, y as f64));
-        let f_over_z = match (&reference.pose, &reference.intrinsics) {
+        let f_over_z = match (&reference.pose(), &reference.intrinsics()) {
             (Some(p), Some(k)) if p.translation().z > 0.0 => Some(k.fx / p.translation().z),
             _ => None,
         };
@@ -395,7 +395,7 @@ impl LightGlueMatcher {
         let fused = self.glue.is_none();
         let margin = if fused { CANDIDATE_MARGIN } else { VIEW_MARGIN };
         let (img, view, centre) = if extent >= WHOLE_FRAME_PX {
-            (reference.image.clone(), None, interior)
+            (reference.image().clone(), None, interior)
         } else {
             let side = (extent as f64 * margin).max(8.0);
             let size = (VIEW_PX as f64 * margin / VIEW_MARGIN).round() as u32;
@@ -406,7 +406,7 @@ impl LightGlueMatcher {
                 size,
             };
             (
-                view.cut(&reference.image),
+                view.cut(reference.image()),
                 Some(view),
                 view.to_view(interior),
             )
