@@ -484,7 +484,13 @@ fn features_portable(
         if w < 2 * (PATCH + 4) || h < 2 * (PATCH + 4) {
             break;
         }
-        let resized = (level > 0).then(|| base.resized(w, h, std::mem::take(&mut kept.resized)));
+        // Not `bool::then` with a closure: a closure is not inlined into `features_avx2`, so
+        // the resampling would run on the baseline instruction set.
+        let resized = if level > 0 {
+            Some(base.resized(w, h, std::mem::take(&mut kept.resized)))
+        } else {
+            None
+        };
         let g = resized.as_ref().unwrap_or(&base);
         let smooth = g.smoothed(std::mem::take(&mut kept.smooth));
         // The mask at this level: a pixel is allowed where the full-resolution pixel it
