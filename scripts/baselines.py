@@ -15,7 +15,9 @@ crate's medians; then, here:
   (`estimateAffinePartial2D`, as ours) on the matches.
 Prints the medians and the ratios (ours / theirs: below 1 is faster).
 
-Usage: scripts/baselines.py [RUNS]   (installs open3d, opencv and numpy from PyPI into
+Usage: scripts/baselines.py [RUNS] [ROUNDS]   (ROUNDS, default 3: ours and theirs alternate
+that many times and each ratio is taken within a round, the report giving the rounds' medians
+and the ratios by round; installs open3d, opencv and numpy from PyPI into
 .venv-baselines on first use). With SUPERPOSE_BASELINE_BIN=PATH, ours is that build of the
 `baseline_inputs` example (another commit's, for an A/B in one hour) instead of `cargo run`.
 """
@@ -64,7 +66,35 @@ def main():
     import open3d as o3d
 
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 200
+    rounds = int(sys.argv[2]) if len(sys.argv) > 2 else 3
     cv2.setNumThreads(1)
+    # Ours and theirs alternate, a round each; a ratio is taken within a round (this machine's
+    # speed drifts within minutes), and the report is the rounds' medians.
+    each = [measure(runs, cv2, np, o3d) for _ in range(rounds)]
+    med = lambda f: statistics.median(f(r) for r in each)
+    first = each[0]
+    print(json.dumps({
+        "ours": {**first["ours"], "icp_ms": med(lambda r: r["ours"]["icp_ms"]),
+                 "orb_match_ms": med(lambda r: r["ours"]["orb_match_ms"])},
+        "open3d": {**first["open3d"], "icp_ms": round(med(lambda r: r["open3d"]["icp_ms"]), 4),
+                   "kdtree_build_ms": round(med(lambda r: r["open3d"]["kdtree_build_ms"]), 4)},
+        "opencv": {**first["opencv"],
+                   "orb_pipeline_ms": round(med(lambda r: r["opencv"]["orb_pipeline_ms"]), 3),
+                   "orb_pipeline_describing_the_reference_too_ms": round(
+                       med(lambda r: r["opencv"]["orb_pipeline_describing_the_reference_too_ms"]),
+                       3)},
+        "rounds": rounds,
+        "ratio_icp_ours_over_open3d": round(med(lambda r: r["ratio_icp"]), 3),
+        "ratio_icp_ours_over_open3d_without_its_tree_build": round(
+            med(lambda r: r["ratio_icp_no_tree"]), 3),
+        "ratio_match_ours_over_opencv": round(med(lambda r: r["ratio_match"]), 3),
+        "ratio_match_by_round": [round(r["ratio_match"], 3) for r in each],
+        "ratio_icp_by_round": [round(r["ratio_icp"], 3) for r in each],
+    }, indent=1))
+
+
+def measure(runs, cv2, np, o3d):
+    """One round: ours (the example's medians), then Open3D's and OpenCV's on its inputs."""
     with tempfile.TemporaryDirectory() as tmp:
         bin = os.environ.get("SUPERPOSE_BASELINE_BIN")
         ours_cmd = [bin] if bin else [
@@ -118,21 +148,18 @@ def main():
     described = orb.detectAndCompute(reference, ref_mask)
     cv_ms = median_ms(lambda: orb_pipeline(described), min(runs, 50))
 
-    icp_vs = ours["icp_ms"] / o3d_ms
-    icp_vs_no_tree = ours["icp_ms"] / max(o3d_ms - tree_ms, 1e-6)
-    match_vs = ours["orb_match_ms"] / cv_ms
-    print(json.dumps({
+    return {
         "ours": ours,
-        "open3d": {"icp_ms": round(o3d_ms, 4), "kdtree_build_ms": round(tree_ms, 4),
+        "open3d": {"icp_ms": o3d_ms, "kdtree_build_ms": tree_ms,
                    "fitness": round(reg.fitness, 3), "version": o3d.__version__},
-        "opencv": {"orb_pipeline_ms": round(cv_ms, 3),
-                   "orb_pipeline_describing_the_reference_too_ms": round(cv_both_ms, 3),
+        "opencv": {"orb_pipeline_ms": cv_ms,
+                   "orb_pipeline_describing_the_reference_too_ms": cv_both_ms,
                    "ransac_inliers": inliers,
                    "version": cv2.__version__},
-        "ratio_icp_ours_over_open3d": round(icp_vs, 3),
-        "ratio_icp_ours_over_open3d_without_its_tree_build": round(icp_vs_no_tree, 3),
-        "ratio_match_ours_over_opencv": round(match_vs, 3),
-    }, indent=1))
+        "ratio_icp": ours["icp_ms"] / o3d_ms,
+        "ratio_icp_no_tree": ours["icp_ms"] / max(o3d_ms - tree_ms, 1e-6),
+        "ratio_match": ours["orb_match_ms"] / cv_ms,
+    }
 
 
 if __name__ == "__main__":
