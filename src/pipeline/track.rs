@@ -95,23 +95,29 @@ impl Pipeline {
             self.supervisor
                 .judge_mask(mask.count() as f64 * scale, frame.stamp, centroid);
         step.verdict = Some(verdict.clone());
-        if let Verdict::Lost(reason) = verdict {
-            self.lose(frame, step, reason);
-            return;
-        }
+        // Where the centroid test sent the track off the part: its offset.
+        let off_centre = match verdict {
+            Verdict::Lost(reason) => {
+                self.lose(frame, step, reason);
+                return;
+            }
+            Verdict::Keep => None,
+            Verdict::Reregister { offset_m } => Some(offset_m),
+        };
         // The pose a kept track publishes, and its evidence (gathered only for a track the
         // supervisor did not lose).
         let pose = self.steady_turn(frame, &tracked.pose);
         let (evidence, off_edges) = self.tracked_evidence(frame, &mask, &pose, &tracked);
-        match verdict {
-            Verdict::Lost(_) => unreachable!("a lost track returned above"),
-            _ if self.rescue(frame, &tracked, &mask, off_edges, step) => {}
-            Verdict::Keep => {
+        if self.rescue(frame, &tracked, &mask, off_edges, step) {
+            return;
+        }
+        match off_centre {
+            None => {
                 self.prev_mask = Some(mask);
                 step.evidence = Some(evidence);
                 self.publish_tracked(&tracked, pose, step);
             }
-            Verdict::Reregister { offset_m } => {
+            Some(offset_m) => {
                 tracing::debug!(
                     "frame {}: centroid offset {:.1} mm: re-registering",
                     frame.seq,
