@@ -2,12 +2,8 @@
 //! hypotheses, the FoundationPose crops. What each item gives depends only on the item, so the
 //! results are the same on any number of threads.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 /// `f` over `items` on up to `threads` threads, each with its own `state()` (a renderer, a
-/// buffer), the results in the order of `items`. The threads take the next item as they
-/// finish one, so uneven items (an ICP that converges early) share out evenly. One thread,
-/// or one item, runs here without spawning.
+/// buffer), the results in the order of `items` ([`for_each_out`] into one slot per item).
 pub fn map<T, R, S>(
     items: &[T],
     threads: usize,
@@ -18,42 +14,23 @@ where
     T: Sync,
     R: Send,
 {
-    let threads = threads.clamp(1, items.len().max(1));
-    if threads == 1 {
-        let mut s = state();
-        return items.iter().map(|item| f(&mut s, item)).collect();
-    }
-    let next = AtomicUsize::new(0);
-    let work = || {
-        let mut s = state();
-        let mut done = Vec::new();
-        loop {
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            let Some(item) = items.get(i) else {
-                return done;
-            };
-            done.push((i, f(&mut s, item)));
-        }
-    };
-    let mut results: Vec<(usize, R)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (1..threads).map(|_| scope.spawn(work)).collect();
-        let mut all = work();
-        for h in handles {
-            match h.join() {
-                Ok(part) => all.extend(part),
-                Err(panic) => std::panic::resume_unwind(panic),
-            }
-        }
-        all
+    let mut results: Vec<Option<R>> = items.iter().map(|_| None).collect();
+    let slots = results.iter_mut();
+    for_each_out(items, slots, threads, state, |s, item, slot| {
+        *slot = Some(f(s, item))
     });
-    results.sort_unstable_by_key(|(i, _)| *i);
-    results.into_iter().map(|(_, r)| r).collect()
+    results
+        .into_iter()
+        .map(|r| r.expect("for_each_out works on every item"))
+        .collect()
 }
 
 /// `f` over `items` and their `outputs` (one each, paired in order: the item's chunks of
-/// output buffers) on up to `threads` threads, each with its own `state()`. As in [`map`], the
-/// threads take the next pair as they finish one, and what `f` writes depends only on the
-/// pair (and on `state` only as a cache), so the outputs are the same on any number of threads.
+/// output buffers) on up to `threads` threads, each with its own `state()`. The threads take
+/// the next pair as they finish one, so uneven items (an ICP that converges early) share out
+/// evenly; one thread, or one item, runs here without spawning. What `f` writes depends only
+/// on the pair (and on `state` only as a cache), so the outputs are the same on any number of
+/// threads.
 pub fn for_each_out<T, O, S>(
     items: &[T],
     outputs: impl Iterator<Item = O> + Send,
