@@ -57,10 +57,11 @@ GEARS = {
 MESHES = {
     "industreal_gear": ("gear_industreal_isaacgymenvs/industreal_gear_small.obj", ["--symmetry-teeth", "20"]),
     # Declared as `superpose mesh-info` finds them (what `symmetry = "auto"` uses): a round peg
-    # turns freely about its axis, a rectangular one by half turns. The mustard bottle's shape
-    # is 2-fold too, but its label is not: left undeclared.
-    "peg_round": ("pegs_industreal_isaacgymenvs/industreal_round_peg_12mm.obj", ["--symmetry-continuous"]),
-    "peg_rect": ("pegs_industreal_isaacgymenvs/industreal_rectangular_peg_12mm.obj", ["--symmetry-teeth", "2"]),
+    # turns freely about its axis, a rectangular one by half turns, and both have their two
+    # ends alike (a half-turn across the axis too: a box's three half-turns). The mustard
+    # bottle's shape is 2-fold too, but its label is not: left undeclared.
+    "peg_round": ("pegs_industreal_isaacgymenvs/industreal_round_peg_12mm.obj", ["--symmetry-continuous", "--symmetry-flip"]),
+    "peg_rect": ("pegs_industreal_isaacgymenvs/industreal_rectangular_peg_12mm.obj", ["--symmetry-teeth", "2", "--symmetry-flip"]),
     "mustard": ("ycb_mustard_mesh_isaac_ros/textured_simple.obj", []),
     "banana": ("ycb_banana_textured_eleramp/textured_simple_reoriented.obj", []),
     "lmo_can": ("lmo_can_example_sam6d/obj_000005.ply", []),

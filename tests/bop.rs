@@ -102,6 +102,17 @@ fn scene_round_trip_is_exact() {
         axis: [0.0, 0.0, 1.0],
         offset: [0.0, 0.0, 0.0],
     });
+    // Both declared (a cylinder with its ends alike, as BOP declares one): every sampled turn,
+    // and every turn followed by the half-turn about x.
+    let group = info.symmetry_group();
+    let turns = superpose::mesh::symmetry::CONTINUOUS_STEPS as usize;
+    assert_eq!(group.transforms.len(), 2 * turns, "{}", group.description);
+    assert_eq!(group.axis, Some(nalgebra::Vector3::z()));
+    let flipped = group.transforms[turns + 90] * nalgebra::Point3::new(0.0, 0.0, 0.01);
+    assert!(
+        (flipped.z + 0.01).abs() < 1e-12,
+        "a turn then the flip: {flipped}"
+    );
     models.insert(7u32, info);
     let p = tmp.path().join("models_info.json");
     bop::write_models_info(&p, &models).unwrap();

@@ -79,7 +79,25 @@ fn a_valid_file_gives_checked_values() {
         c.part().object.symmetry,
         SymmetrySpec::Discrete {
             order: 20,
-            axis: nalgebra::Vector3::z()
+            axis: nalgebra::Vector3::z(),
+            flip: None,
+        }
+    );
+    // Both ends alike: a half-turn across the axis as well (a round peg).
+    let flipped = text.replacen(
+        "symmetry = { discrete = 20, axis = [0, 0, 2] }",
+        "symmetry = { continuous = true, axis = [0, 0, 2], flip = [3, 0, 0] }",
+        1,
+    );
+    assert_eq!(
+        config::parse(&tmp.path().join("c.toml"), &flipped)
+            .unwrap()
+            .part()
+            .object
+            .symmetry,
+        SymmetrySpec::Continuous {
+            axis: nalgebra::Vector3::z(),
+            flip: Some(nalgebra::Vector3::x()),
         }
     );
     assert_eq!(c.part().enroll.point, Some((320.0, 240.0)));
@@ -137,7 +155,7 @@ fn errors_name_file_line_and_key() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("c.toml");
     let good = valid(tmp.path());
-    let cases: [(&str, &str, &str, usize); 21] = [
+    let cases: [(&str, &str, &str, usize); 22] = [
         (
             "height = 480",
             "height = 480\ndepth_sigma_per_m2 = 0.002",
@@ -180,6 +198,12 @@ fn errors_name_file_line_and_key() {
         (
             "symmetry = { discrete = 20, axis = [0, 0, 2] }",
             "symmetry = { discrete = 20, axis = [0, 0, 0] }",
+            "object.symmetry",
+            11,
+        ),
+        (
+            "symmetry = { discrete = 20, axis = [0, 0, 2] }",
+            "symmetry = { discrete = 20, axis = [0, 0, 2], flip = [0, 1, 1] }",
             "object.symmetry",
             11,
         ),

@@ -268,13 +268,29 @@ fn auto_symmetry_finds_the_tooth_count() {
             ..GearParams::new(teeth, module, 0.006, bore)
         };
         let g = superpose::mesh::symmetry::detect(&spur_gear(&p).unwrap());
+        // Its turns, and (both faces alike without a hub) as many half-turns that flip it:
+        // each one of the gear's own, as `hw-sim gear` declares them (within 0.2°, 20 µm).
+        let declared = p.symmetries();
+        let faces = if hub.is_none() { 2 } else { 1 };
         assert_eq!(
             g.transforms.len(),
-            teeth as usize,
+            faces * teeth as usize,
             "{teeth} teeth: {}",
             g.description
         );
         assert!(g.axis.unwrap().z.abs() > 0.99999, "{}", g.description);
+        for t in g.transforms.iter().skip(1) {
+            let m = t.to_homogeneous();
+            let close = declared.iter().any(|d| {
+                let rotation = |m: &nalgebra::Matrix4<f64>| m.fixed_view::<3, 3>(0, 0).into_owned();
+                // Both are rotations: the angle of Rᵀ·R' from its trace.
+                let rel = rotation(d).transpose() * rotation(&m);
+                let turn = ((rel.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
+                let shift = (d.fixed_view::<3, 1>(0, 3) - m.fixed_view::<3, 1>(0, 3)).norm();
+                turn < 0.2f64.to_radians() && shift < 2e-5
+            });
+            assert!(close, "{teeth} teeth: {t} is none of the gear's symmetries");
+        }
     }
     let real = superpose::mesh::load(&common::gear_obj(), superpose::mesh::Units::Auto).unwrap();
     assert_eq!(
@@ -733,4 +749,61 @@ fn icp_never_throws_a_peg_seen_from_the_side_away() {
         "{} points; worst centre offset {worst:.4} m (d {d:.3} m)",
         observed.len()
     );
+}
+
+/// A part whose shape has more symmetries than its colours (a box red on one half, blue on the
+/// other: its shape has four half-turns, its colours two) is registered in the turn its
+/// colours show. Depth cannot tell the two shape twins apart; without the colours' check the
+/// registration took the twin on 4 of these 6 scenes (every frame of them wrong by ADD over
+/// the declared symmetries).
+#[test]
+fn the_colours_pick_which_of_a_shapes_twins_the_camera_sees() {
+    use nalgebra::{Matrix4, Rotation3, Vector3};
+    use superpose::eval::{EvalOptions, InitMode};
+    let tmp = tempfile::tempdir().unwrap();
+    let mut part = superpose::mesh::primitives::cuboid([0.07, 0.035, 0.045]);
+    part.colors = Some(
+        part.positions
+            .iter()
+            .map(|p| {
+                if p.x > 0.0 {
+                    [0.85, 0.15, 0.1]
+                } else {
+                    [0.1, 0.2, 0.85]
+                }
+            })
+            .collect(),
+    );
+    // Declared as the colours have it: the half-turn about x only.
+    let flip_x = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let declared: [Matrix4<f64>; 1] = [flip_x.to_homogeneous()];
+    let part = Arc::new(part);
+    let group = superpose::mesh::symmetry::detect(&part);
+    let model = PoseModel::with_group(part.clone(), SymmetryGroup::none());
+    assert_eq!(group.transforms.len(), 4, "{}", group.description);
+    assert_eq!(
+        model.twins().len(),
+        3,
+        "no symmetry declared: every shape turn is a twin"
+    );
+    for seed in 1..=6u64 {
+        let dir = tmp.path().join(format!("box{seed}"));
+        let mut sim = Simulation::new(
+            (*part).clone(),
+            Scenario::Static,
+            2,
+            seed,
+            CameraPreset::D435,
+            None,
+        );
+        hw_sim::writer::write_dataset(&mut sim, &dir, seed, &declared).unwrap();
+        let (report, _) =
+            superpose::eval::run(&EvalOptions::new(dir.clone(), InitMode::GtMask)).unwrap();
+        assert_eq!(report.frames_with_pose, 2, "seed {seed}: {report:?}");
+        assert_eq!(
+            (report.wrong_pose_frames, report.sym_wrong_pose_frames),
+            (0, 0),
+            "seed {seed}: the twin's turn published"
+        );
+    }
 }

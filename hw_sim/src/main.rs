@@ -89,6 +89,11 @@ enum Command {
         /// centre (a round peg, a plain cylinder).
         #[arg(long, conflicts_with = "symmetry_teeth")]
         symmetry_continuous: bool,
+        /// With `--symmetry-teeth` or `--symmetry-continuous`: both faces (ends) are alike, so a
+        /// half-turn about the model's x axis through the centre is a symmetry too (a plain
+        /// box, a peg with the same ends).
+        #[arg(long)]
+        symmetry_flip: bool,
         /// Write each frame as a real camera's V4L2 streams deliver it and superpose registers
         /// it (realsense: YUYV + Z16, depth sensor 14.7 mm beside; kinect: Bayer + Y10B
         /// disparity, both lenses distorting) instead of the aligned render.
@@ -209,19 +214,34 @@ fn run(cli: Cli) -> Result<()> {
             camera,
             symmetry_teeth,
             symmetry_continuous,
+            symmetry_flip,
             streams,
             out,
         } => {
+            if symmetry_flip && symmetry_teeth.is_none() && !symmetry_continuous {
+                bail!("--symmetry-flip adds to --symmetry-teeth N or --symmetry-continuous");
+            }
             if frames == 0 {
                 bail!("--frames must be at least 1");
             }
             let part = mesh::load(&path, units)?;
             let family = gear::read_params(&path);
-            let symmetries: Vec<Matrix4<f64>> = match (family, symmetry_teeth) {
+            let mut symmetries: Vec<Matrix4<f64>> = match (family, symmetry_teeth) {
                 (_, Some(n)) => about_center_z(&part, n),
                 (Some(p), None) => p.symmetries(),
                 (None, None) => Vec::new(),
             };
+            if symmetry_flip {
+                // Each turn followed by the half-turn (BOP lists the group's elements; with a
+                // continuous symmetry, the half-turn alone: the reader composes them).
+                let c = part.bbox_center().coords;
+                let r = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+                let flip = Translation3::from(c - r * c).to_homogeneous() * r.to_homogeneous();
+                let turns: Vec<Matrix4<f64>> = std::iter::once(Matrix4::identity())
+                    .chain(symmetries.iter().copied())
+                    .collect();
+                symmetries.extend(turns.iter().map(|t| t * flip));
+            }
             let continuous = symmetry_continuous.then(|| ContinuousSymmetry {
                 axis: [0.0, 0.0, 1.0],
                 offset: (part.bbox_center().coords * 1000.0).into(),

@@ -141,6 +141,56 @@ fn render_cli_writes_a_bop_scene_that_reads_back() {
     assert!(summary["peak_angular_speed_deg_s"].as_f64().unwrap() >= 180.0);
 }
 
+/// `--symmetry-flip` declares the half-turn across the axis with each turn: for a box, the
+/// group superpose's `symmetry = "auto"` finds (its three half-turns about the centre).
+#[test]
+fn render_cli_declares_a_box_flipped_as_auto_finds_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ply = tmp.path().join("box.ply");
+    // Off the origin, as a CAD's part often is: the turns are about its centre.
+    let mut part = mesh::primitives::cuboid([0.012, 0.008, 0.05]);
+    for p in &mut part.positions {
+        p.z += 0.028;
+    }
+    mesh::ply::write(&part, &ply, 1000.0).unwrap();
+    let out = tmp.path().join("scene");
+    let args = |extra: &[&'static str]| {
+        let mut a = vec!["render", "--mesh", ply.to_str().unwrap(), "--units", "mm"];
+        a.extend_from_slice(extra);
+        a.extend_from_slice(&["--scenario", "static", "--frames", "1", "--out"]);
+        a.push(out.to_str().unwrap());
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let alone = Command::new(env!("CARGO_BIN_EXE_hw-sim"))
+        .args(args(&["--symmetry-flip"]))
+        .output()
+        .unwrap();
+    assert!(!alone.status.success());
+    assert!(
+        String::from_utf8_lossy(&alone.stderr).contains("--symmetry-flip adds to"),
+        "{}",
+        String::from_utf8_lossy(&alone.stderr)
+    );
+    let a = args(&["--symmetry-teeth", "2", "--symmetry-flip"]);
+    hw_sim(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let models = read_models_info(&out.join("models/models_info.json")).unwrap();
+    let declared = models[&1].symmetry_group();
+    assert_eq!(declared.transforms.len(), 4, "{}", declared.description);
+    let read = mesh::load(&out.join("models/obj_000001.ply"), Units::Millimetres).unwrap();
+    let found = superpose::mesh::symmetry::detect(&read);
+    assert_eq!(found.transforms.len(), 4, "{}", found.description);
+    for t in &found.transforms {
+        assert!(
+            declared
+                .transforms
+                .iter()
+                .any(|d| d.rotation.angle_to(&t.rotation) < 1e-6
+                    && (d.translation.vector - t.translation.vector).norm() < 1e-6),
+            "auto found {t}, which is not declared"
+        );
+    }
+}
+
 #[test]
 fn same_seed_same_bytes_other_seed_other_bytes() {
     let tmp = tempfile::tempdir().unwrap();

@@ -128,28 +128,53 @@ pub struct ModelInfo {
 
 impl ModelInfo {
     /// The symmetry group its `symmetries_continuous` / `symmetries_discrete` declare (4×4
-    /// row-major transforms, translations in mm), in metres.
+    /// row-major transforms, translations in mm), in metres. With both (a cylinder whose ends
+    /// are alike, as BOP declares it), every sampled turn with and without each discrete one.
     pub fn symmetry_group(&self) -> SymmetryGroup {
+        let discrete: Vec<Isometry3<f64>> = self
+            .symmetries_discrete
+            .iter()
+            .map(|m| {
+                let mut mat = Matrix4::from_row_slice(m);
+                for r in 0..3 {
+                    mat[(r, 3)] /= 1000.0;
+                }
+                let rot = crate::geometry::so3::orthonormalize(
+                    &mat.fixed_view::<3, 3>(0, 0).into_owned(),
+                );
+                Isometry3::from_parts(
+                    Translation3::new(mat[(0, 3)], mat[(1, 3)], mat[(2, 3)]),
+                    UnitQuaternion::from_rotation_matrix(&rot),
+                )
+            })
+            .collect();
         if let Some(c) = self.symmetries_continuous.first() {
             let axis = Vector3::from(c.axis);
-            return SymmetryGroup::continuous(axis, Point3::from(Vector3::from(c.offset) / 1000.0));
+            let turns =
+                SymmetryGroup::continuous(axis, Point3::from(Vector3::from(c.offset) / 1000.0));
+            if discrete.is_empty() {
+                return turns;
+            }
+            let mut transforms = turns.transforms.clone();
+            for d in &discrete {
+                transforms.extend(turns.transforms.iter().map(|t| t * d));
+            }
+            return SymmetryGroup {
+                description: format!(
+                    "{} and {} discrete transforms (BOP models_info)",
+                    turns.description,
+                    discrete.len()
+                ),
+                transforms,
+                axis: turns.axis,
+            };
         }
-        if self.symmetries_discrete.is_empty() {
+        if discrete.is_empty() {
             return SymmetryGroup::none();
         }
-        let mut transforms = vec![Isometry3::identity()];
-        for m in &self.symmetries_discrete {
-            let mut mat = Matrix4::from_row_slice(m);
-            for r in 0..3 {
-                mat[(r, 3)] /= 1000.0;
-            }
-            let rot =
-                crate::geometry::so3::orthonormalize(&mat.fixed_view::<3, 3>(0, 0).into_owned());
-            transforms.push(Isometry3::from_parts(
-                Translation3::new(mat[(0, 3)], mat[(1, 3)], mat[(2, 3)]),
-                UnitQuaternion::from_rotation_matrix(&rot),
-            ));
-        }
+        let transforms: Vec<_> = std::iter::once(Isometry3::identity())
+            .chain(discrete)
+            .collect();
         let description = format!("{} discrete transforms (BOP models_info)", transforms.len());
         SymmetryGroup::from_transforms(transforms, description)
     }

@@ -47,6 +47,22 @@ pub(super) fn check_object(
             .try_normalize(1e-9)
             .ok_or_else(|| ck.err(section, "symmetry", "axis must not be zero"))
     };
+    // A flip axis must lie across the symmetry axis: a half-turn about any other does not
+    // map a part with that axis onto itself.
+    let flip = |f: &Option<[f64; 3]>, a: &Vector3<f64>| -> Result<_, ConfigError> {
+        let Some(raw) = f else { return Ok(None) };
+        let f = Vector3::from(*raw)
+            .try_normalize(1e-9)
+            .ok_or_else(|| ck.err(section, "symmetry", "flip axis must not be zero"))?;
+        if f.dot(a).abs() > 1e-3 {
+            return Err(ck.err(
+                section,
+                "symmetry",
+                format!("flip = {raw:?} is not across the axis: a half-turn about it must turn the axis end over end"),
+            ));
+        }
+        Ok(Some(f))
+    };
     let symmetry = match &o.symmetry {
         None => SymmetrySpec::Auto,
         Some(RawSymmetry::Name(n)) if n == "none" => SymmetrySpec::None,
@@ -60,7 +76,11 @@ pub(super) fn check_object(
                 ),
             ));
         }
-        Some(RawSymmetry::Discrete { discrete, axis: a }) => {
+        Some(RawSymmetry::Discrete {
+            discrete,
+            axis: a,
+            flip: f,
+        }) => {
             if !(2..=360).contains(discrete) {
                 return Err(ck.err(
                     section,
@@ -68,19 +88,26 @@ pub(super) fn check_object(
                     format!("discrete = {discrete} is outside 2..=360"),
                 ));
             }
+            let axis = axis(*a)?;
             SymmetrySpec::Discrete {
                 order: *discrete,
-                axis: axis(*a)?,
+                flip: flip(f, &axis)?,
+                axis,
             }
         }
         Some(RawSymmetry::Continuous {
             continuous,
             axis: a,
+            flip: f,
         }) => {
             if !continuous {
                 return Err(ck.err(section, "symmetry", "continuous = false: use \"none\""));
             }
-            SymmetrySpec::Continuous { axis: axis(*a)? }
+            let axis = axis(*a)?;
+            SymmetrySpec::Continuous {
+                flip: flip(f, &axis)?,
+                axis,
+            }
         }
     };
     Ok(ObjectConfig {

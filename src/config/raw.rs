@@ -205,6 +205,9 @@ pub enum RawSymmetry {
         discrete: u32,
         /// Axis.
         axis: [f64; 3],
+        /// An axis across it, a half-turn about which is a symmetry too.
+        #[serde(default)]
+        flip: Option<[f64; 3]>,
     },
     /// Continuous about an axis.
     Continuous {
@@ -212,6 +215,9 @@ pub enum RawSymmetry {
         continuous: bool,
         /// Axis.
         axis: [f64; 3],
+        /// As for `Discrete`.
+        #[serde(default)]
+        flip: Option<[f64; 3]>,
     },
 }
 

@@ -2,8 +2,9 @@
 //! canonical, temporally consistent choice among equivalent poses (DESIGN.md section 9).
 //!
 //! A symmetry `S` is a model-frame transform that maps the mesh onto itself, so poses `T` and
-//! `T·S` look identical. A gear with N teeth has the N rotations about its axis (and, when both
-//! faces are alike, N half-turns that flip it).
+//! `T·S` look identical. A gear with N teeth has the N rotations about its axis and, when both
+//! faces are alike, N half-turns about axes across it that flip it over (a dihedral group); a
+//! box (a rectangular peg) has the half-turns about its three axes.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -30,11 +31,16 @@ pub enum SymmetrySpec {
         order: u32,
         /// Axis in the model frame.
         axis: Vector3<f64>,
+        /// An axis across `axis` (through the centre) a half-turn about which maps the part
+        /// onto itself: both faces alike, so it may lie either way up.
+        flip: Option<Vector3<f64>>,
     },
     /// Any rotation about `axis` through the mesh's centre.
     Continuous {
         /// Axis in the model frame.
         axis: Vector3<f64>,
+        /// As for `Discrete`: a round peg with both ends alike.
+        flip: Option<Vector3<f64>>,
     },
 }
 
@@ -104,12 +110,38 @@ impl SymmetryGroup {
                     .axis()
                     .map(|a| (t.rotation.angle(), a.into_inner()))
             })
-            .min_by(|a, b| a.0.total_cmp(&b.0))
+            // Ties (a box's three half-turns) go to the first listed: rounding must not pick.
+            .reduce(|best, t| if t.0 < best.0 - 1e-9 { t } else { best })
             .map(|(_, a)| if a.z < 0.0 { -a } else { a });
         SymmetryGroup {
             description,
             transforms,
             axis,
+        }
+    }
+
+    /// The group with the half-turn about `flip` (through `point`, across the axis) added:
+    /// every transform, and every transform followed by the half-turn. `flip` is made
+    /// perpendicular to the group's axis (a half-turn about any other axis does not close the
+    /// group).
+    pub fn with_flip(self, flip: Vector3<f64>, point: Point3<f64>) -> Self {
+        let flip = match self.axis {
+            Some(a) => flip - a * flip.dot(&a),
+            None => flip,
+        };
+        let Some(flip) = flip.try_normalize(1e-9) else {
+            return self;
+        };
+        let half = about(flip, point, std::f64::consts::PI);
+        let mut transforms = self.transforms.clone();
+        transforms.extend(self.transforms.iter().map(|s| s * half));
+        SymmetryGroup {
+            transforms,
+            description: format!(
+                "{}, flipped about ({:.3}, {:.3}, {:.3})",
+                self.description, flip.x, flip.y, flip.z
+            ),
+            axis: self.axis.or(Some(flip)),
         }
     }
 
@@ -177,49 +209,112 @@ fn about(axis: Vector3<f64>, point: Point3<f64>, angle: f64) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(point.coords - r * point.coords), r)
 }
 
+/// Two independent dense surface samples of a mesh, for testing whether a transform lands the
+/// surface on itself: the candidate axes (the model's x, y and z and the surface's principal
+/// axes, through its exact centroid) and the first sample's mean distance to the second.
+struct Samples {
+    a: Vec<Point3<f32>>,
+    tree: KdTree,
+    baseline: f64,
+    centroid: Point3<f64>,
+    axes: Vec<Vector3<f64>>,
+}
+
+impl Samples {
+    fn new(mesh: &Mesh) -> Samples {
+        let sample = |seed| -> Vec<Point3<f32>> {
+            mesh.sample_surface(6000, seed)
+                .iter()
+                .map(|s| s.position)
+                .collect()
+        };
+        let (a, b) = (sample(17), sample(18));
+        let tree = KdTree::new(&b);
+        // The exact centroid: the samples' mean is off the axis by ~R/√n, which a half turn
+        // doubles into an error the test below cannot tell from a missing symmetry.
+        let centroid = mesh.surface_centroid();
+        let mut cov = nalgebra::Matrix3::zeros();
+        for p in &a {
+            let d = p.coords.cast::<f64>() - centroid.coords;
+            cov += d * d.transpose();
+        }
+        let eig = cov.symmetric_eigen();
+        let mut axes: Vec<Vector3<f64>> = vec![Vector3::z(), Vector3::x(), Vector3::y()];
+        for i in 0..3 {
+            axes.push(eig.eigenvectors.column(i).into_owned());
+        }
+        let mut s = Samples {
+            a,
+            tree,
+            baseline: 1.0,
+            centroid,
+            axes,
+        };
+        s.baseline = s.mean_nn(&mut s.a.iter().copied());
+        s
+    }
+
+    fn mean_nn(&self, pts: &mut dyn Iterator<Item = Point3<f32>>) -> f64 {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for p in pts {
+            sum += self.tree.nearest(&p).map_or(f32::INFINITY, |r| r.1.sqrt()) as f64;
+            n += 1;
+        }
+        sum / n.max(1) as f64
+    }
+
+    /// The first sample turned by `angle` about `axis` through the centroid: its mean distance
+    /// to the second sample over the samples' own (1: the same surface).
+    fn error(&self, axis: &Vector3<f64>, angle: f64) -> f64 {
+        let t = about(axis.normalize(), self.centroid, angle).cast::<f32>();
+        self.mean_nn(&mut self.a.iter().step_by(3).map(|p| t * p)) / self.baseline
+    }
+}
+
+/// A surface turned by a near-symmetry lies within this factor of the samples' own distance
+/// (the 1.2 of an exact one, [`SAME_SURFACE`], up to it): the LM-O can's half-turn about its
+/// axis (handle and spout swapped, 2.6), a banana's end over end (2.4); other turns of the
+/// corpus' meshes about their axes lie at 5 and beyond.
+pub const NEAR_SURFACE: f64 = 3.0;
+
+/// The half-turns about the candidate axes of [`detect`] that land `mesh`'s surface within
+/// [`NEAR_SURFACE`] of itself but not within [`SAME_SURFACE`]: the shape's near-symmetries,
+/// which depth tells from the part's true turn only by a small feature.
+pub fn near_half_turns(mesh: &Mesh) -> Vec<Isometry3<f64>> {
+    let samples = Samples::new(mesh);
+    let turns: Vec<(f64, Isometry3<f64>)> = samples
+        .axes
+        .iter()
+        .map(|axis| {
+            let half = std::f64::consts::PI;
+            (
+                samples.error(axis, half),
+                about(axis.normalize(), samples.centroid, half),
+            )
+        })
+        .collect();
+    // A principal axis a few degrees off a model axis gives the same turn (within 0.1 rad):
+    // one of each, and none that is an exact symmetry's.
+    let same = |a: &Isometry3<f64>, b: &Isometry3<f64>| a.rotation.angle_to(&b.rotation) < 0.1;
+    let mut out: Vec<Isometry3<f64>> = Vec::new();
+    for (e, t) in &turns {
+        let exact = turns.iter().any(|(f, u)| *f < SAME_SURFACE && same(t, u));
+        if *e < NEAR_SURFACE && !exact && !out.iter().any(|o| same(o, t)) {
+            out.push(*t);
+        }
+    }
+    out
+}
+
 /// Detects rotational symmetry of `mesh`: candidate axes are the model's x, y and z axes and
 /// the principal axes of its surface, through the surface centroid; an axis has order N when
 /// turning a dense surface sample by 1, 2, 3 and N/2 steps of 360°/N lands it on the surface
 /// as closely as a second, independent sample does (within 1.2×, with 20 000 samples each). Orders up to 64 are tried, largest first; an axis
 /// that passes for 1 rad and for 7-, 11- and 13-fold turns is continuous.
 pub fn detect(mesh: &Mesh) -> SymmetryGroup {
-    let a: Vec<Point3<f32>> = mesh
-        .sample_surface(6000, 17)
-        .iter()
-        .map(|s| s.position)
-        .collect();
-    let b: Vec<Point3<f32>> = mesh
-        .sample_surface(6000, 18)
-        .iter()
-        .map(|s| s.position)
-        .collect();
-    let tree = KdTree::new(&b);
-    let mean_nn = |pts: &mut dyn Iterator<Item = Point3<f32>>| {
-        let (mut sum, mut n) = (0.0f64, 0usize);
-        for p in pts {
-            sum += tree.nearest(&p).map_or(f32::INFINITY, |r| r.1.sqrt()) as f64;
-            n += 1;
-        }
-        sum / n.max(1) as f64
-    };
-    let baseline = mean_nn(&mut a.iter().copied());
-    // The exact centroid: the samples' mean is off the axis by ~R/√n, which a half turn
-    // doubles into an error the test below cannot tell from a missing symmetry.
-    let centroid = mesh.surface_centroid();
-    let mut cov = nalgebra::Matrix3::zeros();
-    for p in &a {
-        let d = p.coords.cast::<f64>() - centroid.coords;
-        cov += d * d.transpose();
-    }
-    let eig = cov.symmetric_eigen();
-    let mut axes: Vec<Vector3<f64>> = vec![Vector3::z(), Vector3::x(), Vector3::y()];
-    for i in 0..3 {
-        axes.push(eig.eigenvectors.column(i).into_owned());
-    }
-    let error = |axis: &Vector3<f64>, angle: f64| {
-        let t = about(axis.normalize(), centroid, angle).cast::<f32>();
-        mean_nn(&mut a.iter().step_by(3).map(|p| t * p)) / baseline
-    };
+    let samples = Samples::new(mesh);
+    let (centroid, axes) = (samples.centroid, samples.axes.clone());
+    let error = |axis: &Vector3<f64>, angle: f64| samples.error(axis, angle);
     let passes = |axis: &Vector3<f64>, angle: f64| error(axis, angle) < SAME_SURFACE;
     for axis in &axes {
         if passes(axis, 1.0)
@@ -228,6 +323,10 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
                 .all(|&n| passes(axis, std::f64::consts::TAU / n as f64))
         {
             let g = SymmetryGroup::continuous(*axis, centroid);
+            let g = match flip_across(&error, axis, 1, &axes) {
+                Some(f) => g.with_flip(f, centroid),
+                None => g,
+            };
             tracing::info!(mesh = %mesh.name, "symmetry auto: {}", g.description);
             return g;
         }
@@ -274,11 +373,72 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
         }
     }
     let g = match best {
-        Some((n, axis)) => SymmetryGroup::discrete(n, axis, centroid),
+        Some((n, axis)) => {
+            let g = SymmetryGroup::discrete(n, axis, centroid);
+            match flip_across(&error, &axis, n, &axes) {
+                Some(f) => g.with_flip(f, centroid),
+                None => g,
+            }
+        }
         None => SymmetryGroup::none(),
     };
     tracing::info!(mesh = %mesh.name, "symmetry auto: {}", g.description);
     g
+}
+
+/// Steps over the span of in-plane angles where a flip axis of an N-fold part lies, and the
+/// halvings of the step that refine the best of them.
+const FLIP_STEPS: u32 = 48;
+const FLIP_REFINE: u32 = 10;
+
+/// An axis across `axis` a half-turn about which lands the surface on itself (`error`
+/// below `SAME_SURFACE`): both faces of a gear alike, both ends of a peg. The candidate axes
+/// (projected across `axis`) are tried first; else, the half-turns of an `order`-fold part
+/// repeating every 180°/N of in-plane angle, that span is scanned from the first of them in
+/// `FLIP_STEPS` steps and the best step refined by bisection (the error grows with the angle
+/// off the true axis on either side). A continuous part (`order` 1 here) needs no scan: every
+/// axis across it is alike.
+fn flip_across(
+    error: &dyn Fn(&Vector3<f64>, f64) -> f64,
+    axis: &Vector3<f64>,
+    order: u32,
+    candidates: &[Vector3<f64>],
+) -> Option<Vector3<f64>> {
+    let axis = axis.normalize();
+    let across: Vec<Vector3<f64>> = candidates
+        .iter()
+        .filter_map(|c| (c - axis * c.dot(&axis)).try_normalize(0.3))
+        .collect();
+    // A candidate axis itself first (a CAD's parts are drawn along its axes): exact where it
+    // holds, where the scan's best step and its refinement wander within the sampling's noise.
+    if let Some(f) = across
+        .iter()
+        .find(|f| error(f, std::f64::consts::PI) < SAME_SURFACE)
+    {
+        return Some(*f);
+    }
+    let u = *across.first()?;
+    if order <= 1 {
+        return None;
+    }
+    let v = axis.cross(&u);
+    let at = |phi: f64| u * phi.cos() + v * phi.sin();
+    let flip_error = |phi: f64| error(&at(phi), std::f64::consts::PI);
+    let step = std::f64::consts::PI / order as f64 / FLIP_STEPS as f64;
+    let (mut phi, mut best) = (0..FLIP_STEPS)
+        .map(|k| (step * k as f64, flip_error(step * k as f64)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+    let mut half = step / 2.0;
+    for _ in 0..FLIP_REFINE {
+        for candidate in [phi - half, phi + half] {
+            let e = flip_error(candidate);
+            if e < best {
+                (phi, best) = (candidate, e);
+            }
+        }
+        half /= 2.0;
+    }
+    (best < SAME_SURFACE).then(|| at(phi))
 }
 
 #[cfg(test)]
@@ -286,15 +446,94 @@ mod tests {
     use super::*;
     use crate::mesh::primitives;
 
+    /// Whether every transform of `g` moves every vertex of `m` onto one of its vertices.
+    fn maps_vertices_onto_vertices(m: &Mesh, g: &SymmetryGroup) -> bool {
+        g.transforms.iter().all(|t| {
+            m.positions.iter().all(|p| {
+                let q = t * p.cast::<f64>();
+                m.positions
+                    .iter()
+                    .any(|v| (v.cast::<f64>() - q).norm() < 1e-6)
+            })
+        })
+    }
+
     #[test]
-    fn detects_cylinder_as_continuous_and_box_as_two_fold() {
+    fn detects_cylinder_as_continuous_and_box_as_its_three_half_turns() {
+        // A cylinder turns freely, and its two ends are alike: it may lie either way up.
         let cyl = primitives::cylinder(0.02, 0.03, 128);
         let g = detect(&cyl);
         assert!(g.description.starts_with("continuous"), "{}", g.description);
         assert!(g.axis.unwrap().z.abs() > 0.99);
+        assert_eq!(g.transforms.len(), 2 * CONTINUOUS_STEPS as usize);
+        let flip = &g.transforms[CONTINUOUS_STEPS as usize];
+        assert!((flip.rotation.angle() - std::f64::consts::PI).abs() < 1e-9);
+        let across = flip.rotation.axis().unwrap();
+        assert!(across.z.abs() < 1e-9, "{}", g.description);
+        // A box: the half-turns about its three axes (a rectangular peg lies on either end).
         let cube = primitives::cuboid([0.02, 0.03, 0.05]);
         let g = detect(&cube);
+        assert_eq!(g.transforms.len(), 4, "{}", g.description);
+        assert!(maps_vertices_onto_vertices(&cube, &g), "{}", g.description);
+    }
+
+    #[test]
+    fn a_part_with_one_end_unlike_the_other_keeps_its_turns_only() {
+        // A box with a stub on one end: still 2-fold about the long axis, never flipped.
+        let mut part = primitives::cuboid([0.02, 0.03, 0.05]);
+        let stub = primitives::cuboid([0.008, 0.008, 0.01]);
+        let base = part.positions.len() as u32;
+        part.positions.extend(
+            stub.positions
+                .iter()
+                .map(|p| p + Vector3::new(0.0, 0.0, 0.03)),
+        );
+        part.triangles.extend(
+            stub.triangles
+                .iter()
+                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+        );
+        part.normals = None;
+        let g = detect(&part);
         assert_eq!(g.transforms.len(), 2, "{}", g.description);
+        assert!(g.axis.unwrap().z.abs() > 0.999, "{}", g.description);
+        // Its flips are near-symmetries: only the stub tells the ends apart.
+        let near = near_half_turns(&part);
+        assert!(!near.is_empty());
+        for t in &near {
+            let a = t.rotation.axis().unwrap();
+            assert!(a.z.abs() < 1e-6, "a flip across the long axis: {a:?}");
+        }
+        assert!(
+            near_half_turns(&primitives::cuboid([0.02, 0.03, 0.05])).is_empty(),
+            "exact ones are not near"
+        );
+    }
+
+    #[test]
+    fn a_flip_is_made_across_the_axis_and_closes_the_group() {
+        let c = Point3::new(0.0, 0.0, 0.01);
+        let g =
+            SymmetryGroup::discrete(4, Vector3::z(), c).with_flip(Vector3::new(1.0, 0.0, 0.3), c);
+        assert_eq!(g.transforms.len(), 8);
+        assert_eq!(
+            g.axis,
+            Some(Vector3::z()),
+            "the turns' axis stays the group's"
+        );
+        // Closed: every product of two elements is an element; each keeps the centre.
+        for a in &g.transforms {
+            assert!((a * c - c).norm() < 1e-12);
+            for b in &g.transforms {
+                let ab = a * b;
+                assert!(
+                    g.transforms
+                        .iter()
+                        .any(|t| t.rotation.angle_to(&ab.rotation) < 1e-9
+                            && (t.translation.vector - ab.translation.vector).norm() < 1e-12)
+                );
+            }
+        }
     }
 
     #[test]

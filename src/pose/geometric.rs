@@ -16,7 +16,7 @@ use nalgebra::{Point3, UnitQuaternion};
 use super::icp::{self, IcpParams};
 use super::observe::{self, Observation};
 use super::score::Silhouette;
-use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, hypotheses, score};
+use super::{Candidate, NoPose, PoseEstimator, PoseModel, Tracked, appearance, hypotheses, score};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -126,11 +126,86 @@ impl GeometricEstimator {
         self.rotations = Some((key, r.clone()));
         r
     }
+
+    /// The twin of `best` ([`PoseModel::twins`]: a turn of the shape that the part's colours
+    /// break) that the frame shows, refined and scored as `best` was: taken when its depth
+    /// fits clearly better (by [`appearance::DEPTH_SLACK`]: a near-symmetric shape's twin that
+    /// no hypothesis reached), or as well (within it) with colours that agree with the frame's
+    /// (at least [`appearance::MIN_AGREEMENT`]) better by [`appearance::MARGIN`]. `None`
+    /// keeps `best`: no twins, too few pixels to compare, or no twin clearly better.
+    fn colour_twin(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: &Mask,
+        model: &PoseModel,
+        fine: &[Point3<f32>],
+        icp_params: &IcpParams,
+        best: &Candidate,
+    ) -> Option<Candidate> {
+        let twins = model.twins();
+        if twins.is_empty() {
+            return None;
+        }
+        let renderer = &mut self.renderer;
+        let base = appearance::agreement(renderer, model, frame, Some(mask), &best.pose);
+        // The best so far: its depth fit and colour agreement.
+        let mut kept = (best.score, base.map(|b| b.0));
+        let mut chosen: Option<Candidate> = None;
+        for s in twins {
+            let start = PoseCo::from_isometry(best.pose.isometry() * s);
+            let twin = refined(renderer, model, frame, mask, fine, icp_params, &start);
+            let fit = twin.score;
+            let colour =
+                appearance::agreement(renderer, model, frame, Some(mask), &twin.pose).map(|a| a.0);
+            let by_depth = fit > kept.0 + appearance::DEPTH_SLACK;
+            let by_colour = fit >= kept.0 - appearance::DEPTH_SLACK
+                && colour.is_some_and(|a| {
+                    a >= appearance::MIN_AGREEMENT
+                        && kept.1.is_none_or(|k| a > k + appearance::MARGIN)
+                });
+            if by_depth || by_colour {
+                tracing::debug!(
+                    "registration: the shape's twin fits {fit:.2} (was {:.2}), colours {colour:?} (were {:?})",
+                    kept.0,
+                    kept.1
+                );
+                kept = (fit, colour);
+                chosen = Some(twin);
+            }
+        }
+        chosen
+    }
 }
 
 impl Default for GeometricEstimator {
     fn default() -> Self {
         Self::new(GeometricParams::default())
+    }
+}
+
+/// A registration candidate from `start`: the full ICP on `fine`, scored by
+/// render-and-compare against the mask.
+fn refined(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: &Mask,
+    fine: &[Point3<f32>],
+    params: &IcpParams,
+    start: &PoseCo,
+) -> Candidate {
+    let out = icp::align(model, fine, start, params);
+    let s = score::score(
+        renderer,
+        model,
+        frame,
+        Some(mask),
+        &out.pose,
+        Silhouette::Occluded,
+    );
+    Candidate {
+        pose: out.pose,
+        score: s.score,
     }
 }
 
@@ -182,23 +257,15 @@ impl PoseEstimator for GeometricEstimator {
             best,
             self.params.threads,
             Renderer::new,
-            |renderer, (_, pose)| {
-                let out = icp::align(model, &fine, pose, &fine_icp);
-                let s = score::score(
-                    renderer,
-                    model,
-                    frame,
-                    Some(mask),
-                    &out.pose,
-                    Silhouette::Occluded,
-                );
-                Candidate {
-                    pose: out.pose,
-                    score: s.score,
-                }
-            },
+            |renderer, (_, pose)| refined(renderer, model, frame, mask, &fine, &fine_icp, pose),
         );
         candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
+        if let Some(twin) = candidates
+            .first()
+            .and_then(|best| self.colour_twin(frame, mask, model, &fine, &fine_icp, best))
+        {
+            candidates.insert(0, twin);
+        }
         self.last_tracked = candidates.first().map(|c| c.pose);
         match candidates.first() {
             Some(best) if best.score >= self.params.accept_score => Ok(candidates),

@@ -6,6 +6,7 @@
 //! ([`NoPose`]) rather than return a guess. The FoundationPose ONNX estimator implements the
 //! same trait.
 
+pub mod appearance;
 pub mod foundationpose;
 pub mod geometric;
 pub mod hypotheses;
@@ -129,6 +130,9 @@ pub struct PoseModel {
     /// icosphere views (seen from 10 diameters): a gear seen edge-on, a peg end-on (the 12 mm
     /// IndustReal peg: 0.06). How small a blob the search may take for the part.
     pub least_area_fraction: f64,
+    /// The shape's symmetries its colours may break ([`appearance::twins`]), found at the
+    /// first registration or by [`PoseModel::warm`] (shared with the warming thread).
+    twins: Arc<std::sync::OnceLock<Vec<nalgebra::Isometry3<f64>>>>,
 }
 
 /// [`PoseModel::least_area_fraction`] of `model`: its silhouette rendered from the 42
@@ -173,6 +177,18 @@ const LEVEL_DIVISORS: [f64; 11] = [
 /// A level is kept only if it has at most this fraction of the triangles of the previous one
 /// (a flat-faced CAD stops shrinking once its cells pass its facets).
 const LEVEL_REDUCTION: f64 = 0.9;
+
+/// `group` with the configured half-turn across its axis, if any.
+fn flipped(
+    group: SymmetryGroup,
+    flip: &Option<Vector3<f64>>,
+    center: Point3<f64>,
+) -> SymmetryGroup {
+    match flip {
+        Some(f) => group.with_flip(*f, center),
+        None => group,
+    }
+}
 
 /// The levels of detail of `mesh` (diameter `d`), finest first.
 fn levels_of(mesh: &Mesh, d: f64) -> Vec<Level> {
@@ -241,10 +257,12 @@ impl PoseModel {
         let group = match symmetry {
             SymmetrySpec::None => SymmetryGroup::none(),
             SymmetrySpec::Auto => symmetry::detect(&mesh),
-            SymmetrySpec::Discrete { order, axis } => {
-                SymmetryGroup::discrete(*order, *axis, center)
+            SymmetrySpec::Discrete { order, axis, flip } => {
+                flipped(SymmetryGroup::discrete(*order, *axis, center), flip, center)
             }
-            SymmetrySpec::Continuous { axis } => SymmetryGroup::continuous(*axis, center),
+            SymmetrySpec::Continuous { axis, flip } => {
+                flipped(SymmetryGroup::continuous(*axis, center), flip, center)
+            }
         };
         let mut model = PoseModel {
             levels: levels_of(&mesh, diameter_m),
@@ -257,6 +275,7 @@ impl PoseModel {
             symmetry: group,
             mesh,
             least_area_fraction: 0.0,
+            twins: Arc::default(),
         };
         model.least_area_fraction = least_area_fraction(&model);
         model
@@ -265,10 +284,12 @@ impl PoseModel {
     /// Fills the nearest-point index now (every cell of [`NearestGrid`]), so that no
     /// registration pays for the cells it visits first: on the mustard bottle the first
     /// registration after load took 355 ms, the next ones 57–61 ms (252 hypotheses). The
-    /// answers are the same; only the time moves here. What the daemon does before its first
-    /// frame, and `eval` before it starts timing.
+    /// answers are the same; only the time moves here. Finds the part's colour twins too
+    /// ([`PoseModel::twins`]). What the daemon does before its first frame, and `eval`
+    /// before it starts timing.
     pub fn warm(&self) {
         self.nearest.warm();
+        self.twins();
     }
 
     /// [`PoseModel::warm`] on a thread of its own, while the model is already used (a query
@@ -276,12 +297,25 @@ impl PoseModel {
     /// that cell).
     pub fn warm_in_background(&self) {
         let nearest = self.nearest.clone();
+        let (twins, mesh, group) = (self.twins.clone(), self.mesh.clone(), self.symmetry.clone());
         let spawned = std::thread::Builder::new()
             .name("nearest-warm".into())
-            .spawn(move || nearest.warm());
+            .spawn(move || {
+                nearest.warm();
+                twins.get_or_init(|| appearance::twins(&mesh, &group));
+            });
         if let Err(e) = spawned {
             tracing::warn!("cannot start the thread that prepares the part's index: {e}");
         }
+    }
+
+    /// The shape's symmetries that its colours may break (model frame; empty for most
+    /// parts): [`appearance::twins`] of the mesh and the part's symmetry group, found at the
+    /// first call (so `symmetry` is set before the model is used, as [`PoseModel::with_group`]
+    /// does).
+    pub fn twins(&self) -> &[nalgebra::Isometry3<f64>] {
+        self.twins
+            .get_or_init(|| appearance::twins(&self.mesh, &self.symmetry))
     }
 
     /// With a known symmetry group (e.g. from BOP `models_info.json`).

@@ -147,17 +147,17 @@ impl Window {
 /// diameters around the part.
 pub const WINDOW_RATIO: f64 = 1.3;
 
-/// Renders the window of half-side `ratio · diameter / 2` (projected at the centre's depth)
-/// around the part at `pose`; `None` when the part is behind the camera.
-pub fn render_window(
-    renderer: &mut Renderer,
+/// The window of half-side `ratio · diameter / 2` around the part at `pose`, snapped to whole
+/// pixels at native scale so that its pixel `(i, j)` is frame pixel `(x0 + i, y0 + j)`: its
+/// left column, top row, side and the intrinsics that render it. `None` when the part is
+/// behind the camera.
+pub fn snapped_window(
     model: &PoseModel,
     k: &crate::geometry::Intrinsics,
     pose: &PoseCo,
     ratio: f64,
-) -> Option<Window> {
+) -> Option<(i64, i64, i64, crate::geometry::Intrinsics)> {
     let win = CropWindow::around(k, pose, &model.center, model.diameter_m, ratio)?;
-    // Snap to whole pixels at native scale, so crop pixel (i, j) is frame pixel (x0+i, y0+j).
     let x0 = win.x0.floor() as i64;
     let y0 = win.y0.floor() as i64;
     let side = (win.size.ceil() as i64 + 2).clamp(4, 2048);
@@ -169,6 +169,19 @@ pub fn render_window(
         side as u32,
         side as u32,
     );
+    Some((x0, y0, side, kc))
+}
+
+/// Renders the window of half-side `ratio · diameter / 2` (projected at the centre's depth)
+/// around the part at `pose`; `None` when the part is behind the camera.
+pub fn render_window(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    k: &crate::geometry::Intrinsics,
+    pose: &PoseCo,
+    ratio: f64,
+) -> Option<Window> {
+    let (x0, y0, side, kc) = snapped_window(model, k, pose, ratio)?;
     let out = renderer.render(
         &kc,
         &[SceneObject {

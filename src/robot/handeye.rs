@@ -54,9 +54,9 @@ pub enum HandEyeError {
         "hand-eye: the stations' rotations span fewer than two axes (turn the flange about at least two different axes, by 20° or more)"
     )]
     Degenerate,
-    /// Fewer than three stations agree on one calibration.
+    /// Fewer than three stations, or fewer than half of them, agree on one calibration.
     #[error(
-        "hand-eye: only {agreeing} of {of} stations agree on one camera pose (the part must show its orientation: a part with a near-symmetry, e.g. a flat gear, can be seen upside down)"
+        "hand-eye: only {agreeing} of {of} stations agree on one camera pose, at least 3 and half are needed (the part must show its orientation: a part with a near-symmetry, e.g. a flat gear, can be seen upside down)"
     )]
     Disagree {
         /// The most stations that agree.
@@ -98,6 +98,12 @@ pub fn calibrate(mount: Mount, stations: &[Station]) -> Result<Calibration, Hand
         }
         agree = again;
     };
+    if !enough(agree.len(), p.len()) {
+        return Err(HandEyeError::Disagree {
+            agreeing: agree.len(),
+            of: p.len(),
+        });
+    }
     let (rotation_rms_deg, translation_rms_mm) = spread(&pa, &qa, &x, &y);
     let rejected: Vec<usize> = (0..p.len()).filter(|i| !agree.contains(i)).collect();
     if !rejected.is_empty() {
@@ -114,6 +120,13 @@ pub fn calibrate(mount: Mount, stations: &[Station]) -> Result<Calibration, Hand
         rotation_rms_deg,
         translation_rms_mm,
     })
+}
+
+/// Whether `agreeing` of `of` stations carry a calibration: three at least, and half of them.
+/// Any three stations fit a calibration of their own; on stations seen from around a keyed
+/// gear (its turn and its faces ambiguous), three of nine agreed on one 0.7 m and 100° off.
+fn enough(agreeing: usize, of: usize) -> bool {
+    agreeing >= 3 && 2 * agreeing >= of
 }
 
 /// The station equations numbered `which`.
@@ -210,7 +223,7 @@ fn consensus(p: &[Isometry3<f64>], q: &[Isometry3<f64>]) -> Result<Vec<usize>, H
         }
     }
     match best {
-        Some(b) if b.len() >= 3 => Ok(b),
+        Some(b) if enough(b.len(), n) => Ok(b),
         Some(b) => Err(HandEyeError::Disagree {
             agreeing: b.len(),
             of: n,
