@@ -234,9 +234,7 @@ fn run(cli: Cli) -> Result<()> {
             if symmetry_flip {
                 // Each turn followed by the half-turn (BOP lists the group's elements; with a
                 // continuous symmetry, the half-turn alone: the reader composes them).
-                let c = part.bbox_center().coords;
-                let r = Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-                let flip = Translation3::from(c - r * c).to_homogeneous() * r.to_homogeneous();
+                let flip = about_center(&part, &Vector3::x_axis(), std::f64::consts::PI);
                 let turns: Vec<Matrix4<f64>> = std::iter::once(Matrix4::identity())
                     .chain(symmetries.iter().copied())
                     .collect();
@@ -326,14 +324,24 @@ fn run(cli: Cli) -> Result<()> {
 
 /// Rotations by 360°/n about the model z axis through the bounding-box centre (identity excluded).
 fn about_center_z(mesh: &mesh::Mesh, n: u32) -> Vec<Matrix4<f64>> {
-    let c = mesh.bbox_center().coords;
     (1..n.max(1))
         .map(|k| {
-            let r = Rotation3::from_axis_angle(
+            about_center(
+                mesh,
                 &Vector3::z_axis(),
                 std::f64::consts::TAU * k as f64 / n as f64,
-            );
-            Translation3::from(c - r * c).to_homogeneous() * r.to_homogeneous()
+            )
         })
         .collect()
+}
+
+/// The rotation by `angle` about `axis` through `mesh`'s bounding-box centre.
+fn about_center(
+    mesh: &mesh::Mesh,
+    axis: &nalgebra::Unit<Vector3<f64>>,
+    angle: f64,
+) -> Matrix4<f64> {
+    let c = mesh.bbox_center().coords;
+    let r = Rotation3::from_axis_angle(axis, angle);
+    Translation3::from(c - r * c).to_homogeneous() * r.to_homogeneous()
 }

@@ -277,11 +277,17 @@ impl Samples {
 /// corpus' meshes about their axes lie at 5 and beyond.
 pub const NEAR_SURFACE: f64 = 3.0;
 
-/// The half-turns about the candidate axes of [`detect`] that land `mesh`'s surface within
+/// The shape of `mesh`: its symmetry group ([`detect`]) and its near-symmetric half-turns
+/// ([`near_half_turns`]), from one pair of surface samples.
+pub fn shape_turns(mesh: &Mesh) -> (SymmetryGroup, Vec<Isometry3<f64>>) {
+    let samples = Samples::new(mesh);
+    (group_of(&samples, &mesh.name), near_half_turns(&samples))
+}
+
+/// The half-turns about the candidate axes of [`detect`] that land the sampled surface within
 /// [`NEAR_SURFACE`] of itself but not within [`SAME_SURFACE`]: the shape's near-symmetries,
 /// which depth tells from the part's true turn only by a small feature.
-pub fn near_half_turns(mesh: &Mesh) -> Vec<Isometry3<f64>> {
-    let samples = Samples::new(mesh);
+fn near_half_turns(samples: &Samples) -> Vec<Isometry3<f64>> {
     let turns: Vec<(f64, Isometry3<f64>)> = samples
         .axes
         .iter()
@@ -312,7 +318,11 @@ pub fn near_half_turns(mesh: &Mesh) -> Vec<Isometry3<f64>> {
 /// as closely as a second, independent sample does (within 1.2×, with 20 000 samples each). Orders up to 64 are tried, largest first; an axis
 /// that passes for 1 rad and for 7-, 11- and 13-fold turns is continuous.
 pub fn detect(mesh: &Mesh) -> SymmetryGroup {
-    let samples = Samples::new(mesh);
+    group_of(&Samples::new(mesh), &mesh.name)
+}
+
+/// [`detect`] on `samples` of the mesh named `name`.
+fn group_of(samples: &Samples, name: &str) -> SymmetryGroup {
     let (centroid, axes) = (samples.centroid, samples.axes.clone());
     let error = |axis: &Vector3<f64>, angle: f64| samples.error(axis, angle);
     let passes = |axis: &Vector3<f64>, angle: f64| error(axis, angle) < SAME_SURFACE;
@@ -327,7 +337,7 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
                 Some(f) => g.with_flip(f, centroid),
                 None => g,
             };
-            tracing::info!(mesh = %mesh.name, "symmetry auto: {}", g.description);
+            tracing::info!(mesh = %name, "symmetry auto: {}", g.description);
             return g;
         }
     }
@@ -382,7 +392,7 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
         }
         None => SymmetryGroup::none(),
     };
-    tracing::info!(mesh = %mesh.name, "symmetry auto: {}", g.description);
+    tracing::info!(mesh = %name, "symmetry auto: {}", g.description);
     g
 }
 
@@ -498,14 +508,16 @@ mod tests {
         assert_eq!(g.transforms.len(), 2, "{}", g.description);
         assert!(g.axis.unwrap().z.abs() > 0.999, "{}", g.description);
         // Its flips are near-symmetries: only the stub tells the ends apart.
-        let near = near_half_turns(&part);
+        let (_, near) = shape_turns(&part);
         assert!(!near.is_empty());
         for t in &near {
             let a = t.rotation.axis().unwrap();
             assert!(a.z.abs() < 1e-6, "a flip across the long axis: {a:?}");
         }
         assert!(
-            near_half_turns(&primitives::cuboid([0.02, 0.03, 0.05])).is_empty(),
+            shape_turns(&primitives::cuboid([0.02, 0.03, 0.05]))
+                .1
+                .is_empty(),
             "exact ones are not near"
         );
     }

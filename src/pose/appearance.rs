@@ -51,20 +51,20 @@ pub const DEPTH_SLACK: f64 = 0.05;
 pub const MIN_AGREEMENT: f64 = 0.3;
 
 /// The shape's symmetries that the part's colours may break: `mesh`'s detected group (unless
-/// continuous) and its near-symmetric half-turns ([`symmetry::near_half_turns`]: the LM-O
+/// continuous) and its near-symmetric half-turns ([`symmetry::shape_turns`]: the LM-O
 /// can's handle on the other side) less the `declared` group; empty for a mesh without
 /// colours.
 pub fn twins(mesh: &Mesh, declared: &SymmetryGroup) -> Vec<Isometry3<f64>> {
     if !has_colours(mesh) {
         return Vec::new();
     }
-    let shape = symmetry::detect(mesh);
+    let (shape, near) = symmetry::shape_turns(mesh);
     let mut turns: Vec<Isometry3<f64>> = if shape.transforms.len() > MAX_TWINS {
         Vec::new()
     } else {
         shape.transforms.into_iter().skip(1).collect()
     };
-    turns.extend(symmetry::near_half_turns(mesh));
+    turns.extend(near);
     turns
         .into_iter()
         .filter(|s| {
@@ -84,8 +84,8 @@ fn has_colours(mesh: &Mesh) -> bool {
 
 /// The correlation of `pose`'s rendered colours with the frame's, over the pixels where the
 /// part is rendered, `mask` holds and the measured depth lies within `tolerance_m` of the
-/// rendered surface (an occluder's or the table's colours are not the part's), and their
-/// number. Each channel's mean is taken out of both before correlating, so the lighting's
+/// rendered surface (an occluder's or the table's colours are not the part's). Each
+/// channel's mean is taken out of both before correlating, so the lighting's
 /// level and tint (the renderer's is not the scene's) do not count; `None` below
 /// [`MIN_PIXELS`] or where either side is flat.
 pub fn agreement(
@@ -94,7 +94,7 @@ pub fn agreement(
     frame: &RgbdFrame,
     mask: Option<&Mask>,
     pose: &PoseCo,
-) -> Option<(f64, usize)> {
+) -> Option<f64> {
     let (x0, y0, side, kc) = super::score::snapped_window(model, &frame.intrinsics, pose, 1.1)?;
     let out = renderer.render(
         &kc,
@@ -160,7 +160,7 @@ pub fn agreement(
         }
     }
     let flat = 1e-9 * n;
-    (rr > flat && ss > flat).then(|| (rs / (rr * ss).sqrt(), pairs.len()))
+    (rr > flat && ss > flat).then(|| rs / (rr * ss).sqrt())
 }
 
 /// Red and green over the sum of the three: the colour without its brightness, so a surface's

@@ -149,14 +149,13 @@ impl GeometricEstimator {
         let renderer = &mut self.renderer;
         let base = appearance::agreement(renderer, model, frame, Some(mask), &best.pose);
         // The best so far: its depth fit and colour agreement.
-        let mut kept = (best.score, base.map(|b| b.0));
+        let mut kept = (best.score, base);
         let mut chosen: Option<Candidate> = None;
         for s in twins {
             let start = PoseCo::from_isometry(best.pose.isometry() * s);
             let twin = refined(renderer, model, frame, mask, fine, icp_params, &start);
             let fit = twin.score;
-            let colour =
-                appearance::agreement(renderer, model, frame, Some(mask), &twin.pose).map(|a| a.0);
+            let colour = appearance::agreement(renderer, model, frame, Some(mask), &twin.pose);
             let by_depth = fit > kept.0 + appearance::DEPTH_SLACK;
             let by_colour = fit >= kept.0 - appearance::DEPTH_SLACK
                 && colour.is_some_and(|a| {
