@@ -1,10 +1,11 @@
 //! The renderer against analytic truth: depth from the pinhole formula, silhouette areas,
-//! occlusion, watertight coverage and crop windows.
+//! occlusion, watertight coverage, crop windows and Lambertian shading.
 
 mod common;
 
-use nalgebra::{Point3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Point3, UnitQuaternion, Vector3};
 use superpose::geometry::{Intrinsics, PoseCo};
+use superpose::mesh::Mesh;
 use superpose::mesh::primitives::{cuboid, grid, icosphere};
 use superpose::render::{CropWindow, RenderOptions, Renderer, SceneObject};
 
@@ -443,4 +444,80 @@ fn a_visiting_render_hands_out_what_a_stored_render_stores() {
     assert!(stored.count(4) > 100 && stored.count(9) > 100);
     assert!(out.depth.data == stored.depth.data && out.object_id == stored.object_id);
     assert!(out.color.is_empty() && out.xyz.is_empty() && out.normals.is_empty());
+}
+
+/// One tilted triangle without vertex normals (lit by its face normal), grey: each pixel's
+/// colour is the albedo times ambient + diffuse × the cosine between the face normal and the
+/// light from the camera, taken at the pixel (per pixel) or at the three corners and
+/// interpolated at the point the pixel's ray meets (per vertex, as FoundationPose's renderer
+/// does), both from the exact ray–plane intersection.
+#[test]
+fn shading_is_lambert_per_pixel_or_interpolated_from_the_vertices() {
+    let k = d435();
+    let corners = [
+        Point3::new(-0.15f32, -0.1, 0.0),
+        Point3::new(0.2, -0.05, 0.1),
+        Point3::new(-0.05, 0.15, -0.1),
+    ];
+    let triangle = Mesh::from_triangles("triangle", corners.to_vec(), vec![[0, 1, 2]]);
+    let rot = UnitQuaternion::from_euler_angles(0.3, -0.4, 0.2);
+    let pose = PoseCo::from_parts(rot, Vector3::new(0.02, 0.01, 0.6));
+    let v = corners.map(|c| pose.transform_point(&c.cast::<f64>()).coords);
+    let n = (v[1] - v[0]).cross(&(v[2] - v[0]));
+    let cosine = |d: &Vector3<f64>| n.dot(d).abs() / (n.norm() * d.norm());
+    let to_bary = Matrix3::from_columns(&v).try_inverse().unwrap();
+    let options = RenderOptions {
+        color: true,
+        ..RenderOptions::default()
+    };
+    let lit = |per_pixel: bool, ray: &Vector3<f64>| {
+        let hit = ray * (n.dot(&v[0]) / n.dot(ray));
+        let b = to_bary * hit;
+        let light = if per_pixel {
+            cosine(ray)
+        } else {
+            (0..3).map(|i| b[i] * cosine(&v[i])).sum()
+        };
+        let interior = b.iter().all(|&w| w > 0.01);
+        (
+            0.7 * (options.ambient as f64 + options.diffuse as f64 * light),
+            interior,
+        )
+    };
+    for vertex_light in [false, true] {
+        let opts = RenderOptions {
+            vertex_light,
+            ..options
+        };
+        let object = SceneObject {
+            mesh: &triangle,
+            pose,
+            id: 1,
+        };
+        let out = Renderer::new().render(&k, &[object], &opts);
+        let (mut checked, mut worst) = (0, 0.0f64);
+        // How far the two lightings differ here: the test tells them apart.
+        let mut apart = 0.0f64;
+        for y in 0..k.height {
+            for x in 0..k.width {
+                let i = (y * k.width + x) as usize;
+                let ray = k.ray(x as f64, y as f64);
+                let (expected, interior) = lit(!vertex_light, &ray);
+                if out.object_id[i] != 1 || !interior {
+                    continue;
+                }
+                for c in out.color[i] {
+                    worst = worst.max((c as f64 - expected).abs());
+                }
+                apart = apart.max((lit(vertex_light, &ray).0 - expected).abs());
+                checked += 1;
+            }
+        }
+        assert!(checked > 20_000, "{checked} pixels");
+        assert!(
+            worst < 2e-6,
+            "vertex light {vertex_light}: worst colour error {worst}"
+        );
+        assert!(apart > 0.01, "the lightings differ by {apart} only");
+    }
 }

@@ -208,10 +208,12 @@ pub fn load(path: &Path, units: Units) -> Result<Mesh, MeshError> {
 
 impl Mesh {
     /// Whether the surface is closed and oriented outwards: with the vertices at one position
-    /// taken as one, every edge is used exactly twice, once in each direction, and the
+    /// taken as one, every edge is used as often in one direction as in the other, and the
     /// enclosed volume is positive (counter-clockwise seen from outside). The back faces of
     /// such a mesh are hidden from any viewpoint outside it, so a render may skip them; a
-    /// CAD file with a hole, a flipped triangle or inside-out is not.
+    /// CAD file with a hole, a flipped triangle or inside-out is not. Edges used by four
+    /// triangles (two sheets touching along a line, as a level of detail's clustering leaves
+    /// them) are closed when two go each way.
     pub fn is_closed(&self) -> bool {
         *self.closed.get_or_init(|| {
             let mut ids = std::collections::HashMap::new();
@@ -236,7 +238,7 @@ impl Mesh {
             volume > 0.0
                 && edges
                     .iter()
-                    .all(|(&(a, b), &n)| a != b && n == 1 && edges.get(&(b, a)) == Some(&1))
+                    .all(|(&(a, b), &n)| a != b && edges.get(&(b, a)) == Some(&n))
         })
     }
 
@@ -631,6 +633,27 @@ mod tests {
             assert!(!flipped.is_closed(), "{}", closed.name);
             assert!(!inside_out.is_closed(), "{}", closed.name);
         }
+        // Two boxes touching along an edge (four triangles on it, two each way) are closed.
+        let cube = primitives::cuboid([1.0, 1.0, 1.0]);
+        let n = cube.positions.len() as u32;
+        let touching = Mesh::from_triangles(
+            "touching",
+            cube.positions
+                .iter()
+                .copied()
+                .chain(
+                    cube.positions
+                        .iter()
+                        .map(|p| p + Vector3::new(1.0, 1.0, 0.0)),
+                )
+                .collect(),
+            cube.triangles
+                .iter()
+                .copied()
+                .chain(cube.triangles.iter().map(|t| t.map(|i| i + n)))
+                .collect(),
+        );
+        assert!(touching.is_closed());
     }
 
     #[test]

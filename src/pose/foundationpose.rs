@@ -4,8 +4,9 @@
 //!
 //! Inputs. For each hypothesis a square window around the projected model centre, of half-side
 //! diameter × ratio / 2 (1.2 refiner, 1.1 scorer), is rendered at 160×160 with the shared
-//! renderer (colour + camera-frame XYZ) and cut from the frame the same way (colour and
-//! back-projected depth, nearest pixel); channels are RGB/255 then XYZ as (xyz − c) / (d/2)
+//! renderer (colour lit at the vertices, as FoundationPose's own renderer lights it, and
+//! camera-frame XYZ) and cut from the frame the same way (colour and back-projected depth,
+//! nearest pixel); channels are RGB/255 then XYZ as (xyz − c) / (d/2)
 //! with c the hypothesis' model centre in the camera, zeroed where z < 0.001 or a coordinate
 //! reaches ±2. Update: `output1` × d/2 moves the centre, `output2` turns the part about its
 //! centre: R ← exp(tanh(out) · 0.3491)ᵀ · R. Registration: the classical path's hypotheses
@@ -180,13 +181,17 @@ fn render_crop(
         color: true,
         xyz: true,
         cull_back_faces: mesh.is_closed(),
+        vertex_light: true,
         ..RenderOptions::default()
     };
     let CropScratch { renderer, out, .. } = scratch;
     let out = out.get_or_insert_with(|| renderer.render(&kc, &[], &options));
     let inv_half_d = 1.0 / half_d;
-    rendered.fill(0.0);
+    // Pixels come in order: the background before each is zeroed as it is passed, so every
+    // value of the crop (614 kB) is written once.
+    let mut next = 0;
     renderer.render_visiting(&kc, &objects, &options, out, |i, _, a| {
+        rendered[6 * next..6 * i].fill(0.0);
         put(
             &mut rendered[6 * i..6 * i + 6],
             a.color,
@@ -194,7 +199,9 @@ fn render_crop(
             c,
             inv_half_d,
         );
+        next = i + 1;
     });
+    rendered[6 * next..].fill(0.0);
 }
 
 /// The frame's crop in window `win` into `observed` (160 × 160 × 6, every value written):

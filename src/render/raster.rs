@@ -51,6 +51,12 @@ pub struct RenderOptions {
     pub ambient: f32,
     /// Lambertian light from the camera, 0..1 (`ambient + diffuse ≤ 1` avoids clipping).
     pub diffuse: f32,
+    /// Light the vertices and interpolate the light over each triangle (Gouraud), as
+    /// FoundationPose's renderer does (nvdiffrast: the vertex normals' cosine with the ray to
+    /// the camera, interpolated), instead of lighting every pixel by its interpolated normal
+    /// (Phong, the default: a camera's image). Three lightings per triangle instead of a
+    /// normalisation per pixel, and what FoundationPose's networks were trained on.
+    pub vertex_light: bool,
 }
 
 impl Default for RenderOptions {
@@ -63,6 +69,7 @@ impl Default for RenderOptions {
             near_m: 0.01,
             ambient: 0.35,
             diffuse: 0.65,
+            vertex_light: false,
         }
     }
 }
@@ -157,8 +164,101 @@ pub struct Renderer {
     /// Whether `inv_depth` is all zeros (false from a render's start to its end, so a render
     /// that never finished is cleared in full by the next).
     inv_depth_clear: bool,
+    /// The pixels the last visibility pass drew in (empty while `x0 > x1`).
+    drawn: DrawnBox,
     /// Camera-frame vertex normals of each object (empty where its mesh has none).
     cam_normals: Vec<Vec<Vector3<f64>>>,
+    /// Per object, the shading's set-up of each triangle that won a pixel of this render.
+    facets: Vec<Facets>,
+    /// Counts the renders that shaded, to tell this render's facets from older ones.
+    generation: u32,
+}
+
+/// The shading's set-up of one object's triangles, computed at a triangle's first covered
+/// pixel and reused for the rest (a triangle of a level of detail covers a handful).
+#[derive(Default)]
+struct Facets {
+    /// The render generation each facet was computed for (0: never).
+    stamp: Vec<u32>,
+    facet: Vec<Facet>,
+}
+
+/// What shading needs of a triangle `abc` in the camera frame. With `s = −a`, `e1 = b − a`,
+/// `e2 = c − a` and `n = e2 × e1`, a ray `r = (x, y, 1)` from the camera centre meets the
+/// triangle's plane at depth `z = n·a / n·r` and barycentric coordinates
+/// `(r·(e2 × s), r·(s × e1)) / n·r` (Möller–Trumbore's triple products, the ray left free),
+/// that is `z · (r·u, r·v)` with `u = e2 × s / n·a` and `v = s × e1 / n·a`: no division per
+/// pixel, whose depth the visibility pass has already found.
+#[derive(Clone, Copy, Default)]
+struct Facet {
+    u: Vector3<f64>,
+    v: Vector3<f64>,
+    /// The face normal `n`; zero where the plane passes through the camera centre.
+    n: Vector3<f64>,
+    /// The albedo where it does not vary over the triangle (no vertex colours or texture).
+    albedo: Option<[f32; 3]>,
+    /// With [`RenderOptions::vertex_light`], the Lambertian cosine at each vertex.
+    light: [f32; 3],
+}
+
+impl Facet {
+    /// The set-up of triangle `t` (vertices `tri`) of `mesh`, whose camera-frame vertices
+    /// are `verts` and vertex normals `normals` (empty: none, the face's normal lights it).
+    fn new(
+        mesh: &Mesh,
+        t: usize,
+        tri: &[usize; 3],
+        verts: &[Point3<f64>],
+        normals: &[Vector3<f64>],
+        options: &RenderOptions,
+    ) -> Facet {
+        let a = verts[tri[0]];
+        let (e1, e2, s) = (verts[tri[1]] - a, verts[tri[2]] - a, -a.coords);
+        let n = e2.cross(&e1);
+        let albedo = constant_albedo(mesh, t);
+        let light = if options.vertex_light && options.color {
+            tri.map(|v| {
+                let normal = normals.get(v).filter(|m| m.norm_squared() > 1e-12);
+                lambert(normal.unwrap_or(&n), &verts[v].coords)
+            })
+        } else {
+            [0.0; 3]
+        };
+        let na = n.dot(&a.coords);
+        if na.abs() < 1e-300 {
+            // Seen edge-on: it covers no pixel centre but by the snap's slack.
+            return Facet {
+                albedo,
+                light,
+                ..Facet::default()
+            };
+        }
+        Facet {
+            u: e2.cross(&s) / na,
+            v: s.cross(&e1) / na,
+            n,
+            albedo,
+            light,
+        }
+    }
+
+    /// Barycentric coordinates of the point of the plane at depth `z` on `ray`, clamped into
+    /// the triangle (a pixel centre just outside the triangle that won it by the sub-pixel
+    /// snap); the centroid for a triangle seen edge-on.
+    #[inline(always)]
+    fn barycentric(&self, ray: &Vector3<f64>, z: f64) -> [f64; 3] {
+        if self.n == Vector3::zeros() {
+            return [1.0 / 3.0; 3];
+        }
+        let u = (z * ray.dot(&self.u)).max(0.0);
+        let v = (z * ray.dot(&self.v)).max(0.0);
+        if u + v > 1.0 {
+            // Beyond the far edge: scaled back onto it.
+            let inside = 1.0 / (u + v);
+            return [0.0, u * inside, v * inside];
+        }
+        [1.0 - u - v, u, v]
+    }
 }
 
 impl Renderer {
@@ -214,11 +314,12 @@ impl Renderer {
         });
     }
 
-    /// Renders like [`Renderer::render_into`], but hands each covered pixel's attributes to
-    /// `visit` (pixel index, index of its object in `objects`, the attributes `options` asks
-    /// for) instead of storing them: `out`'s attribute images are left empty. For a caller
-    /// that copies the attributes elsewhere (the FoundationPose crops into the networks'
-    /// tensors), this saves clearing, writing and re-reading three images.
+    /// Renders like [`Renderer::render_into`], but hands each covered pixel's attributes, in
+    /// pixel order (row by row), to `visit` (pixel index, index of its object in `objects`,
+    /// the attributes `options` asks for) instead of storing them: `out`'s attribute images
+    /// are left empty. For a caller that copies the attributes elsewhere (the FoundationPose
+    /// crops into the networks' tensors), this saves clearing, writing and re-reading three
+    /// images.
     pub fn render_visiting(
         &mut self,
         k: &Intrinsics,
@@ -333,6 +434,7 @@ impl Renderer {
             }
         }
         self.inv_depth_clear = true;
+        self.drawn = drawn;
     }
 
     /// Pass 2: the attributes `options` asks for at every covered pixel of the last
@@ -361,13 +463,32 @@ impl Renderer {
                 normals.extend(ns.iter().map(|n| r * n.cast::<f64>()));
             }
         }
-        // The viewing rays' slopes by column and row.
-        let slope_x: Vec<f64> = (0..k.width).map(|x| k.ray(x as f64, 0.0).x).collect();
-        let slope_y: Vec<f64> = (0..k.height).map(|y| k.ray(0.0, y as f64).y).collect();
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            // Wrapped: every stamp could pass for this render's.
+            self.facets.iter_mut().for_each(|f| f.stamp.fill(0));
+            self.generation = 1;
+        }
+        self.facets.resize_with(objects.len(), Facets::default);
+        for (facets, obj) in self.facets.iter_mut().zip(objects) {
+            let n = obj.mesh.triangles.len();
+            facets.stamp.resize(n, 0);
+            facets.facet.resize(n, Facet::default());
+        }
+        // The viewing rays' slopes by column and row, over the box drawn in.
+        if self.drawn.x0 > self.drawn.x1 {
+            return;
+        }
+        let (cols, rows) = (
+            self.drawn.x0 as usize..=self.drawn.x1 as usize,
+            self.drawn.y0 as usize..=self.drawn.y1 as usize,
+        );
+        let slope_x: Vec<(usize, f64)> = cols.map(|x| (x, k.ray(x as f64, 0.0).x)).collect();
+        let slope_y: Vec<(usize, f64)> = rows.map(|y| (y, k.ray(0.0, y as f64).y)).collect();
         let mut a = Attributes::default();
-        for (y, &ry) in slope_y.iter().enumerate() {
+        for &(y, ry) in &slope_y {
             let row = y * k.width as usize;
-            for (x, &rx) in slope_x.iter().enumerate() {
+            for &(x, rx) in &slope_x {
                 let i = row + x;
                 let slot = self.slot[i];
                 if slot == 0 {
@@ -375,59 +496,91 @@ impl Renderer {
                 }
                 let o = slot as usize - 1;
                 let ray = Vector3::new(rx, ry, 1.0);
+                let z = depth[i] as f64;
                 if want_x {
-                    let p = ray * depth[i] as f64;
+                    let p = ray * z;
                     a.xyz = [p.x as f32, p.y as f32, p.z as f32];
                 }
                 if want_n || want_c {
-                    self.surface(&objects[o], o, triangle[i] as usize, &ray, options, &mut a);
+                    let (obj, t) = (&objects[o], triangle[i] as usize);
+                    let tri = obj.mesh.triangles[t].map(|v| v as usize);
+                    let facets = &mut self.facets[o];
+                    if facets.stamp[t] != self.generation {
+                        facets.stamp[t] = self.generation;
+                        let (verts, normals) = (&self.cam_vertices[o], &self.cam_normals[o]);
+                        facets.facet[t] = Facet::new(obj.mesh, t, &tri, verts, normals, options);
+                    }
+                    let facet = &facets.facet[t];
+                    let normals = &self.cam_normals[o];
+                    surface(obj.mesh, facet, t, &tri, normals, &ray, z, options, &mut a);
                 }
                 visit(i, o, &a);
             }
         }
     }
+}
 
-    /// The normal and the shaded colour where `ray` meets triangle `t` of object `o`.
-    #[inline(always)]
-    fn surface(
-        &self,
-        obj: &SceneObject<'_>,
-        o: usize,
-        t: usize,
-        ray: &Vector3<f64>,
-        options: &RenderOptions,
-        a: &mut Attributes,
-    ) {
-        let tri = obj.mesh.triangles[t].map(|v| v as usize);
-        let verts = &self.cam_vertices[o];
-        let (pa, pb, pc) = (verts[tri[0]], verts[tri[1]], verts[tri[2]]);
-        let bary = ray_barycentric(ray, &pa, &pb, &pc);
-        let ns = &self.cam_normals[o];
-        let smooth = (!ns.is_empty())
-            .then(|| ns[tri[0]] * bary[0] + ns[tri[1]] * bary[1] + ns[tri[2]] * bary[2])
-            .filter(|n| n.norm_squared() > 1e-12);
-        let n = smooth.unwrap_or_else(|| (pb - pa).cross(&(pc - pa)));
-        let (n2, dot) = (n.norm_squared(), n.dot(ray));
-        if options.normals {
-            // The unit normal, facing the camera (the ray's reverse where none).
-            let normal = if n2 > 0.0 {
-                n * (if dot > 0.0 { -1.0 } else { 1.0 } / n2.sqrt())
-            } else {
-                -ray.normalize()
-            };
-            a.normal = [normal.x as f32, normal.y as f32, normal.z as f32];
-        }
-        if options.color {
-            let base = albedo(obj.mesh, t, &tri, &bary);
-            // The cosine between that normal and the viewing ray.
-            let lambert = if n2 > 0.0 {
-                (dot.abs() / (n2 * ray.norm_squared()).sqrt()) as f32
-            } else {
-                1.0
-            };
-            let shade = options.ambient + options.diffuse * lambert;
-            a.color = base.map(|c| c * shade);
-        }
+/// The normal and the shaded colour where `ray` meets triangle `t` (vertices `tri`, set up
+/// as `facet`, at depth `z`) of `mesh`, whose camera-frame vertex normals are `normals`
+/// (empty: none).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn surface(
+    mesh: &Mesh,
+    facet: &Facet,
+    t: usize,
+    tri: &[usize; 3],
+    normals: &[Vector3<f64>],
+    ray: &Vector3<f64>,
+    z: f64,
+    options: &RenderOptions,
+    a: &mut Attributes,
+) {
+    let bary = facet.barycentric(ray, z);
+    // The interpolated normal, where the normals or the pixel's light need it (the face
+    // normal's sign does not matter: only |n · ray| and the side facing the camera are used).
+    let n = if options.normals || !options.vertex_light {
+        (!normals.is_empty())
+            .then(|| {
+                normals[tri[0]] * bary[0] + normals[tri[1]] * bary[1] + normals[tri[2]] * bary[2]
+            })
+            .filter(|n| n.norm_squared() > 1e-12)
+            .unwrap_or(facet.n)
+    } else {
+        facet.n
+    };
+    if options.normals {
+        // The unit normal, facing the camera (the ray's reverse where none).
+        let n2 = n.norm_squared();
+        let normal = if n2 > 0.0 {
+            n * (if n.dot(ray) > 0.0 { -1.0 } else { 1.0 } / n2.sqrt())
+        } else {
+            -ray.normalize()
+        };
+        a.normal = [normal.x as f32, normal.y as f32, normal.z as f32];
+    }
+    if options.color {
+        let base = facet
+            .albedo
+            .unwrap_or_else(|| varying_albedo(mesh, t, tri, &bary));
+        let light = if options.vertex_light {
+            (0..3).map(|k| facet.light[k] * bary[k] as f32).sum()
+        } else {
+            lambert(&n, ray)
+        };
+        let shade = options.ambient + options.diffuse * light;
+        a.color = base.map(|c| c * shade);
+    }
+}
+
+/// The cosine between normal `n` and the ray `ray` from the camera, either side (CAD files
+/// often have flipped normals); 1 where either is zero.
+fn lambert(n: &Vector3<f64>, ray: &Vector3<f64>) -> f32 {
+    let norms = (n.norm_squared() * ray.norm_squared()) as f32;
+    if norms > 0.0 {
+        n.dot(ray).abs() as f32 / norms.sqrt()
+    } else {
+        1.0
     }
 }
 
@@ -447,36 +600,26 @@ fn reset<T: Copy>(v: &mut Vec<T>, n: usize, value: T) {
     v.resize(n, value);
 }
 
-/// Perspective-correct barycentric coordinates of the point where `ray` meets the plane of
-/// triangle `abc` (Möller–Trumbore without the inside test).
-fn ray_barycentric(
-    ray: &Vector3<f64>,
-    a: &Point3<f64>,
-    b: &Point3<f64>,
-    c: &Point3<f64>,
-) -> [f64; 3] {
-    let (e1, e2) = (b - a, c - a);
-    let p = ray.cross(&e2);
-    let det = e1.dot(&p);
-    if det.abs() < 1e-300 {
-        return [1.0 / 3.0; 3];
+/// The base colour of a triangle without a material.
+const GREY: [f32; 3] = [0.7, 0.7, 0.7];
+
+/// The base colour of triangle `t` where it is the same all over it (no vertex colours, no
+/// texture): its material's diffuse colour, else light grey. `None` where it varies (see
+/// [`varying_albedo`]).
+fn constant_albedo(mesh: &Mesh, t: usize) -> Option<[f32; 3]> {
+    if mesh.colors.is_some() {
+        return None;
     }
-    let s = -a.coords; // ray origin is the camera centre
-    let inv_det = 1.0 / det;
-    let u = s.dot(&p) * inv_det;
-    let v = ray.dot(&s.cross(&e1)) * inv_det;
-    let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
-    let (u, v) = if u + v > 1.0 {
-        (u / (u + v), v / (u + v))
-    } else {
-        (u, v)
-    };
-    [1.0 - u - v, u, v]
+    match material(mesh, t) {
+        None => Some(GREY),
+        Some(m) if m.texture.is_some() && mesh.uvs.is_some() => None,
+        Some(m) => Some(m.diffuse),
+    }
 }
 
-/// Base colour at a surface point: vertex colours, else the material's texture, else its
-/// diffuse colour, else light grey.
-fn albedo(mesh: &Mesh, t: usize, tri: &[usize; 3], bary: &[f64; 3]) -> [f32; 3] {
+/// The base colour at barycentric `bary` of triangle `t` (vertices `tri`) where it varies
+/// over it: the vertex colours, else the material's texture.
+fn varying_albedo(mesh: &Mesh, t: usize, tri: &[usize; 3], bary: &[f64; 3]) -> [f32; 3] {
     if let Some(colors) = &mesh.colors {
         let mut c = [0.0f32; 3];
         for k in 0..3 {
@@ -486,22 +629,24 @@ fn albedo(mesh: &Mesh, t: usize, tri: &[usize; 3], bary: &[f64; 3]) -> [f32; 3] 
         }
         return c;
     }
-    let Some(material) = mesh
-        .triangle_material
+    let texture = material(mesh, t).and_then(|m| m.texture.as_ref());
+    let (Some(tex), Some(uvs)) = (texture, &mesh.uvs) else {
+        // Not varying after all (constant_albedo answers these).
+        return constant_albedo(mesh, t).unwrap_or(GREY);
+    };
+    let mut uv = [0.0f64; 2];
+    for k in 0..3 {
+        uv[0] += uvs[tri[k]][0] as f64 * bary[k];
+        uv[1] += uvs[tri[k]][1] as f64 * bary[k];
+    }
+    sample_bilinear(tex, uv[0], uv[1])
+}
+
+/// The material of triangle `t`, if it has one.
+fn material(mesh: &Mesh, t: usize) -> Option<&crate::mesh::Material> {
+    mesh.triangle_material
         .get(t)
         .and_then(|&m| mesh.materials.get(m as usize))
-    else {
-        return [0.7, 0.7, 0.7];
-    };
-    if let (Some(tex), Some(uvs)) = (&material.texture, &mesh.uvs) {
-        let mut uv = [0.0f64; 2];
-        for k in 0..3 {
-            uv[0] += uvs[tri[k]][0] as f64 * bary[k];
-            uv[1] += uvs[tri[k]][1] as f64 * bary[k];
-        }
-        return sample_bilinear(tex, uv[0], uv[1]);
-    }
-    material.diffuse
 }
 
 /// Bilinear texture lookup, tiling; OBJ's `v = 0` is the bottom row.

@@ -35,6 +35,12 @@ pub(super) struct DrawnBox {
     pub(super) y1: i64,
 }
 
+impl Default for DrawnBox {
+    fn default() -> Self {
+        DrawnBox::EMPTY
+    }
+}
+
 impl DrawnBox {
     pub(super) const EMPTY: DrawnBox = DrawnBox {
         x0: i64::MAX,
@@ -111,6 +117,8 @@ impl Target<'_> {
             ((x0, x1), (y0, y1), step_x, step_y)
         };
         let inv_step = inner_step.map(|a| if a != 0 { 1.0 / a as f64 } else { 0.0 });
+        // A span's ends are clamped a pixel beyond the line, which leaves an empty span empty.
+        let beyond = (inner.1 - inner.0 + 1) as f64;
         let mut line = row;
         for o in outer.0..=outer.1 {
             let (mut lo, mut hi) = inner;
@@ -118,10 +126,12 @@ impl Target<'_> {
                 let (e, a) = (line[i], inner_step[i]);
                 if a > 0 {
                     if e < 0 {
-                        lo = lo.max(inner.0 + ceil_i(-e as f64 * inv_step[i] - 1e-6));
+                        let start = -e as f64 * inv_step[i] - 1e-6;
+                        lo = lo.max(inner.0 + ceil_i(start.min(beyond)));
                     }
                 } else if a < 0 {
-                    hi = hi.min(inner.0 + floor_i(e as f64 * -inv_step[i] + 1e-6));
+                    let end = e as f64 * -inv_step[i] + 1e-6;
+                    hi = hi.min(inner.0 + floor_i(end.clamp(-1.0, beyond)));
                 } else if e < 0 {
                     hi = lo - 1;
                 }
@@ -159,14 +169,23 @@ fn edge(a: (i64, i64), b: (i64, i64), p: (i64, i64)) -> i64 {
     (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0)
 }
 
+/// Arguments of [`floor_i`] and [`ceil_i`] lie within ±this (a screen coordinate inside the
+/// guard band, with room to spare).
+const FLOOR_RANGE: f64 = 2.0 * GUARD_PX;
+
+/// `⌊x⌋` for `|x| ≤ FLOOR_RANGE`: shifted positive, where truncation is the floor (one
+/// conversion, where truncating and checking takes two and a compare; `floor` is a libm
+/// call on baseline x86-64). The shift costs precision: the result is one too large where `x`
+/// lies less than 2⁻³¹ below an integer, far inside the margins the callers leave (a span
+/// or a box one pixel wider, whose pixels are then tested exactly).
 pub(super) fn floor_i(x: f64) -> i64 {
-    let t = x as i64;
-    if (t as f64) > x { t - 1 } else { t }
+    debug_assert!(x.abs() <= FLOOR_RANGE, "{x}");
+    (x + FLOOR_RANGE) as i64 - FLOOR_RANGE as i64
 }
 
+/// `⌈x⌉` for `|x| ≤ FLOOR_RANGE` (see [`floor_i`]).
 pub(super) fn ceil_i(x: f64) -> i64 {
-    let t = x as i64;
-    if (t as f64) < x { t + 1 } else { t }
+    -floor_i(-x)
 }
 
 fn div_ceil(a: i64, b: i64) -> i64 {
