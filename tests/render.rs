@@ -446,11 +446,11 @@ fn a_visiting_render_hands_out_what_a_stored_render_stores() {
     assert!(out.color.is_empty() && out.xyz.is_empty() && out.normals.is_empty());
 }
 
-/// One tilted triangle without vertex normals (lit by its face normal), grey: each pixel's
-/// colour is the albedo times ambient + diffuse × the cosine between the face normal and the
-/// light from the camera, taken at the pixel (per pixel) or at the three corners and
-/// interpolated at the point the pixel's ray meets (per vertex, as FoundationPose's renderer
-/// does), both from the exact ray–plane intersection.
+/// One tilted grey triangle, lit by its face normal or by vertex normals of its own: each
+/// pixel's colour is the albedo times ambient + diffuse × the cosine between the normal and
+/// the light from the camera, taken at the pixel with the normal interpolated there (per
+/// pixel) or at the three corners with their normals and interpolated (per vertex, as
+/// FoundationPose's renderer does), both at the exact ray–plane intersection.
 #[test]
 fn shading_is_lambert_per_pixel_or_interpolated_from_the_vertices() {
     let k = d435();
@@ -459,65 +459,76 @@ fn shading_is_lambert_per_pixel_or_interpolated_from_the_vertices() {
         Point3::new(0.2, -0.05, 0.1),
         Point3::new(-0.05, 0.15, -0.1),
     ];
-    let triangle = Mesh::from_triangles("triangle", corners.to_vec(), vec![[0, 1, 2]]);
+    let flat = Mesh::from_triangles("triangle", corners.to_vec(), vec![[0, 1, 2]]);
+    let mut smooth = flat.clone();
+    smooth.normals = Some(vec![
+        Vector3::new(0.3, 0.1, 1.0),
+        Vector3::new(-0.2, 0.4, 1.0),
+        Vector3::new(0.1, -0.5, 0.8),
+    ]);
     let rot = UnitQuaternion::from_euler_angles(0.3, -0.4, 0.2);
     let pose = PoseCo::from_parts(rot, Vector3::new(0.02, 0.01, 0.6));
     let v = corners.map(|c| pose.transform_point(&c.cast::<f64>()).coords);
-    let n = (v[1] - v[0]).cross(&(v[2] - v[0]));
-    let cosine = |d: &Vector3<f64>| n.dot(d).abs() / (n.norm() * d.norm());
+    let face = (v[1] - v[0]).cross(&(v[2] - v[0]));
+    let cosine = |n: &Vector3<f64>, d: &Vector3<f64>| n.dot(d).abs() / (n.norm() * d.norm());
     let to_bary = Matrix3::from_columns(&v).try_inverse().unwrap();
     let options = RenderOptions {
         color: true,
         ..RenderOptions::default()
     };
-    let lit = |per_pixel: bool, ray: &Vector3<f64>| {
-        let hit = ray * (n.dot(&v[0]) / n.dot(ray));
-        let b = to_bary * hit;
-        let light = if per_pixel {
-            cosine(ray)
-        } else {
-            (0..3).map(|i| b[i] * cosine(&v[i])).sum()
+    for mesh in [&flat, &smooth] {
+        // The camera-frame normal at each corner.
+        let normals: [Vector3<f64>; 3] = std::array::from_fn(|i| match &mesh.normals {
+            Some(ns) => rot * ns[i].cast::<f64>(),
+            None => face,
+        });
+        let lit = |per_pixel: bool, ray: &Vector3<f64>| {
+            let hit = ray * (face.dot(&v[0]) / face.dot(ray));
+            let b = to_bary * hit;
+            let light = if per_pixel {
+                let n = (0..3).map(|i| normals[i] * b[i]).sum::<Vector3<f64>>();
+                cosine(&n, ray)
+            } else {
+                (0..3).map(|i| b[i] * cosine(&normals[i], &v[i])).sum()
+            };
+            let interior = b.iter().all(|&w| w > 0.01);
+            (
+                0.7 * (options.ambient as f64 + options.diffuse as f64 * light),
+                interior,
+            )
         };
-        let interior = b.iter().all(|&w| w > 0.01);
-        (
-            0.7 * (options.ambient as f64 + options.diffuse as f64 * light),
-            interior,
-        )
-    };
-    for vertex_light in [false, true] {
-        let opts = RenderOptions {
-            vertex_light,
-            ..options
-        };
-        let object = SceneObject {
-            mesh: &triangle,
-            pose,
-            id: 1,
-        };
-        let out = Renderer::new().render(&k, &[object], &opts);
-        let (mut checked, mut worst) = (0, 0.0f64);
-        // How far the two lightings differ here: the test tells them apart.
-        let mut apart = 0.0f64;
-        for y in 0..k.height {
-            for x in 0..k.width {
-                let i = (y * k.width + x) as usize;
-                let ray = k.ray(x as f64, y as f64);
-                let (expected, interior) = lit(!vertex_light, &ray);
-                if out.object_id[i] != 1 || !interior {
-                    continue;
+        for vertex_light in [false, true] {
+            let opts = RenderOptions {
+                vertex_light,
+                ..options
+            };
+            let object = SceneObject { mesh, pose, id: 1 };
+            let out = Renderer::new().render(&k, &[object], &opts);
+            let (mut checked, mut worst) = (0, 0.0f64);
+            // How far the two lightings differ here: the test tells them apart.
+            let mut apart = 0.0f64;
+            for y in 0..k.height {
+                for x in 0..k.width {
+                    let i = (y * k.width + x) as usize;
+                    let ray = k.ray(x as f64, y as f64);
+                    let (expected, interior) = lit(!vertex_light, &ray);
+                    if out.object_id[i] != 1 || !interior {
+                        continue;
+                    }
+                    for c in out.color[i] {
+                        worst = worst.max((c as f64 - expected).abs());
+                    }
+                    apart = apart.max((lit(vertex_light, &ray).0 - expected).abs());
+                    checked += 1;
                 }
-                for c in out.color[i] {
-                    worst = worst.max((c as f64 - expected).abs());
-                }
-                apart = apart.max((lit(vertex_light, &ray).0 - expected).abs());
-                checked += 1;
             }
+            let what = format!(
+                "normals {}, vertex light {vertex_light}",
+                mesh.normals.is_some()
+            );
+            assert!(checked > 20_000, "{what}: {checked} pixels");
+            assert!(worst < 2e-6, "{what}: worst colour error {worst}");
+            assert!(apart > 0.01, "{what}: the lightings differ by {apart} only");
         }
-        assert!(checked > 20_000, "{checked} pixels");
-        assert!(
-            worst < 2e-6,
-            "vertex light {vertex_light}: worst colour error {worst}"
-        );
-        assert!(apart > 0.01, "the lightings differ by {apart} only");
     }
 }
