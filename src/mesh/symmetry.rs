@@ -121,10 +121,13 @@ impl SymmetryGroup {
     }
 
     /// The group with the half-turn about `flip` (through `point`, across the axis) added:
-    /// every transform, and every transform followed by the half-turn. `flip` is made
-    /// perpendicular to the group's axis (a half-turn about any other axis does not close the
-    /// group).
-    pub fn with_flip(self, flip: Vector3<f64>, point: Point3<f64>) -> Self {
+    /// every transform, and every transform followed by the half-turn; the group as it is
+    /// for `None`. `flip` is made perpendicular to the group's axis (a half-turn about any
+    /// other axis does not close the group).
+    pub fn with_flip(self, flip: Option<Vector3<f64>>, point: Point3<f64>) -> Self {
+        let Some(flip) = flip else {
+            return self;
+        };
         let flip = match self.axis {
             Some(a) => flip - a * flip.dot(&a),
             None => flip,
@@ -323,20 +326,17 @@ pub fn detect(mesh: &Mesh) -> SymmetryGroup {
 
 /// [`detect`] on `samples` of the mesh named `name`.
 fn group_of(samples: &Samples, name: &str) -> SymmetryGroup {
-    let (centroid, axes) = (samples.centroid, samples.axes.clone());
+    let (centroid, axes) = (samples.centroid, &samples.axes);
     let error = |axis: &Vector3<f64>, angle: f64| samples.error(axis, angle);
     let passes = |axis: &Vector3<f64>, angle: f64| error(axis, angle) < SAME_SURFACE;
-    for axis in &axes {
+    for axis in axes {
         if passes(axis, 1.0)
             && [7u32, 11, 13]
                 .iter()
                 .all(|&n| passes(axis, std::f64::consts::TAU / n as f64))
         {
-            let g = SymmetryGroup::continuous(*axis, centroid);
-            let g = match flip_across(&error, axis, 1, &axes) {
-                Some(f) => g.with_flip(f, centroid),
-                None => g,
-            };
+            let g = SymmetryGroup::continuous(*axis, centroid)
+                .with_flip(flip_across(samples, axis, 1), centroid);
             tracing::info!(mesh = %name, "symmetry auto: {}", g.description);
             return g;
         }
@@ -351,7 +351,7 @@ fn group_of(samples: &Samples, name: &str) -> SymmetryGroup {
     // a true order's many multiples scatter by a few per cent); across axes
     // the highest order (a plain gear is also 2-fold about an in-plane axis).
     let mut passing: Vec<(u32, Vector3<f64>, f64)> = Vec::new();
-    for axis in &axes {
+    for axis in axes {
         for n in 2..=64u32 {
             let step = std::f64::consts::TAU / n as f64;
             let first = error(axis, step);
@@ -370,7 +370,7 @@ fn group_of(samples: &Samples, name: &str) -> SymmetryGroup {
         }
     }
     let mut best: Option<(u32, Vector3<f64>)> = None;
-    for axis in &axes {
+    for axis in axes {
         let on_axis: Vec<_> = passing.iter().filter(|p| p.1 == *axis).collect();
         let best_fit = on_axis.iter().map(|p| p.2).fold(f64::INFINITY, f64::min);
         if let Some(p) = on_axis
@@ -383,13 +383,8 @@ fn group_of(samples: &Samples, name: &str) -> SymmetryGroup {
         }
     }
     let g = match best {
-        Some((n, axis)) => {
-            let g = SymmetryGroup::discrete(n, axis, centroid);
-            match flip_across(&error, &axis, n, &axes) {
-                Some(f) => g.with_flip(f, centroid),
-                None => g,
-            }
-        }
+        Some((n, axis)) => SymmetryGroup::discrete(n, axis, centroid)
+            .with_flip(flip_across(samples, &axis, n), centroid),
         None => SymmetryGroup::none(),
     };
     tracing::info!(mesh = %name, "symmetry auto: {}", g.description);
@@ -401,21 +396,18 @@ fn group_of(samples: &Samples, name: &str) -> SymmetryGroup {
 const FLIP_STEPS: u32 = 48;
 const FLIP_REFINE: u32 = 10;
 
-/// An axis across `axis` a half-turn about which lands the surface on itself (`error`
-/// below `SAME_SURFACE`): both faces of a gear alike, both ends of a peg. The candidate axes
-/// (projected across `axis`) are tried first; else, the half-turns of an `order`-fold part
+/// An axis across `axis` a half-turn about which lands the sampled surface on itself
+/// ([`Samples::error`] below `SAME_SURFACE`): both faces of a gear alike, both ends of a peg.
+/// The samples' candidate axes (projected across `axis`) are tried first; else, the half-turns of an `order`-fold part
 /// repeating every 180°/N of in-plane angle, that span is scanned from the first of them in
 /// `FLIP_STEPS` steps and the best step refined by bisection (the error grows with the angle
 /// off the true axis on either side). A continuous part (`order` 1 here) needs no scan: every
 /// axis across it is alike.
-fn flip_across(
-    error: &dyn Fn(&Vector3<f64>, f64) -> f64,
-    axis: &Vector3<f64>,
-    order: u32,
-    candidates: &[Vector3<f64>],
-) -> Option<Vector3<f64>> {
+fn flip_across(samples: &Samples, axis: &Vector3<f64>, order: u32) -> Option<Vector3<f64>> {
+    let error = |axis: &Vector3<f64>, angle: f64| samples.error(axis, angle);
     let axis = axis.normalize();
-    let across: Vec<Vector3<f64>> = candidates
+    let across: Vec<Vector3<f64>> = samples
+        .axes
         .iter()
         .filter_map(|c| (c - axis * c.dot(&axis)).try_normalize(0.3))
         .collect();
@@ -525,8 +517,8 @@ mod tests {
     #[test]
     fn a_flip_is_made_across_the_axis_and_closes_the_group() {
         let c = Point3::new(0.0, 0.0, 0.01);
-        let g =
-            SymmetryGroup::discrete(4, Vector3::z(), c).with_flip(Vector3::new(1.0, 0.0, 0.3), c);
+        let g = SymmetryGroup::discrete(4, Vector3::z(), c)
+            .with_flip(Some(Vector3::new(1.0, 0.0, 0.3)), c);
         assert_eq!(g.transforms.len(), 8);
         assert_eq!(
             g.axis,

@@ -178,18 +178,6 @@ const LEVEL_DIVISORS: [f64; 11] = [
 /// (a flat-faced CAD stops shrinking once its cells pass its facets).
 const LEVEL_REDUCTION: f64 = 0.9;
 
-/// `group` with the configured half-turn across its axis, if any.
-fn flipped(
-    group: SymmetryGroup,
-    flip: &Option<Vector3<f64>>,
-    center: Point3<f64>,
-) -> SymmetryGroup {
-    match flip {
-        Some(f) => group.with_flip(*f, center),
-        None => group,
-    }
-}
-
 /// The levels of detail of `mesh` (diameter `d`), finest first.
 fn levels_of(mesh: &Mesh, d: f64) -> Vec<Level> {
     let mut levels: Vec<Level> = Vec::new();
@@ -258,10 +246,10 @@ impl PoseModel {
             SymmetrySpec::None => SymmetryGroup::none(),
             SymmetrySpec::Auto => symmetry::detect(&mesh),
             SymmetrySpec::Discrete { order, axis, flip } => {
-                flipped(SymmetryGroup::discrete(*order, *axis, center), flip, center)
+                SymmetryGroup::discrete(*order, *axis, center).with_flip(*flip, center)
             }
             SymmetrySpec::Continuous { axis, flip } => {
-                flipped(SymmetryGroup::continuous(*axis, center), flip, center)
+                SymmetryGroup::continuous(*axis, center).with_flip(*flip, center)
             }
         };
         let mut model = PoseModel {

@@ -164,8 +164,6 @@ pub struct Renderer {
     /// Whether `inv_depth` is all zeros (false from a render's start to its end, so a render
     /// that never finished is cleared in full by the next).
     inv_depth_clear: bool,
-    /// The pixels the last visibility pass drew in (empty while `x0 > x1`).
-    drawn: DrawnBox,
     /// Camera-frame vertex normals of each object (empty where its mesh has none).
     cam_normals: Vec<Vec<Vector3<f64>>>,
     /// Per object, the shading's set-up of each triangle that won a pixel of this render.
@@ -287,7 +285,7 @@ impl Renderer {
         options: &RenderOptions,
         out: &mut RenderOutput,
     ) {
-        self.visibility(k, objects, options, out);
+        let drawn = self.visibility(k, objects, options, out);
         let n = k.pixel_count();
         let sized = |wanted: bool| if wanted { n } else { 0 };
         reset(&mut out.normals, sized(options.normals), [0.0; 3]);
@@ -301,17 +299,25 @@ impl Renderer {
             xyz,
             ..
         } = out;
-        self.shade(k, objects, options, &depth.data, triangle, |i, _, a| {
-            if options.normals {
-                normals[i] = a.normal;
-            }
-            if options.color {
-                color[i] = a.color;
-            }
-            if options.xyz {
-                xyz[i] = a.xyz;
-            }
-        });
+        self.shade(
+            k,
+            objects,
+            options,
+            drawn,
+            &depth.data,
+            triangle,
+            |i, _, a| {
+                if options.normals {
+                    normals[i] = a.normal;
+                }
+                if options.color {
+                    color[i] = a.color;
+                }
+                if options.xyz {
+                    xyz[i] = a.xyz;
+                }
+            },
+        );
     }
 
     /// Renders like [`Renderer::render_into`], but hands each covered pixel's attributes, in
@@ -328,21 +334,23 @@ impl Renderer {
         out: &mut RenderOutput,
         visit: impl FnMut(usize, usize, &Attributes),
     ) {
-        self.visibility(k, objects, options, out);
+        let drawn = self.visibility(k, objects, options, out);
         out.normals.clear();
         out.color.clear();
         out.xyz.clear();
-        self.shade(k, objects, options, &out.depth.data, &out.triangle, visit);
+        let (depth, triangle) = (&out.depth.data, &out.triangle);
+        self.shade(k, objects, options, drawn, depth, triangle, visit);
     }
 
-    /// Pass 1 into `out`: depth, ids and triangles (attribute images untouched).
+    /// Pass 1 into `out`: depth, ids and triangles (attribute images untouched). Returns the
+    /// box of pixels it drew in.
     fn visibility(
         &mut self,
         k: &Intrinsics,
         objects: &[SceneObject<'_>],
         options: &RenderOptions,
         out: &mut RenderOutput,
-    ) {
+    ) -> DrawnBox {
         let n = k.pixel_count();
         out.intrinsics = *k;
         out.depth.width = k.width;
@@ -434,16 +442,18 @@ impl Renderer {
             }
         }
         self.inv_depth_clear = true;
-        self.drawn = drawn;
+        drawn
     }
 
     /// Pass 2: the attributes `options` asks for at every covered pixel of the last
-    /// [`Renderer::visibility`], handed to `visit` in pixel order.
+    /// [`Renderer::visibility`] (which drew in `drawn`), handed to `visit` in pixel order.
+    #[allow(clippy::too_many_arguments)]
     fn shade(
         &mut self,
         k: &Intrinsics,
         objects: &[SceneObject<'_>],
         options: &RenderOptions,
+        drawn: DrawnBox,
         depth: &[f32],
         triangle: &[u32],
         mut visit: impl FnMut(usize, usize, &Attributes),
@@ -476,12 +486,12 @@ impl Renderer {
             facets.facet.resize(n, Facet::default());
         }
         // The viewing rays' slopes by column and row, over the box drawn in.
-        if self.drawn.x0 > self.drawn.x1 {
+        if drawn.x0 > drawn.x1 {
             return;
         }
         let (cols, rows) = (
-            self.drawn.x0 as usize..=self.drawn.x1 as usize,
-            self.drawn.y0 as usize..=self.drawn.y1 as usize,
+            drawn.x0 as usize..=drawn.x1 as usize,
+            drawn.y0 as usize..=drawn.y1 as usize,
         );
         let slope_x: Vec<(usize, f64)> = cols.map(|x| (x, k.ray(x as f64, 0.0).x)).collect();
         let slope_y: Vec<(usize, f64)> = rows.map(|y| (y, k.ray(0.0, y as f64).y)).collect();

@@ -35,12 +35,6 @@ pub(super) struct DrawnBox {
     pub(super) y1: i64,
 }
 
-impl Default for DrawnBox {
-    fn default() -> Self {
-        DrawnBox::EMPTY
-    }
-}
-
 impl DrawnBox {
     pub(super) const EMPTY: DrawnBox = DrawnBox {
         x0: i64::MAX,
