@@ -654,19 +654,40 @@ fn an_occluded_parts_score_is_that_of_what_is_seen_of_it() {
     );
 }
 
-/// The click on real YCB-Video depth (Kinect-style holes and noise, depth registered to
-/// colour by the sensor): what the pipeline publishes from a click on each of the seven
-/// instances is right, at the default acceptance threshold and at 0.35; at 0.35 the three
-/// whose segment registers are published (their right poses score 0.38–0.61: the rims lose
-/// 1–2 px to the depth-to-colour registration).
+/// Real YCB-Video depth (Kinect-style holes and noise, depth registered to colour by the
+/// sensor): what the pipeline publishes of each of the seven instances, from its ground-truth
+/// mask and from a click, is right, at the default acceptance threshold and at 0.35.
+///
+/// From the mask, five of seven are published; the mug and the pitcher are refused, seen
+/// through by 35 % and 7 %: their models are convex hulls (SOURCE.txt), which fill in the
+/// mug's cavity and the pitcher's handle. The gelatin box and the sugar box are published
+/// since the support plane under them is the desk and the round table, not the floor seen
+/// beyond their edges (`geometry::plane::support`), so the ring at their feet lies on it.
+/// From a click, three (four at 0.35: the potted meat can's right pose scores 0.39): the
+/// master chef can's click lands on a pink stripe of its label and the gelatin box's on its
+/// front face, whose colour models cut the parts to 11 % and 53 %; the segment grown by depth
+/// alone (`Segmenter::alternatives`) registers and verifies.
 #[test]
-fn the_click_on_real_ycbv_depth_publishes_only_right_poses() {
+fn real_ycbv_depth_publishes_only_right_poses() {
     use superpose::eval::{EvalOptions, InitMode};
     let data = common::shared_data().join("ycbv_real_bop");
-    for accept in [None, Some(0.35)] {
+    let cases = [
+        (
+            InitMode::GtMask,
+            None,
+            &[(1, 8), (1, 21), (2, 1), (2, 3), (2, 9)][..],
+        ),
+        (InitMode::Click, None, &[(1, 8), (1, 21), (2, 1)]),
+        (
+            InitMode::Click,
+            Some(0.35),
+            &[(1, 8), (1, 21), (2, 1), (2, 9)],
+        ),
+    ];
+    for (init, accept, expected) in cases {
         let mut published = Vec::new();
         for (scene, obj) in [(1, 8), (1, 14), (1, 21), (2, 1), (2, 3), (2, 9), (2, 11)] {
-            let mut opts = EvalOptions::new(data.clone(), InitMode::Click);
+            let mut opts = EvalOptions::new(data.clone(), init);
             (opts.scene_id, opts.obj_id) = (scene, obj);
             if let Some(c) = accept {
                 opts.settings.verify_register.min_confidence = c;
@@ -674,7 +695,8 @@ fn the_click_on_real_ycbv_depth_publishes_only_right_poses() {
             let (report, _) = superpose::eval::run(&opts).unwrap();
             let frame = &report.per_frame[0];
             println!(
-                "accept {accept:?} scene {scene} obj {obj}: {} ADD-S {:?} mm confidence {:?} {:?}",
+                "{init:?} accept {accept:?} scene {scene} obj {obj}: {} ADD-S {:?} mm \
+                 confidence {:?} {:?}",
                 frame.event, frame.adds_mm, frame.score, frame.loss_reason
             );
             assert_eq!(report.wrong_pose_frames, 0, "scene {scene} obj {obj}");
@@ -686,9 +708,7 @@ fn the_click_on_real_ycbv_depth_publishes_only_right_poses() {
                 published.push((scene, obj));
             }
         }
-        if accept.is_some() {
-            assert_eq!(published, [(1, 8), (1, 21), (2, 9)]);
-        }
+        assert_eq!(published, expected, "{init:?} accept {accept:?}");
     }
 }
 

@@ -94,7 +94,9 @@ pub fn support(
     base_tolerance_m: f32,
     widest_per_m2: f32,
 ) -> Option<(Plane, f32)> {
+    // The measured points on a grid of `step` pixels, with their cell on it.
     let mut pts = Vec::new();
+    let mut cells = Vec::new();
     let r = (radius_px * 2.5).max(20.0);
     let step = ((r / 40.0).ceil() as i64).max(1);
     let (cx, cy) = (center.0 as i64, center.1 as i64);
@@ -106,9 +108,11 @@ pub fn support(
             }
             if let Some(z) = depth.get(x as u32, y as u32) {
                 pts.push(k.back_project(x as f64, y as f64, z as f64).cast::<f32>());
+                cells.push(((x - cx + ri) / step, (y - cy + ri) / step));
             }
         }
     }
+    let cells_across = (2 * ri / step + 1) as usize;
     let widest = if widest_per_m2 > 0.0 && !pts.is_empty() {
         widest_per_m2 * (median(pts.iter().map(|p| p.z).collect()) as f32).powi(2)
     } else {
@@ -117,24 +121,40 @@ pub fn support(
     let mut rng = Rng::new(pts.len() as u64);
     let mut candidates = pts;
     // The support is the plane with the parts in front of it: a plane through the tops of
-    // several parts has the floor behind it, so look again behind it (twice at most).
+    // several parts has the floor behind it, seen between them, so look again behind it
+    // (twice at most). The floor beyond a table's edge lies behind the table but not between
+    // its points: the table is the support.
     for _ in 0..3 {
         let mut base = base_tolerance_m;
         let behind = loop {
             let (plane, inliers) = ransac(&candidates, base, 80, &mut rng)?;
             // A support plane holds a good share of the surroundings.
             let holds = inliers * 5 > candidates.len();
-            let mut behind = Vec::new();
+            let mut behind = (Vec::new(), Vec::new());
             if holds {
                 let (plane, tol) = facing_camera(&candidates, plane, base);
-                behind = candidates
-                    .iter()
-                    .filter(|p| plane.distance(p) < -tol)
-                    .copied()
-                    .collect();
-                if behind.len() * 7 < candidates.len() {
+                let side = |p: &Point3<f32>| {
+                    let d = plane.distance(p);
+                    if d < -tol {
+                        Side::Behind
+                    } else if d <= tol {
+                        Side::On
+                    } else {
+                        Side::Front
+                    }
+                };
+                let sides: Vec<Side> = candidates.iter().map(side).collect();
+                let between = behind_between(&sides, &cells, cells_across);
+                if between * 7 < candidates.len() {
                     return Some((plane, tol));
                 }
+                behind = candidates
+                    .iter()
+                    .zip(&cells)
+                    .zip(&sides)
+                    .filter(|(_, s)| **s == Side::Behind)
+                    .map(|((p, c), _)| (*p, *c))
+                    .unzip();
             }
             // Too few points in the band, or too many behind it: noisier depth than the
             // band, or a plane through one of its quantisation steps.
@@ -146,9 +166,39 @@ pub fn support(
                 return None;
             }
         };
-        candidates = behind;
+        (candidates, cells) = behind;
     }
     None
+}
+
+/// Where a sampled point lies against a plane's band.
+#[derive(Clone, Copy, PartialEq)]
+enum Side {
+    Behind,
+    On,
+    Front,
+}
+
+/// How many of the points behind a plane (`sides`, their grid cells `cells` on a grid
+/// `across` cells wide) lie between points on it along their grid row or column: the floor
+/// seen between parts, not beyond the plane's edge.
+fn behind_between(sides: &[Side], cells: &[(i64, i64)], across: usize) -> usize {
+    // Per row and per column, the first and last cell on the plane.
+    let mut rows = vec![(i64::MAX, i64::MIN); across];
+    let mut cols = vec![(i64::MAX, i64::MIN); across];
+    for (&(x, y), _) in cells.iter().zip(sides).filter(|(_, s)| **s == Side::On) {
+        let (row, col) = (&mut rows[y as usize], &mut cols[x as usize]);
+        *row = (row.0.min(x), row.1.max(x));
+        *col = (col.0.min(y), col.1.max(y));
+    }
+    let within = |(lo, hi): (i64, i64), v: i64| lo < v && v < hi;
+    cells
+        .iter()
+        .zip(sides)
+        .filter(|&(&(x, y), s)| {
+            *s == Side::Behind && (within(rows[y as usize], x) || within(cols[x as usize], y))
+        })
+        .count()
 }
 
 /// `plane` turned towards the camera, with its band: at least `base`, wider for noisy depth.
@@ -246,6 +296,59 @@ mod tests {
         assert!(band > 0.004, "{band}");
         let top = k.back_project(319.5, 239.5, depth.get(320, 240).unwrap() as f64);
         assert!(plane.distance(&top.cast()) > band, "{band}");
+    }
+
+    /// Noise-free depth of a 35° tilted plane `distance` metres along the optical axis, and
+    /// a plane `drop` metres behind it (farther along its normal) where `beyond(u, v)`.
+    fn two_planes(
+        distance: f64,
+        drop: f64,
+        beyond: impl Fn(u32, u32) -> bool,
+    ) -> (Intrinsics, DepthImage, Plane) {
+        let k = Intrinsics::new(580.0, 580.0, 319.5, 239.5, 640, 480);
+        let tilt = 35f64.to_radians();
+        let normal = Vector3::new(0.0, -tilt.cos(), -tilt.sin());
+        let offset = normal.dot(&Vector3::new(0.0, 0.0, distance));
+        let mut depth = DepthImage::new(k.width, k.height);
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let ray = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
+                let d = if beyond(u, v) { offset - drop } else { offset };
+                depth.data[(v * k.width + u) as usize] = (d / normal.dot(&ray)) as f32;
+            }
+        }
+        let near = Plane {
+            normal: normal.cast(),
+            offset: offset as f32,
+        };
+        (k, depth, near)
+    }
+
+    /// A table whose front edge crosses the surroundings, the floor 0.7 m below it beyond:
+    /// the floor lies behind the table on a quarter of them, but beyond its edge, not between
+    /// its points: the table is the support (the real YCB-Video desk and round table, where
+    /// the floor was taken for it and the ring of every part on them spilled).
+    #[test]
+    fn the_floor_beyond_a_tables_edge_is_not_the_support() {
+        let (k, depth, table) = two_planes(0.6, 0.7, |_, v| v > 300);
+        let (plane, _) = support(&k, &depth, (319.5, 239.5), 40.0, 0.002, 0.0).unwrap();
+        assert!(
+            (plane.offset.abs() - table.offset.abs()).abs() < 0.002,
+            "{plane:?}"
+        );
+    }
+
+    /// Boxes packed on the floor, their tops in one plane over two thirds of the view and
+    /// the floor seen between them: the tops are not the support, the floor behind is.
+    #[test]
+    fn the_floor_between_parts_with_their_tops_in_a_plane_is_the_support() {
+        let gap = |c: u32| c % 62 >= 50;
+        let (k, depth, tops) = two_planes(0.6, 0.03, |u, v| gap(u) || gap(v));
+        let (plane, _) = support(&k, &depth, (319.5, 239.5), 40.0, 0.002, 0.0).unwrap();
+        assert!(
+            (plane.offset.abs() - (tops.offset.abs() + 0.03)).abs() < 0.002,
+            "{plane:?} {tops:?}"
+        );
     }
 
     #[test]

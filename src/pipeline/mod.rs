@@ -774,7 +774,8 @@ impl Pipeline {
     }
 
     /// The click's registration: on the click's segment, or — where the verification refuses
-    /// that one — on the segments the search's depth prompts near the click give, those
+    /// that one — on the segmenter's other masks of the click ([`Segmenter::alternatives`]),
+    /// then on the segments the search's depth prompts near the click give, those
     /// that hold the clicked pixel (the same part, segmented from another seed point as a
     /// search would segment it; on a noisy table the click's segment took in a strip of it),
     /// the first verified one taken. `Err` only when nothing registers at all.
@@ -790,6 +791,21 @@ impl Pipeline {
         let first = self.register_judged(frame, mask.clone(), step);
         if first.as_ref().is_ok_and(|j| j.verdict.is_ok()) {
             return first;
+        }
+        let click = Prompt::click(x, y);
+        for seg in self.segmenter.alternatives(frame, &click, d) {
+            if seg.mask.iou(&mask) >= rescue::SAME_MASK_IOU {
+                continue;
+            }
+            if let Ok(judged) = self.register_judged(frame, seg.mask, step)
+                && judged.verdict.is_ok()
+            {
+                tracing::debug!(
+                    "frame {}: the click's segment refused; the segmenter's other one verified",
+                    frame.seq
+                );
+                return Ok(judged);
+            }
         }
         let (px, py) = (x.max(0.0) as u32, y.max(0.0) as u32);
         let prompts = self.matcher.locate(None, frame, d, Some((x, y)));

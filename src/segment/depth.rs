@@ -87,13 +87,15 @@ impl DepthSegmenter {
         )
     }
 
-    /// Grows the region from `seeds` (pixels).
+    /// Grows the region from `seeds` (pixels), cut by the seeds' colour model where
+    /// `by_colour`.
     fn grow(
         &self,
         frame: &RgbdFrame,
         seeds: &[(u32, u32)],
         negative: &[(f64, f64)],
         diameter_m: f64,
+        by_colour: bool,
     ) -> Result<Region, NoMask> {
         let k = &frame.intrinsics;
         let (w, h) = (k.width as i64, k.height as i64);
@@ -209,7 +211,7 @@ impl DepthSegmenter {
                     .map(|ch| (c[ch] as f32 - mean[ch]).powi(2))
                     .sum::<f32>()
                     / 3.0;
-                if d2 > limit2 {
+                if by_colour && d2 > limit2 {
                     continue;
                 }
                 mask.data[i] = true;
@@ -373,39 +375,25 @@ impl Segmenter for DepthSegmenter {
         prompt: &Prompt,
         diameter_m: f64,
     ) -> Result<Segmentation, NoMask> {
-        let k = &frame.intrinsics;
-        let mut seeds = Vec::new();
-        for &(x, y) in &prompt.positive {
-            if !k.contains(x, y) {
-                return Err(NoMask::OutsideImage {
-                    x,
-                    y,
-                    width: k.width,
-                    height: k.height,
-                });
-            }
-            // The nearest pixel with depth within 3 px of the click.
-            let (xi, yi) = (x.round() as i64, y.round() as i64);
-            let found = (0..=3i64).find_map(|r| {
-                (-r..=r)
-                    .flat_map(|dy| (-r..=r).map(move |dx| (xi + dx, yi + dy)))
-                    .find(|&(px, py)| {
-                        px >= 0
-                            && py >= 0
-                            && px < k.width as i64
-                            && py < k.height as i64
-                            && frame.depth.get(px as u32, py as u32).is_some()
-                    })
-            });
-            match found {
-                Some((px, py)) => seeds.push((px as u32, py as u32)),
-                None => return Err(NoMask::Background { x, y }),
-            }
-        }
-        if seeds.is_empty() {
-            return Err(NoMask::NothingToTrack);
-        }
-        Self::finish(self.grow(frame, &seeds, &prompt.negative, diameter_m)?)
+        let seeds = click_seeds(frame, prompt)?;
+        Self::finish(self.grow(frame, &seeds, &prompt.negative, diameter_m, true)?)
+    }
+
+    /// The region grown by depth alone: a click on a printed label, or on one face of a box
+    /// whose faces differ in colour, gives a colour model that cuts the part itself (on the
+    /// real YCB-Video frames the master chef can's click on a pink stripe of its label covered
+    /// 11 % of it, the gelatin box's on its front face 53 %; by depth alone 85 % and 93 %).
+    fn alternatives(
+        &mut self,
+        frame: &RgbdFrame,
+        prompt: &Prompt,
+        diameter_m: f64,
+    ) -> Vec<Segmentation> {
+        click_seeds(frame, prompt)
+            .and_then(|seeds| self.grow(frame, &seeds, &prompt.negative, diameter_m, false))
+            .and_then(Self::finish)
+            .into_iter()
+            .collect()
     }
 
     fn track(
@@ -429,8 +417,46 @@ impl Segmenter for DepthSegmenter {
         if seeds.is_empty() {
             return Err(NoMask::NothingToTrack);
         }
-        Self::finish(self.grow(frame, &seeds, &[], diameter_m)?)
+        Self::finish(self.grow(frame, &seeds, &[], diameter_m, true)?)
     }
+}
+
+/// The pixels the positive prompts seed a region at: each the nearest pixel with depth within
+/// 3 px of its prompt.
+fn click_seeds(frame: &RgbdFrame, prompt: &Prompt) -> Result<Vec<(u32, u32)>, NoMask> {
+    let k = &frame.intrinsics;
+    let mut seeds = Vec::new();
+    for &(x, y) in &prompt.positive {
+        if !k.contains(x, y) {
+            return Err(NoMask::OutsideImage {
+                x,
+                y,
+                width: k.width,
+                height: k.height,
+            });
+        }
+        // The nearest pixel with depth within 3 px of the click.
+        let (xi, yi) = (x.round() as i64, y.round() as i64);
+        let found = (0..=3i64).find_map(|r| {
+            (-r..=r)
+                .flat_map(|dy| (-r..=r).map(move |dx| (xi + dx, yi + dy)))
+                .find(|&(px, py)| {
+                    px >= 0
+                        && py >= 0
+                        && px < k.width as i64
+                        && py < k.height as i64
+                        && frame.depth.get(px as u32, py as u32).is_some()
+                })
+        });
+        match found {
+            Some((px, py)) => seeds.push((px as u32, py as u32)),
+            None => return Err(NoMask::Background { x, y }),
+        }
+    }
+    if seeds.is_empty() {
+        return Err(NoMask::NothingToTrack);
+    }
+    Ok(seeds)
 }
 
 /// The 4-connected components of the pixels where `member` holds, two neighbours joined when

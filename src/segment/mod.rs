@@ -91,6 +91,19 @@ pub trait Segmenter: Send {
         diameter_m: f64,
     ) -> Result<Segmentation, NoMask>;
 
+    /// Other masks the prompts may mean, for when the verification refuses the pose on
+    /// [`Segmenter::segment`]'s: a segmenter that cuts the part by a cue that can mislead (a
+    /// colour model from a click on a printed label) offers the mask without that cue. None by
+    /// default.
+    fn alternatives(
+        &mut self,
+        _frame: &RgbdFrame,
+        _prompt: &Prompt,
+        _diameter_m: f64,
+    ) -> Vec<Segmentation> {
+        Vec::new()
+    }
+
     /// The mask in a new frame from the previous one and, when tracking, the silhouette of the
     /// predicted pose.
     fn track(
