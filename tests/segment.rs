@@ -87,3 +87,48 @@ fn clicks_off_the_part_are_refused() {
             .map(|s| s.mask.count())
     );
 }
+
+/// A click on a printed label: the colour model taken around the click is the label's, and
+/// the region it grows is the label alone (the real YCB-Video master chef can's click on a
+/// stripe of its label covered 11 % of the can). The segmenter's other mask, grown by depth
+/// alone, is the part.
+#[test]
+fn a_click_on_a_label_has_the_part_grown_by_depth_as_its_alternative() {
+    let p = GearParams::new(24, 0.001, 0.008, 0.005);
+    let mesh = spur_gear(&p).unwrap();
+    let d = mesh.diameter();
+    let mut sim = Simulation::new(mesh, Scenario::Static, 1, 3, CameraPreset::D435, Some(p));
+    let f = sim.frame(0);
+    let gt = &f
+        .instances
+        .iter()
+        .find(|s| s.obj_id == 1)
+        .unwrap()
+        .mask_visib;
+    let mut fr = frame(&f);
+    let (x, y) = gt.most_interior_point().unwrap();
+    // A label of 9 × 9 px around the click, each channel at the end of the range away from
+    // the part's colour there.
+    let label = fr
+        .color
+        .get_pixel(x, y)
+        .0
+        .map(|v| if v < 128 { 255 } else { 0 });
+    for (lx, ly) in (x - 4..=x + 4).flat_map(|lx| (y - 4..=y + 4).map(move |ly| (lx, ly))) {
+        fr.color.get_pixel_mut(lx, ly).0 = label;
+    }
+    let click = Prompt::click(x as f64, y as f64);
+    let mut seg = DepthSegmenter::default();
+    let by_colour = seg.segment(&fr, &click, d).map(|s| s.mask.iou(gt));
+    let others = seg.alternatives(&fr, &click, d);
+    println!(
+        "by colour {by_colour:?}, by depth {:?}",
+        others.iter().map(|s| s.mask.iou(gt)).collect::<Vec<_>>()
+    );
+    assert!(
+        !by_colour.as_ref().is_ok_and(|&iou| iou >= 0.1),
+        "{by_colour:?}"
+    );
+    assert_eq!(others.len(), 1);
+    assert!(others[0].mask.iou(gt) > 0.85, "{}", others[0].mask.iou(gt));
+}

@@ -678,7 +678,13 @@ impl Pipeline {
     ) -> Result<(), RequestError> {
         let d = self.model.diameter_m;
         let t0 = Instant::now();
-        let seg = self.segmenter.segment(frame, &Prompt::click(x, y), d);
+        let click = Prompt::click(x, y);
+        // Where the click's mask is refused (a colour model that cut the part below its least
+        // size), the segmenter's other one stands in for it.
+        let seg = self.segmenter.segment(frame, &click, d).or_else(|e| {
+            let other = self.segmenter.alternatives(frame, &click, d);
+            other.into_iter().next().ok_or(e)
+        });
         add(&mut step.timings.segment, t0);
         let seg = seg.map_err(|e| RequestError::NotOnPart {
             x,
