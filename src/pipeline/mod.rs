@@ -800,12 +800,7 @@ impl Pipeline {
         }
         let click = Prompt::click(x, y);
         for seg in self.segmenter.alternatives(frame, &click, d) {
-            if seg.mask.iou(&mask) >= rescue::SAME_MASK_IOU {
-                continue;
-            }
-            if let Ok(judged) = self.register_judged(frame, seg.mask, step)
-                && judged.verdict.is_ok()
-            {
+            if let Some(judged) = self.verified_instead(frame, seg.mask, &mask, step) {
                 tracing::debug!(
                     "frame {}: the click's segment refused; the segmenter's other one verified",
                     frame.seq
@@ -819,12 +814,10 @@ impl Pipeline {
             let Ok(seg) = self.segmenter.segment(frame, prompt, d) else {
                 continue;
             };
-            if !seg.mask.get(px, py) || seg.mask.iou(&mask) >= rescue::SAME_MASK_IOU {
+            if !seg.mask.get(px, py) {
                 continue;
             }
-            if let Ok(judged) = self.register_judged(frame, seg.mask, step)
-                && judged.verdict.is_ok()
-            {
+            if let Some(judged) = self.verified_instead(frame, seg.mask, &mask, step) {
                 tracing::debug!(
                     "frame {}: the click's segment refused; a prompt at {prompt:?} verified",
                     frame.seq
@@ -833,6 +826,23 @@ impl Pipeline {
             }
         }
         first
+    }
+
+    /// The registration on `other`, a mask of the click in place of its refused segment
+    /// `refused`, where the verification passes it; `None` for a mask that is the refused
+    /// one again (it registers as that did).
+    fn verified_instead(
+        &mut self,
+        frame: &RgbdFrame,
+        other: Mask,
+        refused: &Mask,
+        step: &mut Step,
+    ) -> Option<verify::Judged> {
+        if other.iou(refused) >= rescue::SAME_MASK_IOU {
+            return None;
+        }
+        let judged = self.register_judged(frame, other, step).ok()?;
+        judged.verdict.is_ok().then_some(judged)
     }
 
     /// A registration was accepted: publish it and track from it.
