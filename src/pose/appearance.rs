@@ -17,6 +17,8 @@
 use nalgebra::Isometry3;
 
 use super::PoseModel;
+use super::score::DepthTolerance;
+use super::verify::square;
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -46,8 +48,8 @@ pub const MARGIN: f64 = 0.1;
 pub const DEPTH_SLACK: f64 = 0.05;
 
 /// Least colour agreement for a twin to be taken on its colours: at the corpus' LM-O can 2.3 m
-/// away (30 pixels across) under the harsh sensor model, both turns scored −0.2…0.3, which is
-/// noise, not evidence.
+/// away (30 pixels across) under the harsh sensor model, both turns scored −0.2…0.3 (compared
+/// pixel by pixel, before [`agreement`] averaged 3 × 3), which is noise, not evidence.
 pub const MIN_AGREEMENT: f64 = 0.3;
 
 /// The shape's symmetries that the part's colours may break: `mesh`'s detected group (unless
@@ -83,8 +85,10 @@ fn has_colours(mesh: &Mesh) -> bool {
 }
 
 /// The correlation of `pose`'s rendered colours with the frame's, over the pixels where the
-/// part is rendered, `mask` holds and the measured depth lies within `tolerance_m` of the
-/// rendered surface (an occluder's or the table's colours are not the part's). Each
+/// part is rendered, `mask` holds and the measured depth lies near the rendered surface (2 %
+/// of the part's diameter, at least 3 mm, and at least 3 σ of the frame's declared depth
+/// noise: an occluder's or the table's colours are not the part's), each pixel's colours
+/// averaged over its 3 × 3 neighbours of those. Each
 /// channel's mean is taken out of both before correlating, so the lighting's
 /// level and tint (the renderer's is not the scene's) do not count; `None` below
 /// [`MIN_PIXELS`] or where either side is flat.
@@ -111,28 +115,55 @@ pub fn agreement(
             ..RenderOptions::default()
         },
     );
-    let tolerance_m = (0.02 * model.diameter_m).max(0.003) as f32;
+    let tolerance = DepthTolerance::widening((0.02 * model.diameter_m).max(0.003), frame);
     let (w, h) = (frame.depth.width as i64, frame.depth.height as i64);
+    // The pixels compared: the part rendered there, in the mask, its depth measured.
+    let compared = |i: i64, j: i64| {
+        let (x, y) = (x0 + i, y0 + j);
+        if i < 0 || j < 0 || i >= side || j >= side || x < 0 || y < 0 || x >= w || y >= h {
+            return false;
+        }
+        let zr = out.depth.data[(j * side + i) as usize];
+        zr > 0.0
+            && mask.is_none_or(|m| m.get(x as u32, y as u32))
+            && frame
+                .depth
+                .get(x as u32, y as u32)
+                .is_some_and(|z| (z - zr).abs() <= tolerance.at(zr))
+    };
+    let selected: Vec<bool> = (0..side)
+        .flat_map(|j| (0..side).map(move |i| (i, j)))
+        .map(|(i, j)| compared(i, j))
+        .collect();
     let mut pairs: Vec<([f32; 2], [f32; 2])> = Vec::new();
     for j in 0..side {
         for i in 0..side {
-            let (x, y) = (x0 + i, y0 + j);
-            let at = (j * side + i) as usize;
-            let zr = out.depth.data[at];
-            if zr <= 0.0 || x < 0 || y < 0 || x >= w || y >= h {
+            if !selected[(j * side + i) as usize] {
                 continue;
             }
-            if mask.is_some_and(|m| !m.get(x as u32, y as u32)) {
-                continue;
+            // Both colours averaged over the compared pixels of the 3 × 3 around: a camera
+            // resolves colour more coarsely than brightness (a Bayer mosaic's red and blue
+            // are sampled every other pixel, YUYV's chroma every other column), and a far
+            // part's label compared pixel by pixel is compared on the demosaicing's false
+            // colour (the corpus' LM-O can at 2.3 m through a Kinect, bilinear demosaicing: pixel by pixel its true
+            // pose agreed 0.23–0.32, its half-turn twin 0.06–0.19; averaged, 0.42–0.55 and
+            // 0.12–0.31).
+            let (mut rendered, mut seen, mut n) = ([0f32; 3], [0f32; 3], 0f32);
+            for (a, b) in square(i, j, 1) {
+                if a < 0 || b < 0 || a >= side || b >= side || !selected[(b * side + a) as usize] {
+                    continue;
+                }
+                let r = out.color[(b * side + a) as usize];
+                let o = frame.color.get_pixel((x0 + a) as u32, (y0 + b) as u32).0;
+                for c in 0..3 {
+                    rendered[c] += r[c];
+                    seen[c] += o[c] as f32;
+                }
+                n += 1.0;
             }
-            match frame.depth.get(x as u32, y as u32) {
-                Some(z) if (z - zr).abs() <= tolerance_m => {}
-                _ => continue,
-            }
-            let seen = frame.color.get_pixel(x as u32, y as u32).0;
             match (
-                chromaticity(out.color[at], 1.0),
-                chromaticity(seen.map(f32::from), 255.0),
+                chromaticity(rendered.map(|v| v / n), 1.0),
+                chromaticity(seen.map(|v| v / n), 255.0),
             ) {
                 (Some(r), Some(s)) => pairs.push((r, s)),
                 _ => continue,
@@ -212,6 +243,71 @@ mod tests {
         assert!(
             twins(&grey, &SymmetryGroup::none()).is_empty(),
             "no colours, nothing to tell"
+        );
+    }
+
+    /// The box 1.5 m away (20 px across) with a demosaicing's false colour on every pixel: a
+    /// checkerboard of ±110 levels in red and blue (what a Bayer mosaic's interpolation leaves
+    /// on a far part's fine label). Compared pixel by pixel the true turn agreed 0.20 (below
+    /// [`MIN_AGREEMENT`]: no twin could be told); over 3 × 3 neighbourhoods the pattern
+    /// averages out: 0.94, its twin −0.94.
+    #[test]
+    fn colours_are_compared_at_the_scale_a_camera_resolves_them() {
+        use crate::geometry::Intrinsics;
+        use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+        let mesh = two_coloured_box();
+        let model = PoseModel::new(
+            std::sync::Arc::new(mesh.clone()),
+            &crate::mesh::symmetry::SymmetrySpec::None,
+        );
+        let k = Intrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480);
+        let pose = PoseCo::from_isometry(Isometry3::from_parts(
+            Translation3::new(0.01, -0.02, 1.5),
+            UnitQuaternion::from_euler_angles(0.5, 0.4, 0.3),
+        ));
+        let mut renderer = Renderer::new();
+        let out = renderer.render(
+            &k,
+            &[SceneObject {
+                mesh: &mesh,
+                pose,
+                id: 1,
+            }],
+            &RenderOptions {
+                color: true,
+                ..RenderOptions::default()
+            },
+        );
+        let color = image::RgbImage::from_fn(640, 480, |x, y| {
+            let c = out.color[(y * 640 + x) as usize];
+            let false_colour = if (x + y) % 2 == 0 { 110.0 } else { -110.0 };
+            image::Rgb([
+                (c[0] * 255.0 + false_colour).clamp(0.0, 255.0) as u8,
+                (c[1] * 255.0).clamp(0.0, 255.0) as u8,
+                (c[2] * 255.0 - false_colour).clamp(0.0, 255.0) as u8,
+            ])
+        });
+        let mask = Mask {
+            width: 640,
+            height: 480,
+            data: out.depth.data.iter().map(|&z| z > 0.0).collect(),
+        };
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color,
+            depth: out.depth.clone(),
+            intrinsics: k,
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: 0.0,
+        };
+        let half_turn_z = Isometry3::rotation(Vector3::z() * std::f64::consts::PI);
+        let twin = PoseCo::from_isometry(pose.isometry() * half_turn_z);
+        let right = agreement(&mut renderer, &model, &frame, Some(&mask), &pose).unwrap();
+        let wrong = agreement(&mut renderer, &model, &frame, Some(&mask), &twin).unwrap();
+        assert!(
+            right >= MIN_AGREEMENT && right > wrong + MARGIN,
+            "right turn {right:.2}, twin {wrong:.2}"
         );
     }
 }

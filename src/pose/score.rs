@@ -54,8 +54,13 @@ pub struct DepthTolerance {
 impl DepthTolerance {
     /// For a part of `diameter_m` in `frame`.
     pub fn new(diameter_m: f64, frame: &RgbdFrame) -> DepthTolerance {
+        DepthTolerance::widening(depth_tolerance(diameter_m), frame)
+    }
+
+    /// `part_m`, widened where `frame`'s declared noise needs more.
+    pub fn widening(part_m: f64, frame: &RgbdFrame) -> DepthTolerance {
         DepthTolerance {
-            part_m: depth_tolerance(diameter_m) as f32,
+            part_m: part_m as f32,
             three_sigma_per_m2: 3.0 * frame.depth_sigma_per_m2.max(0.0),
         }
     }

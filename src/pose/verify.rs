@@ -49,7 +49,7 @@ const FOUR_NEIGHBOURS: [(i64, i64); 4] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
 
 /// The pixels within `r` of `(x, y)` in both directions (the (2r + 1)² square), itself
 /// included.
-fn square(x: i64, y: i64, r: i64) -> impl Iterator<Item = (i64, i64)> {
+pub(super) fn square(x: i64, y: i64, r: i64) -> impl Iterator<Item = (i64, i64)> {
     (-r..=r).flat_map(move |b| (-r..=r).map(move |a| (x + a, y + b)))
 }
 
