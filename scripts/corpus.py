@@ -59,7 +59,10 @@ MESHES = {
     # Declared as `superpose mesh-info` finds them (what `symmetry = "auto"` uses): a round peg
     # turns freely about its axis, a rectangular one by half turns, and both have their two
     # ends alike (a half-turn across the axis too: a box's three half-turns). The mustard
-    # bottle's shape is 2-fold too, but its label is not: left undeclared.
+    # bottle's shape is 2-fold too, and left undeclared as a real bottle's label is not
+    # 2-fold; but the shared copy has no label (its .mtl names texture_map.png, which is not
+    # there), so it renders grey and its half-turn is counted sym-ADD-wrong where no colour
+    # could tell it: read the mustard's sym-ADD as that, not as a fault.
     "peg_round": ("pegs_industreal_isaacgymenvs/industreal_round_peg_12mm.obj", ["--symmetry-continuous", "--symmetry-flip"]),
     "peg_rect": ("pegs_industreal_isaacgymenvs/industreal_rectangular_peg_12mm.obj", ["--symmetry-teeth", "2", "--symmetry-flip"]),
     "mustard": ("ycb_mustard_mesh_isaac_ros/textured_simple.obj", []),
