@@ -150,16 +150,15 @@ pub const COLOR_FORMATS: [&str; 7] = ["YUYV", "MJPG", "RGB3", "GRBG", "RGGB", "G
 /// The depth FourCCs [`decode_depth`] reads.
 pub const DEPTH_FORMATS: [&str; 3] = ["Z16", "Y16", "Y10B"];
 
-/// Which colour the Bayer mosaic of `fourcc` has at `(x, y)`: 0 red, 1 green, 2 blue.
-fn bayer_channel(fourcc: &[u8; 4], x: usize, y: usize) -> usize {
-    // The 2×2 tile, row-major: the pattern's name read left to right, top to bottom.
-    let tile: [usize; 4] = match fourcc {
+/// The 2×2 tile of the Bayer mosaic of `fourcc`, row-major: the pattern's name read left to
+/// right, top to bottom.
+fn bayer_tile(fourcc: &[u8; 4]) -> [usize; 4] {
+    match fourcc {
         b"GRBG" => [1, 0, 2, 1],
         b"RGGB" => [0, 1, 1, 2],
         b"GBRG" => [1, 2, 0, 1],
         _ => [2, 1, 1, 0], // BA81: BGGR
-    };
-    tile[(y % 2) * 2 + x % 2]
+    }
 }
 
 /// 8-bit Bayer → RGB by Malvar, He and Cutler's gradient-corrected interpolation (ICASSP
@@ -193,95 +192,41 @@ fn bayer_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, Strin
             *v = buf[y * row + mirror(px as isize - PAD as isize, w)] as i32;
         }
     }
-    // The filters, in sixteenths, as (dx, dy, weight) besides the centre's.
-    const GREEN_AT_RED_OR_BLUE: (i32, &[(isize, isize, i32)]) = (
-        8,
-        &[
-            (-1, 0, 4),
-            (1, 0, 4),
-            (0, -1, 4),
-            (0, 1, 4),
-            (-2, 0, -2),
-            (2, 0, -2),
-            (0, -2, -2),
-            (0, 2, -2),
-        ],
-    );
-    // At a green pixel, the colour whose pixels are its left and right neighbours.
-    const ALONG_ROW: (i32, &[(isize, isize, i32)]) = (
-        10,
-        &[
-            (-1, 0, 8),
-            (1, 0, 8),
-            (-1, -1, -2),
-            (1, -1, -2),
-            (-1, 1, -2),
-            (1, 1, -2),
-            (-2, 0, -2),
-            (2, 0, -2),
-            (0, -2, 1),
-            (0, 2, 1),
-        ],
-    );
-    // At a green pixel, the colour whose pixels are above and below it.
-    const ALONG_COLUMN: (i32, &[(isize, isize, i32)]) = (
-        10,
-        &[
-            (0, -1, 8),
-            (0, 1, 8),
-            (-1, -1, -2),
-            (1, -1, -2),
-            (-1, 1, -2),
-            (1, 1, -2),
-            (0, -2, -2),
-            (0, 2, -2),
-            (-2, 0, 1),
-            (2, 0, 1),
-        ],
-    );
-    // Red at a blue pixel, blue at a red one.
-    const DIAGONAL: (i32, &[(isize, isize, i32)]) = (
-        12,
-        &[
-            (-1, -1, 4),
-            (1, -1, 4),
-            (-1, 1, 4),
-            (1, 1, 4),
-            (-2, 0, -3),
-            (2, 0, -3),
-            (0, -2, -3),
-            (0, 2, -3),
-        ],
-    );
-    let mut out = image::RgbImage::new(fmt.width, fmt.height);
-    for y in 0..h {
-        for x in 0..w {
-            let centre = (y + PAD) * pw + x + PAD;
-            let filter = |centre_weight: i32, taps: &[(isize, isize, i32)]| -> u8 {
-                let sum = taps
-                    .iter()
-                    .fold(centre_weight * padded[centre], |s, &(dx, dy, k)| {
-                        s + k * padded[(centre as isize + dy * pw as isize + dx) as usize]
-                    });
-                ((sum + 8) >> 4).clamp(0, 255) as u8
-            };
-            let own = bayer_channel(&fmt.fourcc, x, y);
-            let mut rgb = [0u8; 3];
-            rgb[own] = padded[centre] as u8;
+    // The filters, in sixteenths, from the sums of the pixel's neighbours of each kind: at a
+    // green pixel the colour of its left and right neighbours (`along_row`) and that of the
+    // pixels above and below it (`along_column`); at a red or blue one, green and the other
+    // of the two (`diagonal`).
+    let tile = bayer_tile(&fmt.fourcc);
+    let mut rgb = vec![0u8; w * h * 3];
+    for (y, out_row) in rgb.chunks_exact_mut(w * 3).enumerate() {
+        let rows: [&[i32]; 5] = std::array::from_fn(|k| &padded[(y + k) * pw..(y + k + 1) * pw]);
+        let [up2, up1, mid, down1, down2] = rows;
+        for (x, px) in out_row.chunks_exact_mut(3).enumerate() {
+            let c = x + PAD;
+            let centre = mid[c];
+            let h1 = mid[c - 1] + mid[c + 1];
+            let v1 = up1[c] + down1[c];
+            let h2 = mid[c - 2] + mid[c + 2];
+            let v2 = up2[c] + down2[c];
+            let d4 = up1[c - 1] + up1[c + 1] + down1[c - 1] + down1[c + 1];
+            let sixteenths = |sum: i32| ((sum + 8) >> 4).clamp(0, 255) as u8;
+            let own = tile[(y % 2) * 2 + x % 2];
+            px[own] = centre as u8;
             if own == 1 {
-                let (c, k) = ALONG_ROW;
-                rgb[bayer_channel(&fmt.fourcc, x + 1, y)] = filter(c, k);
-                let (c, k) = ALONG_COLUMN;
-                rgb[bayer_channel(&fmt.fourcc, x, y + 1)] = filter(c, k);
+                let along_row = 10 * centre + 8 * h1 - 2 * d4 - 2 * h2 + v2;
+                let along_column = 10 * centre + 8 * v1 - 2 * d4 - 2 * v2 + h2;
+                px[tile[(y % 2) * 2 + (x + 1) % 2]] = sixteenths(along_row);
+                px[tile[((y + 1) % 2) * 2 + x % 2]] = sixteenths(along_column);
             } else {
-                let (c, k) = GREEN_AT_RED_OR_BLUE;
-                rgb[1] = filter(c, k);
-                let (c, k) = DIAGONAL;
-                rgb[2 - own] = filter(c, k);
+                let green = 8 * centre + 4 * (h1 + v1) - 2 * (h2 + v2);
+                let diagonal = 12 * centre + 4 * d4 - 3 * (h2 + v2);
+                px[1] = sixteenths(green);
+                px[2 - own] = sixteenths(diagonal);
             }
-            out.put_pixel(x as u32, y as u32, image::Rgb(rgb));
         }
     }
+    let out = image::RgbImage::from_raw(fmt.width, fmt.height, rgb)
+        .expect("a buffer of width × height × 3");
     Ok(out)
 }
 
@@ -398,6 +343,11 @@ pub fn decode_depth(
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
+
+    /// Which colour the Bayer mosaic of `fourcc` has at `(x, y)`: 0 red, 1 green, 2 blue.
+    fn bayer_channel(fourcc: &[u8; 4], x: usize, y: usize) -> usize {
+        bayer_tile(fourcc)[(y % 2) * 2 + x % 2]
+    }
 
     pub(in crate::camera::v4l2) fn fmt(fourcc: &[u8; 4], w: u32, h: u32) -> StreamFormat {
         StreamFormat {
