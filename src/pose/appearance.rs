@@ -120,7 +120,7 @@ pub fn agreement(
     // The pixels compared: the part rendered there, in the mask, its depth measured.
     let compared = |i: i64, j: i64| {
         let (x, y) = (x0 + i, y0 + j);
-        if i < 0 || j < 0 || i >= side || j >= side || x < 0 || y < 0 || x >= w || y >= h {
+        if x < 0 || y < 0 || x >= w || y >= h {
             return false;
         }
         let zr = out.depth.data[(j * side + i) as usize];
@@ -135,22 +135,25 @@ pub fn agreement(
         .flat_map(|j| (0..side).map(move |i| (i, j)))
         .map(|(i, j)| compared(i, j))
         .collect();
+    let is_selected = |i: i64, j: i64| {
+        i >= 0 && j >= 0 && i < side && j < side && selected[(j * side + i) as usize]
+    };
     let mut pairs: Vec<([f32; 2], [f32; 2])> = Vec::new();
     for j in 0..side {
         for i in 0..side {
-            if !selected[(j * side + i) as usize] {
+            if !is_selected(i, j) {
                 continue;
             }
             // Both colours averaged over the compared pixels of the 3 × 3 around: a camera
             // resolves colour more coarsely than brightness (a Bayer mosaic's red and blue
             // are sampled every other pixel, YUYV's chroma every other column), and a far
             // part's label compared pixel by pixel is compared on the demosaicing's false
-            // colour (the corpus' LM-O can at 2.3 m through a Kinect, bilinear demosaicing: pixel by pixel its true
-            // pose agreed 0.23–0.32, its half-turn twin 0.06–0.19; averaged, 0.42–0.55 and
-            // 0.12–0.31).
+            // colour (the corpus' LM-O can at 2.3 m through a Kinect, bilinear demosaicing:
+            // pixel by pixel its true pose agreed 0.23–0.32, its half-turn twin 0.06–0.19;
+            // averaged, 0.42–0.55 and 0.12–0.31).
             let (mut rendered, mut seen, mut n) = ([0f32; 3], [0f32; 3], 0f32);
             for (a, b) in square(i, j, 1) {
-                if a < 0 || b < 0 || a >= side || b >= side || !selected[(b * side + a) as usize] {
+                if !is_selected(a, b) {
                     continue;
                 }
                 let r = out.color[(b * side + a) as usize];

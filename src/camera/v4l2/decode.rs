@@ -196,6 +196,7 @@ fn bayer_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, Strin
     // green pixel the colour of its left and right neighbours (`along_row`) and that of the
     // pixels above and below it (`along_column`); at a red or blue one, green and the other
     // of the two (`diagonal`).
+    let sixteenths = |sum: i32| ((sum + 8) >> 4).clamp(0, 255) as u8;
     let tile = bayer_tile(&fmt.fourcc);
     let mut rgb = vec![0u8; w * h * 3];
     for (y, out_row) in rgb.chunks_exact_mut(w * 3).enumerate() {
@@ -209,7 +210,6 @@ fn bayer_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, Strin
             let h2 = mid[c - 2] + mid[c + 2];
             let v2 = up2[c] + down2[c];
             let d4 = up1[c - 1] + up1[c + 1] + down1[c - 1] + down1[c + 1];
-            let sixteenths = |sum: i32| ((sum + 8) >> 4).clamp(0, 255) as u8;
             let own = tile[(y % 2) * 2 + x % 2];
             px[own] = centre as u8;
             if own == 1 {
@@ -225,9 +225,8 @@ fn bayer_to_rgb(fmt: &StreamFormat, buf: &[u8]) -> Result<image::RgbImage, Strin
             }
         }
     }
-    let out = image::RgbImage::from_raw(fmt.width, fmt.height, rgb)
-        .expect("a buffer of width × height × 3");
-    Ok(out)
+    Ok(image::RgbImage::from_raw(fmt.width, fmt.height, rgb)
+        .expect("a buffer of width × height × 3"))
 }
 
 /// How a depth stream's samples become metres.
