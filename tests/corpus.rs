@@ -187,6 +187,36 @@ fn a_far_part_on_noisy_depth_is_tracked() {
     assert!(r.adds_accuracy > 0.3, "ADD-S {:.3}", r.adds_accuracy);
 }
 
+/// The YCB banana (a part no constant was chosen on) in `occlusion`, seed 1304, with the
+/// ground-truth masks: 70 % of it behind the occluder at frame 23, its re-registration
+/// explained the visible third as well seen end-on as lying along it, and the end-on pose
+/// (0.18 d off, confidence 0.79) was published and tracked, 0.22 d off in two frames. A
+/// registration is refused now where another of its candidates, a pose 0.1 d away, passes the
+/// verification too. Measured: 2 wrong poses before, 0 now (ADD-S 0.600 -> 0.667).
+#[test]
+fn a_mostly_hidden_part_that_two_poses_explain_is_not_published() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path =
+        common::shared_data().join("ycb_banana_textured_eleramp/textured_simple_reoriented.obj");
+    let banana = superpose::mesh::load(&path, superpose::mesh::Units::Auto).unwrap();
+    let mut sim = Simulation::new(
+        banana,
+        Scenario::Occlusion,
+        45,
+        1304,
+        CameraPreset::D435,
+        None,
+    );
+    hw_sim::writer::write_dataset(&mut sim, &tmp.path().join("occlusion"), 1304, &[]).unwrap();
+    let r = run(tmp.path(), "occlusion", InitMode::GtMask, None);
+    eprintln!(
+        "occlusion: ADD-S {:.3}, wrong {}, refused right {}",
+        r.adds_accuracy, r.wrong_pose_frames, r.refused_right_frames
+    );
+    assert_eq!(r.wrong_pose_frames, 0);
+    assert!(r.adds_accuracy > 0.5, "ADD-S {:.3}", r.adds_accuracy);
+}
+
 #[test]
 fn realtime_replay_drops_what_a_busy_pipeline_misses_and_scores_every_read() {
     let tmp = tempfile::tempdir().unwrap();

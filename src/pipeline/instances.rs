@@ -139,6 +139,8 @@ impl Pipeline {
             let (pose, score) = (cands[0].pose, cands[0].score);
             let (e, verdict) =
                 self.judge_pose(frame, Some(&region.mask), &pose, score, false, None);
+            let verdict = verdict
+                .and_then(|()| self.unrivalled(frame, Some(&region.mask), &pose, &cands[1..]));
             if let Err(r) = verdict {
                 tracing::debug!("frame {}: instance refused: {r}", frame.seq);
                 out.refused += 1;

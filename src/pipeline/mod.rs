@@ -244,6 +244,10 @@ pub struct Step {
     /// Camera pixels per pixel the frame's pose was found and verified at: 1 for the whole
     /// frame, more when a large part was tracked in a coarser view (`view.rs`).
     pub decimation: u32,
+    /// The registration's other candidates, best first, where the verification has not
+    /// weighed them yet: the registered pose is refused if one of them, another pose, passes
+    /// too (`verify.rs`).
+    pub rivals: Vec<Candidate>,
 }
 
 /// A candidate of the search (a prompt's segment, registered and verified).
@@ -278,6 +282,7 @@ impl Step {
             refused: None,
             candidates: Vec::new(),
             decimation: 1,
+            rivals: Vec::new(),
         }
     }
 }
@@ -845,10 +850,12 @@ impl Pipeline {
         judged.verdict.is_ok().then_some(judged)
     }
 
-    /// A registration was accepted: publish it and track from it.
+    /// A registration was accepted: publish it (once verified, its other candidates with it)
+    /// and track from it.
     fn accept(&mut self, cands: &[Candidate], mask: Mask, step: &mut Step) {
         self.usual_quality = Some(cands[0].score);
         step.pose = Some((cands[0].pose, cands[0].score));
+        step.rivals = cands[1..].to_vec();
         step.event = Event::Registered;
         step.mask = Some(mask.clone());
         self.prev_mask = Some(mask);

@@ -7,7 +7,10 @@
 
 use std::time::Instant;
 
+use nalgebra::Point3;
+
 use super::{Event, LossReason, Pipeline, Step, add};
+use crate::eval::metrics;
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::imaging::Mask;
@@ -29,6 +32,14 @@ const REACH_MARGIN_PX: f64 = 2.0;
 /// cut segment have 0.85-1.0, the one wrong (a 24-tooth gear's pose on a touching 32-tooth
 /// gear's face, spill 0.23, rim 0.80) 0.34.
 const MIN_CUT_EDGE_AGREEMENT: f64 = 0.6;
+
+/// Two registrations further apart than this in ADD-S, in part diameters, are two poses:
+/// the accuracy a published pose is counted right at.
+const RIVAL_DISTANCE: f64 = 0.1;
+
+/// One in this many of the part's surface samples measure how far apart two candidates are
+/// (500 of 4000).
+const RIVAL_STRIDE: usize = 8;
 
 /// `verdict` on a pose judged against a cut segment, with the colour's say on its outline.
 fn cut_outline(e: &Evidence, verdict: Result<(), Refusal>) -> Result<(), Refusal> {
@@ -57,6 +68,7 @@ pub(super) struct Judged {
 impl Pipeline {
     /// Verifies the step's pose: publishes it with its confidence, or refuses it.
     pub(super) fn verify(&mut self, frame: &RgbdFrame, step: &mut Step) {
+        let rivals = std::mem::take(&mut step.rivals);
         let Some((p, s)) = step.pose else { return };
         // Lent out of the step for the call (no copy of a frame-sized mask per frame).
         let mask = step.segmenter_mask.take();
@@ -89,6 +101,9 @@ impl Pipeline {
                 (e, verdict) = (e2, v2);
                 mask = Some(cut);
             }
+        }
+        if verdict.is_ok() && !tracked {
+            verdict = self.unrivalled(frame, mask.as_ref(), &p, &rivals);
         }
         step.segmenter_mask = mask;
         step.evidence = Some(e);
@@ -157,16 +172,72 @@ impl Pipeline {
         let t0 = Instant::now();
         let cands = self.estimator.register(frame, &mask, &self.model);
         add(&mut step.timings.register, t0);
-        let cands = cands?;
+        let mut cands = cands?;
         let best = cands[0];
-        let (evidence, verdict) =
+        let (evidence, mut verdict) =
             self.judge_pose(frame, Some(&mask), &best.pose, best.score, false, None);
+        if verdict.is_ok() {
+            verdict = self.unrivalled(frame, Some(&mask), &best.pose, &cands[1..]);
+        }
+        // The others are weighed: none is left to the gate (`verify`).
+        cands.truncate(1);
         Ok(Judged {
             cands,
             mask,
             evidence,
             verdict,
         })
+    }
+
+    /// `Ok` unless one of `rivals` (the registration's other candidates of `best`, best
+    /// first) is another pose — further than `RIVAL_DISTANCE` from `best` in ADD-S — that
+    /// passes the registration's verification against `mask` too: the frame then does not
+    /// single out one pose, and neither is published. A part mostly hidden is where this
+    /// happens: a banana 70 % behind an occluder, its visible third explained as well by a
+    /// pose seen end-on, the rest of it behind the occluder (0.18 d off, published).
+    pub(super) fn unrivalled(
+        &mut self,
+        frame: &RgbdFrame,
+        mask: Option<&Mask>,
+        best: &PoseCo,
+        rivals: &[Candidate],
+    ) -> Result<(), Refusal> {
+        let thresholds = self.supervisor.settings.verify_register;
+        if !thresholds.unrivalled {
+            return Ok(());
+        }
+        let d = self.model.diameter_m;
+        let samples: Vec<Point3<f32>> = self
+            .model
+            .points
+            .iter()
+            .step_by(RIVAL_STRIDE)
+            .copied()
+            .collect();
+        // A confidence is at most the score: a rival scored below the least confidence
+        // cannot pass.
+        for r in rivals
+            .iter()
+            .filter(|r| r.score >= thresholds.min_confidence)
+        {
+            let apart_d = metrics::adds(&samples, &r.pose, best) / d;
+            if apart_d <= RIVAL_DISTANCE {
+                continue;
+            }
+            let e = verify::evidence(&mut self.renderer, &self.model, frame, mask, &r.pose);
+            if thresholds.check(&e, !self.oracle, r.score).is_ok() {
+                let confidence = verify::confidence(r.score, &e);
+                tracing::debug!(
+                    "frame {}: a candidate {apart_d:.2} d away verifies too (confidence {confidence:.2})",
+                    frame.seq
+                );
+                return Err(Refusal::Ambiguous {
+                    apart_d,
+                    confidence,
+                });
+            }
+        }
+        Ok(())
     }
 
     /// `mask` cut to the part's reach at `pose` — the pixels whose viewing ray passes within

@@ -33,7 +33,11 @@ pub struct GeometricParams {
     pub coarse_points: usize,
     /// ICP iterations when ranking.
     pub coarse_iterations: u32,
-    /// Hypotheses refined fully and scored by rendering.
+    /// Hypotheses refined fully and scored by rendering: 12, where 6 left a mostly hidden
+    /// part's right pose unrefined, and with it the rival that tells the pipeline the frame
+    /// is ambiguous (`pipeline/verify.rs`); on the corpus (seed-base 1500: 20 parts x
+    /// occlusion, clutter, fast x three inits) ADD-S 94.2 -> 94.9 % in occlusion, 98.7 ->
+    /// 99.0 % in fast, wrong poses 0 in both. A registration costs ~2 ms more.
     pub refine_top: usize,
     /// Observed points in full ICP.
     pub fine_points: usize,
@@ -61,7 +65,7 @@ impl Default for GeometricParams {
             in_plane: 6,
             coarse_points: 120,
             coarse_iterations: 5,
-            refine_top: 6,
+            refine_top: 12,
             fine_points: 700,
             register_iterations: 25,
             track_iterations: 12,

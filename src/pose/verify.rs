@@ -562,6 +562,10 @@ pub struct Thresholds {
     /// lose 1–2 px to the sensor's depth-to-colour registration): a cell whose own eval runs
     /// show it can set `[pipeline] accept_confidence` lower.
     pub min_confidence: f64,
+    /// No other of the registration's candidates, a different pose (0.1 d away in ADD-S),
+    /// may pass these thresholds too (`pipeline/verify.rs`): where two do, the frame does not
+    /// tell which pose the part is in.
+    pub unrivalled: bool,
 }
 
 impl Thresholds {
@@ -581,6 +585,7 @@ impl Thresholds {
         max_free_space_off_edges: 0.15,
         min_outline_on_edges: 0.5,
         min_confidence: 0.6,
+        unrivalled: true,
     };
 
     /// For a tracked pose, which follows a verified one: it must not contradict the
@@ -600,6 +605,7 @@ impl Thresholds {
         max_free_space_off_edges: 0.15,
         min_outline_on_edges: 0.5,
         min_confidence: 0.0,
+        unrivalled: false,
     };
 }
 
@@ -671,6 +677,14 @@ pub enum Refusal {
         /// The fraction of the open rim on a colour edge ([`Evidence::edge_agreement`]).
         agreement: f64,
     },
+    /// Another of the registration's candidates, a different pose, passes the verification
+    /// too: the frame does not single out one pose.
+    Ambiguous {
+        /// ADD-S between the two poses, part diameters.
+        apart_d: f64,
+        /// The other pose's confidence.
+        confidence: f64,
+    },
 }
 
 impl std::fmt::Display for Refusal {
@@ -737,6 +751,13 @@ impl std::fmt::Display for Refusal {
                 f,
                 "the silhouette agrees with the segment at IoU {iou:.2} only"
             ),
+            Refusal::Ambiguous {
+                apart_d,
+                confidence,
+            } => write!(
+                f,
+                "another pose {apart_d:.2} diameters away explains the frame too (confidence {confidence:.2})"
+            ),
         }
     }
 }
@@ -757,6 +778,7 @@ impl Thresholds {
         max_free_space_off_edges: 1.0,
         min_outline_on_edges: 0.0,
         min_confidence: 0.0,
+        unrivalled: false,
     };
 
     /// Whether `e` is enough to publish the pose; the first check it fails. `segmented`:
