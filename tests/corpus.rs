@@ -192,7 +192,8 @@ fn a_far_part_on_noisy_depth_is_tracked() {
 /// explained the visible third as well seen end-on as lying along it, and the end-on pose
 /// (0.18 d off, confidence 0.79) was published and tracked, 0.22 d off in two frames. A
 /// registration is refused now where another of its candidates, a pose 0.1 d away, passes the
-/// verification too. Measured: 2 wrong poses before, 0 now (ADD-S 0.600 -> 0.667).
+/// verification too (`GeometricParams::rival_top`). Measured: 2 wrong poses before, 0 now
+/// (ADD-S 0.600 -> 0.667).
 #[test]
 fn a_mostly_hidden_part_that_two_poses_explain_is_not_published() {
     let tmp = tempfile::tempdir().unwrap();

@@ -33,12 +33,16 @@ pub struct GeometricParams {
     pub coarse_points: usize,
     /// ICP iterations when ranking.
     pub coarse_iterations: u32,
-    /// Hypotheses refined fully and scored by rendering: 12, where 6 left a mostly hidden
-    /// part's right pose unrefined, and with it the rival that tells the pipeline the frame
-    /// is ambiguous (`pipeline/verify.rs`); on the corpus (seed-base 1500: 20 parts x
-    /// occlusion, clutter, fast x three inits) ADD-S 94.2 -> 94.9 % in occlusion, 98.7 ->
-    /// 99.0 % in fast, wrong poses 0 in both. A registration costs ~2 ms more.
+    /// Hypotheses refined fully and scored by rendering; the best of them is the registration.
     pub refine_top: usize,
+    /// The next hypotheses in the ranking, refined and scored too but only as the pipeline's
+    /// rivals of the registration (`pipeline/verify.rs`: a registration is refused where
+    /// another pose passes the verification too), after the candidates above and never in
+    /// their place: they can refuse a pose, never publish one. Without them a mostly hidden
+    /// banana's right pose went unrefined and its end-on pose was published (0.18 d off); as
+    /// registrations they published a pose 0.21 d off on noisy depth (a banana, `noise`
+    /// seed 1603, click) that the first 6 did not reach.
+    pub rival_top: usize,
     /// Observed points in full ICP.
     pub fine_points: usize,
     /// ICP iterations to register.
@@ -65,7 +69,8 @@ impl Default for GeometricParams {
             in_plane: 6,
             coarse_points: 120,
             coarse_iterations: 5,
-            refine_top: 12,
+            refine_top: 6,
+            rival_top: 6,
             fine_points: 700,
             register_iterations: 25,
             track_iterations: 12,
@@ -255,14 +260,16 @@ impl PoseEstimator for GeometricEstimator {
         };
         // The best few refined and scored, on every core too (each thread with a renderer of
         // its own: a score renders only the pose's window).
-        let best = &ranked[..ranked.len().min(self.params.refine_top)];
+        let top = ranked.len().min(self.params.refine_top);
+        let weighed = ranked.len().min(top + self.params.rival_top);
         let mut candidates: Vec<Candidate> = crate::parallel::map(
-            best,
+            &ranked[..weighed],
             self.params.threads,
             Renderer::new,
             |renderer, (_, pose)| refined(renderer, model, frame, mask, &fine, &fine_icp, pose),
         );
-        candidates.sort_by(|a, b| b.score.total_cmp(&a.score));
+        candidates[..top].sort_by(|a, b| b.score.total_cmp(&a.score));
+        candidates[top..].sort_by(|a, b| b.score.total_cmp(&a.score));
         if let Some(twin) = candidates
             .first()
             .and_then(|best| self.colour_twin(frame, mask, model, &fine, &fine_icp, best))

@@ -319,7 +319,9 @@ pub trait PoseEstimator: Send {
     /// Short name for reports ("geometric", "foundationpose").
     fn name(&self) -> &'static str;
 
-    /// Finds the part from `mask` in `frame`: candidates ranked best first.
+    /// Finds the part from `mask` in `frame`: candidates, the registration first, then the
+    /// others (the pipeline's rivals of it: a different pose among them that passes the
+    /// verification too refuses the registration).
     fn register(
         &mut self,
         frame: &RgbdFrame,
