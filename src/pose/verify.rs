@@ -112,6 +112,14 @@ pub struct Evidence {
     /// look-alike's face does. A thin part's true pose spills where its side wall meets the
     /// table, across a colour edge.
     pub ring_seamless: usize,
+    /// Pixels in front outside the segmenter's mask (what the pose takes for an occluder)
+    /// that are 4-neighbours of a confirmed pixel: where that occluder meets the part.
+    pub occluder_rim: usize,
+    /// Of those, the pixels measured clearly nearer (by the depth tolerance) than the
+    /// confirmed neighbour: an occluder stands in front of the part it hides; where the
+    /// measured surface goes on at the part's own depth instead, the pose hides itself behind
+    /// the part's own surface (a segment that took in only some of it).
+    pub occluder_step: usize,
     /// IoU of the visible silhouette (rendered, minus the pixels in front) with the mask.
     pub mask_iou: Option<f64>,
     /// The mask's area over the visible silhouette's.
@@ -158,6 +166,22 @@ impl Evidence {
     /// Of the rim pixels not occluded, the fraction on a colour edge.
     pub fn edge_agreement(&self) -> f64 {
         self.rim_edge as f64 / self.rim_open.max(1) as f64
+    }
+
+    /// The fraction of the rendered part behind what the pose takes for an occluder: a
+    /// measurement in front, outside the segmenter's mask.
+    pub fn occluder_fraction(&self) -> f64 {
+        (self.front - self.front_in_mask) as f64 / self.rendered.max(1) as f64
+    }
+
+    /// Of the pixels where the occluder meets the part, the fraction where it stands clearly
+    /// in front of it (1 with no such pixel).
+    pub fn occluder_in_front(&self) -> f64 {
+        if self.occluder_rim == 0 {
+            1.0
+        } else {
+            self.occluder_step as f64 / self.occluder_rim as f64
+        }
     }
 }
 
@@ -221,6 +245,9 @@ pub fn evidence_in(
     let at = |i: i64, j: i64| (j * w.side + i) as usize;
     // The rim pixels on a colour edge.
     let mut edged = vec![false; w.depth.len()];
+    // The measured depth of each confirmed pixel, and of each pixel in front outside the
+    // mask (as its negative): where an occluder meets the part.
+    let mut seen = vec![0.0f32; w.depth.len()];
     // The outline's two sides: a pixel with a 4-neighbour across it. (The layer next in
     // would be spared a real sensor's flying pixels at depth edges, but a look-alike 8 %
     // smaller than the part overhangs by only 1–2 pixels at 0.45 m: on the corpus its rim
@@ -246,6 +273,7 @@ pub fn evidence_in(
             match measured {
                 Some(zo) if (zo - zr).abs() <= tol.at(zr) => {
                     e.support += 1;
+                    seen[at(i, j)] = zo;
                     e.rim_support += usize::from(rim);
                     if zo - zr > spill_tol(zr) {
                         deep.push((x, y, zo, zr, rim));
@@ -256,9 +284,13 @@ pub fn evidence_in(
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
                 }
-                Some(_) => {
+                Some(zo) => {
                     e.front += 1;
-                    e.front_in_mask += usize::from(mask.is_some_and(|m| m.get(x as u32, y as u32)));
+                    if mask.is_some_and(|m| m.get(x as u32, y as u32)) {
+                        e.front_in_mask += 1;
+                    } else {
+                        seen[at(i, j)] = -zo;
+                    }
                 }
                 None => {}
             }
@@ -273,6 +305,27 @@ pub fn evidence_in(
                 visible += 1;
                 if mask.is_some_and(|m| m.get(x as u32, y as u32)) {
                     inter += 1;
+                }
+            }
+        }
+    }
+    // An occluder's pixels next to a confirmed one: nearer than it, or the part going on.
+    if mask.is_some() {
+        for j in 0..w.side {
+            for i in 0..w.side {
+                let zf = -seen[at(i, j)];
+                if zf <= 0.0 {
+                    continue;
+                }
+                let next: Vec<f32> = FOUR_NEIGHBOURS
+                    .into_iter()
+                    .map(|(a, b)| (i + a, j + b))
+                    .filter(|&(a, b)| on_part(a, b) && seen[at(a, b)] > 0.0)
+                    .map(|(a, b)| seen[at(a, b)])
+                    .collect();
+                if let Some(zs) = next.into_iter().reduce(f32::min) {
+                    e.occluder_rim += 1;
+                    e.occluder_step += usize::from(zf < zs - tol.at(zs));
                 }
             }
         }
@@ -548,6 +601,20 @@ pub struct Thresholds {
     pub max_free_space_off_edges: f64,
     /// See `max_free_space_off_edges`.
     pub min_outline_on_edges: f64,
+    /// Where what the pose takes for an occluder (measured in front, outside the segment)
+    /// covers at least `occluder_share` of the rendered part, the least fraction of that
+    /// occluder's edge against the part where it stands clearly in front of it
+    /// ([`Evidence::occluder_in_front`]). An occluder is nearer than what it hides; a
+    /// measured surface that goes on at the part's own depth is the part itself, which the
+    /// segment took in only some of, and the pose hides behind it. On the corpora of seed-bases
+    /// 1500 and 1600 (occlusion, clutter, noise; 12 hypotheses refined, as registrations) the
+    /// right registrations behind such an occluder read 0.60-1.0; a banana's registration seen
+    /// end-on on noisy depth (`noise` seed 1603, click: 0.21 d off, confidence 0.61) 0.08, its
+    /// body beyond a segment of a third of it taken for an occluder over 32 % of the pose.
+    pub min_occluder_in_front: f64,
+    /// See `min_occluder_in_front`: right registrations with an occluder that does not stand
+    /// in front had at most 15 % of the part behind it (noisy depth's scatter), the banana 32 %.
+    pub occluder_share: f64,
     /// Least published confidence ([`confidence`]). For a registration: 0.6, chosen on every
     /// search candidate's confidence and truth (`superpose eval --accept-confidence 0.3`, the
     /// reports' `search_candidates`; `scripts/corpus.sh --accept-confidence`) over 520 corpus
@@ -584,6 +651,8 @@ impl Thresholds {
         max_unexplained_front: 0.05,
         max_free_space_off_edges: 0.15,
         min_outline_on_edges: 0.5,
+        min_occluder_in_front: 0.5,
+        occluder_share: 0.2,
         min_confidence: 0.6,
         unrivalled: true,
     };
@@ -604,6 +673,8 @@ impl Thresholds {
         max_unexplained_front: 1.0,
         max_free_space_off_edges: 0.15,
         min_outline_on_edges: 0.5,
+        min_occluder_in_front: 0.0,
+        occluder_share: 1.0,
         min_confidence: 0.0,
         unrivalled: false,
     };
@@ -676,6 +747,14 @@ pub enum Refusal {
     CutOutline {
         /// The fraction of the open rim on a colour edge ([`Evidence::edge_agreement`]).
         agreement: f64,
+    },
+    /// What the pose takes for an occluder goes on at the part's own depth where it meets
+    /// the part, instead of standing in front of it.
+    OccluderBehind {
+        /// The fraction of the rendered part behind it.
+        share: f64,
+        /// The fraction of its edge against the part where it stands in front.
+        in_front: f64,
     },
     /// Another of the registration's candidates, a different pose, passes the verification
     /// too: the frame does not single out one pose.
@@ -751,6 +830,12 @@ impl std::fmt::Display for Refusal {
                 f,
                 "the silhouette agrees with the segment at IoU {iou:.2} only"
             ),
+            Refusal::OccluderBehind { share, in_front } => write!(
+                f,
+                "{:.0} % of the part lies behind a surface that goes on at its own depth (in front of it along {:.0} % of their edge)",
+                share * 100.0,
+                in_front * 100.0
+            ),
             Refusal::Ambiguous {
                 apart_d,
                 confidence,
@@ -777,6 +862,8 @@ impl Thresholds {
         max_unexplained_front: 1.0,
         max_free_space_off_edges: 1.0,
         min_outline_on_edges: 0.0,
+        min_occluder_in_front: 0.0,
+        occluder_share: 1.0,
         min_confidence: 0.0,
         unrivalled: false,
     };
@@ -803,6 +890,14 @@ impl Thresholds {
         if e.unexplained_front() > self.max_unexplained_front {
             return Err(Refusal::UnexplainedFront {
                 fraction: e.unexplained_front(),
+            });
+        }
+        if e.occluder_fraction() >= self.occluder_share
+            && e.occluder_in_front() < self.min_occluder_in_front
+        {
+            return Err(Refusal::OccluderBehind {
+                share: e.occluder_fraction(),
+                in_front: e.occluder_in_front(),
             });
         }
         if e.free_space() > self.max_free_space {
@@ -883,6 +978,8 @@ mod tests {
             rim_excused: 0,
             seam: 150,
             ring_seamless: 0,
+            occluder_rim: 0,
+            occluder_step: 0,
             mask_iou: Some(0.85),
             mask_ratio: Some(1.02),
         }
@@ -1136,5 +1233,69 @@ mod tests {
         assert_eq!(t.check(&seen(230, 100), true, 0.9), Ok(()));
         assert_eq!(t.check(&seen(80, 40), true, 0.9), Ok(()));
         assert_eq!(Thresholds::NONE.check(&slide, true, 0.9), Ok(()));
+    }
+
+    /// The 17 mm disc of `disc_window` at 0.5 m, its right half (x ≥ 60) measured on it and
+    /// segmented, its left half measured `left(x)` and outside the segment.
+    fn half_hidden(left: impl Fn(i64) -> f32) -> Evidence {
+        use crate::geometry::Intrinsics;
+        use crate::mesh::primitives::cylinder;
+        use crate::mesh::symmetry::SymmetrySpec;
+        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
+        let mut depth = crate::imaging::DepthImage::new(160, 120);
+        let mut mask = Mask::new(160, 120);
+        for y in 0..120i64 {
+            for x in 0..160i64 {
+                let i = (y * 160 + x) as usize;
+                let on = (x - 60).pow(2) + (y - 40).pow(2) <= 100;
+                depth.data[i] = if x >= 60 { 0.5 } else { left(x) };
+                mask.data[i] = on && x >= 60;
+            }
+        }
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color: image::RgbImage::new(160, 120),
+            depth,
+            intrinsics: k,
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: 0.0,
+        };
+        let model = PoseModel::new(
+            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
+            &SymmetrySpec::None,
+        );
+        evidence_in(&disc_window(0.5), &model, &frame, Some(&mask))
+    }
+
+    #[test]
+    fn an_occluder_stands_in_front_of_the_part_it_hides() {
+        let behind = |e: &Evidence| {
+            matches!(
+                Thresholds::REGISTER.check(e, true, 0.9),
+                Err(Refusal::OccluderBehind { .. })
+            )
+        };
+        // A bar 10 cm nearer hides the left half: it steps in front all along their edge.
+        let occluded = half_hidden(|_| 0.4);
+        assert!(occluded.occluder_fraction() > 0.4, "{occluded:?}");
+        assert_eq!(occluded.occluder_in_front(), 1.0, "{occluded:?}");
+        assert!(!behind(&occluded));
+        // The measured surface goes on from the segment's edge, 4 mm nearer per pixel (within
+        // the 4.9 mm tolerance from one pixel to the next): the part itself, turned, not an
+        // occluder — the pose hides half of itself behind its own surface.
+        let itself = half_hidden(|x| 0.5 - 0.004 * (60 - x) as f32);
+        assert!(itself.occluder_fraction() > 0.4, "{itself:?}");
+        assert!(itself.occluder_in_front() < 0.1, "{itself:?}");
+        assert!(behind(&itself));
+        // Where little of the part lies behind it, the scatter of noisy depth, it is not judged.
+        let t = Thresholds {
+            occluder_share: 0.9,
+            ..Thresholds::REGISTER
+        };
+        assert!(!matches!(
+            t.check(&itself, true, 0.9),
+            Err(Refusal::OccluderBehind { .. })
+        ));
     }
 }
