@@ -608,9 +608,12 @@ pub struct Thresholds {
     /// measured surface that goes on at the part's own depth is the part itself, which the
     /// segment took in only some of, and the pose hides behind it. On the corpora of seed-bases
     /// 1500 and 1600 (occlusion, clutter, noise; 12 hypotheses refined, as registrations) the
-    /// right registrations behind such an occluder read 0.60-1.0; a banana's registration seen
-    /// end-on on noisy depth (`noise` seed 1603, click: 0.21 d off, confidence 0.61) 0.08, its
-    /// body beyond a segment of a third of it taken for an occluder over 32 % of the pose.
+    /// right registrations behind such an occluder read 0.60-1.0 (and 0.23 a mustard's behind
+    /// an occluder close to it, a pose refused as seen through by 21 % anyway); a banana's
+    /// registration seen end-on on noisy depth (`noise` seed 1603, click: 0.21 d off,
+    /// confidence 0.61) 0.08, its body beyond a segment of a third of it taken for an occluder
+    /// over 32 % of the pose. With 6 hypotheses (and 6 rivals) the check changes none of those
+    /// 240 runs.
     pub min_occluder_in_front: f64,
     /// See `min_occluder_in_front`: right registrations with an occluder that does not stand
     /// in front had at most 15 % of the part behind it (noisy depth's scatter), the banana 32 %.
@@ -651,7 +654,7 @@ impl Thresholds {
         max_unexplained_front: 0.05,
         max_free_space_off_edges: 0.15,
         min_outline_on_edges: 0.5,
-        min_occluder_in_front: 0.5,
+        min_occluder_in_front: 0.2,
         occluder_share: 0.2,
         min_confidence: 0.6,
         unrivalled: true,
