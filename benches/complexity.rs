@@ -2,7 +2,8 @@
 //! exact symmetry, so every one of the 252 hypotheses is tried) tessellated from ~11 k to ~272 k
 //! triangles, at 640×480 on a hw_sim D435 `slow` scene. For each: registration from the
 //! ground-truth mask (and the first one after load, `register_cold`; the index's warming,
-//! `warm`; on every core, `register_all_cores`), one tracking step, the score's render window,
+//! `warm`; on every core, `register_all_cores`; without the rival hypotheses,
+//! `register_without_rivals`), one tracking step, the score's render window,
 //! one whole tracked frame through the pipeline from a click enrollment, and one
 //! re-acquisition from the stored reference (a search's whole frame after a re-register
 //! command). One thread unless the row says otherwise. Read the growth from the smallest mesh
@@ -77,6 +78,13 @@ fn bench(c: &mut Criterion) {
         model.warm();
         group.bench_function(BenchmarkId::new("register", &label), |b| {
             b.iter(|| est.register(&f0, &p0.mask_visib, &model).unwrap())
+        });
+        // The baseline of the rival hypotheses' cost (`GeometricParams::rival_top`): the same
+        // registration without them, in the same run.
+        let mut no_rivals = common::one_thread_estimator();
+        no_rivals.params.rival_top = 0;
+        group.bench_function(BenchmarkId::new("register_without_rivals", &label), |b| {
+            b.iter(|| no_rivals.register(&f0, &p0.mask_visib, &model).unwrap())
         });
         // The same on every core, as the daemon registers (the ranking is the same).
         let mut all_cores = GeometricEstimator::default();
