@@ -25,6 +25,14 @@ fn scene(root: &Path, name: &str, p: GearParams, scenario: Scenario, frames: u32
     hw_sim::writer::write_dataset(&mut sim, &root.join(name), seed, &p.symmetries()).unwrap();
 }
 
+/// A scene of the shared data's mesh `mesh` (a path under it, units as its file says).
+fn mesh_scene(root: &Path, name: &str, mesh: &str, scenario: Scenario, frames: u32, seed: u64) {
+    let path = common::shared_data().join(mesh);
+    let part = superpose::mesh::load(&path, superpose::mesh::Units::Auto).unwrap();
+    let mut sim = Simulation::new(part, scenario, frames, seed, CameraPreset::D435, None);
+    hw_sim::writer::write_dataset(&mut sim, &root.join(name), seed, &[]).unwrap();
+}
+
 fn run(root: &Path, name: &str, init: InitMode, state: Option<&Path>) -> eval::Report {
     run_with(root, name, init, state, None)
 }
@@ -174,10 +182,8 @@ fn a_fast_part_and_an_occluded_one_publish_no_wrong_pose() {
 #[test]
 fn a_far_part_on_noisy_depth_is_tracked() {
     let tmp = tempfile::tempdir().unwrap();
-    let path = common::shared_data().join("ycb_mustard_mesh_isaac_ros/textured_simple.obj");
-    let bottle = superpose::mesh::load(&path, superpose::mesh::Units::Auto).unwrap();
-    let mut sim = Simulation::new(bottle, Scenario::Noise, 60, 103, CameraPreset::D435, None);
-    hw_sim::writer::write_dataset(&mut sim, &tmp.path().join("noise"), 103, &[]).unwrap();
+    let bottle = "ycb_mustard_mesh_isaac_ros/textured_simple.obj";
+    mesh_scene(tmp.path(), "noise", bottle, Scenario::Noise, 60, 103);
     let r = run(tmp.path(), "noise", InitMode::Click, None);
     eprintln!(
         "noise: ADD-S {:.3}, wrong {}, refused right {}",
@@ -197,18 +203,15 @@ fn a_far_part_on_noisy_depth_is_tracked() {
 #[test]
 fn a_mostly_hidden_part_that_two_poses_explain_is_not_published() {
     let tmp = tempfile::tempdir().unwrap();
-    let path =
-        common::shared_data().join("ycb_banana_textured_eleramp/textured_simple_reoriented.obj");
-    let banana = superpose::mesh::load(&path, superpose::mesh::Units::Auto).unwrap();
-    let mut sim = Simulation::new(
+    let banana = "ycb_banana_textured_eleramp/textured_simple_reoriented.obj";
+    mesh_scene(
+        tmp.path(),
+        "occlusion",
         banana,
         Scenario::Occlusion,
         45,
         1304,
-        CameraPreset::D435,
-        None,
     );
-    hw_sim::writer::write_dataset(&mut sim, &tmp.path().join("occlusion"), 1304, &[]).unwrap();
     let r = run(tmp.path(), "occlusion", InitMode::GtMask, None);
     eprintln!(
         "occlusion: ADD-S {:.3}, wrong {}, refused right {}",

@@ -317,13 +317,13 @@ pub fn evidence_in(
                 if zf <= 0.0 {
                     continue;
                 }
-                let next: Vec<f32> = FOUR_NEIGHBOURS
+                let nearest = FOUR_NEIGHBOURS
                     .into_iter()
                     .map(|(a, b)| (i + a, j + b))
                     .filter(|&(a, b)| on_part(a, b) && seen[at(a, b)] > 0.0)
                     .map(|(a, b)| seen[at(a, b)])
-                    .collect();
-                if let Some(zs) = next.into_iter().reduce(f32::min) {
+                    .reduce(f32::min);
+                if let Some(zs) = nearest {
                     e.occluder_rim += 1;
                     e.occluder_step += usize::from(zf < zs - tol.at(zs));
                 }
