@@ -9,8 +9,12 @@
 use nalgebra::{Matrix6, Point3, Vector3, Vector6};
 
 use super::PoseModel;
+use super::score::{self, DepthTolerance};
+use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::geometry::so3;
+use crate::imaging::Mask;
+use crate::render::Renderer;
 
 /// The most one Gauss–Newton step may move the part, in correspondence gates.
 const MAX_STEP_GATES: f64 = 2.0;
@@ -28,6 +32,11 @@ pub struct IcpParams {
     pub huber_m: f64,
     /// Stop when the update moves the part by less than this, metres.
     pub converged_m: f64,
+    /// How firmly the start pose holds the part, as a share of the data's translational
+    /// information (0: not at all). Tracking starts at a prediction; what the depth does not
+    /// constrain (a tube's roll about its axis, on noisy depth) then stays at it instead of
+    /// following the noise, while what it constrains moves by all but this share.
+    pub hold: f64,
 }
 
 impl IcpParams {
@@ -40,6 +49,7 @@ impl IcpParams {
             final_gate_m: (0.05 * diameter_m).max(0.0015),
             huber_m: 0.001,
             converged_m: 1e-5,
+            hold: 0.0,
         }
     }
 }
@@ -69,7 +79,10 @@ pub fn align(
     let shrink = (p.final_gate_m / p.start_gate_m).powf(1.0 / (n.max(2) - 1) as f64);
     let mut gate = p.start_gate_m;
     for _ in 0..n {
-        let (h, g, _, _) = accumulate(model, observed, &pose, gate, p.huber_m);
+        let (mut h, mut g, _, _) = accumulate(model, observed, &pose, gate, p.huber_m);
+        if p.hold > 0.0 {
+            hold_at(&mut h, &mut g, model, &pose, init, p.hold);
+        }
         let Some(x) = h.cholesky().map(|c| c.solve(&g)) else {
             break;
         };
@@ -106,6 +119,90 @@ pub fn align(
         inlier_fraction: inliers as f64 / observed.len().max(1) as f64,
         rmse_m: (sq / inliers.max(1) as f64).sqrt(),
     }
+}
+
+/// Fewest measured pixels [`settle_in_depth`] moves a pose on.
+const SETTLE_MIN_PIXELS: usize = 20;
+
+/// `pose` moved along the ray through the part's centre by the median difference of the
+/// measured from the rendered depth (over the rendered pixels inside `mask`, where there is
+/// one, that the measurement confirms within the depth tolerance): ICP's depth, settled on
+/// the measurement along the camera's rays. On noise comparable to the part's thickness ICP
+/// fits the part in front of its measurement: a point that the noise puts behind the visible
+/// surface, near the outline, is nearest to a sample that faces away and is dropped, one put
+/// in front is kept (a can at 2.3 m with σ 22 mm: 18 % of its points, the fit 7 mm in
+/// front, the camera seeing through 15 % of it).
+pub fn settle_in_depth(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+    pose: &PoseCo,
+) -> PoseCo {
+    let k = &frame.intrinsics;
+    let Some(w) = score::render_window(renderer, model, k, pose, score::WINDOW_RATIO) else {
+        return *pose;
+    };
+    let tol = DepthTolerance::new(model.diameter_m, frame);
+    let mut off: Vec<f32> = Vec::new();
+    for j in 0..w.side {
+        for i in 0..w.side {
+            let zr = w.depth[(j * w.side + i) as usize];
+            let (x, y) = (w.x0 + i, w.y0 + j);
+            if zr <= 0.0 || x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
+                continue;
+            }
+            let (x, y) = (x as u32, y as u32);
+            if mask.is_some_and(|m| !m.get(x, y)) {
+                continue;
+            }
+            match frame.depth.get(x, y) {
+                Some(zo) if (zo - zr).abs() <= tol.at(zr) => off.push(zo - zr),
+                _ => {}
+            }
+        }
+    }
+    if off.len() < SETTLE_MIN_PIXELS {
+        return *pose;
+    }
+    let mid = off.len() / 2;
+    let dz = *off.select_nth_unstable_by(mid, f32::total_cmp).1 as f64;
+    let c = pose.transform_point(&model.center).coords;
+    if c.z <= 0.0 {
+        return *pose;
+    }
+    PoseCo::from_parts(pose.rotation(), pose.translation() + c * (dz / c.z))
+}
+
+/// Adds to the normal equations a prior that holds the part at `start`: in rotation about the
+/// part's centre and in the centre's position, each direction worth `share` of the data's
+/// mean translational information (rotations scaled by the part's radius, the lever of its
+/// surface).
+fn hold_at(
+    h: &mut Matrix6<f64>,
+    g: &mut Vector6<f64>,
+    model: &PoseModel,
+    pose: &PoseCo,
+    start: &PoseCo,
+    share: f64,
+) {
+    let weight = share * (h[(3, 3)] + h[(4, 4)] + h[(5, 5)]) / 3.0;
+    // The observed points' motion in the model frame since the start (a step composes onto
+    // it), as a rotation and the shift of the centre.
+    let moved = pose.isometry().inverse() * start.isometry();
+    let c = model.center.coords;
+    let turn = so3::log(&moved.rotation);
+    let shift = moved.rotation * c + moved.translation.vector - c;
+    let e = Vector6::new(turn.x, turn.y, turn.z, shift.x, shift.y, shift.z);
+    // A step (ω, τ) turns by ω and shifts the centre by ω × c + τ.
+    let mut p = Matrix6::identity();
+    p.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-c.cross_matrix()));
+    let wr = weight * model.radius_m * model.radius_m;
+    let d = Matrix6::from_diagonal(&Vector6::new(wr, wr, wr, weight, weight, weight));
+    let pd = p.transpose() * d;
+    *h += pd * p;
+    *g -= pd * e;
 }
 
 /// Normal equations of one Gauss–Newton step, the inlier count and the squared residual sum.
@@ -193,5 +290,124 @@ mod tests {
         assert!(out.pose.rotation_angle_to(&truth) < 0.01, "{:?}", out.pose);
         assert!(out.pose.translation_distance_to(&truth) < 0.0005);
         assert!(out.inlier_fraction > 0.95);
+    }
+
+    /// The front-facing samples of `model` under `pose`, each moved along its ray by noise of
+    /// σ `sigma_m` (seeded).
+    fn noisy_view(model: &PoseModel, pose: &PoseCo, sigma_m: f64, seed: u64) -> Vec<Point3<f32>> {
+        let mut rng = crate::rng::Rng::new(seed);
+        let (rot, iso) = (pose.rotation().cast::<f32>(), pose.isometry().cast::<f32>());
+        model
+            .points
+            .iter()
+            .zip(&model.normals)
+            .filter(|(p, n)| (rot * *n).dot(&(iso * *p).coords) < 0.0)
+            .map(|(p, _)| {
+                let q = iso * p;
+                q + q.coords.normalize() * (rng.normal() * sigma_m) as f32
+            })
+            .collect()
+    }
+
+    /// A bar seen along its length's normal: rolls about its length are weakly constrained by
+    /// its narrow faces, and the noise turns them.
+    fn bar() -> (PoseModel, PoseCo) {
+        let mesh = Arc::new(primitives::cuboid([0.12, 0.022, 0.018]));
+        let model = PoseModel::new(mesh, &SymmetrySpec::None);
+        let truth = PoseCo::from_parts(
+            UnitQuaternion::from_euler_angles(0.3, 0.2, 0.1),
+            Vector3::new(0.0, 0.0, 0.6),
+        );
+        (model, truth)
+    }
+
+    #[test]
+    fn a_hold_keeps_a_pose_the_noise_would_turn() {
+        let (model, truth) = bar();
+        let params = IcpParams::for_diameter(model.diameter_m, 12);
+        let held = IcpParams {
+            hold: 0.05,
+            ..params
+        };
+        let (mut free_turn, mut held_turn) = (0.0, 0.0);
+        for seed in 0..8 {
+            let observed = noisy_view(&model, &truth, 0.006, seed);
+            free_turn += align(&model, &observed, &truth, &params)
+                .pose
+                .rotation_angle_to(&truth);
+            held_turn += align(&model, &observed, &truth, &held)
+                .pose
+                .rotation_angle_to(&truth);
+        }
+        assert!(
+            held_turn < 0.7 * free_turn,
+            "held {held_turn:.4} rad, free {free_turn:.4} rad over 8 frames"
+        );
+    }
+
+    #[test]
+    fn a_hold_still_lets_the_depth_move_the_pose() {
+        let (model, truth) = bar();
+        let observed = noisy_view(&model, &truth, 0.0, 0);
+        let start = PoseCo::from_parts(
+            truth.rotation() * UnitQuaternion::from_euler_angles(0.03, -0.02, 0.02),
+            truth.translation() + Vector3::new(0.003, -0.002, 0.004),
+        );
+        let params = IcpParams {
+            hold: 0.05,
+            ..IcpParams::for_diameter(model.diameter_m, 30)
+        };
+        let out = align(&model, &observed, &start, &params);
+        let (from, to) = (
+            start.translation_distance_to(&truth),
+            out.pose.translation_distance_to(&truth),
+        );
+        assert!(
+            to < 0.15 * from,
+            "{:.2} mm from {:.2} mm",
+            to * 1e3,
+            from * 1e3
+        );
+    }
+
+    #[test]
+    fn a_fit_in_front_of_its_measurement_settles_onto_it() {
+        use crate::geometry::Intrinsics;
+        use crate::render::{RenderOptions, SceneObject};
+        let (model, truth) = bar();
+        let k = Intrinsics::new(600.0, 600.0, 160.0, 120.0, 320, 240);
+        let mut renderer = Renderer::new();
+        let mut depth = renderer
+            .render(
+                &k,
+                &[SceneObject {
+                    mesh: &model.mesh,
+                    pose: truth,
+                    id: 1,
+                }],
+                &RenderOptions::depth_only(),
+            )
+            .depth;
+        let mut rng = crate::rng::Rng::new(7);
+        for z in depth.data.iter_mut().filter(|z| **z > 0.0) {
+            *z += (rng.normal() * 0.004) as f32;
+        }
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color: image::RgbImage::new(320, 240),
+            depth,
+            intrinsics: k,
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: (0.004 / 0.36) as f32,
+        };
+        let centre = truth.transform_point(&model.center).coords;
+        let ahead = PoseCo::from_parts(
+            truth.rotation(),
+            truth.translation() - centre * (0.006 / centre.z),
+        );
+        let settled = settle_in_depth(&mut renderer, &model, &frame, None, &ahead);
+        let off = settled.transform_point(&model.center).z - centre.z;
+        assert!(off.abs() < 0.001, "{:.2} mm off after settling", off * 1e3);
     }
 }
