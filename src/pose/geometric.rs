@@ -203,13 +203,12 @@ fn refined(
     start: &PoseCo,
 ) -> Candidate {
     let out = icp::align(model, fine, start, params);
-    let pose = icp::settle_in_depth(renderer, model, frame, Some(mask), &out.pose);
-    let s = score::score(
+    let (pose, s) = score::settled(
         renderer,
         model,
         frame,
         Some(mask),
-        &pose,
+        &out.pose,
         Silhouette::Occluded,
     );
     Candidate {
@@ -328,13 +327,12 @@ impl PoseEstimator for GeometricEstimator {
             ..IcpParams::for_diameter(d, self.params.track_iterations)
         };
         let out = icp::align(model, &fine, &init, &params);
-        let pose = icp::settle_in_depth(&mut self.renderer, model, frame, mask, &out.pose);
-        let s = score::score(
+        let (pose, s) = score::settled(
             &mut self.renderer,
             model,
             frame,
             mask,
-            &pose,
+            &out.pose,
             Silhouette::Visible,
         );
         self.last_tracked = Some(pose);

@@ -9,12 +9,8 @@
 use nalgebra::{Matrix6, Point3, Vector3, Vector6};
 
 use super::PoseModel;
-use super::score::{self, DepthTolerance};
-use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::geometry::so3;
-use crate::imaging::Mask;
-use crate::render::Renderer;
 
 /// The most one Gauss–Newton step may move the part, in correspondence gates.
 const MAX_STEP_GATES: f64 = 2.0;
@@ -112,59 +108,6 @@ pub fn align(
     }
 }
 
-/// Fewest measured pixels [`settle_in_depth`] moves a pose on.
-const SETTLE_MIN_PIXELS: usize = 20;
-
-/// `pose` moved along the ray through the part's centre by the median difference of the
-/// measured from the rendered depth (over the rendered pixels inside `mask`, where there is
-/// one, that the measurement confirms within the depth tolerance): ICP's depth, settled on
-/// the measurement along the camera's rays. On noise comparable to the part's thickness ICP
-/// fits the part in front of its measurement: a point that the noise puts behind the visible
-/// surface, near the outline, is nearest to a sample that faces away and is dropped, one put
-/// in front is kept (a can at 2.3 m with σ 22 mm: 18 % of its points, the fit 7 mm in
-/// front, the camera seeing through 15 % of it).
-pub fn settle_in_depth(
-    renderer: &mut Renderer,
-    model: &PoseModel,
-    frame: &RgbdFrame,
-    mask: Option<&Mask>,
-    pose: &PoseCo,
-) -> PoseCo {
-    let k = &frame.intrinsics;
-    let Some(w) = score::render_window(renderer, model, k, pose, score::WINDOW_RATIO) else {
-        return *pose;
-    };
-    let tol = DepthTolerance::new(model.diameter_m, frame);
-    let mut off: Vec<f32> = Vec::new();
-    for j in 0..w.side {
-        for i in 0..w.side {
-            let zr = w.depth[(j * w.side + i) as usize];
-            let (x, y) = (w.x0 + i, w.y0 + j);
-            if zr <= 0.0 || x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
-                continue;
-            }
-            let (x, y) = (x as u32, y as u32);
-            if mask.is_some_and(|m| !m.get(x, y)) {
-                continue;
-            }
-            match frame.depth.get(x, y) {
-                Some(zo) if (zo - zr).abs() <= tol.at(zr) => off.push(zo - zr),
-                _ => {}
-            }
-        }
-    }
-    if off.len() < SETTLE_MIN_PIXELS {
-        return *pose;
-    }
-    let mid = off.len() / 2;
-    let dz = *off.select_nth_unstable_by(mid, f32::total_cmp).1 as f64;
-    let c = pose.transform_point(&model.center).coords;
-    if c.z <= 0.0 {
-        return *pose;
-    }
-    PoseCo::from_parts(pose.rotation(), pose.translation() + c * (dz / c.z))
-}
-
 /// Normal equations of one Gauss–Newton step, the inlier count and the squared residual sum.
 fn accumulate(
     model: &PoseModel,
@@ -250,57 +193,5 @@ mod tests {
         assert!(out.pose.rotation_angle_to(&truth) < 0.01, "{:?}", out.pose);
         assert!(out.pose.translation_distance_to(&truth) < 0.0005);
         assert!(out.inlier_fraction > 0.95);
-    }
-
-    /// A bar 12 cm long at 0.6 m, turned off the camera's axes.
-    fn bar() -> (PoseModel, PoseCo) {
-        let mesh = Arc::new(primitives::cuboid([0.12, 0.022, 0.018]));
-        let model = PoseModel::new(mesh, &SymmetrySpec::None);
-        let truth = PoseCo::from_parts(
-            UnitQuaternion::from_euler_angles(0.3, 0.2, 0.1),
-            Vector3::new(0.0, 0.0, 0.6),
-        );
-        (model, truth)
-    }
-
-    #[test]
-    fn a_fit_in_front_of_its_measurement_settles_onto_it() {
-        use crate::geometry::Intrinsics;
-        use crate::render::{RenderOptions, SceneObject};
-        let (model, truth) = bar();
-        let k = Intrinsics::new(600.0, 600.0, 160.0, 120.0, 320, 240);
-        let mut renderer = Renderer::new();
-        let mut depth = renderer
-            .render(
-                &k,
-                &[SceneObject {
-                    mesh: &model.mesh,
-                    pose: truth,
-                    id: 1,
-                }],
-                &RenderOptions::depth_only(),
-            )
-            .depth;
-        let mut rng = crate::rng::Rng::new(7);
-        for z in depth.data.iter_mut().filter(|z| **z > 0.0) {
-            *z += (rng.normal() * 0.004) as f32;
-        }
-        let frame = RgbdFrame {
-            seq: 0,
-            stamp: std::time::Duration::ZERO,
-            color: image::RgbImage::new(320, 240),
-            depth,
-            intrinsics: k,
-            depth_edge_px: 0.0,
-            depth_sigma_per_m2: (0.004 / 0.36) as f32,
-        };
-        let centre = truth.transform_point(&model.center).coords;
-        let ahead = PoseCo::from_parts(
-            truth.rotation(),
-            truth.translation() - centre * (0.006 / centre.z),
-        );
-        let settled = settle_in_depth(&mut renderer, &model, &frame, None, &ahead);
-        let off = settled.transform_point(&model.center).z - centre.z;
-        assert!(off.abs() < 0.001, "{:.2} mm off after settling", off * 1e3);
     }
 }

@@ -228,12 +228,98 @@ pub fn score(
     pose: &PoseCo,
     silhouette: Silhouette,
 ) -> Score {
-    let k = &frame.intrinsics;
-    let Some(w) = render_window(renderer, model, k, pose, WINDOW_RATIO) else {
-        return Score::default();
+    match render_window(renderer, model, &frame.intrinsics, pose, WINDOW_RATIO) {
+        Some(w) => score_in(&w, model, frame, mask, silhouette),
+        None => Score::default(),
+    }
+}
+
+/// Fewest confirmed pixels [`settled`] moves a pose on.
+const SETTLE_MIN_PIXELS: usize = 20;
+
+/// `pose` settled in depth, and its score (one render): moved along the ray through the
+/// part's centre by the median difference of the measured from the rendered depth, over the
+/// rendered pixels inside `mask` (where there is one) that the measurement confirms within the
+/// depth tolerance. The move changes every rendered depth by that median, so the window is
+/// shifted instead of rendered again. On noise comparable to the part's thickness ICP fits the
+/// part in front of its measurement: a point the noise puts behind the visible surface, near
+/// the outline, is nearest to a sample that faces away and is dropped, one put in front is
+/// kept (a can at 2.3 m with σ 22 mm: 18 % of its points, the fit 7 mm in front, the camera
+/// seeing through 15 % of a right pose).
+pub fn settled(
+    renderer: &mut Renderer,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+    pose: &PoseCo,
+    silhouette: Silhouette,
+) -> (PoseCo, Score) {
+    let Some(mut w) = render_window(renderer, model, &frame.intrinsics, pose, WINDOW_RATIO) else {
+        return (*pose, Score::default());
     };
+    let centre = pose.transform_point(&model.center).coords;
+    let pose = match depth_offset(&w, model, frame, mask) {
+        Some(dz) if centre.z > 0.0 => {
+            w.depth
+                .iter_mut()
+                .filter(|z| **z > 0.0)
+                .for_each(|z| *z += dz);
+            PoseCo::from_parts(
+                pose.rotation(),
+                pose.translation() + centre * (dz as f64 / centre.z),
+            )
+        }
+        _ => *pose,
+    };
+    (pose, score_in(&w, model, frame, mask, silhouette))
+}
+
+/// The median of measured minus rendered depth over the window's rendered pixels inside
+/// `mask` that the measurement confirms; `None` below [`SETTLE_MIN_PIXELS`] of them.
+fn depth_offset(
+    w: &Window,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+) -> Option<f32> {
+    let k = &frame.intrinsics;
+    let tol = DepthTolerance::new(model.diameter_m, frame);
+    let mut off: Vec<f32> = Vec::new();
+    for j in 0..w.side {
+        for i in 0..w.side {
+            let zr = w.depth[(j * w.side + i) as usize];
+            let (x, y) = (w.x0 + i, w.y0 + j);
+            if zr <= 0.0 || x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
+                continue;
+            }
+            let (x, y) = (x as u32, y as u32);
+            if mask.is_some_and(|m| !m.get(x, y)) {
+                continue;
+            }
+            match frame.depth.get(x, y) {
+                Some(zo) if (zo - zr).abs() <= tol.at(zr) => off.push(zo - zr),
+                _ => {}
+            }
+        }
+    }
+    if off.len() < SETTLE_MIN_PIXELS {
+        return None;
+    }
+    let mid = off.len() / 2;
+    Some(*off.select_nth_unstable_by(mid, f32::total_cmp).1)
+}
+
+/// The score of the rendered window `w`.
+fn score_in(
+    w: &Window,
+    model: &PoseModel,
+    frame: &RgbdFrame,
+    mask: Option<&Mask>,
+    silhouette: Silhouette,
+) -> Score {
+    let k = &frame.intrinsics;
     let (x0, y0, side) = (w.x0, w.y0, w.side);
-    let out = w.depth;
+    let out = &w.depth;
     let tol = DepthTolerance::new(model.diameter_m, frame);
     let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
     // Rendered pixels left out of the IoU (hidden behind what the silhouette leaves out).
@@ -321,5 +407,87 @@ mod tests {
         assert_eq!(kinect.at(0.45), part);
         assert_eq!(kinect.at(1.0), part);
         assert!((kinect.at(2.2) - 3.0 * 0.0022 * 2.2 * 2.2).abs() < 1e-6);
+    }
+
+    /// A bar 12 cm long at 0.6 m, turned off the camera's axes.
+    fn bar() -> (PoseModel, PoseCo) {
+        use crate::mesh::{primitives, symmetry::SymmetrySpec};
+        use nalgebra::{UnitQuaternion, Vector3};
+        let mesh = std::sync::Arc::new(primitives::cuboid([0.12, 0.022, 0.018]));
+        let model = PoseModel::new(mesh, &SymmetrySpec::None);
+        let truth = PoseCo::from_parts(
+            UnitQuaternion::from_euler_angles(0.3, 0.2, 0.1),
+            Vector3::new(0.0, 0.0, 0.6),
+        );
+        (model, truth)
+    }
+
+    #[test]
+    fn a_fit_in_front_of_its_measurement_settles_onto_it() {
+        use crate::render::{RenderOptions, SceneObject};
+        let (model, truth) = bar();
+        let k = Intrinsics::new(600.0, 600.0, 160.0, 120.0, 320, 240);
+        let mut renderer = Renderer::new();
+        let mut depth = renderer
+            .render(
+                &k,
+                &[SceneObject {
+                    mesh: &model.mesh,
+                    pose: truth,
+                    id: 1,
+                }],
+                &RenderOptions::depth_only(),
+            )
+            .depth;
+        let mut rng = crate::rng::Rng::new(7);
+        for z in depth.data.iter_mut().filter(|z| **z > 0.0) {
+            *z += (rng.normal() * 0.004) as f32;
+        }
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color: image::RgbImage::new(320, 240),
+            depth,
+            intrinsics: k,
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: (0.004 / 0.36) as f32,
+        };
+        let centre = truth.transform_point(&model.center).coords;
+        let ahead = PoseCo::from_parts(
+            truth.rotation(),
+            truth.translation() - centre * (0.006 / centre.z),
+        );
+        let before = score(
+            &mut renderer,
+            &model,
+            &frame,
+            None,
+            &ahead,
+            Silhouette::Visible,
+        );
+        let (moved, after) = settled(
+            &mut renderer,
+            &model,
+            &frame,
+            None,
+            &ahead,
+            Silhouette::Visible,
+        );
+        let off = moved.transform_point(&model.center).z - centre.z;
+        assert!(off.abs() < 0.001, "{:.2} mm off after settling", off * 1e3);
+        // The shifted window scores as the settled pose rendered anew.
+        let again = score(
+            &mut renderer,
+            &model,
+            &frame,
+            None,
+            &moved,
+            Silhouette::Visible,
+        );
+        assert!(
+            (after.score - again.score).abs() < 0.01,
+            "{after:?} {again:?}"
+        );
+        assert!(after.score > before.score, "{before:?} -> {after:?}");
     }
 }
