@@ -284,24 +284,14 @@ fn depth_offset(
 ) -> Option<f32> {
     let k = &frame.intrinsics;
     let tol = DepthTolerance::new(model.diameter_m, frame);
-    let mut off: Vec<f32> = Vec::new();
-    for j in 0..w.side {
-        for i in 0..w.side {
-            let zr = w.depth[(j * w.side + i) as usize];
-            let (x, y) = (w.x0 + i, w.y0 + j);
-            if zr <= 0.0 || x < 0 || y < 0 || x >= k.width as i64 || y >= k.height as i64 {
-                continue;
-            }
-            let (x, y) = (x as u32, y as u32);
-            if mask.is_some_and(|m| !m.get(x, y)) {
-                continue;
-            }
-            match frame.depth.get(x, y) {
-                Some(zo) if (zo - zr).abs() <= tol.at(zr) => off.push(zo - zr),
-                _ => {}
-            }
-        }
-    }
+    let mut off: Vec<f32> = w
+        .pixels(k.width, k.height)
+        .filter(|&(x, y, _, _)| mask.is_none_or(|m| m.get(x as u32, y as u32)))
+        .filter_map(|(x, y, _, zr)| {
+            let zo = frame.depth.get(x as u32, y as u32)?;
+            ((zo - zr).abs() <= tol.at(zr)).then_some(zo - zr)
+        })
+        .collect();
     if off.len() < SETTLE_MIN_PIXELS {
         return None;
     }
