@@ -1019,7 +1019,11 @@ fn state_directory_faults_fail_the_enrollment_and_keep_the_previous_reference() 
         )
     };
     let config = superpose::config::load(&cfg).unwrap();
-    let (addr, stop, daemon) = start_in_process(config, None, None);
+    // A manual clock that never moves: the failed command's error stays in its register however
+    // long the machine takes between the command and the read (`FAULT_HOLD` is 2 s of the
+    // daemon's clock; on a loaded machine the read came later and found it gone).
+    let clock = Arc::new(ManualClock::new());
+    let (addr, stop, daemon) = start_in_process(config, None, Some(clock));
     let (cx, cy) = (click.0 as u16, click.1 as u16);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
