@@ -200,7 +200,6 @@ impl Simulation {
         let part_center = nalgebra::center(&lo, &hi).coords;
         let part = Arc::new(part);
         let distractors = match scenario {
-            Scenario::Clutter => clutter(&part, diameter, hi.z - lo.z, family, &mut rng.fork(2)),
             Scenario::Bin => {
                 let first = motion.part(0.0).expect("a bin's part is always there");
                 bin(&part, part_center, first.center, family, &mut rng.fork(3))
@@ -226,6 +225,17 @@ impl Simulation {
         };
         if scenario == Scenario::Occlusion {
             sim.occluder = Some(sim.calibrate_occluder(0.70));
+        }
+        if scenario == Scenario::Clutter {
+            let part = Arc::clone(&sim.part);
+            sim.distractors = clutter(
+                &part,
+                diameter,
+                hi.z - lo.z,
+                family,
+                &mut rng.fork(2),
+                &mut |mesh, pose| sim.hidden_share(mesh, pose),
+            );
         }
         sim
     }
@@ -349,6 +359,40 @@ impl Simulation {
         }
         let peak = 0.5 * (lo + hi);
         (plate, peak - 0.25, peak)
+    }
+
+    /// The largest share of the part's pixels that `mesh` at `pose_wo` hides, at the run's
+    /// start, middle and end.
+    fn hidden_share(&mut self, mesh: &Mesh, pose_wo: PoseWo) -> f64 {
+        let cw = self.pose_cw;
+        let end = self.motion.duration_s();
+        let mut worst = 0.0f64;
+        for t in [0.0, end / 2.0, end] {
+            let Some(part) = self.part_pose_wo(t) else {
+                continue;
+            };
+            let mut objects = vec![SceneObject {
+                mesh: &self.part,
+                pose: cw * part,
+                id: PART_ID,
+            }];
+            let options = RenderOptions::depth_only();
+            let alone = self
+                .renderer
+                .render(&self.intrinsics, &objects, &options)
+                .count(PART_ID);
+            objects.push(SceneObject {
+                mesh,
+                pose: cw * pose_wo,
+                id: SCENERY_ID,
+            });
+            let seen = self
+                .renderer
+                .render(&self.intrinsics, &objects, &options)
+                .count(PART_ID);
+            worst = worst.max(1.0 - seen as f64 / alone.max(1) as f64);
+        }
+        worst
     }
 
     fn visible_part_pixels(&mut self, t: f64, edge: Option<f64>, plate: &Mesh) -> usize {
@@ -645,17 +689,23 @@ fn bin_walls(width: f64, depth: f64, height: f64) -> Vec<(Mesh, PoseWo)> {
     ]
 }
 
-/// Distractors around the part at the origin: three gears of the part's family (same module,
-/// other tooth counts, one of them touching the part), a box and a cylinder.
 /// How many of the clutter's distractors touch the part (the look-alikes).
 const TOUCHING: usize = 2;
 
+/// The most of the part a clutter's distractor may hide from the camera: clutter is
+/// neighbours, not an occluder (that is the `occlusion` scenario).
+const CLUTTER_MAX_HIDDEN: f64 = 0.05;
+
+/// Distractors around the part at the origin: two look-alikes touching it, two gears of its
+/// family (same module, other tooth counts), a box and a cylinder; none where it hides more
+/// than [`CLUTTER_MAX_HIDDEN`] of the part (`hidden`: the share a mesh at a pose hides).
 fn clutter(
     part: &Mesh,
     diameter: f64,
     height: f64,
     family: Option<GearParams>,
     rng: &mut Rng,
+    hidden: &mut dyn FnMut(&Mesh, PoseWo) -> f64,
 ) -> Vec<Distractor> {
     let base =
         family.unwrap_or_else(|| GearParams::new(20, diameter / 22.0, height.max(0.003), 0.0));
@@ -709,7 +759,7 @@ fn clutter(
         let (lo, hi) = mesh.bbox();
         let r = ((hi.x - lo.x).max(hi.y - lo.y)) / 2.0 * 1.05;
         let center = nalgebra::center(&lo, &hi).coords;
-        let mut pos = None;
+        let mut found = None;
         for _ in 0..200 {
             let angle = rng.range(0.0, std::f64::consts::TAU);
             // The look-alikes touch the part; the others keep a gap.
@@ -720,26 +770,31 @@ fn clutter(
                 rng.range(r_part + r + 0.004, 0.11)
             };
             let (x, y) = (dist * angle.cos(), dist * angle.sin());
-            if placed
+            if !placed
                 .iter()
                 .skip(usize::from(touching))
                 .all(|&(px, py, pr)| ((x - px).powi(2) + (y - py).powi(2)).sqrt() > pr + r + 0.001)
             {
-                pos = Some((x, y));
+                continue;
+            }
+            let yaw = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                rng.range(0.0, std::f64::consts::TAU),
+            );
+            let lift = Vector3::new(x, y, (hi.z - lo.z) / 2.0);
+            let pose_wo = PoseWo::from_isometry(nalgebra::Isometry3::from_parts(
+                Translation3::from(lift - yaw * center),
+                yaw,
+            ));
+            if hidden(&mesh, pose_wo) <= CLUTTER_MAX_HIDDEN {
+                found = Some((x, y, pose_wo));
                 break;
             }
         }
-        let Some((x, y)) = pos else { continue };
+        let Some((x, y, pose_wo)) = found else {
+            continue;
+        };
         placed.push((x, y, r));
-        let yaw = UnitQuaternion::from_axis_angle(
-            &Vector3::z_axis(),
-            rng.range(0.0, std::f64::consts::TAU),
-        );
-        let lift = Vector3::new(x, y, (hi.z - lo.z) / 2.0);
-        let pose_wo = PoseWo::from_isometry(nalgebra::Isometry3::from_parts(
-            Translation3::from(lift - yaw * center),
-            yaw,
-        ));
         out.push(Distractor {
             mesh: Arc::new(mesh),
             pose_wo,

@@ -326,6 +326,35 @@ fn every_scenario_fits_its_frames() {
     }
 }
 
+/// A part as tall as it is wide (a bottle standing, 190 mm) among clutter scaled to it: the
+/// distractors stand around it, none in front of it (the LM-O-sized box and a cylinder 1.5 times
+/// its height once hid 79 % of the YCB mustard bottle in every frame; this one, seed 1490, 35 %).
+#[test]
+fn clutter_stands_around_a_tall_part_without_hiding_it() {
+    let bottle = mesh::primitives::cylinder(0.045, 0.19, 32);
+    let mut sim = Simulation::new(
+        bottle,
+        Scenario::Clutter,
+        30,
+        1490,
+        CameraPreset::KinectNfov,
+        None,
+    );
+    for i in [0, 15, 29] {
+        let f = sim.frame(i);
+        assert!(
+            f.instances.len() >= 4,
+            "frame {i}: distractors in the ground truth"
+        );
+        let part = f.instances.iter().find(|s| s.obj_id == 1).unwrap();
+        assert!(
+            part.info.visib_fract > 0.9,
+            "frame {i}: visible {}",
+            part.info.visib_fract
+        );
+    }
+}
+
 #[test]
 fn real_gear_mesh_renders_with_its_offset_origin() {
     let data = std::env::var("SUPERPOSE_SHARED_DATA")
