@@ -675,6 +675,41 @@ async fn wait_for(
     }
 }
 
+/// A manual clock moved on with the machine's time, 20 ms at a time, except while paused.
+struct Ticker {
+    paused: Arc<AtomicBool>,
+    done: Arc<AtomicBool>,
+}
+
+impl Ticker {
+    fn start(clock: Arc<ManualClock>) -> Ticker {
+        let (paused, done) = (
+            Arc::new(AtomicBool::new(false)),
+            Arc::new(AtomicBool::new(false)),
+        );
+        let (p, d) = (paused.clone(), done.clone());
+        std::thread::spawn(move || {
+            while !d.load(Ordering::SeqCst) {
+                std::thread::sleep(Duration::from_millis(20));
+                if !p.load(Ordering::SeqCst) {
+                    clock.advance(Duration::from_millis(20));
+                }
+            }
+        });
+        Ticker { paused, done }
+    }
+
+    fn pause(&self, paused: bool) {
+        self.paused.store(paused, Ordering::SeqCst);
+    }
+}
+
+impl Drop for Ticker {
+    fn drop(&mut self) {
+        self.done.store(true, Ordering::SeqCst);
+    }
+}
+
 #[test]
 fn plc_commands_re_register_enroll_and_forget() {
     const ENROLLED_BIT: u16 = 1 << 2;
@@ -682,7 +717,13 @@ fn plc_commands_re_register_enroll_and_forget() {
     let (ds, scene_dir, mesh) = scene(root.path(), Scenario::Static, 30, 9);
     let click = click_of(&scene_dir);
     let config = superpose::config::load(&config(root.path(), &ds, &mesh, click)).unwrap();
-    let (addr, stop, daemon) = start_in_process(config, None, None);
+    // The daemon's clock keeps time with the machine's (the simulated PLC checks its
+    // heartbeat, the click's retry time is waited out) but stands still from the failed
+    // enrollment's command to the read of its error, which it holds `FAULT_HOLD` (2 s of
+    // that clock): on a loaded machine the read may come later than that.
+    let clock = Arc::new(ManualClock::new());
+    let ticker = Ticker::start(clock.clone());
+    let (addr, stop, daemon) = start_in_process(config, None, Some(clock));
     let (cx, cy) = (click.0 as u16, click.1 as u16);
     rt().block_on(async {
         let mut ctx = connect(addr).await;
@@ -707,8 +748,10 @@ fn plc_commands_re_register_enroll_and_forget() {
         .await;
         // Outside the image: rejected; on the background: failed, and the old reference stays.
         assert_eq!(command(&mut ctx, 2, 5000, 5000).await, 2);
+        ticker.pause(true);
         assert_eq!(command(&mut ctx, 2, 3, 3).await, 3);
         let r = read(&mut ctx).await;
+        ticker.pause(false);
         assert_eq!(r.error_code, 21, "enrollment failed: {r:?}");
         assert!(r.status_bits & ENROLLED_BIT != 0);
         wait_for(&mut ctx, "still tracking", |r| {
@@ -1744,7 +1787,10 @@ fn a_snapshot_keeps_the_frame_and_the_pose_the_plc_saw() {
     let text = std::fs::read_to_string(&path).unwrap() + "snapshots = 2\n";
     std::fs::write(&path, text).unwrap();
     let config = superpose::config::load(&path).unwrap();
-    let (addr, stop, daemon) = start_in_process(config, None, None);
+    // A manual clock that never moves: the failed snapshot's error (held `FAULT_HOLD`) is
+    // still in its register however late the read comes.
+    let clock = Arc::new(ManualClock::new());
+    let (addr, stop, daemon) = start_in_process(config, None, Some(clock));
     let folder = root.path().join("state/snapshots");
     let listed = || {
         let mut names: Vec<String> = std::fs::read_dir(&folder)
