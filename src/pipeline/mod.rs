@@ -330,9 +330,9 @@ impl Pipeline {
         mut matcher: Box<dyn Matcher>,
         settings: Settings,
     ) -> Self {
-        let mut motion = ConstantVelocity::new();
-        // Damped constant velocity: on the hw_sim runs it halves the drift of still parts and
-        // tracks `fast` better than the undamped model (see the pose issue's notes).
+        let mut motion = ConstantVelocity::new(model.center);
+        // Damped: the velocity is the average of the last steps (weight 0.5 on the latest), so
+        // a still part's noise is not carried on as momentum (`pose::motion`).
         motion.gain = 0.5;
         motion.rotation_gain = 0.5;
         matcher.fit_part(model.least_area_fraction);

@@ -32,11 +32,7 @@ impl Pipeline {
         step: &mut Step,
     ) {
         let d = self.model.diameter_m;
-        let Some(predicted) = self
-            .motion
-            .predict(&self.model.center)
-            .or(self.last_published)
-        else {
+        let Some(predicted) = self.motion.predict().or(self.last_published) else {
             self.phase = Phase::Searching;
             return;
         };

@@ -58,10 +58,7 @@ impl Pipeline {
             return None;
         }
         let k = &frame.intrinsics;
-        let centre = self
-            .motion
-            .predict(&self.model.center)?
-            .transform_point(&self.model.center);
+        let centre = self.motion.predict()?.transform_point(&self.model.center);
         let uv = k.project(&centre)?;
         let part_px = k.fx.max(k.fy) * self.model.diameter_m / centre.z;
         let step = (part_px / VIEW_PART_PX).floor();

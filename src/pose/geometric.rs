@@ -56,6 +56,17 @@ pub struct GeometricParams {
     pub track_radius: f64,
     /// First ICP gate when tracking, in diameters.
     pub track_gate: f64,
+    /// How firmly the prediction holds a tracked pose that it hardly moves (`IcpParams::hold`),
+    /// fading as it moves the part more ([`HOLD_FADE`]). Chosen on the corpora of seed-bases
+    /// 1500 (fast, occlusion) and 1600 (noise, slow), 20 parts, gt-mask and click: 0.05 with
+    /// the averaged-velocity prediction (`pose::motion`) against none, symmetry jumps on
+    /// occlusion 25 / 30 → 7 / 6 (click / gt-mask), noise 127 / 151 → 76 / 63, slow 30 / 30 →
+    /// 0 / 5; ADD-S on occlusion 93.6 / 96.2 → 94.9 / 97.4 %, noise and slow within 0.1
+    /// point, fast 98.9 / 98.6 → 98.9 / 98.1 %; no wrong pose. (On the damped prediction
+    /// before it, which repeated half of the last step, the hold kept a slowly turning gear
+    /// behind its turn; without the fade it lost fast parts twice as often; 0.2 cost a
+    /// banana's fast scene 17 points.)
+    pub track_hold: f64,
     /// Threads that rank the hypotheses and refine the best of them (the results are the
     /// same on any number; default every core: a registration is the frame that holds the
     /// pipeline up).
@@ -77,10 +88,15 @@ impl Default for GeometricParams {
             accept_score: 0.3,
             track_radius: 0.75,
             track_gate: 0.2,
+            track_hold: 0.05,
             threads: crate::parallel::cores(),
         }
     }
 }
+
+/// How far (in diameters) the prediction may move the part's surface before it holds the
+/// tracked pose at `1/e` of `GeometricParams::track_hold`.
+const HOLD_FADE: f64 = 0.05;
 
 /// The classical estimator.
 pub struct GeometricEstimator {
@@ -301,6 +317,13 @@ impl PoseEstimator for GeometricEstimator {
         let step = self
             .last_tracked
             .map_or(0.0, |p| (p.transform_point(&model.center) - center).norm());
+        // And how far it moved the part's surface, turns included: the prediction holds the
+        // pose only where the part is nearly still (where it moves, the prediction is off by
+        // about as much, and held to it the track falls behind).
+        let travel = self.last_tracked.map_or(0.0, |p| {
+            step + p.rotation_angle_to(predicted) * model.radius_m
+        });
+        let hold = self.params.track_hold * (-(travel / (HOLD_FADE * d)).powi(2)).exp();
         let mut init = *predicted;
         let obs = match mask {
             Some(m) => observe::from_mask(frame, m, 0.75 * d)?,
@@ -324,6 +347,7 @@ impl PoseEstimator for GeometricEstimator {
         let fine = subsample(&obs.points, self.params.fine_points);
         let params = IcpParams {
             start_gate_m: self.params.track_gate * d,
+            hold,
             ..IcpParams::for_diameter(d, self.params.track_iterations)
         };
         let out = icp::align(model, &fine, &init, &params);

@@ -28,6 +28,11 @@ pub struct IcpParams {
     pub huber_m: f64,
     /// Stop when the update moves the part by less than this, metres.
     pub converged_m: f64,
+    /// How firmly the start pose holds the part, as a share of the data's translational
+    /// information (0: not at all). Tracking starts at a prediction; what the depth does not
+    /// constrain (a tube's roll about its axis, on noisy depth) then stays at it instead of
+    /// following the noise, while what it constrains moves by all but this share.
+    pub hold: f64,
 }
 
 impl IcpParams {
@@ -40,6 +45,7 @@ impl IcpParams {
             final_gate_m: (0.05 * diameter_m).max(0.0015),
             huber_m: 0.001,
             converged_m: 1e-5,
+            hold: 0.0,
         }
     }
 }
@@ -69,7 +75,10 @@ pub fn align(
     let shrink = (p.final_gate_m / p.start_gate_m).powf(1.0 / (n.max(2) - 1) as f64);
     let mut gate = p.start_gate_m;
     for _ in 0..n {
-        let (h, g, _, _) = accumulate(model, observed, &pose, gate, p.huber_m);
+        let (mut h, mut g, _, _) = accumulate(model, observed, &pose, gate, p.huber_m);
+        if p.hold > 0.0 {
+            hold_at(&mut h, &mut g, model, &pose, init, p.hold);
+        }
         let Some(x) = h.cholesky().map(|c| c.solve(&g)) else {
             break;
         };
@@ -106,6 +115,37 @@ pub fn align(
         inlier_fraction: inliers as f64 / observed.len().max(1) as f64,
         rmse_m: (sq / inliers.max(1) as f64).sqrt(),
     }
+}
+
+/// Adds to the normal equations a prior that holds the part at `start`: in rotation about the
+/// part's centre and in the centre's position, each direction worth `share` of the data's
+/// mean translational information (rotations scaled by the part's radius, the lever of its
+/// surface).
+fn hold_at(
+    h: &mut Matrix6<f64>,
+    g: &mut Vector6<f64>,
+    model: &PoseModel,
+    pose: &PoseCo,
+    start: &PoseCo,
+    share: f64,
+) {
+    let weight = share * (h[(3, 3)] + h[(4, 4)] + h[(5, 5)]) / 3.0;
+    // The observed points' motion in the model frame since the start (a step composes onto
+    // it), as a rotation and the shift of the centre.
+    let moved = pose.isometry().inverse() * start.isometry();
+    let c = model.center.coords;
+    let turn = so3::log(&moved.rotation);
+    let shift = moved.rotation * c + moved.translation.vector - c;
+    let e = Vector6::new(turn.x, turn.y, turn.z, shift.x, shift.y, shift.z);
+    // A step (ω, τ) turns by ω and shifts the centre by ω × c + τ.
+    let mut p = Matrix6::identity();
+    p.fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(-c.cross_matrix()));
+    let wr = weight * model.radius_m * model.radius_m;
+    let d = Matrix6::from_diagonal(&Vector6::new(wr, wr, wr, weight, weight, weight));
+    let pd = p.transpose() * d;
+    *h += pd * p;
+    *g -= pd * e;
 }
 
 /// Normal equations of one Gauss–Newton step, the inlier count and the squared residual sum.
@@ -193,5 +233,83 @@ mod tests {
         assert!(out.pose.rotation_angle_to(&truth) < 0.01, "{:?}", out.pose);
         assert!(out.pose.translation_distance_to(&truth) < 0.0005);
         assert!(out.inlier_fraction > 0.95);
+    }
+
+    /// The front-facing samples of `model` under `pose`, each moved along its ray by noise of
+    /// σ `sigma_m` (seeded).
+    fn noisy_view(model: &PoseModel, pose: &PoseCo, sigma_m: f64, seed: u64) -> Vec<Point3<f32>> {
+        let mut rng = crate::rng::Rng::new(seed);
+        let (rot, iso) = (pose.rotation().cast::<f32>(), pose.isometry().cast::<f32>());
+        model
+            .points
+            .iter()
+            .zip(&model.normals)
+            .filter(|(p, n)| (rot * *n).dot(&(iso * *p).coords) < 0.0)
+            .map(|(p, _)| {
+                let q = iso * p;
+                q + q.coords.normalize() * (rng.normal() * sigma_m) as f32
+            })
+            .collect()
+    }
+
+    /// A bar seen along its length's normal: rolls about its length are weakly constrained by
+    /// its narrow faces, and the noise turns them.
+    fn bar() -> (PoseModel, PoseCo) {
+        let mesh = Arc::new(primitives::cuboid([0.12, 0.022, 0.018]));
+        let model = PoseModel::new(mesh, &SymmetrySpec::None);
+        let truth = PoseCo::from_parts(
+            UnitQuaternion::from_euler_angles(0.3, 0.2, 0.1),
+            Vector3::new(0.0, 0.0, 0.6),
+        );
+        (model, truth)
+    }
+
+    #[test]
+    fn a_hold_keeps_a_pose_the_noise_would_turn() {
+        let (model, truth) = bar();
+        let params = IcpParams::for_diameter(model.diameter_m, 12);
+        let held = IcpParams {
+            hold: 0.05,
+            ..params
+        };
+        let (mut free_turn, mut held_turn) = (0.0, 0.0);
+        for seed in 0..8 {
+            let observed = noisy_view(&model, &truth, 0.006, seed);
+            free_turn += align(&model, &observed, &truth, &params)
+                .pose
+                .rotation_angle_to(&truth);
+            held_turn += align(&model, &observed, &truth, &held)
+                .pose
+                .rotation_angle_to(&truth);
+        }
+        assert!(
+            held_turn < 0.7 * free_turn,
+            "held {held_turn:.4} rad, free {free_turn:.4} rad over 8 frames"
+        );
+    }
+
+    #[test]
+    fn a_hold_still_lets_the_depth_move_the_pose() {
+        let (model, truth) = bar();
+        let observed = noisy_view(&model, &truth, 0.0, 0);
+        let start = PoseCo::from_parts(
+            truth.rotation() * UnitQuaternion::from_euler_angles(0.03, -0.02, 0.02),
+            truth.translation() + Vector3::new(0.003, -0.002, 0.004),
+        );
+        let params = IcpParams {
+            hold: 0.05,
+            ..IcpParams::for_diameter(model.diameter_m, 30)
+        };
+        let out = align(&model, &observed, &start, &params);
+        let (from, to) = (
+            start.translation_distance_to(&truth),
+            out.pose.translation_distance_to(&truth),
+        );
+        assert!(
+            to < 0.15 * from,
+            "{:.2} mm from {:.2} mm",
+            to * 1e3,
+            from * 1e3
+        );
     }
 }
