@@ -221,6 +221,48 @@ fn a_mostly_hidden_part_that_two_poses_explain_is_not_published() {
     assert!(r.adds_accuracy > 0.5, "ADD-S {:.3}", r.adds_accuracy);
 }
 
+/// The YCB banana (a part no constant was chosen on) at 2.3 m on the harsh sensor (`noise`,
+/// seed 1603): the support plane's band (27 mm) is as wide as the banana is thick (35 mm), and
+/// the click's region, grown on the raw depth, held 15–91 of its ~410 visible pixels (the click
+/// enrolled nothing in 90 frames). Grown on the smoothed depth
+/// (`DepthSegmenterParams::smooth_from_m`) it covers the banana.
+#[test]
+fn a_thin_parts_click_on_far_noisy_depth_segments_it() {
+    use superpose::segment::{DepthSegmenter, Prompt, Segmenter};
+    let tmp = tempfile::tempdir().unwrap();
+    let banana = "ycb_banana_textured_eleramp/textured_simple_reoriented.obj";
+    mesh_scene(tmp.path(), "noise", banana, Scenario::Noise, 1, 1603);
+    let scene = superpose::bop::Scene::open(&tmp.path().join("noise/test/000001")).unwrap();
+    let frame = scene.read_frame(0).unwrap();
+    let (gi, _) = scene.gt_of(0, 1).unwrap();
+    let truth = scene.read_mask_visib(0, gi).unwrap();
+    let (x, y) = truth.most_interior_point().unwrap();
+    let click = Prompt::click(x as f64, y as f64);
+    let iou = |smooth_from_m: f32| {
+        let mut seg = DepthSegmenter::default();
+        seg.params.smooth_from_m = smooth_from_m;
+        seg.segment(&frame, &click, 0.198).map_or(0.0, |s| {
+            let both = s
+                .mask
+                .data
+                .iter()
+                .zip(&truth.data)
+                .filter(|(a, b)| **a && **b);
+            let both = both.count() as f64;
+            both / (s.mask.count() as f64 + truth.count() as f64 - both)
+        })
+    };
+    let (smoothed, raw) = (
+        iou(DepthSegmenter::default().params.smooth_from_m),
+        iou(f32::INFINITY),
+    );
+    eprintln!("click segment IoU: smoothed {smoothed:.2}, raw {raw:.2}");
+    assert!(
+        smoothed > 0.7 && raw < 0.5,
+        "smoothed {smoothed:.2}, raw {raw:.2}"
+    );
+}
+
 #[test]
 fn realtime_replay_drops_what_a_busy_pipeline_misses_and_scores_every_read() {
     let tmp = tempfile::tempdir().unwrap();

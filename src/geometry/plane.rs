@@ -75,8 +75,14 @@ pub fn ransac(
     best
 }
 
+/// How far (pixels) from its centre [`support`] samples the depth for a region of
+/// `radius_px`.
+pub fn reach(radius_px: f64) -> f64 {
+    (radius_px * 2.5).max(20.0)
+}
+
 /// The plane the parts around `center` stand on (the table, a bin's floor), from the measured
-/// depth within 2.5 × `radius_px` of it (pixels), with its band's half-width: at least
+/// depth within [`reach`] of it (2.5 × `radius_px`, pixels), with its band's half-width: at least
 /// `base_tolerance_m`, wider for noisy depth (2.5 robust σ of the points near the plane). The
 /// normal points towards the camera, so a positive distance is in front of the support.
 ///
@@ -97,7 +103,7 @@ pub fn support(
     // The measured points on a grid of `step` pixels, with their cell on it.
     let mut pts = Vec::new();
     let mut cells = Vec::new();
-    let r = (radius_px * 2.5).max(20.0);
+    let r = reach(radius_px);
     let step = ((r / 40.0).ceil() as i64).max(1);
     let (cx, cy) = (center.0 as i64, center.1 as i64);
     let ri = r as i64;

@@ -4,7 +4,10 @@
 //!    its tolerance (at least 2 mm, wider for noisy depth: 2.5 robust σ of the inliers) are
 //!    background. Where far depth is too noisy or too coarsely quantised for a 2 mm RANSAC
 //!    band, the band is doubled while it stays under 4 mm per m² of depth
-//!    ([`plane::SEGMENTER_WIDEST_PER_M2`]; from 0.7 m on).
+//!    ([`plane::SEGMENTER_WIDEST_PER_M2`]; from 0.7 m on). Where the band is still wider than
+//!    20 mm (a harsh sensor at 2 m and more: as wide as a thin part is thick), the depth around
+//!    the prompts is smoothed (a median of 5×5 pixels) and the plane fitted on that, which
+//!    the growth then reads.
 //! 2. Region growing from the positive prompts over 4-neighbours with valid depth, off the
 //!    plane, depth-continuous (a jump larger than 1.5 % of the depth + 1.5 mm stops it), inside
 //!    a disc of 0.65 × the part's projected diameter around the prompts (the CAD model says how
@@ -25,7 +28,7 @@ use nalgebra::Point3;
 use super::{NoMask, Prompt, Segmentation, Segmenter};
 use crate::frame::RgbdFrame;
 use crate::geometry::plane::{self, Plane};
-use crate::imaging::Mask;
+use crate::imaging::{DepthImage, Mask};
 
 /// Settings of the depth segmenter.
 #[derive(Clone, Debug)]
@@ -43,6 +46,14 @@ pub struct DepthSegmenterParams {
     pub radius_diameters: f64,
     /// Colour distance (0..255 units, per channel RMS) beyond which a pixel is refused.
     pub color_limit: f32,
+    /// The plane band (metres) past which the growth reads the depth smoothed (a median of
+    /// 5×5 pixels): there the noise buries a thin part's body in the band. The YCB banana
+    /// at 2.3 m on the harsh sensor (35 mm thick, band 27 mm) had 37–51 % of its pixels
+    /// inside it, and its click grew 15–91 of its 412 pixels (IoU 0.21 at best); smoothed,
+    /// the band is 13 mm and the IoU 0.80–0.83. Smoothing moves a thin part's outline,
+    /// though: at 2.4 m on the D435 model (band 14 mm) the banana's click segment grew from
+    /// 397 to 556 pixels among its look-alikes (IoU 0.90 → 0.77), so below 20 mm it is not.
+    pub smooth_from_m: f32,
 }
 
 impl Default for DepthSegmenterParams {
@@ -54,6 +65,7 @@ impl Default for DepthSegmenterParams {
             jump_abs_m: 0.0015,
             radius_diameters: 0.65,
             color_limit: 90.0,
+            smooth_from_m: 0.02,
         }
     }
 }
@@ -74,12 +86,13 @@ impl DepthSegmenter {
     fn support_plane(
         &self,
         frame: &RgbdFrame,
+        depth: &DepthImage,
         center: (f64, f64),
         radius_px: f64,
     ) -> Option<(Plane, f32)> {
         plane::support(
             &frame.intrinsics,
-            &frame.depth,
+            depth,
             center,
             radius_px,
             self.params.plane_tolerance_m,
@@ -116,7 +129,17 @@ impl DepthSegmenter {
         let z0 = zs.iter().sum::<f32>() as f64 / zs.len() as f64;
         let diameter_px = k.fx * diameter_m / z0;
         let radius = self.params.radius_diameters * diameter_px;
-        let plane = self.support_plane(frame, center, radius);
+        let mut plane = self.support_plane(frame, &frame.depth, center, radius);
+        // Where the depth's noise widens the plane's band past `smooth_from_m`, a thin part's
+        // body lies inside it: the growth reads the depth smoothed (a median of its 5×5
+        // pixels) around the prompts, and the plane is fitted again on that.
+        let smoothed = plane
+            .filter(|(_, tol)| *tol > self.params.smooth_from_m)
+            .map(|_| smoothed_around(&frame.depth, center, plane::reach(radius) + 3.0));
+        if let Some(d) = &smoothed {
+            plane = self.support_plane(frame, d, center, radius);
+        }
+        let depth = smoothed.as_ref().unwrap_or(&frame.depth);
         let on_plane = |x: i64, y: i64, z: f32| {
             plane.is_some_and(|(p, tol)| {
                 let q: Point3<f32> = k.back_project(x as f64, y as f64, z as f64).cast();
@@ -132,7 +155,7 @@ impl DepthSegmenter {
                     if nx < 0 || ny < 0 || nx >= w || ny >= h {
                         continue;
                     }
-                    if let Some(z) = frame.depth.get(nx as u32, ny as u32)
+                    if let Some(z) = depth.get(nx as u32, ny as u32)
                         && !on_plane(nx, ny, z)
                     {
                         samples.push(frame.color.get_pixel(nx as u32, ny as u32).0.map(f32::from));
@@ -163,7 +186,7 @@ impl DepthSegmenter {
                         if px < 0 || py < 0 || px >= w || py >= h {
                             return None;
                         }
-                        let z = frame.depth.get(px as u32, py as u32)?;
+                        let z = depth.get(px as u32, py as u32)?;
                         (!on_plane(px, py, z)).then_some((px, py, z))
                     })
             });
@@ -198,7 +221,7 @@ impl DepthSegmenter {
                 {
                     continue;
                 }
-                let Some(zn) = frame.depth.get(nx as u32, ny as u32) else {
+                let Some(zn) = depth.get(nx as u32, ny as u32) else {
                     continue;
                 };
                 if (zn - z).abs() > self.params.jump_rel * z + self.params.jump_abs_m
@@ -241,6 +264,38 @@ impl DepthSegmenter {
             score: fill,
         })
     }
+}
+
+/// `depth` with the pixels within `radius` of `center` (a square) replaced by the median of
+/// their 5×5 neighbourhood's valid depths (a pixel without depth stays without).
+fn smoothed_around(depth: &DepthImage, center: (f64, f64), radius: f64) -> DepthImage {
+    let mut out = depth.clone();
+    let (w, h) = (depth.width as i64, depth.height as i64);
+    let (x0, x1) = (
+        (center.0 - radius).floor() as i64,
+        (center.0 + radius).ceil() as i64,
+    );
+    let (y0, y1) = (
+        (center.1 - radius).floor() as i64,
+        (center.1 + radius).ceil() as i64,
+    );
+    let mut near = Vec::with_capacity(25);
+    for y in y0.max(0)..=y1.min(h - 1) {
+        for x in x0.max(0)..=x1.min(w - 1) {
+            if depth.get(x as u32, y as u32).is_none() {
+                continue;
+            }
+            near.clear();
+            for ny in (y - 2).max(0)..=(y + 2).min(h - 1) {
+                for nx in (x - 2).max(0)..=(x + 2).min(w - 1) {
+                    near.extend(depth.get(nx as u32, ny as u32));
+                }
+            }
+            let mid = near.len() / 2;
+            out.data[(y * w + x) as usize] = *near.select_nth_unstable_by(mid, f32::total_cmp).1;
+        }
+    }
+    out
 }
 
 /// The most of its diameter's disc one part's region covers (with the segmenter's rim of a
@@ -303,6 +358,7 @@ impl DepthSegmenter {
         let center = hint.unwrap_or((w as f64 / 2.0, h as f64 / 2.0));
         let Some((plane, tol)) = self.support_plane(
             frame,
+            &frame.depth,
             (w as f64 / 2.0, h as f64 / 2.0),
             w.max(h) as f64 / 5.0,
         ) else {
@@ -569,6 +625,79 @@ mod tests {
             }
         }
         m
+    }
+
+    /// A bar 200 × 41 mm of round section, 35 mm thick, on a table facing the camera at
+    /// 2.3 m, its depth with noise of σ `sigma_m`; the bar's pixels.
+    fn thin_bar(sigma_m: f64) -> (RgbdFrame, Mask) {
+        let k = crate::geometry::Intrinsics::new(500.0, 500.0, 160.0, 120.0, 320, 240);
+        let (mut depth, mut bar) = (DepthImage::new(320, 240), Mask::new(320, 240));
+        let mut color = image::RgbImage::new(320, 240);
+        let mut rng = crate::rng::Rng::new(3);
+        for y in 0..240u32 {
+            for x in 0..320u32 {
+                let on = (138..182).contains(&x) && (116..125).contains(&y);
+                // A round section: 35 mm high along its middle, less towards its sides.
+                let across = (y as f64 - 120.0) / 4.5;
+                let height = if on {
+                    0.035 * (1.0 - across * across).max(0.0).sqrt()
+                } else {
+                    0.0
+                };
+                let z = 2.3 - height + rng.normal() * sigma_m;
+                let i = (y * 320 + x) as usize;
+                (depth.data[i], bar.data[i]) = (z as f32, on);
+                let grey = 110 + ((x / 7 + y / 5) % 3) as u8 * 20;
+                color.put_pixel(
+                    x,
+                    y,
+                    image::Rgb(if on { [220, 200, 40] } else { [grey; 3] }),
+                );
+            }
+        }
+        let frame = RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color,
+            depth,
+            intrinsics: k,
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: (sigma_m / 2.3 / 2.3) as f32,
+        };
+        (frame, bar)
+    }
+
+    fn iou(a: &Mask, b: &Mask) -> f64 {
+        let both = a
+            .data
+            .iter()
+            .zip(&b.data)
+            .filter(|(p, q)| **p && **q)
+            .count();
+        both as f64 / (a.count() + b.count() - both) as f64
+    }
+
+    /// A thin part on far, noisy depth (the YCB banana's case, `tests/corpus.rs` has its
+    /// render): the plane's band is about as wide as the part is thick, and the region grown
+    /// on the smoothed depth covers the part; on clean depth nothing is smoothed.
+    #[test]
+    fn a_thin_part_on_noisy_depth_is_grown_on_the_smoothed_depth() {
+        let click = Prompt::click(160.0, 120.0);
+        let mut seg = DepthSegmenter::default();
+        let (frame, bar) = thin_bar(0.011);
+        let s = seg.segment(&frame, &click, 0.2).unwrap();
+        assert!(
+            iou(&s.mask, &bar) > 0.8,
+            "noisy: IoU {:.2}",
+            iou(&s.mask, &bar)
+        );
+        let (clean, bar) = thin_bar(0.0);
+        let s = seg.segment(&clean, &click, 0.2).unwrap();
+        assert!(
+            iou(&s.mask, &bar) > 0.95,
+            "clean: IoU {:.2}",
+            iou(&s.mask, &bar)
+        );
     }
 
     #[test]
