@@ -387,17 +387,18 @@ fn the_search_finds_a_gear_between_its_touching_look_alikes() {
     assert!(r.adds_accuracy > 0.9, "ADD-S {:.3}", r.adds_accuracy);
 }
 
-/// The corpus's 40-tooth 4 mm gear in `fast` (seed 802): motion blur softens its outline, so
-/// a tracked pose is often refused by the verification. That refusal is a loss as a failed
-/// tracking step is, and the search now repairs it in the same frame as it repairs theirs
-/// (before, the frame went without a pose and the search ran in the next). Measured on the
-/// corpus's 120 frames: ADD-S 0.950 → 1.000, 9 frames repaired, 0 wrong; on these 60: 1.000,
-/// 4 repaired.
+/// The corpus's 40-tooth 4 mm gear in `fast`: motion blur softens its outline, so a tracked
+/// pose is often refused by the verification. That refusal is a loss as a failed tracking
+/// step is, and the search now repairs it in the same frame as it repairs theirs (before, the
+/// frame went without a pose and the search ran in the next). Measured on seed 802's 120
+/// frames: ADD-S 0.950 → 1.000, 9 frames repaired, 0 wrong. Since the tracking's prediction
+/// averages the last steps and holds the pose (`pose::motion`, `IcpParams::hold`) that scene
+/// has 1 refused tracked pose in 120 frames; seed 807 (60 frames) has 3, all repaired right.
 #[test]
 fn a_tracked_pose_the_verification_refuses_is_re_registered_in_the_same_frame() {
     let tmp = tempfile::tempdir().unwrap();
     let p = GearParams::new(40, 0.0005, 0.004, 0.003);
-    scene(tmp.path(), "fast", p, Scenario::Fast, 60, 802);
+    scene(tmp.path(), "fast", p, Scenario::Fast, 60, 807);
     let r = run(tmp.path(), "fast", InitMode::Click, None);
     let repaired: Vec<_> = r
         .per_frame

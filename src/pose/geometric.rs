@@ -56,16 +56,17 @@ pub struct GeometricParams {
     pub track_radius: f64,
     /// First ICP gate when tracking, in diameters.
     pub track_gate: f64,
-    /// How firmly the prediction holds a tracked pose that it hardly moves (`IcpParams::hold`),
-    /// fading as it moves the part more ([`HOLD_FADE`]). Chosen on the corpora of seed-bases
-    /// 1500 (fast, occlusion) and 1600 (noise, slow), 20 parts, gt-mask and click: 0.05 with
-    /// the averaged-velocity prediction (`pose::motion`) against none, symmetry jumps on
-    /// occlusion 25 / 30 → 7 / 6 (click / gt-mask), noise 127 / 151 → 76 / 63, slow 30 / 30 →
-    /// 0 / 5; ADD-S on occlusion 93.6 / 96.2 → 94.9 / 97.4 %, noise and slow within 0.1
-    /// point, fast 98.9 / 98.6 → 98.9 / 98.1 %; no wrong pose. (On the damped prediction
-    /// before it, which repeated half of the last step, the hold kept a slowly turning gear
-    /// behind its turn; without the fade it lost fast parts twice as often; 0.2 cost a
-    /// banana's fast scene 17 points.)
+    /// How firmly a tracked pose that the prediction hardly moves is held (`IcpParams::hold`,
+    /// halfway between the last pose and the prediction), fading as the prediction moves the
+    /// part more ([`HOLD_FADE`]). Chosen on the corpora of seed-bases 1500 (fast, occlusion)
+    /// and 1600 (noise, slow), 20 parts, gt-mask and click, against 4b63b83 (no hold, the
+    /// damped prediction): symmetry jumps on occlusion 25 / 30 → 6 / 3 (click / gt-mask),
+    /// noise 127 / 151 → 55 / 54, slow 30 / 30 → 8 / 6; ADD-S on occlusion 93.6 / 96.2 → 94.9
+    /// / 97.1 %, noise 94.2 / 99.4 → 97.0 / 99.1 % (the click's gain is the segmenter's
+    /// smoothing), fast 98.9 / 98.6 → 98.9 / 98.1 %; no wrong pose. Held at the prediction
+    /// itself, a banana 70 % hidden slid on along its length (0.23 d, `tests/corpus.rs`); on
+    /// the damped prediction before, which repeated half of the last step, a slowly turning
+    /// gear was held behind its turn; without the fade fast parts were lost twice as often.
     pub track_hold: f64,
     /// Threads that rank the hypotheses and refine the best of them (the results are the
     /// same on any number; default every core: a registration is the frame that holds the
@@ -97,6 +98,14 @@ impl Default for GeometricParams {
 /// How far (in diameters) the prediction may move the part's surface before it holds the
 /// tracked pose at `1/e` of `GeometricParams::track_hold`.
 const HOLD_FADE: f64 = 0.05;
+
+/// The pose halfway from `a` to `b`: the part's centre at the midpoint, turned halfway.
+fn halfway(model: &PoseModel, a: &PoseCo, b: &PoseCo) -> PoseCo {
+    let c =
+        (a.transform_point(&model.center).coords + b.transform_point(&model.center).coords) / 2.0;
+    let rot = a.rotation().slerp(&b.rotation(), 0.5);
+    PoseCo::from_parts(rot, c - rot * model.center.coords)
+}
 
 /// The classical estimator.
 pub struct GeometricEstimator {
@@ -350,7 +359,15 @@ impl PoseEstimator for GeometricEstimator {
             hold,
             ..IcpParams::for_diameter(d, self.params.track_iterations)
         };
-        let out = icp::align(model, &fine, &init, &params);
+        // Held halfway between the last pose and the prediction: where the depth hardly
+        // constrains a direction, a hold at the prediction itself would repeat the last step
+        // for ever (the averaged velocity then never decays: a banana 70 % behind an
+        // occluder slid on along its length, 0.23 d in four frames); halfway, the velocity
+        // there decays by a quarter a frame, and where the depth constrains it, it follows.
+        let held = self
+            .last_tracked
+            .map_or(init, |last| halfway(model, &last, &init));
+        let out = icp::align_held(model, &fine, &init, &held, &params);
         let (pose, s) = score::settled(
             &mut self.renderer,
             model,

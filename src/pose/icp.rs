@@ -70,6 +70,17 @@ pub fn align(
     init: &PoseCo,
     p: &IcpParams,
 ) -> IcpResult {
+    align_held(model, observed, init, init, p)
+}
+
+/// [`align`] from `init`, its hold (`IcpParams::hold`) at `held` instead of at the start.
+pub fn align_held(
+    model: &PoseModel,
+    observed: &[Point3<f32>],
+    init: &PoseCo,
+    held: &PoseCo,
+    p: &IcpParams,
+) -> IcpResult {
     let mut pose = *init;
     let n = p.iterations.max(1);
     let shrink = (p.final_gate_m / p.start_gate_m).powf(1.0 / (n.max(2) - 1) as f64);
@@ -77,7 +88,7 @@ pub fn align(
     for _ in 0..n {
         let (mut h, mut g, _, _) = accumulate(model, observed, &pose, gate, p.huber_m);
         if p.hold > 0.0 {
-            hold_at(&mut h, &mut g, model, &pose, init, p.hold);
+            hold_at(&mut h, &mut g, model, &pose, held, p.hold);
         }
         let Some(x) = h.cholesky().map(|c| c.solve(&g)) else {
             break;
