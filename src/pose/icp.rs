@@ -28,10 +28,11 @@ pub struct IcpParams {
     pub huber_m: f64,
     /// Stop when the update moves the part by less than this, metres.
     pub converged_m: f64,
-    /// How firmly the start pose holds the part, as a share of the data's translational
-    /// information (0: not at all). Tracking starts at a prediction; what the depth does not
-    /// constrain (a tube's roll about its axis, on noisy depth) then stays at it instead of
-    /// following the noise, while what it constrains moves by all but this share.
+    /// How firmly the start pose ([`align`]) or the held one ([`align_held`]) holds the
+    /// part, as a share of the data's translational information (0: not at all). Tracking
+    /// starts at a prediction; what the depth does not constrain (a tube's roll about its
+    /// axis, on noisy depth) then stays at the held pose instead of following the noise, while
+    /// what it constrains moves by all but this share.
     pub hold: f64,
 }
 
