@@ -346,11 +346,12 @@ impl Simulation {
     fn calibrate_occluder(&mut self, cover: f64) -> (Mesh, f64, f64) {
         let plate = primitives::cuboid([0.25, 0.25, 0.004]);
         let t_peak = self.motion.duration_s() / 2.0;
-        let alone = self.visible_part_pixels(t_peak, None, &plate);
+        let z = self.motion.part(t_peak).map_or(0.0, |s| s.center.z);
+        let alone = self.visible_part_pixels(t_peak, None);
         let (mut lo, mut hi) = (-0.3, 0.3);
         for _ in 0..24 {
             let mid = 0.5 * (lo + hi);
-            let seen = self.visible_part_pixels(t_peak, Some(mid), &plate);
+            let seen = self.visible_part_pixels(t_peak, Some((&plate, occluder_at(mid, z))));
             if 1.0 - seen as f64 / alone.max(1) as f64 > cover {
                 hi = mid;
             } else {
@@ -364,38 +365,22 @@ impl Simulation {
     /// The largest share of the part's pixels that `mesh` at `pose_wo` hides, at the run's
     /// start, middle and end.
     fn hidden_share(&mut self, mesh: &Mesh, pose_wo: PoseWo) -> f64 {
-        let cw = self.pose_cw;
         let end = self.motion.duration_s();
         let mut worst = 0.0f64;
         for t in [0.0, end / 2.0, end] {
-            let Some(part) = self.part_pose_wo(t) else {
+            if self.part_pose_wo(t).is_none() {
                 continue;
-            };
-            let mut objects = vec![SceneObject {
-                mesh: &self.part,
-                pose: cw * part,
-                id: PART_ID,
-            }];
-            let options = RenderOptions::depth_only();
-            let alone = self
-                .renderer
-                .render(&self.intrinsics, &objects, &options)
-                .count(PART_ID);
-            objects.push(SceneObject {
-                mesh,
-                pose: cw * pose_wo,
-                id: SCENERY_ID,
-            });
-            let seen = self
-                .renderer
-                .render(&self.intrinsics, &objects, &options)
-                .count(PART_ID);
+            }
+            let alone = self.visible_part_pixels(t, None);
+            let seen = self.visible_part_pixels(t, Some((mesh, pose_wo)));
             worst = worst.max(1.0 - seen as f64 / alone.max(1) as f64);
         }
         worst
     }
 
-    fn visible_part_pixels(&mut self, t: f64, edge: Option<f64>, plate: &Mesh) -> usize {
+    /// The part's pixels at time `t`, rendered alone or with `in_front` (a mesh at its pose);
+    /// 0 without the part.
+    fn visible_part_pixels(&mut self, t: f64, in_front: Option<(&Mesh, PoseWo)>) -> usize {
         let cw = self.pose_cw;
         let Some(part) = self.part_pose_wo(t) else {
             return 0;
@@ -405,11 +390,10 @@ impl Simulation {
             pose: cw * part,
             id: PART_ID,
         }];
-        if let Some(e) = edge {
-            let z = self.motion.part(t).map_or(0.0, |s| s.center.z);
+        if let Some((mesh, pose_wo)) = in_front {
             objects.push(SceneObject {
-                mesh: plate,
-                pose: cw * occluder_at(e, z),
+                mesh,
+                pose: cw * pose_wo,
                 id: SCENERY_ID,
             });
         }
