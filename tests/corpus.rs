@@ -241,16 +241,8 @@ fn a_thin_parts_click_on_far_noisy_depth_segments_it() {
     let iou = |smooth_from_m: f32| {
         let mut seg = DepthSegmenter::default();
         seg.params.smooth_from_m = smooth_from_m;
-        seg.segment(&frame, &click, 0.198).map_or(0.0, |s| {
-            let both = s
-                .mask
-                .data
-                .iter()
-                .zip(&truth.data)
-                .filter(|(a, b)| **a && **b);
-            let both = both.count() as f64;
-            both / (s.mask.count() as f64 + truth.count() as f64 - both)
-        })
+        seg.segment(&frame, &click, 0.198)
+            .map_or(0.0, |s| s.mask.iou(&truth))
     };
     let (smoothed, raw) = (
         iou(DepthSegmenter::default().params.smooth_from_m),

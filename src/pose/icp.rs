@@ -207,7 +207,7 @@ fn accumulate(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::mesh::primitives;
     use crate::mesh::symmetry::SymmetrySpec;
@@ -264,9 +264,10 @@ mod tests {
             .collect()
     }
 
-    /// A bar seen along its length's normal: rolls about its length are weakly constrained by
-    /// its narrow faces, and the noise turns them.
-    fn bar() -> (PoseModel, PoseCo) {
+    /// A bar 12 cm long at 0.6 m, turned off the camera's axes: seen along its length's
+    /// normal, rolls about its length are weakly constrained by its narrow faces, and noise
+    /// turns them. (`score.rs`'s tests use it too.)
+    pub(in crate::pose) fn bar() -> (PoseModel, PoseCo) {
         let mesh = Arc::new(primitives::cuboid([0.12, 0.022, 0.018]));
         let model = PoseModel::new(mesh, &SymmetrySpec::None);
         let truth = PoseCo::from_parts(

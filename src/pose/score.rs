@@ -399,23 +399,10 @@ mod tests {
         assert!((kinect.at(2.2) - 3.0 * 0.0022 * 2.2 * 2.2).abs() < 1e-6);
     }
 
-    /// A bar 12 cm long at 0.6 m, turned off the camera's axes.
-    fn bar() -> (PoseModel, PoseCo) {
-        use crate::mesh::{primitives, symmetry::SymmetrySpec};
-        use nalgebra::{UnitQuaternion, Vector3};
-        let mesh = std::sync::Arc::new(primitives::cuboid([0.12, 0.022, 0.018]));
-        let model = PoseModel::new(mesh, &SymmetrySpec::None);
-        let truth = PoseCo::from_parts(
-            UnitQuaternion::from_euler_angles(0.3, 0.2, 0.1),
-            Vector3::new(0.0, 0.0, 0.6),
-        );
-        (model, truth)
-    }
-
     #[test]
     fn a_fit_in_front_of_its_measurement_settles_onto_it() {
         use crate::render::{RenderOptions, SceneObject};
-        let (model, truth) = bar();
+        let (model, truth) = crate::pose::icp::tests::bar();
         let k = Intrinsics::new(600.0, 600.0, 160.0, 120.0, 320, 240);
         let mut renderer = Renderer::new();
         let mut depth = renderer

@@ -279,20 +279,14 @@ fn smoothed_around(depth: &DepthImage, center: (f64, f64), radius: f64) -> Depth
         (center.1 - radius).floor() as i64,
         (center.1 + radius).ceil() as i64,
     );
-    let mut near = Vec::with_capacity(25);
     for y in y0.max(0)..=y1.min(h - 1) {
         for x in x0.max(0)..=x1.min(w - 1) {
             if depth.get(x as u32, y as u32).is_none() {
                 continue;
             }
-            near.clear();
-            for ny in (y - 2).max(0)..=(y + 2).min(h - 1) {
-                for nx in (x - 2).max(0)..=(x + 2).min(w - 1) {
-                    near.extend(depth.get(nx as u32, ny as u32));
-                }
+            if let Some(z) = depth.median_around(x as f64, y as f64, 2) {
+                out.data[(y * w + x) as usize] = z as f32;
             }
-            let mid = near.len() / 2;
-            out.data[(y * w + x) as usize] = *near.select_nth_unstable_by(mid, f32::total_cmp).1;
         }
     }
     out
@@ -667,16 +661,6 @@ mod tests {
         (frame, bar)
     }
 
-    fn iou(a: &Mask, b: &Mask) -> f64 {
-        let both = a
-            .data
-            .iter()
-            .zip(&b.data)
-            .filter(|(p, q)| **p && **q)
-            .count();
-        both as f64 / (a.count() + b.count() - both) as f64
-    }
-
     /// A thin part on far, noisy depth (the YCB banana's case, `tests/corpus.rs` has its
     /// render): the plane's band is about as wide as the part is thick, and the region grown
     /// on the smoothed depth covers the part; on clean depth nothing is smoothed.
@@ -685,19 +669,11 @@ mod tests {
         let click = Prompt::click(160.0, 120.0);
         let mut seg = DepthSegmenter::default();
         let (frame, bar) = thin_bar(0.011);
-        let s = seg.segment(&frame, &click, 0.2).unwrap();
-        assert!(
-            iou(&s.mask, &bar) > 0.8,
-            "noisy: IoU {:.2}",
-            iou(&s.mask, &bar)
-        );
+        let noisy = seg.segment(&frame, &click, 0.2).unwrap().mask.iou(&bar);
+        assert!(noisy > 0.8, "noisy: IoU {noisy:.2}");
         let (clean, bar) = thin_bar(0.0);
-        let s = seg.segment(&clean, &click, 0.2).unwrap();
-        assert!(
-            iou(&s.mask, &bar) > 0.95,
-            "clean: IoU {:.2}",
-            iou(&s.mask, &bar)
-        );
+        let clean = seg.segment(&clean, &click, 0.2).unwrap().mask.iou(&bar);
+        assert!(clean > 0.95, "clean: IoU {clean:.2}");
     }
 
     #[test]
