@@ -658,9 +658,12 @@ fn an_occluded_parts_score_is_that_of_what_is_seen_of_it() {
 /// sensor): what the pipeline publishes of each of the seven instances, from its ground-truth
 /// mask and from a click, is right, at the default acceptance threshold and at 0.35.
 ///
-/// From the mask, five of seven are published; the mug and the pitcher are refused, seen
-/// through by 35 % and 7 %: their models are convex hulls (SOURCE.txt), which fill in the
-/// mug's cavity and the pitcher's handle. The gelatin box and the sugar box are published
+/// From the mask, six of seven are published. The models are convex hulls (SOURCE.txt): the
+/// mug's fills in its cavity, which the camera sees into over 23 % of the rendered pixels —
+/// a hollow enclosed by its rim, no evidence against the pose (`pose::score::SeeThrough`;
+/// before, the mug was refused, seen through by 35 %). The pitcher's hull runs straight from
+/// its spout and its handle down to its foot, where the camera sees the table past its
+/// outline: refused (rim 43 % confirmed). The gelatin box and the sugar box are published
 /// since the support plane under them is the desk and the round table, not the floor seen
 /// beyond their edges (`geometry::plane::support`), so the ring at their feet lies on it.
 /// From a click, three (four at 0.35: the potted meat can's right pose scores 0.39): the
@@ -675,7 +678,7 @@ fn real_ycbv_depth_publishes_only_right_poses() {
         (
             InitMode::GtMask,
             None,
-            &[(1, 8), (1, 21), (2, 1), (2, 3), (2, 9)][..],
+            &[(1, 8), (1, 14), (1, 21), (2, 1), (2, 3), (2, 9)][..],
         ),
         (InitMode::Click, None, &[(1, 8), (1, 21), (2, 1)]),
         (

@@ -5,7 +5,9 @@
 //! the pose when the measured and rendered depths agree within a tolerance, *violates* it when
 //! the measurement lies clearly behind the rendered surface (the model sits where the camera
 //! sees through to something farther: free space), and is ignored when the measurement lies
-//! in front (an occluder). `depth_agreement = support / (support + violations)`.
+//! in front (an occluder). A patch of violations the rendered surface encloses is a hollow
+//! the CAD fills in, not a violation ([`SeeThrough`]).
+//! `depth_agreement = support / (support + violations)`.
 //! With a mask, the silhouette IoU of the rendered part and the mask also counts:
 //! `score = IoU × depth_agreement`; without one, `score = depth_agreement`. The IoU leaves out
 //! the rendered pixels hidden behind an occluder ([`Silhouette`]): for a registration those
@@ -115,6 +117,18 @@ impl Window {
             })
     }
 
+    /// Whether window pixel `(i, j)` is on the part with a 4-neighbour that is not: its rim.
+    pub fn on_rim(&self, i: i64, j: i64) -> bool {
+        let on = |a: i64, b: i64| {
+            a >= 0
+                && b >= 0
+                && a < self.side
+                && b < self.side
+                && self.depth[(b * self.side + a) as usize] > 0.0
+        };
+        on(i, j) && !(on(i - 1, j) && on(i + 1, j) && on(i, j - 1) && on(i, j + 1))
+    }
+
     /// The part's silhouette as a frame-sized mask (`width × height`), without the pixels
     /// where `keep` says no (given the frame pixel index and the rendered depth).
     pub fn silhouette(&self, width: u32, height: u32, keep: impl Fn(usize, f32) -> bool) -> Mask {
@@ -146,6 +160,75 @@ impl Window {
         }
         (n > 0).then(|| (sx / n as f64, sy / n as f64))
     }
+}
+
+/// The pixels of a window the camera sees through (the measurement clearly behind the
+/// rendered surface), for the hollows among them: 4-connected patches with no pixel on the
+/// rim (nor on the image's border, which may cut the outline), wholly enclosed by the part's
+/// rendered surface. A CAD that fills in what the part has open (a convex hull's cup, the gap
+/// behind a handle) is seen into there; a pose off the part is seen through at its outline.
+pub struct SeeThrough {
+    side: i64,
+    /// Per window pixel: 0, [`SeeThrough::INSIDE`] or [`SeeThrough::OUTLINE`].
+    marks: Vec<u8>,
+}
+
+impl SeeThrough {
+    const INSIDE: u8 = 1;
+    const OUTLINE: u8 = 2;
+
+    /// None yet, in a window of `side` × `side`.
+    pub fn new(side: i64) -> SeeThrough {
+        SeeThrough {
+            side,
+            marks: vec![0; (side * side) as usize],
+        }
+    }
+
+    /// Window pixel `(i, j)` is seen through; `outline`: on the rim or the image's border.
+    pub fn mark(&mut self, i: i64, j: i64, outline: bool) {
+        self.marks[(j * self.side + i) as usize] =
+            if outline { Self::OUTLINE } else { Self::INSIDE };
+    }
+
+    /// How many of the marked pixels lie in hollows.
+    pub fn hollow(mut self) -> usize {
+        let side = self.side;
+        let (mut total, mut stack) = (0, Vec::new());
+        for start in 0..self.marks.len() {
+            if self.marks[start] == 0 {
+                continue;
+            }
+            let mut outline = self.marks[start] == Self::OUTLINE;
+            self.marks[start] = 0;
+            stack.push(start as i64);
+            let mut n = 0;
+            while let Some(p) = stack.pop() {
+                n += 1;
+                let (i, j) = (p % side, p / side);
+                for (x, y) in [(i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)] {
+                    if x < 0 || y < 0 || x >= side || y >= side {
+                        continue;
+                    }
+                    let q = (y * side + x) as usize;
+                    if self.marks[q] != 0 {
+                        outline |= self.marks[q] == Self::OUTLINE;
+                        self.marks[q] = 0;
+                        stack.push(q as i64);
+                    }
+                }
+            }
+            if !outline {
+                total += n;
+            }
+        }
+        total
+    }
+}
+
+/// Whether frame pixel `(x, y)` lies on the border of an image of `k`'s size.
+pub fn on_border(k: &crate::geometry::Intrinsics, x: i64, y: i64) -> bool {
+    x == 0 || y == 0 || x + 1 == k.width as i64 || y + 1 == k.height as i64
 }
 
 /// The window the score and the verification render (and the pipeline's silhouettes): 1.3
@@ -300,7 +383,7 @@ fn depth_offset(
 }
 
 /// The score of the rendered window `w`.
-fn score_in(
+pub(super) fn score_in(
     w: &Window,
     model: &PoseModel,
     frame: &RgbdFrame,
@@ -314,6 +397,8 @@ fn score_in(
     let (mut support, mut violate, mut rendered, mut inter) = (0usize, 0usize, 0usize, 0usize);
     // Rendered pixels left out of the IoU (hidden behind what the silhouette leaves out).
     let mut hidden = 0usize;
+    // A hollow the camera sees into is no violation (the CAD fills in what the part has open).
+    let mut through = SeeThrough::new(side);
     for j in 0..side {
         for i in 0..side {
             let zr = out[(j * side + i) as usize];
@@ -342,10 +427,12 @@ fn score_in(
                     support += 1;
                 } else if zo > zr {
                     violate += 1;
+                    through.mark(i, j, w.on_rim(i, j) || on_border(k, x, y));
                 }
             }
         }
     }
+    violate -= through.hollow();
     if support + violate < 20 {
         return Score {
             rendered_pixels: rendered,

@@ -14,7 +14,7 @@ use serde::Serialize;
 use nalgebra::Point3;
 
 use super::PoseModel;
-use super::score::{DepthTolerance, WINDOW_RATIO, Window, render_window};
+use super::score::{DepthTolerance, SeeThrough, WINDOW_RATIO, Window, on_border, render_window};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::geometry::plane::{self, Plane};
@@ -98,6 +98,13 @@ pub struct Evidence {
     /// exactly on the outline there. The depth's edge is off, not the pose. No opinion: in
     /// neither `rim_support` nor `rim_behind` (nor `behind`).
     pub rim_excused: usize,
+    /// Pixels the camera sees through that form a hollow inside the silhouette: a
+    /// 4-connected patch of them with none on the rim, wholly enclosed by the part's rendered
+    /// surface. A CAD that fills in what the part has open (a convex hull's cup, the gap
+    /// behind a handle: the YCB-Video mug's interior was 23 % of its rendered pixels) is seen
+    /// into there; a pose off the part overhangs at its outline instead. No opinion: not in
+    /// `behind`.
+    pub hollow: usize,
     /// Rim pixels with nothing measured in front of them (not occluded).
     pub rim_open: usize,
     /// Of those, the ones where the colour image has an edge across the outline (within a
@@ -248,6 +255,8 @@ pub fn evidence_in(
     // The measured depth of each confirmed pixel, and of each pixel in front outside the
     // mask (as its negative): where an occluder meets the part.
     let mut seen = vec![0.0f32; w.depth.len()];
+    // The pixels the camera sees through, for the hollows among them.
+    let mut through = SeeThrough::new(w.side);
     // The outline's two sides: a pixel with a 4-neighbour across it. (The layer next in
     // would be spared a real sensor's flying pixels at depth edges, but a look-alike 8 %
     // smaller than the part overhangs by only 1–2 pixels at 0.45 m: on the corpus its rim
@@ -283,6 +292,7 @@ pub fn evidence_in(
                 Some(zo) if zo > zr => {
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
+                    through.mark(i, j, rim || on_border(k, x, y));
                 }
                 Some(zo) => {
                     e.front += 1;
@@ -309,6 +319,8 @@ pub fn evidence_in(
             }
         }
     }
+    e.hollow = through.hollow();
+    e.behind -= e.hollow;
     // An occluder's pixels next to a confirmed one: nearer than it, or the part going on.
     if mask.is_some() {
         for j in 0..w.side {
@@ -979,6 +991,7 @@ mod tests {
             rim_open: 145,
             rim_edge: 130,
             rim_excused: 0,
+            hollow: 0,
             seam: 150,
             ring_seamless: 0,
             occluder_rim: 0,
@@ -1059,6 +1072,64 @@ mod tests {
             &SymmetrySpec::None,
         );
         evidence_in(&w, &model, &frame, None)
+    }
+
+    /// A 17 mm disc at 0.5 m whose measurement is 30 mm deeper over a patch of it (beyond the
+    /// 4.9 mm tolerance): enclosed by the confirmed face, a hollow its CAD fills in (a cup's
+    /// inside, a handle's gap) and no evidence against the pose, in the verification and the
+    /// score alike; reaching the outline, a pose the camera sees through.
+    #[test]
+    fn a_hollow_inside_the_silhouette_is_seen_into_not_through() {
+        use crate::geometry::Intrinsics;
+        use crate::mesh::primitives::cylinder;
+        use crate::mesh::symmetry::SymmetrySpec;
+        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
+        let w = disc_window(0.5);
+        let model = PoseModel::new(
+            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
+            &SymmetrySpec::None,
+        );
+        let seen = |deep: &dyn Fn(i64, i64) -> bool| {
+            let mut depth = crate::imaging::DepthImage::new(160, 120);
+            for y in 0..120i64 {
+                for x in 0..160i64 {
+                    let on = (x - 60).pow(2) + (y - 40).pow(2) <= 100;
+                    depth.data[(y * 160 + x) as usize] = match (on, deep(x - 60, y - 40)) {
+                        (true, true) => 0.53,
+                        (true, false) => 0.5,
+                        (false, _) => 0.6,
+                    };
+                }
+            }
+            let frame = RgbdFrame {
+                seq: 0,
+                stamp: std::time::Duration::ZERO,
+                color: image::RgbImage::new(160, 120),
+                depth,
+                intrinsics: k,
+                depth_edge_px: 0.0,
+                depth_sigma_per_m2: 0.0,
+            };
+            let score = crate::pose::score::score_in(
+                &w,
+                &model,
+                &frame,
+                None,
+                crate::pose::score::Silhouette::Visible,
+            );
+            (evidence_in(&w, &model, &frame, None), score)
+        };
+        // A round patch 4 px in radius in the middle: 49 pixels.
+        let (cup, score) = seen(&|x, y| x * x + y * y <= 16);
+        assert_eq!((cup.hollow, cup.behind), (49, 0), "{cup:?}");
+        assert_eq!(cup.free_space(), 0.0);
+        assert_eq!(score.depth_agreement, 1.0, "{score:?}");
+        // A notch from the middle out through the outline on the right: the same depth, but
+        // the camera sees past the pose's edge.
+        let (notch, score) = seen(&|x, y| x >= 0 && y.abs() <= 3);
+        assert_eq!(notch.hollow, 0, "{notch:?}");
+        assert!(notch.free_space() > 0.1, "{notch:?}");
+        assert!(score.depth_agreement < 0.9, "{score:?}");
     }
 
     /// A 17 mm disc at 2.2 m whose measurement steps 12 mm about its face (a Kinect's
