@@ -559,6 +559,18 @@ pub struct Thresholds {
     /// no-verify corpora: median 1.03, 95 % ≤ 1.06, 99 % ≤ 1.11–1.28 (a refused one is
     /// retried).
     pub max_mask_ratio: f64,
+    /// The band, pixels, the mask may overflow the visible silhouette by all around it
+    /// whatever `max_mask_ratio` says, the outline taken as a disc's of the visible area: a
+    /// small part's segment is a pixel off its outline as a large one's is, and that pixel is
+    /// a larger share of its area (the YCB mustard at 2.3 m on σ 22 mm depth, 660 pixels: its
+    /// right poses' segments overflowed by 16–28 %, and the search refused it for 38 frames;
+    /// 1.5 pixels allow 21 %). A look-alike 8 % larger overflows a part 90 pixels across (a
+    /// 40 mm gear at 0.45 m) by 3.6 pixels; there the band allows 6 %.
+    /// Only for a part hidden by at most [`BAND_MOST_HIDDEN`]: the visible fragment of one
+    /// behind an occluder is judged on `max_mask_ratio` alone (the YCB banana 60 % hidden at
+    /// 2.4 m, 144 pixels seen and 35 on their rim, overflowed by 22 % and was registered
+    /// 0.12 d off with the band).
+    pub mask_band_px: f64,
     /// Most fraction of the ring just outside the silhouette where the measured surface goes
     /// on: a pose on a larger look-alike leaves its outline all around. A tracked thin gear's
     /// true pose spills up to 0.70 where no support plane is found (`out/corpus_v9`, the
@@ -650,6 +662,10 @@ pub struct Thresholds {
     pub unrivalled: bool,
 }
 
+/// The most of a part's rendered pixels an occluder may hide for its segment to be allowed
+/// [`Thresholds::mask_band_px`].
+pub const BAND_MOST_HIDDEN: f64 = 0.1;
+
 impl Thresholds {
     /// For a registration (a search, a re-registration, an enrollment): the pose must prove
     /// itself — its outline confirmed, nothing seen through, the segment explained.
@@ -659,6 +675,7 @@ impl Thresholds {
         min_coverage: 0.25,
         min_mask_iou: 0.4,
         max_mask_ratio: 1.15,
+        mask_band_px: 1.5,
         max_spill: 0.6,
         max_spill_standing: 0.45,
         max_seamless: 0.15,
@@ -681,6 +698,7 @@ impl Thresholds {
         min_coverage: 0.25,
         min_mask_iou: 0.45,
         max_mask_ratio: f64::INFINITY,
+        mask_band_px: 0.0,
         max_spill: 0.72,
         max_spill_standing: 0.45,
         max_seamless: 1.0,
@@ -870,6 +888,7 @@ impl Thresholds {
         min_coverage: 0.0,
         min_mask_iou: 0.0,
         max_mask_ratio: f64::INFINITY,
+        mask_band_px: 0.0,
         max_spill: 1.0,
         max_spill_standing: 1.0,
         max_seamless: 1.0,
@@ -931,7 +950,17 @@ impl Thresholds {
         if let Some(iou) = e.mask_iou.filter(|&i| i < self.min_mask_iou) {
             return Err(Refusal::Mask { iou });
         }
-        if let Some(ratio) = e.mask_ratio.filter(|&r| r > self.max_mask_ratio) {
+        let visible = e.rendered.saturating_sub(e.front).max(1) as f64;
+        let band = if e.front_fraction() <= BAND_MOST_HIDDEN {
+            // The outline of a disc of the visible area: a toothed outline's pixels do not
+            // count (the 36-tooth gear's click segment took in a touching look-alike, 16 %
+            // over; its rim allowed 30 %).
+            self.mask_band_px * 2.0 * (std::f64::consts::PI * visible).sqrt() / visible
+        } else {
+            0.0
+        };
+        let max_ratio = self.max_mask_ratio.max(1.0 + band);
+        if let Some(ratio) = e.mask_ratio.filter(|&r| r > max_ratio) {
             return Err(Refusal::Overflow { ratio });
         }
         if e.rim_agreement() < self.min_rim_agreement {
@@ -1283,6 +1312,34 @@ mod tests {
             Thresholds::REGISTER.check(&spilling(0.57, false), true, 0.9),
             Ok(())
         );
+    }
+
+    /// A segment may overflow the visible silhouette by `mask_band_px` all around it (the
+    /// outline of a disc of its area): a share of a small part's area (660 pixels: 21 %), of
+    /// a large one's hardly any (there `max_mask_ratio` holds), however toothed its outline;
+    /// not for a part largely hidden.
+    #[test]
+    fn a_small_parts_segment_may_overflow_it_by_a_pixel() {
+        let part = |rendered: usize, front: usize, rim_open: usize, ratio: f64| Evidence {
+            rendered,
+            support: (rendered - front) * 95 / 100,
+            behind: rendered / 100,
+            front,
+            rim_open,
+            mask_ratio: Some(ratio),
+            ..spilling(0.3, false)
+        };
+        let t = Thresholds::REGISTER;
+        let overflows =
+            |e: &Evidence| matches!(t.check(e, true, 0.9), Err(Refusal::Overflow { .. }));
+        assert_eq!(t.check(&part(660, 0, 100, 1.2), true, 0.9), Ok(()));
+        assert!(overflows(&part(660, 0, 100, 1.25)));
+        // 90 pixels across: 6400 pixels; a look-alike 8 % larger, 1.17, with any rim.
+        assert_eq!(t.check(&part(6400, 0, 280, 1.15), true, 0.9), Ok(()));
+        assert!(overflows(&part(6400, 0, 280, 1.17)));
+        assert!(overflows(&part(6400, 0, 1200, 1.17)));
+        // A third of the small part hidden: the ratio alone.
+        assert!(overflows(&part(990, 330, 100, 1.2)));
     }
 
     /// A tracked pose may be seen through by up to `max_free_space` (motion blur), or have
