@@ -117,16 +117,22 @@ impl Window {
             })
     }
 
+    /// Whether window pixel `(i, j)` shows the part (inside the window, rendered depth > 0).
+    pub fn covers(&self, i: i64, j: i64) -> bool {
+        i >= 0
+            && j >= 0
+            && i < self.side
+            && j < self.side
+            && self.depth[(j * self.side + i) as usize] > 0.0
+    }
+
     /// Whether window pixel `(i, j)` is on the part with a 4-neighbour that is not: its rim.
     pub fn on_rim(&self, i: i64, j: i64) -> bool {
-        let on = |a: i64, b: i64| {
-            a >= 0
-                && b >= 0
-                && a < self.side
-                && b < self.side
-                && self.depth[(b * self.side + a) as usize] > 0.0
-        };
-        on(i, j) && !(on(i - 1, j) && on(i + 1, j) && on(i, j - 1) && on(i, j + 1))
+        self.covers(i, j)
+            && !(self.covers(i - 1, j)
+                && self.covers(i + 1, j)
+                && self.covers(i, j - 1)
+                && self.covers(i, j + 1))
     }
 
     /// The part's silhouette as a frame-sized mask (`width × height`), without the pixels
@@ -169,6 +175,10 @@ impl Window {
 /// behind a handle) is seen into there; a pose off the part is seen through at its outline.
 pub struct SeeThrough {
     side: i64,
+    /// The window's top left frame pixel.
+    origin: (i64, i64),
+    /// The frame's size, pixels.
+    frame: (i64, i64),
     /// Per window pixel: 0, [`SeeThrough::INSIDE`] or [`SeeThrough::OUTLINE`].
     marks: Vec<u8>,
 }
@@ -177,18 +187,26 @@ impl SeeThrough {
     const INSIDE: u8 = 1;
     const OUTLINE: u8 = 2;
 
-    /// None yet, in a window of `side` × `side`.
-    pub fn new(side: i64) -> SeeThrough {
+    /// None yet, over window `w` of a `width` × `height` frame.
+    pub fn new(w: &Window, width: u32, height: u32) -> SeeThrough {
         SeeThrough {
-            side,
-            marks: vec![0; (side * side) as usize],
+            side: w.side,
+            origin: (w.x0, w.y0),
+            frame: (width as i64, height as i64),
+            marks: vec![0; (w.side * w.side) as usize],
         }
     }
 
-    /// Window pixel `(i, j)` is seen through; `outline`: on the rim or the image's border.
-    pub fn mark(&mut self, i: i64, j: i64, outline: bool) {
-        self.marks[(j * self.side + i) as usize] =
-            if outline { Self::OUTLINE } else { Self::INSIDE };
+    /// Window pixel `(i, j)` is seen through; `rim`: it is on the silhouette's rim (a pixel
+    /// on the frame's border is on the outline too).
+    pub fn mark(&mut self, i: i64, j: i64, rim: bool) {
+        let (x, y) = (self.origin.0 + i, self.origin.1 + j);
+        let border = x == 0 || y == 0 || x + 1 == self.frame.0 || y + 1 == self.frame.1;
+        self.marks[(j * self.side + i) as usize] = if rim || border {
+            Self::OUTLINE
+        } else {
+            Self::INSIDE
+        };
     }
 
     /// How many of the marked pixels lie in hollows.
@@ -224,11 +242,6 @@ impl SeeThrough {
         }
         total
     }
-}
-
-/// Whether frame pixel `(x, y)` lies on the border of an image of `k`'s size.
-pub fn on_border(k: &crate::geometry::Intrinsics, x: i64, y: i64) -> bool {
-    x == 0 || y == 0 || x + 1 == k.width as i64 || y + 1 == k.height as i64
 }
 
 /// The window the score and the verification render (and the pipeline's silhouettes): 1.3
@@ -398,7 +411,7 @@ pub(super) fn score_in(
     // Rendered pixels left out of the IoU (hidden behind what the silhouette leaves out).
     let mut hidden = 0usize;
     // A hollow the camera sees into is no violation (the CAD fills in what the part has open).
-    let mut through = SeeThrough::new(side);
+    let mut through = SeeThrough::new(w, k.width, k.height);
     for j in 0..side {
         for i in 0..side {
             let zr = out[(j * side + i) as usize];
@@ -427,7 +440,7 @@ pub(super) fn score_in(
                     support += 1;
                 } else if zo > zr {
                     violate += 1;
-                    through.mark(i, j, w.on_rim(i, j) || on_border(k, x, y));
+                    through.mark(i, j, w.on_rim(i, j));
                 }
             }
         }

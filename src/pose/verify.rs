@@ -14,7 +14,7 @@ use serde::Serialize;
 use nalgebra::Point3;
 
 use super::PoseModel;
-use super::score::{DepthTolerance, SeeThrough, WINDOW_RATIO, Window, on_border, render_window};
+use super::score::{DepthTolerance, SeeThrough, WINDOW_RATIO, Window, render_window};
 use crate::frame::RgbdFrame;
 use crate::geometry::PoseCo;
 use crate::geometry::plane::{self, Plane};
@@ -220,9 +220,7 @@ pub fn evidence_in(
     // own support plane lies within `tol` of its top face, but not within this.
     let spill_tol = |zr: f32| SPILL_TOLERANCE * tol.at(zr);
     let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < k.width as i64 && y < k.height as i64;
-    let on_part = |i: i64, j: i64| {
-        i >= 0 && j >= 0 && i < w.side && j < w.side && w.depth[(j * w.side + i) as usize] > 0.0
-    };
+    let on_part = |i: i64, j: i64| w.covers(i, j);
     let mut e = Evidence::default();
     let (mut visible, mut inter) = (0usize, 0usize);
     // Whether a measurement within `reach` pixels of `(x, y)` confirms the surface at `zr`.
@@ -256,7 +254,7 @@ pub fn evidence_in(
     // mask (as its negative): where an occluder meets the part.
     let mut seen = vec![0.0f32; w.depth.len()];
     // The pixels the camera sees through, for the hollows among them.
-    let mut through = SeeThrough::new(w.side);
+    let mut through = SeeThrough::new(w, k.width, k.height);
     // The outline's two sides: a pixel with a 4-neighbour across it. (The layer next in
     // would be spared a real sensor's flying pixels at depth edges, but a look-alike 8 %
     // smaller than the part overhangs by only 1–2 pixels at 0.45 m: on the corpus its rim
@@ -292,7 +290,7 @@ pub fn evidence_in(
                 Some(zo) if zo > zr => {
                     e.behind += 1;
                     e.rim_behind += usize::from(rim);
-                    through.mark(i, j, rim || on_border(k, x, y));
+                    through.mark(i, j, rim);
                 }
                 Some(zo) => {
                     e.front += 1;
@@ -1046,6 +1044,28 @@ mod tests {
         }
     }
 
+    /// The part `disc_window` renders: a disc 17 mm across, 2 mm thick.
+    fn disc_model() -> PoseModel {
+        PoseModel::new(
+            std::sync::Arc::new(crate::mesh::primitives::cylinder(0.0085, 0.002, 24)),
+            &crate::mesh::symmetry::SymmetrySpec::None,
+        )
+    }
+
+    /// A 160 × 120 frame of `depth` and `color` (fx = fy = 600, the discs' camera), its depth
+    /// in the colour's view and its noise undeclared.
+    fn disc_frame(depth: crate::imaging::DepthImage, color: image::RgbImage) -> RgbdFrame {
+        RgbdFrame {
+            seq: 0,
+            stamp: std::time::Duration::ZERO,
+            color,
+            depth,
+            intrinsics: crate::geometry::Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120),
+            depth_edge_px: 0.0,
+            depth_sigma_per_m2: 0.0,
+        }
+    }
+
     /// A disc of radius 10 px rendered at 0.5 m in a 40 px window, against a frame where the
     /// measured surface (at the same depth: a thin part's table is within the spill's
     /// tolerance at worst) is `part_px` in radius and coloured grey inside `grey_px`, brown
@@ -1066,10 +1086,6 @@ mod tests {
         behind_m: f32,
         depth_edge_px: f32,
     ) -> Evidence {
-        use crate::geometry::Intrinsics;
-        use crate::mesh::primitives::cylinder;
-        use crate::mesh::symmetry::SymmetrySpec;
-        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
         let (cx, cy) = (60.0, 40.0);
         let r = |x: i64, y: i64| ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
         let w = disc_window(0.5);
@@ -1088,19 +1104,10 @@ mod tests {
             }
         }
         let frame = RgbdFrame {
-            seq: 0,
-            stamp: std::time::Duration::ZERO,
-            color,
-            depth,
-            intrinsics: k,
             depth_edge_px,
-            depth_sigma_per_m2: 0.0,
+            ..disc_frame(depth, color)
         };
-        let model = PoseModel::new(
-            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
-            &SymmetrySpec::None,
-        );
-        evidence_in(&w, &model, &frame, None)
+        evidence_in(&w, &disc_model(), &frame, None)
     }
 
     /// A 17 mm disc at 0.5 m whose measurement is 30 mm deeper over a patch of it (beyond the
@@ -1109,15 +1116,8 @@ mod tests {
     /// score alike; reaching the outline, a pose the camera sees through.
     #[test]
     fn a_hollow_inside_the_silhouette_is_seen_into_not_through() {
-        use crate::geometry::Intrinsics;
-        use crate::mesh::primitives::cylinder;
-        use crate::mesh::symmetry::SymmetrySpec;
-        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
         let w = disc_window(0.5);
-        let model = PoseModel::new(
-            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
-            &SymmetrySpec::None,
-        );
+        let model = disc_model();
         let seen = |deep: &dyn Fn(i64, i64) -> bool| {
             let mut depth = crate::imaging::DepthImage::new(160, 120);
             for y in 0..120i64 {
@@ -1130,15 +1130,7 @@ mod tests {
                     };
                 }
             }
-            let frame = RgbdFrame {
-                seq: 0,
-                stamp: std::time::Duration::ZERO,
-                color: image::RgbImage::new(160, 120),
-                depth,
-                intrinsics: k,
-                depth_edge_px: 0.0,
-                depth_sigma_per_m2: 0.0,
-            };
+            let frame = disc_frame(depth, image::RgbImage::new(160, 120));
             let score = crate::pose::score::score_in(
                 &w,
                 &model,
@@ -1166,10 +1158,6 @@ mod tests {
     /// tolerance behind the face; within the frame's declared noise, none does.
     #[test]
     fn far_depth_is_read_within_the_noise_the_frame_declares() {
-        use crate::geometry::Intrinsics;
-        use crate::mesh::primitives::cylinder;
-        use crate::mesh::symmetry::SymmetrySpec;
-        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
         let within = |x: i64, y: i64| (x - 60).pow(2) + (y - 40).pow(2) <= 100;
         let w = disc_window(2.2);
         let mut depth = crate::imaging::DepthImage::new(160, 120);
@@ -1182,19 +1170,11 @@ mod tests {
                 };
             }
         }
-        let model = PoseModel::new(
-            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
-            &SymmetrySpec::None,
-        );
+        let model = disc_model();
         let evidence = |sigma: f32| {
             let frame = RgbdFrame {
-                seq: 0,
-                stamp: std::time::Duration::ZERO,
-                color: image::RgbImage::new(160, 120),
-                depth: depth.clone(),
-                intrinsics: k,
-                depth_edge_px: 0.0,
                 depth_sigma_per_m2: sigma,
+                ..disc_frame(depth.clone(), image::RgbImage::new(160, 120))
             };
             evidence_in(&w, &model, &frame, None)
         };
@@ -1369,10 +1349,6 @@ mod tests {
     /// The 17 mm disc of `disc_window` at 0.5 m, its right half (x ≥ 60) measured on it and
     /// segmented, its left half measured `left(x)` and outside the segment.
     fn half_hidden(left: impl Fn(i64) -> f32) -> Evidence {
-        use crate::geometry::Intrinsics;
-        use crate::mesh::primitives::cylinder;
-        use crate::mesh::symmetry::SymmetrySpec;
-        let k = Intrinsics::new(600.0, 600.0, 80.0, 60.0, 160, 120);
         let mut depth = crate::imaging::DepthImage::new(160, 120);
         let mut mask = Mask::new(160, 120);
         for y in 0..120i64 {
@@ -1383,20 +1359,8 @@ mod tests {
                 mask.data[i] = on && x >= 60;
             }
         }
-        let frame = RgbdFrame {
-            seq: 0,
-            stamp: std::time::Duration::ZERO,
-            color: image::RgbImage::new(160, 120),
-            depth,
-            intrinsics: k,
-            depth_edge_px: 0.0,
-            depth_sigma_per_m2: 0.0,
-        };
-        let model = PoseModel::new(
-            std::sync::Arc::new(cylinder(0.0085, 0.002, 24)),
-            &SymmetrySpec::None,
-        );
-        evidence_in(&disc_window(0.5), &model, &frame, Some(&mask))
+        let frame = disc_frame(depth, image::RgbImage::new(160, 120));
+        evidence_in(&disc_window(0.5), &disc_model(), &frame, Some(&mask))
     }
 
     #[test]
