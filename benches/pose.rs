@@ -38,14 +38,14 @@ fn bench(c: &mut Criterion) {
         b.iter(|| est.track(&f1, &start, None, &model).unwrap())
     });
     let mut seg = DepthSegmenter::default();
-    let d = model.diameter_m;
+    let size = model.size();
     c.bench_function("segment_track_small_gear_640x480", |b| {
-        b.iter(|| seg.track(&f1, &p0.mask_visib, None, d).unwrap())
+        b.iter(|| seg.track(&f1, &p0.mask_visib, None, size).unwrap())
     });
     let reference = Reference::from_frame(&f0.color, &p0.mask_visib, start, f0.intrinsics);
     let mut matcher = ReferenceMatcher::new(3);
     c.bench_function("match_reference_small_gear_640x480", |b| {
-        b.iter(|| matcher.locate(Some(&reference), &f1, d, None))
+        b.iter(|| matcher.locate(Some(&reference), &f1, model.diameter_m, None))
     });
     // The pipeline: enrolled on frame 0, then frames 1 and 2 alternately (a tracked frame
     // each time: the part moves little).

@@ -99,6 +99,32 @@ impl DepthImage {
         (!zs.is_empty()).then(|| median(zs))
     }
 
+    /// The depth's pixel-to-pixel noise in the square of half-side `radius` about `center`,
+    /// metres: 1.4826 × the median |difference| of horizontally adjacent valid pixels, over
+    /// √2 (σ of independent noise per pixel). Surfaces change little from one pixel to the
+    /// next and edges are few, so neither the parts standing on a table nor their outlines
+    /// count, as they do in a plane's residuals. Noise correlated between neighbours (a
+    /// stereo matcher's) reads smaller than it is; a quantised depth's flat steps read 0.
+    /// `None` with fewer than 16 pairs.
+    pub fn pixel_noise(&self, center: (f64, f64), radius: f64) -> Option<f64> {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let (x0, x1) = ((center.0 - radius) as i64, (center.0 + radius) as i64);
+        let (y0, y1) = ((center.1 - radius) as i64, (center.1 + radius) as i64);
+        let mut diffs = Vec::new();
+        for y in y0.max(0)..=y1.min(h - 1) {
+            for x in x0.max(0)..x1.min(w - 1) {
+                let (a, b) = (
+                    self.get(x as u32, y as u32),
+                    self.get(x as u32 + 1, y as u32),
+                );
+                if let (Some(a), Some(b)) = (a, b) {
+                    diffs.push((a - b).abs());
+                }
+            }
+        }
+        (diffs.len() >= 16).then(|| 1.4826 * median(diffs) / std::f64::consts::SQRT_2)
+    }
+
     /// Reads a 16-bit (or 8-bit) grey PNG with the given metres per unit.
     pub fn read_png(path: &Path, metres_per_unit: f64) -> Result<Self, ImageError> {
         let img = open(path)?;

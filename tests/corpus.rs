@@ -228,26 +228,28 @@ fn a_mostly_hidden_part_that_two_poses_explain_is_not_published() {
 /// (`DepthSegmenterParams::smooth_from_m`) it covers the banana.
 #[test]
 fn a_thin_parts_click_on_far_noisy_depth_segments_it() {
-    use superpose::segment::{DepthSegmenter, Prompt, Segmenter};
+    use superpose::segment::{DepthSegmenter, PartSize, Prompt, Segmenter};
     let tmp = tempfile::tempdir().unwrap();
     let banana = "ycb_banana_textured_eleramp/textured_simple_reoriented.obj";
     mesh_scene(tmp.path(), "noise", banana, Scenario::Noise, 1, 1603);
+    let path = common::shared_data().join(banana);
+    let part = PartSize::of(&superpose::mesh::load(&path, superpose::mesh::Units::Auto).unwrap());
     let scene = superpose::bop::Scene::open(&tmp.path().join("noise/test/000001")).unwrap();
     let frame = scene.read_frame(0).unwrap();
     let (gi, _) = scene.gt_of(0, 1).unwrap();
     let truth = scene.read_mask_visib(0, gi).unwrap();
     let (x, y) = truth.most_interior_point().unwrap();
     let click = Prompt::click(x as f64, y as f64);
-    let iou = |smooth_from_m: f32| {
+    let iou = |smoothing: bool| {
         let mut seg = DepthSegmenter::default();
-        seg.params.smooth_from_m = smooth_from_m;
-        seg.segment(&frame, &click, 0.198)
+        if !smoothing {
+            seg.params.smooth_from_m = f32::INFINITY;
+            seg.params.smooth_from_thickness = f32::INFINITY;
+        }
+        seg.segment(&frame, &click, part)
             .map_or(0.0, |s| s.mask.iou(&truth))
     };
-    let (smoothed, raw) = (
-        iou(DepthSegmenter::default().params.smooth_from_m),
-        iou(f32::INFINITY),
-    );
+    let (smoothed, raw) = (iou(true), iou(false));
     eprintln!("click segment IoU: smoothed {smoothed:.2}, raw {raw:.2}");
     assert!(
         smoothed > 0.7 && raw < 0.5,

@@ -12,7 +12,7 @@ use superpose::geometry::Intrinsics;
 use superpose::imaging::{DepthImage, Mask};
 use superpose::onnx::{OnnxError, Provider, RuntimeOptions};
 use superpose::segment::sam2::Sam2Segmenter;
-use superpose::segment::{Prompt, Segmenter};
+use superpose::segment::{PartSize, Prompt, Segmenter};
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -64,6 +64,12 @@ fn centroid(m: &Mask) -> (f64, f64) {
     (sx / n, sy / n)
 }
 
+/// A part's size for the SAM2 segmenter, which takes none from it.
+const SMALL: PartSize = PartSize {
+    diameter_m: 0.02,
+    thickness_m: 0.005,
+};
+
 #[test]
 fn sam2_prompt_and_mask_coordinates_round_trip_in_both_decoder_layouts() {
     for decoder in ["sam2_decoder.onnx", "sam2_decoder_orig.onnx"] {
@@ -72,7 +78,7 @@ fn sam2_prompt_and_mask_coordinates_round_trip_in_both_decoder_layouts() {
                 .unwrap();
         assert_eq!(s.name(), "sam2");
         let f = frame(640, 480, 1);
-        let seg = s.segment(&f, &Prompt::click(400.0, 100.0), 0.02).unwrap();
+        let seg = s.segment(&f, &Prompt::click(400.0, 100.0), SMALL).unwrap();
         // The fixture's best mask (predicted IoU 0.9) is the disc of radius 10 low-res pixels
         // around the first prompt: 25 × 18.75 image pixels on a 640×480 frame.
         let (cx, cy) = centroid(&seg.mask);
@@ -91,7 +97,7 @@ fn sam2_prompt_and_mask_coordinates_round_trip_in_both_decoder_layouts() {
             "{decoder}: best of the three by IoU"
         );
         // Outside the image: refused before the model runs.
-        assert!(s.segment(&f, &Prompt::click(700.0, 10.0), 0.02).is_err());
+        assert!(s.segment(&f, &Prompt::click(700.0, 10.0), SMALL).is_err());
     }
 }
 
@@ -104,7 +110,7 @@ fn sam2_tracking_feeds_the_previous_low_res_mask() {
     )
     .unwrap();
     let f = frame(512, 512, 1);
-    let first = s.segment(&f, &Prompt::click(200.0, 200.0), 0.02).unwrap();
+    let first = s.segment(&f, &Prompt::click(200.0, 200.0), SMALL).unwrap();
     // The part seems to have moved right by 12 px: the prompt follows it, and the previous
     // logits (mask_input) pull the new mask back towards the old place.
     let mut moved = Mask::new(512, 512);
@@ -114,7 +120,7 @@ fn sam2_tracking_feeds_the_previous_low_res_mask() {
         }
     }
     let next = s
-        .track(&frame(512, 512, 2), &first.mask, Some(&moved), 0.02)
+        .track(&frame(512, 512, 2), &first.mask, Some(&moved), SMALL)
         .unwrap();
     let (cx, _) = centroid(&next.mask);
     assert!(
@@ -123,7 +129,7 @@ fn sam2_tracking_feeds_the_previous_low_res_mask() {
     );
     // Without a previous mask the disc would sit on the prompt (212): check the prior mattered.
     let fresh = s
-        .segment(&frame(512, 512, 3), &Prompt::click(212.0, 200.0), 0.02)
+        .segment(&frame(512, 512, 3), &Prompt::click(212.0, 200.0), SMALL)
         .unwrap();
     assert!((centroid(&fresh.mask).0 - 212.0).abs() < 0.6);
 }

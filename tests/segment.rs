@@ -5,7 +5,7 @@ use hw_sim::gear::{GearParams, spur_gear};
 use hw_sim::scenario::Scenario;
 use hw_sim::scene::{CameraPreset, Simulation};
 use superpose::frame::RgbdFrame;
-use superpose::segment::{DepthSegmenter, NoMask, Prompt, Segmenter};
+use superpose::segment::{DepthSegmenter, NoMask, PartSize, Prompt, Segmenter};
 
 fn frame(f: &hw_sim::SimFrame) -> RgbdFrame {
     f.rgbd()
@@ -15,7 +15,7 @@ fn frame(f: &hw_sim::SimFrame) -> RgbdFrame {
 fn mean_iou(scenario: Scenario, teeth: u32, seed: u64, frames: u32) -> f64 {
     let p = GearParams::new(teeth, 0.001, 0.008, 0.005);
     let mesh = spur_gear(&p).unwrap();
-    let d = mesh.diameter();
+    let d = PartSize::of(&mesh);
     let mut sim = Simulation::new(mesh, scenario, frames, seed, CameraPreset::D435, Some(p));
     let mut seg = DepthSegmenter::default();
     let mut prev = None;
@@ -68,7 +68,7 @@ fn masks_follow_the_part() {
 fn clicks_off_the_part_are_refused() {
     let p = GearParams::new(20, 0.001, 0.008, 0.005);
     let mesh = spur_gear(&p).unwrap();
-    let d = mesh.diameter();
+    let d = PartSize::of(&mesh);
     let mut sim = Simulation::new(mesh, Scenario::Static, 2, 1, CameraPreset::D435, Some(p));
     let fr = frame(&sim.frame(0));
     let mut seg = DepthSegmenter::default();
@@ -96,7 +96,7 @@ fn clicks_off_the_part_are_refused() {
 fn a_click_on_a_label_has_the_part_grown_by_depth_as_its_alternative() {
     let p = GearParams::new(24, 0.001, 0.008, 0.005);
     let mesh = spur_gear(&p).unwrap();
-    let d = mesh.diameter();
+    let d = PartSize::of(&mesh);
     let mut sim = Simulation::new(mesh, Scenario::Static, 1, 3, CameraPreset::D435, Some(p));
     let f = sim.frame(0);
     let gt = &f

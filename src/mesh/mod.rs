@@ -368,6 +368,13 @@ impl Mesh {
         nalgebra::center(&lo, &hi)
     }
 
+    /// The thinnest extent, metres: the smallest side of the bounding box (a gear's face
+    /// width, lying in its CAD frame as usual; an upper bound for a part turned in its file).
+    pub fn thickness(&self) -> f64 {
+        let (lo, hi) = self.bbox();
+        (hi - lo).min()
+    }
+
     /// Radius of the sphere about the bounding-box centre that holds every vertex, metres.
     pub fn radius(&self) -> f64 {
         let c = self.bbox_center();

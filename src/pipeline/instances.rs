@@ -120,7 +120,7 @@ impl Pipeline {
         let mut out = Instances::default();
         let d = self.model.diameter_m;
         let t0 = Instant::now();
-        let split = instances::split(frame, d, self.model.thickness_m());
+        let split = instances::split(frame, d, self.model.thickness_m);
         add(&mut out.timings.segment, t0);
         out.regions = split.regions.len();
         out.plane = split.plane.map(|(p, _)| p);

@@ -681,15 +681,19 @@ impl Pipeline {
         y: f64,
         step: &mut Step,
     ) -> Result<(), RequestError> {
-        let d = self.model.diameter_m;
         let t0 = Instant::now();
         let click = Prompt::click(x, y);
         // Where the click's mask is refused (a colour model that cut the part below its least
         // size), the segmenter's other one stands in for it.
-        let seg = self.segmenter.segment(frame, &click, d).or_else(|e| {
-            let other = self.segmenter.alternatives(frame, &click, d);
-            other.into_iter().next().ok_or(e)
-        });
+        let seg = self
+            .segmenter
+            .segment(frame, &click, self.model.size())
+            .or_else(|e| {
+                let other = self
+                    .segmenter
+                    .alternatives(frame, &click, self.model.size());
+                other.into_iter().next().ok_or(e)
+            });
         add(&mut step.timings.segment, t0);
         let seg = seg.map_err(|e| RequestError::NotOnPart {
             x,
@@ -804,7 +808,10 @@ impl Pipeline {
             return first;
         }
         let click = Prompt::click(x, y);
-        for seg in self.segmenter.alternatives(frame, &click, d) {
+        for seg in self
+            .segmenter
+            .alternatives(frame, &click, self.model.size())
+        {
             if let Some(judged) = self.verified_instead(frame, seg.mask, &mask, step) {
                 tracing::debug!(
                     "frame {}: the click's segment refused; the segmenter's other one verified",
@@ -816,7 +823,7 @@ impl Pipeline {
         let (px, py) = (x.max(0.0) as u32, y.max(0.0) as u32);
         let prompts = self.matcher.locate(None, frame, d, Some((x, y)));
         for prompt in prompts.iter().take(self.supervisor.settings.max_candidates) {
-            let Ok(seg) = self.segmenter.segment(frame, prompt, d) else {
+            let Ok(seg) = self.segmenter.segment(frame, prompt, self.model.size()) else {
                 continue;
             };
             if !seg.mask.get(px, py) {

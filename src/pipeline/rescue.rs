@@ -43,7 +43,7 @@ impl Pipeline {
         let t0 = Instant::now();
         let seg = self
             .segmenter
-            .segment(frame, &Prompt::click(uv.x, uv.y), self.model.diameter_m);
+            .segment(frame, &Prompt::click(uv.x, uv.y), self.model.size());
         add(&mut step.timings.segment, t0);
         seg.ok().map(|s| s.mask)
     }

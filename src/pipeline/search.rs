@@ -98,7 +98,7 @@ impl Pipeline {
                     break;
                 }
                 let t0 = Instant::now();
-                let seg = self.segmenter.segment(frame, prompt, d);
+                let seg = self.segmenter.segment(frame, prompt, self.model.size());
                 add(&mut step.timings.segment, t0);
                 let seg = match seg {
                     Ok(seg) => seg,

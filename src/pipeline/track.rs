@@ -207,7 +207,6 @@ impl Pipeline {
         oracle: Option<&Mask>,
         step: &mut Step,
     ) -> Option<Mask> {
-        let d = self.model.diameter_m;
         if self.oracle {
             oracle.filter(|m| m.count() > 0).cloned()
         } else {
@@ -234,7 +233,11 @@ impl Pipeline {
             let m = self
                 .prev_mask
                 .as_ref()
-                .and_then(|prev| self.segmenter.track(frame, prev, Some(&projected), d).ok())
+                .and_then(|prev| {
+                    self.segmenter
+                        .track(frame, prev, Some(&projected), self.model.size())
+                        .ok()
+                })
                 .map(|s| s.mask);
             add(&mut step.timings.segment, t0);
             m

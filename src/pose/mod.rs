@@ -26,6 +26,7 @@ use crate::geometry::{NearestGrid, PoseCo};
 use crate::imaging::Mask;
 use crate::mesh::Mesh;
 use crate::mesh::symmetry::{self, SymmetryGroup, SymmetrySpec};
+use crate::segment::PartSize;
 
 pub use geometric::GeometricEstimator;
 
@@ -118,6 +119,8 @@ pub struct PoseModel {
     pub nearest: Arc<NearestGrid>,
     /// Diameter, metres.
     pub diameter_m: f64,
+    /// The part's thinnest extent, metres ([`Mesh::thickness`]).
+    pub thickness_m: f64,
     /// Bounding-box centre, model frame.
     pub center: Point3<f64>,
     /// Radius of the sphere about `center` that holds the whole part, metres.
@@ -217,12 +220,12 @@ impl PoseModel {
             .map_or(&*self.mesh, |l| &l.mesh)
     }
 
-    /// The part's thinnest extent, metres: the smallest side of its bounding box (a gear's
-    /// face width, lying in its CAD frame as usual; an upper bound for a part turned in its
-    /// file).
-    pub fn thickness_m(&self) -> f64 {
-        let (lo, hi) = self.mesh.bbox();
-        (hi - lo).min()
+    /// The part's size as a segmenter takes it.
+    pub fn size(&self) -> PartSize {
+        PartSize {
+            diameter_m: self.diameter_m,
+            thickness_m: self.thickness_m,
+        }
     }
 
     /// Prepares `mesh`. `Auto` symmetry is detected (and logged); explicit axes pass through
@@ -256,6 +259,7 @@ impl PoseModel {
             levels: levels_of(&mesh, diameter_m),
             nearest,
             diameter_m,
+            thickness_m: mesh.thickness(),
             points,
             normals,
             center,

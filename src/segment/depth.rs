@@ -25,7 +25,7 @@ use std::collections::VecDeque;
 
 use nalgebra::Point3;
 
-use super::{NoMask, Prompt, Segmentation, Segmenter};
+use super::{NoMask, PartSize, Prompt, Segmentation, Segmenter};
 use crate::frame::RgbdFrame;
 use crate::geometry::plane::{self, Plane};
 use crate::imaging::{DepthImage, Mask};
@@ -54,6 +54,12 @@ pub struct DepthSegmenterParams {
     /// though: at 2.4 m on the D435 model (band 14 mm) the banana's click segment grew from
     /// 397 to 556 pixels among its look-alikes (IoU 0.90 → 0.77), so below 20 mm it is not.
     pub smooth_from_m: f32,
+    /// The plane band, as a share of the part's thickness, past which the growth reads the
+    /// depth smoothed too, where the depth's noise is what widened it: a band of 0.6
+    /// thicknesses (2.5 σ of the noise) holds about 5 % of a flat part's top.
+    /// The 80-tooth, 4 mm gear at 0.49 m on the harsh sensor (band 3.7 mm) had 56 % of its
+    /// pixels inside it and its click grew 64 of its 1798 pixels; smoothed, 1577 (IoU 0.86).
+    pub smooth_from_thickness: f32,
 }
 
 impl Default for DepthSegmenterParams {
@@ -66,6 +72,7 @@ impl Default for DepthSegmenterParams {
             radius_diameters: 0.65,
             color_limit: 90.0,
             smooth_from_m: 0.02,
+            smooth_from_thickness: 0.6,
         }
     }
 }
@@ -107,7 +114,7 @@ impl DepthSegmenter {
         frame: &RgbdFrame,
         seeds: &[(u32, u32)],
         negative: &[(f64, f64)],
-        diameter_m: f64,
+        part: PartSize,
         by_colour: bool,
     ) -> Result<Region, NoMask> {
         let k = &frame.intrinsics;
@@ -127,14 +134,27 @@ impl DepthSegmenter {
             });
         }
         let z0 = zs.iter().sum::<f32>() as f64 / zs.len() as f64;
-        let diameter_px = k.fx * diameter_m / z0;
+        let diameter_px = k.fx * part.diameter_m / z0;
         let radius = self.params.radius_diameters * diameter_px;
         let mut plane = self.support_plane(frame, &frame.depth, center, radius);
-        // Where the depth's noise widens the plane's band past `smooth_from_m`, a thin part's
-        // body lies inside it: the growth reads the depth smoothed (a median of its 5×5
-        // pixels) around the prompts, and the plane is fitted again on that.
+        // Where the depth's noise widens the plane's band past `smooth_from_m`, or past
+        // `smooth_from_thickness` of the part's thickness, a thin part's body lies inside it:
+        // the growth reads the depth smoothed (a median of its 5×5 pixels) around the
+        // prompts, and the plane is fitted again on that. Against the thickness, the noise
+        // must be the cause: its own band (2.5 σ of the pixel-to-pixel noise, as the plane's)
+        // is that wide too — a plane fitted among parts on a table takes their tops' height
+        // into its spread (among the 80-tooth gear's look-alikes, bands of 2.0–3.4 mm on
+        // depth of σ 0.5 mm).
+        let p = &self.params;
+        let thin = |tol: f32| {
+            let least = (p.smooth_from_thickness as f64 * part.thickness_m) as f32;
+            tol > least
+                && (frame.depth)
+                    .pixel_noise(center, 0.5 * diameter_px)
+                    .is_some_and(|sigma| 2.5 * sigma as f32 > least)
+        };
         let smoothed = plane
-            .filter(|(_, tol)| *tol > self.params.smooth_from_m)
+            .filter(|&(_, tol)| tol > p.smooth_from_m || thin(tol))
             .map(|_| smoothed_around(&frame.depth, center, plane::reach(radius) + 3.0));
         if let Some(d) = &smoothed {
             plane = self.support_plane(frame, d, center, radius);
@@ -423,10 +443,10 @@ impl Segmenter for DepthSegmenter {
         &mut self,
         frame: &RgbdFrame,
         prompt: &Prompt,
-        diameter_m: f64,
+        part: PartSize,
     ) -> Result<Segmentation, NoMask> {
         let seeds = click_seeds(frame, prompt)?;
-        Self::finish(self.grow(frame, &seeds, &prompt.negative, diameter_m, true)?)
+        Self::finish(self.grow(frame, &seeds, &prompt.negative, part, true)?)
     }
 
     /// The region grown by depth alone: a click on a printed label, or on one face of a box
@@ -437,10 +457,10 @@ impl Segmenter for DepthSegmenter {
         &mut self,
         frame: &RgbdFrame,
         prompt: &Prompt,
-        diameter_m: f64,
+        part: PartSize,
     ) -> Vec<Segmentation> {
         click_seeds(frame, prompt)
-            .and_then(|seeds| self.grow(frame, &seeds, &prompt.negative, diameter_m, false))
+            .and_then(|seeds| self.grow(frame, &seeds, &prompt.negative, part, false))
             .and_then(Self::finish)
             .into_iter()
             .collect()
@@ -451,7 +471,7 @@ impl Segmenter for DepthSegmenter {
         frame: &RgbdFrame,
         previous: &Mask,
         projected: Option<&Mask>,
-        diameter_m: f64,
+        part: PartSize,
     ) -> Result<Segmentation, NoMask> {
         let source = projected.unwrap_or(previous);
         let mut inner = source.eroded().eroded();
@@ -467,7 +487,7 @@ impl Segmenter for DepthSegmenter {
         if seeds.is_empty() {
             return Err(NoMask::NothingToTrack);
         }
-        Self::finish(self.grow(frame, &seeds, &[], diameter_m, true)?)
+        Self::finish(self.grow(frame, &seeds, &[], part, true)?)
     }
 }
 
@@ -621,32 +641,30 @@ mod tests {
         m
     }
 
-    /// A bar 200 × 41 mm of round section, 35 mm thick, on a table facing the camera at
-    /// 2.3 m, its depth with noise of σ `sigma_m`; the bar's pixels.
-    fn thin_bar(sigma_m: f64) -> (RgbdFrame, Mask) {
-        let k = crate::geometry::Intrinsics::new(500.0, 500.0, 160.0, 120.0, 320, 240);
-        let (mut depth, mut bar) = (DepthImage::new(320, 240), Mask::new(320, 240));
+    /// A part on a table facing the camera at `table_m`, 320 × 240 pixels (focal length
+    /// `f`), its depth with noise of σ `sigma_m` (seeded with `seed`): `height(x, y)` is the
+    /// part's height above the table at a pixel, `None` off the part; the part is coloured
+    /// `rgb` on a grey checked table. The frame and the part's pixels.
+    fn on_table(
+        f: f64,
+        table_m: f64,
+        sigma_m: f64,
+        seed: u64,
+        rgb: [u8; 3],
+        height: impl Fn(u32, u32) -> Option<f64>,
+    ) -> (RgbdFrame, Mask) {
+        let k = crate::geometry::Intrinsics::new(f, f, 160.0, 120.0, 320, 240);
+        let (mut depth, mut part) = (DepthImage::new(320, 240), Mask::new(320, 240));
         let mut color = image::RgbImage::new(320, 240);
-        let mut rng = crate::rng::Rng::new(3);
+        let mut rng = crate::rng::Rng::new(seed);
         for y in 0..240u32 {
             for x in 0..320u32 {
-                let on = (138..182).contains(&x) && (116..125).contains(&y);
-                // A round section: 35 mm high along its middle, less towards its sides.
-                let across = (y as f64 - 120.0) / 4.5;
-                let height = if on {
-                    0.035 * (1.0 - across * across).max(0.0).sqrt()
-                } else {
-                    0.0
-                };
-                let z = 2.3 - height + rng.normal() * sigma_m;
+                let h = height(x, y);
+                let z = table_m - h.unwrap_or(0.0) + rng.normal() * sigma_m;
                 let i = (y * 320 + x) as usize;
-                (depth.data[i], bar.data[i]) = (z as f32, on);
+                (depth.data[i], part.data[i]) = (z as f32, h.is_some());
                 let grey = 110 + ((x / 7 + y / 5) % 3) as u8 * 20;
-                color.put_pixel(
-                    x,
-                    y,
-                    image::Rgb(if on { [220, 200, 40] } else { [grey; 3] }),
-                );
+                color.put_pixel(x, y, image::Rgb(if h.is_some() { rgb } else { [grey; 3] }));
             }
         }
         let frame = RgbdFrame {
@@ -656,9 +674,20 @@ mod tests {
             depth,
             intrinsics: k,
             depth_edge_px: 0.0,
-            depth_sigma_per_m2: (sigma_m / 2.3 / 2.3) as f32,
+            depth_sigma_per_m2: (sigma_m / table_m / table_m) as f32,
         };
-        (frame, bar)
+        (frame, part)
+    }
+
+    /// A bar 200 × 41 mm of round section, 35 mm thick, on a table facing the camera at
+    /// 2.3 m, its depth with noise of σ `sigma_m`; the bar's pixels.
+    fn thin_bar(sigma_m: f64) -> (RgbdFrame, Mask) {
+        on_table(500.0, 2.3, sigma_m, 3, [220, 200, 40], |x, y| {
+            let on = (138..182).contains(&x) && (116..125).contains(&y);
+            // A round section: 35 mm high along its middle, less towards its sides.
+            let across = (y as f64 - 120.0) / 4.5;
+            on.then(|| 0.035 * (1.0 - across * across).max(0.0).sqrt())
+        })
     }
 
     /// A thin part on far, noisy depth (the YCB banana's case, `tests/corpus.rs` has its
@@ -668,11 +697,66 @@ mod tests {
     fn a_thin_part_on_noisy_depth_is_grown_on_the_smoothed_depth() {
         let click = Prompt::click(160.0, 120.0);
         let mut seg = DepthSegmenter::default();
+        let bar_size = PartSize {
+            diameter_m: 0.2,
+            thickness_m: 0.035,
+        };
         let (frame, bar) = thin_bar(0.011);
-        let noisy = seg.segment(&frame, &click, 0.2).unwrap().mask.iou(&bar);
+        let noisy = seg
+            .segment(&frame, &click, bar_size)
+            .unwrap()
+            .mask
+            .iou(&bar);
         assert!(noisy > 0.8, "noisy: IoU {noisy:.2}");
         let (clean, bar) = thin_bar(0.0);
-        let clean = seg.segment(&clean, &click, 0.2).unwrap().mask.iou(&bar);
+        let clean = seg
+            .segment(&clean, &click, bar_size)
+            .unwrap()
+            .mask
+            .iou(&bar);
+        assert!(clean > 0.95, "clean: IoU {clean:.2}");
+    }
+
+    /// A flat disc 41 mm across and 4 mm high (the 80-tooth gear of the corpus) on a table at
+    /// 0.49 m, its depth with noise of σ `sigma_m`; the disc's pixels.
+    fn flat_disc(sigma_m: f64) -> (RgbdFrame, Mask) {
+        let radius_px = 615.0 * 0.0205 / 0.49;
+        on_table(615.0, 0.49, sigma_m, 5, [200, 170, 60], |x, y| {
+            let on = (x as f64 - 160.0).hypot(y as f64 - 120.0) <= radius_px;
+            on.then_some(0.004)
+        })
+    }
+
+    /// A flat part on depth whose noise widens the plane's band to most of its thickness
+    /// (σ 1.5 mm, band about 3.7 mm, the part 4 mm high): grown on the raw depth the region
+    /// breaks up in the band; the part's thickness says to smooth it first. On clean depth
+    /// the band stays at its 2 mm and nothing is smoothed.
+    #[test]
+    fn a_flat_part_whose_top_the_noise_buries_in_the_band_is_grown_on_the_smoothed_depth() {
+        let click = Prompt::click(163.0, 118.0);
+        let mut seg = DepthSegmenter::default();
+        let gear = PartSize {
+            diameter_m: 0.041,
+            thickness_m: 0.004,
+        };
+        let as_if_thick = PartSize {
+            thickness_m: 0.041,
+            ..gear
+        };
+        let (frame, disc) = flat_disc(0.0015);
+        let iou = |seg: &mut DepthSegmenter, frame: &RgbdFrame, part: PartSize| {
+            seg.segment(frame, &click, part)
+                .map_or(0.0, |s| s.mask.iou(&disc))
+        };
+        let thin = iou(&mut seg, &frame, gear);
+        let thick = iou(&mut seg, &frame, as_if_thick);
+        eprintln!("IoU {thin:.2}, as if thick {thick:.2}");
+        assert!(
+            thin > 0.8 && thick < 0.5,
+            "IoU {thin:.2}, as if thick {thick:.2}"
+        );
+        let (clean, _) = flat_disc(0.0);
+        let clean = iou(&mut seg, &clean, gear);
         assert!(clean > 0.95, "clean: IoU {clean:.2}");
     }
 

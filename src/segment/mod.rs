@@ -32,6 +32,26 @@ impl Prompt {
     }
 }
 
+/// What a segmenter knows of the part's size, from its CAD model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PartSize {
+    /// The diameter, metres: how far the part's region may reach.
+    pub diameter_m: f64,
+    /// The thinnest extent, metres ([`Mesh::thickness`](crate::mesh::Mesh::thickness)): the
+    /// least height the part's top stands off the surface it lies on.
+    pub thickness_m: f64,
+}
+
+impl PartSize {
+    /// The size of `mesh` (metres).
+    pub fn of(mesh: &crate::mesh::Mesh) -> PartSize {
+        PartSize {
+            diameter_m: mesh.diameter(),
+            thickness_m: mesh.thickness(),
+        }
+    }
+}
+
 /// A mask with the segmenter's confidence in it.
 #[derive(Clone, Debug)]
 pub struct Segmentation {
@@ -82,13 +102,13 @@ pub trait Segmenter: Send {
     /// Short name for reports ("depth", "sam2").
     fn name(&self) -> &'static str;
 
-    /// The mask of the part under the prompts. `diameter_m` is the part's size (from the CAD
-    /// model), which bounds the region.
+    /// The mask of the part under the prompts. `part` is the part's size (from the CAD model),
+    /// which bounds the region.
     fn segment(
         &mut self,
         frame: &RgbdFrame,
         prompt: &Prompt,
-        diameter_m: f64,
+        part: PartSize,
     ) -> Result<Segmentation, NoMask>;
 
     /// Other masks the prompts may mean, for when the verification refuses the pose on
@@ -99,7 +119,7 @@ pub trait Segmenter: Send {
         &mut self,
         _frame: &RgbdFrame,
         _prompt: &Prompt,
-        _diameter_m: f64,
+        _part: PartSize,
     ) -> Vec<Segmentation> {
         Vec::new()
     }
@@ -111,6 +131,6 @@ pub trait Segmenter: Send {
         frame: &RgbdFrame,
         previous: &Mask,
         projected: Option<&Mask>,
-        diameter_m: f64,
+        part: PartSize,
     ) -> Result<Segmentation, NoMask>;
 }

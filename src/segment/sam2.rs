@@ -17,7 +17,7 @@ use std::path::Path;
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType as T};
 
-use super::{NoMask, Prompt, Segmentation, Segmenter};
+use super::{NoMask, PartSize, Prompt, Segmentation, Segmenter};
 use crate::frame::RgbdFrame;
 use crate::imaging::Mask;
 use crate::onnx::{self, OnnxError, RuntimeOptions, TensorSpec};
@@ -290,7 +290,7 @@ impl Segmenter for Sam2Segmenter {
         &mut self,
         frame: &RgbdFrame,
         prompt: &Prompt,
-        _diameter_m: f64,
+        _part: PartSize,
     ) -> Result<Segmentation, NoMask> {
         let k = &frame.intrinsics;
         for &(x, y) in prompt.positive.iter().chain(&prompt.negative) {
@@ -320,7 +320,7 @@ impl Segmenter for Sam2Segmenter {
         frame: &RgbdFrame,
         previous: &Mask,
         projected: Option<&Mask>,
-        _diameter_m: f64,
+        _part: PartSize,
     ) -> Result<Segmentation, NoMask> {
         let source = projected.unwrap_or(previous);
         let Some((x, y)) = source.most_interior_point() else {
