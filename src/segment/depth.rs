@@ -5,9 +5,10 @@
 //!    background. Where far depth is too noisy or too coarsely quantised for a 2 mm RANSAC
 //!    band, the band is doubled while it stays under 4 mm per m² of depth
 //!    ([`plane::SEGMENTER_WIDEST_PER_M2`]; from 0.7 m on). Where the band is still wider than
-//!    20 mm (a harsh sensor at 2 m and more: as wide as a thin part is thick), the depth around
-//!    the prompts is smoothed (a median of 5×5 pixels) and the plane fitted on that, which
-//!    the growth then reads.
+//!    20 mm (a harsh sensor at 2 m and more: as wide as a thin part is thick), or, for a
+//!    click, wider than 0.6 of the part's thickness where the depth's pixel-to-pixel noise is
+//!    that wide too, the depth around the prompts is smoothed (a median of 5×5 pixels) and the
+//!    plane fitted on that, which the growth then reads.
 //! 2. Region growing from the positive prompts over 4-neighbours with valid depth, off the
 //!    plane, depth-continuous (a jump larger than 1.5 % of the depth + 1.5 mm stops it), inside
 //!    a disc of 0.65 × the part's projected diameter around the prompts (the CAD model says how
@@ -54,8 +55,8 @@ pub struct DepthSegmenterParams {
     /// though: at 2.4 m on the D435 model (band 14 mm) the banana's click segment grew from
     /// 397 to 556 pixels among its look-alikes (IoU 0.90 → 0.77), so below 20 mm it is not.
     pub smooth_from_m: f32,
-    /// The plane band, as a share of the part's thickness, past which the growth reads the
-    /// depth smoothed too, where the depth's noise is what widened it: a band of 0.6
+    /// The plane band, as a share of the part's thickness, past which a click's growth reads
+    /// the depth smoothed too, where the depth's noise is what widened it: a band of 0.6
     /// thicknesses (2.5 σ of the noise) holds about 5 % of a flat part's top.
     /// The 80-tooth, 4 mm gear at 0.49 m on the harsh sensor (band 3.7 mm) had 56 % of its
     /// pixels inside it and its click grew 64 of its 1798 pixels; smoothed, 1577 (IoU 0.86).
@@ -108,14 +109,15 @@ impl DepthSegmenter {
     }
 
     /// Grows the region from `seeds` (pixels), cut by the seeds' colour model where
-    /// `by_colour`.
+    /// `by_colour`; `by_thickness`: on the smoothed depth where the part's thickness asks
+    /// for it (`smooth_from_thickness`).
     fn grow(
         &self,
         frame: &RgbdFrame,
         seeds: &[(u32, u32)],
         negative: &[(f64, f64)],
         part: PartSize,
-        by_colour: bool,
+        (by_colour, by_thickness): (bool, bool),
     ) -> Result<Region, NoMask> {
         let k = &frame.intrinsics;
         let (w, h) = (k.width as i64, k.height as i64);
@@ -148,7 +150,8 @@ impl DepthSegmenter {
         let p = &self.params;
         let thin = |tol: f32| {
             let least = (p.smooth_from_thickness as f64 * part.thickness_m) as f32;
-            tol > least
+            by_thickness
+                && tol > least
                 && (frame.depth)
                     .pixel_noise(center, 0.5 * diameter_px)
                     .is_some_and(|sigma| 2.5 * sigma as f32 > least)
@@ -446,7 +449,7 @@ impl Segmenter for DepthSegmenter {
         part: PartSize,
     ) -> Result<Segmentation, NoMask> {
         let seeds = click_seeds(frame, prompt)?;
-        Self::finish(self.grow(frame, &seeds, &prompt.negative, part, true)?)
+        Self::finish(self.grow(frame, &seeds, &prompt.negative, part, (true, true))?)
     }
 
     /// The region grown by depth alone: a click on a printed label, or on one face of a box
@@ -460,7 +463,7 @@ impl Segmenter for DepthSegmenter {
         part: PartSize,
     ) -> Vec<Segmentation> {
         click_seeds(frame, prompt)
-            .and_then(|seeds| self.grow(frame, &seeds, &prompt.negative, part, false))
+            .and_then(|seeds| self.grow(frame, &seeds, &prompt.negative, part, (false, true)))
             .and_then(Self::finish)
             .into_iter()
             .collect()
@@ -487,7 +490,12 @@ impl Segmenter for DepthSegmenter {
         if seeds.is_empty() {
             return Err(NoMask::NothingToTrack);
         }
-        Self::finish(self.grow(frame, &seeds, &[], part, true)?)
+        // Not by the thickness: tracked on the smoothed depth, the 80-tooth gear in noise lost
+        // its track once in 90 frames instead of 15, but the 40-tooth one's quality-drop
+        // rescues re-registered it 5 times in 40 frames (its turn stepping 3–4° at four of
+        // them, where `steady_turn` holds a tracked turn still) — until a rescue's
+        // registration holds its turn as a tracked pose does, the click alone is smoothed.
+        Self::finish(self.grow(frame, &seeds, &[], part, (true, false))?)
     }
 }
 
