@@ -6,8 +6,8 @@
 //!    band, the band is doubled while it stays under 4 mm per m² of depth
 //!    ([`plane::SEGMENTER_WIDEST_PER_M2`]; from 0.7 m on). Where the band is still wider than
 //!    20 mm (a harsh sensor at 2 m and more: as wide as a thin part is thick), or, for a
-//!    click, wider than 0.6 of the part's thickness where the depth's pixel-to-pixel noise is
-//!    that wide too, the depth around the prompts is smoothed (a median of 5×5 pixels) and the
+//!    prompt (not for tracking), wider than 0.6 of the part's thickness where the depth's
+//!    pixel-to-pixel noise is that wide too, the depth around the prompts is smoothed (a median of 5×5 pixels) and the
 //!    plane fitted on that, which the growth then reads.
 //! 2. Region growing from the positive prompts over 4-neighbours with valid depth, off the
 //!    plane, depth-continuous (a jump larger than 1.5 % of the depth + 1.5 mm stops it), inside
@@ -55,8 +55,9 @@ pub struct DepthSegmenterParams {
     /// though: at 2.4 m on the D435 model (band 14 mm) the banana's click segment grew from
     /// 397 to 556 pixels among its look-alikes (IoU 0.90 → 0.77), so below 20 mm it is not.
     pub smooth_from_m: f32,
-    /// The plane band, as a share of the part's thickness, past which a click's growth reads
-    /// the depth smoothed too, where the depth's noise is what widened it: a band of 0.6
+    /// The plane band, as a share of the part's thickness, past which a prompt's growth (a
+    /// click, the search's, the rescue's fresh segment; not the tracking's) reads the depth
+    /// smoothed too, where the depth's noise is what widened it: a band of 0.6
     /// thicknesses (2.5 σ of the noise) holds about 5 % of a flat part's top.
     /// The 80-tooth, 4 mm gear at 0.49 m on the harsh sensor (band 3.7 mm) had 56 % of its
     /// pixels inside it and its click grew 64 of its 1798 pixels; smoothed, 1577 (IoU 0.86).
